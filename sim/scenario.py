@@ -1,0 +1,801 @@
+"""Scenario files: TOML in, validated frozen dataclasses out.
+
+A scenario holds three kinds of facts that must never mix downstream:
+the prior knowledge the planner gets (site positions, `p_good`, costs, the
+prior terrain map), the ground truth the world is built from (`truth`,
+`obstacle`, `slope_deg`, `rubble_m`), and settings of the run (wind,
+controller and lidar overrides, mission limits, `[expect]`). Only
+`sim/world.py` reads the truth; `landing_problem` uses priors and geometry
+only.
+
+Every key is documented in `docs/scenarios.md`. Every error names the file
+and the key (`ScenarioError`, an input error: the CLI exits 2).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+TERRAINS = ("flat", "hills", "heightmap")
+TRUTHS = ("clear", "blocked", "slope", "rough")
+OBSTACLES = ("parked_quadrotor", "crate", "rocks")
+COST_MODELS = ("length", "time")
+ALGORITHMS = ("ppcp", "exact", "assumptive")
+OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted")
+
+
+class ScenarioError(ValueError):
+    """A scenario file (or a --set override) that cannot be used."""
+
+    input_error = True
+
+
+# --------------------------------------------------------------------------
+# Dataclasses
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    size_m: tuple[float, float] = (160.0, 160.0)
+    terrain: str = "flat"
+    relief_m: float = 3.0
+    hill_wavelength_m: float = 40.0
+    heightmap: Path | None = None
+    resolution_m: float = 0.5
+    tile_m: float = 40.0
+    pad_radius_m: float = 3.0
+    pad_blend_m: float = 4.0
+
+    @property
+    def half_extent_m(self) -> tuple[float, float]:
+        return (0.5 * self.size_m[0], 0.5 * self.size_m[1])
+
+    def contains(self, xy: tuple[float, float], margin_m: float = 0.0) -> bool:
+        hx, hy = self.half_extent_m
+        return abs(xy[0]) <= hx - margin_m and abs(xy[1]) <= hy - margin_m
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    algorithm: str = "ppcp"
+    memory_slots: int = 0
+    land2goal_factor: float = 5.0
+    cost_model: str = "length"
+    time_limit_s: float | None = None
+
+
+@dataclass(frozen=True)
+class SiteConfig:
+    name: str
+    xy: tuple[float, float]
+    p_good: float
+    sense_cost: float
+    land_cost: float
+    quicksense_cost: float = 0.0
+    land2goal_cost: float | None = None
+    truth: str = "clear"
+    obstacle: str | None = None
+    slope_deg: float | None = None
+    rubble_m: float | None = None
+
+    @property
+    def truly_good(self) -> bool:
+        return self.truth == "clear"
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    mean_mps: tuple[float, float] = (0.0, 0.0)
+    gust_mps: float = 0.0
+    gust_time_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    cruise_height_m: float = 8.0
+    cruise_speed_mps: float = 6.0
+    climb_speed_mps: float = 2.5
+    max_accel_mps2: float = 3.0
+    scan_height_m: float = 5.0
+    sweep_deg: float = 180.0
+    sweep_time_s: float = 3.0
+    settle_time_s: float = 1.0
+    max_rescans: int = 1
+    time_limit_s: float = 300.0
+    tilt_limit_deg: float = 60.0
+
+
+@dataclass(frozen=True)
+class ExpectConfig:
+    outcome: str
+    landed_site: str | None = None
+    visited: tuple[str, ...] | None = None
+    max_touchdown_error_m: float = 0.5
+    cost_rel_tol: float = 0.15
+    perceived_equals_truth: bool = True
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str
+    seed: int
+    world: WorldConfig
+    base_xy: tuple[float, float]
+    goal_xy: tuple[float, float]
+    planner: PlannerConfig
+    sites: tuple[SiteConfig, ...]
+    wind: WindConfig = field(default_factory=WindConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    controller_overrides: tuple[tuple[str, Any], ...] = ()
+    lidar_overrides: tuple[tuple[str, Any], ...] = ()
+    assess_overrides: tuple[tuple[str, Any], ...] = ()
+    expect: ExpectConfig | None = None
+    description: str = ""
+
+    @property
+    def site_names(self) -> tuple[str, ...]:
+        return tuple(s.name for s in self.sites)
+
+    def site_index(self, name: str) -> int:
+        return self.site_names.index(name)
+
+
+# --------------------------------------------------------------------------
+# Loading
+# --------------------------------------------------------------------------
+
+
+def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
+                  seed: int | None = None) -> Scenario:
+    """Read and validate a scenario file.
+
+    `overrides` maps dotted keys to TOML value text (the CLI's `--set`),
+    e.g. `{"planner.memory_slots": "1", "sites.site1.truth": "'clear'"}`;
+    `seed` replaces the file's seed.
+    """
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise ScenarioError(f"{path}: no such scenario file") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    for key, text in (overrides or {}).items():
+        _apply_override(raw, key, text, str(path))
+    if seed is not None:
+        raw["seed"] = seed
+    return parse_scenario(raw, source=str(path), base_dir=path.parent)
+
+
+def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
+                   base_dir: Path | None = None) -> Scenario:
+    """Validate a scenario already parsed from TOML."""
+    r = _Reader(raw, source, "")
+    name = r.string("name", default=Path(source).stem)
+    seed = r.integer("seed", default=0, lo=0)
+    description = r.string("description", default=None) or ""
+    world = _world(r.table("world", required=False), base_dir or Path("."))
+    base_xy = r.table("base").done_with(lambda t: t.xy("xy"))
+    goal_xy = r.table("goal").done_with(lambda t: t.xy("xy"))
+    planner = _planner(r.table("planner", required=False))
+    sites = tuple(_site(t) for t in r.array_of_tables("sites"))
+    wind = _wind(r.table("wind", required=False))
+    mission = _mission(r.table("mission", required=False))
+    controller = _controller_overrides(r.table("controller", required=False))
+    lidar = _perception_overrides(r.table("lidar", required=False), "perception.lidar", "LidarConfig")
+    assess = _perception_overrides(r.table("assess", required=False), "perception.assess", "AssessConfig")
+    expect_table = r.table("expect", required=False)
+    expect = _expect(expect_table) if expect_table.present else None
+    r.finish()
+
+    _check_geometry(source, world, base_xy, goal_xy, sites, planner)
+    if expect is not None:
+        names = {s.name for s in sites}
+        for key, value in (("landed_site", expect.landed_site),):
+            if value is not None and value not in names:
+                raise ScenarioError(f"{source}: expect.{key}: no site named {value!r}")
+        for v in expect.visited or ():
+            if v not in names:
+                raise ScenarioError(f"{source}: expect.visited: no site named {v!r}")
+    return Scenario(name=name, source=source, seed=seed, world=world, base_xy=base_xy,
+                    goal_xy=goal_xy, planner=planner, sites=sites, wind=wind,
+                    mission=mission, controller_overrides=controller,
+                    lidar_overrides=lidar, assess_overrides=assess, expect=expect,
+                    description=description)
+
+
+def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
+    d = WorldConfig()
+    size = t.pair("size_m", default=d.size_m, lo=10.0, hi=2000.0)
+    terrain = t.choice("terrain", TERRAINS, default=d.terrain)
+    heightmap = t.string("heightmap", default=None)
+    if terrain == "heightmap" and heightmap is None:
+        raise ScenarioError(f"{t.source}: world.heightmap: required when terrain = 'heightmap'")
+    if terrain != "heightmap" and heightmap is not None:
+        raise ScenarioError(f"{t.source}: world.heightmap: only for terrain = 'heightmap'")
+    heightmap_path = None
+    if heightmap is not None:
+        heightmap_path = (base_dir / heightmap).resolve()
+        if heightmap_path.suffix not in (".npy", ".png"):
+            raise ScenarioError(f"{t.source}: world.heightmap: expected a .npy or .png file, got {heightmap!r}")
+        if not heightmap_path.is_file():
+            raise ScenarioError(f"{t.source}: world.heightmap: no such file {heightmap_path}")
+    cfg = WorldConfig(
+        size_m=size,
+        terrain=terrain,
+        relief_m=t.number("relief_m", default=d.relief_m, lo=0.0, hi=200.0),
+        hill_wavelength_m=t.number("hill_wavelength_m", default=d.hill_wavelength_m, lo=5.0, hi=2000.0),
+        heightmap=heightmap_path,
+        resolution_m=t.number("resolution_m", default=d.resolution_m, lo=0.05, hi=5.0),
+        tile_m=t.number("tile_m", default=d.tile_m, lo=5.0, hi=500.0),
+        pad_radius_m=t.number("pad_radius_m", default=d.pad_radius_m, lo=1.0, hi=20.0),
+        pad_blend_m=t.number("pad_blend_m", default=d.pad_blend_m, lo=0.5, hi=50.0),
+    )
+    t.finish()
+    return cfg
+
+
+def _planner(t: "_Reader") -> PlannerConfig:
+    d = PlannerConfig()
+    cfg = PlannerConfig(
+        algorithm=t.choice("algorithm", ALGORITHMS, default=d.algorithm),
+        memory_slots=t.integer("memory_slots", default=d.memory_slots, lo=0, hi=4),
+        land2goal_factor=t.number("land2goal_factor", default=d.land2goal_factor, lo=0.0),
+        cost_model=t.choice("cost_model", COST_MODELS, default=d.cost_model),
+        time_limit_s=t.number("time_limit_s", default=None, lo=1e-3),
+    )
+    t.finish()
+    return cfg
+
+
+def _site(t: "_Reader") -> SiteConfig:
+    name = t.string("name")
+    truth = t.choice("truth", TRUTHS)
+    obstacle = t.choice("obstacle", OBSTACLES, default=None)
+    slope_deg = t.number("slope_deg", default=None, lo=1.0, hi=60.0)
+    rubble_m = t.number("rubble_m", default=None, lo=0.02, hi=1.0)
+    needs = {"blocked": ("obstacle", obstacle), "slope": ("slope_deg", slope_deg),
+             "rough": ("rubble_m", rubble_m)}
+    for kind, (key, value) in needs.items():
+        if truth == kind and value is None:
+            raise ScenarioError(f"{t.source}: {t.where}{key}: required when truth = {kind!r}")
+        if truth != kind and value is not None:
+            raise ScenarioError(f"{t.source}: {t.where}{key}: only for truth = {kind!r} (truth is {truth!r})")
+    cfg = SiteConfig(
+        name=name,
+        xy=t.xy("xy"),
+        p_good=t.number("p_good", lo=0.0, hi=1.0),
+        sense_cost=t.number("sense_cost", lo=0.0),
+        land_cost=t.number("land_cost", lo=0.0),
+        quicksense_cost=t.number("quicksense_cost", default=0.0, lo=0.0),
+        land2goal_cost=t.number("land2goal_cost", default=None, lo=0.0),
+        truth=truth, obstacle=obstacle, slope_deg=slope_deg, rubble_m=rubble_m,
+    )
+    t.finish()
+    return cfg
+
+
+def _wind(t: "_Reader") -> WindConfig:
+    d = WindConfig()
+    cfg = WindConfig(
+        mean_mps=t.pair("mean_mps", default=d.mean_mps, lo=-15.0, hi=15.0),
+        gust_mps=t.number("gust_mps", default=d.gust_mps, lo=0.0, hi=10.0),
+        gust_time_s=t.number("gust_time_s", default=d.gust_time_s, lo=0.1, hi=60.0),
+    )
+    t.finish()
+    return cfg
+
+
+def _mission(t: "_Reader") -> MissionConfig:
+    d = MissionConfig()
+    values = {}
+    for f in dataclasses.fields(MissionConfig):
+        default = getattr(d, f.name)
+        if f.name == "max_rescans":
+            values[f.name] = t.integer(f.name, default=default, lo=0, hi=5)
+        else:
+            lo, hi = _MISSION_RANGES[f.name]
+            values[f.name] = t.number(f.name, default=default, lo=lo, hi=hi)
+    t.finish()
+    return MissionConfig(**values)
+
+
+_MISSION_RANGES = {
+    "cruise_height_m": (2.0, 100.0),
+    "cruise_speed_mps": (0.5, 20.0),
+    "climb_speed_mps": (0.3, 10.0),
+    "max_accel_mps2": (0.5, 10.0),
+    "scan_height_m": (1.5, 25.0),
+    "sweep_deg": (30.0, 360.0),
+    "sweep_time_s": (0.5, 30.0),
+    "settle_time_s": (0.0, 10.0),
+    "time_limit_s": (1.0, 7200.0),
+    "tilt_limit_deg": (10.0, 90.0),
+}
+
+
+def _controller_overrides(t: "_Reader") -> tuple[tuple[str, Any], ...]:
+    """`[controller]` (nested tables or dotted keys) -> `controller.<loop>.<gain>` overrides,
+    checked against `controller/gains.toml` now so a typo fails at load time."""
+    flat = t.flatten("controller")
+    if not flat:
+        return ()
+    from controller.gains import load_gains
+
+    try:
+        load_gains(overrides=dict(flat))
+    except ValueError as exc:
+        raise ScenarioError(f"{t.source}: [controller]: {exc}") from None
+    return tuple(sorted(flat.items()))
+
+
+def _perception_overrides(t: "_Reader", module: str, cls_name: str) -> tuple[tuple[str, Any], ...]:
+    """`[lidar]` / `[assess]`: field overrides of a perception config dataclass,
+    checked now by building it (unknown keys and bad values name the file)."""
+    if not t.present:
+        return ()
+    import importlib
+
+    from perception.config import config_from_mapping
+
+    values = t.flatten_plain()
+    config_from_mapping(getattr(importlib.import_module(module), cls_name), values,
+                        f"{t.source} [{t.where[:-1]}]")
+    return tuple(sorted(values.items()))
+
+
+def _expect(t: "_Reader") -> ExpectConfig:
+    d = ExpectConfig(outcome="landed")
+    cfg = ExpectConfig(
+        outcome=t.choice("outcome", OUTCOMES),
+        landed_site=t.string("landed_site", default=None),
+        visited=t.strings("visited", default=None),
+        max_touchdown_error_m=t.number("max_touchdown_error_m", default=d.max_touchdown_error_m, lo=0.0),
+        cost_rel_tol=t.number("cost_rel_tol", default=d.cost_rel_tol, lo=0.0, hi=10.0),
+        perceived_equals_truth=t.boolean("perceived_equals_truth", default=d.perceived_equals_truth),
+    )
+    t.finish()
+    if cfg.landed_site is not None and cfg.outcome != "landed":
+        raise ScenarioError(f"{t.source}: expect.landed_site: only with outcome = 'landed'")
+    return cfg
+
+
+def _check_geometry(source, world, base_xy, goal_xy, sites, planner) -> None:
+    if not sites:
+        raise ScenarioError(f"{source}: sites: at least one [[sites]] table is required")
+    margin = world.pad_radius_m
+    if not world.contains(base_xy, margin):
+        raise ScenarioError(f"{source}: base.xy: {list(base_xy)} is off the map "
+                            f"(size_m {list(world.size_m)}, centred at 0, margin {margin} m)")
+    if not world.contains(goal_xy):
+        raise ScenarioError(f"{source}: goal.xy: {list(goal_xy)} is off the map (size_m {list(world.size_m)})")
+    seen: dict[str, tuple[float, float]] = {"base": base_xy}
+    for i, s in enumerate(sites):
+        key = f"sites[{i}]"
+        if s.name in seen:
+            raise ScenarioError(f"{source}: {key}.name: duplicate name {s.name!r}")
+        if not world.contains(s.xy, margin):
+            raise ScenarioError(f"{source}: {key}.xy: site {s.name!r} at {list(s.xy)} is off the map "
+                                f"(size_m {list(world.size_m)}, centred at 0, margin {margin} m)")
+        for other, xy in seen.items():
+            if math.dist(xy, s.xy) < 2.0 * (world.pad_radius_m + world.pad_blend_m):
+                raise ScenarioError(f"{source}: {key}.xy: site {s.name!r} is {math.dist(xy, s.xy):.1f} m from "
+                                    f"{other!r}; pads need {2 * (world.pad_radius_m + world.pad_blend_m):.1f} m")
+        seen[s.name] = s.xy
+    if planner.memory_slots > len(sites):
+        raise ScenarioError(f"{source}: planner.memory_slots: {planner.memory_slots} > number of sites {len(sites)}")
+
+
+# --------------------------------------------------------------------------
+# --set overrides
+# --------------------------------------------------------------------------
+
+
+def parse_set_options(items: list[str]) -> dict[str, str]:
+    """`["planner.memory_slots=1", ...]` -> `{"planner.memory_slots": "1"}`."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ScenarioError(f"--set {item!r}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _parse_value(text: str) -> Any:
+    """TOML value syntax; a bare word that is not TOML is taken as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _apply_override(raw: dict, key: str, text: str, source: str) -> None:
+    parts = key.split(".")
+    node: Any = raw
+    for i, part in enumerate(parts[:-1]):
+        if isinstance(node, list):
+            matches = [t for t in node if isinstance(t, dict) and t.get("name") == part]
+            if not matches:
+                raise ScenarioError(f"{source}: --set {key}: no site named {part!r}")
+            node = matches[0]
+            continue
+        nxt = node.get(part)
+        if nxt is None:
+            nxt = node[part] = {}
+        if not isinstance(nxt, (dict, list)):
+            raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:i + 1])} is not a table")
+        node = nxt
+    if isinstance(node, list):
+        raise ScenarioError(f"{source}: --set {key}: name a site, e.g. sites.<name>.<key>")
+    node[parts[-1]] = _parse_value(text)
+
+
+# --------------------------------------------------------------------------
+# A strict reader over one TOML table
+# --------------------------------------------------------------------------
+
+
+class _Reader:
+    """Reads keys from one table, checking type and range, and remembers which
+    keys were read so `finish()` can reject any unknown key."""
+
+    def __init__(self, table: dict | None, source: str, where: str):
+        self.present = table is not None
+        self._t = table or {}
+        self.source = source
+        self.where = where  # "planner." etc, "" at top level
+        self._used: set[str] = set()
+
+    def keys(self):
+        return self._t.keys()
+
+    def _get(self, key: str, default: Any, required: bool):
+        self._used.add(key)
+        if key in self._t:
+            return self._t[key]
+        if required:
+            raise ScenarioError(f"{self.source}: {self.where}{key}: required key is missing")
+        return default
+
+    def _fail(self, key: str, msg: str):
+        raise ScenarioError(f"{self.source}: {self.where}{key}: {msg}")
+
+    _REQUIRED = object()
+
+    def number(self, key, default: Any = _REQUIRED, lo: float | None = None, hi: float | None = None):
+        v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
+        if v is None:
+            return None
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self._fail(key, f"expected a number, got {type(v).__name__} {v!r}")
+        v = float(v)
+        if not math.isfinite(v):
+            self._fail(key, f"must be finite, got {v}")
+        if lo is not None and v < lo:
+            self._fail(key, f"{v} is below the minimum {lo}")
+        if hi is not None and v > hi:
+            self._fail(key, f"{v} is above the maximum {hi}")
+        return v
+
+    def integer(self, key, default: Any = _REQUIRED, lo: int | None = None, hi: int | None = None):
+        v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
+        if isinstance(v, bool) or not isinstance(v, int):
+            self._fail(key, f"expected an integer, got {type(v).__name__} {v!r}")
+        if lo is not None and v < lo:
+            self._fail(key, f"{v} is below the minimum {lo}")
+        if hi is not None and v > hi:
+            self._fail(key, f"{v} is above the maximum {hi}")
+        return v
+
+    def boolean(self, key, default: Any = _REQUIRED):
+        v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
+        if not isinstance(v, bool):
+            self._fail(key, f"expected true or false, got {v!r}")
+        return v
+
+    def string(self, key, default: Any = _REQUIRED):
+        v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
+        if v is None:
+            return None
+        if not isinstance(v, str) or not v:
+            self._fail(key, f"expected a non-empty string, got {v!r}")
+        return v
+
+    def strings(self, key, default: Any = _REQUIRED):
+        v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
+        if v is None:
+            return None
+        if not isinstance(v, list) or not all(isinstance(x, str) for x in v):
+            self._fail(key, f"expected a list of strings, got {v!r}")
+        return tuple(v)
+
+    def choice(self, key, options: tuple[str, ...], default: Any = _REQUIRED):
+        v = self.string(key, default)
+        if v is not None and v not in options:
+            self._fail(key, f"{v!r} is not one of {', '.join(options)}")
+        return v
+
+    def pair(self, key, default: Any = _REQUIRED, lo: float | None = None, hi: float | None = None):
+        v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
+        if (not isinstance(v, (list, tuple)) or len(v) != 2
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
+            self._fail(key, f"expected two numbers [x, y], got {v!r}")
+        out = (float(v[0]), float(v[1]))
+        for x in out:
+            if not math.isfinite(x):
+                self._fail(key, f"must be finite, got {list(v)}")
+            if (lo is not None and x < lo) or (hi is not None and x > hi):
+                self._fail(key, f"{list(v)} outside [{lo}, {hi}]")
+        return out
+
+    def xy(self, key):
+        return self.pair(key)
+
+    def table(self, key, required: bool = True) -> "_Reader":
+        v = self._get(key, None, required)
+        if v is not None and not isinstance(v, dict):
+            self._fail(key, f"expected a table [{self.where}{key}], got {type(v).__name__}")
+        return _Reader(v, self.source, f"{self.where}{key}.")
+
+    def array_of_tables(self, key) -> list["_Reader"]:
+        v = self._get(key, None, True)
+        if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
+            self._fail(key, "expected an array of tables [[sites]]")
+        return [_Reader(x, self.source, f"{self.where}{key}[{i}].") for i, x in enumerate(v)]
+
+    def flatten(self, prefix: str) -> dict[str, Any]:
+        """Nested tables -> {"prefix.a.b": value}; marks everything as read."""
+        out: dict[str, Any] = {}
+
+        def walk(node: dict, path: str):
+            for k, v in node.items():
+                if isinstance(v, dict):
+                    walk(v, f"{path}.{k}")
+                else:
+                    out[f"{path}.{k}"] = v
+
+        walk(self._t, prefix)
+        self._used.update(self._t.keys())
+        return out
+
+    def flatten_plain(self) -> dict[str, Any]:
+        """The table's own keys and values, all marked as read (lists become tuples)."""
+        self._used.update(self._t.keys())
+        return {k: tuple(v) if isinstance(v, list) else v for k, v in self._t.items()}
+
+    def done_with(self, fn: Callable[["_Reader"], Any]) -> Any:
+        value = fn(self)
+        self.finish()
+        return value
+
+    def finish(self) -> None:
+        unknown = sorted(set(self._t) - self._used)
+        if unknown:
+            self._fail(unknown[0], "unknown key")
+
+
+# --------------------------------------------------------------------------
+# Prior terrain (known to the planner and the mission, like the paper's prior map)
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Height grid z[iy, ix] at x = x0 + ix * res, y = y0 + iy * res, with flat pads
+    at the base and at every site. Deterministic in the scenario (and its seed)."""
+
+    heights_m: np.ndarray
+    origin_xy_m: tuple[float, float]
+    resolution_m: float
+
+    def height_at(self, xy) -> float:
+        """Bilinear height at a point (the grid is what the world's height field holds)."""
+        x, y = float(xy[0]), float(xy[1])
+        fx = (x - self.origin_xy_m[0]) / self.resolution_m
+        fy = (y - self.origin_xy_m[1]) / self.resolution_m
+        ny, nx = self.heights_m.shape
+        ix = int(np.clip(math.floor(fx), 0, nx - 2))
+        iy = int(np.clip(math.floor(fy), 0, ny - 2))
+        ax, ay = min(max(fx - ix, 0.0), 1.0), min(max(fy - iy, 0.0), 1.0)
+        h = self.heights_m
+        return float((1 - ay) * ((1 - ax) * h[iy, ix] + ax * h[iy, ix + 1])
+                     + ay * ((1 - ax) * h[iy + 1, ix] + ax * h[iy + 1, ix + 1]))
+
+    def max_along(self, a_xy, b_xy, corridor_m: float = 2.0) -> float:
+        """Highest terrain within `corridor_m` of the segment a-b (cruise altitude basis)."""
+        a, b = np.asarray(a_xy, float), np.asarray(b_xy, float)
+        n = max(2, int(math.dist(a, b) / self.resolution_m) + 2)
+        best = -math.inf
+        for s in np.linspace(0.0, 1.0, n):
+            p = a + s * (b - a)
+            for dx, dy in ((0, 0), (corridor_m, 0), (-corridor_m, 0), (0, corridor_m), (0, -corridor_m)):
+                best = max(best, self.height_at((p[0] + dx, p[1] + dy)))
+        return best
+
+
+def build_terrain(scenario: Scenario) -> Terrain:
+    w = scenario.world
+    hx, hy = w.half_extent_m
+    nx = int(round(w.size_m[0] / w.resolution_m)) + 1
+    ny = int(round(w.size_m[1] / w.resolution_m)) + 1
+    xs = np.linspace(-hx, hx, nx)
+    ys = np.linspace(-hy, hy, ny)
+    X, Y = np.meshgrid(xs, ys)
+    if w.terrain == "flat":
+        z = np.zeros_like(X)
+    elif w.terrain == "hills":
+        z = _hills(X, Y, w.relief_m, w.hill_wavelength_m, np.random.default_rng([scenario.seed, 0x7E44]))
+    else:
+        z = _heightmap(w.heightmap, X, Y, w, scenario.source)
+    res = (xs[1] - xs[0]) if nx > 1 else w.resolution_m
+    coarse = Terrain(z, (float(xs[0]), float(ys[0])), float(res))
+    pads = [scenario.base_xy] + [s.xy for s in scenario.sites]
+    for xy in pads:
+        pad_z = coarse.height_at(xy)
+        d = np.hypot(X - xy[0], Y - xy[1])
+        # smoothstep from the pad (weight 1) to the untouched terrain (weight 0)
+        s = np.clip((d - w.pad_radius_m) / w.pad_blend_m, 0.0, 1.0)
+        weight = 1.0 - s * s * (3.0 - 2.0 * s)
+        z = weight * pad_z + (1.0 - weight) * z
+    z -= z.min()
+    return Terrain(np.ascontiguousarray(z), (float(xs[0]), float(ys[0])), float(res))
+
+
+def _hills(X, Y, relief_m, wavelength_m, rng) -> np.ndarray:
+    """A sum of seeded Gaussian bumps of about `wavelength_m` size, scaled to
+    `relief_m` peak to peak."""
+    area = (X.max() - X.min() + wavelength_m) * (Y.max() - Y.min() + wavelength_m)
+    n = max(3, int(2.0 * area / wavelength_m ** 2))
+    cx = rng.uniform(X.min() - wavelength_m / 2, X.max() + wavelength_m / 2, n)
+    cy = rng.uniform(Y.min() - wavelength_m / 2, Y.max() + wavelength_m / 2, n)
+    sigma = rng.uniform(0.25, 0.5, n) * wavelength_m
+    amp = rng.uniform(-1.0, 1.0, n)
+    z = np.zeros_like(X)
+    for i in range(n):
+        z += amp[i] * np.exp(-((X - cx[i]) ** 2 + (Y - cy[i]) ** 2) / (2 * sigma[i] ** 2))
+    span = z.max() - z.min()
+    return (z - z.min()) * (relief_m / span) if span > 0 else z
+
+
+def _heightmap(path: Path, X, Y, w: WorldConfig, source: str) -> np.ndarray:
+    """A grey image or .npy array stretched over the map; 0..max -> 0..relief_m."""
+    if path.suffix == ".npy":
+        grid = np.load(path, allow_pickle=False).astype(float)
+    else:
+        import cv2
+
+        grid = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
+        if grid is None:
+            raise ScenarioError(f"{source}: world.heightmap: cannot read image {path}")
+        grid = grid.astype(float)
+    if grid.ndim != 2 or min(grid.shape) < 2 or not np.all(np.isfinite(grid)):
+        raise ScenarioError(f"{source}: world.heightmap: {path} must be a finite 2-D grid of at least 2x2")
+    grid = grid - grid.min()
+    if grid.max() > 0:
+        grid *= w.relief_m / grid.max()
+    from scipy.ndimage import map_coordinates
+
+    hx, hy = w.half_extent_m
+    # row 0 of the image is the map's north (+y) edge
+    rows = (hy - Y) / (2 * hy) * (grid.shape[0] - 1)
+    cols = (X + hx) / (2 * hx) * (grid.shape[1] - 1)
+    return map_coordinates(grid, [rows, cols], order=1, mode="nearest")
+
+
+# --------------------------------------------------------------------------
+# Flight legs and the planner's problem (priors + geometry, never truth)
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Leg:
+    """A flight between two hover points: climb to cruise altitude, cruise,
+    descend. `waypoints_m` are the corners; each segment is flown rest to rest
+    along a minimum-jerk profile limited by speed and acceleration."""
+
+    waypoints_m: np.ndarray  # (k, 3)
+    durations_s: np.ndarray  # (k-1,)
+
+    @property
+    def length_m(self) -> float:
+        return float(np.sum(np.linalg.norm(np.diff(self.waypoints_m, axis=0), axis=1)))
+
+    @property
+    def duration_s(self) -> float:
+        return float(np.sum(self.durations_s))
+
+
+# peak speed and peak acceleration of a rest-to-rest minimum-jerk segment of
+# length d and duration T are 1.875 d/T and 5.7735 d/T^2.
+MIN_JERK_PEAK_SPEED = 1.875
+MIN_JERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
+
+
+def segment_duration_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
+    if length_m <= 1e-9:
+        return 0.0
+    return max(MIN_JERK_PEAK_SPEED * length_m / speed_mps,
+               math.sqrt(MIN_JERK_PEAK_ACCEL * length_m / accel_mps2))
+
+
+def flight_leg(scenario: Scenario, terrain: Terrain, start_m, end_m) -> Leg:
+    """The leg the mission flies from hover point `start_m` to hover point `end_m`."""
+    m = scenario.mission
+    start, end = np.asarray(start_m, float), np.asarray(end_m, float)
+    cruise_z = terrain.max_along(start[:2], end[:2]) + m.cruise_height_m
+    cruise_z = max(cruise_z, start[2], end[2])
+    pts = [start]
+    if cruise_z - start[2] > 0.05:
+        pts.append(np.array([start[0], start[1], cruise_z]))
+    if math.dist(start[:2], end[:2]) > 0.05:
+        pts.append(np.array([end[0], end[1], cruise_z]))
+    if cruise_z - end[2] > 0.05:
+        pts.append(end)
+    if len(pts) == 1:
+        pts.append(end)
+    wp = np.array(pts)
+    durations = []
+    for a, b in zip(wp[:-1], wp[1:]):
+        horizontal = math.dist(a[:2], b[:2]) > 1e-6
+        speed = m.cruise_speed_mps if horizontal else m.climb_speed_mps
+        durations.append(segment_duration_s(float(np.linalg.norm(b - a)), speed, m.max_accel_mps2))
+    return Leg(wp, np.array(durations))
+
+
+def hover_point(scenario: Scenario, terrain: Terrain, xy) -> np.ndarray:
+    return np.array([xy[0], xy[1], terrain.height_at(xy) + scenario.mission.scan_height_m])
+
+
+def leg_cost(scenario: Scenario, leg: Leg) -> float:
+    return leg.length_m if scenario.planner.cost_model == "length" else leg.duration_s
+
+
+def land2goal_cost(scenario: Scenario, site: SiteConfig, touchdown_xy=None) -> float:
+    if site.land2goal_cost is not None:
+        return site.land2goal_cost
+    xy = site.xy if touchdown_xy is None else touchdown_xy
+    return scenario.planner.land2goal_factor * math.dist(tuple(xy[:2]), scenario.goal_xy)
+
+
+def landing_problem(scenario: Scenario, terrain: Terrain | None = None):
+    """The planner's LandingProblem from priors and geometry only.
+
+    fly_cost[a][b] is the cost (path length or flight time) of the leg between
+    the hover points over a and b (0 = base, where the vehicle starts on the
+    ground); return2base is the leg from the site's hover point down onto the
+    base pad. land2goal = factor x distance(site, goal) as in the seed paper.
+    """
+    from planner.problem import LandingProblem
+
+    terrain = terrain or build_terrain(scenario)
+    base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
+    points = [base_ground] + [hover_point(scenario, terrain, s.xy) for s in scenario.sites]
+    n = len(scenario.sites)
+    fly = np.zeros((n + 1, n + 1))
+    for a in range(n + 1):
+        for b in range(1, n + 1):
+            if a != b:
+                fly[a, b] = leg_cost(scenario, flight_leg(scenario, terrain, points[a], points[b]))
+    back = np.array([leg_cost(scenario, flight_leg(scenario, terrain, points[i + 1], base_ground))
+                     for i in range(n)])
+    fly[1:, 0] = back
+    sites = scenario.sites
+    return LandingProblem.from_matrix(
+        names=scenario.site_names,
+        p_good=np.array([s.p_good for s in sites]),
+        sense_cost=np.array([s.sense_cost for s in sites]),
+        land_cost=np.array([s.land_cost for s in sites]),
+        land2goal_cost=np.array([land2goal_cost(scenario, s) for s in sites]),
+        quicksense_cost=np.array([s.quicksense_cost for s in sites]),
+        return2base_cost=back,
+        fly_cost=fly,
+    )

@@ -1,0 +1,244 @@
+"""The mission world, composed with `mujoco.MjSpec` from a scenario.
+
+Terrain: the scenario's prior height grid as height-field tiles (a tile's ray
+cost grows with its own z range, so the map is cut into tiles), flattened
+pads at the base and the sites. The vehicle: `models/quadrotor.xml`
+as the root of the spec (names unprefixed). Site contents per the scenario's truth:
+`sim/obstacles.py`. Markers (site rings, base pad, goal flag) are visual
+only: geomgroup 4, contype = conaffinity = 0, so they neither collide nor
+return lidar hits. Cameras: `chase` (tracks the vehicle) and `overview`.
+
+Everything is a pure function of the scenario and its seed, so the same
+scenario compiles to the same model, byte for byte.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from sim.scenario import Scenario, Terrain, build_terrain
+
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
+VEHICLE_BODY = "quadrotor"
+FOOT_GEOMS = ("foot0", "foot1", "foot2", "foot3")
+MARKER_GROUP = 4
+AIR_DENSITY_KGPM3 = 1.225
+AIR_VISCOSITY_PAS = 1.8e-5
+
+_SITE_COLOURS = ((0.95, 0.75, 0.1), (0.2, 0.6, 0.95), (0.85, 0.3, 0.85),
+                 (0.3, 0.85, 0.5), (0.95, 0.45, 0.2), (0.6, 0.6, 0.95))
+
+
+@dataclass
+class World:
+    """A compiled mission world. `site_ground_m[i]` is the centre of site i's pad on the ground."""
+
+    scenario: Scenario
+    terrain: Terrain
+    spec: mujoco.MjSpec
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    base_ground_m: np.ndarray
+    site_ground_m: np.ndarray
+    foot_geom_ids: frozenset[int]
+    vehicle_geom_ids: frozenset[int]
+    vehicle_body_id: int
+    rest_height_m: float  # CoM height above flat ground when standing on the feet
+
+    def height_at(self, xy) -> float:
+        return self.terrain.height_at(xy)
+
+    def reset(self) -> None:
+        """Vehicle standing on the base pad, motors off, facing the goal."""
+        mujoco.mj_resetData(self.model, self.data)
+        jnt = self.model.body_jntadr[self.vehicle_body_id]
+        adr = self.model.jnt_qposadr[jnt]
+        goal = np.asarray(self.scenario.goal_xy) - self.base_ground_m[:2]
+        yaw = math.atan2(goal[1], goal[0])
+        self.data.qpos[adr:adr + 3] = self.base_ground_m + [0.0, 0.0, self.rest_height_m + 0.002]
+        self.data.qpos[adr + 3:adr + 7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+        mujoco.mj_forward(self.model, self.data)
+
+    def model_bytes(self) -> bytes:
+        buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
+        mujoco.mj_saveModel(self.model, None, buf)
+        return buf.tobytes()
+
+
+def build_world(scenario: Scenario) -> World:
+    terrain = build_terrain(scenario)
+    # The vehicle file is the root of the spec, so every vehicle name, default
+    # class, option and keyframe stays exactly as authored (what attaching
+    # with an empty prefix would give, without its save-ambiguity warning).
+    if not VEHICLE_XML.is_file():
+        raise FileNotFoundError(f"vehicle model {VEHICLE_XML} is missing")
+    spec = mujoco.MjSpec.from_file(str(VEHICLE_XML))
+    spec.modelname = f"landsite_{scenario.name}"
+    _set_options(spec, scenario)
+    _add_visual_assets(spec)
+    _add_terrain(spec, terrain, scenario)
+
+    base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
+    site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
+    _add_site_contents(spec, scenario, site_ground)
+    _add_markers(spec, scenario, terrain, base_ground, site_ground)
+    _add_cameras(spec, scenario, terrain)
+
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+    vehicle_geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == body_id))
+    feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS)
+    world = World(scenario, terrain, spec, model, data, base_ground, site_ground, feet,
+                  vehicle_geoms, body_id, _rest_height_m(model, data, body_id, feet))
+    world.reset()
+    return world
+
+
+def _set_options(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    # Air with the scenario's mean wind; MuJoCo's inertia-box fluid model gives
+    # the airframe drag relative to the moving air. Gusts are set per tick by the mission.
+    spec.option.density = AIR_DENSITY_KGPM3
+    spec.option.viscosity = AIR_VISCOSITY_PAS
+    spec.option.wind = [*scenario.wind.mean_mps, 0.0]
+    extent = float(max(scenario.world.size_m))
+    spec.stat.extent = extent
+    spec.stat.center = [0.0, 0.0, 0.0]
+    spec.visual.map.znear = 0.01
+    spec.visual.map.zfar = 4.0
+    spec.visual.global_.offwidth = 1920
+    spec.visual.global_.offheight = 1080
+    spec.visual.quality.shadowsize = 0
+
+
+def _add_visual_assets(spec: mujoco.MjSpec) -> None:
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.55, 0.7, 0.9], rgb2=[0.95, 0.97, 1.0], width=256, height=256)
+    spec.add_texture(name="ground", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+                     rgb1=[0.42, 0.5, 0.32], rgb2=[0.38, 0.46, 0.29], width=256, height=256)
+    spec.add_material(name="ground", textures=["", "ground"], texrepeat=[8, 8], reflectance=0.0)
+    spec.add_material(name="pad", rgba=[0.55, 0.55, 0.58, 1.0])
+    spec.add_material(name="marker_base", rgba=[0.95, 0.95, 0.95, 0.9])
+    spec.add_material(name="marker_goal", rgba=[0.9, 0.1, 0.1, 1.0])
+    for i, rgb in enumerate(_SITE_COLOURS):
+        spec.add_material(name=f"marker_site{i}", rgba=[*rgb, 0.9])
+    spec.worldbody.add_light(name="sun", pos=[0, 0, 200], dir=[0.3, 0.2, -1.0],
+                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                             diffuse=[0.8, 0.8, 0.8], specular=[0.1, 0.1, 0.1], castshadow=False)
+
+
+def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> None:
+    """Height-field tiles sharing their edge rows, so the surface is continuous."""
+    z = terrain.heights_m
+    ny, nx = z.shape
+    res = terrain.resolution_m
+    step = max(2, int(round(scenario.world.tile_m / res)))
+    x0, y0 = terrain.origin_xy_m
+    for ty, iy0 in enumerate(range(0, ny - 1, step)):
+        for tx, ix0 in enumerate(range(0, nx - 1, step)):
+            iy1, ix1 = min(iy0 + step, ny - 1), min(ix0 + step, nx - 1)
+            tile = z[iy0:iy1 + 1, ix0:ix1 + 1]
+            lo, hi = float(tile.min()), float(tile.max())
+            span = max(hi - lo, 1e-3)
+            name = f"terrain_{tx}_{ty}"
+            spec.add_hfield(name=name,
+                            size=[0.5 * (ix1 - ix0) * res, 0.5 * (iy1 - iy0) * res, span, 1.0],
+                            nrow=tile.shape[0], ncol=tile.shape[1],
+                            userdata=((tile - lo) / span).ravel().tolist())
+            spec.worldbody.add_geom(
+                name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name,
+                pos=[x0 + 0.5 * (ix0 + ix1) * res, y0 + 0.5 * (iy0 + iy1) * res, lo],
+                material="ground", group=0, friction=[1.0, 0.01, 0.001])
+
+
+def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
+    """Obstacles per each site's truth, each site with its own seeded generator."""
+    if all(site.truth == "clear" for site in scenario.sites):
+        return
+    from sim import obstacles
+
+    for i, (site, ground) in enumerate(zip(scenario.sites, site_ground)):
+        rng = np.random.default_rng([scenario.seed, 0x517E, i])
+        xy, ground_z = (float(ground[0]), float(ground[1])), float(ground[2])
+        if site.truth == "blocked":
+            builder = {"parked_quadrotor": obstacles.add_parked_quadrotor,
+                       "crate": obstacles.add_crate,
+                       "rocks": obstacles.add_rocks}[site.obstacle]
+            builder(spec, xy, ground_z, rng=rng)
+        elif site.truth == "slope":
+            obstacles.add_slope_patch(spec, xy, ground_z, slope_deg=site.slope_deg, rng=rng)
+        elif site.truth == "rough":
+            obstacles.add_rubble(spec, xy, ground_z, height_m=site.rubble_m, rng=rng)
+
+
+def _marker_geom(body, **kw):
+    return body.add_geom(group=MARKER_GROUP, contype=0, conaffinity=0, density=0.0, **kw)
+
+
+def _add_markers(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain, base_ground, site_ground) -> None:
+    wb = spec.worldbody
+    r = scenario.world.pad_radius_m
+    for i, ground in enumerate(site_ground):
+        material = f"marker_site{i % len(_SITE_COLOURS)}"
+        segments = 24
+        for k in range(segments):
+            a0, a1 = 2 * math.pi * k / segments, 2 * math.pi * (k + 1) / segments
+            p0 = ground + [r * math.cos(a0), r * math.sin(a0), 0.03]
+            p1 = ground + [r * math.cos(a1), r * math.sin(a1), 0.03]
+            _marker_geom(wb, name=f"marker_{scenario.sites[i].name}_{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                         fromto=[*p0, *p1], size=[0.1, 0, 0], material=material)
+    _marker_geom(wb, name="marker_base", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                 pos=base_ground + [0, 0, 0.005], size=[0.8 * r, 0.005, 0], material="marker_base")
+    for k, (dx0, dy0, dx1, dy1) in enumerate(((-0.6, -0.8, -0.6, 0.8), (0.6, -0.8, 0.6, 0.8), (-0.6, 0, 0.6, 0))):
+        s = 0.5 * r
+        _marker_geom(wb, name=f"marker_base_h{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                     fromto=[*(base_ground + [dx0 * s, dy0 * s, 0.015]), *(base_ground + [dx1 * s, dy1 * s, 0.015])],
+                     size=[0.08, 0, 0], material="marker_goal")
+    goal = np.array([*scenario.goal_xy, terrain.height_at(scenario.goal_xy)])
+    _marker_geom(wb, name="marker_goal_pole", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                 pos=goal + [0, 0, 1.5], size=[0.05, 1.5, 0], material="marker_base")
+    _marker_geom(wb, name="marker_goal_flag", type=mujoco.mjtGeom.mjGEOM_BOX,
+                 pos=goal + [0.45, 0, 2.7], size=[0.4, 0.02, 0.25], material="marker_goal")
+
+
+def _look_at_quat(eye, target) -> list[float]:
+    """Camera orientation (MuJoCo cameras look along their -z, y up)."""
+    forward = np.asarray(target, float) - np.asarray(eye, float)
+    z_cam = -forward / np.linalg.norm(forward)
+    x_cam = np.cross([0.0, 0.0, 1.0], z_cam)
+    if np.linalg.norm(x_cam) < 1e-9:
+        x_cam = np.array([1.0, 0.0, 0.0])
+    x_cam /= np.linalg.norm(x_cam)
+    y_cam = np.cross(z_cam, x_cam)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([x_cam, y_cam, z_cam]).ravel())
+    return quat.tolist()
+
+
+def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain) -> None:
+    heading = np.asarray(scenario.goal_xy, float) - np.asarray(scenario.base_xy, float)
+    heading = heading / (np.linalg.norm(heading) or 1.0)
+    chase_offset = np.array([-3.5 * heading[0], -3.5 * heading[1], 1.8])
+    spec.body(VEHICLE_BODY).add_camera(name="chase", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+                                       pos=chase_offset.tolist(), quat=_look_at_quat(chase_offset, [0, 0, 0]),
+                                       fovy=60.0)
+    hx, hy = scenario.world.half_extent_m
+    top = float(terrain.heights_m.max())
+    eye = np.array([0.0, -1.25 * hy, top + 1.1 * max(hx, hy)])
+    spec.worldbody.add_camera(name="overview", mode=mujoco.mjtCamLight.mjCAMLIGHT_FIXED,
+                              pos=eye.tolist(), quat=_look_at_quat(eye, [0.0, -0.1 * hy, 0.0]), fovy=55.0)
+
+
+def _rest_height_m(model, data, body_id: int, feet: frozenset[int]) -> float:
+    """CoM height above the lowest foot point with the vehicle level."""
+    mujoco.mj_forward(model, data)
+    com_z = data.xpos[body_id][2]
+    lowest = min(data.geom_xpos[g][2] - model.geom_rbound[g] for g in feet)
+    return float(com_z - lowest)

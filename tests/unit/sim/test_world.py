@@ -1,0 +1,76 @@
+import mujoco
+import numpy as np
+import pytest
+
+from sim.scenario import parse_scenario
+from sim.world import FOOT_GEOMS, MARKER_GROUP, build_world
+
+
+@pytest.fixture
+def hilly(raw):
+    raw["world"].update(terrain="hills", relief_m=5.0)
+    return parse_scenario(raw)
+
+
+def test_same_scenario_same_model_bytes(hilly, raw):
+    a, b = build_world(hilly), build_world(hilly)
+    assert a.model_bytes() == b.model_bytes()
+    assert np.array_equal(a.data.qpos, b.data.qpos)
+    raw["seed"] = 99
+    c = build_world(parse_scenario(raw))
+    assert c.model_bytes() != a.model_bytes()
+
+
+def test_height_field_surface_is_the_terrain(hilly):
+    world = build_world(hilly)
+    m, d = world.model, world.data
+    rng = np.random.default_rng(0)
+    geomgroup = np.array([1, 0, 0, 0, 0, 0], np.uint8)  # terrain only
+    for x, y in rng.uniform(-55, 55, size=(40, 2)):
+        geom = np.zeros(1, np.int32)
+        dist = mujoco.mj_ray(m, d, np.array([x, y, 50.0]), np.array([0, 0, -1.0]), geomgroup, 1, -1, geom)
+        # MuJoCo triangulates each cell, height_at is bilinear: equal to a millimetre
+        assert 50.0 - dist == pytest.approx(world.height_at((x, y)), abs=2e-3)
+
+
+def test_markers_are_visual_only(hilly):
+    m = build_world(hilly).model
+    markers = [i for i in range(m.ngeom) if m.geom(i).name.startswith("marker_")]
+    assert len(markers) > 10
+    for g in markers:
+        assert m.geom_group[g] == MARKER_GROUP
+        assert m.geom_contype[g] == 0 and m.geom_conaffinity[g] == 0
+    assert all(m.geom_group[g] < MARKER_GROUP for g in range(m.ngeom) if g not in markers and
+               m.geom_bodyid[g] == 0)
+
+
+def test_cameras_and_vehicle_names(hilly):
+    world = build_world(hilly)
+    m = world.model
+    for cam in ("chase", "overview"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, cam) >= 0
+    assert m.cam_mode[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, "chase")] == \
+        mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
+    for name in ("rotor0", "rotor3", "lidar"):
+        assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name) >= 0
+    assert {m.geom(g).name for g in world.foot_geom_ids} == set(FOOT_GEOMS)
+    assert m.opt.density > 0 and m.opt.timestep <= 0.002
+
+
+def test_vehicle_rests_on_the_base_pad(hilly):
+    world = build_world(hilly)
+    m, d = world.model, world.data
+    start = d.qpos[:3].copy()
+    while d.time < 1.0:
+        mujoco.mj_step(m, d)
+    assert np.linalg.norm(d.qpos[:3] - start) < 0.01
+    touching = {d.contact[i].geom1 for i in range(d.ncon)} | {d.contact[i].geom2 for i in range(d.ncon)}
+    vehicle_touching = touching & world.vehicle_geom_ids
+    assert vehicle_touching and vehicle_touching <= world.foot_geom_ids
+    assert d.qpos[2] - world.base_ground_m[2] == pytest.approx(world.rest_height_m, abs=0.01)
+
+
+def test_wind_from_scenario(raw):
+    raw["wind"] = {"mean_mps": [3.0, -1.0]}
+    m = build_world(parse_scenario(raw)).model
+    assert np.allclose(m.opt.wind, [3.0, -1.0, 0.0])
