@@ -1,0 +1,504 @@
+"""Mission video: offscreen MuJoCo rendering, an OpenCV HUD, H.264 encoding.
+
+Three parts, used in this order for every frame by `sim.recorder.Recorder`:
+
+- `SceneRenderer` draws the main view and an inset view into one offscreen
+  framebuffer (one read-back per frame) with shadows and reflections off, and
+  draws the current lidar sweep as small camera-facing triangles, which cost a
+  few microseconds each in the renderer where boxes cost three times that.
+- `draw_hud` writes sim time, phase, target site, each site's prior and
+  perceived outcome, and expected vs accumulated cost onto the image.
+- `VideoEncoder` encodes in a background thread with PyAV/libx264 (PyAV
+  releases the GIL while encoding), so encoding overlaps the rendering of the
+  next frame. The MP4 is fragmented with a keyframe each second: a player can
+  read every finished fragment even when the process died without closing it.
+
+`MUJOCO_GL=egl` must be set before mujoco is first imported.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import queue
+import threading
+import time
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import cv2
+import mujoco
+import numpy as np
+
+VEHICLE_GEOMGROUP = 3
+MARKER_GEOMGROUP = 4
+VEHICLE_BODY = "quadrotor"
+
+OUTCOME_COLORS_RGB = {
+    "unknown": (170, 170, 170),
+    "good": (70, 220, 90),
+    "bad": (240, 70, 60),
+}
+
+
+class VideoError(ValueError):
+    """Bad video configuration (resolution, frame rate, codec settings)."""
+
+    input_error = True
+
+
+@dataclass(frozen=True)
+class VideoConfig:
+    """How the mission video looks and is encoded.
+
+    Frames are spaced 1/fps in sim time, so the video plays at real-time speed.
+    """
+
+    width_px: int = 640
+    height_px: int = 360
+    fps: int = 30
+    crf: int = 26                      # x264 constant rate factor; lower = better, bigger
+    preset: str = "veryfast"           # x264 speed preset
+    chase_camera: str = "chase"
+    overview_camera: str = "overview"
+    inset_scale: float = 0.3           # inset width as a fraction of the frame width
+    inset_fps: float = 10.0            # the inset is redrawn this often (sim time)
+    cut_events: tuple[str, ...] = ("site_assessed", "decision", "touchdown")
+    cut_duration_s: float = 2.0        # sim seconds the overview stays the main view after a cut event
+    max_scan_points: int = 1000        # lidar points drawn per frame (subsampled evenly)
+    scan_point_size_m: float = 0.08
+    filename: str = "video.mp4"
+
+    def __post_init__(self) -> None:
+        if self.width_px % 2 or self.height_px % 2 or not (64 <= self.width_px <= 3840) \
+                or not (64 <= self.height_px <= 2160):
+            raise VideoError(f"video size {self.width_px}x{self.height_px}: need even sizes in 64..3840 x 64..2160")
+        if not (1 <= self.fps <= 120):
+            raise VideoError(f"video fps {self.fps}: need 1..120")
+        if not (0 <= self.crf <= 51):
+            raise VideoError(f"video crf {self.crf}: need 0..51")
+        if not (0.0 <= self.inset_scale <= 0.5):
+            raise VideoError(f"video inset_scale {self.inset_scale}: need 0..0.5")
+        if not (0.0 < self.inset_fps <= self.fps):
+            raise VideoError(f"video inset_fps {self.inset_fps}: need 0 < inset_fps <= fps")
+        if self.cut_duration_s < 0 or self.max_scan_points < 0 or self.scan_point_size_m <= 0:
+            raise VideoError("video cut_duration_s, max_scan_points must be >= 0 and scan_point_size_m > 0")
+
+    @classmethod
+    def hd(cls, **overrides) -> "VideoConfig":
+        """1280x720 at 30 fps."""
+        return cls(**({"width_px": 1280, "height_px": 720} | overrides))
+
+    def replace(self, **changes) -> "VideoConfig":
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class SiteHud:
+    """One candidate site as the HUD shows it."""
+
+    name: str
+    p_good: float                      # planner prior
+    outcome: str = "unknown"           # perceived: "unknown" | "good" | "bad"
+
+    def __post_init__(self) -> None:
+        if self.outcome not in OUTCOME_COLORS_RGB:
+            raise ValueError(f"SiteHud {self.name}: outcome {self.outcome!r} not in {tuple(OUTCOME_COLORS_RGB)}")
+
+
+@dataclass(frozen=True)
+class HudState:
+    """What the mission tells the viewer, besides the sim time."""
+
+    phase: str
+    target_site: str | None
+    sites: tuple[SiteHud, ...] = ()
+    expected_cost: float = float("nan")
+    accumulated_cost: float = 0.0
+    message: str = ""
+    title: str = ""
+
+
+# ---------------------------------------------------------------- rendering
+
+
+def _camera(model: mujoco.MjModel, name: str, fallback: str) -> mujoco.MjvCamera:
+    """The named model camera, else a free camera: `fallback` is "chase"
+    (tracks the vehicle body) or "overview" (looks down on the whole model)."""
+    cam = mujoco.MjvCamera()
+    cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
+    if cam_id >= 0:
+        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        cam.fixedcamid = cam_id
+        return cam
+    if fallback == "chase":
+        body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+        cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+        cam.trackbodyid = body_id if body_id >= 0 else min(1, model.nbody - 1)
+        cam.distance, cam.azimuth, cam.elevation = 5.0, 135.0, -25.0
+        return cam
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = model.stat.center
+    cam.distance = 1.6 * float(model.stat.extent)
+    cam.azimuth, cam.elevation = 90.0, -55.0
+    return cam
+
+
+def _make_context(model: mujoco.MjModel, width_px: int, height_px: int) -> mujoco.MjrContext:
+    """An offscreen context without multisampling and with coarse built-in
+    shapes (site rings are dozens of capsules). These visual settings are read
+    only here, so the caller's model gets its own values back."""
+    quality, glob = model.vis.quality, model.vis.global_
+    saved = (quality.offsamples, quality.numslices, quality.numstacks, glob.offwidth, glob.offheight)
+    quality.offsamples, quality.numslices, quality.numstacks = 0, 12, 6
+    glob.offwidth, glob.offheight = max(glob.offwidth, width_px), max(glob.offheight, height_px)
+    try:
+        ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
+    finally:
+        quality.offsamples, quality.numslices, quality.numstacks, glob.offwidth, glob.offheight = saved
+    mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, ctx)
+    return ctx
+
+
+def _height_colors(z_m: np.ndarray) -> np.ndarray:
+    """RGBA per point, blue (low) to yellow (high) over the points' own z range."""
+    span = max(float(np.ptp(z_m)), 1e-6) if z_m.size else 1.0
+    s = ((z_m - z_m.min()) / span if z_m.size else z_m)[:, None]
+    low, high = np.array([0.1, 0.45, 1.0]), np.array([1.0, 0.9, 0.1])
+    rgb = low + s * (high - low)
+    return np.hstack([rgb, np.ones((len(z_m), 1))]).astype(np.float32)
+
+
+class SceneRenderer:
+    """Main view plus inset as an upright RGB image.
+
+    The renderer is vertex-bound on software GL (a 160 m height field at
+    0.5 m costs as much at 320x180 as at 640x360), so the inset, a second
+    full scene, is redrawn at `VideoConfig.inset_fps` and pasted from a cache
+    in between.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: VideoConfig):
+        self.model = model
+        self.config = config
+        w, h = config.width_px, config.height_px
+        self._gl = mujoco.GLContext(w, h)
+        self._gl.make_current()
+        self._ctx = _make_context(model, w, h)
+        self._main_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200 + config.max_scan_points)
+        self._inset_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200)
+        for scene in (self._main_scene, self._inset_scene):
+            scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+            scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
+        self._option = mujoco.MjvOption()
+        for group in (VEHICLE_GEOMGROUP, MARKER_GEOMGROUP):
+            self._option.geomgroup[group] = 1
+        self._perturb = mujoco.MjvPerturb()
+        self.cameras = {
+            "chase": _camera(model, config.chase_camera, "chase"),
+            "overview": _camera(model, config.overview_camera, "overview"),
+        }
+        self._full_rect = mujoco.MjrRect(0, 0, w, h)
+        inset_w = int(round(w * config.inset_scale)) // 2 * 2
+        inset_h = int(round(inset_w * h / w)) // 2 * 2
+        margin = max(4, h // 60)
+        # MuJoCo viewports count from the bottom-left; the inset sits top-right.
+        self._inset_rect = mujoco.MjrRect(w - inset_w - margin, h - inset_h - margin, inset_w, inset_h)
+        self.inset_box_px = (w - inset_w - margin, margin, inset_w, inset_h) if inset_w else None
+        self._inset_pixels = np.zeros((inset_h, inset_w, 3), np.uint8)
+        self._inset_view: str | None = None
+        self._inset_t_s = -math.inf
+        self._bottom_up = np.empty((h, w, 3), np.uint8)
+        self._triangle_mat = np.eye(3)
+
+    def render(self, data: mujoco.MjData, main_view: str, out: np.ndarray,
+               scan_points: np.ndarray | None = None) -> None:
+        """Draw `main_view` ("chase" or "overview") full frame, the other as inset, into `out` (h, w, 3)."""
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self.cameras[main_view],
+                               mujoco.mjtCatBit.mjCAT_ALL, self._main_scene)
+        if scan_points is not None and len(scan_points) and self.config.max_scan_points:
+            self._add_points(scan_points)
+        mujoco.mjr_render(self._full_rect, self._main_scene, self._ctx)
+        mujoco.mjr_readPixels(self._bottom_up, None, self._full_rect, self._ctx)
+        np.copyto(out, self._bottom_up[::-1])
+        if self.inset_box_px is not None:
+            self._update_inset(data, "overview" if main_view == "chase" else "chase")
+            x, y, iw, ih = self.inset_box_px
+            out[y:y + ih, x:x + iw] = self._inset_pixels
+
+    def _update_inset(self, data: mujoco.MjData, view: str) -> None:
+        t_s = float(data.time)
+        if view == self._inset_view and 0.0 <= t_s - self._inset_t_s < 1.0 / self.config.inset_fps - 1e-9:
+            return
+        self._inset_view, self._inset_t_s = view, t_s
+        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self.cameras[view],
+                               mujoco.mjtCatBit.mjCAT_ALL, self._inset_scene)
+        mujoco.mjr_render(self._inset_rect, self._inset_scene, self._ctx)
+        mujoco.mjr_readPixels(self._inset_pixels, None, self._inset_rect, self._ctx)
+        self._inset_pixels[:] = self._inset_pixels[::-1].copy()
+
+    def _add_points(self, points_m: np.ndarray) -> None:
+        scene = self._main_scene
+        points_m = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
+        points_m = points_m[np.isfinite(points_m).all(axis=1)]
+        room = min(self.config.max_scan_points, scene.maxgeom - scene.ngeom)
+        if len(points_m) > room:
+            points_m = points_m[np.linspace(0, len(points_m) - 1, room).astype(int)]
+        # Triangles face the camera: columns of mat are the camera's right, up, back axes.
+        gl_cam = scene.camera[0]
+        forward, up = np.asarray(gl_cam.forward), np.asarray(gl_cam.up)
+        right = np.cross(forward, up)
+        self._triangle_mat[:, 0], self._triangle_mat[:, 1], self._triangle_mat[:, 2] = right, up, -forward
+        mat = self._triangle_mat.ravel()
+        size = np.array([self.config.scan_point_size_m] * 3)
+        colors = _height_colors(points_m[:, 2])
+        offset = (right + up) * (-self.config.scan_point_size_m / 3)   # centre the triangle on the point
+        first = scene.ngeom
+        for i, (p, rgba) in enumerate(zip(points_m + offset, colors)):
+            geom = scene.geoms[first + i]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_TRIANGLE, size, p, mat, rgba)
+            geom.emission = 0.2
+            geom.specular = 0.0
+        scene.ngeom = first + len(points_m)
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._ctx.free()
+            self._gl.free()
+            self._gl = None
+
+
+# ---------------------------------------------------------------- HUD
+
+
+class _Text:
+    """OpenCV text with sizes scaled to the frame height (designed at 360 px)."""
+
+    def __init__(self, height_px: int):
+        self.scale = height_px / 360.0
+        self.font = cv2.FONT_HERSHEY_SIMPLEX
+        self.line_px = int(round(15 * self.scale))
+        self.thickness = max(1, int(round(self.scale)))
+
+    def put(self, image: np.ndarray, text: str, x: int, y: int, rgb=(240, 240, 240), size: float = 0.42) -> int:
+        """Draws at baseline y; returns the x just past the text."""
+        fs = size * self.scale
+        cv2.putText(image, text, (x, y), self.font, fs, rgb, self.thickness, cv2.LINE_AA)
+        return x + cv2.getTextSize(text, self.font, fs, self.thickness)[0][0]
+
+
+def _shade(image: np.ndarray, x: int, y: int, w: int, h: int) -> None:
+    """Darken a rectangle so text on it reads over any scene."""
+    roi = image[max(y, 0):y + h, max(x, 0):x + w]
+    roi >>= 1
+
+
+def draw_hud(image: np.ndarray, hud: HudState, t_s: float, main_view: str,
+             inset_box_px: tuple[int, int, int, int] | None) -> None:
+    """Draw the HUD in place on an upright RGB image."""
+    h, w = image.shape[:2]
+    text = _Text(h)
+    pad, lh = int(6 * text.scale), text.line_px
+
+    # Top-left: time, phase, target.
+    status = f"t {t_s:6.1f} s   {hud.phase}" + (f" -> {hud.target_site}" if hud.target_site else "")
+    rows = ([hud.title] if hud.title else []) + [status]
+    panel_w = int(min(w * 0.55, 260 * text.scale))
+    _shade(image, 0, 0, panel_w, pad + lh * len(rows) + pad // 2)
+    y = pad + lh - 3
+    for i, row in enumerate(rows):
+        text.put(image, row, pad, y, size=0.45 if i == len(rows) - 1 else 0.38,
+                 rgb=(255, 255, 255) if i == len(rows) - 1 else (200, 200, 200))
+        y += lh
+
+    # Left column: sites, prior and perceived outcome.
+    max_rows = max(1, (h - y - 3 * lh) // lh - 1)
+    sites = hud.sites[:max_rows]
+    if sites:
+        table_w = int(150 * text.scale)
+        _shade(image, 0, y - lh // 2 - 2, table_w, lh * (len(sites) + 1) + pad)
+        text.put(image, "site    prior  seen", pad, y + lh // 2, rgb=(200, 200, 200), size=0.36)
+        for site in sites:
+            y += lh
+            rgb = OUTCOME_COLORS_RGB[site.outcome]
+            marker = ">" if site.name == hud.target_site else " "
+            x = text.put(image, f"{marker}{site.name[:8]:<8}", pad, y + lh // 2, size=0.36)
+            x = text.put(image, f" {site.p_good:4.2f} ", x, y + lh // 2, size=0.36)
+            text.put(image, site.outcome, x + 2, y + lh // 2, rgb=rgb, size=0.36)
+        y += lh
+
+    # Bottom: accumulated vs expected cost as a bar, and the message.
+    bar_h = max(4, int(6 * text.scale))
+    bottom_h = pad + lh + bar_h + pad + (lh if hud.message else 0)
+    _shade(image, 0, h - bottom_h, w, bottom_h)
+    cost_line = f"cost {hud.accumulated_cost:8.1f} spent / {hud.expected_cost:8.1f} expected"
+    text.put(image, cost_line, pad, h - bottom_h + pad + lh - 4, size=0.4)
+    bar_y = h - bottom_h + pad + lh
+    bar_w = w - 2 * pad
+    cv2.rectangle(image, (pad, bar_y), (pad + bar_w, bar_y + bar_h), (90, 90, 90), -1)
+    if np.isfinite(hud.expected_cost) and hud.expected_cost > 0:
+        # Full bar = 2x expected; the tick marks the expectation.
+        frac = float(np.clip(hud.accumulated_cost / (2.0 * hud.expected_cost), 0.0, 1.0))
+        over = hud.accumulated_cost > hud.expected_cost
+        cv2.rectangle(image, (pad, bar_y), (pad + int(bar_w * frac), bar_y + bar_h),
+                      (240, 150, 60) if over else (80, 170, 240), -1)
+        tick_x = pad + bar_w // 2
+        cv2.line(image, (tick_x, bar_y - 2), (tick_x, bar_y + bar_h + 2), (255, 255, 255), 1)
+    if hud.message:
+        text.put(image, hud.message[:100], pad, h - pad, rgb=(255, 230, 150), size=0.4)
+
+    # Inset frame and label.
+    if inset_box_px is not None:
+        x, y0, iw, ih = inset_box_px
+        cv2.rectangle(image, (x - 1, y0 - 1), (x + iw, y0 + ih), (255, 255, 255), 1)
+        text.put(image, "overview" if main_view == "chase" else "chase", x + 3, y0 + ih - 4, size=0.33)
+
+
+# ---------------------------------------------------------------- encoding
+
+
+@dataclass
+class EncoderStats:
+    frames: int = 0
+    encode_s: float = 0.0              # worker-thread time in PyAV (convert + encode + mux)
+    wait_s: float = 0.0                # main-thread time blocked on a full queue
+
+
+class VideoEncoder:
+    """H.264 MP4 writer fed from the main thread, encoding in a worker thread.
+
+    `next_buffer()` hands out a frame buffer to render into; `submit(buf, t_s)`
+    queues it. Buffers cycle through a free list, so nothing is allocated per
+    frame and the renderer never writes a buffer the encoder is reading.
+    """
+
+    _QUEUE_FRAMES = 4
+
+    def __init__(self, path: Path, config: VideoConfig):
+        import av  # heavy; only when video is on
+
+        self.path = Path(path)
+        self.config = config
+        self.stats = EncoderStats()
+        self._container = av.open(str(self.path), "w", format="mp4",
+                                  options={"movflags": "frag_keyframe+empty_moov+default_base_moof",
+                                           "flush_packets": "1"})
+        stream = self._container.add_stream("libx264", rate=config.fps)
+        stream.width, stream.height = config.width_px, config.height_px
+        stream.pix_fmt = "yuv420p"
+        stream.codec_context.time_base = Fraction(1, config.fps)
+        stream.options = {"preset": config.preset, "crf": str(config.crf), "g": str(config.fps),
+                          "keyint_min": str(config.fps)}
+        self._stream = stream
+        self._time_base = Fraction(1, config.fps)
+        self._av = av
+        self._free: queue.Queue[np.ndarray] = queue.Queue()
+        for _ in range(self._QUEUE_FRAMES + 2):
+            self._free.put(np.zeros((config.height_px, config.width_px, 3), np.uint8))
+        self._work: queue.Queue[tuple[np.ndarray, int] | None] = queue.Queue(maxsize=self._QUEUE_FRAMES)
+        self._last_pts = -1
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name="video-encoder", daemon=True)
+        self._thread.start()
+        self._closed = False
+
+    def next_buffer(self) -> np.ndarray:
+        self._raise_worker_error()
+        t0 = time.perf_counter()
+        buf = self._free.get()
+        self.stats.wait_s += time.perf_counter() - t0
+        return buf
+
+    def submit(self, buf: np.ndarray, t_s: float) -> None:
+        """Queue a filled buffer shown at sim time t_s (frames with a time
+        already used are shown for the next free 1/fps slot)."""
+        pts = max(int(round(t_s * self.config.fps)), self._last_pts + 1)
+        self._last_pts = pts
+        t0 = time.perf_counter()
+        self._work.put((buf, pts))
+        self.stats.wait_s += time.perf_counter() - t0
+
+    def _run(self) -> None:
+        try:
+            while (item := self._work.get()) is not None:
+                buf, pts = item
+                t0 = time.perf_counter()
+                frame = self._av.VideoFrame.from_ndarray(buf, format="rgb24")
+                self._free.put(buf)
+                frame.pts = pts
+                frame.time_base = self._time_base
+                for packet in self._stream.encode(frame):
+                    self._container.mux(packet)
+                self.stats.encode_s += time.perf_counter() - t0
+                self.stats.frames += 1
+        except BaseException as exc:  # noqa: BLE001 - re-raised in the main thread
+            self._error = exc
+            while self._work.get() is not None:  # drain so the producer never blocks
+                pass
+
+    def _raise_worker_error(self) -> None:
+        if self._error is not None:
+            raise RuntimeError(f"video encoder failed writing {self.path}") from self._error
+
+    def close(self) -> None:
+        """Encode what is queued, flush the encoder, close the file. Idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._work.put(None)
+        self._thread.join()
+        try:
+            if self._error is None:
+                for packet in self._stream.encode(None):
+                    self._container.mux(packet)
+        finally:
+            self._container.close()
+        self._raise_worker_error()
+
+
+@dataclass
+class FrameTimes:
+    """Main-thread seconds spent per stage, summed over frames."""
+
+    render_s: float = 0.0
+    hud_s: float = 0.0
+    frames: int = 0
+
+
+class VideoWriter:
+    """Renderer + HUD + encoder for one output file; what the recorder drives."""
+
+    def __init__(self, model: mujoco.MjModel, config: VideoConfig, out_dir: Path):
+        self.config = config
+        self.path = Path(out_dir) / config.filename
+        self.times = FrameTimes()
+        self._renderer = SceneRenderer(model, config)
+        try:
+            self._encoder = VideoEncoder(self.path, config)
+        except BaseException:
+            self._renderer.close()
+            raise
+
+    def write(self, data: mujoco.MjData, hud: HudState, main_view: str,
+              scan_points: np.ndarray | None = None) -> None:
+        buf = self._encoder.next_buffer()
+        t0 = time.perf_counter()
+        self._renderer.render(data, main_view, buf, scan_points)
+        t1 = time.perf_counter()
+        draw_hud(buf, hud, float(data.time), main_view, self._renderer.inset_box_px)
+        t2 = time.perf_counter()
+        self._encoder.submit(buf, float(data.time))
+        self.times.render_s += t1 - t0
+        self.times.hud_s += t2 - t1
+        self.times.frames += 1
+
+    @property
+    def encoder_stats(self) -> EncoderStats:
+        return self._encoder.stats
+
+    def close(self) -> None:
+        try:
+            self._encoder.close()
+        finally:
+            self._renderer.close()
