@@ -1,0 +1,89 @@
+"""The data crossing the controller boundary: airframe, state estimate, setpoint.
+
+`sim/vehicle.py` is the one place MuJoCo data becomes a `StateEstimate` and a
+model becomes an `Airframe`; everything in `controller/` consumes these.
+Quaternions are [w, x, y, z], body frame FLU (x forward, y left, z up),
+world frame ENU-like with z up.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+GRAVITY_MPS2 = 9.81
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """Rigid-body and rotor parameters, derived from the loaded model.
+
+    `allocation` maps rotor thrusts (N) to [collective thrust N, roll, pitch,
+    yaw torque N m] about the centre of mass in the body frame.
+    """
+
+    mass_kg: float
+    inertia_kgm2: np.ndarray  # (3,) principal moments about body x, y, z
+    allocation: np.ndarray  # (4, n_rotors)
+    rotor_thrust_max_n: float
+    motor_time_constant_s: float
+    gravity_mps2: float = GRAVITY_MPS2
+
+    def __post_init__(self) -> None:
+        if self.allocation.shape[0] != 4:
+            raise ValueError("allocation must have 4 rows: thrust, roll, pitch, yaw")
+        rank = np.linalg.matrix_rank(self.allocation)
+        if rank < 4:
+            raise ValueError(f"allocation matrix has rank {rank}: the rotors cannot control all axes")
+
+    @property
+    def n_rotors(self) -> int:
+        return self.allocation.shape[1]
+
+    @property
+    def mixer(self) -> np.ndarray:
+        """(n_rotors, 4) pseudo-inverse of `allocation`: wrench -> rotor thrusts."""
+        return np.linalg.pinv(self.allocation)
+
+    @property
+    def hover_thrust_n(self) -> float:
+        return self.mass_kg * self.gravity_mps2
+
+    @property
+    def thrust_max_n(self) -> float:
+        return self.rotor_thrust_max_n * self.n_rotors
+
+
+@dataclass
+class StateEstimate:
+    """What the autopilot believes; arrays are updated in place by the vehicle."""
+
+    time_s: float = 0.0
+    position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # world frame
+    quaternion_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
+    body_rate_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body frame
+    specific_force_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body frame
+
+    @property
+    def yaw_rad(self) -> float:
+        w, x, y, z = self.quaternion_wxyz
+        return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+    @property
+    def tilt_rad(self) -> float:
+        """Angle between body z and world z."""
+        w, x, y, z = self.quaternion_wxyz
+        cos_tilt = 1.0 - 2.0 * (x * x + y * y)
+        return float(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    """A reference sample: flat outputs of the quadrotor and their derivatives."""
+
+    position_m: np.ndarray
+    velocity_mps: np.ndarray
+    acceleration_mps2: np.ndarray
+    yaw_rad: float
+    yaw_rate_radps: float = 0.0

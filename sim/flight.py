@@ -1,0 +1,273 @@
+"""The closed loop: MuJoCo physics stepped under the multi-rate cascade.
+
+One `step_physics()` is `mj_step1` (kinematics and sensors of the current
+state), the sensor read, whichever controller loops are due at this step,
+the motor write and `mj_step2`. So the controller sees the state of the step
+it acts on, as a flight controller sampling its IMU at the start of a cycle.
+
+Mission-facing API (see docs/controller.md):
+  flight.t, flight.set_reference(ref), flight.step_physics(),
+  flight.run_until(predicate, max_time_s, on_control=None) -> bool,
+  flight.fly_to(...), flight.hover(...), flight.land(...) -> bool,
+  and for the recorder: flight.estimate, flight.setpoint,
+  flight.motor_thrusts_n, flight.landing_stage, flight.landed, flight.armed,
+  flight.wind_mps.
+`on_control(flight)` and `predicate(flight)` are called at every
+velocity-loop tick (100 Hz with the default gains).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from controller.cascade import Cascade
+from controller.gains import Gains, load_gains
+from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
+from controller.state import Setpoint, StateEstimate
+from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
+from sim.vehicle import SensorNoise, Vehicle, VehicleError
+
+AIR_DENSITY_KGPM3 = 1.225
+
+Callback = Callable[["Flight"], object]
+
+
+@dataclass(frozen=True)
+class WindConfig:
+    """Mean wind plus Ornstein-Uhlenbeck gusts (per horizontal axis), as drag on the airframe.
+
+    Force = 1/2 rho CdA |v_rel| v_rel with v_rel = wind - vehicle velocity.
+    CdA 0.05 m^2: a 0.3 m x 0.15 m frontal area of frame, battery and lidar at Cd ~ 1.1.
+    """
+
+    mean_mps: tuple[float, float] = (0.0, 0.0)
+    gust_mps: float = 0.0
+    gust_time_constant_s: float = 2.0
+    drag_area_m2: float = 0.05
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        values = [*self.mean_mps, self.gust_mps, self.gust_time_constant_s, self.drag_area_m2]
+        if len(self.mean_mps) != 2 or not all(math.isfinite(v) for v in values):
+            raise VehicleError(f"wind mean_mps must be two finite numbers, got {self.mean_mps}")
+        if self.gust_mps < 0 or self.gust_time_constant_s <= 0 or self.drag_area_m2 < 0:
+            raise VehicleError("wind gust_mps and drag_area_m2 must be >= 0, gust_time_constant_s > 0")
+
+
+class Wind:
+    def __init__(self, config: WindConfig) -> None:
+        self.config = config
+        self._rng = np.random.default_rng(config.seed)
+        self._gust = self._rng.normal(0.0, config.gust_mps, 2) if config.gust_mps > 0 else np.zeros(2)
+        self.velocity_mps = np.array([*config.mean_mps, 0.0])
+
+    def update(self, dt_s: float) -> np.ndarray:
+        c = self.config
+        if c.gust_mps > 0.0:
+            decay = math.exp(-dt_s / c.gust_time_constant_s)
+            self._gust = decay * self._gust + c.gust_mps * math.sqrt(1 - decay * decay) * self._rng.standard_normal(2)
+        self.velocity_mps[:2] = np.asarray(c.mean_mps) + self._gust
+        return self.velocity_mps
+
+    def force_n(self, vehicle_velocity_mps: np.ndarray) -> np.ndarray:
+        rel = self.velocity_mps - vehicle_velocity_mps
+        return 0.5 * AIR_DENSITY_KGPM3 * self.config.drag_area_m2 * np.linalg.norm(rel) * rel
+
+
+class Flight:
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, vehicle: Vehicle, cascade: Cascade, *,
+                 wind: WindConfig | None = None, detector: DetectorConfig = DetectorConfig(),
+                 descent: DescentProfile = DescentProfile(), spool_down_s: float = 0.3) -> None:
+        if abs(cascade.physics_dt_s - model.opt.timestep) > 1e-12:
+            raise VehicleError(f"cascade built for dt {cascade.physics_dt_s} s, model timestep is {model.opt.timestep} s")
+        self.model, self.data, self.vehicle, self.cascade = model, data, vehicle, cascade
+        self.wind = Wind(wind) if wind is not None and (wind.gust_mps > 0 or any(wind.mean_mps)) else None
+        self.detector = TouchdownDetector(detector)
+        self.descent_profile = descent
+        self.spool_down_s = spool_down_s
+        self._div = cascade.divisors
+        self._k = 0
+        self.armed = True
+        self.estimate: StateEstimate = vehicle.read_estimate(data)
+        self.reference = Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad)
+        self.setpoint: Setpoint = self.reference.sample(data.time)
+        self.motor_thrusts_n: list[float] = list(vehicle.hover_thrusts_n)
+        self.landing_stage = LandingStage.FLYING
+        self._landing = False
+        cascade.reset(self.estimate)
+
+    @classmethod
+    def build(cls, model: mujoco.MjModel, data: mujoco.MjData, *, gains: Gains | None = None,
+              noise: SensorNoise | None = None, wind: WindConfig | None = None, seed: int = 0, **kwargs) -> "Flight":
+        """Vehicle + cascade + flight for a model containing the quadrotor."""
+        vehicle = Vehicle(model, data, noise=noise, seed=seed)
+        cascade = Cascade(gains or load_gains(), vehicle.airframe, model.opt.timestep)
+        return cls(model, data, vehicle, cascade, wind=wind, **kwargs)
+
+    # --- state for callers --------------------------------------------------
+    @property
+    def t(self) -> float:
+        return self.data.time
+
+    @property
+    def landed(self) -> bool:
+        return self.landing_stage == LandingStage.LANDED
+
+    @property
+    def wind_mps(self) -> np.ndarray:
+        return self.wind.velocity_mps if self.wind is not None else np.zeros(3)
+
+    @property
+    def control_period_s(self) -> float:
+        """Period of `on_control` / `predicate` calls (the velocity loop)."""
+        return self._div.velocity * self.model.opt.timestep
+
+    def set_reference(self, reference) -> None:
+        """Any object with `sample(t_s) -> Setpoint` (see controller.trajectory)."""
+        self.reference = reference
+
+    def arm(self) -> None:
+        """Motors on again after a landing (integrators cleared), holding the current position."""
+        self.armed = True
+        self.detector.reset()
+        self.landing_stage = LandingStage.FLYING
+        self.cascade.thrust_ceiling_fraction = 1.0
+        self.cascade.reset(self.estimate)
+        self.set_reference(Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad))
+
+    # --- the loop ---------------------------------------------------------
+    def step_physics(self) -> bool:
+        """One physics step; returns True when the velocity loop (and callbacks) ticked."""
+        model, data, div, k = self.model, self.data, self._div, self._k
+        mujoco.mj_step1(model, data)
+        est = self.vehicle.read_estimate(data)
+        velocity_tick = k % div.velocity == 0
+        if self.armed:
+            cascade = self.cascade
+            position_tick = k % div.position == 0
+            if position_tick or velocity_tick:
+                self.setpoint = self.reference.sample(data.time)
+            if position_tick:
+                cascade.update_position(est, self.setpoint)
+            if velocity_tick:
+                cascade.update_velocity(est, self.setpoint)
+                if self._landing:
+                    self._update_landing()
+            if k % div.attitude == 0:
+                cascade.update_attitude(est)
+            if k % div.rate == 0:
+                self.motor_thrusts_n = cascade.update_rate(est)
+                self.vehicle.write_thrusts(data, self.motor_thrusts_n)
+        if velocity_tick and self.wind is not None:
+            self.wind.update(self.control_period_s)
+            v = self.vehicle.qvel_adr
+            data.xfrc_applied[self.vehicle.body_id, :3] = self.wind.force_n(data.qvel[v:v + 3])
+        mujoco.mj_step2(model, data)
+        self._k = k + 1
+        return velocity_tick
+
+    def run_until(self, predicate: Callback | None, max_time_s: float, on_control: Callback | None = None) -> bool:
+        """Step until `predicate(flight)` is true (returns True) or `max_time_s` passes (False)."""
+        t_end = self.data.time + max_time_s - 0.5 * self.model.opt.timestep
+        step = self.step_physics
+        while self.data.time < t_end:
+            if step():
+                if on_control is not None:
+                    on_control(self)
+                if predicate is not None and predicate(self):
+                    return True
+        return False
+
+    # --- manoeuvres -----------------------------------------------------------
+    def fly_to(self, waypoints_m, yaw_rad: float | None = None, cruise_speed_mps: float = 3.0,
+               accel_mps2: float = 2.0, on_control: Callback | None = None, tolerance_m: float = 0.25,
+               timeout_margin_s: float = 10.0) -> bool:
+        """Minimum-jerk flight through `waypoints_m` ((n, 3) or (3,)), turning to `yaw_rad`.
+
+        Returns True once the path is done and the vehicle is within
+        `tolerance_m` of the last waypoint and slower than 0.5 m/s.
+        """
+        wps = np.atleast_2d(np.asarray(waypoints_m, dtype=float))
+        start = self._path_start()
+        yaw0 = self.setpoint.yaw_rad
+        yaw1 = yaw0 if yaw_rad is None else unwrap_yaw(yaw0, yaw_rad)
+        path = MinJerkPath(np.vstack([start, wps]), [yaw0] + [yaw1] * len(wps), self.t,
+                           Limits(cruise_speed_mps, accel_mps2))
+        self.set_reference(path)
+        goal = wps[-1]
+
+        def arrived(f: Flight) -> bool:
+            return (f.t >= path.end_time_s and np.linalg.norm(f.estimate.position_m - goal) < tolerance_m
+                    and np.linalg.norm(f.estimate.velocity_mps) < 0.5)
+
+        return self.run_until(arrived, path.end_time_s - self.t + timeout_margin_s, on_control)
+
+    def hover(self, position_m, duration_s: float, yaw_rad: float | None = None, yaw_to_rad: float | None = None,
+              on_control: Callback | None = None) -> bool:
+        """Hold `position_m` for `duration_s`; with `yaw_to_rad`, yaw from `yaw_rad` to it
+        (unwrapped, so +pi is a half turn left) along a minimum-jerk profile over the duration."""
+        yaw0 = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
+        p = np.asarray(position_m, dtype=float)
+        if yaw_to_rad is None:
+            self.set_reference(Hold(p, yaw0))
+        else:
+            self.set_reference(MinJerkPath([p, p], [yaw0, float(yaw_to_rad)], self.t, durations_s=[duration_s]))
+        self.run_until(None, duration_s, on_control)
+        return True
+
+    def land(self, touchdown_xyz, on_control: Callback | None = None, max_time_s: float | None = None,
+             yaw_rad: float | None = None) -> bool:
+        """Descend onto ground point `touchdown_xyz` (the ground height under the vehicle).
+
+        Flies above the point first if more than 0.3 m off, descends along the
+        profile (slow final phase), spools down on ground contact, and
+        disarms (motors idle) when the detector says LANDED. True if landed.
+        """
+        target = np.asarray(touchdown_xyz, dtype=float)
+        here = self.estimate.position_m
+        yaw = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
+        if np.hypot(*(here[:2] - target[:2])) > 0.3:
+            if not self.fly_to([target[0], target[1], here[2]], yaw, on_control=on_control, tolerance_m=0.2):
+                return False
+        descent = Descent(target[:2], float(self.estimate.position_m[2]), float(target[2]) + self.vehicle.rest_height_m,
+                          self.t, self.descent_profile, yaw)
+        self.set_reference(descent)
+        self.detector.reset()
+        self._landing = True
+        budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + 10.0
+        try:
+            return self.run_until(lambda f: f.landed, budget, on_control)
+        finally:
+            self._landing = False
+
+    # --- internals ------------------------------------------------------------
+    def _path_start(self) -> np.ndarray:
+        """Start new paths from the current setpoint when the vehicle is on it (no jump)."""
+        sp = self.setpoint.position_m
+        if np.linalg.norm(sp - self.estimate.position_m) < 0.5:
+            return sp.copy()
+        return self.estimate.position_m.copy()
+
+    def _update_landing(self) -> None:
+        cascade = self.cascade
+        hover = self.vehicle.airframe.hover_thrust_n
+        stage = self.detector.update(self.t, cascade.collective_thrust_n / hover, self.estimate.velocity_mps,
+                                     cascade.velocity_setpoint_mps[2], self.estimate.body_rate_radps)
+        self.landing_stage = stage
+        if stage == LandingStage.LANDED:
+            self.armed = False
+            self.motor_thrusts_n = [0.0] * len(self.motor_thrusts_n)
+            self.vehicle.write_thrusts(self.data, self.motor_thrusts_n)
+            cascade.thrust_ceiling_fraction = 1.0
+        elif stage >= LandingStage.GROUND_CONTACT:
+            # Spool the collective down from hover to zero over spool_down_s.
+            full = self.vehicle.airframe.thrust_max_n
+            step = hover / full * self.control_period_s / self.spool_down_s
+            current = min(cascade.thrust_ceiling_fraction, cascade.collective_thrust_n / full)
+            cascade.thrust_ceiling_fraction = max(current - step, 0.0)
+        else:
+            cascade.thrust_ceiling_fraction = 1.0
