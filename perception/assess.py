@@ -1,0 +1,327 @@
+"""Landing-site assessment from an elevation map.
+
+The footprint is radially symmetric (the vehicle may touch down at any yaw):
+an inner *belly* disc, the *feet* annulus and an outer *rotor* ring. For
+each candidate touchdown point within `shift_radius_m` of the nominal site
+centre, a plane is fitted robustly (Tukey-weighted IRLS from the median,
+so an obstacle does not tilt it) to the known cells under the footprint,
+and the residuals are checked zone by zone against the vehicle's limits:
+
+- feet annulus: |height - plane| <= max_foot_step_m (a foot on a rock or in
+  a hole tilts the vehicle),
+- belly disc / rotor ring: height above the plane <= that zone's clearance
+  minus `clearance_margin_m` (nothing may touch the underside),
+- slope of the plane <= max_slope_deg, RMS residual <= max_roughness_m,
+- coverage (fraction of footprint cells with enough points) >= min_coverage,
+  else that candidate is undecidable.
+
+Thresholds work on cell means, not on raw points, so range noise does not
+raise false alarms. The best landable candidate (lowest landing cost) wins;
+if none is landable the reason is that of the candidate closest to passing.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from perception.config import PerceptionError, require_int, require_range
+from perception.elevation import ElevationMap
+
+TUKEY_C = 4.685  # 95 % efficiency at Gaussian residuals
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """The vehicle's landing geometry, all heights above the plane through the feet bottoms.
+
+    Built by the simulation side from the vehicle model (its feet and the
+    lowest parts of the airframe); perception only sees these numbers.
+    """
+
+    feet_radius_m: float          # horizontal distance of the foot centres from the vehicle axis
+    foot_radius_m: float          # contact radius of one foot
+    belly_clearance_m: float      # lowest airframe part inside the feet ring
+    rotor_radius_m: float         # outermost airframe extent (rotor tips)
+    rotor_clearance_m: float      # lowest airframe part outside the feet ring
+    margin_m: float = 0.05        # touchdown position error allowance, added to the radii
+
+    def __post_init__(self) -> None:
+        require_range("footprint.feet_radius_m", self.feet_radius_m, 0.0, 10.0, lo_open=True)
+        require_range("footprint.foot_radius_m", self.foot_radius_m, 0.0, self.feet_radius_m)
+        require_range("footprint.belly_clearance_m", self.belly_clearance_m, 0.0, 10.0, lo_open=True)
+        require_range("footprint.rotor_radius_m", self.rotor_radius_m, self.feet_radius_m, 20.0)
+        require_range("footprint.rotor_clearance_m", self.rotor_clearance_m, 0.0, 10.0, lo_open=True)
+        require_range("footprint.margin_m", self.margin_m, 0.0, 5.0)
+
+    @property
+    def belly_radius_m(self) -> float:
+        return max(0.0, self.feet_radius_m - self.foot_radius_m - self.margin_m)
+
+    @property
+    def feet_outer_radius_m(self) -> float:
+        return self.feet_radius_m + self.foot_radius_m + self.margin_m
+
+    @property
+    def radius_m(self) -> float:
+        """Outer radius of everything checked."""
+        return max(self.rotor_radius_m + self.margin_m, self.feet_outer_radius_m)
+
+
+@dataclass(frozen=True)
+class AssessConfig:
+    max_slope_deg: float = 10.0
+    max_foot_step_m: float = 0.04
+    clearance_margin_m: float = 0.03
+    max_roughness_m: float = 0.03
+    min_coverage: float = 0.8
+    min_points_per_cell: int = 3
+    shift_radius_m: float = 0.2
+    shift_step_m: float = 0.05
+    inlier_scale_m: float = 0.01      # floor of the robust residual scale (cell-mean noise)
+    plane_iterations: int = 12
+    confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
+
+    def __post_init__(self) -> None:
+        require_range("max_slope_deg", self.max_slope_deg, 0.0, 60.0, lo_open=True)
+        require_range("max_foot_step_m", self.max_foot_step_m, 0.0, 1.0, lo_open=True)
+        require_range("clearance_margin_m", self.clearance_margin_m, 0.0, 1.0)
+        require_range("max_roughness_m", self.max_roughness_m, 0.0, 1.0, lo_open=True)
+        require_range("min_coverage", self.min_coverage, 0.0, 1.0, lo_open=True)
+        require_int("min_points_per_cell", self.min_points_per_cell, lo=1)
+        require_range("shift_radius_m", self.shift_radius_m, 0.0, 10.0)
+        require_range("shift_step_m", self.shift_step_m, 0.0, 10.0, lo_open=True)
+        require_range("inlier_scale_m", self.inlier_scale_m, 0.0, 1.0, lo_open=True)
+        require_int("plane_iterations", self.plane_iterations, lo=1)
+        require_range("confident_margin", self.confident_margin, 0.0, 10.0, lo_open=True)
+
+
+@dataclass(frozen=True)
+class Assessment:
+    """The verdict on one site.
+
+    `landing_cost` is dimensionless: 1 on a level, smooth pad at the nominal
+    centre, plus each metric's fraction of its limit and the shift's
+    fraction of the shift radius (so it exceeds 2 when some limit is broken).
+    `confidence` in [0, 1]: coverage times how far the deciding metric is
+    from its limit (0.5 on the limit). `undecidable` means no candidate had
+    enough coverage; such a site is not landable.
+    """
+
+    landable: bool
+    undecidable: bool
+    reason: str
+    metrics: dict
+    landing_cost: float
+    confidence: float
+    touchdown_xyz: tuple[float, float, float]
+    nominal_xy: tuple[float, float]
+    footprint: Footprint = field(repr=False)
+    config: AssessConfig = field(repr=False)
+
+    def to_dict(self) -> dict:
+        return {"landable": self.landable, "undecidable": self.undecidable, "reason": self.reason,
+                "landing_cost": self.landing_cost, "confidence": self.confidence,
+                "touchdown_xyz": list(self.touchdown_xyz), "nominal_xy": list(self.nominal_xy),
+                "metrics": self.metrics}
+
+
+def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], footprint: Footprint,
+                config: AssessConfig = AssessConfig()) -> Assessment:
+    """Decide whether the vehicle can land within `shift_radius_m` of `nominal_xy`."""
+    nominal = np.asarray(nominal_xy, float)
+    reach = footprint.radius_m + config.shift_radius_m
+    if reach > elevation_map.half_size_m - np.max(np.abs(nominal - elevation_map.center_xy)):
+        raise PerceptionError(
+            f"footprint: radius {footprint.radius_m:.3f} m + shift_radius_m {config.shift_radius_m} m "
+            f"around {tuple(nominal)} does not fit in the map (half_size_m {elevation_map.half_size_m} m "
+            f"around {tuple(elevation_map.center_xy)})")
+
+    cx, cy = elevation_map.cell_centers()
+    near = np.hypot(cx - nominal[0], cy - nominal[1]) <= reach + elevation_map.cell_m
+    x, y = cx[near], cy[near]
+    z = elevation_map.mean[near]
+    known = elevation_map.count[near] >= config.min_points_per_cell
+
+    centers = _candidate_centers(nominal, config)
+    dx = x[None, :] - centers[:, :1]
+    dy = y[None, :] - centers[:, 1:]
+    r = np.hypot(dx, dy)
+    in_footprint = r <= footprint.radius_m
+    used = in_footprint & known[None, :]
+    coverage = used.sum(1) / np.maximum(in_footprint.sum(1), 1)
+
+    plane = _robust_planes(dx, dy, np.where(known, z, 0.0)[None, :].repeat(len(centers), 0), used, config)
+    residual = z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])
+    residual = np.where(used, residual, np.nan)
+    belly = r < footprint.belly_radius_m
+    feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
+    rotor = r > footprint.feet_outer_radius_m
+
+    with _quiet_nan_warnings():
+        m = {
+            "coverage": coverage,
+            "slope_deg": np.degrees(np.arctan(np.hypot(plane[:, 0], plane[:, 1]))),
+            "roughness_m": np.sqrt(np.nanmean(residual ** 2, axis=1)),
+            "max_step_m": _nanmax(np.abs(np.where(feet, residual, np.nan))),
+            "max_belly_height_m": _nanmax(np.where(belly, residual, np.nan)),
+            "max_rotor_height_m": _nanmax(np.where(rotor, residual, np.nan)),
+        }
+    limits = {
+        "slope_deg": config.max_slope_deg,
+        "max_step_m": config.max_foot_step_m,
+        "max_belly_height_m": footprint.belly_clearance_m - config.clearance_margin_m,
+        "max_rotor_height_m": footprint.rotor_clearance_m - config.clearance_margin_m,
+        "roughness_m": config.max_roughness_m,
+    }
+    shift = np.hypot(*(centers - nominal).T)
+    usage = {k: m[k] / v if v > 0 else np.where(m[k] > 0, np.inf, 0.0) for k, v in limits.items()}
+    worst_usage = np.max(np.stack(list(usage.values())), axis=0)
+    decidable = coverage >= config.min_coverage
+    landable = decidable & (worst_usage <= 1.0)
+    cost = 1.0 + np.sum(np.stack(list(usage.values())), axis=0) + (
+        shift / config.shift_radius_m if config.shift_radius_m > 0 else 0.0)
+
+    if landable.any():
+        best = int(np.argmin(np.where(landable, cost, np.inf)))
+        reason = ""
+        margin = 1.0 - worst_usage[best]
+    elif decidable.any():
+        best = int(np.argmin(np.where(decidable, worst_usage + 1e-3 * cost, np.inf)))
+        key = max(usage, key=lambda k: usage[k][best])
+        reason = _reason(key, m[key][best], limits[key])
+        margin = worst_usage[best] - 1.0
+    else:
+        best = int(np.argmax(coverage))
+        reason = f"coverage {coverage[best]:.2f} < min_coverage {config.min_coverage:.2f}"
+        margin = 0.0
+
+    a, b, c = plane[best]
+    confidence = float(coverage[best] * (0.5 + 0.5 * min(1.0, abs(margin) / config.confident_margin)))
+    metrics = {k: _finite(v[best]) for k, v in m.items()}
+    metrics.update({
+        "shift_m": float(shift[best]),
+        "known_cells": int(used[best].sum()),
+        "footprint_cells": int(in_footprint[best].sum()),
+        "points": int(elevation_map.count[near][used[best]].sum()),
+        "plane_normal": _unit([-a, -b, 1.0]),
+        "limits": {k: float(v) for k, v in limits.items()} | {"min_coverage": config.min_coverage},
+    })
+    return Assessment(
+        landable=bool(landable[best]), undecidable=not bool(decidable.any()), reason=reason,
+        metrics=metrics, landing_cost=float(cost[best]) if np.isfinite(cost[best]) else float("inf"),
+        confidence=confidence, touchdown_xyz=(float(centers[best, 0]), float(centers[best, 1]),
+                                              float(c) if np.isfinite(c) else float("nan")),
+        nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
+
+
+def _candidate_centers(nominal: np.ndarray, config: AssessConfig) -> np.ndarray:
+    """Touchdown candidates on a grid within the shift radius, nominal first."""
+    k = int(math.floor(config.shift_radius_m / config.shift_step_m + 1e-9))
+    g = np.arange(-k, k + 1) * config.shift_step_m
+    ox, oy = np.meshgrid(g, g)
+    offsets = np.stack([ox.ravel(), oy.ravel()], axis=1)
+    offsets = offsets[np.hypot(offsets[:, 0], offsets[:, 1]) <= config.shift_radius_m + 1e-9]
+    offsets = offsets[np.argsort(np.hypot(offsets[:, 0], offsets[:, 1]), kind="stable")]
+    return nominal + offsets
+
+
+def _robust_planes(dx: np.ndarray, dy: np.ndarray, z: np.ndarray, used: np.ndarray,
+                   config: AssessConfig) -> np.ndarray:
+    """Planes z = a dx + b dy + c per candidate row, Tukey IRLS started at the median height."""
+    n = len(dx)
+    zm = np.where(used, z, np.nan)
+    with _quiet_nan_warnings():
+        median = np.nanmedian(zm, axis=1)
+    plane = np.zeros((n, 3))
+    plane[:, 2] = np.where(np.isfinite(median), median, 0.0)
+    design = np.stack([dx, dy, np.ones_like(dx)], axis=2)
+    # A tiny ridge keeps rows with fewer than three cells solvable (they are undecidable anyway).
+    ridge = 1e-9 * np.eye(3)
+    for _ in range(config.plane_iterations):
+        res = z - np.einsum("nck,nk->nc", design, plane)
+        with _quiet_nan_warnings():
+            mad = np.nanmedian(np.where(used, np.abs(res), np.nan), axis=1)
+        scale = np.maximum(1.4826 * np.nan_to_num(mad), config.inlier_scale_m)
+        u = res / (TUKEY_C * scale[:, None])
+        w = np.where(used & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
+        lhs = np.einsum("nc,nck,ncl->nkl", w, design, design) + ridge
+        rhs = np.einsum("nc,nck,nc->nk", w, design, z)
+        plane = np.linalg.solve(lhs, rhs[..., None])[..., 0]
+    return plane
+
+
+@contextlib.contextmanager
+def _quiet_nan_warnings():
+    """All-NaN rows (candidates with no known cell) are expected; silence numpy about them."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", category=RuntimeWarning)
+        yield
+
+
+def _nanmax(a: np.ndarray) -> np.ndarray:
+    """Row maxima ignoring NaN; 0 for rows with nothing in that zone (nothing can touch)."""
+    return np.where(np.all(np.isnan(a), axis=1), 0.0, np.nanmax(np.where(np.isnan(a), -np.inf, a), axis=1))
+
+
+def _finite(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def _unit(v) -> list[float]:
+    v = np.asarray(v, float)
+    return [float(c) for c in v / np.linalg.norm(v)]
+
+
+_REASONS = {
+    "slope_deg": ("slope", "deg", "max_slope_deg"),
+    "max_step_m": ("step under a foot", "m", "max_foot_step_m"),
+    "max_belly_height_m": ("obstacle under the belly", "m", "belly clearance"),
+    "max_rotor_height_m": ("obstacle under the rotors", "m", "rotor clearance"),
+    "roughness_m": ("roughness", "m", "max_roughness_m"),
+}
+
+
+def _reason(key: str, value: float, limit: float) -> str:
+    what, unit, name = _REASONS[key]
+    return f"{what} {value:.3f} {unit} > {limit:.3f} {unit} ({name})"
+
+
+def plot_assessment(elevation_map: ElevationMap, assessment: Assessment, path_png) -> None:
+    """PNG of the site's elevation map with the chosen footprint and the verdict."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Circle
+
+    fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=100)
+    mean = elevation_map.mean
+    image = ax.imshow(mean, origin="lower", extent=elevation_map.extent(), cmap="terrain",
+                      interpolation="nearest")
+    fig.colorbar(image, ax=ax, label="cell mean height [m] (white: unknown)")
+    fp = assessment.footprint
+    tx, ty, _ = assessment.touchdown_xyz
+    colour = "lime" if assessment.landable else ("orange" if assessment.undecidable else "red")
+    for radius, style in ((fp.belly_radius_m, ":"), (fp.feet_outer_radius_m, "-"), (fp.radius_m, "--")):
+        ax.add_patch(Circle((tx, ty), radius, fill=False, color=colour, linestyle=style, linewidth=1.5))
+    nx, ny = assessment.nominal_xy
+    ax.add_patch(Circle((nx, ny), assessment.config.shift_radius_m, fill=False, color="k", linestyle=":"))
+    ax.plot([nx], [ny], "k+", markersize=10)
+    ax.plot([tx], [ty], "x", color=colour, markersize=8)
+    m = assessment.metrics
+    verdict = "LANDABLE" if assessment.landable else ("UNDECIDABLE" if assessment.undecidable else "NOT LANDABLE")
+    title = f"{verdict}  cost {assessment.landing_cost:.2f}  confidence {assessment.confidence:.2f}"
+    if assessment.reason:
+        title += f"\n{assessment.reason}"
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel(
+        f"x [m]   slope {m['slope_deg'] or 0:.1f} deg, step {m['max_step_m'] or 0:.3f} m, "
+        f"rough {m['roughness_m'] or 0:.3f} m, coverage {m['coverage']:.2f}", fontsize=8)
+    ax.set_ylabel("y [m]")
+    fig.tight_layout()
+    fig.savefig(path_png)
+    plt.close(fig)

@@ -1,0 +1,81 @@
+"""Point cloud -> elevation grid with count, mean and spread per cell.
+
+Cells are square, `cell_m` wide, covering a square of side 2 * half_size_m
+around `center_xy`. Points outside are ignored. A cell nobody hit has count
+0 and NaN mean and spread: unknown, never flat. Scans fuse by accumulating
+sums, so the order of scans does not matter.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from perception.config import PerceptionError, require_range
+from perception.lidar import Scan
+
+
+class ElevationMap:
+    def __init__(self, center_xy: tuple[float, float], half_size_m: float = 1.5, cell_m: float = 0.1):
+        require_range("cell_m", cell_m, 0.0, 10.0, lo_open=True)
+        require_range("half_size_m", half_size_m, 0.0, 1000.0, lo_open=True)
+        if half_size_m < cell_m:
+            raise PerceptionError(f"half_size_m: must be at least one cell ({cell_m} m), got {half_size_m}")
+        self.cell_m = float(cell_m)
+        self.cells = int(math.ceil(2.0 * half_size_m / cell_m))
+        self.center_xy = np.asarray(center_xy, float)
+        self.half_size_m = 0.5 * self.cells * self.cell_m
+        self.origin_xy = self.center_xy - self.half_size_m
+        shape = (self.cells, self.cells)  # [iy, ix]
+        self.count = np.zeros(shape, dtype=np.int64)
+        self._sum = np.zeros(shape)
+        self._sumsq = np.zeros(shape)
+        self._z_ref: float | None = None  # sums are kept about it, for precision far from z = 0
+        self.points_added = 0
+
+    def add_points(self, points_m: np.ndarray) -> int:
+        """Fuse world points (k, 3); returns how many fell inside the map."""
+        points = np.asarray(points_m, float).reshape(-1, 3)
+        ij = np.floor((points[:, :2] - self.origin_xy) / self.cell_m).astype(np.int64)
+        inside = np.all((ij >= 0) & (ij < self.cells), axis=1) & np.isfinite(points[:, 2])
+        if not inside.any():
+            return 0
+        z = points[inside, 2]
+        if self._z_ref is None:
+            self._z_ref = float(z[0])
+        dz = z - self._z_ref
+        flat = ij[inside, 1] * self.cells + ij[inside, 0]
+        size = self.cells * self.cells
+        self.count += np.bincount(flat, minlength=size).reshape(self.count.shape)
+        self._sum += np.bincount(flat, weights=dz, minlength=size).reshape(self.count.shape)
+        self._sumsq += np.bincount(flat, weights=dz * dz, minlength=size).reshape(self.count.shape)
+        self.points_added += int(inside.sum())
+        return int(inside.sum())
+
+    def add_scan(self, scan: Scan) -> int:
+        return self.add_points(scan.points_m)
+
+    @property
+    def mean(self) -> np.ndarray:
+        """Mean height per cell in m (NaN where unknown)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(self.count > 0, self._sum / self.count + (self._z_ref or 0.0), np.nan)
+
+    @property
+    def spread(self) -> np.ndarray:
+        """Standard deviation of the heights per cell in m (NaN where unknown)."""
+        with np.errstate(invalid="ignore", divide="ignore"):
+            m = self._sum / self.count
+            var = np.maximum(self._sumsq / self.count - m * m, 0.0)
+        return np.where(self.count > 0, np.sqrt(var), np.nan)
+
+    def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
+        """x and y of the cell centres, each (cells, cells) indexed [iy, ix]."""
+        c = self.origin_xy[:, None] + (np.arange(self.cells) + 0.5) * self.cell_m
+        return np.meshgrid(c[0], c[1])
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) in m, for plotting."""
+        x0, y0 = self.origin_xy
+        side = self.cells * self.cell_m
+        return (x0, x0 + side, y0, y0 + side)

@@ -1,0 +1,200 @@
+"""A 2D scanning lidar of the Hokuyo UTM-30LX class over `mj_multiRay`.
+
+One scan = one `mj_multiRay` call from the sensor's optical centre. The
+scanner turns its mirror once per `scan_period_s`, so beam k leaves at
+t_start + scan_period * (k-th beam angle from the start of the fan) / 360 deg;
+while the vehicle turns, each beam's direction uses the sensor attitude at
+its own time. The origin of all beams is the sensor position at mid-scan (at
+hover speeds it moves a few mm within 25 ms).
+
+MuJoCo adds no sensor errors; this module adds them, all drawn from the
+lidar's own seeded generator: Gaussian range noise, random dropouts that
+grow at grazing incidence, no return beyond `max_incidence_deg` or outside
+[min_range_m, max_range_m], and the points are placed in the world with the
+*estimated* pose (`pose_fn`), so the state estimate's error is carried into
+the point cloud exactly as on a real vehicle.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from perception.config import PerceptionError, require_int, require_range
+from perception.pose import Pose, interpolate, quat_from_rotvec, quat_multiply
+
+MODES = ("vertical", "horizontal")
+
+# Geom groups the beams see. 3 holds the vehicle's own geoms and 4 the
+# visual-only markers; 0-2 are terrain and obstacles, 5 ray-only meshes.
+RAY_GEOMGROUPS = np.array([1, 1, 1, 0, 0, 1], dtype=np.uint8)
+
+PoseFn = Callable[[float], Pose]
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """Scanner parameters; defaults are the Hokuyo UTM-30LX data sheet values.
+
+    `mode` "vertical" scans the sensor's x-z plane, centre beam along -z
+    (down); "horizontal" scans its x-y plane, centre beam along +x.
+    """
+
+    mode: str = "vertical"
+    fov_deg: float = 270.0
+    beams: int = 1081
+    scan_period_s: float = 0.025
+    min_range_m: float = 0.1
+    max_range_m: float = 30.0
+    range_noise_m: float = 0.01
+    dropout_prob: float = 0.005
+    grazing_dropout_prob: float = 0.3
+    max_incidence_deg: float = 85.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise PerceptionError(f"mode: must be one of {', '.join(MODES)}, got {self.mode!r}")
+        require_range("fov_deg", self.fov_deg, 0.0, 360.0, lo_open=True)
+        require_int("beams", self.beams, lo=2)
+        require_range("scan_period_s", self.scan_period_s, 0.0, 1.0, lo_open=True)
+        require_range("min_range_m", self.min_range_m, 0.0)
+        require_range("max_range_m", self.max_range_m, 0.0, lo_open=True)
+        if self.max_range_m <= self.min_range_m:
+            raise PerceptionError(f"max_range_m: must exceed min_range_m ({self.min_range_m}), got {self.max_range_m}")
+        require_range("range_noise_m", self.range_noise_m, 0.0, 1.0)
+        require_range("dropout_prob", self.dropout_prob, 0.0, 1.0)
+        require_range("grazing_dropout_prob", self.grazing_dropout_prob, 0.0, 1.0)
+        require_range("max_incidence_deg", self.max_incidence_deg, 0.0, 90.0, lo_open=True)
+        require_int("seed", self.seed, lo=0)
+
+    @property
+    def resolution_deg(self) -> float:
+        return self.fov_deg / (self.beams - 1)
+
+    def beam_angles_rad(self) -> np.ndarray:
+        """Beam angles from the fan centre, in firing order."""
+        return np.deg2rad(np.linspace(-0.5 * self.fov_deg, 0.5 * self.fov_deg, self.beams))
+
+    def beam_directions(self) -> np.ndarray:
+        """Unit beam directions (beams, 3) in the sensor frame."""
+        a = self.beam_angles_rad()
+        if self.mode == "vertical":
+            return np.stack([np.sin(a), np.zeros_like(a), -np.cos(a)], axis=1)
+        return np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
+
+    def beam_offsets_s(self) -> np.ndarray:
+        """Firing time of each beam after the scan start (mirror at 360 deg per period)."""
+        return self.scan_period_s * (self.beam_angles_rad() + math.radians(0.5 * self.fov_deg)) / (2.0 * math.pi)
+
+
+@dataclass(frozen=True)
+class Scan:
+    """One scan: per-beam times and ranges, and the returned points in the world.
+
+    `ranges_m` is NaN where a beam gave no return. `points_m` holds only the
+    returns, placed with the estimated pose; `origin_m` is the estimated
+    sensor position at mid-scan.
+    """
+
+    t_start_s: float
+    beam_time_s: np.ndarray
+    ranges_m: np.ndarray
+    points_m: np.ndarray
+    origin_m: np.ndarray
+
+    @property
+    def returns(self) -> int:
+        return int(self.points_m.shape[0])
+
+
+class Lidar:
+    """The scanner mounted at site `site` of a vehicle in `model`.
+
+    Poses passed in (`pose_fn`, `true_pose_fn`) are poses of the site's root
+    body (the vehicle body the state estimate describes); the fixed mount
+    offset of the site is read from the model once here.
+    """
+
+    def __init__(self, model: mujoco.MjModel, config: LidarConfig = LidarConfig(), site: str = "lidar"):
+        site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site)
+        if site_id < 0:
+            raise PerceptionError(f"site: no site named {site!r} in the model")
+        self.model = model
+        self.config = config
+        self.site_id = site_id
+        self.body_id = int(model.body_rootid[model.site_bodyid[site_id]])
+        self.mount = _mount_in_root(model, site_id)
+        self._directions = config.beam_directions()
+        self._offsets_s = config.beam_offsets_s()
+        self._fraction = self._offsets_s / config.scan_period_s
+        n = config.beams
+        self._geomid = np.zeros(n, dtype=np.int32)
+        self._dist = np.zeros(n)
+        self._normal = np.zeros(3 * n)
+        self._cos_max_incidence = math.cos(math.radians(config.max_incidence_deg))
+        self.rng = np.random.default_rng(config.seed)
+
+    def true_pose_fn(self, data: mujoco.MjData) -> PoseFn:
+        """The root body's true pose near `data.time`, extrapolated with its twist."""
+        position = data.xpos[self.body_id].copy()
+        quat = data.xquat[self.body_id].copy()
+        twist = np.zeros(6)
+        mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self.body_id, twist, 0)
+        angular, linear, t0 = twist[:3].copy(), twist[3:].copy(), float(data.time)
+
+        def pose(t_s: float) -> Pose:
+            dt = t_s - t0
+            return Pose(position + linear * dt, quat_multiply(quat_from_rotvec(angular * dt), quat))
+
+        return pose
+
+    def scan(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
+             true_pose_fn: PoseFn | None = None) -> Scan:
+        """Fire one scan that starts at `t_start_s`.
+
+        `pose_fn(t)` is the state estimate of the vehicle body at time t (it
+        is asked for the scan's start and end). The true motion during the
+        scan comes from `true_pose_fn` if given (kinematic sweeps), else it
+        is extrapolated from `data` (the flying vehicle).
+        """
+        cfg = self.config
+        t_end_s = t_start_s + cfg.scan_period_s
+        truth = true_pose_fn or self.true_pose_fn(data)
+        true_positions, true_rotations = interpolate(
+            truth(t_start_s).compose(self.mount), truth(t_end_s).compose(self.mount), self._fraction)
+        directions = np.einsum("nij,nj->ni", true_rotations, self._directions)
+        origin = true_positions[cfg.beams // 2].copy()
+        mujoco.mj_multiRay(self.model, data, origin, directions.reshape(-1), RAY_GEOMGROUPS, 1, -1,
+                           self._geomid, self._dist, self._normal, cfg.beams, cfg.max_range_m)
+
+        hit = (self._geomid >= 0) & (self._dist >= cfg.min_range_m) & (self._dist <= cfg.max_range_m)
+        cos_incidence = np.abs(np.einsum("ni,ni->n", self._normal.reshape(-1, 3), directions))
+        hit &= cos_incidence >= self._cos_max_incidence
+        dropout = cfg.dropout_prob + cfg.grazing_dropout_prob * (1.0 - cos_incidence) ** 2
+        hit &= self.rng.random(cfg.beams) >= dropout
+        ranges = np.full(cfg.beams, np.nan)
+        ranges[hit] = self._dist[hit] + self.rng.normal(0.0, cfg.range_noise_m, int(hit.sum()))
+
+        est_positions, est_rotations = interpolate(
+            pose_fn(t_start_s).compose(self.mount), pose_fn(t_end_s).compose(self.mount), self._fraction)
+        points = est_positions[hit] + ranges[hit, None] * np.einsum(
+            "nij,nj->ni", est_rotations[hit], self._directions[hit])
+        return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
+                    points_m=points, origin_m=est_positions[cfg.beams // 2].copy())
+
+
+def _mount_in_root(model: mujoco.MjModel, site_id: int) -> Pose:
+    """The site's pose in its root body, through the fixed bodies between."""
+    mount = Pose(model.site_pos[site_id].copy(), model.site_quat[site_id].copy())
+    body = int(model.site_bodyid[site_id])
+    root = int(model.body_rootid[body])
+    while body != root:
+        if model.body_jntnum[body] > 0:
+            raise PerceptionError(f"site: the lidar site's body {body} moves relative to its root body")
+        mount = Pose(model.body_pos[body].copy(), model.body_quat[body].copy()).compose(mount)
+        body = int(model.body_parentid[body])
+    return mount

@@ -1,0 +1,425 @@
+"""Site contents as MjSpec builders, and their ground-truth landing label.
+
+Each `add_*` builder puts one kind of site content into an `MjSpec` at a
+site centre (x, y) on ground height `ground_z` and returns a `Feature`: the
+exact geometry it built (convex solids, vertical cylinders, the base surface
+of a slope, flat tops a vehicle could stand on). Obstacle geoms are in
+geomgroup 0 and collide, so the lidar sees them and the vehicle hits them.
+Meshes get a body of their own (MuJoCo 4.0.1's `mj_multiRay` misses a mesh
+that shares its body with other geoms).
+
+`ground_truth_label` decides landable / not landable from those Features
+and the vehicle's limits alone (the footprint read from the vehicle model by
+`vehicle_footprint`, the thresholds of `AssessConfig`), on a 2 cm raster of
+the true surface; it never looks at lidar data or at the assessor.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import mujoco
+import numpy as np
+import trimesh
+from scipy.spatial import ConvexHull
+
+from perception.assess import AssessConfig, Footprint
+from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply, quat_to_matrix
+
+OBSTACLE_GROUP = 0
+TRUTH_RASTER_M = 0.02
+_COLOURS = {"crate": (0.55, 0.4, 0.22, 1), "rock": (0.5, 0.48, 0.45, 1), "slope": (0.45, 0.5, 0.35, 1),
+            "ledge": (0.6, 0.6, 0.58, 1), "quad_frame": (0.2, 0.2, 0.22, 1), "quad_prop": (0.8, 0.8, 0.82, 1),
+            "wall": (0.5, 0.45, 0.4, 1)}
+
+
+# --------------------------------------------------------------------------
+# Exact geometry of what was built
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ConvexSolid:
+    """Convex polytope {p : normals @ p + offsets <= 0} in world coordinates."""
+
+    normals: np.ndarray
+    offsets: np.ndarray
+
+    @classmethod
+    def from_vertices(cls, vertices: np.ndarray) -> "ConvexSolid":
+        eq = ConvexHull(vertices).equations
+        return cls(eq[:, :3].copy(), eq[:, 3].copy())
+
+    def top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Height of the upper surface above (x, y); -inf outside the solid's shadow."""
+        n, d = self.normals, self.offsets
+        lhs = -(d[:, None] + n[:, :1] * x.ravel()[None, :] + n[:, 1:2] * y.ravel()[None, :])  # n_z z <= lhs
+        up, down = n[:, 2] > 1e-9, n[:, 2] < -1e-9
+        z_hi = np.min(lhs[up] / n[up, 2:3], axis=0)
+        z_lo = np.max(lhs[down] / n[down, 2:3], axis=0) if down.any() else np.full(z_hi.shape, -np.inf)
+        inside = np.all(lhs[~(up | down)] >= -1e-12, axis=0) & (z_hi >= z_lo)
+        return np.where(inside, z_hi, -np.inf).reshape(x.shape)
+
+
+@dataclass(frozen=True)
+class VerticalCylinder:
+    center: np.ndarray
+    radius_m: float
+    half_height_m: float
+
+    def top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        inside = np.hypot(x - self.center[0], y - self.center[1]) <= self.radius_m
+        return np.where(inside, self.center[2] + self.half_height_m, -np.inf)
+
+
+@dataclass(frozen=True)
+class SlopeSurface:
+    """The ground replaced by a plane through (center, z0) rising along `direction_rad`."""
+
+    center_xy: np.ndarray
+    z0: float
+    slope_rad: float
+    direction_rad: float
+
+    def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        u = (x - self.center_xy[0]) * math.cos(self.direction_rad) + (y - self.center_xy[1]) * math.sin(self.direction_rad)
+        return self.z0 + math.tan(self.slope_rad) * u
+
+
+@dataclass(frozen=True)
+class Feature:
+    """What one builder put into the world."""
+
+    kind: str
+    solids: tuple = ()
+    surface: SlopeSurface | None = None
+    standing_tops_z: tuple[float, ...] = ()   # flat horizontal tops a vehicle could stand on
+    params: dict = field(default_factory=dict)
+
+
+# --------------------------------------------------------------------------
+# Builders
+# --------------------------------------------------------------------------
+
+
+def add_crate(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+              size_m: tuple[float, float] = (0.4, 0.3), height_m: float = 0.3, offset_xy=(0.0, 0.0),
+              yaw_rad: float | None = None) -> Feature:
+    """A box (crate, case, block) standing on the ground; random yaw unless given."""
+    yaw = rng.uniform(0.0, math.pi) if yaw_rad is None else yaw_rad
+    pos = np.array([center_xy[0] + offset_xy[0], center_xy[1] + offset_xy[1], ground_z + 0.5 * height_m])
+    half = np.array([0.5 * size_m[0], 0.5 * size_m[1], 0.5 * height_m])
+    quat = quat_from_yaw(yaw)
+    _box(spec.worldbody, pos, half, quat, "crate")
+    return Feature("crate", (_box_solid(pos, half, quat),), standing_tops_z=(ground_z + height_m,),
+                   params={"size_m": tuple(size_m), "height_m": height_m, "yaw_rad": yaw,
+                           "offset_xy": tuple(offset_xy)})
+
+
+def add_rocks(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+              count: int = 1, height_m: float = 0.2, width_factor: tuple[float, float] = (1.2, 2.5),
+              spread_m: float = 0.0, offset_xy=(0.0, 0.0), name: str = "rock") -> Feature:
+    """`count` convex rocks (trimesh-generated) of top height `height_m` above the ground.
+
+    Rocks are scattered uniformly within `spread_m` of the site centre plus
+    `offset_xy`; each is a perturbed icosphere's convex hull, `width_factor`
+    times as wide as high, sunk 15 % of its height into the ground.
+    """
+    solids = []
+    for _ in range(count):
+        rho, phi = spread_m * math.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * math.pi)
+        xy = (center_xy[0] + offset_xy[0] + rho * math.cos(phi), center_xy[1] + offset_xy[1] + rho * math.sin(phi))
+        solids.append(_add_rock(spec, xy, ground_z, rng, height_m, rng.uniform(*width_factor), name))
+    return Feature("rocks", tuple(solids), params={"count": count, "height_m": height_m,
+                                                   "spread_m": spread_m, "offset_xy": tuple(offset_xy)})
+
+
+def add_parked_quadrotor(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+                         offset_xy=(0.0, 0.0), yaw_rad: float | None = None, scale: float = 1.0) -> Feature:
+    """A parked quad-X of primitives (the landsite airframe's shape, 450 mm class).
+
+    Static, geomgroup 0: a copy of models/quadrotor.xml would carry geomgroup 3,
+    which the lidar masks as its own vehicle.
+    """
+    yaw = rng.uniform(0.0, 2.0 * math.pi) if yaw_rad is None else yaw_rad
+    origin = np.array([center_xy[0] + offset_xy[0], center_xy[1] + offset_xy[1], ground_z + 0.21 * scale])
+    body = spec.worldbody.add_body(pos=origin, quat=quat_from_yaw(yaw))
+    r_body = quat_to_matrix(quat_from_yaw(yaw))
+    solids = []
+
+    def box(center_local, half, local_yaw, colour):
+        q = quat_from_yaw(local_yaw)
+        c, h = np.asarray(center_local, float) * scale, np.asarray(half, float) * scale
+        _box(body, c, h, q, colour)
+        solids.append(_box_solid(origin + r_body @ c, h, quat_multiply(quat_from_yaw(yaw), q)))
+
+    box((0, 0, 0), (0.08, 0.06, 0.03), 0.0, "quad_frame")
+    box((0.1, 0, -0.065), (0.03, 0.03, 0.035), 0.0, "quad_frame")  # lidar housing
+    arm = 0.225
+    for k, angle in enumerate(np.radians([-45.0, 135.0, 45.0, -135.0])):
+        tip = arm * np.array([math.cos(angle), math.sin(angle)])
+        box((0.5 * tip[0], 0.5 * tip[1], 0.015), (0.5 * arm, 0.012, 0.012), angle, "quad_frame")
+        prop = np.array([tip[0], tip[1], 0.035]) * scale
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.127 * scale, 0.004 * scale, 0], pos=prop,
+                      rgba=_COLOURS["quad_prop"], group=OBSTACLE_GROUP)
+        solids.append(VerticalCylinder(origin + r_body @ prop, 0.127 * scale, 0.004 * scale))
+        foot = np.array([0.15 * np.sign(tip[0]), 0.15 * np.sign(tip[1]), -0.19]) * scale
+        hip = np.array([0.07 * np.sign(tip[0]), 0.05 * np.sign(tip[1]), -0.03]) * scale
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.008 * scale, 0, 0], fromto=np.r_[hip, foot],
+                      rgba=_COLOURS["quad_frame"], group=OBSTACLE_GROUP)
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[0.02 * scale, 0, 0], pos=foot,
+                      rgba=_COLOURS["quad_frame"], group=OBSTACLE_GROUP)
+        solids.append(VerticalCylinder(origin + r_body @ foot, 0.02 * scale, 0.02 * scale))
+    return Feature("parked_quadrotor", tuple(solids),
+                   params={"yaw_rad": yaw, "offset_xy": tuple(offset_xy), "scale": scale})
+
+
+def add_slope_patch(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+                    slope_deg: float, direction_rad: float | None = None, half_size_m: float = 1.2) -> Feature:
+    """A square ramp of `slope_deg`, rising along `direction_rad` (random unless given).
+
+    Its top plane passes 1 cm above the ground at the patch's low edge, so
+    the whole patch is above the pad; the site centre is at the patch centre.
+    """
+    direction = rng.uniform(0.0, 2.0 * math.pi) if direction_rad is None else direction_rad
+    theta = math.radians(slope_deg)
+    lift = half_size_m * math.tan(theta) + 0.01
+    thickness = 0.2 + 2.0 * half_size_m * math.tan(theta)
+    quat = quat_multiply(quat_from_yaw(direction), quat_from_rotvec(np.array([0.0, -theta, 0.0])))
+    normal = quat_to_matrix(quat)[:, 2]
+    top = np.array([center_xy[0], center_xy[1], ground_z + lift])
+    half = np.array([half_size_m / math.cos(theta), half_size_m, 0.5 * thickness])
+    _box(spec.worldbody, top - 0.5 * thickness * normal, half, quat, "slope")
+    surface = SlopeSurface(np.asarray(center_xy, float), ground_z + lift, theta, direction)
+    return Feature("slope", surface=surface,
+                   params={"slope_deg": slope_deg, "direction_rad": direction, "half_size_m": half_size_m})
+
+
+def add_rubble(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+               height_m: float, half_size_m: float = 0.8, cover_fraction: float = 0.3) -> Feature:
+    """Rough rubble: tilted blocks and rocks of top height 0.4-1 x `height_m`.
+
+    Pieces are 1.5-3 x as wide as high (at least 6 cm) and scattered
+    uniformly over the square patch until they cover about `cover_fraction`.
+    """
+    solids, covered, area = [], 0.0, (2.0 * half_size_m) ** 2
+    while covered < cover_fraction * area:
+        h = rng.uniform(0.4, 1.0) * height_m
+        w = max(0.06, rng.uniform(1.5, 3.0) * h)
+        xy = np.asarray(center_xy) + rng.uniform(-half_size_m, half_size_m, 2)
+        if len(solids) % 4 == 3:
+            solids.append(_add_rock(spec, xy, ground_z, rng, h, w / h, "rubble"))
+        else:
+            half = np.array([0.5 * w, 0.5 * w * rng.uniform(0.5, 1.0), 0.5 * h])
+            quat = quat_multiply(quat_from_yaw(rng.uniform(0, math.pi)),
+                                 quat_from_rotvec(np.r_[rng.normal(0.0, 0.25, 2), 0.0]))
+            corners = _box_corners(np.zeros(3), half, quat)
+            # Lift the tilted block so its highest corner is at the drawn height; the rest sinks.
+            pos = np.array([xy[0], xy[1], ground_z + h - corners[:, 2].max()])
+            _box(spec.worldbody, pos, half, quat, "rock")
+            solids.append(_box_solid(pos, half, quat))
+        covered += w * w * 0.6
+    return Feature("rubble", tuple(solids), params={"height_m": height_m, "half_size_m": half_size_m,
+                                                    "pieces": len(solids)})
+
+
+def add_ledge(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+              height_m: float, edge_offset_m: float = 0.0, direction_rad: float | None = None,
+              size_m: float = 2.0) -> Feature:
+    """A raised flat platform of `height_m`; its edge runs `edge_offset_m` from the site
+    centre, perpendicular to `direction_rad` (random unless given), the platform beyond it."""
+    direction = rng.uniform(0.0, 2.0 * math.pi) if direction_rad is None else direction_rad
+    u = np.array([math.cos(direction), math.sin(direction)])
+    c = np.asarray(center_xy, float) + (edge_offset_m + 0.5 * size_m) * u
+    pos = np.array([c[0], c[1], ground_z + 0.5 * height_m])
+    half = np.array([0.5 * size_m, 0.5 * size_m, 0.5 * height_m])
+    quat = quat_from_yaw(direction)
+    _box(spec.worldbody, pos, half, quat, "ledge")
+    return Feature("ledge", (_box_solid(pos, half, quat),), standing_tops_z=(ground_z + height_m,),
+                   params={"height_m": height_m, "edge_offset_m": edge_offset_m, "direction_rad": direction})
+
+
+def add_wall(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
+             distance_m: float, height_m: float, width_m: float = 2.0, thickness_m: float = 0.1,
+             direction_rad: float | None = None) -> Feature:
+    """A wall `distance_m` from the site centre (its near face), facing the centre: an occluder."""
+    direction = rng.uniform(0.0, 2.0 * math.pi) if direction_rad is None else direction_rad
+    c = np.asarray(center_xy, float) + (distance_m + 0.5 * thickness_m) * np.array([math.cos(direction), math.sin(direction)])
+    pos = np.array([c[0], c[1], ground_z + 0.5 * height_m])
+    half = np.array([0.5 * thickness_m, 0.5 * width_m, 0.5 * height_m])
+    quat = quat_from_yaw(direction)
+    _box(spec.worldbody, pos, half, quat, "wall")
+    return Feature("wall", (_box_solid(pos, half, quat),),
+                   params={"distance_m": distance_m, "height_m": height_m, "direction_rad": direction})
+
+
+def _box(body, pos, half, quat, colour: str) -> None:
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=np.asarray(half, float), pos=np.asarray(pos, float),
+                  quat=np.asarray(quat, float), rgba=_COLOURS[colour], group=OBSTACLE_GROUP)
+
+
+def _box_corners(pos, half, quat) -> np.ndarray:
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    return np.asarray(pos, float) + (signs * half) @ quat_to_matrix(quat).T
+
+
+def _box_solid(pos, half, quat) -> ConvexSolid:
+    return ConvexSolid.from_vertices(_box_corners(pos, half, quat))
+
+
+def _add_rock(spec: mujoco.MjSpec, xy, ground_z: float, rng: np.random.Generator, height_m: float,
+              width_factor: float, name: str) -> ConvexSolid:
+    """One convex rock in its own body; returns its exact solid."""
+    sphere = trimesh.creation.icosphere(subdivisions=1)
+    vertices = sphere.vertices * rng.uniform(0.75, 1.0, (len(sphere.vertices), 1))
+    vertices = vertices * np.array([width_factor, width_factor * rng.uniform(0.6, 1.0), 1.0])
+    hull = trimesh.convex.convex_hull(vertices)
+    v = np.asarray(hull.vertices) @ quat_to_matrix(quat_from_yaw(rng.uniform(0.0, math.pi))).T
+    v *= height_m / (v[:, 2].max() - v[:, 2].min()) / 0.85  # 15 % of the rock is buried
+    v[:, 2] -= v[:, 2].max() - height_m
+    mesh_name = f"{name}{len(spec.meshes)}"
+    spec.add_mesh(name=mesh_name, uservert=v.ravel(), userface=np.asarray(hull.faces).ravel())
+    body = spec.worldbody.add_body(pos=[xy[0], xy[1], ground_z])
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name, rgba=_COLOURS["rock"],
+                  group=OBSTACLE_GROUP)
+    return ConvexSolid.from_vertices(v + np.array([xy[0], xy[1], ground_z]))
+
+
+# --------------------------------------------------------------------------
+# Vehicle limits and the ground-truth label
+# --------------------------------------------------------------------------
+
+
+def vehicle_footprint(model: mujoco.MjModel, margin_m: float = 0.05, root: str = "quadrotor",
+                      feet: tuple[str, ...] = ("foot0", "foot1", "foot2", "foot3")) -> Footprint:
+    """The vehicle's landing footprint from its feet and airframe geoms in `model`.
+
+    Heights are taken relative to the plane through the feet bottoms with the
+    vehicle level; every non-foot geom is sampled (boxes on their bottom
+    face, capsules along their axis, cylinders on their rim) and sorted into
+    inside / outside the feet ring by horizontal distance from the feet centre.
+    """
+    root_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, root)
+    if root_id < 0:
+        raise ValueError(f"vehicle_footprint: no body named {root!r}")
+    data = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, data)
+    body_pos, body_rot = data.xpos[root_id], data.xmat[root_id].reshape(3, 3)
+    foot_ids = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, f) for f in feet]
+    if min(foot_ids) < 0:
+        raise ValueError(f"vehicle_footprint: the model lacks one of the feet geoms {feet}")
+
+    def local(points):
+        return (np.asarray(points) - body_pos) @ body_rot
+
+    foot_centres = local(data.geom_xpos[foot_ids])
+    foot_radius = float(np.max(model.geom_size[foot_ids, 0]))
+    centre = foot_centres[:, :2].mean(axis=0)
+    feet_radius = float(np.max(np.hypot(*(foot_centres[:, :2] - centre).T)))
+    foot_bottom = float(np.min(foot_centres[:, 2])) - foot_radius
+
+    # Parts over the feet annulus (the legs) are covered by the foot-step check.
+    zones = Footprint(feet_radius, foot_radius, 1.0, feet_radius, 1.0, margin_m)
+    inner, outer, extent = [], [], feet_radius + foot_radius
+    vehicle = [g for g in range(model.ngeom)
+               if model.body_rootid[model.geom_bodyid[g]] == root_id and g not in foot_ids]
+    for g in vehicle:
+        xy_r, bottom = _geom_samples(model, data, g, local)
+        rho = np.hypot(xy_r[:, 0] - centre[0], xy_r[:, 1] - centre[1])
+        extent = max(extent, float(np.max(rho + xy_r[:, 2])))
+        clearance = bottom - foot_bottom
+        inner.extend(clearance[rho < zones.belly_radius_m])
+        outer.extend(clearance[rho > zones.feet_outer_radius_m])
+    return Footprint(feet_radius_m=feet_radius, foot_radius_m=foot_radius,
+                     belly_clearance_m=float(min(inner)) if inner else 1.0,
+                     rotor_radius_m=extent, rotor_clearance_m=float(min(outer)) if outer else 1.0,
+                     margin_m=margin_m)
+
+
+def _geom_samples(model, data, g, local) -> tuple[np.ndarray, np.ndarray]:
+    """Sample points of geom g in the vehicle frame: (k, 3) of x, y, horizontal radius; and bottom z (k,)."""
+    size = model.geom_size[g]
+    pos = data.geom_xpos[g]
+    rot = data.geom_xmat[g].reshape(3, 3)
+    kind = model.geom_type[g]
+    t = np.linspace(-1.0, 1.0, 5)
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        gx, gy = np.meshgrid(t, t)
+        pts = np.stack([gx.ravel() * size[0], gy.ravel() * size[1], -np.full(gx.size, size[2])], axis=1)
+        pts = np.concatenate([pts, pts * np.array([1, 1, -1])])
+        world, reach = pos + pts @ rot.T, np.zeros(len(pts))
+    elif kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        axis = np.outer(np.linspace(-1.0, 1.0, 9) * size[1], rot[:, 2])
+        world, reach = pos + axis, np.full(9, size[0])
+    elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
+        a = np.linspace(0.0, 2.0 * np.pi, 12, endpoint=False)
+        rim = np.stack([size[0] * np.cos(a), size[0] * np.sin(a), -np.full(12, size[1])], axis=1)
+        world, reach = pos + rim @ rot.T, np.zeros(12)
+    else:  # spheres, ellipsoids, meshes: their bounding sphere
+        world, reach = pos[None, :], np.full(1, model.geom_rbound[g])
+    p = local(world)
+    return np.column_stack([p[:, 0], p[:, 1], reach]), p[:, 2] - reach
+
+
+@dataclass(frozen=True)
+class TruthLabel:
+    landable: bool
+    reason: str
+    slope_deg: float
+    max_height_m: float     # highest true surface above the base within the footprint reach
+
+
+def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy, ground_z: float,
+                       footprint: Footprint, config: AssessConfig = AssessConfig()) -> TruthLabel:
+    """Landable iff some touchdown point within `shift_radius_m` of the centre, standing
+    on the base surface or on a flat top, keeps every zone within the vehicle limits."""
+    center = np.asarray(center_xy, float)
+    step = TRUTH_RASTER_M
+    reach = footprint.radius_m + config.shift_radius_m
+    g = np.arange(-math.ceil(reach / step), math.ceil(reach / step) + 1) * step
+    gx, gy = np.meshgrid(center[0] + g, center[1] + g)
+    surfaces = [f.surface for f in features if f.surface is not None]
+    base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
+    slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
+    top = base.copy()
+    for f in features:
+        for solid in f.solids:
+            top = np.maximum(top, solid.top(gx, gy))
+    above = top - base
+    levels = [0.0] + ([] if surfaces else sorted({z - ground_z for f in features for z in f.standing_tops_z}))
+
+    k = math.ceil(footprint.radius_m / step)
+    s = np.arange(-k, k + 1) * step
+    sx, sy = np.meshgrid(s, s)
+    rho = np.hypot(sx, sy)
+    disc = rho <= footprint.radius_m
+    belly = rho < footprint.belly_radius_m
+    feet = (rho >= footprint.belly_radius_m) & (rho <= footprint.feet_outer_radius_m)
+    rotor = disc & ~belly & ~feet
+    support = disc & (belly | feet)
+    limits = (config.max_foot_step_m, footprint.belly_clearance_m - config.clearance_margin_m,
+              footprint.rotor_clearance_m - config.clearance_margin_m, config.max_roughness_m)
+    shifts = int(round(config.shift_radius_m / step))
+    centre_index = (len(g) - 1) // 2
+    best = (math.inf, "")
+    for di in range(-shifts, shifts + 1):
+        for dj in range(-shifts, shifts + 1):
+            if math.hypot(di, dj) * step > config.shift_radius_m + 1e-9:
+                continue
+            i0, j0 = centre_index + di - k, centre_index + dj - k
+            window = above[i0:i0 + 2 * k + 1, j0:j0 + 2 * k + 1]
+            for level in levels:
+                res = window - level
+                values = (np.max(np.abs(res[feet])), np.max(res[belly], initial=-np.inf),
+                          np.max(res[rotor], initial=-np.inf), math.sqrt(np.mean(res[support] ** 2)))
+                usage = max(v / lim for v, lim in zip(values, limits))
+                if usage < best[0]:
+                    names = ("step under a foot", "obstacle under the belly", "obstacle under the rotors", "roughness")
+                    worst = int(np.argmax([v / lim for v, lim in zip(values, limits)]))
+                    best = (usage, f"{names[worst]} {values[worst]:.3f} m > {limits[worst]:.3f} m")
+    max_height = float(np.max(above))
+    if slope_deg > config.max_slope_deg:
+        return TruthLabel(False, f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg", slope_deg, max_height)
+    if best[0] > 1.0:
+        return TruthLabel(False, best[1], slope_deg, max_height)
+    return TruthLabel(True, "", slope_deg, max_height)
