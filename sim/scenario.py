@@ -714,13 +714,11 @@ class Leg:
         return float(np.sum(self.durations_s))
 
 
-# peak speed and peak acceleration of a rest-to-rest minimum-jerk segment of
-# length d and duration T are 1.875 d/T and 5.7735 d/T^2.
-MIN_JERK_PEAK_SPEED = 1.875
-MIN_JERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
-
-
 def segment_duration_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
+    """Duration of a rest-to-rest minimum-jerk segment (as `controller.trajectory.MinJerkPath`
+    flies it) that keeps within the speed and acceleration limits."""
+    from controller.trajectory import MIN_JERK_PEAK_ACCEL, MIN_JERK_PEAK_SPEED
+
     if length_m <= 1e-9:
         return 0.0
     return max(MIN_JERK_PEAK_SPEED * length_m / speed_mps,
@@ -747,7 +745,7 @@ def flight_leg(scenario: Scenario, terrain: Terrain, start_m, end_m) -> Leg:
     for a, b in zip(wp[:-1], wp[1:]):
         horizontal = math.dist(a[:2], b[:2]) > 1e-6
         speed = m.cruise_speed_mps if horizontal else m.climb_speed_mps
-        durations.append(segment_duration_s(float(np.linalg.norm(b - a)), speed, m.max_accel_mps2))
+        durations.append(max(0.1, segment_duration_s(float(np.linalg.norm(b - a)), speed, m.max_accel_mps2)))
     return Leg(wp, np.array(durations))
 
 
@@ -798,4 +796,8 @@ def landing_problem(scenario: Scenario, terrain: Terrain | None = None):
         quicksense_cost=np.array([s.quicksense_cost for s in sites]),
         return2base_cost=back,
         fly_cost=fly,
+        site_xy=np.array([s.xy for s in sites]),
+        base_xy=np.array(scenario.base_xy),
+        goal_xy=np.array(scenario.goal_xy),
+        source=scenario.source,
     )

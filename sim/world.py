@@ -27,8 +27,6 @@ VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
 VEHICLE_BODY = "quadrotor"
 FOOT_GEOMS = ("foot0", "foot1", "foot2", "foot3")
 MARKER_GROUP = 4
-AIR_DENSITY_KGPM3 = 1.225
-AIR_VISCOSITY_PAS = 1.8e-5
 
 _SITE_COLOURS = ((0.95, 0.75, 0.1), (0.2, 0.6, 0.95), (0.85, 0.3, 0.85),
                  (0.3, 0.85, 0.5), (0.95, 0.45, 0.2), (0.6, 0.6, 0.95))
@@ -63,6 +61,12 @@ class World:
         self.data.qpos[adr:adr + 3] = self.base_ground_m + [0.0, 0.0, self.rest_height_m + 0.002]
         self.data.qpos[adr + 3:adr + 7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
         mujoco.mj_forward(self.model, self.data)
+
+    def footprint(self, margin_m: float = 0.05):
+        """The vehicle's landing geometry for the assessor."""
+        from sim.obstacles import vehicle_footprint
+
+        return vehicle_footprint(self.model, margin_m=margin_m)
 
     def model_bytes(self) -> bytes:
         buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
@@ -101,11 +105,7 @@ def build_world(scenario: Scenario) -> World:
 
 
 def _set_options(spec: mujoco.MjSpec, scenario: Scenario) -> None:
-    # Air with the scenario's mean wind; MuJoCo's inertia-box fluid model gives
-    # the airframe drag relative to the moving air. Gusts are set per tick by the mission.
-    spec.option.density = AIR_DENSITY_KGPM3
-    spec.option.viscosity = AIR_VISCOSITY_PAS
-    spec.option.wind = [*scenario.wind.mean_mps, 0.0]
+    # Wind is a drag force applied by sim/flight.py, so the model has no air of its own.
     extent = float(max(scenario.world.size_m))
     spec.stat.extent = extent
     spec.stat.center = [0.0, 0.0, 0.0]
@@ -158,6 +158,14 @@ def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> N
                 material="ground", group=0, friction=[1.0, 0.01, 0.001])
 
 
+# What a blocked site holds: obstacles clearly too big to land on or beside.
+_BLOCKED_PARAMS = {
+    "parked_quadrotor": {},
+    "crate": {"size_m": (0.6, 0.4), "height_m": 0.4},
+    "rocks": {"count": 4, "height_m": 0.25, "spread_m": 0.6},
+}
+
+
 def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
     """Obstacles per each site's truth, each site with its own seeded generator."""
     if all(site.truth == "clear" for site in scenario.sites):
@@ -171,11 +179,11 @@ def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.
             builder = {"parked_quadrotor": obstacles.add_parked_quadrotor,
                        "crate": obstacles.add_crate,
                        "rocks": obstacles.add_rocks}[site.obstacle]
-            builder(spec, xy, ground_z, rng=rng)
+            builder(spec, xy, ground_z, rng, **_BLOCKED_PARAMS[site.obstacle])
         elif site.truth == "slope":
-            obstacles.add_slope_patch(spec, xy, ground_z, slope_deg=site.slope_deg, rng=rng)
+            obstacles.add_slope_patch(spec, xy, ground_z, rng, slope_deg=site.slope_deg)
         elif site.truth == "rough":
-            obstacles.add_rubble(spec, xy, ground_z, height_m=site.rubble_m, rng=rng)
+            obstacles.add_rubble(spec, xy, ground_z, rng, height_m=site.rubble_m)
 
 
 def _marker_geom(body, **kw):

@@ -54,7 +54,7 @@ def test_cameras_and_vehicle_names(hilly):
     for name in ("rotor0", "rotor3", "lidar"):
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name) >= 0
     assert {m.geom(g).name for g in world.foot_geom_ids} == set(FOOT_GEOMS)
-    assert m.opt.density > 0 and m.opt.timestep <= 0.002
+    assert m.opt.timestep <= 0.002
 
 
 def test_vehicle_rests_on_the_base_pad(hilly):
@@ -68,9 +68,3 @@ def test_vehicle_rests_on_the_base_pad(hilly):
     vehicle_touching = touching & world.vehicle_geom_ids
     assert vehicle_touching and vehicle_touching <= world.foot_geom_ids
     assert d.qpos[2] - world.base_ground_m[2] == pytest.approx(world.rest_height_m, abs=0.01)
-
-
-def test_wind_from_scenario(raw):
-    raw["wind"] = {"mean_mps": [3.0, -1.0]}
-    m = build_world(parse_scenario(raw)).model
-    assert np.allclose(m.opt.wind, [3.0, -1.0, 0.0])

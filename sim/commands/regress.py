@@ -1,0 +1,110 @@
+"""`landsite regress [SCENARIO_OR_DIR...]`: the mission regression suite."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+DEFAULT_SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "regression"
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "regress", help="run scenarios with an [expect] table and report pass/fail (exit 1 on any failure)",
+        description="Fly every scenario (without video) and compare outcome, landed site, sites sensed in "
+                    "order, touchdown error, actual cost against the model cost of the branch taken, and "
+                    "perceived site outcomes against the truth. Prints a table; exit 1 on any failure.")
+    p.add_argument("paths", nargs="*", metavar="SCENARIO_OR_DIR",
+                   help=f"scenario files or folders of them (default {DEFAULT_SUITE})")
+    p.add_argument("--json", action="store_true", help="print one JSON object per scenario instead of the table")
+    p.set_defaults(handler=regress)
+
+
+def scenario_files(paths: list[str]) -> list[Path]:
+    from sim.scenario import ScenarioError
+
+    files: list[Path] = []
+    for raw in paths or [str(DEFAULT_SUITE)]:
+        path = Path(raw)
+        if path.is_dir():
+            files.extend(sorted(path.glob("*.toml")))
+        elif path.is_file():
+            files.append(path)
+        else:
+            raise ScenarioError(f"{path}: no such scenario file or folder")
+    return files
+
+
+def check(scenario, summary: dict) -> list[str]:
+    """Every way the run differs from the scenario's [expect] table (empty: pass)."""
+    e = scenario.expect
+    failures = []
+    if summary["outcome"] != e.outcome:
+        failures.append(f"outcome {summary['outcome']} ({summary.get('reason', '')}), expected {e.outcome}")
+    if e.landed_site is not None and summary["landed_site"] != e.landed_site:
+        failures.append(f"landed at {summary['landed_site']}, expected {e.landed_site}")
+    if e.visited is not None and tuple(summary["visited"]) != e.visited:
+        failures.append(f"visited {summary['visited']}, expected {list(e.visited)}")
+    if summary["outcome"] in ("landed", "returned_to_base"):
+        err = summary["touchdown_error_m"]
+        if err is None or err > e.max_touchdown_error_m:
+            failures.append(f"touchdown error {err} m > {e.max_touchdown_error_m} m")
+        model = summary["model_cost"]
+        if model is not None and abs(summary["actual_cost"] - model) > e.cost_rel_tol * model:
+            failures.append(f"actual cost {summary['actual_cost']:.1f} differs from the model cost "
+                            f"{model:.1f} by more than {100 * e.cost_rel_tol:.0f} %")
+    if e.perceived_equals_truth:
+        wrong = [name for name, ok in summary["perceived_equals_truth"].items() if not ok]
+        if wrong:
+            failures.append("perceived outcome differs from truth at " + ", ".join(
+                f"{n} ({summary['sensed'][n]} vs {summary['truth'][n]}: {summary['sense_reasons'][n]})" for n in wrong))
+    return failures
+
+
+def regress(args: argparse.Namespace) -> int:
+    from sim.commands.run import progress_printer
+    from sim.mission import run_scenario
+    from sim.scenario import load_scenario
+
+    scenarios = [load_scenario(f) for f in scenario_files(args.paths)]
+    scenarios = [s for s in scenarios if s.expect is not None]
+    if not scenarios:
+        print("landsite regress: no scenario with an [expect] table", file=sys.stderr)
+        return 1
+    rows, failed, sensed, agree = [], 0, 0, 0
+    for sc in scenarios:
+        summary = run_scenario(sc, progress=progress_printer())
+        failures = check(sc, summary)
+        failed += bool(failures)
+        sensed += len(summary["perceived_equals_truth"])
+        agree += sum(summary["perceived_equals_truth"].values())
+        rows.append((sc, summary, failures))
+        if args.json:
+            print(json.dumps({"scenario": sc.name, "pass": not failures, "failures": failures,
+                              **{k: summary[k] for k in ("outcome", "landed_site", "visited", "touchdown_error_m",
+                                                         "expected_cost", "model_cost", "actual_cost",
+                                                         "sim_time_s", "wall_time_s")}}), flush=True)
+        elif sys.stderr.isatty():
+            sys.stderr.write("\r" + " " * 40 + "\r")
+    if not args.json:
+        print(format_table(rows))
+        print(f"\n{len(rows) - failed}/{len(rows)} scenarios pass; perceived outcome = truth at "
+              f"{agree}/{sensed} sites sensed")
+    return 1 if failed else 0
+
+
+def format_table(rows) -> str:
+    header = ("scenario", "outcome", "landed", "visited", "td err m", "cost actual/model (expected)",
+              "sim s", "wall s", "result")
+    lines = []
+    for sc, s, failures in rows:
+        td = "-" if s["touchdown_error_m"] is None else f"{s['touchdown_error_m']:.2f}"
+        model = "-" if s["model_cost"] is None else f"{s['model_cost']:.1f}"
+        lines.append((sc.name, s["outcome"], s["landed_site"] or "-", ">".join(s["visited"]) or "-", td,
+                      f"{s['actual_cost']:.1f}/{model} ({s['expected_cost']:.1f})",
+                      f"{s['sim_time_s']:.1f}", f"{s['wall_time_s']:.1f}",
+                      "pass" if not failures else "FAIL: " + "; ".join(failures)))
+    widths = [max(len(str(r[i])) for r in [header, *lines]) for i in range(len(header) - 1)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths) + "  {}"
+    return "\n".join(fmt.format(*r) for r in [header, *lines])

@@ -1,0 +1,71 @@
+"""`landsite run SCENARIO.toml`: fly one mission and write its output folder."""
+from __future__ import annotations
+
+import argparse
+import sys
+
+EXIT_OK, EXIT_FAILED = 0, 1
+FAILED_OUTCOMES = ("crashed", "timeout", "aborted")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="fly one scenario: plan, fly, sense, land; writes summary/events/telemetry (and video)",
+        description="Build the scenario's world, plan with the priors, fly the policy and write "
+                    "DIR/summary.json, DIR/events.jsonl, DIR/telemetry.npz (and DIR/video.mp4 with --video). "
+                    "Exit 1 when the vehicle crashed or timed out, 2 on bad input.")
+    p.add_argument("scenario", metavar="SCENARIO.toml", help="scenario file (docs/scenarios.md)")
+    p.add_argument("--out", metavar="DIR", help="output folder (default runs/<scenario name>)")
+    video = p.add_mutually_exclusive_group()
+    video.add_argument("--video", dest="video", action="store_true", help="render and encode DIR/video.mp4")
+    video.add_argument("--no-video", dest="video", action="store_false", help="no video (default)")
+    p.set_defaults(video=False)
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key before validation, e.g. planner.memory_slots=1, "
+                        "sites.site1.truth=clear, controller.position.xy_p=1.2 (repeatable)")
+    p.add_argument("--seed", type=int, help="replace the scenario's seed")
+    p.set_defaults(handler=run)
+
+
+def progress_printer(stream=sys.stderr):
+    """A one-line progress callback when `stream` is a terminal, else None."""
+    if not stream.isatty():
+        return None
+
+    def show(phase: str, t_s: float) -> None:
+        stream.write(f"\r  {phase:<11s} t = {t_s:7.1f} s")
+        stream.flush()
+
+    return show
+
+
+def run(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sim.mission import Mission, plan_mission
+    from sim.recorder import Recorder
+    from sim.scenario import load_scenario, parse_set_options
+    from sim.world import build_world
+
+    scenario = load_scenario(args.scenario, overrides=parse_set_options(args.set), seed=args.seed)
+    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    world = build_world(scenario)
+    problem, plan = plan_mission(scenario, world)
+    video = None
+    if args.video:
+        from sim.video import VideoConfig
+
+        video = VideoConfig()
+    progress = progress_printer()
+    with Recorder(out, world.model, video=video,
+                  run_info={"scenario": scenario.name, "seed": scenario.seed, "source": scenario.source}) as rec:
+        summary = Mission(scenario, world, problem, plan, recorder=rec, progress=progress).run()
+        rec.finish(summary)
+    if progress is not None:
+        sys.stderr.write("\n")
+    print(f"{scenario.name}: {summary['outcome']}"
+          + (f" at {summary['landed_site']}" if summary["landed_site"] else "")
+          + f"; visited {' -> '.join(summary['visited']) or 'none'}; cost {summary['actual_cost']:.1f} "
+            f"(expected {summary['expected_cost']:.1f}); sim {summary['sim_time_s']:.1f} s "
+            f"in {summary['wall_time_s']:.1f} s wall; output in {out}")
+    return EXIT_FAILED if summary["outcome"] in FAILED_OUTCOMES else EXIT_OK

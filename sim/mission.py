@@ -1,0 +1,465 @@
+"""The mission executive: fly the planner's policy tree with live outcomes.
+
+`FlyTo(i)`: fly the leg to the hover point over site i at cruise height,
+settle, sweep the lidar by yawing the vehicle (a scan every scan period),
+assess; an undecidable site is swept once more and then counts as bad.
+Branch on the perceived outcome. `Land(i)`: if i is not the current site,
+fly back and quick-sense it (a shorter sweep), then descend until the
+touchdown detector fires. `ReturnToBase`: fly home and land on the pad.
+
+Safety monitors run at every control tick and end the run: a contact of any
+vehicle geom but the feet, tilt beyond the limit, leaving the map, a
+non-finite state (`crashed`), or the time limit (`timeout`).
+
+Cost accounting uses the planner's cost model: the same actions priced with
+measured flight (path length or time) and the real touchdown point, beside
+the planner's expected cost and the model cost of the branch taken.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import numpy as np
+
+from sim.flight import AIR_DENSITY_KGPM3
+from sim.scenario import Scenario, flight_leg, hover_point, land2goal_cost
+from sim.world import World
+
+ROTOR_DISC_AREA_M2 = math.pi * 0.127 ** 2  # 10 inch propellers (models/README.md)
+TOUCHDOWN_SETTLE_S = 0.5
+
+
+class MissionEnded(Exception):
+    """Raised inside the control loop by a safety monitor."""
+
+    def __init__(self, outcome: str, reason: str):
+        super().__init__(reason)
+        self.outcome = outcome
+        self.reason = reason
+
+
+@dataclass
+class SiteRecord:
+    """What the mission learned about one sensed site."""
+
+    name: str
+    outcome: str  # "good" | "bad"
+    reason: str
+    truth: str
+    scans: int
+    landing_cost: float | None = None
+    metrics: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def perceived_equals_truth(self) -> bool:
+        return (self.outcome == "good") == (self.truth == "clear")
+
+
+@dataclass
+class Costs:
+    """Running totals in the planner's cost model (`actual`) and physical figures."""
+
+    actual: float = 0.0
+    items: list[tuple[str, str, float]] = field(default_factory=list)
+
+    def add(self, kind: str, where: str, cost: float) -> None:
+        self.actual += float(cost)
+        self.items.append((kind, where, float(cost)))
+
+
+class Mission:
+    """One run of a scenario in a built world, following `plan`.
+
+    `recorder` follows the `sim.recorder.Recorder` interface (or is None);
+    `progress(phase, t_s)` is called about once per sim second for the CLI.
+    """
+
+    def __init__(self, scenario: Scenario, world: World, problem, plan, recorder=None,
+                 progress: Callable[[str, float], None] | None = None):
+        from controller.gains import load_gains
+        from perception.lidar import Lidar, LidarConfig
+        from sim.flight import Flight, WindConfig
+
+        self.scenario = scenario
+        self.world = world
+        self.problem = problem
+        self.plan = plan
+        self.recorder = recorder
+        self.progress = progress
+        m = scenario.mission
+        w = scenario.wind
+        self.flight = Flight.build(
+            world.model, world.data, gains=load_gains(overrides=dict(scenario.controller_overrides)),
+            wind=WindConfig(mean_mps=w.mean_mps, gust_mps=w.gust_mps, gust_time_constant_s=w.gust_time_s,
+                            seed=scenario.seed), seed=scenario.seed)
+        lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
+        self.lidar = Lidar(world.model, lidar_cfg)
+        self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
+        self.phase = "idle"
+        self.target: str | None = None
+        self.message = ""
+        self.costs = Costs()
+        self.sensed: dict[str, SiteRecord] = {}
+        self.visited: list[str] = []
+        self.max_tilt_rad = 0.0
+        self.distance_m = 0.0
+        self.energy_j = 0.0
+        self.airborne_s = 0.0
+        self._last_position = world.data.qpos[:3].copy()
+        self._last_t = 0.0
+        self._next_progress_t = 0.0
+        self._scan_sink: Callable[[float], None] | None = None
+        self._scan_points: np.ndarray | None = None
+        self.touchdown_error_m: float | None = None
+        self.touchdown_xyz: np.ndarray | None = None
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> dict[str, Any]:
+        from planner.policy import FlyTo, Land, ReturnToBase
+
+        wall_start = time.perf_counter()
+        sc = self.scenario
+        self._event("mission_start", sites=[s.name for s in sc.sites], base_xy=list(sc.base_xy),
+                    goal_xy=list(sc.goal_xy), seed=sc.seed)
+        self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
+        outcome, landed_site, reason = "aborted", None, ""
+        node, location = self.plan.policy, None  # None = base
+        try:
+            while True:
+                if isinstance(node, FlyTo):
+                    site = sc.sites[node.site]
+                    self._fly_to_site(node.site, location)
+                    location = node.site
+                    good = self._sense(node.site, quick=False)
+                    node = node.if_good if good else node.if_bad
+                elif isinstance(node, Land):
+                    site = sc.sites[node.site]
+                    if location != node.site:
+                        self._fly_to_site(node.site, location)
+                        location = node.site
+                        if not self._sense(node.site, quick=True):
+                            # The policy assumed the remembered site is still good;
+                            # with no branch left for this, go home.
+                            self._return_to_base(location)
+                            outcome, reason = "returned_to_base", f"{site.name} failed its quick check"
+                            break
+                    self._land_at_site(node.site)
+                    outcome, landed_site, reason = "landed", site.name, "policy: land"
+                    break
+                elif isinstance(node, ReturnToBase):
+                    self._return_to_base(location)
+                    outcome, reason = "returned_to_base", "every site sensed bad"
+                    break
+                else:
+                    raise TypeError(f"unknown policy node {node!r}")
+        except MissionEnded as end:
+            outcome, reason = end.outcome, end.reason
+            self._event("safety_stop", outcome=end.outcome, reason=end.reason)
+        self._set_phase("done", None)
+        self._event("mission_end", outcome=outcome, landed_site=landed_site, reason=reason)
+        return self._summary(outcome, landed_site, reason, time.perf_counter() - wall_start)
+
+    # ------------------------------------------------------------ legs
+    def _fly_to_site(self, site_index: int, location: int | None) -> None:
+        site = self.scenario.sites[site_index]
+        target = hover_point(self.scenario, self.world.terrain, site.xy)
+        self._set_phase("takeoff" if location is None else "cruise", site.name)
+        self._fly_leg(target, cost_kind="fly", where=f"{self._loc_name(location)}->{site.name}")
+
+    def _return_to_base(self, location: int | None) -> None:
+        base_xy = self.scenario.base_xy
+        self._set_phase("return", "base")
+        target = hover_point(self.scenario, self.world.terrain, base_xy)
+        start_t, start_d = self.flight.t, self.distance_m
+        self._fly_leg(target, cost_kind=None, where="")
+        self._descend(np.array([*base_xy, self.world.base_ground_m[2]]), "base")
+        measured = (self.distance_m - start_d) if self.scenario.planner.cost_model == "length" \
+            else (self.flight.t - start_t)
+        self.costs.add("return2base", f"{self._loc_name(location)}->base", measured)
+
+    def _fly_leg(self, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
+        from controller.trajectory import MinJerkPath
+
+        start = self.flight.estimate.position_m.copy()
+        leg = flight_leg(self.scenario, self.world.terrain, start, target_m)
+        yaw0 = self.flight.estimate.yaw_rad
+        d = target_m[:2] - start[:2]
+        heading = math.atan2(d[1], d[0]) if np.hypot(*d) > 1.0 else yaw0
+        heading = yaw0 + _wrap(heading - yaw0)
+        yaws = [yaw0] + [heading] * (len(leg.waypoints_m) - 1)
+        t0, d0 = self.flight.t, self.distance_m
+        ref = MinJerkPath(leg.waypoints_m, yaws, start_time_s=t0, durations_s=leg.durations_s)
+        self.flight.set_reference(ref)
+        settle = self.scenario.mission.settle_time_s
+        self._run_until(lambda f: f.t >= ref.end_time_s + settle
+                        and np.linalg.norm(f.estimate.position_m - target_m) < 0.5,
+                        ref.end_time_s - t0 + settle + 20.0, f"reach {where or 'base'}")
+        if cost_kind is not None:
+            measured = (self.distance_m - d0) if self.scenario.planner.cost_model == "length" \
+                else (self.flight.t - t0)
+            self.costs.add(cost_kind, where, measured)
+
+    # ------------------------------------------------------------ sensing
+    def _sense(self, site_index: int, quick: bool) -> bool:
+        from perception.assess import AssessConfig, assess_site
+        from perception.elevation import ElevationMap
+
+        sc = self.scenario
+        site = sc.sites[site_index]
+        m = sc.mission
+        self._set_phase("quicksense" if quick else "sense", site.name)
+        if not quick:
+            self.visited.append(site.name)
+        assess_cfg = AssessConfig(**dict(sc.assess_overrides))
+        footprint = self.world.footprint()
+        emap = ElevationMap(site.xy, half_size_m=sc.world.pad_radius_m)
+        self._event("sense_start", site=site.name, quick=quick)
+        sweeps, direction = 0, 1.0
+        span = math.radians(m.sweep_deg) * (0.5 if quick else 1.0)
+        duration = m.sweep_time_s * (0.5 if quick else 1.0)
+        while True:
+            scans = self._sweep(emap, direction * span, duration)
+            sweeps += 1
+            assessment = assess_site(emap, site.xy, footprint, assess_cfg)
+            if not assessment.undecidable or sweeps > m.max_rescans:
+                break
+            self._event("rescan", site=site.name, reason=assessment.reason)
+            direction = -direction
+        good = bool(assessment.landable) and not assessment.undecidable
+        reason = assessment.reason
+        if assessment.undecidable:
+            reason = f"undecidable after {sweeps - 1} re-scan(s): {assessment.reason}"
+        kind, cost = ("quicksense", site.quicksense_cost) if quick else ("sense", site.sense_cost * sweeps)
+        self.costs.add(kind, site.name, cost)
+        record = SiteRecord(site.name, "good" if good else "bad", reason, site.truth, scans,
+                            getattr(assessment, "landing_cost", None), dict(assessment.metrics))
+        self._touchdown_target = np.asarray(assessment.touchdown_xyz, float) if good else None
+        if not quick:
+            self.sensed[site.name] = record
+        self.message = f"{site.name}: {'good' if good else 'bad'} ({reason})"
+        self._event("site_assessed", site=site.name, quick=quick, landable=good, reason=reason,
+                    undecidable=bool(assessment.undecidable), sweeps=sweeps, scans=scans,
+                    metrics=dict(assessment.metrics), truth=site.truth,
+                    perceived_equals_truth=record.perceived_equals_truth)
+        self._event("decision", site=site.name, outcome=record.outcome)
+        return good
+
+    def _sweep(self, emap, span_rad: float, duration_s: float) -> int:
+        """Yaw through `span_rad` over the hover point, scanning every scan period."""
+        from controller.trajectory import MinJerkPath
+
+        f = self.flight
+        here = f.setpoint.position_m.copy() if f.setpoint is not None else f.estimate.position_m.copy()
+        yaw0 = f.estimate.yaw_rad
+        t0 = f.t
+        ref = MinJerkPath([here, here], [yaw0, yaw0 + span_rad], start_time_s=t0, durations_s=[duration_s])
+        f.set_reference(ref)
+        period = self.lidar.config.scan_period_s
+        state = {"next": t0, "scans": 0}
+        points: list[np.ndarray] = []
+
+        def scan_due(t_s: float) -> None:
+            while state["next"] + period <= t_s and state["next"] < ref.end_time_s:
+                scan = self.lidar.scan(self.world.data, state["next"], self._estimated_pose_fn())
+                emap.add_scan(scan)
+                points.append(scan.points_m[::8])
+                state["next"] += period
+                state["scans"] += 1
+            self._scan_points = np.concatenate(points[-40:]) if points else None
+
+        self._scan_sink = scan_due
+        try:
+            self._run_until(lambda fl: fl.t >= ref.end_time_s, duration_s + 5.0, "sweep")
+        finally:
+            self._scan_sink = None
+        return state["scans"]
+
+    def _estimated_pose_fn(self):
+        """The body pose the state estimate gives, extrapolated with its rates."""
+        from perception.pose import Pose, quat_from_rotvec, quat_multiply
+
+        est = self.flight.estimate
+        p, v = est.position_m.copy(), est.velocity_mps.copy()
+        q, w = est.quaternion_wxyz.copy(), est.body_rate_radps.copy()
+        t0 = est.time_s
+
+        def pose(t_s: float) -> Pose:
+            dt = t_s - t0
+            return Pose(p + v * dt, quat_multiply(q, quat_from_rotvec(w * dt)))
+
+        return pose
+
+    # ------------------------------------------------------------ landing
+    def _land_at_site(self, site_index: int) -> None:
+        site = self.scenario.sites[site_index]
+        target = self._touchdown_target if self._touchdown_target is not None else \
+            self.world.site_ground_m[site_index]
+        self._descend(target, site.name)
+        self.costs.add("land", site.name, site.land_cost)
+        self.costs.add("land2goal", site.name, land2goal_cost(self.scenario, site, self.touchdown_xyz[:2]))
+
+    def _descend(self, ground_xyz: np.ndarray, where: str) -> None:
+        self._set_phase("land", where)
+        self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
+        landed = self.flight.land(np.asarray(ground_xyz, float), on_control=self._on_control,
+                                  max_time_s=60.0)
+        if not landed:
+            raise MissionEnded("timeout", f"no touchdown detected at {where}")
+        self.touchdown_xyz = self.world.data.xpos[self.world.vehicle_body_id].copy()
+        self.touchdown_xyz[2] -= self.world.rest_height_m
+        self.touchdown_error_m = float(np.linalg.norm(self.touchdown_xyz[:2] - ground_xyz[:2]))
+        self._event("touchdown", where=where, position_m=list(self.touchdown_xyz),
+                    error_m=self.touchdown_error_m)
+        self._set_phase("landed", where)
+
+    # ------------------------------------------------------------ loop taps
+    def _run_until(self, predicate, max_time_s: float, what: str) -> None:
+        if not self.flight.run_until(predicate, max_time_s, on_control=self._on_control):
+            raise MissionEnded("timeout", f"{what}: not done within {max_time_s:.1f} s")
+
+    def _on_control(self, flight) -> None:
+        d, w = self.world.data, self.world
+        t = flight.t
+        self._monitor(t)
+        if self._scan_sink is not None:
+            self._scan_sink(t)
+        pos = d.xpos[w.vehicle_body_id]
+        step = float(np.linalg.norm(pos - self._last_position))
+        dt = t - self._last_t
+        thrust = np.asarray(flight.motor_thrusts_n, float)
+        airborne = self.phase not in ("idle", "landed", "done")
+        if airborne:
+            self.distance_m += step
+            self.airborne_s += dt
+            # ideal induced power of each rotor (momentum theory): T^1.5 / sqrt(2 rho A)
+            self.energy_j += dt * float(np.sum(np.maximum(thrust, 0.0) ** 1.5)) / math.sqrt(
+                2.0 * AIR_DENSITY_KGPM3 * ROTOR_DISC_AREA_M2)
+        self._last_position = pos.copy()
+        self._last_t = t
+        if self.recorder is not None:
+            self._record(flight, t, thrust)
+        if self.progress is not None and t >= self._next_progress_t:
+            self.progress(self.phase, t)
+            self._next_progress_t = t + 1.0
+
+    def _monitor(self, t: float) -> None:
+        m, d, w = self.world.model, self.world.data, self.world
+        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+            raise MissionEnded("crashed", "non-finite simulation state")
+        for i in range(d.ncon):
+            c = d.contact[i]
+            for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
+                if g in w.vehicle_geom_ids and g not in w.foot_geom_ids and other not in w.vehicle_geom_ids:
+                    raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
+        quat = d.xquat[w.vehicle_body_id]
+        tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2))))
+        self.max_tilt_rad = max(self.max_tilt_rad, tilt)
+        if tilt > self.tilt_limit_rad:
+            raise MissionEnded("crashed", f"tilt {math.degrees(tilt):.0f} deg beyond the limit")
+        if not self.scenario.world.contains(tuple(d.xpos[w.vehicle_body_id][:2])):
+            raise MissionEnded("crashed", "left the map")
+        if t > self.scenario.mission.time_limit_s:
+            raise MissionEnded("timeout", f"time limit {self.scenario.mission.time_limit_s:.0f} s")
+
+    def _record(self, flight, t: float, thrust: np.ndarray) -> None:
+        d, w = self.world.data, self.world
+        sp = flight.setpoint
+        body = w.vehicle_body_id
+        qvel_adr = w.model.jnt_dofadr[w.model.body_jntadr[body]]
+        self.recorder.telemetry(
+            t,
+            position_m=d.xpos[body].copy(),
+            velocity_mps=d.qvel[qvel_adr:qvel_adr + 3].copy(),
+            attitude_quat=d.xquat[body].copy(),
+            body_rates_radps=d.qvel[qvel_adr + 3:qvel_adr + 6].copy(),
+            setpoint_position_m=sp.position_m, setpoint_velocity_mps=sp.velocity_mps,
+            setpoint_yaw_rad=sp.yaw_rad, motor_thrust_n=thrust, phase=self.phase,
+            estimate_position_m=flight.estimate.position_m.copy(),
+            wind_mps=flight.wind_mps.copy(),
+        )
+        if self.recorder.frame_due(t):
+            self.recorder.frame(d, self._hud(), scan_points=self._scan_points)
+
+    def _hud(self):
+        from sim.recorder import HudState, SiteHud
+
+        sites = tuple(SiteHud(s.name, s.p_good, self.sensed[s.name].outcome if s.name in self.sensed else "unknown")
+                      for s in self.scenario.sites)
+        return HudState(phase=self.phase, target_site=self.target, sites=sites,
+                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual,
+                        message=self.message, title=self.scenario.name)
+
+    # ------------------------------------------------------------ bookkeeping
+    def _set_phase(self, phase: str, target: str | None) -> None:
+        self.phase, self.target = phase, target
+        self._event("phase", phase=phase, target_site=target)
+
+    def _event(self, kind: str, **fields) -> None:
+        if self.recorder is not None:
+            self.recorder.event(self.flight.t, kind, **fields)
+
+    def _loc_name(self, location: int | None) -> str:
+        return "base" if location is None else self.scenario.sites[location].name
+
+    def _summary(self, outcome: str, landed_site: str | None, reason: str, wall_s: float) -> dict[str, Any]:
+        from planner.policy import rollout
+
+        sc = self.scenario
+        perceived = [self.sensed[s.name].outcome == "good" if s.name in self.sensed else s.p_good >= 0.5
+                     for s in sc.sites]
+        model_cost = None
+        if outcome in ("landed", "returned_to_base"):
+            model_cost = rollout(self.problem, self.plan.policy, perceived).cost
+        return {
+            "scenario": sc.name,
+            "seed": sc.seed,
+            "outcome": outcome,
+            "reason": reason,
+            "landed_site": landed_site,
+            "visited": list(self.visited),
+            "sensed": {k: v.outcome for k, v in self.sensed.items()},
+            "sense_reasons": {k: v.reason for k, v in self.sensed.items()},
+            "truth": {s.name: s.truth for s in sc.sites},
+            "perceived_equals_truth": {k: v.perceived_equals_truth for k, v in self.sensed.items()},
+            "expected_cost": float(self.plan.expected_cost),
+            "model_cost": model_cost,
+            "actual_cost": self.costs.actual,
+            "cost_items": [{"kind": k, "where": w, "cost": c} for k, w, c in self.costs.items],
+            "cost_model": sc.planner.cost_model,
+            "sim_time_s": float(self.flight.t),
+            "wall_time_s": wall_s,
+            "flight_time_s": self.airborne_s,
+            "distance_m": self.distance_m,
+            "energy_proxy_j": self.energy_j,
+            "touchdown_error_m": self.touchdown_error_m,
+            "touchdown_m": None if self.touchdown_xyz is None else [float(x) for x in self.touchdown_xyz],
+            "max_tilt_deg": math.degrees(self.max_tilt_rad),
+            "plan": self.plan.to_dict(),
+        }
+
+
+def _wrap(angle_rad: float) -> float:
+    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def plan_mission(scenario: Scenario, world: World):
+    """The planner's problem (priors + geometry) and its plan."""
+    from planner import solve
+    from sim.scenario import landing_problem
+
+    problem = landing_problem(scenario, world.terrain)
+    p = scenario.planner
+    plan = solve(problem, algorithm=p.algorithm, memory_slots=p.memory_slots, time_limit_s=p.time_limit_s)
+    return problem, plan
+
+
+def run_scenario(scenario: Scenario, recorder=None, progress=None) -> dict[str, Any]:
+    """Build the world, plan on the priors, fly the mission without recording; the summary."""
+    from sim.world import build_world
+
+    world = build_world(scenario)
+    problem, plan = plan_mission(scenario, world)
+    return Mission(scenario, world, problem, plan, recorder=recorder, progress=progress).run()
