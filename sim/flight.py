@@ -157,6 +157,8 @@ class Flight:
                 cascade.update_velocity(est, self.setpoint)
                 if self._landing:
                     self._update_landing()
+        if self.armed:  # a touchdown in this tick disarms before the inner loops run
+            cascade = self.cascade
             if k % div.attitude == 0:
                 cascade.update_attitude(est)
             if k % div.rate == 0:
