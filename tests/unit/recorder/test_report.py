@@ -1,0 +1,50 @@
+"""`landsite report DIR`."""
+from __future__ import annotations
+
+import json
+
+from sim.cli import main
+from sim.recorder import Recorder
+
+
+def test_report_of_finished_run(finished_run, capsys):
+    assert main(["report", str(finished_run)]) == 0
+    out = capsys.readouterr().out
+    assert "outcome    landed at site2" in out
+    assert "site1 (bad, truth blocked) -> site2 (good, truth clear)" in out
+    assert "262.5 spent vs 250.0 expected (+5.0 %)" in out
+    assert "site1: not landable (step 0.4 m)" in out
+    assert "policy     site1? land site1 : (site2? land site2 : (site3? land site3 : (return to base)))" in out
+    assert "scenario   demo (seed 7)" in out
+    assert "telemetry  2000 samples" in out
+    assert "summary.json" in out and "telemetry.npz" in out
+
+
+def test_report_of_interrupted_run_exits_1(tmp_path, demo_scenario, fly_script, capsys):
+    scenario, terrain = demo_scenario
+    try:
+        with Recorder(tmp_path) as rec:
+            fly_script(rec, scenario, terrain, until_s=10.0)
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        pass
+    assert main(["report", str(tmp_path)]) == 1
+    captured = capsys.readouterr()
+    assert "aborted" in captured.out and "recorder_closed" in captured.out
+    assert "did not finish" in captured.err
+
+
+def test_report_of_killed_run_without_summary(tmp_path, capsys):
+    (tmp_path / "events.jsonl").write_text(json.dumps({"t_s": 1.0, "kind": "mission_start"}) + "\n{\"t_s\": 2")
+    assert main(["report", str(tmp_path)]) == 1
+    assert "INCOMPLETE" in capsys.readouterr().out
+
+
+def test_report_bad_folders_exit_2(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "no such folder" in capsys.readouterr().err
+    assert main(["report", str(tmp_path)]) == 2
+    assert "not a run folder" in capsys.readouterr().err
+    (tmp_path / "summary.json").write_text("{oops")
+    assert main(["report", str(tmp_path)]) == 2
+    assert "summary.json: not JSON" in capsys.readouterr().err
