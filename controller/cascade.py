@@ -49,6 +49,8 @@ class Cascade:
         self._thrust_total_max = airframe.thrust_max_n
         v = gains.velocity
         self._tan_tilt_max = math.tan(math.radians(v.tilt_max_deg))
+        self._thrust_max_fraction = v.thrust_max_fraction
+        self._thrust_min_n = self._thrust_total_max * v.thrust_min_fraction
         self._vel_alpha = _lowpass_alpha(v.derivative_cutoff_hz, self._dt["velocity"])
         self._rate_alpha = _lowpass_alpha(gains.rate.derivative_cutoff_hz, self._dt["rate"])
         a = gains.attitude
@@ -57,10 +59,11 @@ class Cascade:
         self._att_p = (a.roll_p, a.pitch_p, a.yaw_p / a.yaw_weight if a.yaw_weight > 1e-4 else 0.0)
         self._rate_max = tuple(math.radians(x) for x in (a.roll_rate_max_dps, a.pitch_rate_max_dps, a.yaw_rate_max_dps))
         r = gains.rate
-        self._rate_p = (r.roll_p, r.pitch_p, r.yaw_p)
-        self._rate_i = (r.roll_i, r.pitch_i, r.yaw_i)
-        self._rate_d = (r.roll_d, r.pitch_d, r.yaw_d)
-        self._rate_ff = (r.roll_ff, r.pitch_ff, r.yaw_ff)
+        self._rate_gains = ((r.roll_p, r.pitch_p, r.yaw_p), (r.roll_i, r.pitch_i, r.yaw_i),
+                            (r.roll_d, r.pitch_d, r.yaw_d), (r.roll_ff, r.pitch_ff, r.yaw_ff))
+        self._rate_integral_max = r.integral_max_radps2
+        self._dt_rate = self._dt["rate"]
+        self._inv_dt_rate = 1.0 / self._dt_rate
         # Landing spools the collective down through this ceiling (fraction of max).
         self.thrust_ceiling_fraction = 1.0
         self.velocity_override: tuple[float, float, float] | None = None
@@ -92,11 +95,11 @@ class Cascade:
         self.attitude_setpoint_wxyz = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
         self.yaw_rate_setpoint_radps = 0.0
         self.collective_thrust_n = self._mass * self._g
-        self.rate_setpoint_radps = [0.0, 0.0, 0.0]
-        self._rate_integral = [0.0, 0.0, 0.0]
-        self._rate_prev: list[float] | None = None
-        self._rate_dot_filtered = [0.0, 0.0, 0.0]
-        self.torque_nm = [0.0, 0.0, 0.0]
+        self.rate_setpoint_radps = (0.0, 0.0, 0.0)
+        self._rate_integral = (0.0, 0.0, 0.0)
+        self._rate_prev: tuple[float, float, float] | None = None
+        self._rate_dot_filtered = (0.0, 0.0, 0.0)
+        self.torque_nm = (0.0, 0.0, 0.0)
         self._saturation = (False, False)  # roll/pitch, yaw
         self._thrust_saturation = 0  # +1 at the ceiling, -1 at the floor
 
@@ -178,66 +181,68 @@ class Cascade:
 
     # --- attitude loop ---------------------------------------------------
     def update_attitude(self, estimate: StateEstimate) -> None:
-        q = estimate.quaternion_wxyz.tolist()
-        w, x, y, z = q
+        w, x, y, z = estimate.quaternion_wxyz.tolist()
         if self.attitude_override is not None:
             qd, collective = self.attitude_override
             yaw_rate_ff = 0.0
         else:
             qd = self.attitude_setpoint_wxyz
             yaw_rate_ff = self.yaw_rate_setpoint_radps
-            f = self.thrust_vector_n
+            fx, fy, fz = self.thrust_vector_n
             # Thrust along the current body z only: no altitude sag while tilting.
-            ez = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-            g = self.gains.velocity
-            fmax = self._thrust_total_max * min(g.thrust_max_fraction, self.thrust_ceiling_fraction)
-            collective = f[0] * ez[0] + f[1] * ez[1] + f[2] * ez[2]
-            collective = min(max(collective, min(self._thrust_total_max * g.thrust_min_fraction, fmax)), fmax)
+            collective = (fx * 2.0 * (x * z + w * y) + fy * 2.0 * (y * z - w * x)
+                          + fz * (1.0 - 2.0 * (x * x + y * y)))
+            fmax = self._thrust_total_max * min(self._thrust_max_fraction, self.thrust_ceiling_fraction)
+            collective = min(max(collective, min(self._thrust_min_n, fmax)), fmax)
         self.collective_thrust_n = collective
 
-        rates = _attitude_error_rates(q, qd, self._yaw_weight)
-        kp = self._att_p
-        rsp = [kp[0] * rates[0], kp[1] * rates[1], kp[2] * rates[2]]
+        ex, ey, ez = _attitude_error(w, x, y, z, qd, self._yaw_weight)
+        kx, ky, kz = self._att_p
+        rx, ry, rz = kx * ex, ky * ey, kz * ez
         if yaw_rate_ff:
             # World z expressed in the body frame carries the yaw rate feed-forward.
-            rsp[0] += 2.0 * (x * z - w * y) * yaw_rate_ff
-            rsp[1] += 2.0 * (y * z + w * x) * yaw_rate_ff
-            rsp[2] += (1.0 - 2.0 * (x * x + y * y)) * yaw_rate_ff
-        for i in range(3):
-            rsp[i] = min(max(rsp[i], -self._rate_max[i]), self._rate_max[i])
-        self.rate_setpoint_radps = rsp
+            rx += 2.0 * (x * z - w * y) * yaw_rate_ff
+            ry += 2.0 * (y * z + w * x) * yaw_rate_ff
+            rz += (1.0 - 2.0 * (x * x + y * y)) * yaw_rate_ff
+        mx, my, mz = self._rate_max
+        self.rate_setpoint_radps = (min(max(rx, -mx), mx), min(max(ry, -my), my), min(max(rz, -mz), mz))
 
     # --- body-rate loop and mixer ------------------------------------------
     def update_rate(self, estimate: StateEstimate) -> list[float]:
         """Returns the rotor thrust commands (N), one per rotor."""
-        dt = self._dt["rate"]
-        omega = estimate.body_rate_radps.tolist()
-        rsp = list(self.rate_override) if self.rate_override is not None else self.rate_setpoint_radps
+        wx, wy, wz = estimate.body_rate_radps.tolist()
+        sx, sy, sz = self.rate_override if self.rate_override is not None else self.rate_setpoint_radps
         if self._rate_prev is None:
-            self._rate_prev = omega
-        alpha = self._rate_alpha
-        rdf = self._rate_dot_filtered
-        prev = self._rate_prev
-        ri = self._rate_integral
-        kp, ki, kd, kff = self._rate_p, self._rate_i, self._rate_d, self._rate_ff
-        inertia = self._inertia
+            self._rate_prev = (wx, wy, wz)
+        px, py, pz = self._rate_prev
+        self._rate_prev = (wx, wy, wz)
+        a, inv_dt, dt = self._rate_alpha, self._inv_dt_rate, self._dt_rate
+        dx, dy, dz = self._rate_dot_filtered
+        dx += a * ((wx - px) * inv_dt - dx)
+        dy += a * ((wy - py) * inv_dt - dy)
+        dz += a * ((wz - pz) * inv_dt - dz)
+        self._rate_dot_filtered = (dx, dy, dz)
+        ex, ey, ez = sx - wx, sy - wy, sz - wz
+        (kpx, kpy, kpz), (kix, kiy, kiz), (kdx, kdy, kdz), (kfx, kfy, kfz) = self._rate_gains
+        ix_, iy_, iz_ = self._rate_integral
+        ax = kpx * ex + ix_ - kdx * dx + kfx * sx
+        ay = kpy * ey + iy_ - kdy * dy + kfy * sy
+        az = kpz * ez + iz_ - kdz * dz + kfz * sz
+        # Integrate only axes the mixer could deliver last tick (anti-windup).
         sat_rp, sat_yaw = self._saturation
-        lim = self.gains.rate.integral_max_radps2
-        ang_acc = [0.0, 0.0, 0.0]
-        for i in range(3):
-            rdf[i] += alpha * ((omega[i] - prev[i]) / dt - rdf[i])
-            e = rsp[i] - omega[i]
-            ang_acc[i] = kp[i] * e + ri[i] - kd[i] * rdf[i] + kff[i] * rsp[i]
-            if not (sat_yaw if i == 2 else sat_rp):
-                ri[i] = min(max(ri[i] + ki[i] * e * dt, -lim), lim)
-        self._rate_prev = omega
-        ix, iy, iz = inertia
-        wx, wy, wz = omega
+        lim = self._rate_integral_max
+        if not sat_rp:
+            ix_ = min(max(ix_ + kix * ex * dt, -lim), lim)
+            iy_ = min(max(iy_ + kiy * ey * dt, -lim), lim)
+        if not sat_yaw:
+            iz_ = min(max(iz_ + kiz * ez * dt, -lim), lim)
+        self._rate_integral = (ix_, iy_, iz_)
+        jx, jy, jz = self._inertia
         # Gyroscopic term w x (I w) makes the loop see a decoupled double integrator.
-        tx = ix * ang_acc[0] + (iz - iy) * wy * wz
-        ty = iy * ang_acc[1] + (ix - iz) * wz * wx
-        tz = iz * ang_acc[2] + (iy - ix) * wx * wy
-        self.torque_nm = [tx, ty, tz]
+        tx = jx * ax + (jz - jy) * wy * wz
+        ty = jy * ay + (jx - jz) * wz * wx
+        tz = jz * az + (jy - jx) * wx * wy
+        self.torque_nm = (tx, ty, tz)
         out = self.mixer.mix(self.collective_thrust_n, tx, ty, tz)
         self._saturation = (out.roll_pitch_saturated, out.yaw_saturated)
         return out.thrusts_n
@@ -284,47 +289,44 @@ def _quat_from_matrix(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple[floa
     return q if q[0] >= 0.0 else (-q[0], -q[1], -q[2], -q[3])
 
 
-def _qmul(a, b) -> tuple[float, float, float, float]:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
+def _attitude_error(w: float, x: float, y: float, z: float, qd, yaw_weight: float) -> tuple[float, float, float]:
+    """PX4's AttitudeControl: the reduced (tilt) attitude first, yaw blended in by `yaw_weight`.
 
-
-def _attitude_error_rates(q, qd, yaw_weight: float) -> tuple[float, float, float]:
-    """PX4's AttitudeControl: reduced attitude first, yaw blended in by `yaw_weight`.
-
-    Returns 2 * imag(q^-1 * q_target), the body-frame rotation (rad) to correct.
+    q = (w, x, y, z) is the attitude, qd the target. Returns 2 imag(q^-1 q_t),
+    the body-frame rotation (rad) that takes q to the weighted target q_t.
+    Written out in floats: this runs at the attitude rate.
     """
-    w, x, y, z = q
     dw, dx, dy, dz = qd
-    ez = (2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y))
-    ezd = (2.0 * (dx * dz + dw * dy), 2.0 * (dy * dz - dw * dx), 1.0 - 2.0 * (dx * dx + dy * dy))
-    # Shortest rotation taking ez onto ezd (world frame).
-    dot = ez[0] * ezd[0] + ez[1] * ezd[1] + ez[2] * ezd[2]
-    cx = ez[1] * ezd[2] - ez[2] * ezd[1]
-    cy = ez[2] * ezd[0] - ez[0] * ezd[2]
-    cz = ez[0] * ezd[1] - ez[1] * ezd[0]
-    rw = 1.0 + dot
-    n = math.sqrt(rw * rw + cx * cx + cy * cy + cz * cz)
-    if n < 1e-6:  # ez and ezd opposite: no unique shortest arc, use the full target
-        q_red = (dw, dx, dy, dz)
+    # Body z axes of the attitude and of the target, in the world frame.
+    ax, ay, az = 2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)
+    bx, by, bz = 2.0 * (dx * dz + dw * dy), 2.0 * (dy * dz - dw * dx), 1.0 - 2.0 * (dx * dx + dy * dy)
+    # Shortest rotation taking one onto the other, q_arc = [1 + a.b, a x b] normalised.
+    cw = 1.0 + ax * bx + ay * by + az * bz
+    cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+    n = math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
+    if n < 1e-6:  # opposite axes: no unique shortest arc, aim at the full target
+        rw, rx, ry, rz = dw, dx, dy, dz
     else:
-        q_red = _qmul((rw / n, cx / n, cy / n, cz / n), q)
-    # Remaining rotation about the target's z, scaled by the yaw weight.
-    rw_, rx_, ry_, rz_ = q_red
-    mw, mx, my, mz = _qmul((rw_, -rx_, -ry_, -rz_), (dw, dx, dy, dz))
+        cw, cx, cy, cz = cw / n, cx / n, cy / n, cz / n
+        # q_red = q_arc * q: the current attitude tilted onto the target's z
+        rw = cw * w - cx * x - cy * y - cz * z
+        rx = cw * x + cx * w + cy * z - cz * y
+        ry = cw * y - cx * z + cy * w + cz * x
+        rz = cw * z + cx * y - cy * x + cz * w
+    # q_mix = q_red^-1 * qd: what is left is a rotation about the target z.
+    mw = rw * dw + rx * dx + ry * dy + rz * dz
+    mz = rw * dz - rx * dy + ry * dx - rz * dw
     if mw < 0.0:
         mw, mz = -mw, -mz
-    mw = min(max(mw, -1.0), 1.0)
-    mz = min(max(mz, -1.0), 1.0)
-    yaw_part = (math.cos(yaw_weight * math.acos(mw)), 0.0, 0.0, math.sin(yaw_weight * math.asin(mz)))
-    target = _qmul(q_red, yaw_part)
-    ew, ex, ey, ez_ = _qmul((w, -x, -y, -z), target)
+    half = yaw_weight * math.acos(min(mw, 1.0)) if mz >= 0.0 else -yaw_weight * math.acos(min(mw, 1.0))
+    yw, yz = math.cos(half), math.sin(half)
+    # q_t = q_red * (yw, 0, 0, yz)
+    tw, tx, ty, tz = rw * yw - rz * yz, rx * yw + ry * yz, ry * yw - rx * yz, rz * yw + rw * yz
+    # q_e = q^-1 * q_t
+    ew = w * tw + x * tx + y * ty + z * tz
+    ex = w * tx - x * tw - y * tz + z * ty
+    ey = w * ty + x * tz - y * tw - z * tx
+    ez = w * tz - x * ty + y * tx - z * tw
     if ew < 0.0:
-        ex, ey, ez_ = -ex, -ey, -ez_
-    return (2.0 * ex, 2.0 * ey, 2.0 * ez_)
+        return (-2.0 * ex, -2.0 * ey, -2.0 * ez)
+    return (2.0 * ex, 2.0 * ey, 2.0 * ez)

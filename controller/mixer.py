@@ -26,6 +26,7 @@ class Mixer:
         self.n_rotors = airframe.n_rotors
         # Plain floats: the mixer runs every rate-loop tick, where numpy's
         # per-call overhead on 4-vectors costs more than the arithmetic.
+        self._rows = tuple(tuple(float(v) for v in row) for row in mixer)
         self._thrust_col = [float(v) for v in mixer[:, 0]]
         self._roll_col = [float(v) for v in mixer[:, 1]]
         self._pitch_col = [float(v) for v in mixer[:, 2]]
@@ -34,23 +35,21 @@ class Mixer:
         self.output = MixerOutput([0.0] * self.n_rotors)
 
     def mix(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> MixerOutput:
-        fmax = self.rotor_thrust_max_n
+        f = [t * thrust_n + r * roll_nm + p * pitch_nm + y * yaw_nm for t, r, p, y in self._rows]
         out = self.output
-        u = [t * thrust_n + r * roll_nm + p * pitch_nm
-             for t, r, p in zip(self._thrust_col, self._roll_col, self._pitch_col)]
-        fy = [y * yaw_nm for y in self._yaw_col]
-        f = [a + b for a, b in zip(u, fy)]
-        if min(f) >= 0.0 and max(f) <= fmax:
+        if min(f) >= 0.0 and max(f) <= self.rotor_thrust_max_n:
             out.thrusts_n = f
             out.roll_pitch_saturated = out.yaw_saturated = False
             return out
-        return self._desaturate(thrust_n, roll_nm, pitch_nm, u, fy)
+        return self._desaturate(thrust_n, roll_nm, pitch_nm, yaw_nm)
 
-    def _desaturate(self, thrust_n, roll_nm, pitch_nm, u, fy) -> MixerOutput:
+    def _desaturate(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> MixerOutput:
         fmax = self.rotor_thrust_max_n
         out = self.output
         out.roll_pitch_saturated = False
+        fy = [y * yaw_nm for y in self._yaw_col]
         rp = [r * roll_nm + p * pitch_nm for r, p in zip(self._roll_col, self._pitch_col)]
+        u = [t * thrust_n + x for t, x in zip(self._thrust_col, rp)]
         spread = max(rp) - min(rp)
         if spread > fmax:
             scale = fmax / spread

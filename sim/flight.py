@@ -131,8 +131,9 @@ class Flight:
         self.reference = reference
 
     def arm(self) -> None:
-        """Motors on again after a landing (integrators cleared), holding the current position."""
+        """Motors on (again, after a landing or `vehicle.place`), integrators cleared, holding the current position."""
         self.armed = True
+        self.estimate = self.vehicle.read_estimate(self.data)
         self.detector.reset()
         self.landing_stage = LandingStage.FLYING
         self.cascade.thrust_ceiling_fraction = 1.0

@@ -75,6 +75,7 @@ class Vehicle:
         self._act_adr = np.array([model.actuator_actadr[i] for i in self.actuator_ids])
         gains = model.actuator_gainprm[self.actuator_ids, 0]
         self._ctrl_per_newton = 1.0 / gains
+        self._unit_gain = bool(np.all(gains == 1.0))
 
         # One contiguous block of sensordata if the sensors are adjacent (they
         # are in quadrotor.xml and stay so under MjSpec attach); views into a
@@ -208,7 +209,7 @@ class Vehicle:
             data.ctrl[self._ctrl_slice] = thrusts_n
         else:
             data.ctrl[self.actuator_ids] = thrusts_n
-        if np.any(self._ctrl_per_newton != 1.0):
+        if not self._unit_gain:
             data.ctrl[self.actuator_ids] *= self._ctrl_per_newton
 
     def place(self, data: mujoco.MjData, position_m, yaw_rad: float = 0.0, velocity_mps=(0.0, 0.0, 0.0),
