@@ -10,8 +10,8 @@ Mission-facing API (see docs/controller.md):
   flight.run_until(predicate, max_time_s, on_control=None) -> bool,
   flight.fly_to(...), flight.hover(...), flight.land(...) -> bool,
   and for the recorder: flight.estimate, flight.setpoint,
-  flight.motor_thrusts_n, flight.landing_stage, flight.landed, flight.armed,
-  flight.wind_mps.
+  flight.motor_thrusts_n, flight.landing_stage (detector stage, always
+  running), flight.landed, flight.landed_time_s, flight.armed, flight.wind_mps.
 `on_control(flight)` and `predicate(flight)` are called at every
 velocity-loop tick (100 Hz with the default gains).
 """
@@ -92,6 +92,7 @@ class Flight:
         self._div = cascade.divisors
         self._k = 0
         self.armed = True
+        mujoco.mj_forward(model, data)  # sensors of the current state (no state change)
         self.estimate: StateEstimate = vehicle.read_estimate(data)
         self.reference = Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad)
         self.setpoint: Setpoint = self.reference.sample(data.time)
@@ -116,6 +117,11 @@ class Flight:
     @property
     def landed(self) -> bool:
         return self.landing_stage == LandingStage.LANDED
+
+    @property
+    def landed_time_s(self) -> float | None:
+        """Sim time at which the detector declared LANDED (None before)."""
+        return self.detector.landed_time_s
 
     @property
     def wind_mps(self) -> np.ndarray:
@@ -156,8 +162,7 @@ class Flight:
                 cascade.update_position(est, self.setpoint)
             if velocity_tick:
                 cascade.update_velocity(est, self.setpoint)
-                if self._landing:
-                    self._update_landing()
+                self._update_landing()
         if self.armed:  # a touchdown in this tick disarms before the inner loops run
             cascade = self.cascade
             if k % div.attitude == 0:
@@ -256,11 +261,14 @@ class Flight:
         return self.estimate.position_m.copy()
 
     def _update_landing(self) -> None:
+        """The detector runs at every velocity tick (its stage is telemetry); only `land()` acts on it."""
         cascade = self.cascade
         hover = self.vehicle.airframe.hover_thrust_n
         stage = self.detector.update(self.t, cascade.collective_thrust_n / hover, self.estimate.velocity_mps,
                                      cascade.velocity_setpoint_mps[2], self.estimate.body_rate_radps)
         self.landing_stage = stage
+        if not self._landing:
+            return
         if stage == LandingStage.LANDED:
             self.armed = False
             self.motor_thrusts_n = [0.0] * len(self.motor_thrusts_n)

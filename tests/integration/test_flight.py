@@ -1,0 +1,202 @@
+"""Closed-loop flights in MuJoCo: the numbers issue 3 asks for, measured on the real simulation."""
+import json
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from controller.gains import load_gains, load_specs
+from controller.landing import LandingStage
+from controller.trajectory import Hold
+from sim.cli import main
+from sim.commands.tune import step_response, track
+from sim.flight import Flight, WindConfig
+from sim.vehicle import VEHICLE_XML, SensorNoise, load_scene
+
+pytestmark = pytest.mark.slow
+
+
+def hovering_flight(position=(0.0, 0.0, 2.0), **kwargs):
+    model, data = load_scene()
+    flight = Flight.build(model, data, **kwargs)
+    flight.vehicle.place(data, position)
+    flight.arm()
+    return flight
+
+
+def foot_contact(flight) -> bool:
+    feet = set(flight.vehicle.foot_geom_ids.tolist())
+    return any(c.geom1 in feet or c.geom2 in feet for c in flight.data.contact[:flight.data.ncon])
+
+
+def test_hover_10s_under_2cm_rms():
+    flight = hovering_flight()
+    target = np.array([0.0, 0.0, 2.0])
+    flight.set_reference(Hold(target, 0.0))
+    errors = []
+    flight.run_until(None, 10.0, lambda f: errors.append(np.linalg.norm(f.vehicle.position_true_m(f.data) - target)))
+    assert len(errors) == 1000
+    assert np.sqrt(np.mean(np.square(errors))) < 0.02
+
+
+@pytest.mark.parametrize("axis", ["x", "y", "z"])
+def test_one_metre_step(axis):
+    m = step_response("position", axis, 1.0).metrics
+    assert m.overshoot_pct < 10.0
+    assert m.settling_time_s < 3.0
+    assert m.steady_state_error < 0.02
+
+
+def test_30deg_yaw_step_keeps_altitude():
+    m = step_response("position", "yaw", 30.0).metrics
+    assert m.settling_time_s < 3.0 and m.overshoot_pct < 10.0
+    assert m.max_altitude_loss_m < 0.05
+
+
+def test_figure8_tracking_within_5cm_rms():
+    res = track("figure8")
+    assert res.metrics.duration_s == pytest.approx(2 * math.pi / 0.42, abs=0.02)
+    assert res.metrics.rms_error_m <= 0.05
+    assert res.metrics.max_error_m < 0.1
+    # it really flew the figure: the x extent of the flown path is the reference's
+    assert np.ptp(res.flown_m[:, 0]) == pytest.approx(10.0, abs=0.1)
+
+
+def test_landing_from_5m_is_soft_and_detected():
+    flight = hovering_flight((0.0, 0.0, 5.0))
+    contact = {}
+    early_stage = []
+
+    def watch(f):
+        if "t" not in contact and foot_contact(f):
+            contact["t"] = f.t
+            contact["vz"] = f.data.qvel[f.vehicle.qvel_adr + 2]
+        if "t" not in contact and f.landing_stage != LandingStage.FLYING:
+            early_stage.append((f.t, f.landing_stage))
+
+    assert flight.land([0.0, 0.0, 0.0], on_control=watch)
+    assert not early_stage, f"detector left FLYING before any foot touched: {early_stage[:3]}"
+    assert abs(contact["vz"]) < 0.5
+    assert 0.0 < flight.landed_time_s - contact["t"] < 1.5
+    assert not flight.armed and flight.landed
+    flight.run_until(None, 0.5)
+    assert np.all(flight.data.act[:4] < 0.05)  # motors idle after landing
+    assert np.linalg.norm(flight.vehicle.position_true_m(flight.data)[:2]) < 0.05
+    assert flight.vehicle.position_true_m(flight.data)[2] == pytest.approx(flight.vehicle.rest_height_m, abs=0.005)
+
+
+def test_detector_silent_in_low_hover_and_fast_descent():
+    model, data = load_scene()
+    flight = Flight.build(model, data)
+    low = np.array([0.0, 0.0, flight.vehicle.rest_height_m + 0.10])  # feet 10 cm above the ground
+    flight.vehicle.place(data, low)
+    flight.arm()
+    flight.set_reference(Hold(low, 0.0))
+    stages = []
+    flight.run_until(None, 10.0, lambda f: stages.append(f.landing_stage))
+    assert set(stages) == {LandingStage.FLYING}
+    assert not foot_contact(flight)
+    flight.fly_to([[0.0, 0.0, 10.0]], cruise_speed_mps=3.0)
+    speeds = []
+    assert flight.fly_to([[0.0, 0.0, 1.0]], cruise_speed_mps=3.0,
+                         on_control=lambda f: (stages.append(f.landing_stage), speeds.append(-f.estimate.velocity_mps[2])))
+    assert max(speeds) > 1.8
+    assert set(stages) == {LandingStage.FLYING}
+
+
+def test_set_gain_changes_the_step_response(capsys):
+    assert main(["tune", "step", "--loop", "position", "--axis", "x", "--json"]) == 0
+    default = json.loads(capsys.readouterr().out)
+    assert main(["tune", "step", "--loop", "position", "--axis", "x", "--set", "controller.position.xy_p=0.8",
+                 "--json"]) == 0
+    soft = json.loads(capsys.readouterr().out)
+    for key in ("rise_time_s", "overshoot_pct", "settling_time_s", "steady_state_error", "max_altitude_loss_m"):
+        assert key in default
+    assert soft["rise_time_s"] > 1.5 * default["rise_time_s"]
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["--set", "controller.position.nope=1"], "controller.position.nope"),
+    (["--set", "controller.position.xy_p=50"], "controller.position.xy_p = 50.0 is outside"),
+    (["--set", "controller.rate.roll_p=nan"], "controller.rate.roll_p must be finite"),
+])
+def test_bad_gain_exits_2_naming_the_key(argv, match, capsys):
+    assert main(["tune", "step", *argv]) == 2
+    assert match in capsys.readouterr().err
+
+
+def test_inner_loop_steps_and_plots(tmp_path, capsys):
+    for loop, axis in (("rate", "roll"), ("attitude", "pitch"), ("velocity", "z")):
+        m = step_response(loop, axis).metrics
+        assert m.rise_time_s < {"rate": 0.1, "attitude": 0.3, "velocity": 1.0}[loop]
+        assert m.overshoot_pct < 20.0
+    png = tmp_path / "step.png"
+    assert main(["tune", "step", "--loop", "attitude", "--axis", "roll", "--plot", str(png)]) == 0
+    assert png.stat().st_size > 10_000
+    png = tmp_path / "track.png"
+    assert main(["tune", "track", "--path", "circle", "--json", "--plot", str(png)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["rms_error_m"] < 0.05 and png.stat().st_size > 10_000
+
+
+def test_tune_auto_writes_loadable_gains(tmp_path, capsys):
+    out = tmp_path / "tuned.toml"
+    assert main(["tune", "auto", "--loop", "position", "--keys", "controller.position.xy_p",
+                 "--evaluations", "4", "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["cost_after"] <= report["cost_before"]
+    tuned = load_gains(out)
+    assert tuned.position.xy_p == pytest.approx(report["gains_after"]["controller.position.xy_p"])
+    assert set(load_specs(out)) == set(load_specs())
+
+
+def test_wind_is_rejected_and_deterministic():
+    finals = []
+    for _ in range(2):
+        flight = hovering_flight(wind=WindConfig(mean_mps=(4.0, -2.0), gust_mps=1.0, seed=5))
+        target = np.array([0.0, 0.0, 2.0])
+        flight.set_reference(Hold(target, 0.0))
+        errors = []
+        flight.run_until(None, 20.0, lambda f: errors.append(np.linalg.norm(f.vehicle.position_true_m(f.data) - target)))
+        assert np.linalg.norm(flight.data.xfrc_applied[flight.vehicle.body_id, :3]) > 0.3
+        assert max(errors[500:]) < 0.15
+        finals.append(flight.vehicle.position_true_m(flight.data).copy())
+    np.testing.assert_array_equal(finals[0], finals[1])
+
+
+def test_hover_with_sensor_noise_stays_close():
+    noise = SensorNoise(position_sigma_m=0.02, velocity_sigma_mps=0.05, attitude_sigma_rad=0.005,
+                        gyro_sigma_radps=0.01, accel_sigma_mps2=0.1, gyro_bias_sigma_radps=0.005)
+    flight = hovering_flight(noise=noise, seed=2)
+    target = np.array([0.0, 0.0, 2.0])
+    flight.set_reference(Hold(target, 0.0))
+    errors = []
+    flight.run_until(None, 10.0, lambda f: errors.append(np.linalg.norm(f.vehicle.position_true_m(f.data) - target)))
+    assert np.sqrt(np.mean(np.square(errors))) < 0.1
+
+
+@pytest.mark.filterwarnings("ignore:Attaching a spec with an empty prefix")
+def test_mission_style_flight_in_an_attached_world():
+    world = mujoco.MjSpec()
+    world.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    world.worldbody.add_geom(name="terrain", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1], pos=[0, 0, 1.5])
+    frame = world.worldbody.add_frame(pos=[-10.0, -10.0, 0.0])
+    frame.attach_body(mujoco.MjSpec.from_file(str(VEHICLE_XML)).body("quadrotor"), "", "")
+    model = world.compile()
+    data = mujoco.MjData(model)
+    flight = Flight.build(model, data)
+    ground = 1.5
+    flight.vehicle.place(data, [-10.0, -10.0, ground + flight.vehicle.rest_height_m], motors_hover=False)
+    flight.arm()
+    assert flight.fly_to([[-10.0, -10.0, ground + 4.0], [8.0, 6.0, ground + 4.0]], yaw_rad=1.0, cruise_speed_mps=4.0)
+    assert flight.hover([8.0, 6.0, ground + 4.0], 6.0, yaw_rad=1.0, yaw_to_rad=1.0 + math.pi)
+    assert flight.estimate.yaw_rad == pytest.approx(1.0 + math.pi - 2 * math.pi, abs=0.02)
+    assert flight.land([8.0, 6.0, ground])
+    assert np.linalg.norm(flight.vehicle.position_true_m(data)[:2] - [8.0, 6.0]) < 0.05
+
+
+def test_bench_sim_reports_both_rates(capsys):
+    assert main(["bench", "sim", "--sim-time", "1", "--repeat", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["closed_loop_realtime_factor"] > 0 and out["bare_step_realtime_factor"] > out["closed_loop_realtime_factor"]
