@@ -62,13 +62,25 @@ class LandingProblem:
 
     @property
     def clear_preferences(self) -> bool:
-        """True when sensing good is never worse than sensing bad.
+        """True when the good outcome of sensing is never worse than the bad one.
 
         Return-to-base is allowed only once every site is bad, so a bad outcome
-        gains that option; it cannot beat landing when every return cost is at
-        least the site's land + land2goal cost.
+        gains that option. A vehicle that found site i good can still do
+        whatever the bad outcome would, except that where it would return from
+        site j it lands at i instead (fly back, quick-sense, land). That is no
+        worse when every return cost covers it: return2base[j] >=
+        fly[j -> i] + quicksense[i] + land[i] + land2goal[i] for all i, j
+        (no flight or quick-sense when i = j).
         """
-        return bool(np.all(self.return2base_cost >= self.finish_cost - 1e-12))
+        return not self.clear_preference_violations()
+
+    def clear_preference_violations(self) -> list[tuple[int, int]]:
+        """(j, i) pairs where returning from site j is cheaper than landing at i instead."""
+        n = self.n_sites
+        land_instead = self.fly_cost[1:, 1:] + self.quicksense_cost[None, :] + self.finish_cost[None, :]
+        land_instead[np.arange(n), np.arange(n)] = self.finish_cost
+        j, i = np.nonzero(self.return2base_cost[:, None] < land_instead - 1e-9)
+        return list(zip(j.tolist(), i.tolist()))
 
     # ------------------------------------------------------------ constructors
     @classmethod

@@ -53,12 +53,13 @@ def run(args: argparse.Namespace) -> int:
 
         warm_up()  # so planning_time_s measures planning, not loading compiled kernels
     for number, (path, problem) in enumerate(problems, start=1):
-        if not problem.clear_preferences:
-            sites = [problem.names[i] for i in range(problem.n_sites)
-                     if problem.return2base_cost[i] < problem.finish_cost[i]]
-            print(f"landsite: warning: {path}: return2base_cost below land + land2goal cost at "
-                  f"{', '.join(sites)}: clear preferences do not hold, PPCP's optimality guarantee is void",
-                  file=sys.stderr)
+        violations = problem.clear_preference_violations()
+        if violations:
+            j, i = violations[0]
+            print(f"landsite: warning: {path}: return2base_cost of {problem.names[j]} is below flying to "
+                  f"{problem.names[i]} and landing there ({len(violations)} such pairs): clear preferences "
+                  f"do not hold, PPCP's optimality guarantee is void and its estimate may differ from the "
+                  f"policy's cost", file=sys.stderr)
         plan = solve(problem, algorithm=args.algorithm, memory_slots=args.memory, time_limit_s=args.time_limit)
         if args.json:
             print(json.dumps({"problem": str(path), **plan.to_dict()}), flush=True)
