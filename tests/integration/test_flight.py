@@ -30,14 +30,18 @@ def foot_contact(flight) -> bool:
     return any(c.geom1 in feet or c.geom2 in feet for c in flight.data.contact[:flight.data.ncon])
 
 
-def test_hover_10s_under_2cm_rms():
-    flight = hovering_flight()
+def test_hover_10s_under_2cm_rms_after_takeoff():
+    model, data = load_scene()
+    flight = Flight.build(model, data)
+    flight.vehicle.place(data, [0.0, 0.0, flight.vehicle.rest_height_m], motors_hover=False)
+    flight.arm()
     target = np.array([0.0, 0.0, 2.0])
+    assert flight.fly_to(target, cruise_speed_mps=2.0)  # returns near the target, not settled
     flight.set_reference(Hold(target, 0.0))
     errors = []
     flight.run_until(None, 10.0, lambda f: errors.append(np.linalg.norm(f.vehicle.position_true_m(f.data) - target)))
     assert len(errors) == 1000
-    assert np.sqrt(np.mean(np.square(errors))) < 0.02
+    assert 0.0 < np.sqrt(np.mean(np.square(errors))) < 0.02
 
 
 @pytest.mark.parametrize("axis", ["x", "y", "z"])
