@@ -64,8 +64,11 @@ class Cascade:
         self._rate_integral_max = r.integral_max_radps2
         self._dt_rate = self._dt["rate"]
         self._inv_dt_rate = 1.0 / self._dt_rate
-        # Landing spools the collective down through this ceiling (fraction of max).
+        # Landing spools the collective down through this ceiling (fraction of max)
+        # and, once the feet are down, stops pushing sideways (PX4 does the same on
+        # ground contact): horizontal thrust zero, xy integrators frozen.
         self.thrust_ceiling_fraction = 1.0
+        self.ground_contact = False
         self.velocity_override: tuple[float, float, float] | None = None
         self.attitude_override: tuple[tuple[float, float, float, float], float] | None = None
         self.rate_override: tuple[float, float, float] | None = None
@@ -156,6 +159,8 @@ class Cascade:
         fz = min(max(fz, fmin), fmax)
         fxy = math.hypot(fx, fy)
         fxy_max = min(fz * self._tan_tilt_max, math.sqrt(max(fmax * fmax - fz * fz, 0.0)))
+        if self.ground_contact:
+            fxy_max = 0.0
         if fxy > fxy_max:
             s = fxy_max / fxy
             fx_lim, fy_lim = fx * s, fy * s
@@ -168,8 +173,9 @@ class Cascade:
         arw = 2.0 / g.xy_p if g.xy_p > 0.0 else 0.0
         ex = ev[0] - arw * (fx - fx_lim) / m
         ey = ev[1] - arw * (fy - fy_lim) / m
-        vi[0] += g.xy_i * ex * dt
-        vi[1] += g.xy_i * ey * dt
+        if not self.ground_contact:
+            vi[0] += g.xy_i * ex * dt
+            vi[1] += g.xy_i * ey * dt
         if not (self._thrust_saturation > 0 and ev[2] > 0.0) and not (self._thrust_saturation < 0 and ev[2] < 0.0):
             vi[2] += g.z_i * ev[2] * dt
         lim = g.integral_max_mps2

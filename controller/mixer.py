@@ -2,9 +2,12 @@
 
 The mixing matrix is the pseudo-inverse of the airframe's allocation matrix,
 which `sim/vehicle.py` derives from the model's rotor sites and gears. Motor
-saturation is handled in PX4's order of priority: roll/pitch first (scaled
-down only if their spread alone exceeds the rotor range), then collective
-thrust (shifted to fit), then yaw (scaled down to what is left).
+saturation is handled in PX4's order of priority, airmode off (PX4's
+default): roll/pitch first, scaled down only if their spread alone exceeds
+the rotor range; then collective thrust, lowered when a rotor would exceed
+its maximum; at the low end roll/pitch are scaled down rather than thrust
+raised, so a vehicle spooling down on the ground never lifts to make torque;
+yaw last, scaled to what is left.
 """
 from __future__ import annotations
 
@@ -47,19 +50,23 @@ class Mixer:
         fmax = self.rotor_thrust_max_n
         out = self.output
         out.roll_pitch_saturated = False
-        fy = [y * yaw_nm for y in self._yaw_col]
         rp = [r * roll_nm + p * pitch_nm for r, p in zip(self._roll_col, self._pitch_col)]
-        u = [t * thrust_n + x for t, x in zip(self._thrust_col, rp)]
         spread = max(rp) - min(rp)
         if spread > fmax:
-            scale = fmax / spread
-            u = [t * thrust_n + scale * x for t, x in zip(self._thrust_col, rp)]
+            rp = [x * fmax / spread for x in rp]
             out.roll_pitch_saturated = True
-        # Shift along the collective-thrust column so only the thrust changes.
-        over = max((ui - fmax) / t for ui, t in zip(u, self._thrust_col))
-        under = min(ui / t for ui, t in zip(u, self._thrust_col))
-        shift = -over if over > 0.0 else (-under if under < 0.0 else 0.0)
-        u = [ui + shift * t for ui, t in zip(u, self._thrust_col)]
+        base = [t * thrust_n for t in self._thrust_col]
+        # Too much: lower the collective (along its column, so only thrust changes).
+        over = max((b + x - fmax) / t for b, x, t in zip(base, rp, self._thrust_col))
+        if over > 0.0:
+            base = [b - over * t for b, t in zip(base, self._thrust_col)]
+        # Too little: scale roll/pitch down until the lowest rotor is at zero.
+        if min(b + x for b, x in zip(base, rp)) < 0.0:
+            scale = min((max(b, 0.0) / -x for b, x in zip(base, rp) if x < 0.0), default=1.0)
+            rp = [scale * x for x in rp]
+            out.roll_pitch_saturated = True
+        u = [b + x for b, x in zip(base, rp)]
+        fy = [y * yaw_nm for y in self._yaw_col]
         lam = 1.0
         for ui, y in zip(u, fy):
             if y > 0.0:

@@ -251,6 +251,8 @@ class Flight:
             return self.run_until(lambda f: f.landed, budget, on_control)
         finally:
             self._landing = False
+            self.cascade.ground_contact = False
+            self.cascade.thrust_ceiling_fraction = 1.0
 
     # --- internals ------------------------------------------------------------
     def _path_start(self) -> np.ndarray:
@@ -269,11 +271,13 @@ class Flight:
         self.landing_stage = stage
         if not self._landing:
             return
+        cascade.ground_contact = stage >= LandingStage.GROUND_CONTACT
         if stage == LandingStage.LANDED:
             self.armed = False
             self.motor_thrusts_n = [0.0] * len(self.motor_thrusts_n)
             self.vehicle.write_thrusts(self.data, self.motor_thrusts_n)
             cascade.thrust_ceiling_fraction = 1.0
+            cascade.ground_contact = False
         elif stage >= LandingStage.GROUND_CONTACT:
             # Spool the collective down from hover to zero over spool_down_s.
             full = self.vehicle.airframe.thrust_max_n

@@ -177,7 +177,7 @@ def test_hover_with_sensor_noise_stays_close():
     flight.set_reference(Hold(target, 0.0))
     errors = []
     flight.run_until(None, 10.0, lambda f: errors.append(np.linalg.norm(f.vehicle.position_true_m(f.data) - target)))
-    assert np.sqrt(np.mean(np.square(errors))) < 0.1
+    assert np.sqrt(np.mean(np.square(errors))) < 0.03
 
 
 @pytest.mark.filterwarnings("ignore:Attaching a spec with an empty prefix")

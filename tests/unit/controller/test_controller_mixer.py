@@ -47,9 +47,14 @@ def test_roll_pitch_scaled_only_when_their_spread_exceeds_the_range():
     assert wrench(f)[1] > 0 and wrench(f)[2] == pytest.approx(0.0, abs=1e-9)
 
 
-def test_low_thrust_is_raised_to_keep_attitude_authority():
+def test_low_thrust_scales_roll_pitch_instead_of_raising_thrust():
     mixer = Mixer(AIRFRAME)
-    out = mixer.mix(0.2, 0.2, 0.0, 0.0)
+    out = mixer.mix(0.2, 0.2, 0.0, 0.0)  # airmode off: never lift to make torque
     f = np.array(out.thrusts_n)
-    assert np.all(f >= 0)
-    assert wrench(f)[1] == pytest.approx(0.2)
+    assert out.roll_pitch_saturated and np.all(f >= 0)
+    w = wrench(f)
+    assert w[0] == pytest.approx(0.2)
+    assert 0.0 < w[1] < 0.2
+    assert min(f) == pytest.approx(0.0, abs=1e-12)
+    zero = np.array(mixer.mix(0.0, 0.1, -0.1, 0.01).thrusts_n)
+    np.testing.assert_allclose(zero, 0.0, atol=1e-12)
