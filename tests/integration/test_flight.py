@@ -204,3 +204,23 @@ def test_bench_sim_reports_both_rates(capsys):
     assert main(["bench", "sim", "--sim-time", "1", "--repeat", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["closed_loop_realtime_factor"] > 0 and out["bare_step_realtime_factor"] > out["closed_loop_realtime_factor"]
+
+
+@pytest.mark.filterwarnings("ignore:Attaching a spec with an empty prefix")
+def test_lands_on_a_10deg_slope_in_wind():
+    world = mujoco.MjSpec()
+    world.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    half = math.radians(10.0) / 2
+    world.worldbody.add_geom(name="slope", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1],
+                             quat=[math.cos(half), 0, math.sin(half), 0])
+    world.worldbody.add_frame(pos=[0, 0, 3]).attach_body(mujoco.MjSpec.from_file(str(VEHICLE_XML)).body("quadrotor"), "", "")
+    model = world.compile()
+    data = mujoco.MjData(model)
+    flight = Flight.build(model, data, wind=WindConfig(mean_mps=(4.0, 2.0), gust_mps=1.5, seed=3))
+    flight.vehicle.place(data, [0, 0, 3])
+    flight.arm()
+    assert flight.land([0.0, 0.0, 0.0], max_time_s=30.0)
+    feet = set(flight.vehicle.foot_geom_ids.tolist())
+    flight.run_until(None, 2.0)
+    assert all(c.geom1 in feet or c.geom2 in feet for c in data.contact[:data.ncon])
+    assert np.linalg.norm(flight.vehicle.position_true_m(data)[:2]) < 0.3
