@@ -233,7 +233,7 @@ class Recorder:
             return False
         fps = self.video_config.fps
         self._next_frame_t_s = (math.floor(t_s * fps + 1e-6) + 1) / fps
-        main_view = "overview" if t_s < self._cut_until_t_s else "chase"
+        main_view = self.video_config.cut_view if t_s < self._cut_until_t_s else "chase"
         self._video.write(data, hud, main_view, scan_points)
         return True
 

@@ -60,13 +60,16 @@ class VideoConfig:
     crf: int = 26                      # x264 constant rate factor; lower = better, bigger
     preset: str = "veryfast"           # x264 speed preset
     chase_camera: str = "chase"
-    overview_camera: str = "overview"
+    overview_camera: str = "auto"      # "auto" frames the markers (sites, base, goal); else a model camera name
     inset_scale: float = 0.3           # inset width as a fraction of the frame width
-    inset_fps: float = 10.0            # the inset is redrawn this often (sim time)
-    cut_events: tuple[str, ...] = ("site_assessed", "decision", "touchdown")
-    cut_duration_s: float = 2.0        # sim seconds the overview stays the main view after a cut event
-    max_scan_points: int = 1000        # lidar points drawn per frame (subsampled evenly)
-    scan_point_size_m: float = 0.08
+    inset_fps: float = 5.0             # the inset is redrawn this often (sim time)
+    cut_events: tuple[str, ...] = ("sense_start", "site_assessed", "touchdown")
+    cut_duration_s: float = 2.5        # sim seconds the cut view stays the main view after a cut event
+    cut_view: str = "bird"             # "bird" (steep view down on the vehicle) or "overview"
+    bird_distance_m: float = 14.0      # the bird view tracks the vehicle from this far, this steeply
+    bird_elevation_deg: float = -60.0
+    max_scan_points: int = 600         # lidar points drawn per frame (subsampled evenly)
+    scan_point_size_m: float = 0.12
     filename: str = "video.mp4"
 
     def __post_init__(self) -> None:
@@ -79,6 +82,8 @@ class VideoConfig:
             raise VideoError(f"video crf {self.crf}: need 0..51")
         if not (0.0 <= self.inset_scale <= 0.5):
             raise VideoError(f"video inset_scale {self.inset_scale}: need 0..0.5")
+        if self.cut_view not in ("bird", "overview"):
+            raise VideoError(f"video cut_view {self.cut_view!r}: need 'bird' or 'overview'")
         if not (0.0 < self.inset_fps <= self.fps):
             raise VideoError(f"video inset_fps {self.inset_fps}: need 0 < inset_fps <= fps")
         if self.cut_duration_s < 0 or self.max_scan_points < 0 or self.scan_point_size_m <= 0:
@@ -122,21 +127,82 @@ class HudState:
 # ---------------------------------------------------------------- rendering
 
 
-def _camera(model: mujoco.MjModel, name: str, fallback: str) -> mujoco.MjvCamera:
-    """The named model camera, else a free camera: `fallback` is "chase"
-    (tracks the vehicle body) or "overview" (looks down on the whole model)."""
-    cam = mujoco.MjvCamera()
+def _named_camera(model: mujoco.MjModel, name: str) -> mujoco.MjvCamera | None:
     cam_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, name)
-    if cam_id >= 0:
-        cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
-        cam.fixedcamid = cam_id
-        return cam
-    if fallback == "chase":
-        body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
-        cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-        cam.trackbodyid = body_id if body_id >= 0 else min(1, model.nbody - 1)
-        cam.distance, cam.azimuth, cam.elevation = 5.0, 135.0, -25.0
-        return cam
+    if cam_id < 0:
+        return None
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+    cam.fixedcamid = cam_id
+    return cam
+
+
+def _tracking_camera(model: mujoco.MjModel, distance_m: float, elevation_deg: float,
+                     azimuth_deg: float) -> mujoco.MjvCamera:
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    cam.trackbodyid = body_id if body_id >= 0 else min(1, model.nbody - 1)
+    cam.distance, cam.elevation, cam.azimuth = distance_m, elevation_deg, azimuth_deg
+    return cam
+
+
+def _azimuth_deg(data: mujoco.MjData, cam: mujoco.MjvCamera) -> float:
+    """Horizontal viewing direction of a camera, as a free camera's azimuth."""
+    if cam.type == mujoco.mjtCamera.mjCAMERA_FIXED:
+        forward = -data.cam_xmat[cam.fixedcamid].reshape(3, 3)[:, 2]
+        return math.degrees(math.atan2(forward[1], forward[0]))
+    return float(cam.azimuth)
+
+
+def _framing_camera(model: mujoco.MjModel, data: mujoco.MjData, azimuth_deg: float, aspect: float,
+                    elevation_deg: float = -55.0) -> mujoco.MjvCamera | None:
+    """A free camera that frames the mission area: the marker geoms (site
+    rings, base pad, goal flag) and the vehicle. None without markers."""
+    markers = np.flatnonzero(model.geom_group == MARKER_GEOMGROUP)
+    if markers.size == 0:
+        return None
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+    points = np.vstack([data.geom_xpos[markers]] + ([data.xpos[body_id][None]] if body_id >= 0 else []))
+    az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
+    forward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
+    right = np.array([math.sin(az), -math.cos(az), 0.0])
+    up = np.cross(right, forward)
+    lookat = 0.5 * (points.min(axis=0) + points.max(axis=0))
+    tan_y = 0.85 * math.tan(math.radians(model.vis.global_.fovy) / 2.0)   # 15 % border
+    tan_x = tan_y * aspect
+
+    def projected(distance_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = points - (lookat - distance_m * forward)
+        depth = v @ forward
+        return depth, (v @ right) / np.maximum(depth, 1e-6), (v @ up) / np.maximum(depth, 1e-6)
+
+    def fits(distance_m: float) -> bool:
+        depth, x, y = projected(distance_m)
+        return bool(np.all(depth > 0.1) and np.all(np.abs(x) <= tan_x) and np.all(np.abs(y) <= tan_y))
+
+    def fitted_distance() -> float:
+        near, far = 1.0, 10.0 * (float(np.ptp(points, axis=0).max()) + 10.0)
+        for _ in range(30):   # bisection: fitting is monotonic in the distance
+            mid = 0.5 * (near + far)
+            near, far = (near, mid) if fits(mid) else (mid, far)
+        return far
+
+    # Perspective pushes the near side further off-centre: recentre the image once, then refit.
+    distance_m = fitted_distance()
+    _, x, y = projected(distance_m)
+    lookat = lookat + distance_m * (0.5 * (x.max() + x.min()) * right + 0.5 * (y.max() + y.min()) * up)
+    distance_m = fitted_distance()
+    cam = mujoco.MjvCamera()
+    cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+    cam.lookat[:] = lookat
+    cam.distance = distance_m
+    cam.azimuth, cam.elevation = azimuth_deg, elevation_deg
+    return cam
+
+
+def _whole_model_camera(model: mujoco.MjModel) -> mujoco.MjvCamera:
+    cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_FREE
     cam.lookat[:] = model.stat.center
     cam.distance = 1.6 * float(model.stat.extent)
@@ -150,7 +216,7 @@ def _make_context(model: mujoco.MjModel, width_px: int, height_px: int) -> mujoc
     only here, so the caller's model gets its own values back."""
     quality, glob = model.vis.quality, model.vis.global_
     saved = (quality.offsamples, quality.numslices, quality.numstacks, glob.offwidth, glob.offheight)
-    quality.offsamples, quality.numslices, quality.numstacks = 0, 12, 6
+    quality.offsamples, quality.numslices, quality.numstacks = 0, 8, 4
     glob.offwidth, glob.offheight = max(glob.offwidth, width_px), max(glob.offheight, height_px)
     try:
         ctx = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_100)
@@ -194,10 +260,7 @@ class SceneRenderer:
         for group in (VEHICLE_GEOMGROUP, MARKER_GEOMGROUP):
             self._option.geomgroup[group] = 1
         self._perturb = mujoco.MjvPerturb()
-        self.cameras = {
-            "chase": _camera(model, config.chase_camera, "chase"),
-            "overview": _camera(model, config.overview_camera, "overview"),
-        }
+        self._cameras: dict[str, mujoco.MjvCamera] = {}
         self._full_rect = mujoco.MjrRect(0, 0, w, h)
         inset_w = int(round(w * config.inset_scale)) // 2 * 2
         inset_h = int(round(inset_w * h / w)) // 2 * 2
@@ -213,9 +276,10 @@ class SceneRenderer:
 
     def render(self, data: mujoco.MjData, main_view: str, out: np.ndarray,
                scan_points: np.ndarray | None = None) -> None:
-        """Draw `main_view` ("chase" or "overview") full frame, the other as inset, into `out` (h, w, 3)."""
+        """Draw `main_view` ("chase", "bird" or "overview") full frame into `out` (h, w, 3), with
+        the overview as inset (the chase view when the overview is the main view)."""
         self._gl.make_current()
-        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self.cameras[main_view],
+        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, main_view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._main_scene)
         if scan_points is not None and len(scan_points) and self.config.max_scan_points:
             self._add_points(scan_points)
@@ -223,16 +287,36 @@ class SceneRenderer:
         mujoco.mjr_readPixels(self._bottom_up, None, self._full_rect, self._ctx)
         np.copyto(out, self._bottom_up[::-1])
         if self.inset_box_px is not None:
-            self._update_inset(data, "overview" if main_view == "chase" else "chase")
+            self._update_inset(data, "chase" if main_view == "overview" else "overview")
             x, y, iw, ih = self.inset_box_px
             out[y:y + ih, x:x + iw] = self._inset_pixels
+
+    def _view_camera(self, data: mujoco.MjData, view: str) -> mujoco.MjvCamera:
+        """Cameras are made on first use: some are placed from the first frame's state."""
+        if view not in self._cameras:
+            self._cameras[view] = self._make_camera(data, view)
+        return self._cameras[view]
+
+    def _make_camera(self, data: mujoco.MjData, view: str) -> mujoco.MjvCamera:
+        cfg = self.config
+        if view == "chase":
+            return (_named_camera(self.model, cfg.chase_camera)
+                    or _tracking_camera(self.model, distance_m=5.0, elevation_deg=-25.0, azimuth_deg=135.0))
+        # Bird and overview look from the chase camera's side, so cuts keep left and right.
+        azimuth_deg = _azimuth_deg(data, self._view_camera(data, "chase"))
+        if view == "bird":
+            return _tracking_camera(self.model, cfg.bird_distance_m, cfg.bird_elevation_deg, azimuth_deg)
+        if view == "overview":
+            framed = _framing_camera(self.model, data, azimuth_deg, cfg.width_px / cfg.height_px) if cfg.overview_camera == "auto" else None
+            return framed or _named_camera(self.model, cfg.overview_camera) or _whole_model_camera(self.model)
+        raise ValueError(f"unknown view {view!r}")
 
     def _update_inset(self, data: mujoco.MjData, view: str) -> None:
         t_s = float(data.time)
         if view == self._inset_view and 0.0 <= t_s - self._inset_t_s < 1.0 / self.config.inset_fps - 1e-9:
             return
         self._inset_view, self._inset_t_s = view, t_s
-        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self.cameras[view],
+        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._inset_scene)
         mujoco.mjr_render(self._inset_rect, self._inset_scene, self._ctx)
         mujoco.mjr_readPixels(self._inset_pixels, None, self._inset_rect, self._ctx)
@@ -352,7 +436,7 @@ def draw_hud(image: np.ndarray, hud: HudState, t_s: float, main_view: str,
     if inset_box_px is not None:
         x, y0, iw, ih = inset_box_px
         cv2.rectangle(image, (x - 1, y0 - 1), (x + iw, y0 + ih), (255, 255, 255), 1)
-        text.put(image, "overview" if main_view == "chase" else "chase", x + 3, y0 + ih - 4, size=0.33)
+        text.put(image, "chase" if main_view == "overview" else "overview", x + 3, y0 + ih - 4, size=0.33)
 
 
 # ---------------------------------------------------------------- encoding
