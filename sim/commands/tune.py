@@ -11,8 +11,10 @@ import json
 import math
 import sys
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import numpy as np
+if TYPE_CHECKING:  # numpy and MuJoCo load inside the handlers, so `landsite --help` stays fast
+    import numpy as np
 
 LOOPS = ("rate", "attitude", "velocity", "position")
 AXES = {
@@ -99,6 +101,8 @@ def step_response(loop: str, axis: str, amplitude: float | None = None, gains=No
     feed-forward); lower loops get their setpoint injected with the loops
     above them bypassed.
     """
+    import numpy as np
+
     from controller.trajectory import Hold, Step
     from controller.tuning import step_metrics
 
@@ -196,6 +200,8 @@ def make_path(path: str, speed_mps: float | None):
 def track(path: str = "figure8", speed_mps: float | None = None, gains=None, periods: float = 1.0) -> TrackResult:
     """Fly one period (by default) of the path from its initial state; error of the true position."""
     import time
+
+    import numpy as np
 
     from controller.tuning import tracking_metrics
 
@@ -303,6 +309,8 @@ def _step_text(o: dict) -> str:
 
 
 def _cmd_track(args) -> int:
+    import numpy as np
+
     from controller.tuning import plot_track
 
     if not (math.isfinite(args.periods) and args.periods > 0):
