@@ -5,8 +5,7 @@ import pytest
 
 from controller.cascade import Cascade, _attitude_error, _attitude_from_thrust
 from controller.gains import load_gains
-from controller.state import Airframe, Setpoint, StateEstimate
-from tests.unit.controller.test_controller_mixer import AIRFRAME
+from controller.state import Setpoint, StateEstimate
 
 
 def hover_estimate(position=(0, 0, 2), quat=(1, 0, 0, 0)):
@@ -28,32 +27,32 @@ def run_all(cascade, est, sp):
     return np.array(cascade.update_rate(est))
 
 
-def test_hover_at_setpoint_commands_hover_thrust():
-    c = Cascade(load_gains(), AIRFRAME, 0.002)
+def test_hover_at_setpoint_commands_hover_thrust(airframe):
+    c = Cascade(load_gains(), airframe, 0.002)
     f = run_all(c, hover_estimate(), setpoint())
     np.testing.assert_allclose(f, 1.5 * 9.81 / 4, rtol=1e-9)
 
 
-def test_position_error_tilts_toward_target_and_feeds_forward_acceleration():
-    c = Cascade(load_gains(), AIRFRAME, 0.002)
+def test_position_error_tilts_toward_target_and_feeds_forward_acceleration(airframe):
+    c = Cascade(load_gains(), airframe, 0.002)
     c.update_position(hover_estimate(), setpoint(position=(1, 0, 2)))
     c.update_velocity(hover_estimate(), setpoint(position=(1, 0, 2)))
     fx, fy, fz = c.thrust_vector_n
     assert fx > 0 and fy == pytest.approx(0) and fz == pytest.approx(1.5 * 9.81)
-    c2 = Cascade(load_gains(), AIRFRAME, 0.002)
+    c2 = Cascade(load_gains(), airframe, 0.002)
     c2.update_velocity(hover_estimate(), setpoint(acceleration=(2.0, 0, 0)))
     assert c2.acceleration_setpoint_mps2[0] == pytest.approx(2.0 + 0.2 * 2.0)  # ff + D on (a_ref - a_meas)
 
 
-def test_tilt_limit_and_vertical_priority():
+def test_tilt_limit_and_vertical_priority(airframe):
     gains = load_gains()
-    c = Cascade(gains, AIRFRAME, 0.002)
+    c = Cascade(gains, airframe, 0.002)
     c.update_velocity(hover_estimate(), setpoint(acceleration=(50.0, 0, 0)))
     fx, fy, fz = c.thrust_vector_n
     assert math.degrees(math.atan2(math.hypot(fx, fy), fz)) == pytest.approx(gains.velocity.tilt_max_deg)
     c.update_velocity(hover_estimate(), setpoint(acceleration=(20.0, 0, 30.0)))
     fx, fy, fz = c.thrust_vector_n
-    fmax = AIRFRAME.thrust_max_n * gains.velocity.thrust_max_fraction
+    fmax = airframe.thrust_max_n * gains.velocity.thrust_max_fraction
     assert fz == pytest.approx(fmax) and fx == pytest.approx(0.0, abs=1e-6)  # vertical first, nothing left
 
 
@@ -80,9 +79,9 @@ def test_attitude_from_thrust_keeps_heading_and_axis():
     assert body_x @ [math.cos(0.7), math.sin(0.7), 0.0] > 0.99
 
 
-def test_rate_integrator_is_bounded():
+def test_rate_integrator_is_bounded(airframe):
     gains = load_gains()
-    c = Cascade(gains, AIRFRAME, 0.002)
+    c = Cascade(gains, airframe, 0.002)
     c.rate_override = (10.0, 0.0, 0.0)
     est = hover_estimate()
     for _ in range(5000):

@@ -5,9 +5,6 @@ import pytest
 from controller.cascade import Cascade
 from controller.gains import (DEFAULT_GAINS_PATH, GainsError, load_gains, load_specs, parse_assignments,
                               write_gains)
-from controller.state import Airframe
-
-import numpy as np
 
 
 def test_every_gain_declared_once_with_unit_range_default():
@@ -73,10 +70,8 @@ def test_written_gains_load_back(tmp_path):
     assert load_specs(out)["controller.velocity.xy_p"].unit == "1/s"
 
 
-def test_loop_rate_must_divide_the_physics_rate():
-    af = Airframe(1.5, np.array([0.01, 0.01, 0.02]),
-                  np.array([[1, 1, 1, 1], [-1, 1, 1, -1], [-1, 1, -1, 1], [-1, -1, 1, 1]], dtype=float) * [[1], [0.1], [0.1], [0.01]],
-                  9.0, 0.03)
+def test_loop_rate_must_divide_the_physics_rate(airframe):
+    af = airframe
     Cascade(load_gains(), af, 0.002)
     with pytest.raises(GainsError, match="controller.attitude.rate_hz = 300.0"):
         Cascade(load_gains(overrides={"controller.attitude.rate_hz": 300}), af, 0.002)
