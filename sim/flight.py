@@ -11,7 +11,8 @@ Mission-facing API (see docs/controller.md):
   flight.fly_to(...), flight.hover(...), flight.land(...) -> bool,
   and for the recorder: flight.estimate, flight.setpoint,
   flight.motor_thrusts_n, flight.landing_stage (detector stage, always
-  running), flight.landed, flight.landed_time_s, flight.armed, flight.wind_mps.
+  running), flight.final_descent, flight.landed, flight.landed_time_s,
+  flight.armed, flight.wind_mps.
 `on_control(flight)` and `predicate(flight)` are called at every
 velocity-loop tick (100 Hz with the default gains).
 """
@@ -117,6 +118,11 @@ class Flight:
     @property
     def landed(self) -> bool:
         return self.landing_stage == LandingStage.LANDED
+
+    @property
+    def final_descent(self) -> bool:
+        """True in the slow final phase of a `land()` descent (for phase bands and the HUD)."""
+        return self._landing and isinstance(self.reference, Descent) and self.reference.in_slow_phase(self.t)
 
     @property
     def landed_time_s(self) -> float | None:

@@ -72,7 +72,11 @@ def test_landing_from_5m_is_soft_and_detected():
     contact = {}
     early_stage = []
 
+    slow_phase = []
+
     def watch(f):
+        if f.final_descent and not slow_phase:
+            slow_phase.append(f.estimate.position_m[2] - f.vehicle.rest_height_m)
         if "t" not in contact and foot_contact(f):
             contact["t"] = f.t
             contact["vz"] = f.data.qvel[f.vehicle.qvel_adr + 2]
@@ -82,6 +86,7 @@ def test_landing_from_5m_is_soft_and_detected():
     assert flight.land([0.0, 0.0, 0.0], on_control=watch)
     assert not early_stage, f"detector left FLYING before any foot touched: {early_stage[:3]}"
     assert abs(contact["vz"]) < 0.5
+    assert slow_phase and slow_phase[0] == pytest.approx(0.8, abs=0.1)  # slow final phase from 0.8 m
     assert 0.0 < flight.landed_time_s - contact["t"] < 1.5
     assert not flight.armed and flight.landed
     flight.run_until(None, 0.5)
