@@ -22,6 +22,7 @@ inconsistent hover state" rule). No such state: converged.
 """
 from __future__ import annotations
 
+import functools
 import itertools
 import time
 
@@ -29,7 +30,7 @@ import numpy as np
 from numba import njit
 
 from planner.plan import Plan
-from planner.policy import BAD, GOOD, UNKNOWN, FlyTo, Land, Node, ReturnToBase, expected_cost, tree_size
+from planner.policy import FlyTo, Land, Node, ReturnToBase, expected_cost, tree_size
 from planner.problem import LandingProblem, ProblemError
 
 ACT_NONE = -1  # not yet explored
@@ -41,17 +42,23 @@ HEURISTIC_PANDORA = 1  # one exact step + Weitzman's index-rule bound of a relax
 
 STATUS_CONVERGED, STATUS_BUDGET, STATUS_GROW = 0, 1, 2
 
-# stats array slots
-_S_SEARCHES, _S_EXPANSIONS, _S_ROWS, _S_KEYS, _S_WALK, _S_PLOC, _S_PBAD, _S_PMEM, _S_LOGGED = range(9)
-_N_STATS = 9
+
+# ------------------------------------------------------------------ packed arguments
+# cost rows (shape (5, n)): p_good, sense, land + land2goal, quick-sense, return-to-base
+_P, _SENSE, _FINISH, _QS, _R2B = range(5)
+# stats slots
+_SEARCHES, _EXPANSIONS, _ROWS, _KEYS, _WALK, _PLOC, _PBAD, _PMEM, _PHASE, _LOGGED, _STACK_FULL = range(11)
+_N_STATS = 11
+_PHASE_SEARCH, _PHASE_FIND, _PHASE_DONE = 0, 1, 2
+# tree rows: kind, site, good child, bad child
+_KIND_FLY, _KIND_LAND, _KIND_RETURN = 0, 1, 2
 
 MAX_SITES = 62
 _MAX_ROW_WIDTH = 200_000
-_INF = np.inf
 
 
 # ------------------------------------------------------------------ hash table of bad sets
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _slot(keys, key):
     mask = keys.size - 1
     h = (np.uint64(key) * np.uint64(0x9E3779B97F4A7C15)) >> np.uint64(23)
@@ -75,14 +82,19 @@ def _rehash(keys, vals, new_size):
     return new_keys, new_vals
 
 
+@njit(cache=True, inline="always")
+def _has_room(n, keys, V, stats, rows):
+    return stats[_ROWS] + rows <= V.shape[0] and 2 * (stats[_KEYS] + rows) <= keys.size
+
+
 # ------------------------------------------------------------------ admissible initial values
 @njit(cache=True)
-def _init_row(row, bad, n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost,
-              mem_mask, mem_sites, V, A, stamp):
-    """Fill row `row` (bad set `bad`) with admissible values; terminal states get their exact value."""
+def _init_row(row, bad, n, k, heuristic, cost, fly, mem_mask, mem_sites, V, A, stamp):
+    """Fill row `row` (bad set `bad`) with admissible values; states with one option get it exactly."""
     M = mem_mask.size
     full = (np.int64(1) << n) - 1
     inf = np.inf
+    p, sense, finish, qs, r2b = cost[_P], cost[_SENSE], cost[_FINISH], cost[_QS], cost[_R2B]
     if bad == full:
         for loc in range(n + 1):
             for c in range(M):
@@ -95,64 +107,84 @@ def _init_row(row, bad, n, k, heuristic, p, sense, finish, qs, r2b, fly, order, 
                     V[row, idx] = inf
                     A[row, idx] = ACT_NONE
         return
-    # Relaxed problem: the flight into site s costs at least its cheapest incoming leg, any
-    # known-good site can be taken at its finish cost, the return costs at least the cheapest
-    # return. Its optimum is Weitzman's order by finish + relax_cost / p, landing at the first good.
-    # tail[i] = value of the index policy over the unknown sites from position i on;
-    # without[s] = the same over the unknown sites minus s.
-    # Later legs start at a site still unknown now, so the cheapest incoming leg is taken over those.
+    # Relaxed problem over the unknown sites U: a leg into s costs at least its cheapest leg from
+    # another site of U (every later leg starts at a site sensed later), a good site can be landed
+    # on at its finish cost, the return costs at least the cheapest return from U. Its optimum
+    # visits U in Weitzman's order of finish + leg_and_sense / p and lands at the first good site:
+    # tail[i] is that policy's value from position i on, without[s] its value over U minus s.
     unknown = np.empty(n, np.int64)
     m = 0
     for s in range(n):
         if not (bad >> s) & 1:
             unknown[m] = s
             m += 1
-    r_min = np.inf
+    r_min = inf
     index = np.empty(m)
-    rc = np.empty(n)
+    step = np.empty(n)
     for i in range(m):
         s = unknown[i]
         r_min = min(r_min, r2b[s])
-        leg = np.inf
+        leg = inf
         for j in range(m):
             a = unknown[j]
             if a != s and fly[a + 1, s + 1] < leg:
                 leg = fly[a + 1, s + 1]
-        if leg == np.inf:
+        if leg == inf:
             leg = 0.0
-        rc[s] = leg + sense[s]
-        index[i] = finish[s] + rc[s] / p[s] if p[s] > 0.0 else np.inf
+        step[s] = leg + sense[s]
+        index[i] = finish[s] + step[s] / p[s] if p[s] > 0.0 else inf
     seq = unknown[:m][np.argsort(index, kind="mergesort")]
-    relax_cost = rc
     tail = np.empty(m + 1)
     tail[m] = r_min
     for i in range(m - 1, -1, -1):
         s = seq[i]
-        tail[i] = relax_cost[s] + p[s] * finish[s] + (1.0 - p[s]) * tail[i + 1]
+        tail[i] = step[s] + p[s] * finish[s] + (1.0 - p[s]) * tail[i + 1]
     without = np.empty(n)
     head = 0.0
     survive = 1.0
     for i in range(m):
         s = seq[i]
         without[s] = head + survive * tail[i + 1]
-        head += survive * (relax_cost[s] + p[s] * finish[s])
+        head += survive * (step[s] + p[s] * finish[s])
         survive *= 1.0 - p[s]
-    bound_all = tail[0]
+    # With memory a remembered site is a fallback, so the relaxed continuation gets an outside
+    # option o (the cheapest remembered finish or return) and Weitzman stops once the index
+    # reaches it: after removing the site at position a of seq, opening the first j sites leaves
+    # head[a, j] + survive[a, j] * o. The j where seq's index reaches o is found by a scan.
+    width = m if k > 0 else 0
+    head_wo = np.empty((width, width))
+    survive_wo = np.empty((width, width))
+    index_wo = np.empty((width, width))
+    position = np.empty(n, np.int64)
+    if k > 0:
+        sorted_index = index[np.argsort(index, kind="mergesort")]
+        for a in range(m):
+            h, sv, j = 0.0, 1.0, 0
+            for i in range(m):
+                if i == a:
+                    continue
+                t = seq[i]
+                head_wo[a, j], survive_wo[a, j], index_wo[a, j] = h, sv, sorted_index[i]
+                h += sv * (step[t] + p[t] * finish[t])
+                sv *= 1.0 - p[t]
+                j += 1
+            head_wo[a, j], survive_wo[a, j], index_wo[a, j] = h, sv, inf
+        for i in range(m):
+            position[seq[i]] = i
     for loc in range(n + 1):
         here = loc - 1
-        h0 = inf
-        if here >= 0 and not (bad >> here) & 1:
-            h0 = finish[here]
-        for i in range(m):
-            s = seq[i]
-            if s == here:
-                continue
-            if heuristic == HEURISTIC_DETERMINISTIC:
-                cand = fly[loc, s + 1] + sense[s] + finish[s]
-            else:
-                cand = fly[loc, s + 1] + sense[s] + p[s] * min(finish[s], bound_all) + (1.0 - p[s]) * without[s]
-            if cand < h0:
-                h0 = cand
+        here_good = here >= 0 and not (bad >> here) & 1
+        h_memoryless = inf  # first leg exact, the rest bounded by the relaxed problem
+        if k == 0:
+            for i in range(m):
+                s = seq[i]
+                if s == here:
+                    continue
+                if heuristic == HEURISTIC_DETERMINISTIC:
+                    cand = fly[loc, s + 1] + sense[s] + finish[s]
+                else:
+                    cand = fly[loc, s + 1] + sense[s] + p[s] * min(finish[s], tail[0]) + (1.0 - p[s]) * without[s]
+                h_memoryless = min(h_memoryless, cand)
         for c in range(M):
             idx = loc * M + c
             stamp[row, idx] = 0
@@ -160,49 +192,67 @@ def _init_row(row, bad, n, k, heuristic, p, sense, finish, qs, r2b, fly, order, 
             if mem_mask[c] & bad or (loc == 0 and (c != 0 or bad != 0)):
                 V[row, idx] = inf
                 continue
-            best = h0
+            best = inf
             best_land = ACT_NONE
-            if here >= 0 and not (bad >> here) & 1 and (k == 0 or (mem_sites[c, 0] == here)):
+            if here_good and (k == 0 or mem_sites[c, 0] == here):
                 best = finish[here]
                 best_land = ACT_LAND0 - here
+            outside = r_min
             for t in range(k):
                 r = mem_sites[c, t]
                 if r < 0:
                     break
+                outside = min(outside, finish[r])
                 if r != here:
                     cand = fly[loc, r + 1] + qs[r] + finish[r]
                     if cand < best:
                         best = cand
                         best_land = ACT_LAND0 - r
-            # With no unknown site left to fly to, the best landing is the exact value.
+            h0 = h_memoryless
             targets = 0
             for i in range(m):
                 s = seq[i]
-                if s != here and not (mem_mask[c] >> s) & 1:
-                    targets += 1
-            if targets == 0:
+                if s == here or (mem_mask[c] >> s) & 1:
+                    continue
+                targets += 1
+                if k > 0:
+                    if heuristic == HEURISTIC_DETERMINISTIC:
+                        cand = fly[loc, s + 1] + sense[s] + finish[s]
+                    else:
+                        a = position[s]
+                        o_good = min(outside, finish[s])
+                        j = 0
+                        while index_wo[a, j] < o_good:
+                            j += 1
+                        w_good = head_wo[a, j] + survive_wo[a, j] * o_good
+                        while index_wo[a, j] < outside:
+                            j += 1
+                        w_bad = head_wo[a, j] + survive_wo[a, j] * outside
+                        cand = fly[loc, s + 1] + sense[s] + p[s] * w_good + (1.0 - p[s]) * w_bad
+                    h0 = min(h0, cand)
+            if targets == 0:  # nothing left to sense: the best landing is the exact value
                 A[row, idx] = best_land
-            V[row, idx] = min(best, h0) if targets > 0 else best
+                V[row, idx] = best
+            else:
+                V[row, idx] = min(best, h0)
 
 
-@njit(cache=True)
-def _get_row(bad, keys, vals, stats, n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost,
-             mem_mask, mem_sites, V, A, stamp):
+@njit(cache=True, inline="always")
+def _get_row(bad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats):
     i = _slot(keys, bad)
     if keys[i] == bad:
         return vals[i]
-    row = stats[_S_ROWS]
+    row = stats[_ROWS]
     keys[i] = bad
     vals[i] = row
-    stats[_S_ROWS] += 1
-    stats[_S_KEYS] += 1
-    _init_row(row, bad, n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost,
-              mem_mask, mem_sites, V, A, stamp)
+    stats[_ROWS] += 1
+    stats[_KEYS] += 1
+    _init_row(row, bad, n, k, heuristic, cost, fly, mem_mask, mem_sites, V, A, stamp)
     return row
 
 
 # ------------------------------------------------------------------ binary heap (lazy deletion)
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_push(hk, hv, size, key, val):
     i = size
     hk[i] = key
@@ -217,7 +267,7 @@ def _heap_push(hk, hv, size, key, val):
     return size + 1
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _heap_pop(hk, hv, size):
     key = hk[0]
     val = hv[0]
@@ -240,22 +290,22 @@ def _heap_pop(hk, hv, size):
     return key, val, size
 
 
-# ------------------------------------------------------------------ one PPCP iteration
+# ------------------------------------------------------------------ ComputePath + UpdateMDP
 @njit(cache=True)
-def _compute_path_and_update(ploc, pbad, pmem, n, k, heuristic, p, sense, finish, qs, r2b, fly, order,
-                             relax_cost, mem_mask, mem_sites, push, pre_ptr, pre_idx,
-                             keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv):
-    """ComputePath(pivot) then UpdateMDP(pivot). Returns the pivot's new value."""
+def _search(ploc, pbad, pmem, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx,
+            keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv):
+    """Backward Dijkstra from the goal over (location, memory) with the pivot's bad set, then
+    UpdateMDP along the found path's preferred outcomes. Needs room for n + 1 new rows."""
     M = mem_mask.size
     W = (n + 1) * M
     full = (np.int64(1) << n) - 1
     inf = np.inf
-    sid = stats[_S_SEARCHES] + 1
-    stats[_S_SEARCHES] = sid
-    row = _get_row(pbad, keys, vals, stats, n, k, heuristic, p, sense, finish, qs, r2b, fly, order,
-                   relax_cost, mem_mask, mem_sites, V, A, stamp)
+    p, sense, finish, qs, r2b = cost[_P], cost[_SENSE], cost[_FINISH], cost[_QS], cost[_R2B]
+    sid = stats[_SEARCHES] + 1
+    stats[_SEARCHES] = sid
+    row = _get_row(pbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
     size = 0
-    # Terminal edges into the goal: land here, land at a remembered site, or return when all bad.
+    # Edges into the goal: land here, land at a remembered site, return when every site is bad.
     for loc in range(n + 1):
         here = loc - 1
         here_good = here >= 0 and not (pbad >> here) & 1
@@ -304,19 +354,19 @@ def _compute_path_and_update(ploc, pbad, pmem, n, k, heuristic, p, sense, finish
             loc = node // M
             c = node - loc * M
             s = loc - 1
-            if s < 0 or (pbad >> s) & 1:
+            if s < 0 or (pbad >> s) & 1 or (k > 0 and mem_sites[c, 0] != s):
                 continue
-            if k > 0 and mem_sites[c, 0] != s:
-                continue
-            # (S_s, c) is the preferred outcome of sensing s from (O_s, c0) for every c0 with push(c0, s) = c.
-            brow = _get_row(pbad | (np.int64(1) << s), keys, vals, stats, n, k, heuristic, p, sense, finish, qs,
-                            r2b, fly, order, relax_cost, mem_mask, mem_sites, V, A, stamp)
+            # (S_s, c) is the preferred outcome of sensing s at (O_s, c0) for each c0 with push(c0, s) = c;
+            # the bad outcome (S_s, bad + s, c0) lies outside this search and is valued by v.
+            brow = _get_row(pbad | (np.int64(1) << s), n, k, heuristic, cost, fly, mem_mask, mem_sites,
+                            keys, vals, V, A, stamp, stats)
             key = c * n + s
             for e in range(pre_ptr[key], pre_ptr[key + 1]):
                 c0 = pre_idx[e]
                 if mem_mask[c0] & pbad:
                     continue
                 v_bad = V[brow, (s + 1) * M + c0]
+                # max(): an outcome estimated cheaper than the preferred one must not shortcut the search
                 go = sense[s] + p[s] * g + (1.0 - p[s]) * max(v_bad, g)
                 oi = s * M + c0
                 if go < gO[oi]:
@@ -344,8 +394,7 @@ def _compute_path_and_update(ploc, pbad, pmem, n, k, heuristic, p, sense, finish
                     gS[idx] = cand
                     bestS[idx] = s
                     size = _heap_push(hk, hv, size, cand, idx)
-    stats[_S_EXPANSIONS] += expansions
-    # UpdateMDP: follow the found path along preferred outcomes.
+    stats[_EXPANSIONS] += expansions
     node = target
     while True:
         V[row, node] = gS[node]
@@ -353,41 +402,33 @@ def _compute_path_and_update(ploc, pbad, pmem, n, k, heuristic, p, sense, finish
         A[row, node] = a
         if a < 0:
             break
-        c = node % M
-        node = (a + 1) * M + push[c, a]
-    return gS[target]
+        node = (a + 1) * M + push[node % M, a]
 
 
+# ------------------------------------------------------------------ pivot selection
 @njit(cache=True)
-def _find_pivot(n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost, mem_mask, mem_sites, push,
-                keys, vals, V, A, stamp, stats, st_bad, st_loc, st_mem, st_depth, tol):
-    """Deepest state on the current policy that is unexplored or inconsistent; -1 in loc if none.
+def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats, st, tol):
+    """Store in stats the deepest state on the current policy that is unexplored or inconsistent.
 
-    Returns (loc, bad, mem, overflow). The policy is walked from the start over both
-    outcomes of each sensing action, each projected state once.
+    Walks the policy from the start over both outcomes of every sensing action, each projected
+    state once. Returns False when the walk ran out of stack or row room (stats[_STACK_FULL]).
     """
     M = mem_mask.size
-    walk = stats[_S_WALK] + 1
-    stats[_S_WALK] = walk
-    cap = st_bad.size
-    top = 0
-    st_bad[0] = 0
-    st_loc[0] = 0
-    st_mem[0] = 0
-    st_depth[0] = 0
+    p, sense = cost[_P], cost[_SENSE]
+    walk = stats[_WALK] + 1
+    stats[_WALK] = walk
+    cap = st.shape[1]
+    st[0, 0] = 0
+    st[1, 0] = 0
+    st[2, 0] = 0
+    st[3, 0] = 0
+    st[4, 0] = _get_row(np.int64(0), n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
     top = 1
     best_depth = -1
     b_loc, b_bad, b_mem = -1, np.int64(0), 0
     while top > 0:
         top -= 1
-        bad = st_bad[top]
-        loc = st_loc[top]
-        c = st_mem[top]
-        d = st_depth[top]
-        if stats[_S_ROWS] + 2 > V.shape[0] or 2 * (stats[_S_KEYS] + 2) > keys.size:
-            return -1, np.int64(0), 0, True
-        row = _get_row(bad, keys, vals, stats, n, k, heuristic, p, sense, finish, qs, r2b, fly, order,
-                       relax_cost, mem_mask, mem_sites, V, A, stamp)
+        bad, loc, c, d, row = st[0, top], st[1, top], st[2, top], st[3, top], st[4, top]
         idx = loc * M + c
         if stamp[row, idx] == walk:
             continue
@@ -402,67 +443,129 @@ def _find_pivot(n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_co
         s = a
         gc = push[c, s]
         sbad = bad | (np.int64(1) << s)
-        brow = _get_row(sbad, keys, vals, stats, n, k, heuristic, p, sense, finish, qs, r2b, fly, order,
-                        relax_cost, mem_mask, mem_sites, V, A, stamp)
+        if top + 2 > cap or not _has_room(n, keys, V, stats, 2):
+            stats[_STACK_FULL] = 1
+            return False
+        brow = _get_row(sbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
         q = fly[loc, s + 1] + sense[s] + p[s] * V[row, (s + 1) * M + gc] + (1.0 - p[s]) * V[brow, (s + 1) * M + c]
         if q > V[row, idx] + tol * max(1.0, abs(q)) and d > best_depth:
             best_depth, b_loc, b_bad, b_mem = d, loc, bad, c
-        if top + 2 > cap:
-            return -1, np.int64(0), 0, True
-        st_bad[top], st_loc[top], st_mem[top], st_depth[top] = sbad, s + 1, c, d + 1
-        top += 1
-        st_bad[top], st_loc[top], st_mem[top], st_depth[top] = bad, s + 1, gc, d + 1
-        top += 1
-    return b_loc, b_bad, b_mem, False
+        st[0, top], st[1, top], st[2, top], st[3, top], st[4, top] = sbad, s + 1, c, d + 1, brow
+        st[0, top + 1], st[1, top + 1], st[2, top + 1], st[3, top + 1], st[4, top + 1] = bad, s + 1, gc, d + 1, row
+        top += 2
+    if b_loc < 0:
+        stats[_PHASE] = _PHASE_DONE
+    else:
+        stats[_PLOC], stats[_PBAD], stats[_PMEM] = b_loc, b_bad, b_mem
+        stats[_PHASE] = _PHASE_SEARCH
+    return True
 
 
 @njit(cache=True)
-def _run(budget, n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost, mem_mask, mem_sites, push,
-         pre_ptr, pre_idx, keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv,
-         st_bad, st_loc, st_mem, st_depth, tol, log):
-    """Run up to `budget` PPCP iterations from the stored pivot. Returns a STATUS_* code."""
+def _run(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp,
+         stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tol, log):
+    """Up to `budget` PPCP iterations from the stored phase. Returns a STATUS_* code."""
     for _ in range(budget):
-        if stats[_S_ROWS] + n + 2 > V.shape[0] or 2 * (stats[_S_KEYS] + n + 2) > keys.size:
+        if stats[_PHASE] == _PHASE_SEARCH:
+            if not _has_room(n, keys, V, stats, n + 2):
+                return STATUS_GROW
+            if stats[_LOGGED] < log.shape[0]:
+                log[stats[_LOGGED], 0] = stats[_PLOC]
+                log[stats[_LOGGED], 1] = stats[_PBAD]
+                log[stats[_LOGGED], 2] = stats[_PMEM]
+                stats[_LOGGED] += 1
+            _search(stats[_PLOC], stats[_PBAD], stats[_PMEM], n, k, heuristic, cost, fly, mem_mask, mem_sites,
+                    push, pre_ptr, pre_idx, keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv)
+            stats[_PHASE] = _PHASE_FIND
+        if not _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats,
+                           st, tol):
             return STATUS_GROW
-        ploc, pbad, pmem = stats[_S_PLOC], stats[_S_PBAD], stats[_S_PMEM]
-        if stats[_S_LOGGED] < log.shape[0]:
-            log[stats[_S_LOGGED], 0] = ploc
-            log[stats[_S_LOGGED], 1] = pbad
-            log[stats[_S_LOGGED], 2] = pmem
-            stats[_S_LOGGED] += 1
-        _compute_path_and_update(ploc, pbad, pmem, n, k, heuristic, p, sense, finish, qs, r2b, fly, order,
-                                 relax_cost, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A,
-                                 stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv)
-        if stats[_S_ROWS] + 2 * n + 2 > V.shape[0] or 2 * (stats[_S_KEYS] + 2 * n + 2) > keys.size:
-            # Walking the policy may touch rows; make room first, then walk on the next call.
-            stats[_S_PLOC] = -2
-            return STATUS_GROW
-        loc, bad, mem, overflow = _find_pivot(n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost,
-                                              mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats,
-                                              st_bad, st_loc, st_mem, st_depth, tol)
-        if overflow:
-            stats[_S_PLOC] = -2
-            return STATUS_GROW
-        if loc < 0:
-            stats[_S_PLOC] = -1
+        if stats[_PHASE] == _PHASE_DONE:
             return STATUS_CONVERGED
-        stats[_S_PLOC], stats[_S_PBAD], stats[_S_PMEM] = loc, bad, mem
     return STATUS_BUDGET
 
 
+# ------------------------------------------------------------------ the policy over real beliefs
 @njit(cache=True)
-def _resume_pivot(n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost, mem_mask, mem_sites, push,
-                  keys, vals, V, A, stamp, stats, st_bad, st_loc, st_mem, st_depth, tol):
-    loc, bad, mem, overflow = _find_pivot(n, k, heuristic, p, sense, finish, qs, r2b, fly, order, relax_cost,
-                                          mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats,
-                                          st_bad, st_loc, st_mem, st_depth, tol)
-    if overflow:
-        return STATUS_GROW
-    if loc < 0:
-        stats[_S_PLOC] = -1
-        return STATUS_CONVERGED
-    stats[_S_PLOC], stats[_S_PBAD], stats[_S_PMEM] = loc, bad, mem
-    return STATUS_BUDGET
+def _extract(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp,
+             stats, gS, gO, bestS, closedS, closedO, hk, hv, tree, frames):
+    """Write the policy tree, walked over real beliefs, into `tree` (kind, site, good, bad).
+
+    A site sensed again after being forgotten repeats its outcome. A state the policy never
+    explored (time limit) gets a search first. If the real state repeats along a path (the
+    projection would circle back to a forgotten good site forever), land at the cheapest known
+    good site instead. Returns the node count, -1 when `tree` or `frames` is full, -2 when a
+    search needs more rows.
+    """
+    M = mem_mask.size
+    finish, qs = cost[_FINISH], cost[_QS]
+    cap = tree.shape[1]
+    depth_cap = frames.shape[1]
+    nodes = 0
+    top = 0
+    # frame: loc, mem, bad, good (the state the node was decided in), node, phase
+    loc, mem, bad, good = 0, 0, np.int64(0), np.int64(0)
+    parent, parent_slot = -1, 0
+    while True:
+        # ---- decide the node for (loc, mem, bad, good)
+        if nodes >= cap:
+            return -1
+        node = nodes
+        nodes += 1
+        if parent >= 0:
+            tree[parent_slot, parent] = node
+        repeated = False
+        for f in range(top):
+            if frames[0, f] == loc and frames[1, f] == mem and frames[2, f] == bad and frames[3, f] == good:
+                repeated = True
+        if repeated:
+            best, site = np.inf, -1
+            for i in range(n):
+                if (good >> i) & 1:
+                    c = finish[i] if loc == i + 1 else fly[loc, i + 1] + qs[i] + finish[i]
+                    if c < best:
+                        best, site = c, i
+            tree[0, node], tree[1, node] = _KIND_LAND, site
+        else:
+            if not _has_room(n, keys, V, stats, n + 2):
+                return -2
+            row = _get_row(bad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
+            a = A[row, loc * M + mem]
+            if a == ACT_NONE:
+                _search(loc, bad, mem, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx,
+                        keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv)
+                a = A[row, loc * M + mem]
+            if a == ACT_RETURN:
+                tree[0, node], tree[1, node] = _KIND_RETURN, -1
+            elif a <= ACT_LAND0:
+                tree[0, node], tree[1, node] = _KIND_LAND, ACT_LAND0 - a
+            else:
+                tree[0, node], tree[1, node] = _KIND_FLY, a
+                if top >= depth_cap:
+                    return -1
+                frames[0, top], frames[1, top], frames[2, top], frames[3, top] = loc, mem, bad, good
+                frames[4, top], frames[5, top] = node, 0
+                top += 1
+        # ---- move to the next pending outcome
+        while top > 0 and frames[5, top - 1] == 2:
+            top -= 1
+        if top == 0:
+            return nodes
+        f = top - 1
+        node_f = frames[4, f]
+        s = tree[1, node_f]
+        bit = np.int64(1) << s
+        loc = s + 1
+        if frames[5, f] == 0:
+            frames[5, f] = 1
+            mem = push[frames[1, f], s]
+            bad, good = frames[2, f] & ~bit, frames[3, f] | bit
+            parent, parent_slot = node_f, 2
+        else:
+            frames[5, f] = 2
+            mem = frames[1, f]
+            bad, good = frames[2, f] | bit, frames[3, f] & ~bit
+            parent, parent_slot = node_f, 3
 
 
 @njit(cache=True)
@@ -472,8 +575,13 @@ def _lookup(keys, vals, bad):
 
 
 # ------------------------------------------------------------------ memory codes
+@functools.lru_cache(maxsize=64)
 def _memory_tables(n: int, k: int):
-    """Codes for ordered tuples of up to k distinct sites (most recent first); code 0 is empty."""
+    """Codes for ordered tuples of up to k distinct sites (most recent first); code 0 is empty.
+
+    push[c, s]: the code after sensing s good (-1 if s is remembered); pre_ptr/pre_idx: for each
+    (code, site), the codes c0 with push[c0, s] == code (CSR).
+    """
     codes: list[tuple[int, ...]] = [()]
     for length in range(1, k + 1):
         codes.extend(itertools.permutations(range(n), length))
@@ -488,7 +596,6 @@ def _memory_tables(n: int, k: int):
     mem_sites = np.full((M, max(k, 1)), -1, np.int64)
     for i, t in enumerate(codes):
         mem_sites[i, : len(t)] = t
-    # Pre-images of push: for each (code, site), the codes c0 with push[c0, site] == code.
     buckets: list[list[int]] = [[] for _ in range(M * n)]
     for c0 in range(M):
         for s in range(n):
@@ -497,11 +604,11 @@ def _memory_tables(n: int, k: int):
     pre_ptr = np.zeros(M * n + 1, np.int64)
     pre_ptr[1:] = np.cumsum([len(b) for b in buckets])
     pre_idx = np.array([c for b in buckets for c in b], np.int64)
-    return codes, index, push, mem_mask, mem_sites, pre_ptr, pre_idx
+    return codes, push, mem_mask, mem_sites, pre_ptr, pre_idx
 
 
 class PPCPSolver:
-    """PPCP state for one problem; `solve()` runs to convergence or the time limit."""
+    """PPCP state for one problem: `run()` iterates (anytime), `policy()` extracts the tree."""
 
     def __init__(self, problem: LandingProblem, memory_slots: int = 0, heuristic: str = "pandora",
                  log_pivots: int = 0):
@@ -514,28 +621,18 @@ class PPCPSolver:
         if heuristic not in ("pandora", "deterministic"):
             raise ValueError(f"heuristic must be 'pandora' or 'deterministic', got {heuristic!r}")
         self.problem, self.n, self.k = problem, n, k
-        self.codes, self.code_index, push, mem_mask, mem_sites, pre_ptr, pre_idx = _memory_tables(n, k)
-        M = len(self.codes)
-        self.M = M
+        self.codes, push, mem_mask, mem_sites, pre_ptr, pre_idx = _memory_tables(n, k)
+        M = self.M = len(self.codes)
         W = (n + 1) * M
         if W > _MAX_ROW_WIDTH:
             raise ProblemError(f"memory_slots: {k} slots over {n} sites make {W} states per bad set; too many")
+        cost = np.empty((5, n))
+        cost[_P], cost[_SENSE], cost[_FINISH] = problem.p_good, problem.sense_cost, problem.finish_cost
+        cost[_QS], cost[_R2B] = problem.quicksense_cost, problem.return2base_cost
         fly = np.ascontiguousarray(problem.fly_cost, dtype=np.float64)
-        sense = np.ascontiguousarray(problem.sense_cost, dtype=np.float64)
-        p = np.ascontiguousarray(problem.p_good, dtype=np.float64)
-        finish = np.ascontiguousarray(problem.finish_cost, dtype=np.float64)
-        incoming = np.where(np.eye(n + 1, dtype=bool), np.inf, fly).min(axis=0)[1:]
-        relax_cost = incoming + sense
-        with np.errstate(divide="ignore"):
-            index = np.where(p > 0, finish + relax_cost / np.maximum(p, 1e-300), np.inf)
-        order = np.argsort(index, kind="stable").astype(np.int64)
-        self._problem_args = (
-            n, k, HEURISTIC_PANDORA if heuristic == "pandora" else HEURISTIC_DETERMINISTIC, p, sense, finish,
-            np.ascontiguousarray(problem.quicksense_cost, dtype=np.float64),
-            np.ascontiguousarray(problem.return2base_cost, dtype=np.float64), fly, order, relax_cost,
-            mem_mask, mem_sites,
-        )
-        self.push, self.pre_ptr, self.pre_idx = push, pre_ptr, pre_idx
+        self._model = (n, k, HEURISTIC_PANDORA if heuristic == "pandora" else HEURISTIC_DETERMINISTIC, cost, fly,
+                       mem_mask, mem_sites, push)
+        self._mem_pre = (pre_ptr, pre_idx)
         rows = 64
         self.keys = np.full(256, -1, np.int64)
         self.vals = np.full(256, -1, np.int64)
@@ -543,158 +640,115 @@ class PPCPSolver:
         self.A = np.empty((rows, W), np.int32)
         self.stamp = np.zeros((rows, W), np.int64)
         self.stats = np.zeros(_N_STATS, np.int64)
-        self.gS = np.empty(W)
-        self.gO = np.empty(n * M)
-        self.bestS = np.empty(W, np.int32)
-        self.closedS = np.zeros(W, np.int64)
-        self.closedO = np.zeros(n * M, np.int64)
-        heap_cap = W + n * M * (n + 2) + 16
-        self.hk = np.empty(heap_cap)
-        self.hv = np.empty(heap_cap, np.int64)
-        self._stack(1024)
+        self._workspace = (np.empty(W), np.empty(n * M), np.empty(W, np.int32), np.zeros(W, np.int64),
+                           np.zeros(n * M, np.int64), np.empty(W + n * M * (n + 2) + 16),
+                           np.empty(W + n * M * (n + 2) + 16, np.int64))
+        self.st = np.empty((5, 256), np.int64)
         self.log = np.zeros((log_pivots, 3), np.int64)
         self.tol = 1e-9
-        self.status = STATUS_BUDGET
-        self._grow()  # creates the start row
 
-    def _stack(self, cap: int) -> None:
-        self.st_bad = np.empty(cap, np.int64)
-        self.st_loc = np.empty(cap, np.int64)
-        self.st_mem = np.empty(cap, np.int64)
-        self.st_depth = np.empty(cap, np.int64)
+    def _table(self):
+        return self.keys, self.vals, self.V, self.A, self.stamp, self.stats
 
     def _grow(self) -> None:
         n = self.n
-        need_rows = int(self.stats[_S_ROWS]) + 4 * n + 8
+        need_rows = int(self.stats[_ROWS]) + 4 * n + 8
         if need_rows > self.V.shape[0]:
             rows = max(need_rows, 2 * self.V.shape[0])
-            W = self.V.shape[1]
-            for name, dtype in (("V", np.float64), ("A", np.int32), ("stamp", np.int64)):
+            for name in ("V", "A", "stamp"):
                 old = getattr(self, name)
-                new = np.zeros((rows, W), dtype)
+                new = np.zeros((rows, old.shape[1]), old.dtype)
                 new[: old.shape[0]] = old
                 setattr(self, name, new)
-        need_keys = 2 * (int(self.stats[_S_KEYS]) + 4 * n + 8)
+        need_keys = 2 * (int(self.stats[_KEYS]) + 4 * n + 8)
         if need_keys > self.keys.size:
             size = self.keys.size
             while size < 2 * need_keys:
                 size *= 2
             self.keys, self.vals = _rehash(self.keys, self.vals, size)
-        if self.stats[_S_ROWS] == 0:
-            self._row(0)
-
-    def _row(self, bad: int) -> int:
-        return int(_get_row(np.int64(bad), self.keys, self.vals, self.stats, *self._problem_args, self.V, self.A,
-                            self.stamp))
-
-    def _search(self, loc: int, bad: int, mem: int) -> None:
-        """One ComputePath + UpdateMDP from a given projected state (used to complete a partial policy)."""
-        self._grow()
-        _compute_path_and_update(loc, np.int64(bad), mem, *self._problem_args, self.push, self.pre_ptr, self.pre_idx,
-                                 self.keys, self.vals, self.V, self.A, self.stamp, self.stats, self.gS, self.gO,
-                                 self.bestS, self.closedS, self.closedO, self.hk, self.hv)
+        if self.stats[_STACK_FULL]:
+            self.st = np.empty((5, 2 * self.st.shape[1]), np.int64)
+            self.stats[_STACK_FULL] = 0
 
     def run(self, time_limit_s: float | None = None) -> bool:
-        """Iterate until convergence (True) or the time limit (False)."""
+        """Iterate until convergence (True) or until the time limit has passed (False)."""
         start = time.perf_counter()
-        budget = 16
-        pa = self._problem_args
+        budget = 1 << 30 if time_limit_s is None else 16
         while True:
-            if self.stats[_S_PLOC] == -2:
-                self._grow()
-                status = _resume_pivot(*pa, self.push, self.keys, self.vals, self.V, self.A, self.stamp, self.stats,
-                                       self.st_bad, self.st_loc, self.st_mem, self.st_depth, self.tol)
-                if status == STATUS_GROW:
-                    self._stack(2 * self.st_bad.size)
-                    continue
-                if status == STATUS_CONVERGED:
-                    self.status = status
-                    return True
-            status = _run(budget, *pa, self.push, self.pre_ptr, self.pre_idx, self.keys, self.vals, self.V, self.A,
-                          self.stamp, self.stats, self.gS, self.gO, self.bestS, self.closedS, self.closedO,
-                          self.hk, self.hv, self.st_bad, self.st_loc, self.st_mem, self.st_depth, self.tol, self.log)
-            self.status = status
+            status = _run(budget, *self._model, *self._mem_pre, *self._table(), *self._workspace, self.st,
+                          self.tol, self.log)
             if status == STATUS_CONVERGED:
                 return True
             if status == STATUS_GROW:
                 self._grow()
                 continue
-            if time_limit_s is not None and time.perf_counter() - start >= time_limit_s:
+            if time.perf_counter() - start >= time_limit_s:
                 return False
             budget = min(2 * budget, 4096)
 
-    # -------------------------------------------------------------- results
+    @property
+    def converged(self) -> bool:
+        return bool(self.stats[_PHASE] == _PHASE_DONE)
+
     def value(self, loc: int, bad: int, mem: int) -> float:
+        """Current v of a projected state (NaN if its bad set was never touched)."""
         row = int(_lookup(self.keys, self.vals, np.int64(bad)))
         return float(self.V[row, loc * self.M + mem]) if row >= 0 else float("nan")
 
-    def action(self, loc: int, bad: int, mem: int) -> int:
-        row = int(_lookup(self.keys, self.vals, np.int64(bad)))
-        if row < 0 or self.A[row, loc * self.M + mem] == ACT_NONE:
-            self._search(loc, bad, mem)
-            row = int(_lookup(self.keys, self.vals, np.int64(bad)))
-        return int(self.A[row, loc * self.M + mem])
+    def initial_values(self, bad: int) -> np.ndarray:
+        """The admissible v-values PPCP starts from for a bad set, indexed [location, memory code]."""
+        W = (self.n + 1) * self.M
+        V, A, stamp = np.empty((1, W)), np.empty((1, W), np.int32), np.zeros((1, W), np.int64)
+        n, k, heuristic, cost, fly, mem_mask, mem_sites, _ = self._model
+        _init_row(0, np.int64(bad), n, k, heuristic, cost, fly, mem_mask, mem_sites, V, A, stamp)
+        return V[0].reshape(self.n + 1, self.M)
 
     def pivots(self) -> list[tuple[int, int, int]]:
-        used = int(min(self.stats[_S_LOGGED], self.log.shape[0]))
+        """(location, bad bitmask, memory code) of the first `log_pivots` searches."""
+        used = int(min(self.stats[_LOGGED], self.log.shape[0]))
         return [tuple(int(v) for v in r) for r in self.log[:used]]
 
     def policy(self) -> Node:
-        """The policy tree, walked over real beliefs (a forgotten site re-sensed repeats its outcome)."""
-        n = self.n
-        status = [UNKNOWN] * n
+        tree = np.empty((4, 4 * self.n + 4), np.int64)
+        frames = np.empty((6, 2 * self.n + 4), np.int64)
+        while True:
+            count = _extract(*self._model, *self._mem_pre, *self._table(), *self._workspace, tree, frames)
+            if count >= 0:
+                break
+            if count == -1:
+                tree = np.empty((4, 2 * tree.shape[1]), np.int64)
+                frames = np.empty((6, 2 * frames.shape[1]), np.int64)
+            self._grow()
+        kind, site, good, bad = (tree[i, :count].tolist() for i in range(4))
 
-        def best_known_landing(loc: int) -> Land:
-            prob = self.problem
-            goods = [i for i in range(n) if status[i] == GOOD]
-            return Land(min(goods, key=lambda i: 0.0 if loc == i + 1 else
-                            prob.fly_cost[loc, i + 1] + prob.quicksense_cost[i] + prob.finish_cost[i]))
+        def build(i: int) -> Node:
+            if kind[i] == _KIND_FLY:
+                return FlyTo(site[i], build(good[i]), build(bad[i]))
+            return Land(site[i]) if kind[i] == _KIND_LAND else ReturnToBase()
 
-        def walk(loc: int, mem: int, on_path: frozenset) -> Node:
-            bad = sum(1 << i for i in range(n) if status[i] == BAD)
-            key = (loc, mem, tuple(status))
-            if key in on_path:
-                # The projection forgot a good site and would circle back to it forever; land instead.
-                return best_known_landing(loc)
-            on_path = on_path | {key}
-            a = self.action(loc, bad, mem)
-            if a == ACT_RETURN:
-                return ReturnToBase()
-            if a <= ACT_LAND0:
-                return Land(ACT_LAND0 - a)
-            s = a
-            before = status[s]
-            branches = []
-            for outcome in (GOOD, BAD):
-                status[s] = outcome
-                next_mem = int(self.push[mem, s]) if outcome == GOOD else mem
-                branches.append(walk(s + 1, next_mem, on_path))
-            status[s] = before
-            return FlyTo(s, branches[0], branches[1])
-
-        return walk(0, 0, frozenset())
+        return build(0)
 
     def stats_dict(self) -> dict:
-        rows = int(self.stats[_S_ROWS])
-        touched = int(np.count_nonzero(np.isfinite(self.V[:rows])))
-        searches = int(self.stats[_S_SEARCHES])
+        rows = int(self.stats[_ROWS])
+        searches = int(self.stats[_SEARCHES])
         return {
             "iterations": searches,
             "searches": searches,
-            "expansions": int(self.stats[_S_EXPANSIONS]),
+            "expansions": int(self.stats[_EXPANSIONS]),
             "bad_sets": rows,
-            "states_touched": touched,
+            "states_touched": int(np.count_nonzero(np.isfinite(self.V[:rows]))),
         }
 
 
 def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: float | None = None,
                heuristic: str = "pandora") -> Plan:
+    """PPCP to convergence, or the best policy when `time_limit_s` runs out (`converged` False)."""
     start = time.perf_counter()
     solver = PPCPSolver(problem, memory_slots, heuristic)
     converged = solver.run(time_limit_s)
-    estimate = solver.value(0, 0, 0)
     policy = solver.policy()
     planning_time = time.perf_counter() - start
+    estimate = solver.value(0, 0, 0)
     stats = solver.stats_dict()
     stats["tree_nodes"] = tree_size(policy)
     evaluated = expected_cost(problem, policy)
@@ -713,11 +767,14 @@ def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: flo
 
 
 def warm_up() -> None:
-    """Load (or compile) every numba kernel once, so that later timings are planning only."""
+    """Load (or compile) every numba kernel once, so that later timings measure planning only."""
     from planner.problem import random_problem
 
     for k in (0, 1):
         solver = PPCPSolver(random_problem(12, 0), k)
-        solver._stack(2)  # force the stack-growth path too
+        solver.st = np.empty((5, 2), np.int64)  # exercise the growth paths too
         solver.run()
         solver.policy()
+    solver = PPCPSolver(random_problem(12, 1), 0)
+    solver.run(time_limit_s=0.0)
+    solver.policy()

@@ -4,7 +4,7 @@ import pytest
 from planner import solve
 from planner.exact import belief_dp, land_when_good_dp, one_slot_dp
 from planner.policy import FlyTo, Land, ReturnToBase, expected_cost, rollout
-from planner.ppcp import PPCPSolver, solve_ppcp
+from planner.ppcp import PPCPSolver, _lookup, solve_ppcp
 from planner.problem import LandingProblem, random_problem
 
 
@@ -92,11 +92,32 @@ def test_two_slots_between_one_slot_and_exact(asymmetric):
 
 
 def test_initial_values_are_admissible(asymmetric):
-    # Every v-value PPCP starts from must be a lower bound: check the start row on fresh solvers.
+    # PPCP's searches are optimal only if v starts below the value it converges to.
+    rng = np.random.default_rng(1)
     for seed in range(30):
         pr = asymmetric(6, 500 + seed) if seed % 2 else random_problem(7, seed)
-        solver = PPCPSolver(pr, 0)
-        assert solver.value(0, 0, 0) <= belief_dp(pr)[0] + 1e-9
+        n = pr.n_sites
+        # Against the converged v of every explored projected state, with and without memory.
+        for k in (0, 1):
+            solver = PPCPSolver(pr, k)
+            solver.run()
+            for bad in range(1 << n):
+                row = int(_lookup(solver.keys, solver.vals, np.int64(bad)))
+                if row < 0:
+                    continue
+                explored = solver.A[row] != -1
+                h = solver.initial_values(bad).reshape(-1)
+                assert np.all(h[explored] <= solver.V[row][explored] + 1e-9)
+        # One slot: against the full-memory optimum of the start and of bad-outcome beliefs.
+        _, V = belief_dp(pr)
+        one = PPCPSolver(pr, 1)
+        assert one.initial_values(0)[0, 0] <= V[0, 0] + 1e-9
+        for bad in rng.integers(1, 1 << n, size=10):
+            code = sum(3 ** j for j in range(n) if (bad >> j) & 1)  # digit 1 = bad
+            h = one.initial_values(int(bad))[:, 0]
+            for j in range(n):
+                if (bad >> j) & 1:
+                    assert h[j + 1] <= V[code, j + 1] + 1e-9
 
 
 def test_anytime_returns_a_complete_policy():
