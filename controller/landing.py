@@ -131,11 +131,16 @@ class TouchdownDetector:
             return self.stage
         c = self.config
         vx, vy, vz = velocity_mps
-        rate = math.sqrt(sum(w * w for w in body_rate_radps))
         contact = (velocity_setpoint_z_mps < -c.descent_command_mps and abs(vz) < c.vz_max_mps
                    and math.hypot(vx, vy) < c.vxy_max_mps and thrust_ratio < c.ground_contact_thrust_ratio)
-        maybe = thrust_ratio < c.low_thrust_ratio and rate < c.body_rate_max_radps
-        held_contact = self._held(LandingStage.GROUND_CONTACT, contact, t_s, c.ground_contact_hold_s)
+        if not contact:  # the in-flight case, every tick: no stage can hold
+            for stage in self._since:
+                self._since[stage] = None
+            self.stage = LandingStage.FLYING
+            return self.stage
+        wx, wy, wz = body_rate_radps
+        maybe = thrust_ratio < c.low_thrust_ratio and math.sqrt(wx * wx + wy * wy + wz * wz) < c.body_rate_max_radps
+        held_contact = self._held(LandingStage.GROUND_CONTACT, True, t_s, c.ground_contact_hold_s)
         held_maybe = self._held(LandingStage.MAYBE_LANDED, held_contact and maybe, t_s, c.maybe_landed_hold_s)
         held_landed = self._held(LandingStage.LANDED, held_maybe, t_s, c.landed_hold_s)
         if held_landed:

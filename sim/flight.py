@@ -90,7 +90,12 @@ class Flight:
         self.detector = TouchdownDetector(detector)
         self.descent_profile = descent
         self.spool_down_s = spool_down_s
-        self._div = cascade.divisors
+        div = cascade.divisors
+        # Which loops tick at each physics step, over one period of all loops.
+        period = math.lcm(div.position, div.velocity, div.attitude, div.rate)
+        self._schedule = [(k % div.position == 0, k % div.velocity == 0, k % div.attitude == 0, k % div.rate == 0)
+                          for k in range(period)]
+        self._control_period_s = div.velocity * model.opt.timestep
         self._k = 0
         self.armed = True
         mujoco.mj_forward(model, data)  # sensors of the current state (no state change)
@@ -136,7 +141,7 @@ class Flight:
     @property
     def control_period_s(self) -> float:
         """Period of `on_control` / `predicate` calls (the velocity loop)."""
-        return self._div.velocity * self.model.opt.timestep
+        return self._control_period_s
 
     def set_reference(self, reference) -> None:
         """Any object with `sample(t_s) -> Setpoint` (see controller.trajectory)."""
@@ -155,13 +160,12 @@ class Flight:
     # --- the loop ---------------------------------------------------------
     def step_physics(self) -> bool:
         """One physics step; returns True when the velocity loop (and callbacks) ticked."""
-        model, data, div, k = self.model, self.data, self._div, self._k
+        model, data, k = self.model, self.data, self._k
+        position_tick, velocity_tick, attitude_tick, rate_tick = self._schedule[k]
         mujoco.mj_step1(model, data)
         est = self.vehicle.read_estimate(data)
-        velocity_tick = k % div.velocity == 0
         if self.armed:
             cascade = self.cascade
-            position_tick = k % div.position == 0
             if position_tick or velocity_tick:
                 self.setpoint = self.reference.sample(data.time)
             if position_tick:
@@ -171,17 +175,17 @@ class Flight:
                 self._update_landing()
         if self.armed:  # a touchdown in this tick disarms before the inner loops run
             cascade = self.cascade
-            if k % div.attitude == 0:
+            if attitude_tick:
                 cascade.update_attitude(est)
-            if k % div.rate == 0:
+            if rate_tick:
                 self.motor_thrusts_n = cascade.update_rate(est)
                 self.vehicle.write_thrusts(data, self.motor_thrusts_n)
         if velocity_tick and self.wind is not None:
-            self.wind.update(self.control_period_s)
+            self.wind.update(self._control_period_s)
             v = self.vehicle.qvel_adr
             data.xfrc_applied[self.vehicle.body_id, :3] = self.wind.force_n(data.qvel[v:v + 3])
         mujoco.mj_step2(model, data)
-        self._k = k + 1
+        self._k = k + 1 if k + 1 < len(self._schedule) else 0
         return velocity_tick
 
     def run_until(self, predicate: Callback | None, max_time_s: float, on_control: Callback | None = None) -> bool:
@@ -272,8 +276,9 @@ class Flight:
         """The detector runs at every velocity tick (its stage is telemetry); only `land()` acts on it."""
         cascade = self.cascade
         hover = self.vehicle.airframe.hover_thrust_n
-        stage = self.detector.update(self.t, cascade.collective_thrust_n / hover, self.estimate.velocity_mps,
-                                     cascade.velocity_setpoint_mps[2], self.estimate.body_rate_radps)
+        stage = self.detector.update(self.data.time, cascade.collective_thrust_n / hover,
+                                     self.estimate.velocity_mps.tolist(), cascade.velocity_setpoint_mps[2],
+                                     self.estimate.body_rate_radps.tolist())
         self.landing_stage = stage
         if not self._landing:
             return
@@ -287,7 +292,7 @@ class Flight:
         elif stage >= LandingStage.GROUND_CONTACT:
             # Spool the collective down from hover to zero over spool_down_s.
             full = self.vehicle.airframe.thrust_max_n
-            step = hover / full * self.control_period_s / self.spool_down_s
+            step = hover / full * self._control_period_s / self.spool_down_s
             current = min(cascade.thrust_ceiling_fraction, cascade.collective_thrust_n / full)
             cascade.thrust_ceiling_fraction = max(current - step, 0.0)
         else:
