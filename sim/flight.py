@@ -229,7 +229,9 @@ class Flight:
         """Hold `position_m` for `duration_s`; with `yaw_to_rad`, yaw from `yaw_rad` to it
         (unwrapped, so +pi is a half turn left) along a minimum-jerk profile over the duration."""
         yaw0 = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
-        p = np.asarray(position_m, dtype=float)
+        p = _finite_point("hover position_m", position_m)
+        if not (math.isfinite(duration_s) and duration_s > 0):
+            raise VehicleError(f"hover duration_s must be positive, got {duration_s}")
         if yaw_to_rad is None:
             self.set_reference(Hold(p, yaw0))
         else:
@@ -245,7 +247,7 @@ class Flight:
         profile (slow final phase), spools down on ground contact, and
         disarms (motors idle) when the detector says LANDED. True if landed.
         """
-        target = np.asarray(touchdown_xyz, dtype=float)
+        target = _finite_point("land touchdown_xyz", touchdown_xyz)
         here = self.estimate.position_m
         yaw = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
         if np.hypot(*(here[:2] - target[:2])) > 0.3:
@@ -297,3 +299,10 @@ class Flight:
             cascade.thrust_ceiling_fraction = max(current - step, 0.0)
         else:
             cascade.thrust_ceiling_fraction = 1.0
+
+
+def _finite_point(what: str, values) -> np.ndarray:
+    p = np.asarray(values, dtype=float)
+    if p.shape != (3,) or not np.all(np.isfinite(p)):
+        raise VehicleError(f"{what} must be three finite numbers, got {values!r}")
+    return p

@@ -12,7 +12,7 @@ from controller.trajectory import Hold
 from sim.cli import main
 from sim.commands.tune import step_response, track
 from sim.flight import Flight, WindConfig
-from sim.vehicle import VEHICLE_XML, SensorNoise, load_scene
+from sim.vehicle import VEHICLE_XML, SensorNoise, VehicleError, load_scene
 
 pytestmark = pytest.mark.slow
 
@@ -229,3 +229,13 @@ def test_lands_on_a_10deg_slope_in_wind():
     flight.run_until(None, 2.0)
     assert all(c.geom1 in feet or c.geom2 in feet for c in data.contact[:data.ncon])
     assert np.linalg.norm(flight.vehicle.position_true_m(data)[:2]) < 0.3
+
+
+def test_bad_manoeuvre_inputs_are_named():
+    flight = hovering_flight()
+    with pytest.raises(VehicleError, match="touchdown_xyz"):
+        flight.land([0.0, float("nan"), 0.0])
+    with pytest.raises(VehicleError, match="position_m"):
+        flight.hover([0.0, 0.0], 1.0)
+    with pytest.raises(ValueError, match="finite"):
+        flight.fly_to([[0.0, 0.0, float("inf")]])
