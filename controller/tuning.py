@@ -19,14 +19,15 @@ class StepMetrics:
     overshoot_pct: float  # peak beyond the target, % of the step
     settling_time_s: float  # after the step, last exit from the 2 % band (NaN if never settled)
     steady_state_error: float  # |mean error| over the last 10 % of the window, in the response's unit
-    max_altitude_loss_m: float  # largest drop below the initial height during the window
+    max_altitude_loss_m: float  # largest drop below the initial height (or a given floor) during the window
 
     def to_dict(self) -> dict[str, float]:
         return {k: (None if isinstance(v, float) and not np.isfinite(v) else v) for k, v in asdict(self).items()}
 
 
 def step_metrics(t_s: np.ndarray, response: np.ndarray, initial: float, target: float, step_time_s: float,
-                 altitude_m: np.ndarray | None = None, band: float = 0.02) -> StepMetrics:
+                 altitude_m: np.ndarray | None = None, altitude_floor_m: float | None = None,
+                 band: float = 0.02) -> StepMetrics:
     t = np.asarray(t_s, dtype=float)
     y = np.asarray(response, dtype=float)
     after = t >= step_time_s
@@ -50,7 +51,8 @@ def step_metrics(t_s: np.ndarray, response: np.ndarray, initial: float, target: 
     loss = 0.0
     if altitude_m is not None:
         z = np.asarray(altitude_m, dtype=float)[after]
-        loss = max(0.0, float(z[0] - z.min()))
+        floor = float(z[0]) if altitude_floor_m is None else altitude_floor_m
+        loss = max(0.0, floor - float(z.min()))
     return StepMetrics(float(rise_time), overshoot, settling, sse, loss)
 
 

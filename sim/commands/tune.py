@@ -178,7 +178,9 @@ def step_response(loop: str, axis: str, amplitude: float | None = None, gains=No
         y[i] = measure()
         z[i] = data.xipos[body, 2]
     setpoint = np.where(t >= STEP_TIME_S, target, initial)
-    metrics = step_metrics(t, y, initial, target, STEP_TIME_S, altitude_m=z)
+    # A vertical step's own motion is not altitude loss: only going below the lower setpoint is.
+    floor = min(initial, target) if (loop, axis) == ("position", "z") else None
+    metrics = step_metrics(t, y, initial, target, STEP_TIME_S, altitude_m=z, altitude_floor_m=floor)
     return StepResult(loop, axis, unit, t, setpoint, y, z, metrics)
 
 
