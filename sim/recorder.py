@@ -185,7 +185,8 @@ class Recorder:
         try:
             if not self._finished:
                 reason = "left without finish()" if exc_type is None else exc_type.__name__
-                self.close(reason=reason, error=None if exc is None else f"{exc_type.__name__}: {exc}")
+                error = None if exc is None else exc_type.__name__ + (f": {exc}" if str(exc) else "")
+                self.close(reason=reason, error=error)
         finally:
             for signum, handler in self._saved_handlers.items():
                 signal.signal(signum, handler)

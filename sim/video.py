@@ -235,6 +235,29 @@ def _height_colors(z_m: np.ndarray) -> np.ndarray:
     return np.hstack([rgb, np.ones((len(z_m), 1))]).astype(np.float32)
 
 
+def _cull_height_fields(scene: mujoco.MjvScene, aspect: float) -> None:
+    """Drop height-field tiles wholly outside the view frustum from the scene.
+
+    MuJoCo draws every geom it is given, and on software GL the terrain's
+    triangles are most of a frame's cost; a chase camera sees a fraction of
+    the tiles.
+    """
+    cam = scene.camera[0]
+    pos, forward, up = np.asarray(cam.pos), np.asarray(cam.forward), np.asarray(cam.up)
+    right = np.cross(forward, up)
+    tan_y = max(abs(cam.frustum_top), abs(cam.frustum_bottom)) / cam.frustum_near
+    tan_x = tan_y * aspect
+    slack_x, slack_y = math.sqrt(1.0 + tan_x ** 2), math.sqrt(1.0 + tan_y ** 2)
+    for i in range(scene.ngeom):
+        geom = scene.geoms[i]
+        if geom.type != mujoco.mjtGeom.mjGEOM_HFIELD:
+            continue
+        v = np.asarray(geom.pos) - pos
+        x, y, z, r = float(v @ right), float(v @ up), float(v @ forward), geom.modelrbound
+        if z < -r or abs(x) - tan_x * z > r * slack_x or abs(y) - tan_y * z > r * slack_y:
+            geom.type = mujoco.mjtGeom.mjGEOM_NONE
+
+
 class SceneRenderer:
     """Main view plus inset as an upright RGB image.
 
@@ -262,6 +285,7 @@ class SceneRenderer:
         self._perturb = mujoco.MjvPerturb()
         self._cameras: dict[str, mujoco.MjvCamera] = {}
         self._full_rect = mujoco.MjrRect(0, 0, w, h)
+        self._aspect = w / h
         inset_w = int(round(w * config.inset_scale)) // 2 * 2
         inset_h = int(round(inset_w * h / w)) // 2 * 2
         margin = max(4, h // 60)
@@ -281,6 +305,7 @@ class SceneRenderer:
         self._gl.make_current()
         mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, main_view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._main_scene)
+        _cull_height_fields(self._main_scene, self._aspect)
         if scan_points is not None and len(scan_points) and self.config.max_scan_points:
             self._add_points(scan_points)
         mujoco.mjr_render(self._full_rect, self._main_scene, self._ctx)
@@ -318,6 +343,7 @@ class SceneRenderer:
         self._inset_view, self._inset_t_s = view, t_s
         mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._inset_scene)
+        _cull_height_fields(self._inset_scene, self._aspect)
         mujoco.mjr_render(self._inset_rect, self._inset_scene, self._ctx)
         mujoco.mjr_readPixels(self._inset_pixels, None, self._inset_rect, self._ctx)
         self._inset_pixels[:] = self._inset_pixels[::-1].copy()

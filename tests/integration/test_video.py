@@ -3,8 +3,9 @@
 A small model of our own (a body flying over a height field) drives the
 recorder, so these tests need only MuJoCo; the model has the two cameras a
 mission world has, and a variant without them exercises the free-camera
-fallback. Run as a script, this file is the run that the kill tests
-interrupt: `python test_video.py OUT_DIR FRAMES`.
+fallback. Run as a script, this file is the toy run that the SIGKILL test kills:
+`python test_video.py OUT_DIR FRAMES`; SIGINT and SIGTERM interrupt the real
+`landsite run --video` of the demo.
 """
 from __future__ import annotations
 
@@ -149,62 +150,71 @@ def test_cut_event_swaps_main_view(tmp_path):
     assert np.abs(before - during).mean() > 10 * max(np.abs(before - after).mean(), 0.5)
 
 
-def _start_run(out_dir: Path, frames: int) -> subprocess.Popen:
+REPO = Path(__file__).resolve().parents[2]
+LANDSITE = Path(sys.executable).with_name("landsite")
+
+
+def _start_toy_run(out_dir: Path, frames: int) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, __file__, str(out_dir), str(frames)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
-def _wait_for_frames(proc: subprocess.Popen, out_dir: Path, n_ticks: int, timeout_s: float = 40.0) -> None:
+def _wait_for_sim_time(proc: subprocess.Popen, out_dir: Path, t_s: float, timeout_s: float = 60.0) -> None:
+    """Until telemetry.npz on disk reaches sim time t_s (it is rewritten every wall second)."""
     deadline = time.monotonic() + timeout_s
-    events = out_dir / "events.jsonl"
     while time.monotonic() < deadline:
-        assert proc.poll() is None, proc.stderr.read()
-        if events.exists() and len(events.read_text().splitlines()) >= n_ticks \
-                and (out_dir / "telemetry.npz").exists():
-            return
-        time.sleep(0.05)
+        assert proc.poll() is None, proc.communicate()[1]
+        try:
+            with np.load(out_dir / "telemetry.npz") as telemetry:
+                if len(telemetry["time_s"]) and telemetry["time_s"][-1] >= t_s:
+                    return
+        except (FileNotFoundError, ValueError, OSError):
+            pass
+        time.sleep(0.1)
     proc.kill()
-    raise AssertionError("the run did not get going")
+    raise AssertionError(f"the run did not reach {t_s} s of sim time")
 
 
 @pytest.mark.render
 @pytest.mark.slow
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
-def test_interrupted_run_leaves_playable_video_and_logs(tmp_path, signum):
-    proc = _start_run(tmp_path, frames=3000)
-    _wait_for_frames(proc, tmp_path, n_ticks=3)
+def test_interrupted_mission_leaves_playable_video_and_logs(tmp_path, signum):
+    """`landsite run --video` of the demo, interrupted in its first leg."""
+    out = tmp_path / "run"
+    proc = subprocess.Popen([str(LANDSITE), "run", str(REPO / "scenarios" / "demo.toml"), "--out", str(out),
+                             "--video"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    _wait_for_sim_time(proc, out, t_s=2.0)
     proc.send_signal(signum)
-    _, stderr = proc.communicate(timeout=30)
+    _, stderr = proc.communicate(timeout=60)
     assert proc.returncode == 130, stderr
-    summary = json.loads((tmp_path / "summary.json").read_text())
-    assert summary["outcome"] == "aborted"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "aborted" and summary["scenario"] == "demo"
     assert summary["error"].startswith("KeyboardInterrupt" if signum == signal.SIGINT else "Terminated")
-    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
-    assert events[-1]["kind"] == "recorder_closed"
-    ticks = [e for e in events if e["kind"] == "tick"]
-    assert len(ticks) >= 3
-    telemetry = np.load(tmp_path / "telemetry.npz")
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert events[0]["kind"] == "mission_start" and events[-1]["kind"] == "recorder_closed"
+    telemetry = np.load(out / "telemetry.npz")
     # The final flush holds every sample up to the interrupt.
-    assert telemetry["time_s"][-1] >= ticks[-1]["t_s"]
+    assert telemetry["time_s"][-1] == pytest.approx(summary["sim_time_s"], abs=0.05)
     assert telemetry["position_m"].shape == (len(telemetry["time_s"]), 3)
-    frames = decode(tmp_path / "video.mp4")
-    assert 2 * 30 <= len(frames) < 3000
+    assert telemetry["position_m"][-1, 2] > telemetry["position_m"][0, 2] + 0.5   # it took off
+    frames = decode(out / "video.mp4")
+    assert len(frames) == pytest.approx(30 * summary["sim_time_s"], abs=3)
     assert_shows_scene(frames, 640, 360)
 
 
 @pytest.mark.render
 @pytest.mark.slow
 def test_killed_run_keeps_finished_fragments(tmp_path):
-    proc = _start_run(tmp_path, frames=3000)
-    _wait_for_frames(proc, tmp_path, n_ticks=4)
+    proc = _start_toy_run(tmp_path, frames=3000)
+    _wait_for_sim_time(proc, tmp_path, t_s=4.0)
     proc.kill()  # SIGKILL: nothing gets to finalize
     proc.communicate(timeout=30)
     assert not (tmp_path / "summary.json").exists()
     events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert len([e for e in events if e["kind"] == "tick"]) >= 4
     telemetry = np.load(tmp_path / "telemetry.npz")
-    # At most a flush interval (plus the current tick) lost.
-    assert telemetry["time_s"][-1] >= events[-1]["t_s"] - 2.0
+    # At most a flush interval (1 s wall, about 2.5 s sim here) lost.
+    assert telemetry["time_s"][-1] >= events[-1]["t_s"] - 4.0
     frames = decode(tmp_path / "video.mp4")
     assert len(frames) >= 30  # every fragment (1 s each) finished before the kill
     assert_shows_scene(frames, 640, 360)
@@ -223,3 +233,42 @@ if __name__ == "__main__":
         sys.exit(_run_until_killed(sys.argv[1], int(sys.argv[2])))
     except KeyboardInterrupt:
         sys.exit(130)
+
+
+@pytest.mark.render
+def test_offscreen_terrain_tiles_are_culled_without_changing_the_picture(monkeypatch):
+    import sim.video as video
+
+    tiles = "".join(f'<geom type="hfield" hfield="tile" pos="{x} {y} 0" material="ground"/>'
+                    for x in (-30, -10, 10, 30) for y in (-30, -10, 10, 30))
+    xml = f"""
+<mujoco>
+  <asset>
+    <hfield name="tile" nrow="21" ncol="21" size="10 10 1 0.5"/>
+    <texture name="grid" type="2d" builtin="checker" rgb1=".35 .45 .3" rgb2=".45 .55 .4" width="64" height="64"/>
+    <material name="ground" texture="grid" texrepeat="4 4"/>
+  </asset>
+  <worldbody>
+    <light pos="0 0 40" dir="0 0 -1" directional="true"/>
+    {tiles}
+    <body name="quadrotor" pos="-25 -25 3"><freejoint/><geom type="box" size="0.3 0.3 0.06" group="3"/>
+      <camera name="chase" mode="trackcom" pos="-5 0 2.5" xyaxes="0 -1 0 0.45 0 0.9"/></body>
+  </worldbody>
+</mujoco>"""
+    model = mujoco.MjModel.from_xml_string(xml)
+    model.hfield_data[:] = np.random.default_rng(1).random(model.hfield_data.size) * 0.5
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    config = VideoConfig(inset_scale=0.0)
+    renderer = video.SceneRenderer(model, config)
+    culled = np.empty((360, 640, 3), np.uint8)
+    renderer.render(data, "chase", culled)
+    scene = renderer._main_scene
+    drawn = sum(scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_HFIELD for i in range(scene.ngeom))
+    assert 0 < drawn < 16
+    monkeypatch.setattr(video, "_cull_height_fields", lambda scene, aspect: None)
+    full = np.empty_like(culled)
+    renderer.render(data, "chase", full)
+    renderer.close()
+    assert culled.std() > 10
+    assert np.array_equal(culled, full)
