@@ -70,3 +70,19 @@ def test_noise_is_seeded_and_biased():
     assert np.linalg.norm(q) == pytest.approx(1.0)
     with pytest.raises(VehicleError, match="gyro_sigma_radps"):
         SensorNoise(gyro_sigma_radps=float("nan"))
+
+
+def test_sensors_found_when_not_adjacent(tmp_path):
+    xml = VEHICLE_XML.read_text().replace(
+        '<gyro name="gyro" site="imu"/>', '<gyro name="gyro" site="imu"/>\n    <velocimeter name="other" site="imu"/>')
+    path = tmp_path / "quadrotor_extra_sensor.xml"
+    path.write_text(xml)
+    model = mujoco.MjModel.from_xml_path(str(path))
+    data = mujoco.MjData(model)
+    vehicle = Vehicle(model, data)
+    vehicle.place(data, [1.0, 2.0, 3.0], yaw_rad=-0.3, velocity_mps=(0.5, 0.0, 0.0))
+    est = vehicle.read_estimate(data)
+    np.testing.assert_allclose(est.position_m, [1.0, 2.0, 3.0])
+    np.testing.assert_allclose(est.velocity_mps, [0.5, 0.0, 0.0])
+    assert est.yaw_rad == pytest.approx(-0.3)
+    np.testing.assert_allclose(est.specific_force_mps2, [0.0, 0.0, 9.81], atol=1e-6)
