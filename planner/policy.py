@@ -22,7 +22,7 @@ class PolicyError(ValueError):
     input_error = True
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class FlyTo:
     """Fly from the current location to `site`, sense it, branch on the outcome."""
 
@@ -31,14 +31,14 @@ class FlyTo:
     if_bad: "Node"
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Land:
     """Land at `site`: the one just sensed good, or a remembered good one (fly back + quick-sense)."""
 
     site: int
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class ReturnToBase:
     """Every site is bad: fly home."""
 
@@ -46,7 +46,7 @@ class ReturnToBase:
 Node = Union[FlyTo, Land, ReturnToBase]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class Rollout:
     """One execution of a tree under a ground truth."""
 

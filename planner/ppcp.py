@@ -47,8 +47,8 @@ STATUS_CONVERGED, STATUS_BUDGET, STATUS_GROW = 0, 1, 2
 # cost rows (shape (5, n)): p_good, sense, land + land2goal, quick-sense, return-to-base
 _P, _SENSE, _FINISH, _QS, _R2B = range(5)
 # stats slots
-_SEARCHES, _EXPANSIONS, _ROWS, _KEYS, _WALK, _PLOC, _PBAD, _PMEM, _PHASE, _LOGGED, _STACK_FULL = range(11)
-_N_STATS = 11
+_SEARCHES, _EXPANSIONS, _ROWS, _KEYS, _WALK, _PLOC, _PBAD, _PMEM, _PHASE, _LOGGED, _STACK_FULL, _TREE = range(12)
+_N_STATS = 12
 _PHASE_SEARCH, _PHASE_FIND, _PHASE_DONE = 0, 1, 2
 # tree rows: kind, site, good child, bad child
 _KIND_FLY, _KIND_LAND, _KIND_RETURN = 0, 1, 2
@@ -358,8 +358,13 @@ def _search(ploc, pbad, pmem, n, k, heuristic, cost, fly, mem_mask, mem_sites, p
                 continue
             # (S_s, c) is the preferred outcome of sensing s at (O_s, c0) for each c0 with push(c0, s) = c;
             # the bad outcome (S_s, bad + s, c0) lies outside this search and is valued by v.
-            brow = _get_row(pbad | (np.int64(1) << s), n, k, heuristic, cost, fly, mem_mask, mem_sites,
-                            keys, vals, V, A, stamp, stats)
+            sbad = pbad | (np.int64(1) << s)
+            slot = _slot(keys, sbad)
+            if keys[slot] == sbad:  # checked here, not in _get_row: keeps the hot path free of the call
+                brow = vals[slot]
+            else:
+                brow = _get_row(sbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp,
+                                stats)
             key = c * n + s
             for e in range(pre_ptr[key], pre_ptr[key + 1]):
                 c0 = pre_idx[e]
@@ -446,7 +451,11 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
         if top + 2 > cap or not _has_room(n, keys, V, stats, 2):
             stats[_STACK_FULL] = 1
             return False
-        brow = _get_row(sbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
+        slot = _slot(keys, sbad)
+        if keys[slot] == sbad:
+            brow = vals[slot]
+        else:  # never reached: the search that chose this action valued the bad outcome
+            brow = _get_row(sbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
         q = fly[loc, s + 1] + sense[s] + p[s] * V[row, (s + 1) * M + gc] + (1.0 - p[s]) * V[brow, (s + 1) * M + c]
         if q > V[row, idx] + tol * max(1.0, abs(q)) and d > best_depth:
             best_depth, b_loc, b_bad, b_mem = d, loc, bad, c
@@ -459,30 +468,6 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
         stats[_PLOC], stats[_PBAD], stats[_PMEM] = b_loc, b_bad, b_mem
         stats[_PHASE] = _PHASE_SEARCH
     return True
-
-
-@njit(cache=True)
-def _run(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp,
-         stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tol, log):
-    """Up to `budget` PPCP iterations from the stored phase. Returns a STATUS_* code."""
-    for _ in range(budget):
-        if stats[_PHASE] == _PHASE_SEARCH:
-            if not _has_room(n, keys, V, stats, n + 2):
-                return STATUS_GROW
-            if stats[_LOGGED] < log.shape[0]:
-                log[stats[_LOGGED], 0] = stats[_PLOC]
-                log[stats[_LOGGED], 1] = stats[_PBAD]
-                log[stats[_LOGGED], 2] = stats[_PMEM]
-                stats[_LOGGED] += 1
-            _search(stats[_PLOC], stats[_PBAD], stats[_PMEM], n, k, heuristic, cost, fly, mem_mask, mem_sites,
-                    push, pre_ptr, pre_idx, keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv)
-            stats[_PHASE] = _PHASE_FIND
-        if not _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats,
-                           st, tol):
-            return STATUS_GROW
-        if stats[_PHASE] == _PHASE_DONE:
-            return STATUS_CONVERGED
-    return STATUS_BUDGET
 
 
 # ------------------------------------------------------------------ the policy over real beliefs
@@ -569,6 +554,36 @@ def _extract(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre
 
 
 @njit(cache=True)
+def _run(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp,
+         stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tol, log, tree, frames):
+    """Up to `budget` PPCP iterations from the stored phase. Returns a STATUS_* code.
+
+    On convergence the policy tree is extracted into `tree` too (node count in stats[_TREE],
+    negative if it did not fit), saving a call.
+    """
+    for _ in range(budget):
+        if stats[_PHASE] == _PHASE_SEARCH:
+            if not _has_room(n, keys, V, stats, n + 2):
+                return STATUS_GROW
+            if stats[_LOGGED] < log.shape[0]:
+                log[stats[_LOGGED], 0] = stats[_PLOC]
+                log[stats[_LOGGED], 1] = stats[_PBAD]
+                log[stats[_LOGGED], 2] = stats[_PMEM]
+                stats[_LOGGED] += 1
+            _search(stats[_PLOC], stats[_PBAD], stats[_PMEM], n, k, heuristic, cost, fly, mem_mask, mem_sites,
+                    push, pre_ptr, pre_idx, keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv)
+            stats[_PHASE] = _PHASE_FIND
+        if not _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats,
+                           st, tol):
+            return STATUS_GROW
+        if stats[_PHASE] == _PHASE_DONE:
+            stats[_TREE] = _extract(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys,
+                                    vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv, tree, frames)
+            return STATUS_CONVERGED
+    return STATUS_BUDGET
+
+
+@njit(cache=True)
 def _lookup(keys, vals, bad):
     i = _slot(keys, bad)
     return vals[i] if keys[i] == bad else -1
@@ -627,15 +642,17 @@ class PPCPSolver:
         if W > _MAX_ROW_WIDTH:
             raise ProblemError(f"memory_slots: {k} slots over {n} sites make {W} states per bad set; too many")
         cost = np.empty((5, n))
-        cost[_P], cost[_SENSE], cost[_FINISH] = problem.p_good, problem.sense_cost, problem.finish_cost
-        cost[_QS], cost[_R2B] = problem.quicksense_cost, problem.return2base_cost
+        cost[_P], cost[_SENSE], cost[_QS], cost[_R2B] = (problem.p_good, problem.sense_cost, problem.quicksense_cost,
+                                                        problem.return2base_cost)
+        np.add(problem.land_cost, problem.land2goal_cost, out=cost[_FINISH])
         fly = np.ascontiguousarray(problem.fly_cost, dtype=np.float64)
         self._model = (n, k, HEURISTIC_PANDORA if heuristic == "pandora" else HEURISTIC_DETERMINISTIC, cost, fly,
                        mem_mask, mem_sites, push)
         self._mem_pre = (pre_ptr, pre_idx)
         rows = 64
-        self.keys = np.full(256, -1, np.int64)
-        self.vals = np.full(256, -1, np.int64)
+        self.keys = np.empty(256, np.int64)
+        self.keys.fill(-1)
+        self.vals = np.empty(256, np.int64)
         self.V = np.empty((rows, W))
         self.A = np.empty((rows, W), np.int32)
         self.stamp = np.zeros((rows, W), np.int64)
@@ -645,6 +662,8 @@ class PPCPSolver:
                            np.empty(W + n * M * (n + 2) + 16, np.int64))
         self.st = np.empty((5, 256), np.int64)
         self.log = np.zeros((log_pivots, 3), np.int64)
+        self._tree = np.empty((4, 4 * n + 4), np.int64)
+        self._frames = np.empty((6, 2 * n + 4), np.int64)
         self.tol = 1e-9
 
     def _table(self):
@@ -676,7 +695,7 @@ class PPCPSolver:
         budget = 1 << 30 if time_limit_s is None else 16
         while True:
             status = _run(budget, *self._model, *self._mem_pre, *self._table(), *self._workspace, self.st,
-                          self.tol, self.log)
+                          self.tol, self.log, self._tree, self._frames)
             if status == STATUS_CONVERGED:
                 return True
             if status == STATUS_GROW:
@@ -709,22 +728,28 @@ class PPCPSolver:
         return [tuple(int(v) for v in r) for r in self.log[:used]]
 
     def policy(self) -> Node:
-        tree = np.empty((4, 4 * self.n + 4), np.int64)
-        frames = np.empty((6, 2 * self.n + 4), np.int64)
-        while True:
+        """The policy tree over real beliefs (extracted on convergence, or now: anytime)."""
+        tree, frames = self._tree, self._frames
+        count = int(self.stats[_TREE]) if self.converged else -1
+        while count < 0:
             count = _extract(*self._model, *self._mem_pre, *self._table(), *self._workspace, tree, frames)
             if count >= 0:
                 break
             if count == -1:
-                tree = np.empty((4, 2 * tree.shape[1]), np.int64)
-                frames = np.empty((6, 2 * frames.shape[1]), np.int64)
+                tree = self._tree = np.empty((4, 2 * tree.shape[1]), np.int64)
+                frames = self._frames = np.empty((6, 2 * frames.shape[1]), np.int64)
             self._grow()
-        kind, site, good, bad = (tree[i, :count].tolist() for i in range(4))
+        kind, site, good, bad = tree[:, :count].tolist()
+        leaves = {}  # leaves are immutable: one object per distinct leaf
 
         def build(i: int) -> Node:
             if kind[i] == _KIND_FLY:
                 return FlyTo(site[i], build(good[i]), build(bad[i]))
-            return Land(site[i]) if kind[i] == _KIND_LAND else ReturnToBase()
+            key = site[i] if kind[i] == _KIND_LAND else -1
+            leaf = leaves.get(key)
+            if leaf is None:
+                leaf = leaves[key] = Land(key) if key >= 0 else ReturnToBase()
+            return leaf
 
         return build(0)
 

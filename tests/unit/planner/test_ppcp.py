@@ -2,20 +2,11 @@ import numpy as np
 import pytest
 
 from planner import solve
+from planner.bench import memory_example
 from planner.exact import belief_dp, land_when_good_dp, one_slot_dp
 from planner.policy import FlyTo, Land, ReturnToBase, expected_cost, rollout
 from planner.ppcp import PPCPSolver, _lookup, solve_ppcp
 from planner.problem import LandingProblem, random_problem
-
-
-def memory_example() -> LandingProblem:
-    # "ridge" is on the way and usually good but expensive to land on; "field" is cheap to
-    # land on but a coin flip and far from the base. With one slot: sense ridge, remember
-    # it, try field, and come back to ridge if field is bad.
-    fly = np.array([[0, 20, 60, 90], [20, 0, 10, 80], [60, 10, 0, 80], [90, 80, 80, 0]], float)
-    return LandingProblem.from_matrix(
-        names=["ridge", "field", "far"], p_good=[0.8, 0.5, 0.9], sense_cost=[20, 20, 20],
-        land_cost=[100, 10, 60], land2goal_cost=[0, 0, 0], return2base_cost=[300, 300, 300], fly_cost=fly)
 
 
 def test_paper_example_five_searches_with_the_papers_initial_values(example):
