@@ -83,7 +83,7 @@ def fly(recorder: Recorder, model: mujoco.MjModel, n_frames: int, fps: int, cont
             recorder.event(t, "tick", k=k)
         if recorder.frame_due(t):
             ground = rng.uniform(-3, 3, size=(400, 2)) + data.qpos[:2]
-            points = np.column_stack([ground, np.full(400, 0.6)])
+            points = np.column_stack([ground, np.full(400, 1.6)])   # just above the terrain
             recorder.frame(data, hud_at(t), scan_points=points)
 
 
@@ -272,3 +272,26 @@ def test_offscreen_terrain_tiles_are_culled_without_changing_the_picture(monkeyp
     renderer.close()
     assert culled.std() > 10
     assert np.array_equal(culled, full)
+
+
+@pytest.mark.render
+def test_scan_points_are_drawn_into_the_scene():
+    from sim.video import SceneRenderer
+
+    model = toy_model()
+    data = mujoco.MjData(model)
+    data.qpos[:3] = [0, 0, 3]
+    mujoco.mj_forward(model, data)
+    renderer = SceneRenderer(model, VideoConfig(inset_scale=0.0, max_scan_points=500))
+    plain, with_points = (np.empty((360, 640, 3), np.uint8) for _ in range(2))
+    renderer.render(data, "chase", plain)
+    xy = np.random.default_rng(2).uniform(-2, 2, size=(5000, 2)) + [3.0, 0.0]   # ahead of the vehicle
+    points = np.column_stack([xy, np.full(len(xy), 2.2)])   # above the terrain, below the vehicle
+    points[::7] = np.nan                                                       # dropouts are skipped
+    renderer.render(data, "chase", with_points, scan_points=points)
+    scene = renderer._main_scene
+    triangles = sum(scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_TRIANGLE for i in range(scene.ngeom))
+    renderer.close()
+    assert triangles == 500   # subsampled to the configured maximum
+    changed = np.abs(plain.astype(int) - with_points.astype(int)).sum(axis=2) > 30
+    assert changed.mean() > 0.002
