@@ -2,10 +2,11 @@
 
 Three parts, used in this order for every frame by `sim.recorder.Recorder`:
 
-- `SceneRenderer` draws the main view and an inset view into one offscreen
-  framebuffer (one read-back per frame) with shadows and reflections off, and
-  draws the current lidar sweep as small camera-facing triangles, which cost a
-  few microseconds each in the renderer where boxes cost three times that.
+- `SceneRenderer` draws the main view (chase camera, or a cut to a bird's
+  view at key moments) and, at a lower rate, an overview inset into one
+  offscreen framebuffer, with shadows, reflections and multisampling off and
+  off-screen terrain tiles culled, and draws the current lidar sweep as small
+  camera-facing triangles (a third of the cost of boxes in the renderer).
 - `draw_hud` writes sim time, phase, target site, each site's prior and
   perceived outcome, and expected vs accumulated cost onto the image.
 - `VideoEncoder` encodes in a background thread with PyAV/libx264 (PyAV
@@ -17,8 +18,8 @@ Three parts, used in this order for every frame by `sim.recorder.Recorder`:
 """
 from __future__ import annotations
 
-import dataclasses
 import math
+import os
 import queue
 import threading
 import time
@@ -94,8 +95,17 @@ class VideoConfig:
         """1280x720 at 30 fps."""
         return cls(**({"width_px": 1280, "height_px": 720} | overrides))
 
-    def replace(self, **changes) -> "VideoConfig":
-        return dataclasses.replace(self, **changes)
+    @classmethod
+    def from_options(cls, size: str | None = None, fps: int | None = None) -> "VideoConfig":
+        """From command-line text: size "WIDTHxHEIGHT" (e.g. "1280x720"), frames per second."""
+        changes: dict = {} if fps is None else {"fps": int(fps)}
+        if size is not None:
+            try:
+                width, height = (int(v) for v in size.lower().split("x"))
+            except ValueError:
+                raise VideoError(f"video size {size!r}: expected WIDTHxHEIGHT, e.g. 1280x720") from None
+            changes |= {"width_px": width, "height_px": height}
+        return cls(**changes)
 
 
 @dataclass(frozen=True)
@@ -271,8 +281,13 @@ class SceneRenderer:
         self.model = model
         self.config = config
         w, h = config.width_px, config.height_px
-        self._gl = mujoco.GLContext(w, h)
-        self._gl.make_current()
+        try:
+            self._gl = mujoco.GLContext(w, h)
+            self._gl.make_current()
+        except Exception as exc:  # noqa: BLE001 - the backend raises assorted types
+            raise RuntimeError(f"cannot create an offscreen GL context (MUJOCO_GL={os.environ.get('MUJOCO_GL')!r}); "
+                               "set MUJOCO_GL=egl before mujoco is imported and install Mesa's EGL "
+                               "(libegl1, libgl1-mesa-dri)") from exc
         self._ctx = _make_context(model, w, h)
         self._main_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200 + config.max_scan_points)
         self._inset_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200)

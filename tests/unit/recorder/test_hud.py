@@ -50,3 +50,13 @@ def test_bad_video_config_is_input_error(kwargs):
 
 def test_hd():
     assert (VideoConfig.hd().width_px, VideoConfig.hd().height_px) == (1280, 720)
+
+
+def test_video_config_from_command_line_text():
+    assert VideoConfig.from_options("1280x720", fps=25) == VideoConfig(width_px=1280, height_px=720, fps=25)
+    assert VideoConfig.from_options() == VideoConfig()
+    for bad in ("1280", "wide", "1280x720x3"):
+        with pytest.raises(VideoError, match="WIDTHxHEIGHT"):
+            VideoConfig.from_options(bad)
+    with pytest.raises(VideoError, match="even"):
+        VideoConfig.from_options("641x360")
