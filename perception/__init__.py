@@ -9,9 +9,9 @@ from perception.config import PerceptionError
 from perception.elevation import ElevationMap
 from perception.lidar import Lidar, LidarConfig, Scan
 from perception.pose import Pose
-from perception.sweep import PoseError, SweepPlan, kinematic_sweep
+from perception.sweep import PoseError, Sweep, SweepPlan, kinematic_sweep
 
 __all__ = [
     "AssessConfig", "Assessment", "ElevationMap", "Footprint", "Lidar", "LidarConfig", "PerceptionError",
-    "Pose", "PoseError", "Scan", "SweepPlan", "assess_site", "kinematic_sweep", "plot_assessment",
+    "Pose", "PoseError", "Scan", "Sweep", "SweepPlan", "assess_site", "kinematic_sweep", "plot_assessment",
 ]

@@ -31,7 +31,9 @@ import numpy as np
 from perception.config import PerceptionError, require_int, require_range
 from perception.elevation import ElevationMap
 
-TUKEY_C = 4.685  # 95 % efficiency at Gaussian residuals
+TUKEY_C = 2.0  # residuals beyond 2 scales get no weight: a step of a few cm must not tilt the plane
+HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding it are looked for
+REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
 
 
 @dataclass(frozen=True)
@@ -79,10 +81,13 @@ class AssessConfig:
     max_roughness_m: float = 0.03
     min_coverage: float = 0.8
     min_points_per_cell: int = 3
+    plane_radius_factor: float = 1.5  # the plane is fitted over this many footprint radii
     shift_radius_m: float = 0.2
     shift_step_m: float = 0.05
-    inlier_scale_m: float = 0.01      # floor of the robust residual scale (cell-mean noise)
-    plane_iterations: int = 12
+    inlier_scale_m: float = 0.015     # residual scale of the plane fit (cell-mean noise)
+    plane_iterations: int = 5
+    ransac_hypotheses: int = 256
+    ransac_seed: int = 0
     confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
 
     def __post_init__(self) -> None:
@@ -92,10 +97,13 @@ class AssessConfig:
         require_range("max_roughness_m", self.max_roughness_m, 0.0, 1.0, lo_open=True)
         require_range("min_coverage", self.min_coverage, 0.0, 1.0, lo_open=True)
         require_int("min_points_per_cell", self.min_points_per_cell, lo=1)
+        require_range("plane_radius_factor", self.plane_radius_factor, 1.0, 5.0)
         require_range("shift_radius_m", self.shift_radius_m, 0.0, 10.0)
         require_range("shift_step_m", self.shift_step_m, 0.0, 10.0, lo_open=True)
         require_range("inlier_scale_m", self.inlier_scale_m, 0.0, 1.0, lo_open=True)
         require_int("plane_iterations", self.plane_iterations, lo=1)
+        require_int("ransac_hypotheses", self.ransac_hypotheses, lo=1)
+        require_int("ransac_seed", self.ransac_seed, lo=0)
         require_range("confident_margin", self.confident_margin, 0.0, 10.0, lo_open=True)
 
 
@@ -133,18 +141,23 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
                 config: AssessConfig = AssessConfig()) -> Assessment:
     """Decide whether the vehicle can land within `shift_radius_m` of `nominal_xy`."""
     nominal = np.asarray(nominal_xy, float)
-    reach = footprint.radius_m + config.shift_radius_m
+    fit_radius = config.plane_radius_factor * footprint.radius_m
+    reach = max(fit_radius, footprint.radius_m) + config.shift_radius_m
     if reach > elevation_map.half_size_m - np.max(np.abs(nominal - elevation_map.center_xy)):
         raise PerceptionError(
-            f"footprint: radius {footprint.radius_m:.3f} m + shift_radius_m {config.shift_radius_m} m "
+            f"footprint: radius {footprint.radius_m:.3f} m (x plane_radius_factor {config.plane_radius_factor} "
+            f"for the plane fit) + shift_radius_m {config.shift_radius_m} m "
             f"around {tuple(nominal)} does not fit in the map (half_size_m {elevation_map.half_size_m} m "
             f"around {tuple(elevation_map.center_xy)})")
 
     cx, cy = elevation_map.cell_centers()
     near = np.hypot(cx - nominal[0], cy - nominal[1]) <= reach + elevation_map.cell_m
     x, y = cx[near], cy[near]
-    z = elevation_map.mean[near]
-    known = elevation_map.count[near] >= config.min_points_per_cell
+    known_grid = elevation_map.count >= config.min_points_per_cell
+    mean_grid = np.where(known_grid, elevation_map.mean, np.nan)
+    z = mean_grid[near]
+    known = known_grid[near]
+    hole_low = _hole_floor(mean_grid, known_grid)[near]
 
     centers = _candidate_centers(nominal, config)
     dx = x[None, :] - centers[:, :1]
@@ -154,19 +167,29 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     used = in_footprint & known[None, :]
     coverage = used.sum(1) / np.maximum(in_footprint.sum(1), 1)
 
-    plane = _robust_planes(dx, dy, np.where(known, z, 0.0)[None, :].repeat(len(centers), 0), used, config)
+    fitted = (r <= fit_radius) & known[None, :]
+    plane = _robust_planes(x, y, np.where(known, z, 0.0), known, centers, fitted, footprint.radius_m, config)
     residual = z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])
     residual = np.where(used, residual, np.nan)
+    # A lidar shadow hides what lies below the line of sight past its occluder, so an
+    # unknown cell may hide a drop down to the lowest known height around its hole (the
+    # ground behind a ledge), never something taller than the visible occluder. Feet are
+    # checked against that drop; unknown cells never count as coverage.
+    level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
+    hidden_drop = np.where(in_footprint & ~known[None, :], hole_low[None, :] - level, np.nan)
+    deviation = np.fmax(np.abs(residual), np.abs(hidden_drop))
+    # Cells belong to zones by their centres; the footprint margin covers the cell size.
     belly = r < footprint.belly_radius_m
     feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
     rotor = r > footprint.feet_outer_radius_m
+    support = r <= footprint.feet_outer_radius_m
 
     with _quiet_nan_warnings():
         m = {
             "coverage": coverage,
             "slope_deg": np.degrees(np.arctan(np.hypot(plane[:, 0], plane[:, 1]))),
-            "roughness_m": np.sqrt(np.nanmean(residual ** 2, axis=1)),
-            "max_step_m": _nanmax(np.abs(np.where(feet, residual, np.nan))),
+            "roughness_m": np.sqrt(np.nanmean(np.where(support, residual, np.nan) ** 2, axis=1)),
+            "max_step_m": _nanmax(np.where(feet, deviation, np.nan)),
             "max_belly_height_m": _nanmax(np.where(belly, residual, np.nan)),
             "max_rotor_height_m": _nanmax(np.where(rotor, residual, np.nan)),
         }
@@ -218,6 +241,19 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
 
 
+def _hole_floor(mean: np.ndarray, known: np.ndarray) -> np.ndarray:
+    """Per cell, its own mean if known, else the lowest known mean within two cells (NaN if none).
+
+    Local on purpose: a lidar shadow next to a drop is a strip a few cells
+    wide, while unknown cells of a sparse scan pattern chain far across a site.
+    """
+    from scipy import ndimage
+
+    lowest = ndimage.minimum_filter(np.where(known, mean, np.inf), size=2 * HOLE_REACH_CELLS + 1,
+                                    mode="constant", cval=np.inf)
+    return np.where(known, mean, np.where(np.isfinite(lowest), lowest, np.nan))
+
+
 def _candidate_centers(nominal: np.ndarray, config: AssessConfig) -> np.ndarray:
     """Touchdown candidates on a grid within the shift radius, nominal first."""
     k = int(math.floor(config.shift_radius_m / config.shift_step_m + 1e-9))
@@ -229,27 +265,72 @@ def _candidate_centers(nominal: np.ndarray, config: AssessConfig) -> np.ndarray:
     return nominal + offsets
 
 
-def _robust_planes(dx: np.ndarray, dy: np.ndarray, z: np.ndarray, used: np.ndarray,
-                   config: AssessConfig) -> np.ndarray:
-    """Planes z = a dx + b dy + c per candidate row, Tukey IRLS started at the median height."""
-    n = len(dx)
-    zm = np.where(used, z, np.nan)
-    with _quiet_nan_warnings():
-        median = np.nanmedian(zm, axis=1)
-    plane = np.zeros((n, 3))
-    plane[:, 2] = np.where(np.isfinite(median), median, 0.0)
-    design = np.stack([dx, dy, np.ones_like(dx)], axis=2)
-    # A tiny ridge keeps rows with fewer than three cells solvable (they are undecidable anyway).
-    ridge = 1e-9 * np.eye(3)
-    for _ in range(config.plane_iterations):
-        res = z - np.einsum("nck,nk->nc", design, plane)
-        with _quiet_nan_warnings():
-            mad = np.nanmedian(np.where(used, np.abs(res), np.nan), axis=1)
-        scale = np.maximum(1.4826 * np.nan_to_num(mad), config.inlier_scale_m)
-        u = res / (TUKEY_C * scale[:, None])
+def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarray, centers: np.ndarray,
+                   used: np.ndarray, radius_m: float, config: AssessConfig) -> np.ndarray:
+    """Planes z = a dx + b dy + c about each candidate centre (rows of `centers`).
+
+    Locally optimised MSAC: plane hypotheses through triples of nearby known
+    cells are scored per candidate by the truncated squared residual over
+    its cells (`used`: within plane_radius_factor footprint radii, wider
+    than the footprint so that a tilted plane cannot hide a step); the best few are refined by Tukey-weighted least squares with
+    the residual scale fixed at `inlier_scale_m` and scored again. So the
+    plane follows the largest consistent surface (the ground, a flat top),
+    never a compromise tilted across a step. Rows without three known cells
+    stay NaN (they are undecidable).
+    """
+    n = len(centers)
+    idx = np.flatnonzero(known)
+    if len(idx) < 3:
+        return np.full((n, 3), np.nan)
+    rng = np.random.default_rng(config.ransac_seed)
+    h = config.ransac_hypotheses
+    first = rng.choice(idx, h)
+    # The other two points of a triple lie within one footprint radius of the first.
+    near = np.hypot(x[idx][None, :] - x[first][:, None], y[idx][None, :] - y[first][:, None]) <= radius_m
+    pick = np.argsort(rng.random(near.shape) + ~near, axis=1)[:, :2]
+    tri = np.stack([first, idx[pick[:, 0]], idx[pick[:, 1]]], axis=1)
+    p = np.stack([x[tri], y[tri], z[tri]], axis=2)                      # (h, 3 points, xyz)
+    normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    valid = np.abs(normal[:, 2]) > 0.5 * np.linalg.norm(normal, axis=1) + 1e-12  # slopes under 60 deg
+    normal[~valid, 2] = 1.0
+    ga, gb = -normal[:, 0] / normal[:, 2], -normal[:, 1] / normal[:, 2]  # z = ga x + gb y + g0
+    g0 = p[:, 0, 2] - ga * p[:, 0, 0] - gb * p[:, 0, 1]
+    res = z[:, None] - (ga[None, :] * x[:, None] + gb[None, :] * y[:, None] + g0[None, :])  # (cells, h)
+    tol = config.inlier_scale_m
+    loss = np.where(known[:, None], np.minimum(res * res, tol * tol), 0.0)
+    loss[:, ~valid] = 1e9
+    score = used.astype(float) @ loss                                   # (candidates, h)
+    k = min(REFINED_HYPOTHESES, h)
+    top = np.argsort(score, axis=1)[:, :k]                              # (candidates, k)
+
+    # Refine the k best of every candidate together: rows are (candidate, hypothesis) pairs.
+    cx, cy = np.repeat(centers[:, 0], k), np.repeat(centers[:, 1], k)
+    t = top.ravel()
+    plane = np.stack([ga[t], gb[t], g0[t] + ga[t] * cx + gb[t] * cy], axis=1)
+    dx, dy = x[None, :] - cx[:, None], y[None, :] - cy[:, None]
+    rows_used = np.repeat(used, k, axis=0)
+    plane = _tukey_refine(plane, dx, dy, z, rows_used, TUKEY_C * tol, config.plane_iterations)
+    r = z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])
+    refined = np.where(rows_used, np.minimum(r * r, tol * tol), 0.0).sum(1).reshape(n, k)
+    best = np.argmin(np.where(np.isfinite(refined), refined, np.inf), axis=1)
+    plane = plane.reshape(n, k, 3)[np.arange(n), best]
+    plane[used.sum(1) < 3] = np.nan
+    return plane
+
+
+def _tukey_refine(plane: np.ndarray, dx: np.ndarray, dy: np.ndarray, z: np.ndarray, used: np.ndarray,
+                  c: float, iterations: int) -> np.ndarray:
+    """Iteratively reweighted least squares with Tukey's biweight at fixed cut-off `c`."""
+    ridge = 1e-9 * np.eye(3)  # keeps rows with collinear cells solvable
+    for _ in range(iterations):
+        u = (z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])) / c
         w = np.where(used & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
-        lhs = np.einsum("nc,nck,ncl->nkl", w, design, design) + ridge
-        rhs = np.einsum("nc,nck,nc->nk", w, design, z)
+        wx, wy = w * dx, w * dy
+        sxx, sxy, syy = (wx * dx).sum(1), (wx * dy).sum(1), (wy * dy).sum(1)
+        sx, sy, s1 = wx.sum(1), wy.sum(1), w.sum(1)
+        lhs = np.stack([np.stack([sxx, sxy, sx], 1), np.stack([sxy, syy, sy], 1),
+                        np.stack([sx, sy, s1], 1)], 1) + ridge
+        rhs = np.stack([wx @ z, wy @ z, w @ z], 1)
         plane = np.linalg.solve(lhs, rhs[..., None])[..., 0]
     return plane
 

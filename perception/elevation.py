@@ -1,6 +1,7 @@
 """Point cloud -> elevation grid with count, mean and spread per cell.
 
-Cells are square, `cell_m` wide, covering a square of side 2 * half_size_m
+Cells are square, `cell_m` wide (5 cm by default: a foot is a 2 cm sphere,
+and 10 cm cells average a 6 cm rock down to half its height), covering a square of side 2 * half_size_m
 around `center_xy`. Points outside are ignored. A cell nobody hit has count
 0 and NaN mean and spread: unknown, never flat. Scans fuse by accumulating
 sums, so the order of scans does not matter.
@@ -16,7 +17,7 @@ from perception.lidar import Scan
 
 
 class ElevationMap:
-    def __init__(self, center_xy: tuple[float, float], half_size_m: float = 1.5, cell_m: float = 0.1):
+    def __init__(self, center_xy: tuple[float, float], half_size_m: float = 1.5, cell_m: float = 0.05):
         require_range("cell_m", cell_m, 0.0, 10.0, lo_open=True)
         require_range("half_size_m", half_size_m, 0.0, 1000.0, lo_open=True)
         if half_size_m < cell_m:

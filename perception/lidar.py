@@ -164,9 +164,9 @@ class Lidar:
         cfg = self.config
         t_end_s = t_start_s + cfg.scan_period_s
         truth = true_pose_fn or self.true_pose_fn(data)
-        true_positions, true_rotations = interpolate(
-            truth(t_start_s).compose(self.mount), truth(t_end_s).compose(self.mount), self._fraction)
-        directions = np.einsum("nij,nj->ni", true_rotations, self._directions)
+        true_positions, directions = interpolate(
+            truth(t_start_s).compose(self.mount), truth(t_end_s).compose(self.mount), self._fraction,
+            self._directions)
         origin = true_positions[cfg.beams // 2].copy()
         mujoco.mj_multiRay(self.model, data, origin, directions.reshape(-1), RAY_GEOMGROUPS, 1, -1,
                            self._geomid, self._dist, self._normal, cfg.beams, cfg.max_range_m)
@@ -179,12 +179,11 @@ class Lidar:
         ranges = np.full(cfg.beams, np.nan)
         ranges[hit] = self._dist[hit] + self.rng.normal(0.0, cfg.range_noise_m, int(hit.sum()))
 
-        est_positions, est_rotations = interpolate(
-            pose_fn(t_start_s).compose(self.mount), pose_fn(t_end_s).compose(self.mount), self._fraction)
-        points = est_positions[hit] + ranges[hit, None] * np.einsum(
-            "nij,nj->ni", est_rotations[hit], self._directions[hit])
+        est_start, est_end = pose_fn(t_start_s).compose(self.mount), pose_fn(t_end_s).compose(self.mount)
+        est_positions, est_directions = interpolate(est_start, est_end, self._fraction[hit], self._directions[hit])
+        points = est_positions + ranges[hit, None] * est_directions
         return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
-                    points_m=points, origin_m=est_positions[cfg.beams // 2].copy())
+                    points_m=points, origin_m=0.5 * (est_start.position_m + est_end.position_m))
 
 
 def _mount_in_root(model: mujoco.MjModel, site_id: int) -> Pose:

@@ -54,8 +54,17 @@ class SweepPlan:
         return self.yaw_span_rad / self.yaw_rate_radps
 
 
+@dataclass(frozen=True)
+class Sweep:
+    """The scans of one sweep and the estimate's bias held during it (the truth, for tests)."""
+
+    scans: list[Scan]
+    position_bias_m: np.ndarray
+    attitude_bias_rotvec: np.ndarray
+
+
 def kinematic_sweep(lidar: Lidar, data: mujoco.MjData, plan: SweepPlan, rng: np.random.Generator,
-                    error: PoseError = PoseError(), t_start_s: float = 0.0) -> list[Scan]:
+                    error: PoseError = PoseError(), t_start_s: float = 0.0) -> Sweep:
     """All scans of one sweep; `data` must hold the world's geom poses (after mj_forward)."""
     if not isinstance(rng, np.random.Generator):
         raise PerceptionError("rng: must be a numpy.random.Generator")
@@ -77,4 +86,4 @@ def kinematic_sweep(lidar: Lidar, data: mujoco.MjData, plan: SweepPlan, rng: np.
             return Pose(true.position_m + offset, quat_multiply(rotation, true.quat_wxyz))
 
         scans.append(lidar.scan(data, t_start_s + k * period, estimate, truth))
-    return scans
+    return Sweep(scans, bias_position, bias_rotation)

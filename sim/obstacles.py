@@ -118,18 +118,20 @@ def add_crate(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Ge
 
 def add_rocks(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.Generator, *,
               count: int = 1, height_m: float = 0.2, width_factor: tuple[float, float] = (1.2, 2.5),
-              spread_m: float = 0.0, offset_xy=(0.0, 0.0), name: str = "rock") -> Feature:
+              max_width_m: float = 0.5, spread_m: float = 0.0, offset_xy=(0.0, 0.0), name: str = "rock") -> Feature:
     """`count` convex rocks (trimesh-generated) of top height `height_m` above the ground.
 
     Rocks are scattered uniformly within `spread_m` of the site centre plus
     `offset_xy`; each is a perturbed icosphere's convex hull, `width_factor`
-    times as wide as high, sunk 15 % of its height into the ground.
+    times as wide as high (at most `max_width_m`), sunk 15 % of its height
+    into the ground.
     """
     solids = []
     for _ in range(count):
+        width = min(rng.uniform(*width_factor) * height_m, max_width_m)
         rho, phi = spread_m * math.sqrt(rng.uniform()), rng.uniform(0.0, 2.0 * math.pi)
         xy = (center_xy[0] + offset_xy[0] + rho * math.cos(phi), center_xy[1] + offset_xy[1] + rho * math.sin(phi))
-        solids.append(_add_rock(spec, xy, ground_z, rng, height_m, rng.uniform(*width_factor), name))
+        solids.append(_add_rock(spec, xy, ground_z, rng, height_m, width / height_m, name))
     return Feature("rocks", tuple(solids), params={"count": count, "height_m": height_m,
                                                    "spread_m": spread_m, "offset_xy": tuple(offset_xy)})
 
@@ -212,7 +214,7 @@ def add_rubble(spec: mujoco.MjSpec, center_xy, ground_z: float, rng: np.random.G
         else:
             half = np.array([0.5 * w, 0.5 * w * rng.uniform(0.5, 1.0), 0.5 * h])
             quat = quat_multiply(quat_from_yaw(rng.uniform(0, math.pi)),
-                                 quat_from_rotvec(np.r_[rng.normal(0.0, 0.25, 2), 0.0]))
+                                 quat_from_rotvec(np.r_[rng.normal(0.0, 0.15, 2), 0.0]))
             corners = _box_corners(np.zeros(3), half, quat)
             # Lift the tilted block so its highest corner is at the drawn height; the rest sinks.
             pos = np.array([xy[0], xy[1], ground_z + h - corners[:, 2].max()])
