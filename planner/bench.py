@@ -3,10 +3,13 @@
 Every instance comes from `random_problem(n, seed)` (the paper's generator,
 section V.A) with seeds fixed by `BenchConfig.seed`, so two runs plan the same
 problems. Times are wall-clock `Plan.planning_time_s` (setup, search, policy
-extraction) after the numba kernels are loaded.
+extraction into Python objects) after the numba kernels are loaded, with
+Python's garbage collector paused over each row as `timeit` does.
 """
 from __future__ import annotations
 
+import gc
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass
@@ -64,10 +67,16 @@ def fig7(config: BenchConfig, progress: Callable[[str], None] = lambda _: None) 
     jobs = [(n, k) for n in config.sizes for k in config.slots] + [(n, 0) for n in config.extended_sizes]
     for n, k in jobs:
         times, searches, touched = [], [], []
-        for i in range(config.samples):
-            plan = solve_ppcp(random_problem(n, instance_seed(config, n, i)), memory_slots=k)
+        problems = [random_problem(n, instance_seed(config, n, i)) for i in range(config.samples)]
+        gc.collect()
+        gc.disable()  # as timeit does: a collection is not planning (trees are acyclic, refcounting frees them)
+        try:
+            plans = [solve_ppcp(problem, memory_slots=k) for problem in problems]
+        finally:
+            gc.enable()
+        for plan in plans:
             if not plan.converged:
-                raise RuntimeError(f"PPCP did not converge on n={n}, instance {i}")
+                raise RuntimeError(f"PPCP did not converge on {n} sites")
             times.append(1000.0 * plan.planning_time_s)
             searches.append(plan.stats["searches"])
             touched.append(plan.stats["states_touched"])
@@ -182,7 +191,8 @@ def run_all(config: BenchConfig, progress: Callable[[str], None] = lambda _: Non
     paper_rows = [r for r in table if r["paper_mean_ms"] is not None]
     return {
         "config": asdict(config),
-        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine()},
+        "machine": {"python": platform.python_version(), "processor": platform.processor() or platform.machine(),
+                    "cpus": os.cpu_count(), "load_average_1min": os.getloadavg()[0]},
         "fig7": table,
         "fig7_all_rows_faster_than_paper": all(r["mean_ms"] < r["paper_mean_ms"] for r in paper_rows),
         "fig7_min_speedup": min(r["speedup_vs_paper"] for r in paper_rows) if paper_rows else None,
@@ -196,13 +206,16 @@ def format_report(result: dict) -> str:
     lines = []
     cfg = result["config"]
     lines.append(f"Fig. 7: planning time until convergence, seed paper's generator, {cfg['samples']} instances per row")
-    lines.append(f"{'sites':>5} {'slots':>5} | {'mean ms':>9} {'std ms':>9} {'max ms':>9} | "
+    lines.append(f"(machine: {result['machine']['cpus']} cpus, load average {result['machine']['load_average_1min']:.1f} "
+                 f"at the start; a loaded machine inflates means through preemption, see the median)")
+    lines.append(f"{'sites':>5} {'slots':>5} | {'mean ms':>9} {'std ms':>9} {'median':>9} {'max ms':>9} | "
                  f"{'paper mean':>10} {'paper std':>9} | {'speedup':>8} | {'searches':>9} "
                  f"{'states touched':>14} {'belief space':>12}")
     for r in result["fig7"]:
         paper = (f"{r['paper_mean_ms']:>10.1f} {r['paper_std_ms']:>9.1f} | {r['speedup_vs_paper']:>7.1f}x"
                  if r["paper_mean_ms"] is not None else f"{'-':>10} {'-':>9} | {'-':>8}")
         lines.append(f"{r['sites']:>5} {r['memory_slots']:>5} | {r['mean_ms']:>9.3f} {r['std_ms']:>9.3f} "
+                     f"{r['median_ms']:>9.3f} "
                      f"{r['max_ms']:>9.2f} | {paper} | {r['searches_mean']:>9.1f} "
                      f"{r['states_touched_mean']:>14.0f} {r['belief_space']:>12.2e}")
     verdict = "yes" if result["fig7_all_rows_faster_than_paper"] else "NO"

@@ -25,6 +25,7 @@ from __future__ import annotations
 import functools
 import itertools
 import time
+from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
@@ -54,6 +55,7 @@ _PHASE_SEARCH, _PHASE_FIND, _PHASE_DONE = 0, 1, 2
 _KIND_FLY, _KIND_LAND, _KIND_RETURN = 0, 1, 2
 
 MAX_SITES = 62
+_TOLERANCE = 1e-9  # relative: v below its one-step backup by more than this is inconsistent
 _MAX_ROW_WIDTH = 200_000
 
 
@@ -584,6 +586,89 @@ def _run(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr,
 
 
 @njit(cache=True)
+def _grown(n, keys, vals, V, A, stamp, stats, st):
+    """Room for another iteration: more rows, a sparser hash table, a deeper walk stack."""
+    need_rows = stats[_ROWS] + 4 * n + 8
+    if need_rows > V.shape[0]:
+        rows = max(need_rows, 2 * V.shape[0])
+        V2 = np.empty((rows, V.shape[1]))
+        A2 = np.empty((rows, A.shape[1]), np.int32)
+        stamp2 = np.zeros((rows, stamp.shape[1]), np.int64)
+        V2[: V.shape[0]] = V
+        A2[: A.shape[0]] = A
+        stamp2[: stamp.shape[0]] = stamp
+        V, A, stamp = V2, A2, stamp2
+    need_keys = 2 * (stats[_KEYS] + 4 * n + 8)
+    if need_keys > keys.size:
+        size = keys.size
+        while size < 2 * need_keys:
+            size *= 2
+        keys, vals = _rehash(keys, vals, size)
+    if stats[_STACK_FULL]:
+        st = np.empty((5, 2 * st.shape[1]), np.int64)
+        stats[_STACK_FULL] = 0
+    return keys, vals, V, A, stamp, st
+
+
+@njit(cache=True)
+def _extract_all(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp,
+                 stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tree, frames):
+    """_extract, growing the tree, the frames and the rows until it fits; the count goes to stats[_TREE]."""
+    while True:
+        count = _extract(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V,
+                         A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv, tree, frames)
+        if count >= 0:
+            stats[_TREE] = count
+            return keys, vals, V, A, stamp, st, tree, frames
+        if count == -1:
+            tree = np.empty((4, 2 * tree.shape[1]), np.int64)
+            frames = np.empty((6, 2 * frames.shape[1]), np.int64)
+        keys, vals, V, A, stamp, st = _grown(n, keys, vals, V, A, stamp, stats, st)
+
+
+@njit(cache=True)
+def _drive(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp,
+           stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tol, log, tree, frames):
+    """`budget` iterations, or convergence and then the tree, growing the tables as needed.
+
+    Returns the status and the (possibly reallocated) keys, vals, V, A, stamp, st, tree, frames.
+    """
+    while True:
+        status = _run(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals,
+                      V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tol, log, tree, frames)
+        if status != STATUS_GROW:
+            break
+        keys, vals, V, A, stamp, st = _grown(n, keys, vals, V, A, stamp, stats, st)
+    if status == STATUS_CONVERGED and stats[_TREE] < 0:
+        keys, vals, V, A, stamp, st, tree, frames = _extract_all(
+            n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V, A, stamp, stats,
+            gS, gO, bestS, closedS, closedO, hk, hv, st, tree, frames)
+    return status, keys, vals, V, A, stamp, st, tree, frames
+
+
+@njit(cache=True)
+def _solve(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, tol):
+    """PPCP to convergence in one call (no time limit): stats, v(start), tree, states touched."""
+    M = mem_mask.size
+    W = (n + 1) * M
+    heap = W + n * M * (n + 2) + 16
+    keys = np.full(256, -1, np.int64)
+    stats = np.zeros(_N_STATS, np.int64)
+    status, keys, vals, V, A, stamp, st, tree, frames = _drive(
+        np.int64(1) << 60, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys,
+        np.empty(256, np.int64), np.empty((64, W)), np.empty((64, W), np.int32), np.zeros((64, W), np.int64), stats,
+        np.empty(W), np.empty(n * M), np.empty(W, np.int32), np.zeros(W, np.int64), np.zeros(n * M, np.int64),
+        np.empty(heap), np.empty(heap, np.int64), np.empty((5, 256), np.int64), tol, np.zeros((0, 3), np.int64),
+        np.empty((4, 4 * n + 4), np.int64), np.empty((6, 2 * n + 4), np.int64))
+    touched = 0
+    for r in range(stats[_ROWS]):
+        for j in range(W):
+            if V[r, j] < np.inf:
+                touched += 1
+    return stats, V[vals[_slot(keys, np.int64(0))], 0], tree[:, : stats[_TREE]].copy(), touched
+
+
+@njit(cache=True)
 def _lookup(keys, vals, bad):
     i = _slot(keys, bad)
     return vals[i] if keys[i] == bad else -1
@@ -622,33 +707,48 @@ def _memory_tables(n: int, k: int):
     return codes, push, mem_mask, mem_sites, pre_ptr, pre_idx
 
 
+@dataclass(frozen=True)
+class _Model:
+    """Kernel arguments describing one problem: (n, k, heuristic, cost, fly, memory tables)."""
+
+    k: int
+    M: int
+    args: tuple
+    memory_pre: tuple
+
+
+def _model(problem: LandingProblem, memory_slots: int, heuristic: str) -> _Model:
+    n, k = problem.n_sites, int(memory_slots)
+    if n > MAX_SITES:
+        raise ProblemError(f"sites: PPCP handles at most {MAX_SITES} sites, got {n}")
+    if k < 0:
+        raise ProblemError(f"memory_slots: must be >= 0, got {k}")
+    k = min(k, n)
+    if heuristic not in ("pandora", "deterministic"):
+        raise ValueError(f"heuristic must be 'pandora' or 'deterministic', got {heuristic!r}")
+    codes, push, mem_mask, mem_sites, pre_ptr, pre_idx = _memory_tables(n, k)
+    M = len(codes)
+    if (n + 1) * M > _MAX_ROW_WIDTH:
+        raise ProblemError(f"memory_slots: {k} slots over {n} sites make {(n + 1) * M} states per bad set; too many")
+    cost = np.empty((5, n))
+    cost[_P], cost[_SENSE], cost[_QS], cost[_R2B] = (problem.p_good, problem.sense_cost, problem.quicksense_cost,
+                                                    problem.return2base_cost)
+    np.add(problem.land_cost, problem.land2goal_cost, out=cost[_FINISH])
+    fly = np.ascontiguousarray(problem.fly_cost, dtype=np.float64)
+    code = HEURISTIC_PANDORA if heuristic == "pandora" else HEURISTIC_DETERMINISTIC
+    return _Model(k, M, (n, k, code, cost, fly, mem_mask, mem_sites, push), (pre_ptr, pre_idx))
+
+
 class PPCPSolver:
     """PPCP state for one problem: `run()` iterates (anytime), `policy()` extracts the tree."""
 
     def __init__(self, problem: LandingProblem, memory_slots: int = 0, heuristic: str = "pandora",
                  log_pivots: int = 0):
-        n, k = problem.n_sites, int(memory_slots)
-        if n > MAX_SITES:
-            raise ProblemError(f"sites: PPCP handles at most {MAX_SITES} sites, got {n}")
-        if k < 0:
-            raise ProblemError(f"memory_slots: must be >= 0, got {k}")
-        k = min(k, n)
-        if heuristic not in ("pandora", "deterministic"):
-            raise ValueError(f"heuristic must be 'pandora' or 'deterministic', got {heuristic!r}")
-        self.problem, self.n, self.k = problem, n, k
-        self.codes, push, mem_mask, mem_sites, pre_ptr, pre_idx = _memory_tables(n, k)
-        M = self.M = len(self.codes)
+        model = _model(problem, memory_slots, heuristic)
+        self.problem, self.n, self.k, self.M = problem, problem.n_sites, model.k, model.M
+        self._model, self._mem_pre = model.args, model.memory_pre
+        n, M = self.n, self.M
         W = (n + 1) * M
-        if W > _MAX_ROW_WIDTH:
-            raise ProblemError(f"memory_slots: {k} slots over {n} sites make {W} states per bad set; too many")
-        cost = np.empty((5, n))
-        cost[_P], cost[_SENSE], cost[_QS], cost[_R2B] = (problem.p_good, problem.sense_cost, problem.quicksense_cost,
-                                                        problem.return2base_cost)
-        np.add(problem.land_cost, problem.land2goal_cost, out=cost[_FINISH])
-        fly = np.ascontiguousarray(problem.fly_cost, dtype=np.float64)
-        self._model = (n, k, HEURISTIC_PANDORA if heuristic == "pandora" else HEURISTIC_DETERMINISTIC, cost, fly,
-                       mem_mask, mem_sites, push)
-        self._mem_pre = (pre_ptr, pre_idx)
         rows = 64
         self.keys = np.empty(256, np.int64)
         self.keys.fill(-1)
@@ -664,46 +764,26 @@ class PPCPSolver:
         self.log = np.zeros((log_pivots, 3), np.int64)
         self._tree = np.empty((4, 4 * n + 4), np.int64)
         self._frames = np.empty((6, 2 * n + 4), np.int64)
-        self.tol = 1e-9
+        self.tol = _TOLERANCE
 
-    def _table(self):
-        return self.keys, self.vals, self.V, self.A, self.stamp, self.stats
-
-    def _grow(self) -> None:
-        n = self.n
-        need_rows = int(self.stats[_ROWS]) + 4 * n + 8
-        if need_rows > self.V.shape[0]:
-            rows = max(need_rows, 2 * self.V.shape[0])
-            for name in ("V", "A", "stamp"):
-                old = getattr(self, name)
-                new = np.zeros((rows, old.shape[1]), old.dtype)
-                new[: old.shape[0]] = old
-                setattr(self, name, new)
-        need_keys = 2 * (int(self.stats[_KEYS]) + 4 * n + 8)
-        if need_keys > self.keys.size:
-            size = self.keys.size
-            while size < 2 * need_keys:
-                size *= 2
-            self.keys, self.vals = _rehash(self.keys, self.vals, size)
-        if self.stats[_STACK_FULL]:
-            self.st = np.empty((5, 2 * self.st.shape[1]), np.int64)
-            self.stats[_STACK_FULL] = 0
+    def _drive(self, budget: int) -> int:
+        (status, self.keys, self.vals, self.V, self.A, self.stamp, self.st, self._tree,
+         self._frames) = _drive(budget, *self._model, *self._mem_pre, self.keys, self.vals, self.V, self.A,
+                                self.stamp, self.stats, *self._workspace, self.st, self.tol, self.log, self._tree,
+                                self._frames)
+        return status
 
     def run(self, time_limit_s: float | None = None) -> bool:
         """Iterate until convergence (True) or until the time limit has passed (False)."""
+        if time_limit_s is None:
+            return self._drive(1 << 60) == STATUS_CONVERGED
         start = time.perf_counter()
-        budget = 1 << 30 if time_limit_s is None else 16
-        while True:
-            status = _run(budget, *self._model, *self._mem_pre, *self._table(), *self._workspace, self.st,
-                          self.tol, self.log, self._tree, self._frames)
-            if status == STATUS_CONVERGED:
-                return True
-            if status == STATUS_GROW:
-                self._grow()
-                continue
+        budget = 16
+        while self._drive(budget) != STATUS_CONVERGED:
             if time.perf_counter() - start >= time_limit_s:
                 return False
             budget = min(2 * budget, 4096)
+        return True
 
     @property
     def converged(self) -> bool:
@@ -728,66 +808,71 @@ class PPCPSolver:
         return [tuple(int(v) for v in r) for r in self.log[:used]]
 
     def policy(self) -> Node:
-        """The policy tree over real beliefs (extracted on convergence, or now: anytime)."""
-        tree, frames = self._tree, self._frames
-        count = int(self.stats[_TREE]) if self.converged else -1
-        while count < 0:
-            count = _extract(*self._model, *self._mem_pre, *self._table(), *self._workspace, tree, frames)
-            if count >= 0:
-                break
-            if count == -1:
-                tree = self._tree = np.empty((4, 2 * tree.shape[1]), np.int64)
-                frames = self._frames = np.empty((6, 2 * frames.shape[1]), np.int64)
-            self._grow()
-        kind, site, good, bad = tree[:, :count].tolist()
-        leaves = {}  # leaves are immutable: one object per distinct leaf
-
-        def build(i: int) -> Node:
-            if kind[i] == _KIND_FLY:
-                return FlyTo(site[i], build(good[i]), build(bad[i]))
-            key = site[i] if kind[i] == _KIND_LAND else -1
-            leaf = leaves.get(key)
-            if leaf is None:
-                leaf = leaves[key] = Land(key) if key >= 0 else ReturnToBase()
-            return leaf
-
-        return build(0)
+        """The policy tree over real beliefs (extracted on convergence, or now when anytime)."""
+        if not self.converged:
+            (self.keys, self.vals, self.V, self.A, self.stamp, self.st, self._tree,
+             self._frames) = _extract_all(*self._model, *self._mem_pre, self.keys, self.vals, self.V, self.A,
+                                          self.stamp, self.stats, *self._workspace, self.st, self._tree, self._frames)
+        return _build_tree(self._tree[:, : self.stats[_TREE]])
 
     def stats_dict(self) -> dict:
         rows = int(self.stats[_ROWS])
-        searches = int(self.stats[_SEARCHES])
-        return {
-            "iterations": searches,
-            "searches": searches,
-            "expansions": int(self.stats[_EXPANSIONS]),
-            "bad_sets": rows,
-            "states_touched": int(np.count_nonzero(np.isfinite(self.V[:rows]))),
-        }
+        return _stats_dict(self.stats, int(np.count_nonzero(np.isfinite(self.V[:rows]))))
+
+
+def _stats_dict(stats: np.ndarray, touched: int) -> dict:
+    searches = int(stats[_SEARCHES])
+    return {"iterations": searches, "searches": searches, "expansions": int(stats[_EXPANSIONS]),
+            "bad_sets": int(stats[_ROWS]), "states_touched": touched}
+
+
+def _build_tree(tree: np.ndarray) -> Node:
+    """Policy nodes from the kernel's (kind, site, good child, bad child) rows; node 0 is the root."""
+    kind, site, good, bad = tree.tolist()
+    leaves: dict[int, Node] = {}  # leaves are immutable: one object per distinct leaf
+
+    def build(i: int) -> Node:
+        if kind[i] == _KIND_FLY:
+            return FlyTo(site[i], build(good[i]), build(bad[i]))
+        key = site[i] if kind[i] == _KIND_LAND else -1
+        leaf = leaves.get(key)
+        if leaf is None:
+            leaf = leaves[key] = Land(key) if key >= 0 else ReturnToBase()
+        return leaf
+
+    return build(0)
 
 
 def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: float | None = None,
                heuristic: str = "pandora") -> Plan:
     """PPCP to convergence, or the best policy when `time_limit_s` runs out (`converged` False)."""
     start = time.perf_counter()
-    solver = PPCPSolver(problem, memory_slots, heuristic)
-    converged = solver.run(time_limit_s)
-    policy = solver.policy()
+    if time_limit_s is None:  # one kernel call does it all
+        model = _model(problem, memory_slots, heuristic)
+        raw_stats, estimate, tree, touched = _solve(*model.args, *model.memory_pre, _TOLERANCE)
+        converged, policy, slots = True, _build_tree(tree), model.k
+        stats = _stats_dict(raw_stats, touched)
+    else:
+        solver = PPCPSolver(problem, memory_slots, heuristic)
+        slots = solver.k
+        converged = solver.run(time_limit_s)
+        policy = solver.policy()
+        estimate = solver.value(0, 0, 0)
+        stats = solver.stats_dict()
     planning_time = time.perf_counter() - start
-    estimate = solver.value(0, 0, 0)
-    stats = solver.stats_dict()
     stats["tree_nodes"] = tree_size(policy)
     evaluated = expected_cost(problem, policy)
     return Plan(
         algorithm="ppcp",
-        memory_slots=solver.k,
-        expected_cost=estimate if converged else evaluated,
+        memory_slots=slots,
+        expected_cost=float(estimate) if converged else evaluated,
         converged=converged,
         planning_time_s=planning_time,
         stats=stats,
         policy=policy,
         clear_preferences=problem.clear_preferences,
         evaluated_cost=evaluated,
-        extra={"v_start": estimate, "heuristic": heuristic},
+        extra={"v_start": float(estimate), "heuristic": heuristic},
     )
 
 
@@ -796,6 +881,7 @@ def warm_up() -> None:
     from planner.problem import random_problem
 
     for k in (0, 1):
+        solve_ppcp(random_problem(12, 0), k)
         solver = PPCPSolver(random_problem(12, 0), k)
         solver.st = np.empty((5, 2), np.int64)  # exercise the growth paths too
         solver.run()
