@@ -8,72 +8,87 @@ the rotor range; then collective thrust, lowered when a rotor would exceed
 its maximum; at the low end roll/pitch are scaled down rather than thrust
 raised, so a vehicle spooling down on the ground never lifts to make torque;
 yaw last, scaled to what is left.
+
+`mix_into` is compiled (numba): the cascade calls it every rate-loop tick.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+from numba import njit
+
 from controller.state import Airframe
+
+
+@njit(cache=True)
+def mix_into(mixer: np.ndarray, rotor_thrust_max_n: float, thrust_n: float, roll_nm: float, pitch_nm: float,
+             yaw_nm: float, out: np.ndarray) -> tuple[bool, bool]:
+    """Rotor thrusts into `out`; returns (roll/pitch saturated, yaw saturated)."""
+    n = mixer.shape[0]
+    fmax = rotor_thrust_max_n
+    feasible = True
+    for i in range(n):
+        f = mixer[i, 0] * thrust_n + mixer[i, 1] * roll_nm + mixer[i, 2] * pitch_nm + mixer[i, 3] * yaw_nm
+        out[i] = f
+        if f < 0.0 or f > fmax:
+            feasible = False
+    if feasible:
+        return False, False
+    rp_saturated = False
+    rp = np.empty(n)
+    base = np.empty(n)
+    for i in range(n):
+        rp[i] = mixer[i, 1] * roll_nm + mixer[i, 2] * pitch_nm
+        base[i] = mixer[i, 0] * thrust_n
+    spread = rp.max() - rp.min()
+    if spread > fmax:
+        rp *= fmax / spread
+        rp_saturated = True
+    # Too much: lower the collective (along its column, so only thrust changes).
+    over = -np.inf
+    for i in range(n):
+        over = max(over, (base[i] + rp[i] - fmax) / mixer[i, 0])
+    if over > 0.0:
+        for i in range(n):
+            base[i] -= over * mixer[i, 0]
+    # Too little: scale roll/pitch down until the lowest rotor is at zero.
+    if (base + rp).min() < 0.0:
+        scale = 1.0
+        for i in range(n):
+            if rp[i] < 0.0:
+                scale = min(scale, max(base[i], 0.0) / -rp[i])
+        rp *= scale
+        rp_saturated = True
+    lam = 1.0
+    for i in range(n):
+        u = base[i] + rp[i]
+        y = mixer[i, 3] * yaw_nm
+        if y > 0.0:
+            lam = min(lam, (fmax - u) / y)
+        elif y < 0.0:
+            lam = min(lam, -u / y)
+    lam = max(lam, 0.0)
+    for i in range(n):
+        out[i] = min(max(base[i] + rp[i] + lam * mixer[i, 3] * yaw_nm, 0.0), fmax)
+    return rp_saturated, lam < 1.0
 
 
 @dataclass
 class MixerOutput:
-    thrusts_n: list[float]
+    thrusts_n: np.ndarray
     roll_pitch_saturated: bool = False
     yaw_saturated: bool = False
 
 
 class Mixer:
+    """The allocation of one airframe, for callers outside the cascade's compiled loop."""
+
     def __init__(self, airframe: Airframe) -> None:
-        mixer = airframe.mixer
-        self.n_rotors = airframe.n_rotors
-        # Plain floats: the mixer runs every rate-loop tick, where numpy's
-        # per-call overhead on 4-vectors costs more than the arithmetic.
-        self._rows = tuple(tuple(float(v) for v in row) for row in mixer)
-        self._thrust_col = [float(v) for v in mixer[:, 0]]
-        self._roll_col = [float(v) for v in mixer[:, 1]]
-        self._pitch_col = [float(v) for v in mixer[:, 2]]
-        self._yaw_col = [float(v) for v in mixer[:, 3]]
+        self.matrix = np.ascontiguousarray(airframe.mixer)
         self.rotor_thrust_max_n = float(airframe.rotor_thrust_max_n)
-        self.output = MixerOutput([0.0] * self.n_rotors)
 
     def mix(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> MixerOutput:
-        f = [t * thrust_n + r * roll_nm + p * pitch_nm + y * yaw_nm for t, r, p, y in self._rows]
-        out = self.output
-        if min(f) >= 0.0 and max(f) <= self.rotor_thrust_max_n:
-            out.thrusts_n = f
-            out.roll_pitch_saturated = out.yaw_saturated = False
-            return out
-        return self._desaturate(thrust_n, roll_nm, pitch_nm, yaw_nm)
-
-    def _desaturate(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> MixerOutput:
-        fmax = self.rotor_thrust_max_n
-        out = self.output
-        out.roll_pitch_saturated = False
-        rp = [r * roll_nm + p * pitch_nm for r, p in zip(self._roll_col, self._pitch_col)]
-        spread = max(rp) - min(rp)
-        if spread > fmax:
-            rp = [x * fmax / spread for x in rp]
-            out.roll_pitch_saturated = True
-        base = [t * thrust_n for t in self._thrust_col]
-        # Too much: lower the collective (along its column, so only thrust changes).
-        over = max((b + x - fmax) / t for b, x, t in zip(base, rp, self._thrust_col))
-        if over > 0.0:
-            base = [b - over * t for b, t in zip(base, self._thrust_col)]
-        # Too little: scale roll/pitch down until the lowest rotor is at zero.
-        if min(b + x for b, x in zip(base, rp)) < 0.0:
-            scale = min((max(b, 0.0) / -x for b, x in zip(base, rp) if x < 0.0), default=1.0)
-            rp = [scale * x for x in rp]
-            out.roll_pitch_saturated = True
-        u = [b + x for b, x in zip(base, rp)]
-        fy = [y * yaw_nm for y in self._yaw_col]
-        lam = 1.0
-        for ui, y in zip(u, fy):
-            if y > 0.0:
-                lam = min(lam, (fmax - ui) / y)
-            elif y < 0.0:
-                lam = min(lam, -ui / y)
-        lam = max(lam, 0.0)
-        out.yaw_saturated = lam < 1.0
-        out.thrusts_n = [min(max(ui + lam * y, 0.0), fmax) for ui, y in zip(u, fy)]
-        return out
+        out = np.empty(self.matrix.shape[0])
+        rp, yaw = mix_into(self.matrix, self.rotor_thrust_max_n, thrust_n, roll_nm, pitch_nm, yaw_nm, out)
+        return MixerOutput(out, bool(rp), bool(yaw))

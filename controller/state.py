@@ -7,11 +7,22 @@ world frame ENU-like with z up.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 GRAVITY_MPS2 = 9.81
+
+# name -> (offset, size) in StateEstimate.packed; the order of the sensors in
+# models/quadrotor.xml, so reading them is one slice copy.
+ESTIMATE_LAYOUT = {
+    "body_rate_radps": (0, 3),
+    "specific_force_mps2": (3, 3),
+    "quaternion_wxyz": (6, 4),
+    "position_m": (10, 3),
+    "velocity_mps": (13, 3),
+}
+ESTIMATE_SIZE = 16
 
 
 @dataclass(frozen=True)
@@ -54,16 +65,27 @@ class Airframe:
         return self.rotor_thrust_max_n * self.n_rotors
 
 
-@dataclass
 class StateEstimate:
-    """What the autopilot believes; arrays are updated in place by the vehicle."""
+    """What the autopilot believes; updated in place by the vehicle.
 
-    time_s: float = 0.0
-    position_m: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    velocity_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # world frame
-    quaternion_wxyz: np.ndarray = field(default_factory=lambda: np.array([1.0, 0.0, 0.0, 0.0]))
-    body_rate_radps: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body frame
-    specific_force_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body frame
+    The fields are views into one packed array (layout `ESTIMATE_LAYOUT`), so
+    the compiled cascade takes the whole estimate as one argument.
+    """
+
+    def __init__(self) -> None:
+        self.time_s = 0.0
+        self.packed = np.zeros(ESTIMATE_SIZE)
+        views = {name: self.packed[start:start + size] for name, (start, size) in ESTIMATE_LAYOUT.items()}
+        self.position_m: np.ndarray = views["position_m"]
+        self.velocity_mps: np.ndarray = views["velocity_mps"]  # world frame
+        self.quaternion_wxyz: np.ndarray = views["quaternion_wxyz"]
+        self.body_rate_radps: np.ndarray = views["body_rate_radps"]  # body frame
+        self.specific_force_mps2: np.ndarray = views["specific_force_mps2"]  # body frame
+        self.quaternion_wxyz[0] = 1.0
+
+    def __repr__(self) -> str:
+        fields = ", ".join(f"{name}={getattr(self, name)}" for name in ("time_s", *ESTIMATE_LAYOUT))
+        return f"StateEstimate({fields})"
 
     @property
     def yaw_rad(self) -> float:

@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from controller.state import Setpoint
 
@@ -35,23 +36,30 @@ class Quintic:
         T = duration_s
         self.duration_s = T
         h = x1 - x0
-        self.c = (
+        self.c = np.array([
             x0,
             v0,
             a0 / 2.0,
             (20 * h - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T * T) / (2 * T**3),
             (-30 * h + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T * T) / (2 * T**4),
             (12 * h - 6 * (v1 + v0) * T + (a1 - a0) * T * T) / (2 * T**5),
-        )
+        ])
 
     def eval(self, t: float) -> tuple[float, float, float]:
         """(x, x', x'') at time t, clamped to [0, T]."""
-        t = min(max(t, 0.0), self.duration_s)
-        c0, c1, c2, c3, c4, c5 = self.c
-        x = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
-        v = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
-        a = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
-        return x, v, a
+        out = np.empty((3, 1))
+        _eval_quintics(self.c[None, :], min(max(t, 0.0), self.duration_s), out)
+        return float(out[0, 0]), float(out[1, 0]), float(out[2, 0])
+
+
+@njit(cache=True)
+def _eval_quintics(coeffs: np.ndarray, t: float, out: np.ndarray) -> None:
+    """Rows of `out` = value, first and second derivative of each quintic (rows of `coeffs`) at t."""
+    for j in range(coeffs.shape[0]):
+        c0, c1, c2, c3, c4, c5 = coeffs[j, 0], coeffs[j, 1], coeffs[j, 2], coeffs[j, 3], coeffs[j, 4], coeffs[j, 5]
+        out[0, j] = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        out[1, j] = c1 + t * (2 * c2 + t * (3 * c3 + t * (4 * c4 + t * 5 * c5)))
+        out[2, j] = 2 * c2 + t * (6 * c3 + t * (12 * c4 + t * 20 * c5))
 
 
 @dataclass(frozen=True)
@@ -107,26 +115,32 @@ class MinJerkPath:
             self._starts.append(self._starts[-1] + d)
         self.end_time_s = self._starts[-1]
         self.waypoints_m = pts
-        self._segments = [
-            [Quintic(pts[i, k], 0, 0, pts[i + 1, k], 0, 0, durations[i]) for k in range(3)]
-            + [Quintic(yaws[i], 0, 0, yaws[i + 1], 0, 0, durations[i])]
+        self._durations = durations
+        # (segment, axis x/y/z/yaw, coefficient)
+        self._coeffs = np.array([
+            [Quintic(pts[i, k], 0, 0, pts[i + 1, k], 0, 0, durations[i]).c for k in range(3)]
+            + [Quintic(yaws[i], 0, 0, yaws[i + 1], 0, 0, durations[i]).c]
             for i in range(n_seg)
-        ]
+        ])
 
     def sample(self, t_s: float) -> Setpoint:
-        i = min(max(bisect.bisect_right(self._starts, t_s) - 1, 0), len(self._segments) - 1)
-        tau = t_s - self._starts[i]
-        (x, vx, ax), (y, vy, ay), (z, vz, az), (psi, dpsi, _) = (q.eval(tau) for q in self._segments[i])
-        return Setpoint(np.array([x, y, z]), np.array([vx, vy, vz]), np.array([ax, ay, az]), psi, dpsi)
+        i = min(max(bisect.bisect_right(self._starts, t_s) - 1, 0), len(self._durations) - 1)
+        tau = min(max(t_s - self._starts[i], 0.0), self._durations[i])
+        out = np.empty((3, 4))
+        _eval_quintics(self._coeffs[i], tau, out)
+        return Setpoint(out[0, :3], out[1, :3], out[2, :3], float(out[0, 3]), float(out[1, 3]))
 
 
-@dataclass(frozen=True)
 class Hold:
-    position_m: np.ndarray
-    yaw_rad: float = 0.0
+    """Hold a position and heading (the same sample at every time)."""
+
+    def __init__(self, position_m, yaw_rad: float = 0.0) -> None:
+        self.position_m = np.array(position_m, dtype=float)
+        self.yaw_rad = float(yaw_rad)
+        self._sample = Setpoint(self.position_m, np.zeros(3), np.zeros(3), self.yaw_rad, 0.0)
 
     def sample(self, t_s: float) -> Setpoint:
-        return Setpoint(np.asarray(self.position_m, dtype=float), np.zeros(3), np.zeros(3), self.yaw_rad, 0.0)
+        return self._sample
 
 
 @dataclass(frozen=True)

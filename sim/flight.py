@@ -25,7 +25,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
-from controller.cascade import Cascade
+from controller.cascade import ATTITUDE_TICK, POSITION_TICK, RATE_TICK, VELOCITY_TICK, Cascade
 from controller.gains import Gains, load_gains
 from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
 from controller.state import Setpoint, StateEstimate
@@ -93,7 +93,8 @@ class Flight:
         div = cascade.divisors
         # Which loops tick at each physics step, over one period of all loops.
         period = math.lcm(div.position, div.velocity, div.attitude, div.rate)
-        self._schedule = [(k % div.position == 0, k % div.velocity == 0, k % div.attitude == 0, k % div.rate == 0)
+        self._schedule = [(k % div.position == 0) * POSITION_TICK | (k % div.velocity == 0) * VELOCITY_TICK
+                          | (k % div.attitude == 0) * ATTITUDE_TICK | (k % div.rate == 0) * RATE_TICK
                           for k in range(period)]
         self._control_period_s = div.velocity * model.opt.timestep
         self._k = 0
@@ -102,7 +103,6 @@ class Flight:
         self.estimate: StateEstimate = vehicle.read_estimate(data)
         self.reference = Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad)
         self.setpoint: Setpoint = self.reference.sample(data.time)
-        self.motor_thrusts_n: list[float] = list(vehicle.hover_thrusts_n)
         self.landing_stage = LandingStage.FLYING
         self._landing = False
         cascade.reset(self.estimate)
@@ -119,6 +119,11 @@ class Flight:
     @property
     def t(self) -> float:
         return self.data.time
+
+    @property
+    def motor_thrusts_n(self) -> np.ndarray:
+        """Rotor thrust commands (N) last sent to the motors (a copy)."""
+        return self.cascade.thrusts_n.copy()
 
     @property
     def landed(self) -> bool:
@@ -161,25 +166,19 @@ class Flight:
     def step_physics(self) -> bool:
         """One physics step; returns True when the velocity loop (and callbacks) ticked."""
         model, data, k = self.model, self.data, self._k
-        position_tick, velocity_tick, attitude_tick, rate_tick = self._schedule[k]
+        ticks = self._schedule[k]
+        velocity_tick = bool(ticks & VELOCITY_TICK)
         mujoco.mj_step1(model, data)
         est = self.vehicle.read_estimate(data)
         if self.armed:
-            cascade = self.cascade
-            if position_tick or velocity_tick:
+            if ticks & (POSITION_TICK | VELOCITY_TICK):
                 self.setpoint = self.reference.sample(data.time)
-            if position_tick:
-                cascade.update_position(est, self.setpoint)
+                self.cascade.set_setpoint(self.setpoint)
+            self.cascade.step(ticks, est)
             if velocity_tick:
-                cascade.update_velocity(est, self.setpoint)
-                self._update_landing()
-        if self.armed:  # a touchdown in this tick disarms before the inner loops run
-            cascade = self.cascade
-            if attitude_tick:
-                cascade.update_attitude(est)
-            if rate_tick:
-                self.motor_thrusts_n = cascade.update_rate(est)
-                self.vehicle.write_thrusts(data, self.motor_thrusts_n)
+                self._update_landing()  # may disarm: motors idle from this step on
+            if ticks & RATE_TICK and self.armed:
+                self.vehicle.write_thrusts(data, self.cascade.thrusts_n)
         if velocity_tick and self.wind is not None:
             self.wind.update(self._control_period_s)
             v = self.vehicle.qvel_adr
@@ -287,8 +286,8 @@ class Flight:
         cascade.ground_contact = stage >= LandingStage.GROUND_CONTACT
         if stage == LandingStage.LANDED:
             self.armed = False
-            self.motor_thrusts_n = [0.0] * len(self.motor_thrusts_n)
-            self.vehicle.write_thrusts(self.data, self.motor_thrusts_n)
+            cascade.thrusts_n[:] = 0.0
+            self.vehicle.write_thrusts(self.data, cascade.thrusts_n)
             cascade.thrust_ceiling_fraction = 1.0
             cascade.ground_contact = False
         elif stage >= LandingStage.GROUND_CONTACT:

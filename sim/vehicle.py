@@ -17,7 +17,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from controller.state import Airframe, StateEstimate
+from controller.state import ESTIMATE_LAYOUT, ESTIMATE_SIZE, Airframe, StateEstimate
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
@@ -27,6 +27,14 @@ ROOT_BODY = "quadrotor"
 ROTORS = ("rotor0", "rotor1", "rotor2", "rotor3")
 FEET = ("foot0", "foot1", "foot2", "foot3")
 SENSORS = ("gyro", "accelerometer", "orientation", "position", "velocity")
+# StateEstimate field -> the sensor that measures it
+ESTIMATE_SENSORS = {
+    "position_m": "position",
+    "velocity_mps": "velocity",
+    "quaternion_wxyz": "orientation",
+    "body_rate_radps": "gyro",
+    "specific_force_mps2": "accelerometer",
+}
 
 
 class VehicleError(ValueError):
@@ -77,43 +85,35 @@ class Vehicle:
         self._ctrl_per_newton = 1.0 / gains
         self._unit_gain = bool(np.all(gains == 1.0))
 
-        # One contiguous block of sensordata if the sensors are adjacent (they
-        # are in quadrotor.xml and stay so under MjSpec attach); views into a
-        # single buffer give the estimate's fields without per-step allocation.
-        ids = [self._id(mujoco.mjtObj.mjOBJ_SENSOR, n) for n in SENSORS]
-        adrs = [int(model.sensor_adr[i]) for i in ids]
-        dims = [int(model.sensor_dim[i]) for i in ids]
+        # sensordata indices in the order of StateEstimate.packed: one slice copy
+        # when they are adjacent in that order (as in quadrotor.xml, also after
+        # MjSpec attach), one `np.take` otherwise; no allocation either way.
+        ids = {n: self._id(mujoco.mjtObj.mjOBJ_SENSOR, n) for n in SENSORS}
+        dims = [int(model.sensor_dim[i]) for i in ids.values()]
         if dims != [3, 3, 4, 3, 3]:
             raise VehicleError(f"vehicle sensors {SENSORS} must have dims 3, 3, 4, 3, 3, got {dims}")
-        lo, hi = min(adrs), max(a + d for a, d in zip(adrs, dims))
-        if hi - lo == sum(dims):
-            self._sensor_index: slice | np.ndarray = slice(lo, hi)
-            offsets = [a - lo for a in adrs]
-        else:
-            self._sensor_index = np.concatenate([np.arange(a, a + d) for a, d in zip(adrs, dims)])
-            offsets = [0, 3, 6, 10, 13]
-        self._raw = np.zeros(sum(dims))
-        o_gyro, o_acc, o_quat, o_pos, o_vel = offsets
-        self.estimate = StateEstimate(
-            0.0,
-            self._raw[o_pos:o_pos + 3],
-            self._raw[o_vel:o_vel + 3],
-            self._raw[o_quat:o_quat + 4],
-            self._raw[o_gyro:o_gyro + 3],
-            self._raw[o_acc:o_acc + 3],
-        )
+        order = []
+        for field, (_, size) in sorted(ESTIMATE_LAYOUT.items(), key=lambda item: item[1][0]):
+            adr = int(model.sensor_adr[ids[ESTIMATE_SENSORS[field]]])
+            order.extend(range(adr, adr + size))
+        self._sensor_order = np.array(order, dtype=np.intp)
+        contiguous = bool(np.all(np.diff(self._sensor_order) == 1))
+        self._sensor_slice = slice(order[0], order[-1] + 1) if contiguous else None
+        self.estimate = StateEstimate()
         self.noise = noise if noise is not None and not noise.is_zero else None
         self._rng = np.random.default_rng(seed)
         if self.noise is not None:
             n = self.noise
-            self._sigma = np.zeros_like(self._raw)
-            for off, sigma in ((o_pos, n.position_sigma_m), (o_vel, n.velocity_sigma_mps),
-                               (o_gyro, n.gyro_sigma_radps), (o_acc, n.accel_sigma_mps2)):
-                self._sigma[off:off + 3] = sigma
-            self._bias = np.zeros_like(self._raw)
-            self._bias[o_pos:o_pos + 3] = self._rng.normal(0.0, n.position_bias_sigma_m, 3)
-            self._bias[o_gyro:o_gyro + 3] = self._rng.normal(0.0, n.gyro_bias_sigma_radps, 3)
-            self._white = np.zeros_like(self._raw)
+            self._sigma = np.zeros(ESTIMATE_SIZE)
+            self._bias = np.zeros(ESTIMATE_SIZE)
+            for field, sigma in (("position_m", n.position_sigma_m), ("velocity_mps", n.velocity_sigma_mps),
+                                 ("body_rate_radps", n.gyro_sigma_radps), ("specific_force_mps2", n.accel_sigma_mps2)):
+                start, size = ESTIMATE_LAYOUT[field]
+                self._sigma[start:start + size] = sigma
+            for field, sigma in (("position_m", n.position_bias_sigma_m), ("body_rate_radps", n.gyro_bias_sigma_radps)):
+                start, size = ESTIMATE_LAYOUT[field]
+                self._bias[start:start + size] = self._rng.normal(0.0, sigma, size)
+            self._white = np.zeros(ESTIMATE_SIZE)
 
     # --- model introspection -------------------------------------------
     def _id(self, obj: mujoco.mjtObj, name: str) -> int:
@@ -189,11 +189,14 @@ class Vehicle:
     # --- state in, commands out ----------------------------------------
     def read_estimate(self, data: mujoco.MjData) -> StateEstimate:
         """Refresh `self.estimate` in place from the sensors (plus noise and bias if configured)."""
-        raw = self._raw
-        raw[:] = data.sensordata[self._sensor_index]
+        packed = self.estimate.packed
+        if self._sensor_slice is not None:
+            packed[:] = data.sensordata[self._sensor_slice]
+        else:
+            np.take(data.sensordata, self._sensor_order, out=packed)
         if self.noise is not None:
             self._rng.standard_normal(out=self._white)
-            raw += self._white * self._sigma + self._bias
+            packed += self._white * self._sigma + self._bias
             if self.noise.attitude_sigma_rad > 0.0:
                 q = self.estimate.quaternion_wxyz
                 dq = np.empty(4)

@@ -57,13 +57,13 @@ def test_tilt_limit_and_vertical_priority(airframe):
 
 
 def test_attitude_error_identity_and_signs():
-    assert _attitude_error(1, 0, 0, 0, (1, 0, 0, 0), 0.4) == pytest.approx((0, 0, 0))
+    assert _attitude_error(1, 0, 0, 0, 1, 0, 0, 0, 0.4) == pytest.approx((0, 0, 0))
     roll = 0.1
     target = (math.cos(roll / 2), math.sin(roll / 2), 0, 0)
-    ex, ey, ez = _attitude_error(1, 0, 0, 0, target, 0.4)
+    ex, ey, ez = _attitude_error(1, 0, 0, 0, *target, 0.4)
     assert ex == pytest.approx(2 * math.sin(roll / 2), rel=1e-9) and ey == pytest.approx(0) and ez == pytest.approx(0)
     yaw = 0.5
-    ex, ey, ez = _attitude_error(1, 0, 0, 0, (math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)), 0.4)
+    ex, ey, ez = _attitude_error(1, 0, 0, 0, math.cos(yaw / 2), 0, 0, math.sin(yaw / 2), 0.4)
     assert ez == pytest.approx(2 * math.sin(0.4 * yaw / 2), rel=1e-9)  # yaw weighted; the gain divides it back
 
 
@@ -86,4 +86,4 @@ def test_rate_integrator_is_bounded(airframe):
     est = hover_estimate()
     for _ in range(5000):
         c.update_rate(est)
-    assert abs(c._rate_integral[0]) <= gains.rate.integral_max_radps2 + 1e-12
+    assert abs(c.rate_integral_radps2[0]) <= gains.rate.integral_max_radps2 + 1e-12
