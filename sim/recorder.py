@@ -245,7 +245,7 @@ class Recorder:
         if self._finished:
             raise RecorderError("finish() called twice")
         self._finished = True
-        self._close_streams()
+        self._close_streams(end_card=_end_card(summary))
         wall_time_s = time.monotonic() - self._wall_start
         path = self.out_dir / SUMMARY_FILE
         write_json_atomic(path, self.run_info | {"wall_time_s": wall_time_s} | summary)
@@ -258,19 +258,22 @@ class Recorder:
         self._finished = True
         if not self._events.closed:
             self.event(self._last_t_s, "recorder_closed", reason=reason, error=error)
-        self._close_streams()
+        self._close_streams(end_card=("ABORTED", error or reason))
         write_json_atomic(self.out_dir / SUMMARY_FILE, self.run_info | {
             "outcome": "aborted", "error": error or reason,
             "sim_time_s": self._last_t_s, "wall_time_s": time.monotonic() - self._wall_start,
         })
 
-    def _close_streams(self) -> None:
+    def _close_streams(self, end_card: tuple[str, ...]) -> None:
         if self._closed:
             return
         self._closed = True
         try:
             if self._video is not None:
-                self._video.close()
+                try:
+                    self._video.hold_last_frame(end_card, self.video_config.end_card_s)
+                finally:
+                    self._video.close()
         finally:
             self.flush_telemetry()
             self._events.close()
@@ -289,6 +292,20 @@ class Recorder:
             telemetry_writes=self._telemetry_writes,
             telemetry_write_ms=self._telemetry_write_s * 1e3,
         )
+
+
+def _end_card(summary: dict[str, Any]) -> tuple[str, ...]:
+    """The video's closing caption: outcome, where, and the cost against the plan."""
+    outcome = str(summary.get("outcome", "finished")).replace("_", " ").upper()
+    site = summary.get("landed_site")
+    lines = [outcome + (f" AT {str(site).upper()}" if site else "")]
+    actual, expected = summary.get("actual_cost"), summary.get("expected_cost")
+    if isinstance(actual, (int, float)) and isinstance(expected, (int, float)):
+        lines.append(f"cost {actual:.1f}, planner expected {expected:.1f}")
+    if summary.get("visited"):
+        lines.append("sensed " + ", ".join(f"{name} {(summary.get('sensed') or {}).get(name, '?')}"
+                                           for name in summary["visited"]))
+    return tuple(lines)
 
 
 def _raise_interrupt(signum, frame) -> None:

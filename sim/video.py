@@ -69,6 +69,7 @@ class VideoConfig:
     cut_view: str = "bird"             # "bird" (steep view down on the vehicle) or "overview"
     bird_distance_m: float = 14.0      # the bird view tracks the vehicle from this far, this steeply
     bird_elevation_deg: float = -60.0
+    end_card_s: float = 2.0            # the last frame held, captioned with the outcome
     max_scan_points: int = 600         # lidar points drawn per frame (subsampled evenly)
     scan_point_size_m: float = 0.12
     filename: str = "video.mp4"
@@ -87,8 +88,8 @@ class VideoConfig:
             raise VideoError(f"video cut_view {self.cut_view!r}: need 'bird' or 'overview'")
         if not (0.0 < self.inset_fps <= self.fps):
             raise VideoError(f"video inset_fps {self.inset_fps}: need 0 < inset_fps <= fps")
-        if self.cut_duration_s < 0 or self.max_scan_points < 0 or self.scan_point_size_m <= 0:
-            raise VideoError("video cut_duration_s, max_scan_points must be >= 0 and scan_point_size_m > 0")
+        if self.cut_duration_s < 0 or self.end_card_s < 0 or self.max_scan_points < 0 or self.scan_point_size_m <= 0:
+            raise VideoError("video cut_duration_s, end_card_s, max_scan_points must be >= 0 and scan_point_size_m > 0")
 
     @classmethod
     def hd(cls, **overrides) -> "VideoConfig":
@@ -480,6 +481,24 @@ def draw_hud(image: np.ndarray, hud: HudState, t_s: float, main_view: str,
         text.put(image, "chase" if main_view == "overview" else "overview", x + 3, y0 + ih - 4, size=0.33)
 
 
+def draw_caption(image: np.ndarray, lines: tuple[str, ...]) -> None:
+    """Large centred lines on a dark band across the middle of the image."""
+    h, w = image.shape[:2]
+    text = _Text(h)
+    sizes = [0.9] + [0.5] * (len(lines) - 1)
+    heights = [int(34 * s * text.scale) for s in sizes]
+    top = (h - sum(heights)) // 2 - int(8 * text.scale)
+    _shade(image, 0, top, w, sum(heights) + int(16 * text.scale))
+    y = top + int(8 * text.scale)
+    for line, size, height in zip(lines, sizes, heights):
+        fs = size * text.scale
+        thickness = max(1, int(round(2 * size * text.scale)))
+        width = cv2.getTextSize(line, text.font, fs, thickness)[0][0]
+        y += height
+        cv2.putText(image, line, ((w - width) // 2, y - height // 4), text.font, fs, (255, 255, 255),
+                    thickness, cv2.LINE_AA)
+
+
 # ---------------------------------------------------------------- encoding
 
 
@@ -604,6 +623,8 @@ class VideoWriter:
         except BaseException:
             self._renderer.close()
             raise
+        self._last_frame = np.zeros((config.height_px, config.width_px, 3), np.uint8)
+        self._last_t_s: float | None = None
 
     def write(self, data: mujoco.MjData, hud: HudState, main_view: str,
               scan_points: np.ndarray | None = None) -> None:
@@ -613,10 +634,24 @@ class VideoWriter:
         t1 = time.perf_counter()
         draw_hud(buf, hud, float(data.time), main_view, self._renderer.inset_box_px)
         t2 = time.perf_counter()
-        self._encoder.submit(buf, float(data.time))
+        np.copyto(self._last_frame, buf)
+        self._last_t_s = float(data.time)
+        self._encoder.submit(buf, self._last_t_s)
         self.times.render_s += t1 - t0
         self.times.hud_s += t2 - t1
         self.times.frames += 1
+
+    def hold_last_frame(self, caption: tuple[str, ...], duration_s: float) -> None:
+        """End card: the last frame, captioned, for duration_s more of video."""
+        if self._last_t_s is None or duration_s <= 0:
+            return
+        card = self._last_frame.copy()
+        draw_caption(card, caption)
+        fps = self.config.fps
+        for k in range(1, int(round(duration_s * fps)) + 1):
+            buf = self._encoder.next_buffer()
+            np.copyto(buf, card)
+            self._encoder.submit(buf, self._last_t_s + k / fps)
 
     @property
     def encoder_stats(self) -> EncoderStats:
