@@ -150,6 +150,12 @@ class Recorder:
         self.run_info = dict(run_info or {})
         self.telemetry_flush_s = telemetry_flush_s
         self.video_config = video
+        self._video = None
+        if video is not None:
+            if model is None:
+                raise RecorderError("video needs the MuJoCo model")
+            from sim.video import VideoWriter
+            self._video = VideoWriter(model, video, self.out_dir)
         self._wall_start = time.monotonic()
         self._events = open(self.out_dir / EVENTS_FILE, "w", encoding="utf-8")
         self._telemetry = _TelemetryBuffer()
@@ -160,14 +166,8 @@ class Recorder:
         self._finished = False
         self._closed = False
         self._saved_handlers: dict[int, Any] = {}
-        self._video = None
         self._next_frame_t_s = 0.0
         self._cut_until_t_s = -math.inf
-        if video is not None:
-            if model is None:
-                raise RecorderError("video needs the MuJoCo model")
-            from sim.video import VideoWriter
-            self._video = VideoWriter(model, video, self.out_dir)
 
     # -------------------------------------------------------------- context
 
@@ -299,6 +299,8 @@ def _end_card(summary: dict[str, Any]) -> tuple[str, ...]:
     outcome = str(summary.get("outcome", "finished")).replace("_", " ").upper()
     site = summary.get("landed_site")
     lines = [outcome + (f" AT {str(site).upper()}" if site else "")]
+    if summary.get("outcome") not in ("landed", "returned_to_base") and summary.get("reason"):
+        lines.append(str(summary["reason"])[:80])
     actual, expected = summary.get("actual_cost"), summary.get("expected_cost")
     if isinstance(actual, (int, float)) and isinstance(expected, (int, float)):
         lines.append(f"cost {actual:.1f}, planner expected {expected:.1f}")
