@@ -4,7 +4,7 @@ Measured in one run on `models/scene_flat.xml`: hovering (hold) and cruising
 (a minimum-jerk square at cruise speed) with the full multi-rate cascade,
 then the bare physics: one Python `mj_step` call per step (what the closed
 loop does) and one batched `mj_step(nstep=N)` call. Each figure is the best
-of `--repeat` runs, since the machine may be shared.
+of `--repeat` interleaved rounds, since the machine may be shared.
 """
 from __future__ import annotations
 
@@ -16,7 +16,7 @@ import time
 def register(subparsers) -> None:
     parser = subparsers.add_parser("sim", help="closed-loop realtime factor vs bare mj_step", description=__doc__)
     parser.add_argument("--sim-time", type=float, default=20.0, help="simulated seconds per measurement")
-    parser.add_argument("--repeat", type=int, default=3, help="runs per measurement (best is reported)")
+    parser.add_argument("--repeat", type=int, default=5, help="rounds of measurements (the best of each is reported)")
     parser.add_argument("--cruise-speed", type=float, default=5.0, help="cruise speed m/s")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(handler=_run)
@@ -24,13 +24,6 @@ def register(subparsers) -> None:
 
 class BenchError(ValueError):
     input_error = True
-
-
-def _best_wall(fn, repeat: int) -> float:
-    best = float("inf")
-    for _ in range(repeat):
-        best = min(best, fn())
-    return best
 
 
 def _run(args) -> int:
@@ -82,11 +75,17 @@ def _run(args) -> int:
         return time.perf_counter() - t0
 
     print(f"bench sim: {args.sim_time:g} s simulated per run, best of {args.repeat}", file=sys.stderr)
-    walls = {}
-    for name, fn in (("hover", lambda: closed_loop("hover")), ("cruise", lambda: closed_loop("cruise")),
-                     ("bare", bare_loop), ("bare_batched", bare_batched)):
-        walls[name] = _best_wall(fn, args.repeat)
-        print(f"  {name:12s} {walls[name] * 1e3:8.1f} ms wall", file=sys.stderr)
+    runs = {"hover": lambda: closed_loop("hover"), "cruise": lambda: closed_loop("cruise"),
+            "bare": bare_loop, "bare_batched": bare_batched}
+    walls = {name: float("inf") for name in runs}
+    # Rounds interleave the four measurements, so a burst of load from other
+    # processes hits them alike and the ratio stays fair.
+    for round_ in range(args.repeat):
+        this_round = {name: fn() for name, fn in runs.items()}
+        for name, wall in this_round.items():
+            walls[name] = min(walls[name], wall)
+        print(f"  round {round_ + 1}: " + ", ".join(f"{n} {w * 1e3:.1f} ms" for n, w in this_round.items()),
+              file=sys.stderr)
     rtf = {k: args.sim_time / v for k, v in walls.items()}
     closed = min(rtf["hover"], rtf["cruise"])
     out = {
