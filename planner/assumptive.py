@@ -44,14 +44,14 @@ def solve_assumptive(problem: LandingProblem) -> Plan:
         expected_cost=cost,
         converged=True,
         planning_time_s=planning_time,
-        stats={"sites_in_order": n_nodes(policy)},
+        stats={"sites_in_order": _chain_length(policy)},
         policy=policy,
         clear_preferences=problem.clear_preferences,
         evaluated_cost=cost,
     )
 
 
-def n_nodes(policy: Node) -> int:
+def _chain_length(policy: Node) -> int:
     count = 0
     while isinstance(policy, FlyTo):
         count += 1

@@ -66,8 +66,9 @@ def fig7(config: BenchConfig, progress: Callable[[str], None] = lambda _: None) 
     rows = []
     jobs = [(n, k) for n in config.sizes for k in config.slots] + [(n, 0) for n in config.extended_sizes]
     for n, k in jobs:
-        times, searches, touched = [], [], []
+        times, cpu_times, searches, touched = [], [], [], []
         problems = [random_problem(n, instance_seed(config, n, i)) for i in range(config.samples)]
+        solve_ppcp(problems[0], memory_slots=k)  # warm: memory tables of this size, caches
         gc.collect()
         gc.disable()  # as timeit does: a collection is not planning (trees are acyclic, refcounting frees them)
         try:
@@ -78,6 +79,7 @@ def fig7(config: BenchConfig, progress: Callable[[str], None] = lambda _: None) 
             if not plan.converged:
                 raise RuntimeError(f"PPCP did not converge on {n} sites")
             times.append(1000.0 * plan.planning_time_s)
+            cpu_times.append(1000.0 * plan.extra["planning_cpu_time_s"])
             searches.append(plan.stats["searches"])
             touched.append(plan.stats["states_touched"])
         times_ms = np.array(times)
@@ -86,8 +88,10 @@ def fig7(config: BenchConfig, progress: Callable[[str], None] = lambda _: None) 
             "sites": n, "memory_slots": k, "samples": config.samples,
             "mean_ms": float(times_ms.mean()), "std_ms": float(times_ms.std()),
             "median_ms": float(np.median(times_ms)), "max_ms": float(times_ms.max()),
+            "cpu_mean_ms": float(np.mean(cpu_times)),
             "paper_mean_ms": paper[0] if paper else None, "paper_std_ms": paper[1] if paper else None,
             "speedup_vs_paper": paper[0] / float(times_ms.mean()) if paper else None,
+            "cpu_speedup_vs_paper": paper[0] / float(np.mean(cpu_times)) if paper else None,
             "searches_mean": float(np.mean(searches)), "searches_max": int(np.max(searches)),
             "states_touched_mean": float(np.mean(touched)),
             "belief_space": belief_space_size(n),
@@ -196,6 +200,7 @@ def run_all(config: BenchConfig, progress: Callable[[str], None] = lambda _: Non
         "fig7": table,
         "fig7_all_rows_faster_than_paper": all(r["mean_ms"] < r["paper_mean_ms"] for r in paper_rows),
         "fig7_min_speedup": min(r["speedup_vs_paper"] for r in paper_rows) if paper_rows else None,
+        "fig7_min_cpu_speedup": min(r["cpu_speedup_vs_paper"] for r in paper_rows) if paper_rows else None,
         "exact_timings": exact_timings(config, progress),
         "fig8": fig8(config, progress),
         "fig9": fig9(),
@@ -207,19 +212,21 @@ def format_report(result: dict) -> str:
     cfg = result["config"]
     lines.append(f"Fig. 7: planning time until convergence, seed paper's generator, {cfg['samples']} instances per row")
     lines.append(f"(machine: {result['machine']['cpus']} cpus, load average {result['machine']['load_average_1min']:.1f} "
-                 f"at the start; a loaded machine inflates means through preemption, see the median)")
-    lines.append(f"{'sites':>5} {'slots':>5} | {'mean ms':>9} {'std ms':>9} {'median':>9} {'max ms':>9} | "
-                 f"{'paper mean':>10} {'paper std':>9} | {'speedup':>8} | {'searches':>9} "
-                 f"{'states touched':>14} {'belief space':>12}")
+                 f"at the start; on a loaded machine preemption inflates wall-clock means, the CPU-time mean "
+                 f"counts this thread's time only)")
+    lines.append(f"{'sites':>5} {'slots':>5} | {'mean ms':>9} {'std ms':>9} {'median':>8} {'max ms':>8} "
+                 f"{'cpu mean':>9} | {'paper mean':>10} {'paper std':>9} | {'speedup':>8} {'cpu':>8} | "
+                 f"{'searches':>9} {'states touched':>14} {'belief space':>12}")
     for r in result["fig7"]:
-        paper = (f"{r['paper_mean_ms']:>10.1f} {r['paper_std_ms']:>9.1f} | {r['speedup_vs_paper']:>7.1f}x"
-                 if r["paper_mean_ms"] is not None else f"{'-':>10} {'-':>9} | {'-':>8}")
+        paper = (f"{r['paper_mean_ms']:>10.1f} {r['paper_std_ms']:>9.1f} | {r['speedup_vs_paper']:>7.1f}x "
+                 f"{r['cpu_speedup_vs_paper']:>7.1f}x"
+                 if r["paper_mean_ms"] is not None else f"{'-':>10} {'-':>9} | {'-':>8} {'-':>8}")
         lines.append(f"{r['sites']:>5} {r['memory_slots']:>5} | {r['mean_ms']:>9.3f} {r['std_ms']:>9.3f} "
-                     f"{r['median_ms']:>9.3f} "
-                     f"{r['max_ms']:>9.2f} | {paper} | {r['searches_mean']:>9.1f} "
-                     f"{r['states_touched_mean']:>14.0f} {r['belief_space']:>12.2e}")
+                     f"{r['median_ms']:>8.3f} {r['max_ms']:>8.2f} {r['cpu_mean_ms']:>9.3f} | {paper} | "
+                     f"{r['searches_mean']:>9.1f} {r['states_touched_mean']:>14.0f} {r['belief_space']:>12.2e}")
     verdict = "yes" if result["fig7_all_rows_faster_than_paper"] else "NO"
-    lines.append(f"every row faster than the paper: {verdict}; smallest speedup {result['fig7_min_speedup']:.1f}x")
+    lines.append(f"every row faster than the paper (wall-clock mean): {verdict}; smallest speedup "
+                 f"{result['fig7_min_speedup']:.1f}x wall-clock, {result['fig7_min_cpu_speedup']:.1f}x CPU time")
     lines.append("")
     lines.append("Exact dynamic programs on the same instances (and how often PPCP's value equals theirs)")
     lines.append(f"{'dp':>24} {'sites':>5} {'mean ms':>10} {'PPCP equal':>11}")

@@ -647,22 +647,29 @@ def _drive(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_pt
 
 
 @njit(cache=True)
-def _solve(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, tol):
-    """PPCP to convergence in one call (no time limit): stats, v(start), tree, states touched."""
-    M = mem_mask.size
+def _new_state(n, M):
+    """Empty tables and workspaces: keys, vals, V, A, stamp, stats, the search's gS, gO, bestS,
+    closedS, closedO, heap keys and values, the walk stack, the tree and its frames."""
     W = (n + 1) * M
     heap = W + n * M * (n + 2) + 16
-    keys = np.full(256, -1, np.int64)
-    stats = np.zeros(_N_STATS, np.int64)
+    return (np.full(256, -1, np.int64), np.empty(256, np.int64), np.empty((64, W)), np.empty((64, W), np.int32),
+            np.zeros((64, W), np.int64), np.zeros(_N_STATS, np.int64),
+            np.empty(W), np.empty(n * M), np.empty(W, np.int32), np.zeros(W, np.int64), np.zeros(n * M, np.int64),
+            np.empty(heap), np.empty(heap, np.int64),
+            np.empty((5, 256), np.int64), np.empty((4, 4 * n + 4), np.int64), np.empty((6, 2 * n + 4), np.int64))
+
+
+@njit(cache=True)
+def _solve(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, tol):
+    """PPCP to convergence in one call (no time limit): stats, v(start), tree, states touched."""
+    keys, vals, V, A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tree, frames = _new_state(
+        n, mem_mask.size)
     status, keys, vals, V, A, stamp, st, tree, frames = _drive(
-        np.int64(1) << 60, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys,
-        np.empty(256, np.int64), np.empty((64, W)), np.empty((64, W), np.int32), np.zeros((64, W), np.int64), stats,
-        np.empty(W), np.empty(n * M), np.empty(W, np.int32), np.zeros(W, np.int64), np.zeros(n * M, np.int64),
-        np.empty(heap), np.empty(heap, np.int64), np.empty((5, 256), np.int64), tol, np.zeros((0, 3), np.int64),
-        np.empty((4, 4 * n + 4), np.int64), np.empty((6, 2 * n + 4), np.int64))
+        np.int64(1) << 60, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre_idx, keys, vals, V,
+        A, stamp, stats, gS, gO, bestS, closedS, closedO, hk, hv, st, tol, np.zeros((0, 3), np.int64), tree, frames)
     touched = 0
     for r in range(stats[_ROWS]):
-        for j in range(W):
+        for j in range(V.shape[1]):
             if V[r, j] < np.inf:
                 touched += 1
     return stats, V[vals[_slot(keys, np.int64(0))], 0], tree[:, : stats[_TREE]].copy(), touched
@@ -747,23 +754,10 @@ class PPCPSolver:
         model = _model(problem, memory_slots, heuristic)
         self.problem, self.n, self.k, self.M = problem, problem.n_sites, model.k, model.M
         self._model, self._mem_pre = model.args, model.memory_pre
-        n, M = self.n, self.M
-        W = (n + 1) * M
-        rows = 64
-        self.keys = np.empty(256, np.int64)
-        self.keys.fill(-1)
-        self.vals = np.empty(256, np.int64)
-        self.V = np.empty((rows, W))
-        self.A = np.empty((rows, W), np.int32)
-        self.stamp = np.zeros((rows, W), np.int64)
-        self.stats = np.zeros(_N_STATS, np.int64)
-        self._workspace = (np.empty(W), np.empty(n * M), np.empty(W, np.int32), np.zeros(W, np.int64),
-                           np.zeros(n * M, np.int64), np.empty(W + n * M * (n + 2) + 16),
-                           np.empty(W + n * M * (n + 2) + 16, np.int64))
-        self.st = np.empty((5, 256), np.int64)
+        (self.keys, self.vals, self.V, self.A, self.stamp, self.stats, *workspace, self.st, self._tree,
+         self._frames) = _new_state(self.n, self.M)
+        self._workspace = tuple(workspace)
         self.log = np.zeros((log_pivots, 3), np.int64)
-        self._tree = np.empty((4, 4 * n + 4), np.int64)
-        self._frames = np.empty((6, 2 * n + 4), np.int64)
         self.tol = _TOLERANCE
 
     def _drive(self, budget: int) -> int:
@@ -846,7 +840,7 @@ def _build_tree(tree: np.ndarray) -> Node:
 def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: float | None = None,
                heuristic: str = "pandora") -> Plan:
     """PPCP to convergence, or the best policy when `time_limit_s` runs out (`converged` False)."""
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.thread_time()
     if time_limit_s is None:  # one kernel call does it all
         model = _model(problem, memory_slots, heuristic)
         raw_stats, estimate, tree, touched = _solve(*model.args, *model.memory_pre, _TOLERANCE)
@@ -859,7 +853,7 @@ def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: flo
         policy = solver.policy()
         estimate = solver.value(0, 0, 0)
         stats = solver.stats_dict()
-    planning_time = time.perf_counter() - start
+    planning_time, planning_cpu_time = time.perf_counter() - start, time.thread_time() - cpu_start
     stats["tree_nodes"] = tree_size(policy)
     evaluated = expected_cost(problem, policy)
     return Plan(
@@ -872,7 +866,7 @@ def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: flo
         policy=policy,
         clear_preferences=problem.clear_preferences,
         evaluated_cost=evaluated,
-        extra={"v_start": float(estimate), "heuristic": heuristic},
+        extra={"v_start": float(estimate), "heuristic": heuristic, "planning_cpu_time_s": planning_cpu_time},
     )
 
 
