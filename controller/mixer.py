@@ -9,16 +9,12 @@ its maximum; at the low end roll/pitch are scaled down rather than thrust
 raised, so a vehicle spooling down on the ground never lifts to make torque;
 yaw last, scaled to what is left.
 
-`mix_into` is compiled (numba): the cascade calls it every rate-loop tick.
+`mix_into` is compiled (numba): the cascade's rate loop calls it every tick.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from numba import njit
-
-from controller.state import Airframe
 
 
 @njit(cache=True)
@@ -72,23 +68,3 @@ def mix_into(mixer: np.ndarray, rotor_thrust_max_n: float, thrust_n: float, roll
     for i in range(n):
         out[i] = min(max(base[i] + rp[i] + lam * mixer[i, 3] * yaw_nm, 0.0), fmax)
     return rp_saturated, lam < 1.0
-
-
-@dataclass
-class MixerOutput:
-    thrusts_n: np.ndarray
-    roll_pitch_saturated: bool = False
-    yaw_saturated: bool = False
-
-
-class Mixer:
-    """The allocation of one airframe, for callers outside the cascade's compiled loop."""
-
-    def __init__(self, airframe: Airframe) -> None:
-        self.matrix = np.ascontiguousarray(airframe.mixer)
-        self.rotor_thrust_max_n = float(airframe.rotor_thrust_max_n)
-
-    def mix(self, thrust_n: float, roll_nm: float, pitch_nm: float, yaw_nm: float) -> MixerOutput:
-        out = np.empty(self.matrix.shape[0])
-        rp, yaw = mix_into(self.matrix, self.rotor_thrust_max_n, thrust_n, roll_nm, pitch_nm, yaw_nm, out)
-        return MixerOutput(out, bool(rp), bool(yaw))
