@@ -10,7 +10,7 @@ from planner.problem import LandingProblem, ProblemError, random_problem
 
 ALGORITHMS = ("ppcp", "exact", "assumptive")
 
-__all__ = ["ALGORITHMS", "LandingProblem", "Plan", "ProblemError", "random_problem", "solve"]
+__all__ = ["ALGORITHMS", "LandingProblem", "Plan", "ProblemError", "random_problem", "solve", "warm_up"]
 
 
 def solve(problem: LandingProblem, algorithm: str = "ppcp", memory_slots: int = 0,
@@ -34,3 +34,15 @@ def solve(problem: LandingProblem, algorithm: str = "ppcp", memory_slots: int = 
 
         return solve_assumptive(problem)
     raise ProblemError(f"algorithm: must be one of {', '.join(ALGORITHMS)}, got {algorithm!r}")
+
+
+def warm_up(algorithm: str = "ppcp") -> None:
+    """Load the compiled kernels an algorithm uses, so `planning_time_s` then measures planning only."""
+    if algorithm == "ppcp":
+        from planner.ppcp import warm_up as warm_ppcp
+
+        warm_ppcp()
+    elif algorithm == "exact":
+        from planner.exact import belief_dp
+
+        belief_dp(random_problem(2, 0))

@@ -154,6 +154,7 @@ def fig8(config: BenchConfig, progress: Callable[[str], None] = lambda _: None) 
         "assumptive_actual": float(np.mean(assumptive_actual)),
         "assumptive_expected": float(np.mean(assumptive_expected)),
         "exact_optimum": float(np.mean(optimum)),
+        "scenarios_ppcp_optimal": int(np.sum(np.isclose(expected, optimum, rtol=1e-9))),
         "paper": PAPER_FIG8,
     }
     out["assumptive_gap_actual"] = (out["assumptive_actual"] - out["ppcp_actual"]) / out["ppcp_actual"]
@@ -245,7 +246,8 @@ def format_report(result: dict) -> str:
     lines.append(f"{'exact optimum':>22} {f8['exact_optimum']:>10.2f} {'-':>10}")
     lines.append(f"assumptive above PPCP: {100 * f8['assumptive_gap_actual']:.2f}% actual, "
                  f"{100 * f8['assumptive_gap_expected']:.2f}% expected (paper: {100 * f8['paper_assumptive_gap']:.2f}%); "
-                 f"PPCP above the exact optimum: {100 * f8['ppcp_gap_to_optimum']:.4f}%")
+                 f"PPCP above the exact optimum: {100 * f8['ppcp_gap_to_optimum']:.4f}% "
+                 f"(PPCP optimal in {f8['scenarios_ppcp_optimal']} of {f8['scenarios']} scenarios)")
     f9 = result["fig9"]
     lines.append("")
     lines.append(f"Fig. 9 (our instance): memoryless {f9['memoryless']['expected_cost']:.2f}, one slot "

@@ -43,15 +43,12 @@ def _positive_float(text: str) -> float:
 
 
 def run(args: argparse.Namespace) -> int:
-    from planner import solve
+    from planner import solve, warm_up
     from planner.policy import format_policy, plot_policy
     from planner.problem import LandingProblem
 
     problems = [(path, LandingProblem.load(path)) for path in args.problems]  # all validated before planning
-    if args.algorithm == "ppcp":
-        from planner.ppcp import warm_up
-
-        warm_up()  # so planning_time_s measures planning, not loading compiled kernels
+    warm_up(args.algorithm)  # so planning_time_s measures planning, not loading compiled kernels
     for number, (path, problem) in enumerate(problems, start=1):
         violations = problem.clear_preference_violations()
         if violations:
