@@ -214,8 +214,9 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         margin = 1.0 - worst_usage[best]
     elif decidable.any():
         best = int(np.argmin(np.where(decidable, worst_usage + 1e-3 * cost, np.inf)))
-        key = max(usage, key=lambda k: usage[k][best])
-        reason = _reason(key, m[key][best], limits[key])
+        # Name the most specific broken limit (an obstacle also makes the site rough).
+        key = next((k for k in _REASONS if usage[k][best] > 1.0), None)
+        reason = _reason(key, m[key][best], limits[key]) if key else "no plane fits the footprint"
         margin = worst_usage[best] - 1.0
     else:
         best = int(np.argmax(coverage))

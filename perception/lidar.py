@@ -140,17 +140,10 @@ class Lidar:
 
     def true_pose_fn(self, data: mujoco.MjData) -> PoseFn:
         """The root body's true pose near `data.time`, extrapolated with its twist."""
-        position = data.xpos[self.body_id].copy()
-        quat = data.xquat[self.body_id].copy()
         twist = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self.body_id, twist, 0)
-        angular, linear, t0 = twist[:3].copy(), twist[3:].copy(), float(data.time)
-
-        def pose(t_s: float) -> Pose:
-            dt = t_s - t0
-            return Pose(position + linear * dt, quat_multiply(quat_from_rotvec(angular * dt), quat))
-
-        return pose
+        return constant_twist_pose_fn(Pose(data.xpos[self.body_id].copy(), data.xquat[self.body_id].copy()),
+                                      twist[3:].copy(), twist[:3].copy(), float(data.time), body_rates=False)
 
     def scan(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
              true_pose_fn: PoseFn | None = None) -> Scan:
@@ -184,6 +177,25 @@ class Lidar:
         points = est_positions + ranges[hit, None] * est_directions
         return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
                     points_m=points, origin_m=0.5 * (est_start.position_m + est_end.position_m))
+
+
+def constant_twist_pose_fn(pose: Pose, velocity_mps: np.ndarray, angular_velocity_radps: np.ndarray,
+                           t_ref_s: float, body_rates: bool = True) -> PoseFn:
+    """A pose at `t_ref_s` moved on at constant velocity and angular velocity.
+
+    Builds `pose_fn` for `Lidar.scan` from a state estimate: position,
+    attitude, world-frame velocity and the body rates (gyro, `body_rates`)
+    or world-frame angular velocity.
+    """
+    position, quat = np.asarray(pose.position_m, float), np.asarray(pose.quat_wxyz, float)
+    v, w = np.asarray(velocity_mps, float), np.asarray(angular_velocity_radps, float)
+
+    def at(t_s: float) -> Pose:
+        dt = t_s - t_ref_s
+        turn = quat_from_rotvec(w * dt)
+        return Pose(position + v * dt, quat_multiply(quat, turn) if body_rates else quat_multiply(turn, quat))
+
+    return at
 
 
 def _mount_in_root(model: mujoco.MjModel, site_id: int) -> Pose:

@@ -354,9 +354,9 @@ def _geom_samples(model, data, g, local) -> tuple[np.ndarray, np.ndarray]:
         axis = np.outer(np.linspace(-1.0, 1.0, 9) * size[1], rot[:, 2])
         world, reach = pos + axis, np.full(9, size[0])
     elif kind == mujoco.mjtGeom.mjGEOM_CYLINDER:
-        a = np.linspace(0.0, 2.0 * np.pi, 12, endpoint=False)
-        rim = np.stack([size[0] * np.cos(a), size[0] * np.sin(a), -np.full(12, size[1])], axis=1)
-        world, reach = pos + rim @ rot.T, np.zeros(12)
+        a = np.linspace(0.0, 2.0 * np.pi, 48, endpoint=False)
+        rim = np.stack([size[0] * np.cos(a), size[0] * np.sin(a), -np.full(48, size[1])], axis=1)
+        world, reach = pos + rim @ rot.T, np.zeros(48)
     else:  # spheres, ellipsoids, meshes: their bounding sphere
         world, reach = pos[None, :], np.full(1, model.geom_rbound[g])
     p = local(world)

@@ -377,7 +377,7 @@ def register(subparsers) -> None:
         description="Generate COUNT real MuJoCo site worlds (flat, slopes 0-30 deg, crates and rocks "
                     "3-50 cm, parked quadrotor, ledges, rubble, partly occluded sites; range noise up to "
                     "3 cm, pose error), sweep the lidar over each, assess it and compare with the label "
-                    "from the generating geometry. Exit 1 if fewer than 98 %% are correct or any site "
+                    "from the generating geometry. Exit 1 if fewer than 98 % are correct or any site "
                     "with an obstacle >= 15 cm or a slope >= 15 deg is called landable.")
     p.add_argument("--cases", type=int, default=220, help="number of generated sites (default 220)")
     p.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")

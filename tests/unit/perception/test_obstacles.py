@@ -1,0 +1,107 @@
+"""sim/obstacles.py: the builders' exact geometry agrees with what MuJoCo built, and the labels."""
+import math
+
+import mujoco
+import numpy as np
+import pytest
+
+from perception import AssessConfig
+from sim import obstacles
+from tests.unit.perception.conftest import plane_world
+
+CENTER, GROUND = (4.0, -3.0), 1.25
+
+
+def _true_top(features, x, y, ground_z=GROUND):
+    surfaces = [f.surface for f in features if f.surface is not None]
+    top = surfaces[0].height(x, y) if surfaces else np.full(x.shape, ground_z)
+    for f in features:
+        for solid in f.solids:
+            top = np.maximum(top, solid.top(x, y))
+    return top
+
+
+def _ray_down(model, data, x, y, z_from=10.0):
+    n = x.size
+    vec = np.tile([0.0, 0.0, -1.0], n)
+    geomid, dist = np.zeros(n, np.int32), np.zeros(n)
+    hits = np.full(n, np.nan)
+    for i in range(n):  # one origin per ray: mj_multiRay shares its origin
+        hits[i] = mujoco.mj_ray(model, data, np.array([x.flat[i], y.flat[i], z_from]), vec[:3], None, 1, -1,
+                                geomid[i:i + 1])
+    return z_from - hits
+
+
+BUILDERS = {
+    "crate": lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(0.4, 0.25), height_m=0.3),
+    "rocks": lambda s, r: obstacles.add_rocks(s, CENTER, GROUND, r, count=3, height_m=0.2, spread_m=0.3),
+    "parked_quadrotor": lambda s, r: obstacles.add_parked_quadrotor(s, CENTER, GROUND, r),
+    "slope": lambda s, r: obstacles.add_slope_patch(s, CENTER, GROUND, r, slope_deg=20.0),
+    "rubble": lambda s, r: obstacles.add_rubble(s, CENTER, GROUND, r, height_m=0.15),
+    "ledge": lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=0.1),
+    "wall": lambda s, r: obstacles.add_wall(s, CENTER, GROUND, r, distance_m=0.5, height_m=1.5),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(BUILDERS))
+def test_feature_geometry_matches_the_built_world(kind):
+    model, data, feature = plane_world(GROUND, lambda s, r: BUILDERS[kind](s, r), with_vehicle=False, seed=3)
+    g = np.linspace(-0.7, 0.7, 29)
+    x, y = np.meshgrid(CENTER[0] + g, CENTER[1] + g)
+    seen = _ray_down(model, data, x, y)
+    expected = _true_top([feature], x, y)
+    # Rays hit the mesh and primitive surfaces; the label's geometry must be the same surface.
+    np.testing.assert_allclose(seen.ravel(), expected.ravel(), atol=2e-3)
+    assert np.max(expected) > GROUND + 0.1  # something was built
+    if kind != "slope":
+        assert all(model.geom_group[g] == obstacles.OBSTACLE_GROUP for g in range(1, model.ngeom))
+
+
+def test_rocks_are_meshes_in_bodies_of_their_own():
+    model, _, _ = plane_world(GROUND, BUILDERS["rocks"], with_vehicle=False)
+    meshes = [g for g in range(model.ngeom) if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_MESH]
+    assert len(meshes) == 3
+    bodies = [model.geom_bodyid[g] for g in meshes]
+    assert len(set(bodies)) == 3 and 0 not in bodies
+    assert all(model.body_geomnum[b] == 1 for b in bodies)
+
+
+def test_obstacles_collide():
+    model, _, _ = plane_world(GROUND, BUILDERS["parked_quadrotor"], with_vehicle=False)
+    assert all(model.geom_contype[g] and model.geom_conaffinity[g] for g in range(model.ngeom))
+
+
+def test_vehicle_footprint_is_read_from_the_model(footprint):
+    assert footprint.feet_radius_m == pytest.approx(math.hypot(0.15, 0.15))
+    assert footprint.foot_radius_m == pytest.approx(0.02)
+    # Feet bottoms at z = -0.21; the lidar housing bottom (-0.10) and the legs' inner parts
+    # are the lowest things inside the feet ring; prop discs (bottom 0.031) outside it.
+    assert footprint.belly_clearance_m == pytest.approx(0.11, abs=0.005)
+    assert footprint.rotor_clearance_m == pytest.approx(0.241, abs=0.002)
+    assert footprint.rotor_radius_m == pytest.approx(math.hypot(0.1591, 0.1591) + 0.127, abs=0.002)
+
+
+def _label(build, footprint, **cfg):
+    spec = mujoco.MjSpec()
+    feature = build(spec, np.random.default_rng(0))
+    return obstacles.ground_truth_label([feature], CENTER, GROUND, footprint, AssessConfig(**cfg))
+
+
+def test_labels_from_geometry_and_vehicle_limits(footprint):
+    assert obstacles.ground_truth_label([], CENTER, GROUND, footprint).landable
+    assert not _label(BUILDERS["crate"], footprint).landable
+    assert not _label(BUILDERS["parked_quadrotor"], footprint).landable
+    assert not _label(BUILDERS["slope"], footprint).landable
+    gentle = _label(lambda s, r: obstacles.add_slope_patch(s, CENTER, GROUND, r, slope_deg=6.0), footprint)
+    assert gentle.landable and gentle.slope_deg == pytest.approx(6.0)
+    pebble = _label(lambda s, r: obstacles.add_rocks(s, CENTER, GROUND, r, height_m=0.05, max_width_m=0.12),
+                    footprint)
+    assert pebble.landable  # 5 cm under the belly (clearance 0.11 m - 0.03 m margin)
+    # A tall block 0.4 m off centre: landable only because the touchdown may shift.
+    aside = lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(0.1, 0.1), height_m=0.4,  # noqa: E731
+                                             offset_xy=(0.4, 0.0))
+    assert _label(aside, footprint).landable
+    assert not _label(aside, footprint, shift_radius_m=0.0).landable
+    # A flat platform wide enough to stand on is landable on top.
+    assert _label(lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=-0.9),
+                  footprint).landable
