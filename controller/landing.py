@@ -32,7 +32,7 @@ class DescentProfile:
     fast_speed_mps: float = 1.0
     slow_speed_mps: float = 0.3
     slow_height_m: float = 0.8
-    press_depth_m: float = 0.3
+    press_depth_m: float = 1.0
     accel_mps2: float = 1.0
 
     def __post_init__(self) -> None:

@@ -239,3 +239,9 @@ def test_bad_manoeuvre_inputs_are_named():
         flight.hover([0.0, 0.0], 1.0)
     with pytest.raises(ValueError, match="finite"):
         flight.fly_to([[0.0, 0.0, float("inf")]])
+
+
+def test_lands_when_the_ground_is_lower_than_the_target():
+    flight = hovering_flight((0.0, 0.0, 3.0))
+    assert flight.land([0.0, 0.0, 0.5])  # ground really at 0: the slow descent keeps going
+    assert flight.vehicle.position_true_m(flight.data)[2] == pytest.approx(flight.vehicle.rest_height_m, abs=0.005)
