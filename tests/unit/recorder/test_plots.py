@@ -40,3 +40,25 @@ def test_tilt_and_phase_spans():
     t = np.arange(6.0)
     phases = np.array(["a", "a", "b", "b", "b", "a"])
     assert phase_spans(t, phases) == [("a", 0.0, 2.0), ("b", 2.0, 5.0), ("a", 5.0, 5.0)]
+
+
+def test_assessment_maps_are_plotted_per_site(tmp_path, demo_scenario):
+    from perception.assess import AssessConfig, Footprint, assess_site
+    from perception.elevation import ElevationMap
+
+    rng = np.random.default_rng(0)
+    footprint = Footprint(feet_radius_m=0.25, foot_radius_m=0.02, belly_clearance_m=0.12,
+                          rotor_radius_m=0.45, rotor_clearance_m=0.15)
+    assessments = {}
+    for name, obstacle_m in (("flat", 0.0), ("crate", 0.3)):
+        emap = ElevationMap((0.0, 0.0), half_size_m=1.5, cell_m=0.05)
+        xy = rng.uniform(-1.5, 1.5, size=(40000, 2))
+        z = rng.normal(0.0, 0.005, len(xy)) + obstacle_m * (np.abs(xy) < 0.3).all(axis=1)
+        emap.add_points(np.column_stack([xy, z]))
+        assessments[name] = (emap, assess_site(emap, (0.0, 0.0), footprint, AssessConfig()))
+    assert assessments["flat"][1].landable and not assessments["crate"][1].landable
+    scenario, terrain = demo_scenario
+    paths = plot_run(tmp_path, scenario, terrain, summary={}, assessments=assessments)
+    assert [p.name for p in paths] == ["top_view.png", "assessment_flat.png", "assessment_crate.png"]
+    flat, crate = read_png(paths[1]), read_png(paths[2])
+    assert flat.shape == crate.shape and np.abs(flat.astype(int) - crate.astype(int)).mean() > 1
