@@ -97,8 +97,7 @@ class Vehicle:
             adr = int(model.sensor_adr[ids[ESTIMATE_SENSORS[field]]])
             order.extend(range(adr, adr + size))
         self._sensor_order = np.array(order, dtype=np.intp)
-        contiguous = bool(np.all(np.diff(self._sensor_order) == 1))
-        self._sensor_slice = slice(order[0], order[-1] + 1) if contiguous else None
+        self._sensor_slice = _contiguous(self._sensor_order)
         self.estimate = StateEstimate()
         self.noise = noise if noise is not None and not noise.is_zero else None
         self._rng = np.random.default_rng(seed)
@@ -119,7 +118,7 @@ class Vehicle:
     def _id(self, obj: mujoco.mjtObj, name: str) -> int:
         i = mujoco.mj_name2id(self.model, obj, name)
         if i < 0:
-            kind = mujoco.mju_type2Str(obj) if hasattr(mujoco, "mju_type2Str") else str(obj)
+            kind = obj.name.removeprefix("mjOBJ_").lower()
             raise VehicleError(f"model has no {kind} named {name!r} (is models/quadrotor.xml in it?)")
         return i
 
