@@ -178,7 +178,8 @@ class Mission:
         self._descend(np.array([*base_xy, self.world.base_ground_m[2]]), "base")
         measured = (self.distance_m - start_d) if self.scenario.planner.cost_model == "length" \
             else (self.flight.t - start_t)
-        self.costs.add("return2base", f"{self._loc_name(location)}->base", measured)
+        self.costs.add("return2base", f"{self._loc_name(location)}->base",
+                       measured + self.scenario.planner.return2base_penalty)
 
     def _fly_leg(self, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
         from controller.trajectory import MinJerkPath
@@ -217,14 +218,15 @@ class Mission:
         footprint = self.world.footprint()
         emap = ElevationMap(site.xy, half_size_m=sc.world.pad_radius_m)
         self._event("sense_start", site=site.name, quick=quick)
-        sweeps, direction = 0, 1.0
-        span = math.radians(m.sweep_deg) * (0.5 if quick else 1.0)
-        duration = m.sweep_time_s * (0.5 if quick else 1.0)
+        # A quick check is one sweep, never repeated; a full sense may re-scan
+        # (sweeping back) while the site is undecidable.
+        sweeps, direction, scans = 0, 1.0, 0
+        rescans = 0 if quick else m.max_rescans
         while True:
-            scans = self._sweep(emap, direction * span, duration)
+            scans += self._sweep(emap, direction * math.radians(m.sweep_deg), m.sweep_time_s)
             sweeps += 1
             assessment = assess_site(emap, site.xy, footprint, assess_cfg)
-            if not assessment.undecidable or sweeps > m.max_rescans:
+            if not assessment.undecidable or sweeps > rescans:
                 break
             self._event("rescan", site=site.name, reason=assessment.reason)
             direction = -direction
@@ -278,19 +280,13 @@ class Mission:
         return state["scans"]
 
     def _estimated_pose_fn(self):
-        """The body pose the state estimate gives, extrapolated with its rates."""
-        from perception.pose import Pose, quat_from_rotvec, quat_multiply
+        """The body pose the state estimate gives, moved on with its velocity and body rates."""
+        from perception.lidar import constant_twist_pose_fn
+        from perception.pose import Pose
 
         est = self.flight.estimate
-        p, v = est.position_m.copy(), est.velocity_mps.copy()
-        q, w = est.quaternion_wxyz.copy(), est.body_rate_radps.copy()
-        t0 = est.time_s
-
-        def pose(t_s: float) -> Pose:
-            dt = t_s - t0
-            return Pose(p + v * dt, quat_multiply(q, quat_from_rotvec(w * dt)))
-
-        return pose
+        return constant_twist_pose_fn(Pose(est.position_m.copy(), est.quaternion_wxyz.copy()),
+                                      est.velocity_mps.copy(), est.body_rate_radps.copy(), est.time_s)
 
     # ------------------------------------------------------------ landing
     def _land_at_site(self, site_index: int) -> None:

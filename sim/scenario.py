@@ -68,6 +68,7 @@ class PlannerConfig:
     memory_slots: int = 0
     land2goal_factor: float = 5.0
     cost_model: str = "length"
+    return2base_penalty: float = 0.0
     time_limit_s: float | None = None
 
 
@@ -250,6 +251,7 @@ def _planner(t: "_Reader") -> PlannerConfig:
         memory_slots=t.integer("memory_slots", default=d.memory_slots, lo=0, hi=4),
         land2goal_factor=t.number("land2goal_factor", default=d.land2goal_factor, lo=0.0),
         cost_model=t.choice("cost_model", COST_MODELS, default=d.cost_model),
+        return2base_penalty=t.number("return2base_penalty", default=d.return2base_penalty, lo=0.0),
         time_limit_s=t.number("time_limit_s", default=None, lo=1e-3),
     )
     t.finish()
@@ -770,7 +772,8 @@ def landing_problem(scenario: Scenario, terrain: Terrain | None = None):
     fly_cost[a][b] is the cost (path length or flight time) of the leg between
     the hover points over a and b (0 = base, where the vehicle starts on the
     ground); return2base is the leg from the site's hover point down onto the
-    base pad. land2goal = factor x distance(site, goal) as in the seed paper.
+    base pad plus `return2base_penalty` (coming home undelivered); land2goal =
+    factor x distance(site, goal) as in the seed paper.
     """
     from planner.problem import LandingProblem
 
@@ -786,6 +789,7 @@ def landing_problem(scenario: Scenario, terrain: Terrain | None = None):
     back = np.array([leg_cost(scenario, flight_leg(scenario, terrain, points[i + 1], base_ground))
                      for i in range(n)])
     fly[1:, 0] = back
+    back = back + scenario.planner.return2base_penalty
     sites = scenario.sites
     return LandingProblem.from_matrix(
         names=scenario.site_names,
