@@ -199,8 +199,12 @@ def test_mission_style_flight_in_an_attached_world():
     flight.vehicle.place(data, [-10.0, -10.0, ground + flight.vehicle.rest_height_m], motors_hover=False)
     flight.arm()
     assert flight.fly_to([[-10.0, -10.0, ground + 4.0], [8.0, 6.0, ground + 4.0]], yaw_rad=1.0, cruise_speed_mps=4.0)
-    assert flight.hover([8.0, 6.0, ground + 4.0], 6.0, yaw_rad=1.0, yaw_to_rad=1.0 + math.pi)
+    hover_point = np.array([8.0, 6.0, ground + 4.0])
+    drift = []
+    assert flight.hover(hover_point, 6.0, yaw_rad=1.0, yaw_to_rad=1.0 + math.pi,
+                        on_control=lambda f: drift.append(np.linalg.norm(f.vehicle.position_true_m(data) - hover_point)))
     assert flight.estimate.yaw_rad == pytest.approx(1.0 + math.pi - 2 * math.pi, abs=0.02)
+    assert max(drift) < 0.05  # the lidar sweep sees the site from where the plan put it
     assert flight.land([8.0, 6.0, ground])
     assert np.linalg.norm(flight.vehicle.position_true_m(data)[:2] - [8.0, 6.0]) < 0.05
 
