@@ -245,15 +245,19 @@ def register(subparsers) -> None:
         p.add_argument("--json", action="store_true", help="print one JSON object")
         p.add_argument("--plot", metavar="PNG", help="write a plot")
 
-    step = sub.add_parser("step", help="step response of one loop on one axis")
-    step.add_argument("--loop", choices=LOOPS, default="position")
+    step = sub.add_parser("step", help="step response of one loop on one axis",
+                          description="Hover at 2 m in models/scene_flat.xml, step one loop's setpoint, print rise "
+                                      "time (10-90%%), overshoot, 2%% settling, steady-state error, altitude loss.")
+    step.add_argument("--loop", choices=LOOPS, default="position", help="loop to step (default: position)")
     step.add_argument("--axis", default=None, help="x|y|z|yaw (position), x|y|z (velocity), roll|pitch|yaw (attitude, rate)")
     step.add_argument("--amplitude", type=float, default=None,
                       help="step size: m (position; yaw in deg), m/s (velocity), deg (attitude), deg/s (rate)")
     common(step)
     step.set_defaults(handler=_cmd_step)
 
-    trk = sub.add_parser("track", help="RMS and max tracking error on a figure-8 or circle")
+    trk = sub.add_parser("track", help="RMS and max tracking error on a figure-8 or circle",
+                         description="Fly one period of the path from its initial state: figure8 is x = 5 sin wt, "
+                                     "y = 2.5 sin 2wt, z = 2 m, w = 0.42 rad/s (2.97 m/s peak).")
     trk.add_argument("--path", choices=("figure8", "circle"), default="figure8")
     trk.add_argument("--speed", type=float, default=None, help="peak speed m/s (default: figure-8 w = 0.42 rad/s, circle 2 m/s)")
     trk.add_argument("--periods", type=float, default=1.0, help="periods of the path to fly")
