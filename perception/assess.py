@@ -82,6 +82,7 @@ class AssessConfig:
     min_coverage: float = 0.8
     min_points_per_cell: int = 3
     plane_radius_factor: float = 1.5  # the plane is fitted over this many footprint radii
+    plane_cell_m: float = 0.1         # cell size the plane is fitted on (block means of map cells)
     shift_radius_m: float = 0.2
     shift_step_m: float = 0.05
     inlier_scale_m: float = 0.015     # residual scale of the plane fit (cell-mean noise)
@@ -98,6 +99,7 @@ class AssessConfig:
         require_range("min_coverage", self.min_coverage, 0.0, 1.0, lo_open=True)
         require_int("min_points_per_cell", self.min_points_per_cell, lo=1)
         require_range("plane_radius_factor", self.plane_radius_factor, 1.0, 5.0)
+        require_range("plane_cell_m", self.plane_cell_m, 0.0, 1.0, lo_open=True)
         require_range("shift_radius_m", self.shift_radius_m, 0.0, 10.0)
         require_range("shift_step_m", self.shift_step_m, 0.0, 10.0, lo_open=True)
         require_range("inlier_scale_m", self.inlier_scale_m, 0.0, 1.0, lo_open=True)
@@ -167,8 +169,12 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     used = in_footprint & known[None, :]
     coverage = used.sum(1) / np.maximum(in_footprint.sum(1), 1)
 
-    fitted = (r <= fit_radius) & known[None, :]
-    plane = _robust_planes(x, y, np.where(known, z, 0.0), known, centers, fitted, footprint.radius_m, config)
+    # The plane is fitted on coarser cells (block means): as good for a plane, several times cheaper.
+    px, py, pz, pknown = _blocks(elevation_map, config)
+    pnear = np.hypot(px - nominal[0], py - nominal[1]) <= reach + config.plane_cell_m
+    px, py, pz, pknown = px[pnear], py[pnear], pz[pnear], pknown[pnear]
+    fitted = (np.hypot(px[None, :] - centers[:, :1], py[None, :] - centers[:, 1:]) <= fit_radius) & pknown[None, :]
+    plane = _robust_planes(px, py, np.where(pknown, pz, 0.0), pknown, centers, fitted, footprint.radius_m, config)
     residual = z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])
     residual = np.where(used, residual, np.nan)
     # A lidar shadow hides what lies below the line of sight past its occluder, so an
@@ -242,6 +248,25 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
 
 
+def _blocks(elevation_map: ElevationMap, config: AssessConfig):
+    """Cell centres x, y, mean heights and known flags of blocks of about `plane_cell_m`."""
+    k = max(1, int(round(config.plane_cell_m / elevation_map.cell_m)))
+    n = -(-elevation_map.cells // k) * k
+    count = np.zeros((n, n))
+    total = np.zeros((n, n))
+    c = elevation_map.count
+    count[:c.shape[0], :c.shape[1]] = c
+    total[:c.shape[0], :c.shape[1]] = np.where(c > 0, elevation_map.mean, 0.0) * c
+    count = count.reshape(n // k, k, n // k, k).sum(axis=(1, 3))
+    total = total.reshape(n // k, k, n // k, k).sum(axis=(1, 3))
+    side = k * elevation_map.cell_m
+    centres = elevation_map.origin_xy[:, None] + (np.arange(n // k) + 0.5) * side
+    x, y = np.meshgrid(centres[0], centres[1])
+    known = count >= config.min_points_per_cell
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return x, y, np.where(known, total / count, np.nan), known
+
+
 def _hole_floor(mean: np.ndarray, known: np.ndarray) -> np.ndarray:
     """Per cell, its own mean if known, else the lowest known mean within two cells (NaN if none).
 
@@ -300,7 +325,8 @@ def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarra
     tol = config.inlier_scale_m
     loss = np.where(known[:, None], np.minimum(res * res, tol * tol), 0.0)
     loss[:, ~valid] = 1e9
-    score = used.astype(float) @ loss                                   # (candidates, h)
+    # einsum, not BLAS: on a busy 2-core machine BLAS threads cost more than they bring here.
+    score = np.einsum("nc,ch->nh", used.astype(float), loss)           # (candidates, h)
     k = min(REFINED_HYPOTHESES, h)
     top = np.argsort(score, axis=1)[:, :k]                              # (candidates, k)
 
@@ -331,7 +357,7 @@ def _tukey_refine(plane: np.ndarray, dx: np.ndarray, dy: np.ndarray, z: np.ndarr
         sx, sy, s1 = wx.sum(1), wy.sum(1), w.sum(1)
         lhs = np.stack([np.stack([sxx, sxy, sx], 1), np.stack([sxy, syy, sy], 1),
                         np.stack([sx, sy, s1], 1)], 1) + ridge
-        rhs = np.stack([wx @ z, wy @ z, w @ z], 1)
+        rhs = np.stack([(wx * z).sum(1), (wy * z).sum(1), (w * z).sum(1)], 1)
         plane = np.linalg.solve(lhs, rhs[..., None])[..., 0]
     return plane
 

@@ -77,18 +77,21 @@ def interpolate(start: Pose, end: Pose, fraction: np.ndarray,
 
     Linear in position, constant angular rate in orientation (slerp), which
     is exact for a vehicle turning at a steady rate during one 25 ms scan.
-    Rodrigues' formula per vector, so no per-instant matrices are built.
+    Rodrigues' formula R0 Rot(k, t) v = cos t R0 v + sin t R0 [k]x v + (1 - cos t) R0 k k^T v,
+    with the three 3x3 products formed once, so no per-instant matrices are built.
     """
     f = np.asarray(fraction, float)[:, None]
     positions = start.position_m + f * (end.position_m - start.position_m)
     rotvec = quat_to_rotvec(quat_multiply(quat_conjugate(start.quat_wxyz), end.quat_wxyz))
-    angle = float(np.linalg.norm(rotvec))
+    angle = math.sqrt(float(rotvec @ rotvec))
+    r0 = quat_to_matrix(start.quat_wxyz)
     v = np.asarray(vectors, float)
-    if angle > 1e-12:
-        k = rotvec / angle
-        theta = f * angle
-        cos, sin = np.cos(theta), np.sin(theta)
-        kxv = np.column_stack([k[1] * v[:, 2] - k[2] * v[:, 1], k[2] * v[:, 0] - k[0] * v[:, 2],
-                               k[0] * v[:, 1] - k[1] * v[:, 0]])
-        v = v * cos + kxv * sin + np.outer(v @ k, k) * (1.0 - cos)
-    return positions, v @ quat_to_matrix(start.quat_wxyz).T
+    if angle <= 1e-12:
+        return positions, v @ r0.T
+    kx, ky, kz = rotvec / angle
+    cross = np.array([[0.0, -kz, ky], [kz, 0.0, -kx], [-ky, kx, 0.0]])
+    k = np.array([kx, ky, kz])
+    parts = v @ np.vstack([r0, r0 @ cross, r0 @ np.outer(k, k)]).T   # (n, 9)
+    theta = f * angle
+    cos, sin = np.cos(theta), np.sin(theta)
+    return positions, cos * parts[:, 0:3] + sin * parts[:, 3:6] + (1.0 - cos) * parts[:, 6:9]

@@ -401,24 +401,24 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     support = disc & (belly | feet)
     limits = (config.max_foot_step_m, footprint.belly_clearance_m - config.clearance_margin_m,
               footprint.rotor_clearance_m - config.clearance_margin_m, config.max_roughness_m)
-    shifts = int(round(config.shift_radius_m / step))
-    centre_index = (len(g) - 1) // 2
+    # Every touchdown point on the raster within the shift radius, all at once.
+    windows = np.lib.stride_tricks.sliding_window_view(above, (2 * k + 1, 2 * k + 1))
+    offset = (windows.shape[0] - 1) // 2
+    o = (np.arange(windows.shape[0]) - offset) * step
+    allowed = np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9
+    names = ("step under a foot", "obstacle under the belly", "obstacle under the rotors", "roughness")
     best = (math.inf, "")
-    for di in range(-shifts, shifts + 1):
-        for dj in range(-shifts, shifts + 1):
-            if math.hypot(di, dj) * step > config.shift_radius_m + 1e-9:
-                continue
-            i0, j0 = centre_index + di - k, centre_index + dj - k
-            window = above[i0:i0 + 2 * k + 1, j0:j0 + 2 * k + 1]
-            for level in levels:
-                res = window - level
-                values = (np.max(np.abs(res[feet])), np.max(res[belly], initial=-np.inf),
-                          np.max(res[rotor], initial=-np.inf), math.sqrt(np.mean(res[support] ** 2)))
-                usage = max(v / lim for v, lim in zip(values, limits))
-                if usage < best[0]:
-                    names = ("step under a foot", "obstacle under the belly", "obstacle under the rotors", "roughness")
-                    worst = int(np.argmax([v / lim for v, lim in zip(values, limits)]))
-                    best = (usage, f"{names[worst]} {values[worst]:.3f} m > {limits[worst]:.3f} m")
+    for level in levels:
+        res = windows[allowed] - level                                   # (touchdowns, window, window)
+        values = np.stack([np.max(np.abs(res[:, feet]), axis=1),
+                           np.max(res[:, belly], axis=1, initial=-np.inf),
+                           np.max(res[:, rotor], axis=1, initial=-np.inf),
+                           np.sqrt(np.mean(res[:, support] ** 2, axis=1))], axis=1)
+        usage = values / np.array(limits)
+        i = int(np.argmin(usage.max(axis=1)))
+        if usage[i].max() < best[0]:
+            worst = int(np.argmax(usage[i]))
+            best = (float(usage[i].max()), f"{names[worst]} {values[i, worst]:.3f} m > {limits[worst]:.3f} m")
     max_height = float(np.max(above))
     if slope_deg > config.max_slope_deg:
         return TruthLabel(False, f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg", slope_deg, max_height)
