@@ -247,7 +247,7 @@ def register(subparsers) -> None:
 
     step = sub.add_parser("step", help="step response of one loop on one axis",
                           description="Hover at 2 m in models/scene_flat.xml, step one loop's setpoint, print rise "
-                                      "time (10-90%%), overshoot, 2%% settling, steady-state error, altitude loss.")
+                                      "time (10-90%), overshoot, 2% settling, steady-state error, altitude loss.")
     step.add_argument("--loop", choices=LOOPS, default="position", help="loop to step (default: position)")
     step.add_argument("--axis", default=None, help="x|y|z|yaw (position), x|y|z (velocity), roll|pitch|yaw (attitude, rate)")
     step.add_argument("--amplitude", type=float, default=None,
