@@ -269,13 +269,31 @@ def _cull_height_fields(scene: mujoco.MjvScene, aspect: float) -> None:
             geom.type = mujoco.mjtGeom.mjGEOM_NONE
 
 
+class _Projection:
+    """World point -> pixel (u right, v down) of an image rendered with a GL camera."""
+
+    def __init__(self, gl_cam: mujoco.MjvGLCamera, shape: tuple[int, ...], aspect: float):
+        self.pos = np.array(gl_cam.pos)
+        self.forward, self.up = np.array(gl_cam.forward), np.array(gl_cam.up)
+        self.right = np.cross(self.forward, self.up)
+        self.tan_y = max(abs(gl_cam.frustum_top), abs(gl_cam.frustum_bottom)) / gl_cam.frustum_near
+        self.tan_x = self.tan_y * aspect
+        self.height, self.width = shape[:2]
+
+    def __call__(self, point_m: np.ndarray) -> tuple[int, int]:
+        v = np.asarray(point_m, float) - self.pos
+        depth = max(float(v @ self.forward), 1e-6)
+        x, y = float(v @ self.right) / (depth * self.tan_x), float(v @ self.up) / (depth * self.tan_y)
+        return int(round((x + 1.0) * 0.5 * self.width)), int(round((1.0 - y) * 0.5 * self.height))
+
+
 class SceneRenderer:
     """Main view plus inset as an upright RGB image.
 
     The renderer is vertex-bound on software GL (a 160 m height field at
     0.5 m costs as much at 320x180 as at 640x360), so the inset, a second
-    full scene, is redrawn at `VideoConfig.inset_fps` and pasted from a cache
-    in between.
+    full scene, is not redrawn every frame: a static overview is drawn once
+    and used as a map, other insets are redrawn at `VideoConfig.inset_fps`.
     """
 
     def __init__(self, model: mujoco.MjModel, config: VideoConfig):
@@ -311,6 +329,9 @@ class SceneRenderer:
         self._inset_pixels = np.zeros((inset_h, inset_w, 3), np.uint8)
         self._inset_view: str | None = None
         self._inset_t_s = -math.inf
+        self._overview_map: np.ndarray | None = None
+        self._overview_projection: _Projection | None = None
+        self._track_px: list[tuple[int, int]] = []
         self._bottom_up = np.empty((h, w, 3), np.uint8)
         self._triangle_mat = np.eye(3)
 
@@ -353,16 +374,54 @@ class SceneRenderer:
         raise ValueError(f"unknown view {view!r}")
 
     def _update_inset(self, data: mujoco.MjData, view: str) -> None:
+        if view == "overview" and self._overview_is_static(data):
+            self._draw_overview_map(data)
+            return
         t_s = float(data.time)
         if view == self._inset_view and 0.0 <= t_s - self._inset_t_s < 1.0 / self.config.inset_fps - 1e-9:
             return
         self._inset_view, self._inset_t_s = view, t_s
-        mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, view),
+        self._render_inset(data, view, self._option)
+
+    def _render_inset(self, data: mujoco.MjData, view: str, option: mujoco.MjvOption) -> None:
+        mujoco.mjv_updateScene(self.model, data, option, self._perturb, self._view_camera(data, view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._inset_scene)
         _cull_height_fields(self._inset_scene, self._aspect)
         mujoco.mjr_render(self._inset_rect, self._inset_scene, self._ctx)
         mujoco.mjr_readPixels(self._inset_pixels, None, self._inset_rect, self._ctx)
         self._inset_pixels[:] = self._inset_pixels[::-1].copy()
+
+    def _overview_is_static(self, data: mujoco.MjData) -> bool:
+        cam = self._view_camera(data, "overview")
+        if cam.type == mujoco.mjtCamera.mjCAMERA_FREE:
+            return True
+        return (cam.type == mujoco.mjtCamera.mjCAMERA_FIXED and self.model.cam_bodyid[cam.fixedcamid] == 0
+                and self.model.cam_mode[cam.fixedcamid] == mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
+
+    def _draw_overview_map(self, data: mujoco.MjData) -> None:
+        """The overview as a map: the static scene (no vehicle) rendered once,
+        the flown track and the vehicle drawn on it each frame. Redrawing the
+        whole terrain for a vehicle a few pixels wide costs more than the main
+        view; the marker is easier to see, too."""
+        if self._overview_map is None:
+            static = mujoco.MjvOption()
+            static.geomgroup[MARKER_GEOMGROUP] = 1
+            self._render_inset(data, "overview", static)
+            self._overview_map = self._inset_pixels.copy()
+            self._overview_projection = _Projection(self._inset_scene.camera[0], self._inset_pixels.shape, self._aspect)
+        body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+        np.copyto(self._inset_pixels, self._overview_map)
+        if body_id < 0:
+            return
+        u, v = self._overview_projection(data.xpos[body_id])
+        if not self._track_px or abs(u - self._track_px[-1][0]) + abs(v - self._track_px[-1][1]) >= 1:
+            self._track_px.append((u, v))
+        scale = max(1, self._inset_pixels.shape[0] // 100)
+        if len(self._track_px) > 1:
+            cv2.polylines(self._inset_pixels, [np.array(self._track_px, np.int32)], False, (40, 90, 255),
+                          scale, cv2.LINE_AA)
+        cv2.circle(self._inset_pixels, (u, v), 3 * scale, (255, 255, 255), -1, cv2.LINE_AA)
+        cv2.circle(self._inset_pixels, (u, v), 2 * scale, (230, 40, 40), -1, cv2.LINE_AA)
 
     def _add_points(self, points_m: np.ndarray) -> None:
         scene = self._main_scene
