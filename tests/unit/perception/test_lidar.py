@@ -135,3 +135,28 @@ def test_missing_site_is_an_input_error():
     model, _, _ = plane_world()
     with pytest.raises(ValueError, match="site"):
         Lidar(model, site="no_such_site")
+
+
+def test_points_on_a_height_field_terrain_tile():
+    """The mission's terrain is height-field tiles: returns lie on the field's surface."""
+    n, size, z_top = 65, 8.0, 2.0
+    x = np.linspace(-size, size, n)
+    gx, gy = np.meshgrid(x, x)
+    field = 0.5 + 0.5 * np.sin(gx / 2.0) * np.cos(gy / 3.0)  # in [0, 1], scaled by z_top
+
+    def terrain(spec, rng):
+        spec.add_hfield(name="tile", size=[size, size, z_top, 0.5], nrow=n, ncol=n, userdata=field.ravel())
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="tile", pos=[0, 0, -10.0])
+
+    model, data, _ = plane_world(ground_z=-20.0, build=terrain, with_vehicle=False)
+    lidar = Lidar(model, LidarConfig(**EXACT))
+    scan = lidar.scan(data, 0.0, _hover(0.0))
+    p = scan.points_m
+    assert scan.returns > 300
+    inside = (np.abs(p[:, 0]) < size - 0.5) & (np.abs(p[:, 1]) < size - 0.5)
+    # MuJoCo's height field is piecewise linear between samples: compare with bilinear interpolation.
+    from scipy.interpolate import RegularGridInterpolator
+
+    surface = RegularGridInterpolator((x, x), field.T)
+    expected = -10.0 + z_top * surface(p[inside, :2])
+    np.testing.assert_allclose(p[inside, 2], expected, atol=0.02)
