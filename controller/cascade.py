@@ -69,6 +69,10 @@ STATE_FIELDS = [
     ("attitude_override_on", "b1"), ("attitude_override_wxyz", "f8", 4), ("attitude_override_thrust_n", "f8"),
     ("rate_override_on", "b1"), ("rate_override_radps", "f8", 3),
 ]
+# One dtype object each: numba's dispatcher types a record array fast only for
+# a dtype it has seen, so every Cascade shares these.
+PARAM_DTYPE = np.dtype(PARAM_FIELDS, align=True)
+STATE_DTYPE = np.dtype(STATE_FIELDS, align=True)
 # Fields that belong to the caller, not to the loops: `reset` keeps them.
 _EXTERNAL_FIELDS = ("thrust_ceiling_fraction", "ground_contact", "velocity_override_on", "velocity_override_mps",
                     "attitude_override_on", "attitude_override_wxyz", "attitude_override_thrust_n",
@@ -94,8 +98,8 @@ class Cascade:
         self._mixer = np.ascontiguousarray(airframe.mixer)
         self.thrusts_n = np.zeros(airframe.n_rotors)
         self._reference = np.zeros(11)
-        self._params = np.zeros(1, np.dtype(PARAM_FIELDS, align=True))
-        self._state = np.zeros(1, np.dtype(STATE_FIELDS, align=True))
+        self._params = np.zeros(1, PARAM_DTYPE)
+        self._state = np.zeros(1, STATE_DTYPE)
         self._fill_params()
         self._state["thrust_ceiling_fraction"] = 1.0
         self.reset()
