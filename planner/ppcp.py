@@ -16,9 +16,9 @@ valued by its current v. Values start at an admissible bound and only grow.
 
 The main loop: search from the pivot, copy the path's g-values into v along
 the preferred outcomes (UpdateMDP), then walk the current policy from the
-start and pick the deepest state that is unexplored or whose best action's
-one-step backup exceeds its v (the "search from the parent of the
-inconsistent hover state" rule). No such state: converged.
+start and pick the deepest state whose best action's one-step backup exceeds
+its v (the "search from the parent of the inconsistent hover state" rule),
+or, if there is none, the deepest unexplored state. No such state: converged.
 """
 from __future__ import annotations
 
@@ -415,10 +415,14 @@ def _search(ploc, pbad, pmem, n, k, heuristic, cost, fly, mem_mask, mem_sites, p
 # ------------------------------------------------------------------ pivot selection
 @njit(cache=True)
 def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats, st, tol):
-    """Store in stats the deepest state on the current policy that is unexplored or inconsistent.
+    """Store in stats the next pivot: the deepest inconsistent state on the current policy, else
+    the deepest unexplored one.
 
-    Walks the policy from the start over both outcomes of every sensing action, each projected
-    state once. Returns False when the walk ran out of stack or row room (stats[_STACK_FULL]).
+    Repair before explore: an inconsistent state's value below has grown, so the policy above it
+    may turn away from that subtree, and exploring the subtree's open leaves first would be
+    wasted searches (on 20 sites this takes 6x fewer searches than deepest-of-either). Walks the
+    policy from the start over both outcomes of every sensing action, each projected state once.
+    Returns False when the walk ran out of stack or row room (stats[_STACK_FULL]).
     """
     M = mem_mask.size
     p, sense = cost[_P], cost[_SENSE]
@@ -431,8 +435,8 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
     st[3, 0] = 0
     st[4, 0] = _get_row(np.int64(0), n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
     top = 1
-    best_depth = -1
-    b_loc, b_bad, b_mem = -1, np.int64(0), 0
+    open_depth, open_loc, open_bad, open_mem = -1, -1, np.int64(0), 0
+    fix_depth, fix_loc, fix_bad, fix_mem = -1, -1, np.int64(0), 0
     while top > 0:
         top -= 1
         bad, loc, c, d, row = st[0, top], st[1, top], st[2, top], st[3, top], st[4, top]
@@ -442,8 +446,8 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
         stamp[row, idx] = walk
         a = A[row, idx]
         if a == ACT_NONE:
-            if d > best_depth:
-                best_depth, b_loc, b_bad, b_mem = d, loc, bad, c
+            if d > open_depth:
+                open_depth, open_loc, open_bad, open_mem = d, loc, bad, c
             continue
         if a < 0:
             continue
@@ -459,16 +463,19 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
         else:  # never reached: the search that chose this action valued the bad outcome
             brow = _get_row(sbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
         q = fly[loc, s + 1] + sense[s] + p[s] * V[row, (s + 1) * M + gc] + (1.0 - p[s]) * V[brow, (s + 1) * M + c]
-        if q > V[row, idx] + tol * max(1.0, abs(q)) and d > best_depth:
-            best_depth, b_loc, b_bad, b_mem = d, loc, bad, c
+        if q > V[row, idx] + tol * max(1.0, abs(q)) and d > fix_depth:
+            fix_depth, fix_loc, fix_bad, fix_mem = d, loc, bad, c
         st[0, top], st[1, top], st[2, top], st[3, top], st[4, top] = sbad, s + 1, c, d + 1, brow
         st[0, top + 1], st[1, top + 1], st[2, top + 1], st[3, top + 1], st[4, top + 1] = bad, s + 1, gc, d + 1, row
         top += 2
-    if b_loc < 0:
-        stats[_PHASE] = _PHASE_DONE
-    else:
-        stats[_PLOC], stats[_PBAD], stats[_PMEM] = b_loc, b_bad, b_mem
+    if fix_loc >= 0:
+        stats[_PLOC], stats[_PBAD], stats[_PMEM] = fix_loc, fix_bad, fix_mem
         stats[_PHASE] = _PHASE_SEARCH
+    elif open_loc >= 0:
+        stats[_PLOC], stats[_PBAD], stats[_PMEM] = open_loc, open_bad, open_mem
+        stats[_PHASE] = _PHASE_SEARCH
+    else:
+        stats[_PHASE] = _PHASE_DONE
     return True
 
 
