@@ -34,6 +34,7 @@ import numpy as np
 VEHICLE_GEOMGROUP = 3
 MARKER_GEOMGROUP = 4
 VEHICLE_BODY = "quadrotor"
+AIRSPACE_HEIGHT_M = 10.0   # the overview frames the markers and this much air above them
 
 OUTCOME_COLORS_RGB = {
     "unknown": (170, 170, 170),
@@ -167,14 +168,15 @@ def _azimuth_deg(data: mujoco.MjData, cam: mujoco.MjvCamera) -> float:
 
 
 def _framing_camera(model: mujoco.MjModel, data: mujoco.MjData, azimuth_deg: float, aspect: float,
-                    elevation_deg: float = -55.0) -> mujoco.MjvCamera | None:
+                    elevation_deg: float = -70.0) -> mujoco.MjvCamera | None:
     """A free camera that frames the mission area: the marker geoms (site
     rings, base pad, goal flag) and the vehicle. None without markers."""
     markers = np.flatnonzero(model.geom_group == MARKER_GEOMGROUP)
     if markers.size == 0:
         return None
     body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
-    points = np.vstack([data.geom_xpos[markers]] + ([data.xpos[body_id][None]] if body_id >= 0 else []))
+    ground = np.vstack([data.geom_xpos[markers]] + ([data.xpos[body_id][None]] if body_id >= 0 else []))
+    points = np.vstack([ground, ground + [0.0, 0.0, AIRSPACE_HEIGHT_M]])   # and the air the vehicle flies in
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
     forward = np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
     right = np.array([math.sin(az), -math.cos(az), 0.0])
@@ -420,8 +422,8 @@ class SceneRenderer:
         if len(self._track_px) > 1:
             cv2.polylines(self._inset_pixels, [np.array(self._track_px, np.int32)], False, (40, 90, 255),
                           scale, cv2.LINE_AA)
-        cv2.circle(self._inset_pixels, (u, v), 3 * scale, (255, 255, 255), -1, cv2.LINE_AA)
-        cv2.circle(self._inset_pixels, (u, v), 2 * scale, (230, 40, 40), -1, cv2.LINE_AA)
+        cv2.circle(self._inset_pixels, (u, v), 4 * scale, (255, 255, 255), -1, cv2.LINE_AA)
+        cv2.circle(self._inset_pixels, (u, v), 3 * scale, (230, 40, 40), -1, cv2.LINE_AA)
 
     def _add_points(self, points_m: np.ndarray) -> None:
         scene = self._main_scene

@@ -300,3 +300,28 @@ def test_scan_points_are_drawn_into_the_scene():
     assert triangles == 500   # subsampled to the configured maximum
     changed = np.abs(plain.astype(int) - with_points.astype(int)).sum(axis=2) > 30
     assert changed.mean() > 0.002
+
+
+@pytest.mark.render
+def test_overview_inset_is_a_map_with_the_vehicle_and_its_track():
+    from sim.video import SceneRenderer
+
+    model = toy_model()
+    data = mujoco.MjData(model)
+    renderer = SceneRenderer(model, VideoConfig())
+    x, y, w, h = renderer.inset_box_px
+    frame = np.empty((360, 640, 3), np.uint8)
+    dots = []
+    for k, position in enumerate(([0, 0, 3], [6, 6, 3], [10, 10, 3])):
+        data.time = k
+        data.qpos[:3] = position
+        mujoco.mj_forward(model, data)
+        renderer.render(data, "chase", frame)
+        inset = frame[y:y + h, x:x + w].astype(int)
+        red = np.argwhere(np.abs(inset - [230, 40, 40]).sum(axis=2) < 60)
+        assert len(red) > 0, "no vehicle dot on the map"
+        dots.append(red.mean(axis=0))
+    renderer.close()
+    # The dot moves on the map, and the track behind it is drawn.
+    assert np.linalg.norm(dots[1] - dots[0]) > 2 and np.linalg.norm(dots[2] - dots[1]) > 2
+    assert (np.abs(inset - [40, 90, 255]).sum(axis=2) < 60).sum() > 5
