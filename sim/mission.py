@@ -82,6 +82,7 @@ class Mission:
         from controller.gains import load_gains
         from perception.lidar import Lidar, LidarConfig
         from sim.flight import Flight, WindConfig
+        from sim.vehicle import SensorNoise
 
         self.scenario = scenario
         self.world = world
@@ -94,7 +95,8 @@ class Mission:
         self.flight = Flight.build(
             world.model, world.data, gains=load_gains(overrides=dict(scenario.controller_overrides)),
             wind=WindConfig(mean_mps=w.mean_mps, gust_mps=w.gust_mps, gust_time_constant_s=w.gust_time_s,
-                            seed=scenario.seed), seed=scenario.seed)
+                            seed=scenario.seed),
+            noise=SensorNoise(**dict(scenario.estimator_noise)), seed=scenario.seed)
         lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
         self.lidar = Lidar(world.model, lidar_cfg)
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)

@@ -138,6 +138,7 @@ class Scenario:
     controller_overrides: tuple[tuple[str, Any], ...] = ()
     lidar_overrides: tuple[tuple[str, Any], ...] = ()
     assess_overrides: tuple[tuple[str, Any], ...] = ()
+    estimator_noise: tuple[tuple[str, float], ...] = ()
     expect: ExpectConfig | None = None
     description: str = ""
 
@@ -193,6 +194,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     controller = _controller_overrides(r.table("controller", required=False))
     lidar = _perception_overrides(r.table("lidar", required=False), "perception.lidar", "LidarConfig")
     assess = _perception_overrides(r.table("assess", required=False), "perception.assess", "AssessConfig")
+    noise = _estimator_noise(r.table("estimator", required=False))
     expect_table = r.table("expect", required=False)
     expect = _expect(expect_table) if expect_table.present else None
     r.finish()
@@ -209,7 +211,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     return Scenario(name=name, source=source, seed=seed, world=world, base_xy=base_xy,
                     goal_xy=goal_xy, planner=planner, sites=sites, wind=wind,
                     mission=mission, controller_overrides=controller,
-                    lidar_overrides=lidar, assess_overrides=assess, expect=expect,
+                    lidar_overrides=lidar, assess_overrides=assess, estimator_noise=noise, expect=expect,
                     description=description)
 
 
@@ -320,7 +322,7 @@ _MISSION_RANGES = {
     "sweep_time_s": (0.5, 30.0),
     "settle_time_s": (0.0, 10.0),
     "time_limit_s": (1.0, 7200.0),
-    "tilt_limit_deg": (10.0, 90.0),
+    "tilt_limit_deg": (2.0, 90.0),
 }
 
 
@@ -351,6 +353,22 @@ def _perception_overrides(t: "_Reader", module: str, cls_name: str) -> tuple[tup
     values = t.flatten_plain()
     config_from_mapping(getattr(importlib.import_module(module), cls_name), values,
                         f"{t.source} [{t.where[:-1]}]")
+    return tuple(sorted(values.items()))
+
+
+def _estimator_noise(t: "_Reader") -> tuple[tuple[str, float], ...]:
+    """`[estimator]`: state-estimate noise and biases (`sim.vehicle.SensorNoise` fields)."""
+    if not t.present:
+        return ()
+    from sim.vehicle import SensorNoise
+
+    names = {f.name for f in dataclasses.fields(SensorNoise)}
+    values = {}
+    for key in list(t.keys()):
+        if key not in names:
+            raise ScenarioError(f"{t.source}: {t.where}{key}: unknown key (known: {', '.join(sorted(names))})")
+        values[key] = t.number(key, lo=0.0, hi=10.0)
+    SensorNoise(**values)
     return tuple(sorted(values.items()))
 
 

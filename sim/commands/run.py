@@ -27,8 +27,9 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
-def progress_printer(stream=sys.stderr):
-    """A one-line progress callback when `stream` is a terminal, else None."""
+def progress_printer(stream=None):
+    """A one-line progress callback when `stream` (default stderr) is a terminal, else None."""
+    stream = stream or sys.stderr
     if not stream.isatty():
         return None
 

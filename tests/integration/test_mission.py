@@ -1,0 +1,107 @@
+"""Whole missions in MuJoCo: output files, exit statuses, safety monitors, determinism."""
+import json
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from planner import solve
+from sim.cli import main
+from sim.mission import Mission, MissionEnded, plan_mission, run_scenario
+from sim.scenario import landing_problem, load_scenario
+from sim.world import build_world
+
+pytestmark = pytest.mark.slow
+
+SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "regression"
+PAPER = SUITE / "paper_blocked_first.toml"
+SHORT = SUITE / "high_probability_clear.toml"
+
+SUMMARY_KEYS = {"scenario", "seed", "outcome", "landed_site", "visited", "sensed", "expected_cost",
+                "actual_cost", "sim_time_s", "wall_time_s", "touchdown_error_m", "max_tilt_deg", "plan"}
+TELEMETRY_KEYS = {"time_s", "position_m", "velocity_mps", "attitude_quat", "body_rates_radps",
+                  "setpoint_position_m", "setpoint_velocity_mps", "setpoint_yaw_rad", "motor_thrust_n", "phase"}
+
+
+def test_run_writes_the_contract_files(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["run", str(PAPER), "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert SUMMARY_KEYS <= set(summary)
+    assert summary["outcome"] == "landed" and summary["landed_site"] == "site2"
+    assert summary["visited"] == ["site1", "site2"]
+    assert summary["sensed"] == {"site1": "bad", "site2": "good"}
+    assert summary["plan"]["policy"]["fly_to"] == 0
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    kinds = [e["kind"] for e in events]
+    assert kinds[0] == "mission_start" and kinds[-1] == "mission_end"
+    assert kinds.count("site_assessed") == 2 and kinds.count("touchdown") == 1
+    assert all(b["t_s"] >= a["t_s"] for a, b in zip(events, events[1:]))
+    tel = np.load(out / "telemetry.npz")
+    assert TELEMETRY_KEYS <= set(tel.files)
+    n = len(tel["time_s"])
+    assert tel["position_m"].shape == (n, 3) and tel["motor_thrust_n"].shape == (n, 4)
+    assert tel["time_s"][-1] == pytest.approx(summary["sim_time_s"], abs=0.05)
+    landed_xy = tel["position_m"][-1, :2]
+    assert np.linalg.norm(landed_xy - [36, 14]) < 0.5
+    assert "site2" in capsys.readouterr().out
+
+
+def test_bad_scenario_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER.read_text().replace("[mission]", "[mission]\ncruise_altitude = 3.0"))
+    assert main(["run", str(bad), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "mission.cruise_altitude" in err
+    assert main(["run", str(PAPER), "--set", "sites.site1.p_good=1.5"]) == 2
+
+
+def test_tilt_limit_ends_the_run_as_crashed(tmp_path):
+    out = tmp_path / "tilt"
+    assert main(["run", str(SHORT), "--out", str(out), "--set", "mission.tilt_limit_deg=3"]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "crashed" and "tilt" in summary["reason"]
+
+
+def test_time_limit_ends_the_run_as_timeout(tmp_path):
+    out = tmp_path / "slow"
+    assert main(["run", str(SHORT), "--out", str(out), "--set", "mission.time_limit_s=8"]) == 1
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "timeout" and summary["sim_time_s"] < 9.0
+
+
+def test_body_contact_is_a_crash():
+    scenario = load_scenario(SHORT)
+    world = build_world(scenario)
+    problem, plan = plan_mission(scenario, world)
+    mission = Mission(scenario, world, problem, plan)
+    # Lay the vehicle on its back on the pad: the rotors touch the ground.
+    d = world.data
+    d.qpos[2] = world.base_ground_m[2] + 0.03
+    d.qpos[3:7] = [0.0, 1.0, 0.0, 0.0]
+    mujoco.mj_forward(world.model, d)
+    with pytest.raises(MissionEnded) as end:
+        mission._monitor(0.0)
+    assert end.value.outcome == "crashed" and "body contact" in end.value.reason
+
+
+def test_same_scenario_twice_same_summary():
+    scenario = load_scenario(SUITE / "windy_crate.toml")
+    a, b = run_scenario(scenario), run_scenario(scenario)
+    for s in (a, b):  # wall-clock measurements are the only allowed difference
+        s.pop("wall_time_s")
+        for key in [k for k in s["plan"] if k.startswith("planning_") and k.endswith("time_s")]:
+            s["plan"].pop(key)
+    assert a == b
+    assert a["outcome"] == "landed" and a["sim_time_s"] > 30.0
+
+
+def test_memory_slot_changes_the_route():
+    scenario = load_scenario(SUITE / "memory_slot_route.toml")
+    problem = landing_problem(scenario)
+    with_memory = solve(problem, memory_slots=1)
+    memoryless = solve(problem, memory_slots=0)
+    assert with_memory.expected_cost < memoryless.expected_cost - 1.0
+    assert memoryless.policy.if_good.__class__.__name__ == "Land"
+    assert with_memory.policy.if_good.__class__.__name__ == "FlyTo"

@@ -1,0 +1,30 @@
+"""The mission regression suite (`landsite regress`), as CI runs it: no video."""
+from pathlib import Path
+
+import pytest
+
+from sim.cli import main
+from sim.commands.regress import DEFAULT_SUITE
+
+pytestmark = pytest.mark.slow
+
+
+def test_every_regression_scenario_passes(capsys):
+    files = sorted(Path(DEFAULT_SUITE).glob("*.toml"))
+    assert len(files) >= 10
+    status = main(["regress"])
+    out = capsys.readouterr().out
+    print(out)
+    assert status == 0, out
+    assert f"{len(files)}/{len(files)} scenarios pass" in out
+    counts = out.rsplit("perceived outcome = truth at ", 1)[1].split()[0]
+    agree, sensed = map(int, counts.split("/"))
+    assert sensed >= len(files) and agree == sensed
+
+
+def test_a_wrong_expectation_fails(tmp_path, capsys):
+    wrong = tmp_path / "wrong.toml"
+    text = (Path(DEFAULT_SUITE) / "high_probability_clear.toml").read_text()
+    wrong.write_text(text.replace('landed_site = "sure"', 'landed_site = "doubtful"'))
+    assert main(["regress", str(wrong)]) == 1
+    assert "landed at sure, expected doubtful" in capsys.readouterr().out
