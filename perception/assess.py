@@ -115,7 +115,8 @@ class Assessment:
 
     `landing_cost` is dimensionless: 1 on a level, smooth pad at the nominal
     centre, plus each metric's fraction of its limit and the shift's
-    fraction of the shift radius (so it exceeds 2 when some limit is broken).
+    fraction of the shift radius (so it exceeds 2 when some limit is broken;
+    infinite for an undecidable site).
     `confidence` in [0, 1]: coverage times how far the deciding metric is
     from its limit (0.5 on the limit). `undecidable` means no candidate had
     enough coverage; such a site is not landable.
@@ -133,9 +134,10 @@ class Assessment:
     config: AssessConfig = field(repr=False)
 
     def to_dict(self) -> dict:
+        """Plain JSON types; what is undefined for an undecidable site is null."""
         return {"landable": self.landable, "undecidable": self.undecidable, "reason": self.reason,
-                "landing_cost": self.landing_cost, "confidence": self.confidence,
-                "touchdown_xyz": list(self.touchdown_xyz), "nominal_xy": list(self.nominal_xy),
+                "landing_cost": _finite(self.landing_cost), "confidence": self.confidence,
+                "touchdown_xyz": [_finite(v) for v in self.touchdown_xyz], "nominal_xy": list(self.nominal_xy),
                 "metrics": self.metrics}
 
 
@@ -237,7 +239,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         "known_cells": int(used[best].sum()),
         "footprint_cells": int(in_footprint[best].sum()),
         "points": int(elevation_map.count[near][used[best]].sum()),
-        "plane_normal": _unit([-a, -b, 1.0]),
+        "plane_normal": _unit([-a, -b, 1.0]) if np.isfinite(c) else None,
         "limits": {k: float(v) for k, v in limits.items()} | {"min_coverage": config.min_coverage},
     })
     return Assessment(

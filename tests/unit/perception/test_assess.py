@@ -104,3 +104,14 @@ def test_plot_assessment_writes_a_png(tmp_path, footprint):
     plot_assessment(m, a, path)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert path.stat().st_size > 10_000
+
+
+def test_undecidable_assessment_serialises_and_plots(tmp_path, footprint):
+    import json
+
+    m = ElevationMap((0.0, 0.0), 1.5)
+    a = assess_site(m, (0.0, 0.0), footprint)
+    d = json.loads(json.dumps(a.to_dict(), allow_nan=False))
+    assert d["undecidable"] and d["landing_cost"] is None and d["touchdown_xyz"][2] is None
+    plot_assessment(m, a, tmp_path / "empty.png")
+    assert (tmp_path / "empty.png").stat().st_size > 5_000

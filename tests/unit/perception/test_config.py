@@ -1,9 +1,8 @@
 import dataclasses
 
-import numpy as np
 import pytest
 
-from perception import AssessConfig, ElevationMap, Footprint, LidarConfig, PerceptionError, assess_site
+from perception import AssessConfig, ElevationMap, LidarConfig, PerceptionError, assess_site
 from perception.config import config_from_mapping
 
 
