@@ -105,3 +105,17 @@ def test_memory_slot_changes_the_route():
     assert with_memory.expected_cost < memoryless.expected_cost - 1.0
     assert memoryless.policy.if_good.__class__.__name__ == "Land"
     assert with_memory.policy.if_good.__class__.__name__ == "FlyTo"
+
+
+def test_undecidable_site_is_bad_after_one_rescan(tmp_path):
+    # A lidar that cannot reach the ground from the scan height sees nothing.
+    out = tmp_path / "blind"
+    assert main(["run", str(SHORT), "--out", str(out), "--set", "lidar.max_range_m=2.0"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "returned_to_base"
+    assert summary["sensed"] == {"sure": "bad", "doubtful": "bad"}
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert [e["site"] for e in events if e["kind"] == "rescan"] == ["sure", "doubtful"]
+    assessed = [e for e in events if e["kind"] == "site_assessed"]
+    assert all(e["undecidable"] and e["sweeps"] == 2 and "undecidable after 1 re-scan" in e["reason"]
+               for e in assessed)

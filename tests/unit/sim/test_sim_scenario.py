@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.scenario import (ScenarioError, build_terrain, flight_leg, hover_point, load_scenario,
+from sim.scenario import (ScenarioError, build_terrain, flight_leg, hover_point, landing_problem, load_scenario,
                           parse_scenario, parse_set_options, segment_duration_s)
 
 SCENARIO_TOML = """
@@ -180,3 +180,36 @@ def test_min_jerk_segment_respects_limits():
     t = segment_duration_s(40.0, 8.0, 3.0)
     assert 1.875 * 40.0 / t <= 8.0 + 1e-9 and 5.7735 * 40.0 / t ** 2 <= 3.0 + 1e-3
     assert segment_duration_s(0.0, 8.0, 3.0) == 0.0
+
+
+def test_landing_problem_from_priors_and_geometry(raw):
+    raw["planner"]["return2base_penalty"] = 50.0
+    sc = parse_scenario(raw)
+    terrain = build_terrain(sc)
+    problem = landing_problem(sc, terrain)
+    assert problem.names == ("site1", "site2")
+    assert np.allclose(problem.p_good, [0.6, 0.5]) and np.allclose(problem.sense_cost, [20.0, 20.0])
+    for i, s in enumerate(sc.sites):
+        assert problem.land2goal_cost[i] == pytest.approx(3.0 * math.dist(s.xy, sc.goal_xy))
+    base = np.array([*sc.base_xy, 0.0])
+    hovers = [hover_point(sc, terrain, s.xy) for s in sc.sites]
+    assert problem.fly_cost[0, 1] == pytest.approx(flight_leg(sc, terrain, base, hovers[0]).length_m)
+    assert problem.fly_cost[1, 2] == pytest.approx(flight_leg(sc, terrain, hovers[0], hovers[1]).length_m)
+    climb = sc.mission.cruise_height_m - sc.mission.scan_height_m  # flat: up to cruise, across, down
+    assert problem.fly_cost[1, 2] == pytest.approx(math.dist(hovers[0], hovers[1]) + 2 * climb)
+    assert np.allclose(problem.return2base_cost, problem.fly_cost[1:, 0] + 50.0)
+    # the truth never reaches the planner
+    raw["sites"][0].update(truth="blocked", obstacle="crate")
+    other = landing_problem(parse_scenario(raw))
+    assert np.array_equal(other.fly_cost, problem.fly_cost) and np.array_equal(other.p_good, problem.p_good)
+
+
+def test_time_cost_model_prices_flight_time(raw):
+    raw["planner"]["cost_model"] = "time"
+    sc = parse_scenario(raw)
+    terrain = build_terrain(sc)
+    problem = landing_problem(sc, terrain)
+    hovers = [hover_point(sc, terrain, s.xy) for s in sc.sites]
+    leg = flight_leg(sc, terrain, hovers[0], hovers[1])
+    assert problem.fly_cost[1, 2] == pytest.approx(leg.duration_s)
+    assert leg.duration_s > leg.length_m / sc.mission.cruise_speed_mps

@@ -68,3 +68,26 @@ def test_vehicle_rests_on_the_base_pad(hilly):
     vehicle_touching = touching & world.vehicle_geom_ids
     assert vehicle_touching and vehicle_touching <= world.foot_geom_ids
     assert d.qpos[2] - world.base_ground_m[2] == pytest.approx(world.rest_height_m, abs=0.01)
+
+
+def test_site_truth_builds_obstacles_deterministically(raw):
+    raw["sites"][0].update(truth="blocked", obstacle="parked_quadrotor")
+    raw["sites"][1].update(truth="rough", rubble_m=0.15)
+    raw["sites"].append({"name": "site3", "xy": [-10, 40], "p_good": 0.5, "sense_cost": 10.0,
+                         "land_cost": 10.0, "truth": "slope", "slope_deg": 15.0})
+    raw["sites"].append({"name": "site4", "xy": [45, -20], "p_good": 0.5, "sense_cost": 10.0,
+                         "land_cost": 10.0, "truth": "blocked", "obstacle": "rocks"})
+    sc = parse_scenario(raw)
+    a, b = build_world(sc), build_world(sc)
+    assert a.model_bytes() == b.model_bytes()
+    m = a.model
+    all_clear = [{k: v for k, v in site.items() if k not in ("obstacle", "rubble_m", "slope_deg")} | {"truth": "clear"}
+                 for site in raw["sites"]]
+    clear = build_world(parse_scenario({**raw, "sites": all_clear}))
+    assert m.ngeom > clear.model.ngeom
+    for site, ground in zip(sc.sites, a.site_ground_m):
+        near = [g for g in range(m.ngeom) if g not in a.vehicle_geom_ids
+                and not m.geom(g).name.startswith(("marker_", "terrain_"))
+                and np.linalg.norm(a.data.geom_xpos[g][:2] - ground[:2]) < 2.0]
+        assert near, site.name
+        assert all(m.geom_group[g] <= 2 and m.geom_contype[g] != 0 for g in near)
