@@ -410,12 +410,17 @@ def plot_assessment(elevation_map: ElevationMap, assessment: Assessment, path_pn
 
     fig, ax = plt.subplots(figsize=(6.4, 5.6), dpi=100)
     mean = elevation_map.mean
-    image = ax.imshow(mean, origin="lower", extent=elevation_map.extent(), cmap="terrain",
-                      interpolation="nearest")
-    fig.colorbar(image, ax=ax, label="cell mean height [m] (white: unknown)")
+    known = mean[np.isfinite(mean)]
+    # Percentile limits: a wall or a tall occluder beside the site must not flatten the colours.
+    lo, hi = (np.percentile(known, [2, 98]) if known.size else (0.0, 1.0))
+    cmap = plt.get_cmap("viridis").copy()
+    cmap.set_bad("0.8")
+    image = ax.imshow(np.ma.masked_invalid(mean), origin="lower", extent=elevation_map.extent(), cmap=cmap,
+                      interpolation="nearest", vmin=lo, vmax=max(hi, lo + 0.05))
+    fig.colorbar(image, ax=ax, label="cell mean height [m] (grey: unknown)")
     fp = assessment.footprint
     tx, ty, _ = assessment.touchdown_xyz
-    colour = "lime" if assessment.landable else ("orange" if assessment.undecidable else "red")
+    colour = "white" if assessment.landable else ("orange" if assessment.undecidable else "red")
     for radius, style in ((fp.belly_radius_m, ":"), (fp.feet_outer_radius_m, "-"), (fp.radius_m, "--")):
         ax.add_patch(Circle((tx, ty), radius, fill=False, color=colour, linestyle=style, linewidth=1.5))
     nx, ny = assessment.nominal_xy

@@ -430,6 +430,6 @@ def _print_tables(s: dict) -> None:
     print(f"lidar {s['lidar_rays_per_s'] / 1e6:.2f} M rays/s (noise, timing, points included) vs bare "
           f"mj_multiRay {s['bare_multiray_rays_per_s'] / 1e6:.2f} M rays/s in this run: ratio {s['lidar_over_bare']:.2f}")
     for e in s["errors"]:
-        print(f"  wrong: {e['case']}: truth {'landable' if e['truth'] else 'not'} ({e['truth_reason']}), "
-              f"said {'landable' if e['predicted'] else 'not'} ({e['reason']})"
-              f"{'' if e['touchdown_safe'] else ', touchdown unsafe'}")
+        truth = "landable" if e["truth"] else f"not landable ({e['truth_reason']})"
+        said = "landable" if e["predicted"] else f"not landable ({e['reason']})"
+        print(f"  wrong: {e['case']}: truth {truth}, said {said}{'' if e['touchdown_safe'] else ', touchdown unsafe'}")
