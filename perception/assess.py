@@ -413,8 +413,7 @@ def plot_assessment(elevation_map: ElevationMap, assessment: Assessment, path_pn
     known = mean[np.isfinite(mean)]
     # Percentile limits: a wall or a tall occluder beside the site must not flatten the colours.
     lo, hi = (np.percentile(known, [2, 98]) if known.size else (0.0, 1.0))
-    cmap = plt.get_cmap("viridis").copy()
-    cmap.set_bad("0.8")
+    cmap = plt.get_cmap("viridis").with_extremes(bad="0.8")
     image = ax.imshow(np.ma.masked_invalid(mean), origin="lower", extent=elevation_map.extent(), cmap=cmap,
                       interpolation="nearest", vmin=lo, vmax=max(hi, lo + 0.05))
     fig.colorbar(image, ax=ax, label="cell mean height [m] (grey: unknown)")
