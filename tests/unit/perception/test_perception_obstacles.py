@@ -7,7 +7,7 @@ import pytest
 
 from perception import AssessConfig
 from sim import obstacles
-from tests.unit.perception.conftest import plane_world
+from tests.unit.perception.worlds import plane_world
 
 CENTER, GROUND = (4.0, -3.0), 1.25
 

@@ -6,7 +6,7 @@ import pytest
 
 from perception import Lidar, LidarConfig, Pose, PoseError, SweepPlan, constant_twist_pose_fn, kinematic_sweep
 from perception.pose import quat_from_yaw
-from tests.unit.perception.conftest import plane_world
+from tests.unit.perception.worlds import plane_world
 
 EXACT = dict(range_noise_m=0.0, dropout_prob=0.0, grazing_dropout_prob=0.0)
 
