@@ -117,6 +117,7 @@ class SiteHud:
     name: str
     p_good: float                      # planner prior
     outcome: str = "unknown"           # perceived: "unknown" | "good" | "bad"
+    position_m: tuple[float, float, float] | None = None   # site centre on the ground, for the overview map
 
     def __post_init__(self) -> None:
         if self.outcome not in OUTCOME_COLORS_RGB:
@@ -338,9 +339,10 @@ class SceneRenderer:
         self._triangle_mat = np.eye(3)
 
     def render(self, data: mujoco.MjData, main_view: str, out: np.ndarray,
-               scan_points: np.ndarray | None = None) -> None:
+               scan_points: np.ndarray | None = None, hud: HudState | None = None) -> None:
         """Draw `main_view` ("chase", "bird" or "overview") full frame into `out` (h, w, 3), with
-        the overview as inset (the chase view when the overview is the main view)."""
+        the overview as inset (the chase view when the overview is the main view); `hud`
+        gives the sites to mark on the overview map."""
         self._gl.make_current()
         mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, main_view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._main_scene)
@@ -351,7 +353,7 @@ class SceneRenderer:
         mujoco.mjr_readPixels(self._bottom_up, None, self._full_rect, self._ctx)
         np.copyto(out, self._bottom_up[::-1])
         if self.inset_box_px is not None:
-            self._update_inset(data, "chase" if main_view == "overview" else "overview")
+            self._update_inset(data, "chase" if main_view == "overview" else "overview", hud)
             x, y, iw, ih = self.inset_box_px
             out[y:y + ih, x:x + iw] = self._inset_pixels
 
@@ -375,9 +377,9 @@ class SceneRenderer:
             return framed or _named_camera(self.model, cfg.overview_camera) or _whole_model_camera(self.model)
         raise ValueError(f"unknown view {view!r}")
 
-    def _update_inset(self, data: mujoco.MjData, view: str) -> None:
+    def _update_inset(self, data: mujoco.MjData, view: str, hud: HudState | None) -> None:
         if view == "overview" and self._overview_is_static(data):
-            self._draw_overview_map(data)
+            self._draw_overview_map(data, hud)
             return
         t_s = float(data.time)
         if view == self._inset_view and 0.0 <= t_s - self._inset_t_s < 1.0 / self.config.inset_fps - 1e-9:
@@ -400,30 +402,38 @@ class SceneRenderer:
         return (cam.type == mujoco.mjtCamera.mjCAMERA_FIXED and self.model.cam_bodyid[cam.fixedcamid] == 0
                 and self.model.cam_mode[cam.fixedcamid] == mujoco.mjtCamLight.mjCAMLIGHT_FIXED)
 
-    def _draw_overview_map(self, data: mujoco.MjData) -> None:
-        """The overview as a map: the static scene (no vehicle) rendered once,
-        the flown track and the vehicle drawn on it each frame. Redrawing the
-        whole terrain for a vehicle a few pixels wide costs more than the main
-        view; the marker is easier to see, too."""
+    def _draw_overview_map(self, data: mujoco.MjData, hud: HudState | None) -> None:
+        """The overview as a map: the static scene (no vehicle) rendered once;
+        each frame the sites in their perceived-outcome colours, the flown track
+        and the vehicle are drawn on it. Redrawing the whole terrain for a
+        vehicle a few pixels wide costs more than the main view; the marker is
+        easier to see, too."""
         if self._overview_map is None:
             static = mujoco.MjvOption()
             static.geomgroup[MARKER_GEOMGROUP] = 1
             self._render_inset(data, "overview", static)
             self._overview_map = self._inset_pixels.copy()
             self._overview_projection = _Projection(self._inset_scene.camera[0], self._inset_pixels.shape, self._aspect)
+        inset, project = self._inset_pixels, self._overview_projection
+        np.copyto(inset, self._overview_map)
+        scale = max(1, inset.shape[0] // 100)
+        for site in hud.sites if hud is not None else ():
+            if site.position_m is not None:
+                u, v = project(site.position_m)
+                thickness = 3 * scale if site.name == hud.target_site else 2 * scale
+                cv2.circle(inset, (u, v), 5 * scale, OUTCOME_COLORS_RGB[site.outcome], thickness, cv2.LINE_AA)
+                cv2.putText(inset, site.name, (u + 6 * scale, v - 4 * scale), cv2.FONT_HERSHEY_SIMPLEX,
+                            0.28 * scale, (255, 255, 255), 1, cv2.LINE_AA)
         body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
-        np.copyto(self._inset_pixels, self._overview_map)
         if body_id < 0:
             return
-        u, v = self._overview_projection(data.xpos[body_id])
+        u, v = project(data.xpos[body_id])
         if not self._track_px or abs(u - self._track_px[-1][0]) + abs(v - self._track_px[-1][1]) >= 1:
             self._track_px.append((u, v))
-        scale = max(1, self._inset_pixels.shape[0] // 100)
         if len(self._track_px) > 1:
-            cv2.polylines(self._inset_pixels, [np.array(self._track_px, np.int32)], False, (40, 90, 255),
-                          scale, cv2.LINE_AA)
-        cv2.circle(self._inset_pixels, (u, v), 4 * scale, (255, 255, 255), -1, cv2.LINE_AA)
-        cv2.circle(self._inset_pixels, (u, v), 3 * scale, (230, 40, 40), -1, cv2.LINE_AA)
+            cv2.polylines(inset, [np.array(self._track_px, np.int32)], False, (40, 90, 255), scale, cv2.LINE_AA)
+        cv2.circle(inset, (u, v), 4 * scale, (255, 255, 255), -1, cv2.LINE_AA)
+        cv2.circle(inset, (u, v), 3 * scale, (230, 40, 40), -1, cv2.LINE_AA)
 
     def _add_points(self, points_m: np.ndarray) -> None:
         scene = self._main_scene
@@ -691,7 +701,7 @@ class VideoWriter:
               scan_points: np.ndarray | None = None) -> None:
         buf = self._encoder.next_buffer()
         t0 = time.perf_counter()
-        self._renderer.render(data, main_view, buf, scan_points)
+        self._renderer.render(data, main_view, buf, scan_points, hud)
         t1 = time.perf_counter()
         draw_hud(buf, hud, float(data.time), main_view, self._renderer.inset_box_px)
         t2 = time.perf_counter()

@@ -325,3 +325,30 @@ def test_overview_inset_is_a_map_with_the_vehicle_and_its_track():
     # The dot moves on the map, and the track behind it is drawn.
     assert np.linalg.norm(dots[1] - dots[0]) > 2 and np.linalg.norm(dots[2] - dots[1]) > 2
     assert (np.abs(inset - [40, 90, 255]).sum(axis=2) < 60).sum() > 5
+
+
+@pytest.mark.render
+def test_sites_with_positions_are_marked_on_the_map_in_outcome_colours(tmp_path):
+    from sim.video import OUTCOME_COLORS_RGB
+
+    model = toy_model()
+    data = mujoco.MjData(model)
+    data.qpos[:3] = [0, 0, 3]
+    mujoco.mj_forward(model, data)
+    config = VideoConfig(end_card_s=0.0, crf=10)
+    colours = {}
+    for outcome in ("bad", "good"):
+        out = tmp_path / outcome
+        with Recorder(out, model, video=config) as rec:
+            hud = HudState(phase="sense", target_site=None,
+                           sites=(SiteHud("site1", 0.6, outcome, position_m=(10.0, 10.0, 0.1)),))
+            rec.frame(data, hud)
+            rec.finish({"outcome": "landed"})
+        x, y, w, h = rec._video._renderer.inset_box_px
+        colours[outcome] = decode(out / "video.mp4")[0][y:y + h, x:x + w].astype(int)
+    def count(inset, outcome):
+        return int((np.abs(inset - OUTCOME_COLORS_RGB[outcome]).sum(axis=2) < 60).sum())
+
+    # The ring takes the outcome's colour (the red vehicle dot is in both insets).
+    assert count(colours["good"], "good") > count(colours["bad"], "good") + 10
+    assert count(colours["bad"], "bad") > count(colours["good"], "bad") + 10
