@@ -39,7 +39,8 @@ class BenchConfig:
     samples: int = 100  # instances per Fig. 7 row
     sizes: tuple[int, ...] = (5, 10, 15)
     slots: tuple[int, ...] = (0, 1)
-    extended_sizes: tuple[int, ...] = (20, 25)  # memoryless only, past the paper's table
+    extended_sizes: tuple[int, ...] = (20, 25, 30, 40, 50)  # memoryless, past the paper's table
+    extended_one_slot_sizes: tuple[int, ...] = (20,)
     fig8_scenarios: int = 50
     fig8_truths: int = 50
     fig8_sites: int = 10
@@ -49,7 +50,8 @@ class BenchConfig:
     @classmethod
     def quick(cls) -> "BenchConfig":
         """A smoke run of every table in a few seconds."""
-        return cls(samples=5, extended_sizes=(20,), fig8_scenarios=4, fig8_truths=10, exact_samples=2)
+        return cls(samples=5, extended_sizes=(20,), extended_one_slot_sizes=(), fig8_scenarios=4, fig8_truths=10,
+                   exact_samples=2)
 
 
 def belief_space_size(n: int) -> int:
@@ -64,7 +66,8 @@ def instance_seed(config: BenchConfig, n: int, i: int) -> int:
 def fig7(config: BenchConfig, progress: Callable[[str], None] = lambda _: None) -> list[dict]:
     """Planning time until convergence per (sites, memory slots), with the paper's figures beside."""
     rows = []
-    jobs = [(n, k) for n in config.sizes for k in config.slots] + [(n, 0) for n in config.extended_sizes]
+    jobs = ([(n, k) for n in config.sizes for k in config.slots] + [(n, 0) for n in config.extended_sizes]
+            + [(n, 1) for n in config.extended_one_slot_sizes])
     for n, k in jobs:
         times, cpu_times, searches, touched = [], [], [], []
         problems = [random_problem(n, instance_seed(config, n, i)) for i in range(config.samples)]

@@ -17,8 +17,9 @@ valued by its current v. Values start at an admissible bound and only grow.
 The main loop: search from the pivot, copy the path's g-values into v along
 the preferred outcomes (UpdateMDP), then walk the current policy from the
 start and pick the deepest state whose best action's one-step backup exceeds
-its v (the "search from the parent of the inconsistent hover state" rule),
-or, if there is none, the deepest unexplored state. No such state: converged.
+its v (the "search from the parent of the inconsistent hover state" rule):
+clearly inconsistent states first, then the deepest unexplored or slightly
+inconsistent one. No such state: converged.
 """
 from __future__ import annotations
 
@@ -56,6 +57,10 @@ _KIND_FLY, _KIND_LAND, _KIND_RETURN = 0, 1, 2
 
 MAX_SITES = 62
 _TOLERANCE = 1e-9  # relative: v below its one-step backup by more than this is inconsistent
+# Relative inconsistency searched before any unexplored state. Measured on the paper's generator
+# (100 instances): 20 sites memoryless 3268 searches (deepest of either, no priority), 639
+# (every inconsistency first), 216 (this); 1e-2 and 5e-4 give 279 and 251.
+_REPAIR_FIRST = 2e-3
 _MAX_ROW_WIDTH = 200_000
 
 
@@ -415,12 +420,13 @@ def _search(ploc, pbad, pmem, n, k, heuristic, cost, fly, mem_mask, mem_sites, p
 # ------------------------------------------------------------------ pivot selection
 @njit(cache=True)
 def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, vals, V, A, stamp, stats, st, tol):
-    """Store in stats the next pivot: the deepest inconsistent state on the current policy, else
-    the deepest unexplored one.
+    """Store in stats the next pivot: the deepest state on the current policy whose one-step
+    backup exceeds its v by more than _REPAIR_FIRST, else the deepest state that is unexplored
+    or inconsistent at all.
 
-    Repair before explore: an inconsistent state's value below has grown, so the policy above it
-    may turn away from that subtree, and exploring the subtree's open leaves first would be
-    wasted searches (on 20 sites this takes 6x fewer searches than deepest-of-either). Walks the
+    Repair before explore: a clearly inconsistent state saw a value below it grow, so the policy
+    above may turn away from that subtree, and exploring the subtree's open leaves first would
+    waste searches; tiny inconsistencies rarely switch anything and wait their turn. Walks the
     policy from the start over both outcomes of every sensing action, each projected state once.
     Returns False when the walk ran out of stack or row room (stats[_STACK_FULL]).
     """
@@ -463,8 +469,11 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
         else:  # never reached: the search that chose this action valued the bad outcome
             brow = _get_row(sbad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
         q = fly[loc, s + 1] + sense[s] + p[s] * V[row, (s + 1) * M + gc] + (1.0 - p[s]) * V[brow, (s + 1) * M + c]
-        if q > V[row, idx] + tol * max(1.0, abs(q)) and d > fix_depth:
-            fix_depth, fix_loc, fix_bad, fix_mem = d, loc, bad, c
+        if q > V[row, idx] + tol * max(1.0, abs(q)):
+            if q > V[row, idx] * (1.0 + _REPAIR_FIRST) and d > fix_depth:
+                fix_depth, fix_loc, fix_bad, fix_mem = d, loc, bad, c
+            elif d > open_depth:
+                open_depth, open_loc, open_bad, open_mem = d, loc, bad, c
         st[0, top], st[1, top], st[2, top], st[3, top], st[4, top] = sbad, s + 1, c, d + 1, brow
         st[0, top + 1], st[1, top + 1], st[2, top + 1], st[3, top + 1], st[4, top + 1] = bad, s + 1, gc, d + 1, row
         top += 2

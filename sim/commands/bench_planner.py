@@ -17,7 +17,8 @@ def register(bench_subparsers) -> None:
     parser.add_argument("--quick", action="store_true",
                         help="a smoke run: 5 instances per row, 20 sites only past the paper, Fig. 8 with 4 x 10")
     parser.add_argument("--samples", type=int, default=None, metavar="N", help="instances per Fig. 7 row (default 100)")
-    parser.add_argument("--no-extended", action="store_true", help="skip the 20- and 25-site rows")
+    parser.add_argument("--no-extended", action="store_true",
+                        help="skip the rows past the paper (20-50 sites memoryless, 20 sites with one slot)")
     parser.add_argument("--fig8-scenarios", type=int, default=None, metavar="N", help="default 50")
     parser.add_argument("--fig8-truths", type=int, default=None, metavar="N", help="ground truths per scenario (50)")
     parser.add_argument("--seed", type=int, default=0, help="instance seed family (default 0)")
@@ -39,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
                 raise argparse.ArgumentTypeError(f"--{key.replace('_', '-')}: must be >= 1")
             overrides[key] = value
     if args.no_extended:
-        overrides["extended_sizes"] = ()
+        overrides["extended_sizes"] = overrides["extended_one_slot_sizes"] = ()
     config = replace(config, **overrides)
     result = run_all(config, progress=lambda message: print(message, file=sys.stderr, flush=True))
     if args.json:
