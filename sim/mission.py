@@ -100,11 +100,16 @@ class Mission:
         lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
         self.lidar = Lidar(world.model, lidar_cfg)
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
+        self._vehicle_geom = np.zeros(world.model.ngeom, bool)
+        self._vehicle_geom[list(world.vehicle_geom_ids)] = True
+        self._body_geom = self._vehicle_geom.copy()  # vehicle geoms that must never touch anything
+        self._body_geom[list(world.foot_geom_ids)] = False
         self.phase = "idle"
         self.target: str | None = None
         self.message = ""
         self.costs = Costs()
         self.sensed: dict[str, SiteRecord] = {}
+        self.assessments: dict[str, tuple[Any, Any]] = {}  # site -> (ElevationMap, Assessment), for the plots
         self.visited: list[str] = []
         self.max_tilt_rad = 0.0
         self.distance_m = 0.0
@@ -243,6 +248,7 @@ class Mission:
         self._touchdown_target = np.asarray(assessment.touchdown_xyz, float) if good else None
         if not quick:
             self.sensed[site.name] = record
+            self.assessments[site.name] = (emap, assessment)
         self.message = f"{site.name}: {'good' if good else 'bad'} ({reason})"
         self._event("site_assessed", site=site.name, quick=quick, landable=good, reason=reason,
                     undecidable=bool(assessment.undecidable), sweeps=sweeps, scans=scans,
@@ -347,11 +353,13 @@ class Mission:
         m, d, w = self.world.model, self.world.data, self.world
         if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
             raise MissionEnded("crashed", "non-finite simulation state")
-        for i in range(d.ncon):
-            c = d.contact[i]
-            for g, other in ((c.geom1, c.geom2), (c.geom2, c.geom1)):
-                if g in w.vehicle_geom_ids and g not in w.foot_geom_ids and other not in w.vehicle_geom_ids:
-                    raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
+        if d.ncon:
+            pairs = d.contact.geom[:d.ncon]
+            hit = self._body_geom[pairs] & ~self._vehicle_geom[pairs[:, ::-1]]
+            if hit.any():
+                k, side = np.argwhere(hit)[0]
+                g, other = pairs[k, side], pairs[k, 1 - side]
+                raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
         quat = d.xquat[w.vehicle_body_id]
         tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2))))
         self.max_tilt_rad = max(self.max_tilt_rad, tilt)
@@ -384,8 +392,9 @@ class Mission:
     def _hud(self):
         from sim.recorder import HudState, SiteHud
 
-        sites = tuple(SiteHud(s.name, s.p_good, self.sensed[s.name].outcome if s.name in self.sensed else "unknown")
-                      for s in self.scenario.sites)
+        sites = tuple(SiteHud(s.name, s.p_good, self.sensed[s.name].outcome if s.name in self.sensed else "unknown",
+                              position_m=tuple(self.world.site_ground_m[i]))
+                      for i, s in enumerate(self.scenario.sites))
         return HudState(phase=self.phase, target_site=self.target, sites=sites,
                         expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual,
                         message=self.message, title=self.scenario.name)

@@ -617,29 +617,28 @@ class Terrain:
     origin_xy_m: tuple[float, float]
     resolution_m: float
 
-    def height_at(self, xy) -> float:
-        """Bilinear height at a point (the grid is what the world's height field holds)."""
-        x, y = float(xy[0]), float(xy[1])
-        fx = (x - self.origin_xy_m[0]) / self.resolution_m
-        fy = (y - self.origin_xy_m[1]) / self.resolution_m
+    def heights_at(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear heights at points (k, 2) (the grid is what the world's height field holds)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
         ny, nx = self.heights_m.shape
-        ix = int(np.clip(math.floor(fx), 0, nx - 2))
-        iy = int(np.clip(math.floor(fy), 0, ny - 2))
-        ax, ay = min(max(fx - ix, 0.0), 1.0), min(max(fy - iy, 0.0), 1.0)
+        f = (xy - self.origin_xy_m) / self.resolution_m
+        i = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
+        a = np.clip(f - i, 0.0, 1.0)
         h = self.heights_m
-        return float((1 - ay) * ((1 - ax) * h[iy, ix] + ax * h[iy, ix + 1])
-                     + ay * ((1 - ax) * h[iy + 1, ix] + ax * h[iy + 1, ix + 1]))
+        ix, iy, ax, ay = i[:, 0], i[:, 1], a[:, 0], a[:, 1]
+        return ((1 - ay) * ((1 - ax) * h[iy, ix] + ax * h[iy, ix + 1])
+                + ay * ((1 - ax) * h[iy + 1, ix] + ax * h[iy + 1, ix + 1]))
+
+    def height_at(self, xy) -> float:
+        return float(self.heights_at(np.asarray(xy[:2], float))[0])
 
     def max_along(self, a_xy, b_xy, corridor_m: float = 2.0) -> float:
         """Highest terrain within `corridor_m` of the segment a-b (cruise altitude basis)."""
-        a, b = np.asarray(a_xy, float), np.asarray(b_xy, float)
+        a, b = np.asarray(a_xy, float)[:2], np.asarray(b_xy, float)[:2]
         n = max(2, int(math.dist(a, b) / self.resolution_m) + 2)
-        best = -math.inf
-        for s in np.linspace(0.0, 1.0, n):
-            p = a + s * (b - a)
-            for dx, dy in ((0, 0), (corridor_m, 0), (-corridor_m, 0), (0, corridor_m), (0, -corridor_m)):
-                best = max(best, self.height_at((p[0] + dx, p[1] + dy)))
-        return best
+        line = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
+        offsets = np.array([(0, 0), (corridor_m, 0), (-corridor_m, 0), (0, corridor_m), (0, -corridor_m)])
+        return float(self.heights_at((line[:, None, :] + offsets[None]).reshape(-1, 2)).max())
 
 
 def build_terrain(scenario: Scenario) -> Terrain:
