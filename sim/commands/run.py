@@ -20,6 +20,10 @@ def register(subparsers) -> None:
     video.add_argument("--video", dest="video", action="store_true", help="render and encode DIR/video.mp4")
     video.add_argument("--no-video", dest="video", action="store_false", help="no video (default)")
     p.set_defaults(video=False)
+    p.add_argument("--video-size", metavar="WxH", help="video resolution (default 640x360, e.g. 1280x720)")
+    p.add_argument("--fps", type=int, metavar="N", help="video frames per simulated second (default 30)")
+    p.add_argument("--no-plots", dest="plots", action="store_false",
+                   help="skip the PNG plots (top view, time series, site assessments)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key before validation, e.g. planner.memory_slots=1, "
                         "sites.site1.truth=clear, controller.position.xy_p=1.2 (repeatable)")
@@ -56,14 +60,19 @@ def run(args: argparse.Namespace) -> int:
     if args.video:
         from sim.video import VideoConfig
 
-        video = VideoConfig()
+        video = VideoConfig.from_options(args.video_size, args.fps)
     progress = progress_printer()
     with Recorder(out, world.model, video=video,
                   run_info={"scenario": scenario.name, "seed": scenario.seed, "source": scenario.source}) as rec:
-        summary = Mission(scenario, world, problem, plan, recorder=rec, progress=progress).run()
+        mission = Mission(scenario, world, problem, plan, recorder=rec, progress=progress)
+        summary = mission.run()
         rec.finish(summary)
     if progress is not None:
         sys.stderr.write("\n")
+    if args.plots:
+        from sim.plots import plot_run
+
+        plot_run(out, scenario, world.terrain, summary, assessments=mission.assessments)
     print(f"{scenario.name}: {summary['outcome']}"
           + (f" at {summary['landed_site']}" if summary["landed_site"] else "")
           + f"; visited {' -> '.join(summary['visited']) or 'none'}; cost {summary['actual_cost']:.1f} "
