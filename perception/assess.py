@@ -3,12 +3,13 @@
 The footprint is radially symmetric (the vehicle may touch down at any yaw):
 an inner *belly* disc, the *feet* annulus and an outer *rotor* ring. For
 each candidate touchdown point within `shift_radius_m` of the nominal site
-centre, a plane is fitted robustly (Tukey-weighted IRLS from the median,
-so an obstacle does not tilt it) to the known cells under the footprint,
-and the residuals are checked zone by zone against the vehicle's limits:
+centre, a plane is fitted robustly (locally optimised MSAC, then Tukey
+IRLS, on 10 cm block means over 1.5 footprint radii, so neither an obstacle
+nor a step tilts it) and the cell residuals are checked zone by zone
+against the vehicle's limits:
 
 - feet annulus: |height - plane| <= max_foot_step_m (a foot on a rock or in
-  a hole tilts the vehicle),
+  a hole tilts the vehicle), also against a drop hidden in a lidar shadow,
 - belly disc / rotor ring: height above the plane <= that zone's clearance
   minus `clearance_margin_m` (nothing may touch the underside),
 - slope of the plane <= max_slope_deg, RMS residual <= max_roughness_m,
