@@ -121,6 +121,8 @@ class Mission:
         self._scan_sink: Callable[[float], None] | None = None
         self._scan_points: np.ndarray | None = None
         self.touchdown_error_m: float | None = None
+        self._open_leg: tuple[float, float] | None = None  # (t, distance) at the start of the leg in flight
+        self._cruise_from_t: float | None = None
         self.touchdown_xyz: np.ndarray | None = None
 
     # ------------------------------------------------------------------ run
@@ -180,13 +182,12 @@ class Mission:
         base_xy = self.scenario.base_xy
         self._set_phase("return", "base")
         target = hover_point(self.scenario, self.world.terrain, base_xy)
-        start_t, start_d = self.flight.t, self.distance_m
+        self._open_leg = self._measure_start()
         self._fly_leg(target, cost_kind=None, where="")
         self._descend(np.array([*base_xy, self.world.base_ground_m[2]]), "base")
-        measured = (self.distance_m - start_d) if self.scenario.planner.cost_model == "length" \
-            else (self.flight.t - start_t)
         self.costs.add("return2base", f"{self._loc_name(location)}->base",
-                       measured + self.scenario.planner.return2base_penalty)
+                       self._measured_since(self._open_leg) + self.scenario.planner.return2base_penalty)
+        self._open_leg = None
 
     def _fly_leg(self, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
         from controller.trajectory import MinJerkPath
@@ -198,17 +199,28 @@ class Mission:
         heading = math.atan2(d[1], d[0]) if np.hypot(*d) > 1.0 else yaw0
         heading = yaw0 + _wrap(heading - yaw0)
         yaws = [yaw0] + [heading] * (len(leg.waypoints_m) - 1)
-        t0, d0 = self.flight.t, self.distance_m
+        t0 = self.flight.t
+        if cost_kind is not None:
+            self._open_leg = self._measure_start()
         ref = MinJerkPath(leg.waypoints_m, yaws, start_time_s=t0, durations_s=leg.durations_s)
         self.flight.set_reference(ref)
+        if self.phase == "takeoff":
+            self._cruise_from_t = t0 + float(leg.durations_s[0])  # the climb is the first segment
         settle = self.scenario.mission.settle_time_s
         self._run_until(lambda f: f.t >= ref.end_time_s + settle
                         and np.linalg.norm(f.estimate.position_m - target_m) < 0.5,
                         ref.end_time_s - t0 + settle + 20.0, f"reach {where or 'base'}")
         if cost_kind is not None:
-            measured = (self.distance_m - d0) if self.scenario.planner.cost_model == "length" \
-                else (self.flight.t - t0)
-            self.costs.add(cost_kind, where, measured)
+            self.costs.add(cost_kind, where, self._measured_since(self._open_leg))
+            self._open_leg = None
+
+    def _measure_start(self) -> tuple[float, float]:
+        return self.flight.t, self.distance_m
+
+    def _measured_since(self, start: tuple[float, float]) -> float:
+        """Flight since `start` in the planner's cost model: metres flown or seconds."""
+        t0, d0 = start
+        return self.distance_m - d0 if self.scenario.planner.cost_model == "length" else self.flight.t - t0
 
     # ------------------------------------------------------------ sensing
     def _sense(self, site_index: int, quick: bool) -> bool:
@@ -328,6 +340,9 @@ class Mission:
         d, w = self.world.data, self.world
         t = flight.t
         self._monitor(t)
+        if self._cruise_from_t is not None and t >= self._cruise_from_t:
+            self._cruise_from_t = None
+            self._set_phase("cruise", self.target)
         if self._scan_sink is not None:
             self._scan_sink(t)
         pos = d.xpos[w.vehicle_body_id]
@@ -396,7 +411,8 @@ class Mission:
                               position_m=tuple(self.world.site_ground_m[i]))
                       for i, s in enumerate(self.scenario.sites))
         return HudState(phase=self.phase, target_site=self.target, sites=sites,
-                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual,
+                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual + (
+                            0.0 if self._open_leg is None else self._measured_since(self._open_leg)),
                         message=self.message, title=self.scenario.name)
 
     # ------------------------------------------------------------ bookkeeping
