@@ -87,9 +87,17 @@ def fly(recorder: Recorder, model: mujoco.MjModel, n_frames: int, fps: int, cont
             recorder.frame(data, hud_at(t), scan_points=points)
 
 
-def decode(path: Path) -> list[np.ndarray]:
+def decode(path: Path, truncated_tail_ok: bool = False) -> list[np.ndarray]:
+    """Every frame; with truncated_tail_ok, the frames before a cut-off end (as a player shows them)."""
+    frames = []
     with av.open(str(path)) as container:
-        return [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+        try:
+            for frame in container.decode(video=0):
+                frames.append(frame.to_ndarray(format="rgb24"))
+        except av.error.InvalidDataError:
+            if not truncated_tail_ok:
+                raise
+    return frames
 
 
 def assert_shows_scene(frames: list[np.ndarray], width: int, height: int) -> None:
@@ -220,7 +228,8 @@ def test_killed_run_keeps_finished_fragments(tmp_path):
     telemetry = np.load(tmp_path / "telemetry.npz")
     # At most a flush interval (1 s wall, about 2.5 s sim here) lost.
     assert telemetry["time_s"][-1] >= events[-1]["t_s"] - 4.0
-    frames = decode(tmp_path / "video.mp4")
+    # A kill while a fragment is being written leaves its tail cut off.
+    frames = decode(tmp_path / "video.mp4", truncated_tail_ok=True)
     assert len(frames) >= 30  # every fragment (1 s each) finished before the kill
     assert_shows_scene(frames, 640, 360)
 
