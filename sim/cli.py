@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import os
 import sys
 
@@ -24,11 +23,6 @@ BENCH_TARGETS = ("planner", "sim", "perception", "mission")
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 
-def _exists(module: str) -> bool:
-    # TRANSITIONAL while the command modules are being written; remove once all exist.
-    return importlib.util.find_spec(module) is not None
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="landsite",
@@ -36,13 +30,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMANDS:
-        if _exists(f"sim.commands.{name}"):
-            importlib.import_module(f"sim.commands.{name}").register(sub)
+        importlib.import_module(f"sim.commands.{name}").register(sub)
     bench = sub.add_parser("bench", help="measured benchmarks (planner, sim, perception, mission)")
     bench_sub = bench.add_subparsers(dest="target", required=True, metavar="TARGET")
     for name in BENCH_TARGETS:
-        if _exists(f"sim.commands.bench_{name}"):
-            importlib.import_module(f"sim.commands.bench_{name}").register(bench_sub)
+        importlib.import_module(f"sim.commands.bench_{name}").register(bench_sub)
     return parser
 
 
@@ -51,6 +43,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or EXIT_OK)
+    except BrokenPipeError:
+        # The reader went away (`landsite plan ... | head`): not an error of ours.
+        # Point stdout at devnull so the interpreter's final flush stays quiet.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_OK
     except Exception as exc:  # noqa: BLE001 - only input errors are turned into exit 2
         if getattr(exc, "input_error", False):
             print(f"landsite: error: {exc}", file=sys.stderr)
