@@ -213,3 +213,32 @@ def test_time_cost_model_prices_flight_time(raw):
     leg = flight_leg(sc, terrain, hovers[0], hovers[1])
     assert problem.fly_cost[1, 2] == pytest.approx(leg.duration_s)
     assert leg.duration_s > leg.length_m / sc.mission.cruise_speed_mps
+
+
+def test_controller_lidar_estimator_overrides(raw):
+    raw["controller"] = {"position": {"xy_p": 1.2}, "velocity.xy_i": 0.5}
+    raw["lidar"] = {"max_range_m": 20.0, "range_noise_m": 0.02}
+    raw["assess"] = {"max_slope_deg": 12.0}
+    raw["estimator"] = {"position_sigma_m": 0.02}
+    sc = parse_scenario(raw, source="f.toml")
+    assert dict(sc.controller_overrides) == {"controller.position.xy_p": 1.2, "controller.velocity.xy_i": 0.5}
+    assert dict(sc.lidar_overrides) == {"max_range_m": 20.0, "range_noise_m": 0.02}
+    assert dict(sc.assess_overrides) == {"max_slope_deg": 12.0}
+    assert dict(sc.estimator_noise) == {"position_sigma_m": 0.02}
+
+
+@pytest.mark.parametrize("section, table, key", [
+    ("controller", {"position": {"xy_gain": 1.0}}, "xy_gain"),
+    ("controller", {"position": {"xy_p": 99.0}}, "xy_p"),
+    ("lidar", {"beam_count": 100}, "beam_count"),
+    ("lidar", {"max_range_m": -1.0}, "max_range_m"),
+    ("assess", {"max_slope_deg": "steep"}, "max_slope_deg"),
+    ("estimator", {"position_noise": 0.1}, "position_noise"),
+    ("estimator", {"position_sigma_m": -0.1}, "position_sigma_m"),
+])
+def test_bad_overrides_name_file_and_key(raw, section, table, key):
+    raw[section] = table
+    with pytest.raises(ValueError) as err:
+        parse_scenario(raw, source="some/file.toml")
+    assert getattr(err.value, "input_error", False)
+    assert "some/file.toml" in str(err.value) and key in str(err.value)
