@@ -179,9 +179,11 @@ def plot_timeseries(path_png: Path, telemetry: Mapping[str, np.ndarray], title: 
 
 
 def plot_assessments(out_dir: Path, assessments: Mapping[str, tuple[Any, Any]]) -> list[Path]:
-    """`assessments`: site name -> (ElevationMap, Assessment)."""
+    """`assessments`: site name -> (ElevationMap, Assessment). Replaces a previous run's maps."""
     from perception.assess import plot_assessment
 
+    for stale in Path(out_dir).glob("assessment_*.png"):
+        stale.unlink()
     paths = []
     for name, (elevation_map, assessment) in assessments.items():
         path = Path(out_dir) / f"assessment_{name}.png"

@@ -145,7 +145,8 @@ class Recorder:
                  run_info: dict[str, Any] | None = None, telemetry_flush_s: float = 1.0):
         self.out_dir = Path(out_dir)
         self.out_dir.mkdir(parents=True, exist_ok=True)
-        for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE):
+        # A previous run's files would be mistaken for this one's.
+        for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE, (video or VideoConfig()).filename):
             (self.out_dir / name).unlink(missing_ok=True)
         self.run_info = dict(run_info or {})
         self.telemetry_flush_s = telemetry_flush_s

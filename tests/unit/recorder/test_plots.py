@@ -58,7 +58,9 @@ def test_assessment_maps_are_plotted_per_site(tmp_path, demo_scenario):
         assessments[name] = (emap, assess_site(emap, (0.0, 0.0), footprint, AssessConfig()))
     assert assessments["flat"][1].landable and not assessments["crate"][1].landable
     scenario, terrain = demo_scenario
+    (tmp_path / "assessment_site9.png").write_bytes(b"from an older run")
     paths = plot_run(tmp_path, scenario, terrain, summary={}, assessments=assessments)
+    assert not (tmp_path / "assessment_site9.png").exists()
     assert [p.name for p in paths] == ["top_view.png", "assessment_flat.png", "assessment_crate.png"]
     flat, crate = read_png(paths[1]), read_png(paths[2])
     assert flat.shape == crate.shape and np.abs(flat.astype(int) - crate.astype(int)).mean() > 1

@@ -113,8 +113,10 @@ def test_no_video_means_no_frames(tmp_path):
 def test_previous_run_files_are_replaced(tmp_path):
     (tmp_path / "summary.json").write_text("{}")
     (tmp_path / "events.jsonl").write_text('{"kind": "old"}\n')
+    (tmp_path / "video.mp4").write_bytes(b"old")
     with Recorder(tmp_path) as rec:
         assert not (tmp_path / "summary.json").exists()
+        assert not (tmp_path / "video.mp4").exists()
         assert read_events(tmp_path) == []
         rec.finish({"outcome": "landed"})
 
