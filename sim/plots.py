@@ -203,5 +203,7 @@ def plot_run(out_dir: str | Path, scenario, terrain, summary: Mapping[str, Any] 
     paths = [plot_top_view(out_dir / "top_view.png", scenario, terrain, summary, telemetry)]
     if telemetry is not None and len(telemetry["time_s"]):
         paths.append(plot_timeseries(out_dir / "timeseries.png", telemetry, title=scenario.name))
+    else:
+        (out_dir / "timeseries.png").unlink(missing_ok=True)
     paths += plot_assessments(out_dir, assessments or {})
     return paths
