@@ -242,8 +242,7 @@ def _make_context(model: mujoco.MjModel, width_px: int, height_px: int) -> mujoc
 
 def _height_colors(z_m: np.ndarray) -> np.ndarray:
     """RGBA per point, blue (low) to yellow (high) over the points' own z range."""
-    span = max(float(np.ptp(z_m)), 1e-6) if z_m.size else 1.0
-    s = ((z_m - z_m.min()) / span if z_m.size else z_m)[:, None]
+    s = ((z_m - z_m.min()) / max(float(np.ptp(z_m)), 1e-6))[:, None]
     low, high = np.array([0.1, 0.45, 1.0]), np.array([1.0, 0.9, 0.1])
     rgb = low + s * (high - low)
     return np.hstack([rgb, np.ones((len(z_m), 1))]).astype(np.float32)
@@ -439,6 +438,8 @@ class SceneRenderer:
         scene = self._main_scene
         points_m = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         points_m = points_m[np.isfinite(points_m).all(axis=1)]
+        if len(points_m) == 0:
+            return
         room = min(self.config.max_scan_points, scene.maxgeom - scene.ngeom)
         if len(points_m) > room:
             points_m = points_m[np.linspace(0, len(points_m) - 1, room).astype(int)]

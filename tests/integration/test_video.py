@@ -305,8 +305,11 @@ def test_scan_points_are_drawn_into_the_scene():
     renderer.render(data, "chase", with_points, scan_points=points)
     scene = renderer._main_scene
     triangles = sum(scene.geoms[i].type == mujoco.mjtGeom.mjGEOM_TRIANGLE for i in range(scene.ngeom))
-    renderer.close()
     assert triangles == 500   # subsampled to the configured maximum
+    only_dropouts = np.empty_like(plain)
+    renderer.render(data, "chase", only_dropouts, scan_points=np.full((10, 3), np.nan))
+    renderer.close()
+    assert np.array_equal(only_dropouts, plain)
     changed = np.abs(plain.astype(int) - with_points.astype(int)).sum(axis=2) > 30
     assert changed.mean() > 0.002
 
