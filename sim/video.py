@@ -73,6 +73,7 @@ class VideoConfig:
     end_card_s: float = 2.0            # the last frame held, captioned with the outcome
     max_scan_points: int = 600         # lidar points drawn per frame (subsampled evenly)
     scan_point_size_m: float = 0.12
+    scan_color_span_m: float = 0.4     # points this high above the ground are drawn yellow, the ground blue
     filename: str = "video.mp4"
 
     def __post_init__(self) -> None:
@@ -89,8 +90,10 @@ class VideoConfig:
             raise VideoError(f"video cut_view {self.cut_view!r}: need 'bird' or 'overview'")
         if not (0.0 < self.inset_fps <= self.fps):
             raise VideoError(f"video inset_fps {self.inset_fps}: need 0 < inset_fps <= fps")
-        if self.cut_duration_s < 0 or self.end_card_s < 0 or self.max_scan_points < 0 or self.scan_point_size_m <= 0:
-            raise VideoError("video cut_duration_s, end_card_s, max_scan_points must be >= 0 and scan_point_size_m > 0")
+        if self.cut_duration_s < 0 or self.end_card_s < 0 or self.max_scan_points < 0 \
+                or self.scan_point_size_m <= 0 or self.scan_color_span_m <= 0:
+            raise VideoError("video cut_duration_s, end_card_s, max_scan_points must be >= 0, "
+                             "scan_point_size_m and scan_color_span_m > 0")
 
     @classmethod
     def hd(cls, **overrides) -> "VideoConfig":
@@ -240,9 +243,10 @@ def _make_context(model: mujoco.MjModel, width_px: int, height_px: int) -> mujoc
     return ctx
 
 
-def _height_colors(z_m: np.ndarray) -> np.ndarray:
-    """RGBA per point, blue (low) to yellow (high) over the points' own z range."""
-    s = ((z_m - z_m.min()) / max(float(np.ptp(z_m)), 1e-6))[:, None]
+def _height_colors(z_m: np.ndarray, span_m: float) -> np.ndarray:
+    """RGBA per point, blue on the ground to yellow `span_m` above it (the
+    ground taken as a low percentile, so range noise stays blue)."""
+    s = np.clip((z_m - np.percentile(z_m, 5)) / span_m, 0.0, 1.0)[:, None]
     low, high = np.array([0.1, 0.45, 1.0]), np.array([1.0, 0.9, 0.1])
     rgb = low + s * (high - low)
     return np.hstack([rgb, np.ones((len(z_m), 1))]).astype(np.float32)
@@ -450,7 +454,7 @@ class SceneRenderer:
         self._triangle_mat[:, 0], self._triangle_mat[:, 1], self._triangle_mat[:, 2] = right, up, -forward
         mat = self._triangle_mat.ravel()
         size = np.array([self.config.scan_point_size_m] * 3)
-        colors = _height_colors(points_m[:, 2])
+        colors = _height_colors(points_m[:, 2], self.config.scan_color_span_m)
         offset = (right + up) * (-self.config.scan_point_size_m / 3)   # centre the triangle on the point
         first = scene.ngeom
         for i, (p, rgba) in enumerate(zip(points_m + offset, colors)):
