@@ -20,7 +20,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sim.scenario import Scenario, Terrain, build_terrain
+from sim.scenario import Scenario, ScenarioError, Terrain, build_terrain
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
@@ -164,26 +164,46 @@ _BLOCKED_PARAMS = {
     "crate": {"size_m": (0.6, 0.4), "height_m": 0.4},
     "rocks": {"count": 4, "height_m": 0.25, "spread_m": 0.6},
 }
+MAX_TRUTH_DRAWS = 20
 
 
 def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
-    """Obstacles per each site's truth, each site with its own seeded generator."""
+    """Obstacles per each site's truth, each site with its own seeded generator.
+
+    Random placement could leave a landable spot on a site declared bad (a gap
+    in the rubble): each draw is checked with the geometric truth label of
+    `sim/obstacles.py` and redrawn (next seed in a fixed sequence) until the
+    geometry agrees with the declared truth, so the truth the run is scored
+    against is the truth of the world.
+    """
     if all(site.truth == "clear" for site in scenario.sites):
         return
+    from perception.assess import AssessConfig
     from sim import obstacles
 
+    footprint = obstacles.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    assess = AssessConfig(**dict(scenario.assess_overrides))
     for i, (site, ground) in enumerate(zip(scenario.sites, site_ground)):
-        rng = np.random.default_rng([scenario.seed, 0x517E, i])
+        if site.truth == "clear":
+            continue
         xy, ground_z = (float(ground[0]), float(ground[1])), float(ground[2])
         if site.truth == "blocked":
-            builder = {"parked_quadrotor": obstacles.add_parked_quadrotor,
-                       "crate": obstacles.add_crate,
+            builder = {"parked_quadrotor": obstacles.add_parked_quadrotor, "crate": obstacles.add_crate,
                        "rocks": obstacles.add_rocks}[site.obstacle]
-            builder(spec, xy, ground_z, rng, **_BLOCKED_PARAMS[site.obstacle])
+            params = _BLOCKED_PARAMS[site.obstacle]
         elif site.truth == "slope":
-            obstacles.add_slope_patch(spec, xy, ground_z, rng, slope_deg=site.slope_deg)
-        elif site.truth == "rough":
-            obstacles.add_rubble(spec, xy, ground_z, rng, height_m=site.rubble_m)
+            builder, params = obstacles.add_slope_patch, {"slope_deg": site.slope_deg}
+        else:
+            builder, params = obstacles.add_rubble, {"height_m": site.rubble_m}
+        for draw in range(MAX_TRUTH_DRAWS):
+            seed = [scenario.seed, 0x517E, i, draw]
+            feature = builder(mujoco.MjSpec(), xy, ground_z, np.random.default_rng(seed), **params)
+            if not obstacles.ground_truth_label([feature], xy, ground_z, footprint, assess).landable:
+                builder(spec, xy, ground_z, np.random.default_rng(seed), **params)
+                break
+        else:
+            raise ScenarioError(f"{scenario.source}: sites[{i}]: {MAX_TRUTH_DRAWS} draws of {site.truth!r} "
+                                f"contents all left a landable spot; make it harsher (e.g. rubble_m, slope_deg)")
 
 
 def _marker_geom(body, **kw):

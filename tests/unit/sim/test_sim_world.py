@@ -2,7 +2,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.scenario import parse_scenario
+from sim.scenario import ScenarioError, parse_scenario
 from sim.world import FOOT_GEOMS, MARKER_GROUP, build_world
 
 
@@ -91,3 +91,10 @@ def test_site_truth_builds_obstacles_deterministically(raw):
                 and np.linalg.norm(a.data.geom_xpos[g][:2] - ground[:2]) < 2.0]
         assert near, site.name
         assert all(m.geom_group[g] <= 2 and m.geom_contype[g] != 0 for g in near)
+
+
+def test_bad_site_contents_must_really_be_bad(raw):
+    # 2 cm rubble never stops a landing: no draw agrees with truth = "rough".
+    raw["sites"][0].update(truth="rough", rubble_m=0.02)
+    with pytest.raises(ScenarioError, match=r"sites\[0\]: 20 draws of 'rough'"):
+        build_world(parse_scenario(raw))
