@@ -36,6 +36,7 @@ MARKER_GEOMGROUP = 4
 VEHICLE_BODY = "quadrotor"
 AIRSPACE_HEIGHT_M = 10.0   # the overview frames the markers and this much air above them
 
+VEHICLE_MARK_RGB = (255, 170, 0)   # the vehicle on the overview map; outcome colours are for sites
 OUTCOME_COLORS_RGB = {
     "unknown": (170, 170, 170),
     "good": (70, 220, 90),
@@ -408,7 +409,7 @@ class SceneRenderer:
     def _draw_overview_map(self, data: mujoco.MjData, hud: HudState | None) -> None:
         """The overview as a map: the static scene (no vehicle) rendered once;
         each frame the sites in their perceived-outcome colours, the flown track
-        and the vehicle are drawn on it. Redrawing the whole terrain for a
+        and the vehicle (an orange dot) are drawn on it. Redrawing the whole terrain for a
         vehicle a few pixels wide costs more than the main view; the marker is
         easier to see, too."""
         if self._overview_map is None:
@@ -435,8 +436,8 @@ class SceneRenderer:
             self._track_px.append((u, v))
         if len(self._track_px) > 1:
             cv2.polylines(inset, [np.array(self._track_px, np.int32)], False, (40, 90, 255), scale, cv2.LINE_AA)
-        cv2.circle(inset, (u, v), 4 * scale, (255, 255, 255), -1, cv2.LINE_AA)
-        cv2.circle(inset, (u, v), 3 * scale, (230, 40, 40), -1, cv2.LINE_AA)
+        cv2.circle(inset, (u, v), 4 * scale, (20, 20, 20), -1, cv2.LINE_AA)
+        cv2.circle(inset, (u, v), 3 * scale, VEHICLE_MARK_RGB, -1, cv2.LINE_AA)
 
     def _add_points(self, points_m: np.ndarray) -> None:
         scene = self._main_scene

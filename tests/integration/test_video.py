@@ -316,7 +316,7 @@ def test_scan_points_are_drawn_into_the_scene():
 
 @pytest.mark.render
 def test_overview_inset_is_a_map_with_the_vehicle_and_its_track():
-    from sim.video import SceneRenderer
+    from sim.video import VEHICLE_MARK_RGB, SceneRenderer
 
     model = toy_model()
     data = mujoco.MjData(model)
@@ -330,9 +330,9 @@ def test_overview_inset_is_a_map_with_the_vehicle_and_its_track():
         mujoco.mj_forward(model, data)
         renderer.render(data, "chase", frame)
         inset = frame[y:y + h, x:x + w].astype(int)
-        red = np.argwhere(np.abs(inset - [230, 40, 40]).sum(axis=2) < 60)
-        assert len(red) > 0, "no vehicle dot on the map"
-        dots.append(red.mean(axis=0))
+        dot = np.argwhere(np.abs(inset - VEHICLE_MARK_RGB).sum(axis=2) < 60)
+        assert len(dot) > 0, "no vehicle dot on the map"
+        dots.append(dot.mean(axis=0))
     renderer.close()
     # The dot moves on the map, and the track behind it is drawn.
     assert np.linalg.norm(dots[1] - dots[0]) > 2 and np.linalg.norm(dots[2] - dots[1]) > 2
@@ -361,6 +361,6 @@ def test_sites_with_positions_are_marked_on_the_map_in_outcome_colours(tmp_path)
     def count(inset, outcome):
         return int((np.abs(inset - OUTCOME_COLORS_RGB[outcome]).sum(axis=2) < 60).sum())
 
-    # The ring takes the outcome's colour (the red vehicle dot is in both insets).
+    # The ring takes the outcome's colour.
     assert count(colours["good"], "good") > count(colours["bad"], "good") + 10
     assert count(colours["bad"], "bad") > count(colours["good"], "bad") + 10
