@@ -94,7 +94,7 @@ def test_site_truth_builds_obstacles_deterministically(raw):
 
 
 def test_bad_site_contents_must_really_be_bad(raw):
-    # 2 cm rubble never stops a landing: no draw agrees with truth = "rough".
-    raw["sites"][0].update(truth="rough", rubble_m=0.02)
-    with pytest.raises(ScenarioError, match=r"sites\[0\]: 20 draws of 'rough'"):
+    # a 3 deg ramp never stops a landing: no draw agrees with truth = "slope".
+    raw["sites"][0].update(truth="slope", slope_deg=3.0)
+    with pytest.raises(ScenarioError, match=r"sites\[0\]: 20 draws of 'slope'"):
         build_world(parse_scenario(raw))
