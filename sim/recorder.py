@@ -246,10 +246,12 @@ class Recorder:
         if self._finished:
             raise RecorderError("finish() called twice")
         self._finished = True
-        self._close_streams(end_card=_end_card(summary))
-        wall_time_s = time.monotonic() - self._wall_start
         path = self.out_dir / SUMMARY_FILE
-        write_json_atomic(path, self.run_info | {"wall_time_s": wall_time_s} | summary)
+        try:
+            self._close_streams(end_card=_end_card(summary))
+        finally:  # a failing video must not lose the mission's result
+            wall_time_s = time.monotonic() - self._wall_start
+            write_json_atomic(path, self.run_info | {"wall_time_s": wall_time_s} | summary)
         return path
 
     def close(self, reason: str = "closed", error: str | None = None) -> None:
@@ -259,11 +261,13 @@ class Recorder:
         self._finished = True
         if not self._events.closed:
             self.event(self._last_t_s, "recorder_closed", reason=reason, error=error)
-        self._close_streams(end_card=("ABORTED", error or reason))
-        write_json_atomic(self.out_dir / SUMMARY_FILE, self.run_info | {
-            "outcome": "aborted", "error": error or reason,
-            "sim_time_s": self._last_t_s, "wall_time_s": time.monotonic() - self._wall_start,
-        })
+        try:
+            self._close_streams(end_card=("ABORTED", error or reason))
+        finally:
+            write_json_atomic(self.out_dir / SUMMARY_FILE, self.run_info | {
+                "outcome": "aborted", "error": error or reason,
+                "sim_time_s": self._last_t_s, "wall_time_s": time.monotonic() - self._wall_start,
+            })
 
     def _close_streams(self, end_card: tuple[str, ...]) -> None:
         if self._closed:

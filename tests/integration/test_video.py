@@ -364,3 +364,25 @@ def test_sites_with_positions_are_marked_on_the_map_in_outcome_colours(tmp_path)
     # The ring takes the outcome's colour.
     assert count(colours["good"], "good") > count(colours["bad"], "good") + 10
     assert count(colours["bad"], "bad") > count(colours["good"], "bad") + 10
+
+
+@pytest.mark.render
+def test_encoder_failure_ends_the_run_with_summary_and_logs(tmp_path):
+    model = toy_model()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    with pytest.raises(RuntimeError, match="video encoder failed"):
+        with Recorder(tmp_path, model, video=VideoConfig()) as rec:
+            rec.telemetry(0.0, position_m=[0.0, 0.0, 3.0])
+            rec.frame(data, hud_at(0.0))
+            # Make the encoder thread fail (as a full disk would): it is handed a frame it cannot encode.
+            rec._video._encoder._work.put((None, 1))
+            for k in range(1, 30):
+                data.time = k / 30
+                rec.frame(data, hud_at(data.time))
+            rec.finish({"outcome": "landed"})   # not reached: a frame raised
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["outcome"] == "aborted" and "video encoder failed" in summary["error"]
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert events[-1]["kind"] == "recorder_closed"
+    assert np.load(tmp_path / "telemetry.npz")["time_s"].tolist() == [0.0]
