@@ -80,6 +80,7 @@ class Mission:
     def __init__(self, scenario: Scenario, world: World, problem, plan, recorder=None,
                  progress: Callable[[str, float], None] | None = None):
         from controller.gains import load_gains
+        from perception.assess import AssessConfig
         from perception.lidar import Lidar, LidarConfig
         from sim.flight import Flight, WindConfig
         from sim.vehicle import SensorNoise
@@ -99,6 +100,8 @@ class Mission:
             noise=SensorNoise(**dict(scenario.estimator_noise)), seed=scenario.seed)
         lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
         self.lidar = Lidar(world.model, lidar_cfg)
+        self.footprint = world.footprint()
+        self.assess_config = AssessConfig(**dict(scenario.assess_overrides))
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
         self._vehicle_geom = np.zeros(world.model.ngeom, bool)
         self._vehicle_geom[list(world.vehicle_geom_ids)] = True
@@ -124,6 +127,7 @@ class Mission:
         self._open_leg: tuple[float, float] | None = None  # (t, distance) at the start of the leg in flight
         self._cruise_from_t: float | None = None
         self.touchdown_xyz: np.ndarray | None = None
+        self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
 
     # ------------------------------------------------------------------ run
     def run(self) -> dict[str, Any]:
@@ -164,6 +168,8 @@ class Mission:
                     break
                 else:
                     raise TypeError(f"unknown policy node {node!r}")
+            # Motors off: the monitors keep watching that it stays on its feet.
+            self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._on_control)
         except MissionEnded as end:
             outcome, reason = end.outcome, end.reason
             self._event("safety_stop", outcome=end.outcome, reason=end.reason)
@@ -224,7 +230,7 @@ class Mission:
 
     # ------------------------------------------------------------ sensing
     def _sense(self, site_index: int, quick: bool) -> bool:
-        from perception.assess import AssessConfig, assess_site
+        from perception.assess import assess_site
         from perception.elevation import ElevationMap
 
         sc = self.scenario
@@ -233,8 +239,6 @@ class Mission:
         self._set_phase("quicksense" if quick else "sense", site.name)
         if not quick:
             self.visited.append(site.name)
-        assess_cfg = AssessConfig(**dict(sc.assess_overrides))
-        footprint = self.world.footprint()
         emap = ElevationMap(site.xy, half_size_m=sc.world.pad_radius_m)
         self._event("sense_start", site=site.name, quick=quick)
         # A quick check is one sweep, never repeated; a full sense may re-scan
@@ -244,7 +248,7 @@ class Mission:
         while True:
             scans += self._sweep(emap, direction * math.radians(m.sweep_deg), m.sweep_time_s)
             sweeps += 1
-            assessment = assess_site(emap, site.xy, footprint, assess_cfg)
+            assessment = assess_site(emap, site.xy, self.footprint, self.assess_config)
             if not assessment.undecidable or sweeps > rescans:
                 break
             self._event("rescan", site=site.name, reason=assessment.reason)
@@ -256,7 +260,7 @@ class Mission:
         kind, cost = ("quicksense", site.quicksense_cost) if quick else ("sense", site.sense_cost * sweeps)
         self.costs.add(kind, site.name, cost)
         record = SiteRecord(site.name, "good" if good else "bad", reason, site.truth, scans,
-                            getattr(assessment, "landing_cost", None), dict(assessment.metrics))
+                            assessment.landing_cost, dict(assessment.metrics))
         self._touchdown_target = np.asarray(assessment.touchdown_xyz, float) if good else None
         if not quick:
             self.sensed[site.name] = record
@@ -274,7 +278,7 @@ class Mission:
         from controller.trajectory import MinJerkPath
 
         f = self.flight
-        here = f.setpoint.position_m.copy() if f.setpoint is not None else f.estimate.position_m.copy()
+        here = f.setpoint.position_m.copy()
         yaw0 = f.estimate.yaw_rad
         t0 = f.t
         ref = MinJerkPath([here, here], [yaw0, yaw0 + span_rad], start_time_s=t0, durations_s=[duration_s])
