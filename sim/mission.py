@@ -28,7 +28,6 @@ from sim.flight import AIR_DENSITY_KGPM3
 from sim.scenario import Scenario, flight_leg, hover_point, land2goal_cost
 from sim.world import World
 
-ROTOR_DISC_AREA_M2 = math.pi * 0.127 ** 2  # 10 inch propellers (models/README.md)
 TOUCHDOWN_SETTLE_S = 0.5
 
 
@@ -49,9 +48,6 @@ class SiteRecord:
     outcome: str  # "good" | "bad"
     reason: str
     truth: str
-    scans: int
-    landing_cost: float | None = None
-    metrics: dict[str, Any] = field(default_factory=dict)
 
     @property
     def perceived_equals_truth(self) -> bool:
@@ -60,7 +56,7 @@ class SiteRecord:
 
 @dataclass
 class Costs:
-    """Running totals in the planner's cost model (`actual`) and physical figures."""
+    """The running total in the planner's cost model, item by item."""
 
     actual: float = 0.0
     items: list[tuple[str, str, float]] = field(default_factory=list)
@@ -259,8 +255,7 @@ class Mission:
             reason = f"undecidable after {sweeps - 1} re-scan(s): {assessment.reason}"
         kind, cost = ("quicksense", site.quicksense_cost) if quick else ("sense", site.sense_cost * sweeps)
         self.costs.add(kind, site.name, cost)
-        record = SiteRecord(site.name, "good" if good else "bad", reason, site.truth, scans,
-                            assessment.landing_cost, dict(assessment.metrics))
+        record = SiteRecord(site.name, "good" if good else "bad", reason, site.truth)
         self._touchdown_target = np.asarray(assessment.touchdown_xyz, float) if good else None
         if not quick:
             self.sensed[site.name] = record
@@ -359,7 +354,7 @@ class Mission:
             self.airborne_s += dt
             # ideal induced power of each rotor (momentum theory): T^1.5 / sqrt(2 rho A)
             self.energy_j += dt * float(np.sum(np.maximum(thrust, 0.0) ** 1.5)) / math.sqrt(
-                2.0 * AIR_DENSITY_KGPM3 * ROTOR_DISC_AREA_M2)
+                2.0 * AIR_DENSITY_KGPM3 * w.rotor_disc_area_m2)
         self._last_position = pos.copy()
         self._last_t = t
         if self.recorder is not None:

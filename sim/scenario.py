@@ -86,10 +86,6 @@ class SiteConfig:
     slope_deg: float | None = None
     rubble_m: float | None = None
 
-    @property
-    def truly_good(self) -> bool:
-        return self.truth == "clear"
-
 
 @dataclass(frozen=True)
 class WindConfig:
@@ -145,9 +141,6 @@ class Scenario:
     @property
     def site_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.sites)
-
-    def site_index(self, name: str) -> int:
-        return self.site_names.index(name)
 
 
 # --------------------------------------------------------------------------

@@ -38,7 +38,6 @@ class World:
 
     scenario: Scenario
     terrain: Terrain
-    spec: mujoco.MjSpec
     model: mujoco.MjModel
     data: mujoco.MjData
     base_ground_m: np.ndarray
@@ -47,6 +46,7 @@ class World:
     vehicle_geom_ids: frozenset[int]
     vehicle_body_id: int
     rest_height_m: float  # CoM height above flat ground when standing on the feet
+    rotor_disc_area_m2: float  # one propeller disc (geom prop0)
 
     def height_at(self, xy) -> float:
         return self.terrain.height_at(xy)
@@ -98,8 +98,9 @@ def build_world(scenario: Scenario) -> World:
     body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
     vehicle_geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == body_id))
     feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS)
-    world = World(scenario, terrain, spec, model, data, base_ground, site_ground, feet,
-                  vehicle_geoms, body_id, _rest_height_m(model, data, body_id, feet))
+    prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
+    world = World(scenario, terrain, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
+                  _rest_height_m(model, data, body_id, feet), float(math.pi * prop_radius_m ** 2))
     world.reset()
     return world
 
