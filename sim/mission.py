@@ -139,7 +139,6 @@ class Mission:
         try:
             while True:
                 if isinstance(node, FlyTo):
-                    site = sc.sites[node.site]
                     self._fly_to_site(node.site, location)
                     location = node.site
                     good = self._sense(node.site, quick=False)
