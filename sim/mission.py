@@ -249,7 +249,7 @@ class Mission:
             self._event("rescan", site=site.name, reason=assessment.reason)
             direction = -direction
         good = bool(assessment.landable) and not assessment.undecidable
-        reason = assessment.reason
+        reason = assessment.reason or "landable"
         if assessment.undecidable:
             reason = f"undecidable after {sweeps - 1} re-scan(s): {assessment.reason}"
         kind, cost = ("quicksense", site.quicksense_cost) if quick else ("sense", site.sense_cost * sweeps)
