@@ -17,6 +17,8 @@ def register(subparsers) -> None:
                     "perceived site outcomes against the truth. Prints a table; exit 1 on any failure.")
     p.add_argument("paths", nargs="*", metavar="SCENARIO_OR_DIR",
                    help=f"scenario files or folders of them (default {DEFAULT_SUITE})")
+    p.add_argument("--seed", type=int, action="append", metavar="N",
+                   help="fly every scenario with this seed instead of its own (repeatable: a robustness sweep)")
     p.add_argument("--json", action="store_true", help="print one JSON object per scenario instead of the table")
     p.set_defaults(handler=regress)
 
@@ -67,7 +69,8 @@ def regress(args: argparse.Namespace) -> int:
     from sim.mission import run_scenario
     from sim.scenario import load_scenario
 
-    scenarios = [load_scenario(f) for f in scenario_files(args.paths)]
+    files = scenario_files(args.paths)
+    scenarios = [load_scenario(f, seed=seed) for seed in (args.seed or [None]) for f in files]
     scenarios = [s for s in scenarios if s.expect is not None]
     if not scenarios:
         print("landsite regress: no scenario with an [expect] table", file=sys.stderr)
@@ -81,7 +84,7 @@ def regress(args: argparse.Namespace) -> int:
         agree += sum(summary["perceived_equals_truth"].values())
         rows.append((sc, summary, failures))
         if args.json:
-            print(json.dumps({"scenario": sc.name, "pass": not failures, "failures": failures,
+            print(json.dumps({"scenario": sc.name, "seed": sc.seed, "pass": not failures, "failures": failures,
                               **{k: summary[k] for k in ("outcome", "landed_site", "visited", "touchdown_error_m",
                                                          "expected_cost", "model_cost", "actual_cost",
                                                          "sim_time_s", "wall_time_s")}}), flush=True)
@@ -95,13 +98,13 @@ def regress(args: argparse.Namespace) -> int:
 
 
 def format_table(rows) -> str:
-    header = ("scenario", "outcome", "landed", "visited", "td err m", "cost actual/model (expected)",
+    header = ("scenario", "seed", "outcome", "landed", "visited", "td err m", "cost actual/model (expected)",
               "sim s", "wall s", "result")
     lines = []
     for sc, s, failures in rows:
         td = "-" if s["touchdown_error_m"] is None else f"{s['touchdown_error_m']:.2f}"
         model = "-" if s["model_cost"] is None else f"{s['model_cost']:.1f}"
-        lines.append((sc.name, s["outcome"], s["landed_site"] or "-", ">".join(s["visited"]) or "-", td,
+        lines.append((sc.name, str(sc.seed), s["outcome"], s["landed_site"] or "-", ">".join(s["visited"]) or "-", td,
                       f"{s['actual_cost']:.1f}/{model} ({s['expected_cost']:.1f})",
                       f"{s['sim_time_s']:.1f}", f"{s['wall_time_s']:.1f}",
                       "pass" if not failures else "FAIL: " + "; ".join(failures)))
