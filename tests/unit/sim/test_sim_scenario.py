@@ -242,3 +242,19 @@ def test_bad_overrides_name_file_and_key(raw, section, table, key):
         parse_scenario(raw, source="some/file.toml")
     assert getattr(err.value, "input_error", False)
     assert "some/file.toml" in str(err.value) and key in str(err.value)
+
+
+def test_every_scenario_key_is_documented():
+    import dataclasses
+    from pathlib import Path
+
+    from sim import scenario as s
+
+    doc = (Path(__file__).resolve().parents[3] / "docs" / "scenarios.md").read_text()
+    keys = {"name", "description", "seed", "base.xy", "goal.xy"}
+    for cls in (s.WorldConfig, s.PlannerConfig, s.SiteConfig, s.WindConfig, s.MissionConfig, s.ExpectConfig):
+        keys |= {f.name for f in dataclasses.fields(cls)}
+    sections = ["[world]", "[base]", "[planner]", "[[sites]]", "[wind]", "[mission]", "[controller]", "[lidar]",
+                "[assess]", "[estimator]", "[expect]"]
+    missing = [k for k in sorted(keys) if f"`{k}`" not in doc] + [t for t in sections if f"### `{t}`" not in doc]
+    assert not missing, missing
