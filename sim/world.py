@@ -15,17 +15,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import mujoco
 import numpy as np
 
 from sim.scenario import Scenario, ScenarioError, Terrain, build_terrain
+from sim.vehicle import FEET, ROOT_BODY, VEHICLE_XML
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
-VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
-VEHICLE_BODY = "quadrotor"
-FOOT_GEOMS = ("foot0", "foot1", "foot2", "foot3")
 MARKER_GROUP = 4
 
 _SITE_COLOURS = ((0.95, 0.75, 0.1), (0.2, 0.6, 0.95), (0.85, 0.3, 0.85),
@@ -95,9 +91,9 @@ def build_world(scenario: Scenario) -> World:
 
     model = spec.compile()
     data = mujoco.MjData(model)
-    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
     vehicle_geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == body_id))
-    feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FOOT_GEOMS)
+    feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FEET)
     prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
     world = World(scenario, terrain, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
                   _rest_height_m(model, data, body_id, feet), float(math.pi * prop_radius_m ** 2))
@@ -255,7 +251,7 @@ def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain) -> N
     heading = np.asarray(scenario.goal_xy, float) - np.asarray(scenario.base_xy, float)
     heading = heading / (np.linalg.norm(heading) or 1.0)
     chase_offset = np.array([-3.5 * heading[0], -3.5 * heading[1], 1.8])
-    spec.body(VEHICLE_BODY).add_camera(name="chase", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+    spec.body(ROOT_BODY).add_camera(name="chase", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
                                        pos=chase_offset.tolist(), quat=_look_at_quat(chase_offset, [0, 0, 0]),
                                        fovy=60.0)
     hx, hy = scenario.world.half_extent_m

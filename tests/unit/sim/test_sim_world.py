@@ -3,7 +3,8 @@ import numpy as np
 import pytest
 
 from sim.scenario import ScenarioError, parse_scenario
-from sim.world import FOOT_GEOMS, MARKER_GROUP, build_world
+from sim.vehicle import FEET
+from sim.world import MARKER_GROUP, build_world
 
 
 @pytest.fixture
@@ -53,7 +54,7 @@ def test_cameras_and_vehicle_names(hilly):
         mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM
     for name in ("rotor0", "rotor3", "lidar"):
         assert mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, name) >= 0
-    assert {m.geom(g).name for g in world.foot_geom_ids} == set(FOOT_GEOMS)
+    assert {m.geom(g).name for g in world.foot_geom_ids} == set(FEET)
     assert m.opt.timestep <= 0.002
 
 
