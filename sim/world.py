@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from sim.scenario import Scenario, ScenarioError, Terrain, build_terrain
-from sim.vehicle import FEET, ROOT_BODY, VEHICLE_XML
+from sim.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 
 MARKER_GROUP = 4
 
@@ -96,7 +96,7 @@ def build_world(scenario: Scenario) -> World:
     feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FEET)
     prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
     world = World(scenario, terrain, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
-                  _rest_height_m(model, data, body_id, feet), float(math.pi * prop_radius_m ** 2))
+                  Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2))
     world.reset()
     return world
 
@@ -259,11 +259,3 @@ def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain) -> N
     eye = np.array([0.0, -1.25 * hy, top + 1.1 * max(hx, hy)])
     spec.worldbody.add_camera(name="overview", mode=mujoco.mjtCamLight.mjCAMLIGHT_FIXED,
                               pos=eye.tolist(), quat=_look_at_quat(eye, [0.0, -0.1 * hy, 0.0]), fovy=55.0)
-
-
-def _rest_height_m(model, data, body_id: int, feet: frozenset[int]) -> float:
-    """CoM height above the lowest foot point with the vehicle level."""
-    mujoco.mj_forward(model, data)
-    com_z = data.xpos[body_id][2]
-    lowest = min(data.geom_xpos[g][2] - model.geom_rbound[g] for g in feet)
-    return float(com_z - lowest)
