@@ -199,7 +199,13 @@ class Mission:
         d = target_m[:2] - start[:2]
         heading = math.atan2(d[1], d[0]) if np.hypot(*d) > 1.0 else yaw0
         heading = yaw0 + _wrap(heading - yaw0)
-        yaws = [yaw0] + [heading] * (len(leg.waypoints_m) - 1)
+        # Turn over the horizontal segment, the long one: the same turn (up to
+        # half a revolution after a sweep) squeezed into a one-metre climb
+        # saturates the motors on yaw torque.
+        wps = leg.waypoints_m
+        turned_at = next((i + 1 for i in range(len(wps) - 1)
+                          if math.dist(wps[i, :2], wps[i + 1, :2]) > 0.05), 1)
+        yaws = [yaw0 if i < turned_at else heading for i in range(len(wps))]
         t0 = self.flight.t
         if cost_kind is not None:
             self._open_leg = self._measure_start()
