@@ -134,7 +134,7 @@ class Mission:
         self._event("mission_start", sites=[s.name for s in sc.sites], base_xy=list(sc.base_xy),
                     goal_xy=list(sc.goal_xy), seed=sc.seed)
         self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
-        outcome, landed_site, reason = "aborted", None, ""
+        outcome, landed_site, reason, error = "aborted", None, "", None
         node, location = self.plan.policy, None  # None = base
         try:
             while True:
@@ -168,9 +168,15 @@ class Mission:
         except MissionEnded as end:
             outcome, reason = end.outcome, end.reason
             self._event("safety_stop", outcome=end.outcome, reason=end.reason)
+        except KeyboardInterrupt as stop:
+            # Ctrl-C, or SIGTERM turned into KeyboardInterrupt by the recorder: end
+            # with the whole summary so far rather than a bare "aborted".
+            outcome, reason = "aborted", "interrupted"
+            error = f"{type(stop).__name__}: {stop}" if str(stop) else type(stop).__name__
         self._set_phase("done", None)
         self._event("mission_end", outcome=outcome, landed_site=landed_site, reason=reason)
-        return self._summary(outcome, landed_site, reason, time.perf_counter() - wall_start)
+        summary = self._summary(outcome, landed_site, reason, time.perf_counter() - wall_start)
+        return summary if error is None else summary | {"error": error}
 
     # ------------------------------------------------------------ legs
     def _fly_to_site(self, site_index: int, location: int | None) -> None:

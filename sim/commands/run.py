@@ -4,7 +4,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-EXIT_OK, EXIT_FAILED = 0, 1
+EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
 FAILED_OUTCOMES = ("crashed", "timeout", "aborted")
 
 
@@ -69,6 +69,9 @@ def run(args: argparse.Namespace) -> int:
         rec.finish(summary)
     if progress is not None:
         sys.stderr.write("\n")
+    if summary["outcome"] == "aborted":
+        print(f"landsite: interrupted; partial run in {out}", file=sys.stderr)
+        return EXIT_INTERRUPTED
     if args.plots:
         from sim.plots import plot_run
 

@@ -203,7 +203,10 @@ def test_interrupted_mission_leaves_playable_video_and_logs(tmp_path, signum):
     assert summary["outcome"] == "aborted" and summary["scenario"] == "demo"
     assert summary["error"].startswith("KeyboardInterrupt" if signum == signal.SIGINT else "Terminated")
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
-    assert events[0]["kind"] == "mission_start" and events[-1]["kind"] == "recorder_closed"
+    assert events[0]["kind"] == "mission_start"
+    assert events[-1]["kind"] == "mission_end" and events[-1]["outcome"] == "aborted"
+    # An interrupted run still has the whole summary of section 4, up to the interrupt.
+    assert {"landed_site", "visited", "sensed", "actual_cost", "plan", "max_tilt_deg"} <= summary.keys()
     telemetry = np.load(out / "telemetry.npz")
     # The final flush holds every sample up to the interrupt.
     assert telemetry["time_s"][-1] == pytest.approx(summary["sim_time_s"], abs=0.05)
