@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
 FAILED_OUTCOMES = ("crashed", "timeout", "aborted")
@@ -37,8 +38,11 @@ def progress_printer(stream=None):
     if not stream.isatty():
         return None
 
+    wall_start_s = time.monotonic()
+
     def show(phase: str, t_s: float) -> None:
-        stream.write(f"\r  {phase:<11s} t = {t_s:7.1f} s")
+        wall_s = time.monotonic() - wall_start_s
+        stream.write(f"\r  {phase:<11s} sim {t_s:7.1f} s   wall {wall_s:6.1f} s   {t_s / max(wall_s, 1e-9):5.1f}x real time ")
         stream.flush()
 
     return show
