@@ -24,7 +24,7 @@ from enum import IntEnum
 import numpy as np
 
 from controller.state import Setpoint
-from controller.trajectory import MIN_JERK_PEAK_ACCEL, MIN_JERK_PEAK_SPEED, Quintic, TrajectoryError
+from controller.trajectory import Quintic, TrajectoryError, min_jerk_duration_s
 
 
 @dataclass(frozen=True)
@@ -63,8 +63,7 @@ class Descent:
         if drop > 0.0:
             # Duration from the speed limit, the acceleration limit and a soft
             # arrival at the slow speed.
-            duration = max(MIN_JERK_PEAK_SPEED * drop / profile.fast_speed_mps,
-                           math.sqrt(MIN_JERK_PEAK_ACCEL * drop / profile.accel_mps2), 0.5)
+            duration = max(min_jerk_duration_s(drop, profile.fast_speed_mps, profile.accel_mps2), 0.5)
             self._fast = Quintic(start_z_m, 0.0, 0.0, slow_start_z, -profile.slow_speed_mps, 0.0, duration)
             self.slow_start_time_s = self.start_time_s + duration
             self._slow_start_z = slow_start_z

@@ -23,6 +23,15 @@ MIN_JERK_PEAK_SPEED = 15.0 / 8.0
 MIN_JERK_PEAK_ACCEL = 10.0 / math.sqrt(3.0)
 
 
+def min_jerk_duration_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
+    """Shortest duration of a rest-to-rest minimum-jerk move of `length_m` within both limits."""
+    return max(MIN_JERK_PEAK_SPEED * length_m / speed_mps, math.sqrt(MIN_JERK_PEAK_ACCEL * length_m / accel_mps2))
+
+
+# Floor on a segment's duration: a zero-length segment still gets a well-posed quintic.
+MIN_SEGMENT_DURATION_S = 0.1
+
+
 class TrajectoryError(ValueError):
     input_error = True
 
@@ -102,10 +111,9 @@ class MinJerkPath:
                 length = float(np.linalg.norm(pts[i + 1] - pts[i]))
                 turn = abs(float(yaws[i + 1] - yaws[i]))
                 durations.append(max(
-                    MIN_JERK_PEAK_SPEED * length / limits.speed_mps,
-                    math.sqrt(MIN_JERK_PEAK_ACCEL * length / limits.accel_mps2),
+                    min_jerk_duration_s(length, limits.speed_mps, limits.accel_mps2),
                     MIN_JERK_PEAK_SPEED * turn / limits.yaw_rate_radps,
-                    0.1,
+                    MIN_SEGMENT_DURATION_S,
                 ))
         else:
             durations = [float(d) for d in np.broadcast_to(np.asarray(durations_s, dtype=float), (n_seg,))]

@@ -726,19 +726,11 @@ class Leg:
         return float(np.sum(self.durations_s))
 
 
-def segment_duration_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
-    """Duration of a rest-to-rest minimum-jerk segment (as `controller.trajectory.MinJerkPath`
-    flies it) that keeps within the speed and acceleration limits."""
-    from controller.trajectory import MIN_JERK_PEAK_ACCEL, MIN_JERK_PEAK_SPEED
-
-    if length_m <= 1e-9:
-        return 0.0
-    return max(MIN_JERK_PEAK_SPEED * length_m / speed_mps,
-               math.sqrt(MIN_JERK_PEAK_ACCEL * length_m / accel_mps2))
-
-
 def flight_leg(scenario: Scenario, terrain: Terrain, start_m, end_m) -> Leg:
-    """The leg the mission flies from hover point `start_m` to hover point `end_m`."""
+    """The leg the mission flies from hover point `start_m` to hover point `end_m`, each segment
+    timed as `controller.trajectory.MinJerkPath` would time it."""
+    from controller.trajectory import MIN_SEGMENT_DURATION_S, min_jerk_duration_s
+
     m = scenario.mission
     start, end = np.asarray(start_m, float), np.asarray(end_m, float)
     cruise_z = terrain.max_along(start[:2], end[:2]) + m.cruise_height_m
@@ -757,7 +749,8 @@ def flight_leg(scenario: Scenario, terrain: Terrain, start_m, end_m) -> Leg:
     for a, b in zip(wp[:-1], wp[1:]):
         horizontal = math.dist(a[:2], b[:2]) > 1e-6
         speed = m.cruise_speed_mps if horizontal else m.climb_speed_mps
-        durations.append(max(0.1, segment_duration_s(float(np.linalg.norm(b - a)), speed, m.max_accel_mps2)))
+        durations.append(max(MIN_SEGMENT_DURATION_S,
+                             min_jerk_duration_s(float(np.linalg.norm(b - a)), speed, m.max_accel_mps2)))
     return Leg(wp, np.array(durations))
 
 

@@ -3,8 +3,9 @@ import math
 import numpy as np
 import pytest
 
+from controller.trajectory import min_jerk_duration_s
 from sim.scenario import (ScenarioError, build_terrain, flight_leg, hover_point, landing_problem, load_scenario,
-                          parse_scenario, parse_set_options, segment_duration_s)
+                          parse_scenario, parse_set_options)
 
 SCENARIO_TOML = """
 name = "blocked_first"
@@ -171,15 +172,15 @@ def test_leg_clears_terrain_at_cruise_height(raw):
     assert np.all(cruise_z >= highest + sc.mission.cruise_height_m - 1e-9)
     assert leg.length_m >= math.dist(a, b)
     assert leg.duration_s == pytest.approx(sum(
-        segment_duration_s(float(np.linalg.norm(q - p)), v, sc.mission.max_accel_mps2)
+        min_jerk_duration_s(float(np.linalg.norm(q - p)), v, sc.mission.max_accel_mps2)
         for p, q, v in zip(leg.waypoints_m[:-1], leg.waypoints_m[1:],
                            [sc.mission.climb_speed_mps, sc.mission.cruise_speed_mps, sc.mission.climb_speed_mps])))
 
 
 def test_min_jerk_segment_respects_limits():
-    t = segment_duration_s(40.0, 8.0, 3.0)
+    t = min_jerk_duration_s(40.0, 8.0, 3.0)
     assert 1.875 * 40.0 / t <= 8.0 + 1e-9 and 5.7735 * 40.0 / t ** 2 <= 3.0 + 1e-3
-    assert segment_duration_s(0.0, 8.0, 3.0) == 0.0
+    assert min_jerk_duration_s(0.0, 8.0, 3.0) == 0.0
 
 
 def test_landing_problem_from_priors_and_geometry(raw):
