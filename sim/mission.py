@@ -114,7 +114,7 @@ class Mission:
         self.distance_m = 0.0
         self.energy_j = 0.0
         self.airborne_s = 0.0
-        self._last_position = world.data.qpos[:3].copy()
+        self._last_position = world.data.xpos[world.vehicle_body_id].copy()
         self._last_t = 0.0
         self._next_progress_t = 0.0
         self._scan_sink: Callable[[float], None] | None = None
@@ -197,14 +197,13 @@ class Mission:
         self._open_leg = None
 
     def _fly_leg(self, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
-        from controller.trajectory import MinJerkPath
+        from controller.trajectory import MinJerkPath, unwrap_yaw
 
         start = self.flight.estimate.position_m.copy()
         leg = flight_leg(self.scenario, self.world.terrain, start, target_m)
         yaw0 = self.flight.estimate.yaw_rad
         d = target_m[:2] - start[:2]
-        heading = math.atan2(d[1], d[0]) if np.hypot(*d) > 1.0 else yaw0
-        heading = yaw0 + _wrap(heading - yaw0)
+        heading = unwrap_yaw(yaw0, math.atan2(d[1], d[0])) if np.hypot(*d) > 1.0 else yaw0
         # Turn over the horizontal segment, the long one: the same turn (up to
         # half a revolution after a sweep) squeezed into a one-metre climb
         # saturates the motors on yaw torque.
@@ -399,7 +398,7 @@ class Mission:
         d, w = self.world.data, self.world
         sp = flight.setpoint
         body = w.vehicle_body_id
-        qvel_adr = w.model.jnt_dofadr[w.model.body_jntadr[body]]
+        qvel_adr = flight.vehicle.qvel_adr
         self.recorder.telemetry(
             t,
             position_m=d.xpos[body].copy(),
@@ -472,10 +471,6 @@ class Mission:
             "max_tilt_deg": math.degrees(self.max_tilt_rad),
             "plan": self.plan.to_dict(),
         }
-
-
-def _wrap(angle_rad: float) -> float:
-    return (angle_rad + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def plan_mission(scenario: Scenario, world: World):
