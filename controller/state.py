@@ -65,6 +65,13 @@ class Airframe:
         return self.rotor_thrust_max_n * self.n_rotors
 
 
+def tilt_rad(quaternion_wxyz) -> np.ndarray:
+    """Angle between body z and world z, of one [w, x, y, z] quaternion or of each row of an (n, 4) array."""
+    q = np.asarray(quaternion_wxyz, float)
+    cos_tilt = 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
+    return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
+
+
 class StateEstimate:
     """What the autopilot believes; updated in place by the vehicle.
 
@@ -91,13 +98,6 @@ class StateEstimate:
     def yaw_rad(self) -> float:
         w, x, y, z = self.quaternion_wxyz
         return float(np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
-
-    @property
-    def tilt_rad(self) -> float:
-        """Angle between body z and world z."""
-        w, x, y, z = self.quaternion_wxyz
-        cos_tilt = 1.0 - 2.0 * (x * x + y * y)
-        return float(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
 
 
 @dataclass(frozen=True)

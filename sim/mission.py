@@ -24,6 +24,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from controller.state import tilt_rad
 from sim.flight import AIR_DENSITY_KGPM3
 from sim.scenario import Scenario, flight_leg, hover_point, land2goal_cost
 from sim.world import World
@@ -384,8 +385,7 @@ class Mission:
                 k, side = np.argwhere(hit)[0]
                 g, other = pairs[k, side], pairs[k, 1 - side]
                 raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
-        quat = d.xquat[w.vehicle_body_id]
-        tilt = math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (quat[1] ** 2 + quat[2] ** 2))))
+        tilt = float(tilt_rad(d.xquat[w.vehicle_body_id]))
         self.max_tilt_rad = max(self.max_tilt_rad, tilt)
         if tilt > self.tilt_limit_rad:
             raise MissionEnded("crashed", f"tilt {math.degrees(tilt):.0f} deg beyond the limit")

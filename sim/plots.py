@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from controller.state import tilt_rad
 from sim.recorder import SUMMARY_FILE, TELEMETRY_FILE
 
 OUTCOME_COLORS = {"good": "#2ca02c", "bad": "#d62728", "unknown": "#9e9e9e"}
@@ -43,9 +44,7 @@ def load_telemetry(out_dir: Path) -> dict[str, np.ndarray] | None:
 
 def tilt_deg(attitude_quat: np.ndarray) -> np.ndarray:
     """Angle between body z and world z, from [w, x, y, z] quaternions (n, 4)."""
-    q = np.asarray(attitude_quat, float)
-    cos_tilt = 1.0 - 2.0 * (q[:, 1] ** 2 + q[:, 2] ** 2)
-    return np.degrees(np.arccos(np.clip(cos_tilt, -1.0, 1.0)))
+    return np.degrees(tilt_rad(attitude_quat))
 
 
 def phase_spans(time_s: np.ndarray, phase: np.ndarray) -> list[tuple[str, float, float]]:
