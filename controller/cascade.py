@@ -155,12 +155,12 @@ class Cascade:
         s[...] = 0
         for name, value in kept.items():
             s[name] = value
-        hover = self.airframe.mass_kg * self.airframe.gravity_mps2
+        hover = self.airframe.hover_thrust_n
         yaw = estimate.yaw_rad if estimate is not None else 0.0
         s["thrust_vector_n"] = (0.0, 0.0, hover)
         s["collective_thrust_n"] = hover
         s["attitude_setpoint_wxyz"] = (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
-        self.thrusts_n[:] = self.airframe.mixer @ np.array([hover, 0.0, 0.0, 0.0])
+        self.thrusts_n[:] = self.airframe.hover_thrusts_n
 
     # --- the loops ----------------------------------------------------------
     def set_setpoint(self, setpoint: Setpoint) -> None:

@@ -61,6 +61,11 @@ class Airframe:
         return self.mass_kg * self.gravity_mps2
 
     @property
+    def hover_thrusts_n(self) -> np.ndarray:
+        """(n_rotors,) rotor thrusts that balance gravity with zero torque."""
+        return self.mixer @ np.array([self.hover_thrust_n, 0.0, 0.0, 0.0])
+
+    @property
     def thrust_max_n(self) -> float:
         return self.rotor_thrust_max_n * self.n_rotors
 

@@ -180,11 +180,6 @@ class Vehicle:
         """Height of the centre of mass above flat ground when standing on the feet."""
         return float(-(self.foot_positions_body_m[:, 2].min() - self.foot_radius_m))
 
-    @property
-    def hover_thrusts_n(self) -> np.ndarray:
-        """Rotor thrusts that balance gravity with zero torque."""
-        return self.airframe.mixer @ np.array([self.airframe.hover_thrust_n, 0.0, 0.0, 0.0])
-
     # --- state in, commands out ----------------------------------------
     def read_estimate(self, data: mujoco.MjData) -> StateEstimate:
         """Refresh `self.estimate` in place from the sensors (plus noise and bias if configured)."""
@@ -223,7 +218,7 @@ class Vehicle:
         v = self.qvel_adr
         data.qvel[v:v + 3] = velocity_mps
         data.qvel[v + 3:v + 6] = 0.0
-        thrusts = self.hover_thrusts_n if motors_hover else np.zeros(len(ROTORS))
+        thrusts = self.airframe.hover_thrusts_n if motors_hover else np.zeros(len(ROTORS))
         self.write_thrusts(data, thrusts)
         data.act[self._act_adr] = data.ctrl[self.actuator_ids]
         mujoco.mj_forward(self.model, data)

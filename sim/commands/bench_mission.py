@@ -53,7 +53,7 @@ def _bare_physics_realtime_factor(scenario, sim_s: float = 10.0) -> float:
 
     world = build_world(scenario)
     vehicle = Vehicle(world.model, world.data)
-    vehicle.write_thrusts(world.data, vehicle.hover_thrusts_n)
+    vehicle.write_thrusts(world.data, vehicle.airframe.hover_thrusts_n)
     m, d = world.model, world.data
     steps = int(sim_s / m.opt.timestep)
     start = time.perf_counter()

@@ -34,7 +34,7 @@ def test_vehicle_found_in_an_attached_world_with_the_same_airframe():
     est = vehicle.read_estimate(data)
     np.testing.assert_allclose(est.position_m, data.xipos[vehicle.body_id], atol=1e-12)
     assert est.yaw_rad == pytest.approx(0.5)
-    np.testing.assert_allclose(data.ctrl[vehicle.actuator_ids], vehicle.hover_thrusts_n)
+    np.testing.assert_allclose(data.ctrl[vehicle.actuator_ids], vehicle.airframe.hover_thrusts_n)
 
 
 def test_allocation_matches_rotor_geometry():
