@@ -82,8 +82,11 @@ def test_attitude_from_thrust_keeps_heading_and_axis():
 def test_rate_integrator_is_bounded(airframe):
     gains = load_gains()
     c = Cascade(gains, airframe, 0.002)
-    c.rate_override = (10.0, 0.0, 0.0)
+    # 1 rad/s of roll-rate error leaves the mixer unsaturated, so only the clamp stops the
+    # integrator (at 5 rad/s^2 per s it would pass 30 rad/s^2 after 6 s; this runs 10 s).
+    c.rate_override = (1.0, 0.0, 0.0)
     est = hover_estimate()
     for _ in range(5000):
         c.update_rate(est)
     assert abs(c.rate_integral_radps2[0]) <= gains.rate.integral_max_radps2 + 1e-12
+    assert abs(c.rate_integral_radps2[0]) == pytest.approx(gains.rate.integral_max_radps2)
