@@ -24,6 +24,7 @@ VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
 SCENE_FLAT_XML = MODELS_DIR / "scene_flat.xml"
 
 ROOT_BODY = "quadrotor"
+VEHICLE_GEOMGROUP = 3  # every vehicle geom (models/quadrotor.xml): the lidar masks it, a renderer must turn it on
 ROTORS = ("rotor0", "rotor1", "rotor2", "rotor3")
 FEET = ("foot0", "foot1", "foot2", "foot3")
 SENSORS = ("gyro", "accelerometer", "orientation", "position", "velocity")

@@ -31,9 +31,9 @@ import cv2
 import mujoco
 import numpy as np
 
-VEHICLE_GEOMGROUP = 3
-MARKER_GEOMGROUP = 4
-VEHICLE_BODY = "quadrotor"
+from sim.vehicle import ROOT_BODY, VEHICLE_GEOMGROUP
+from sim.world import MARKER_GROUP
+
 AIRSPACE_HEIGHT_M = 10.0   # the overview frames the markers and this much air above them
 
 VEHICLE_MARK_RGB = (255, 170, 0)   # the vehicle on the overview map; outcome colours are for sites
@@ -156,7 +156,7 @@ def _named_camera(model: mujoco.MjModel, name: str) -> mujoco.MjvCamera | None:
 
 def _tracking_camera(model: mujoco.MjModel, distance_m: float, elevation_deg: float,
                      azimuth_deg: float) -> mujoco.MjvCamera:
-    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
     cam = mujoco.MjvCamera()
     cam.type = mujoco.mjtCamera.mjCAMERA_TRACKING
     cam.trackbodyid = body_id if body_id >= 0 else min(1, model.nbody - 1)
@@ -176,10 +176,10 @@ def _framing_camera(model: mujoco.MjModel, data: mujoco.MjData, azimuth_deg: flo
                     elevation_deg: float = -70.0) -> mujoco.MjvCamera | None:
     """A free camera that frames the mission area: the marker geoms (site
     rings, base pad, goal flag) and the vehicle. None without markers."""
-    markers = np.flatnonzero(model.geom_group == MARKER_GEOMGROUP)
+    markers = np.flatnonzero(model.geom_group == MARKER_GROUP)
     if markers.size == 0:
         return None
-    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
     ground = np.vstack([data.geom_xpos[markers]] + ([data.xpos[body_id][None]] if body_id >= 0 else []))
     points = np.vstack([ground, ground + [0.0, 0.0, AIRSPACE_HEIGHT_M]])   # and the air the vehicle flies in
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
@@ -321,7 +321,7 @@ class SceneRenderer:
             scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
             scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         self._option = mujoco.MjvOption()
-        for group in (VEHICLE_GEOMGROUP, MARKER_GEOMGROUP):
+        for group in (VEHICLE_GEOMGROUP, MARKER_GROUP):
             self._option.geomgroup[group] = 1
         self._perturb = mujoco.MjvPerturb()
         self._cameras: dict[str, mujoco.MjvCamera] = {}
@@ -414,7 +414,7 @@ class SceneRenderer:
         easier to see, too."""
         if self._overview_map is None:
             static = mujoco.MjvOption()
-            static.geomgroup[MARKER_GEOMGROUP] = 1
+            static.geomgroup[MARKER_GROUP] = 1
             self._render_inset(data, "overview", static)
             self._overview_map = self._inset_pixels.copy()
             self._overview_projection = _Projection(self._inset_scene.camera[0], self._inset_pixels.shape, self._aspect)
@@ -428,7 +428,7 @@ class SceneRenderer:
                 cv2.circle(inset, (u, v), 5 * scale, OUTCOME_COLORS_RGB[site.outcome], thickness, cv2.LINE_AA)
                 cv2.putText(inset, site.name, (u + 6 * scale, v - 4 * scale), cv2.FONT_HERSHEY_SIMPLEX,
                             0.28 * scale, (255, 255, 255), 1, cv2.LINE_AA)
-        body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, VEHICLE_BODY)
+        body_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
         if body_id < 0:
             return
         u, v = project(data.xpos[body_id])
