@@ -22,11 +22,12 @@ from typing import Any, Callable
 
 import numpy as np
 
+from planner import ALGORITHMS
+
 TERRAINS = ("flat", "hills", "heightmap")
 TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
-ALGORITHMS = ("ppcp", "exact", "assumptive")
 OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted")
 
 
@@ -195,9 +196,8 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     _check_geometry(source, world, base_xy, goal_xy, sites, planner)
     if expect is not None:
         names = {s.name for s in sites}
-        for key, value in (("landed_site", expect.landed_site),):
-            if value is not None and value not in names:
-                raise ScenarioError(f"{source}: expect.{key}: no site named {value!r}")
+        if expect.landed_site is not None and expect.landed_site not in names:
+            raise ScenarioError(f"{source}: expect.landed_site: no site named {expect.landed_site!r}")
         for v in expect.visited or ():
             if v not in names:
                 raise ScenarioError(f"{source}: expect.visited: no site named {v!r}")
