@@ -30,6 +30,17 @@ from sim.scenario import Scenario, flight_leg, hover_point, land2goal_cost
 from sim.world import World
 
 TOUCHDOWN_SETTLE_S = 0.5
+# A leg is flown when the estimate is within this of the hover point after the settle time.
+ARRIVAL_TOLERANCE_M = 0.5
+# Slack beyond a manoeuvre's planned duration before it counts as a timeout.
+LEG_TIMEOUT_MARGIN_S = 20.0
+SWEEP_TIMEOUT_MARGIN_S = 5.0
+LANDING_TIMEOUT_S = 60.0
+# Shorter hops keep the current heading: the bearing of a metre is mostly position error.
+MIN_TURN_DISTANCE_M = 1.0
+# Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
+VIDEO_SCAN_STRIDE = 8
+VIDEO_SCANS_SHOWN = 40
 
 
 class MissionEnded(Exception):
@@ -204,7 +215,7 @@ class Mission:
         leg = flight_leg(self.scenario, self.world.terrain, start, target_m)
         yaw0 = self.flight.estimate.yaw_rad
         d = target_m[:2] - start[:2]
-        heading = unwrap_yaw(yaw0, math.atan2(d[1], d[0])) if np.hypot(*d) > 1.0 else yaw0
+        heading = unwrap_yaw(yaw0, math.atan2(d[1], d[0])) if np.hypot(*d) > MIN_TURN_DISTANCE_M else yaw0
         # Turn over the horizontal segment, the long one: the same turn (up to
         # half a revolution after a sweep) squeezed into a one-metre climb
         # saturates the motors on yaw torque.
@@ -221,8 +232,8 @@ class Mission:
             self._cruise_from_t = t0 + float(leg.durations_s[0])  # the climb is the first segment
         settle = self.scenario.mission.settle_time_s
         self._run_until(lambda f: f.t >= ref.end_time_s + settle
-                        and np.linalg.norm(f.estimate.position_m - target_m) < 0.5,
-                        ref.end_time_s - t0 + settle + 20.0, f"reach {where or 'base'}")
+                        and np.linalg.norm(f.estimate.position_m - target_m) < ARRIVAL_TOLERANCE_M,
+                        ref.end_time_s - t0 + settle + LEG_TIMEOUT_MARGIN_S, f"reach {where or 'base'}")
         if cost_kind is not None:
             self.costs.add(cost_kind, where, self._measured_since(self._open_leg))
             self._open_leg = None
@@ -297,14 +308,14 @@ class Mission:
             while state["next"] + period <= t_s and state["next"] < ref.end_time_s:
                 scan = self.lidar.scan(self.world.data, state["next"], self._estimated_pose_fn())
                 emap.add_scan(scan)
-                points.append(scan.points_m[::8])
+                points.append(scan.points_m[::VIDEO_SCAN_STRIDE])
                 state["next"] += period
                 state["scans"] += 1
-            self._scan_points = np.concatenate(points[-40:]) if points else None
+            self._scan_points = np.concatenate(points[-VIDEO_SCANS_SHOWN:]) if points else None
 
         self._scan_sink = scan_due
         try:
-            self._run_until(lambda fl: fl.t >= ref.end_time_s, duration_s + 5.0, "sweep")
+            self._run_until(lambda fl: fl.t >= ref.end_time_s, duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
         finally:
             self._scan_sink = None
         return state["scans"]
@@ -331,7 +342,7 @@ class Mission:
         self._set_phase("land", where)
         self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
         landed = self.flight.land(np.asarray(ground_xyz, float), on_control=self._on_control,
-                                  max_time_s=60.0)
+                                  max_time_s=LANDING_TIMEOUT_S)
         if not landed:
             raise MissionEnded("timeout", f"no touchdown detected at {where}")
         self.touchdown_xyz = self.world.data.xpos[self.world.vehicle_body_id].copy()
