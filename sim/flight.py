@@ -33,6 +33,15 @@ from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
 from sim.vehicle import SensorNoise, Vehicle, VehicleError
 
 AIR_DENSITY_KGPM3 = 1.225
+# `fly_to` has arrived when also this slow: the next manoeuvre starts from near rest.
+ARRIVED_SPEED_MPS = 0.5
+# `land` flies over the touchdown point first when further than this from it.
+LAND_OFFSET_MAX_M = 0.3
+# A new path starts at the current setpoint when the vehicle is within this of it
+# (no setpoint jump), else at the estimate.
+PATH_START_TOLERANCE_M = 0.5
+# Slack beyond the descent profile's expected contact time before `land` gives up.
+LAND_TIMEOUT_MARGIN_S = 10.0
 
 Callback = Callable[["Flight"], object]
 
@@ -206,7 +215,7 @@ class Flight:
         """Minimum-jerk flight through `waypoints_m` ((n, 3) or (3,)), turning to `yaw_rad`.
 
         Returns True once the path is done and the vehicle is within
-        `tolerance_m` of the last waypoint and slower than 0.5 m/s.
+        `tolerance_m` of the last waypoint and slower than `ARRIVED_SPEED_MPS`.
         """
         wps = np.atleast_2d(np.asarray(waypoints_m, dtype=float))
         start = self._path_start()
@@ -219,7 +228,7 @@ class Flight:
 
         def arrived(f: Flight) -> bool:
             return (f.t >= path.end_time_s and np.linalg.norm(f.estimate.position_m - goal) < tolerance_m
-                    and np.linalg.norm(f.estimate.velocity_mps) < 0.5)
+                    and np.linalg.norm(f.estimate.velocity_mps) < ARRIVED_SPEED_MPS)
 
         return self.run_until(arrived, path.end_time_s - self.t + timeout_margin_s, on_control)
 
@@ -242,14 +251,14 @@ class Flight:
              yaw_rad: float | None = None) -> bool:
         """Descend onto ground point `touchdown_xyz` (the ground height under the vehicle).
 
-        Flies above the point first if more than 0.3 m off, descends along the
+        Flies above the point first if more than `LAND_OFFSET_MAX_M` off, descends along the
         profile (slow final phase), spools down on ground contact, and
         disarms (motors idle) when the detector says LANDED. True if landed.
         """
         target = _finite_point("land touchdown_xyz", touchdown_xyz)
         here = self.estimate.position_m
         yaw = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
-        if np.hypot(*(here[:2] - target[:2])) > 0.3:
+        if np.hypot(*(here[:2] - target[:2])) > LAND_OFFSET_MAX_M:
             if not self.fly_to([target[0], target[1], here[2]], yaw, on_control=on_control, tolerance_m=0.2):
                 return False
         descent = Descent(target[:2], float(self.estimate.position_m[2]), float(target[2]) + self.vehicle.rest_height_m,
@@ -257,7 +266,7 @@ class Flight:
         self.set_reference(descent)
         self.detector.reset()
         self._landing = True
-        budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + 10.0
+        budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + LAND_TIMEOUT_MARGIN_S
         try:
             return self.run_until(lambda f: f.landed, budget, on_control)
         finally:
@@ -269,7 +278,7 @@ class Flight:
     def _path_start(self) -> np.ndarray:
         """Start new paths from the current setpoint when the vehicle is on it (no jump)."""
         sp = self.setpoint.position_m
-        if np.linalg.norm(sp - self.estimate.position_m) < 0.5:
+        if np.linalg.norm(sp - self.estimate.position_m) < PATH_START_TOLERANCE_M:
             return sp.copy()
         return self.estimate.position_m.copy()
 
