@@ -191,11 +191,13 @@ def make_path(path: str, speed_mps: float | None):
     if speed_mps is not None and not (math.isfinite(speed_mps) and speed_mps > 0):
         raise TuneError(f"--speed must be a positive number, got {speed_mps}")
     if path == "figure8":
-        # Peak speed of the figure-8 is at the centre: w * sqrt(5^2 + 5^2).
-        omega = 0.42 if speed_mps is None else speed_mps / math.hypot(5.0, 5.0)
-        return Figure8(omega_radps=omega)
+        briefed = Figure8()
+        if speed_mps is None:
+            return briefed
+        # Peak speed of the figure-8 is at the centre: w * hypot(a_x, 2 a_y).
+        return Figure8(omega_radps=speed_mps / math.hypot(briefed.amplitude_x_m, 2.0 * briefed.amplitude_y_m))
     if path == "circle":
-        return Circle(speed_mps=2.0 if speed_mps is None else speed_mps)
+        return Circle() if speed_mps is None else Circle(speed_mps=speed_mps)
     raise TuneError(f"--path must be figure8 or circle, got {path!r}")
 
 
