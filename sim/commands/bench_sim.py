@@ -12,6 +12,7 @@ import json
 import sys
 import time
 
+TARGET_REALTIME_FACTOR = 100.0  # the vehicle issue's target for the closed loop
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("sim", help="closed-loop realtime factor vs bare mj_step", description=__doc__)
@@ -99,7 +100,7 @@ def _run(args) -> int:
         "bare_step_us_per_step": walls["bare"] / n_steps * 1e6,
         "physics_dt_s": dt,
         "sim_time_s": args.sim_time,
-        "target_realtime_factor": 100.0,
+        "target_realtime_factor": TARGET_REALTIME_FACTOR,
     }
     if args.json:
         print(json.dumps(out))
@@ -108,6 +109,6 @@ def _run(args) -> int:
               f"({out['closed_loop_us_per_step']:.1f} us per {dt * 1e3:g} ms step)")
         print(f"bare mj_step, same model:   {rtf['bare']:.0f}x per-step calls ({out['bare_step_us_per_step']:.1f} us/step), "
               f"{rtf['bare_batched']:.0f}x batched")
-        print(f"closed loop / bare mj_step: {out['ratio_to_bare_step']:.2f}   (target >= 100x real time: "
-              f"{'met' if closed >= 100 else 'NOT met'})")
+        print(f"closed loop / bare mj_step: {out['ratio_to_bare_step']:.2f}   (target >= {TARGET_REALTIME_FACTOR:.0f}x real time: "
+              f"{'met' if closed >= TARGET_REALTIME_FACTOR else 'NOT met'})")
     return 0
