@@ -16,14 +16,30 @@ def register(bench_subparsers) -> None:
     )
     parser.add_argument("--quick", action="store_true",
                         help="a smoke run: 5 instances per row, 20 sites only past the paper, Fig. 8 with 4 x 10")
-    parser.add_argument("--samples", type=int, default=None, metavar="N", help="instances per Fig. 7 row (default 100)")
+    parser.add_argument("--samples", type=_positive_int, default=None, metavar="N",
+                        help="instances per Fig. 7 row (default 100)")
     parser.add_argument("--no-extended", action="store_true",
                         help="skip the rows past the paper (20-50 sites memoryless, 20 sites with one slot)")
-    parser.add_argument("--fig8-scenarios", type=int, default=None, metavar="N", help="default 50")
-    parser.add_argument("--fig8-truths", type=int, default=None, metavar="N", help="ground truths per scenario (50)")
-    parser.add_argument("--seed", type=int, default=0, help="instance seed family (default 0)")
+    parser.add_argument("--fig8-scenarios", type=_positive_int, default=None, metavar="N", help="default 50")
+    parser.add_argument("--fig8-truths", type=_positive_int, default=None, metavar="N",
+                        help="ground truths per scenario (50)")
+    parser.add_argument("--seed", type=_non_negative_int, default=0, help="instance seed family (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     parser.set_defaults(handler=run)
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
@@ -36,8 +52,6 @@ def run(args: argparse.Namespace) -> int:
     for key in ("samples", "fig8_scenarios", "fig8_truths"):
         value = getattr(args, key)
         if value is not None:
-            if value < 1:
-                raise argparse.ArgumentTypeError(f"--{key.replace('_', '-')}: must be >= 1")
             overrides[key] = value
     if args.no_extended:
         overrides["extended_sizes"] = overrides["extended_one_slot_sizes"] = ()
