@@ -127,6 +127,8 @@ def load_specs(path: Path | str | None = None) -> dict[str, GainSpec]:
         raise GainsError(f"{path}: cannot read gains file ({exc.strerror})") from exc
     except tomllib.TOMLDecodeError as exc:
         raise GainsError(f"{path}: malformed TOML ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise GainsError(f"{path}: malformed TOML (not UTF-8 text, byte {exc.start})") from None
     specs: dict[str, GainSpec] = {}
     for loop, group in table.items():
         if loop not in LOOPS:

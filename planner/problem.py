@@ -165,9 +165,11 @@ class LandingProblem:
     def load(cls, path: str | Path) -> "LandingProblem":
         path = Path(path)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
         except OSError as exc:
             raise ProblemError(f"{path}: cannot read: {exc.strerror}") from exc
+        except UnicodeDecodeError as exc:
+            raise ProblemError(f"{path}: not UTF-8 text (byte {exc.start})") from None
         try:
             obj = json.loads(text, parse_constant=lambda c: float("nan"))
         except json.JSONDecodeError as exc:

@@ -159,9 +159,13 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
     """
     path = Path(path)
     try:
-        raw = tomllib.loads(path.read_text())
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ScenarioError(f"{path}: no such scenario file") from None
+    except OSError as exc:
+        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
     for key, text in (overrides or {}).items():
@@ -681,7 +685,10 @@ def _hills(X, Y, relief_m, wavelength_m, rng) -> np.ndarray:
 def _heightmap(path: Path, X, Y, w: WorldConfig, source: str) -> np.ndarray:
     """A grey image or .npy array stretched over the map; 0..max -> 0..relief_m."""
     if path.suffix == ".npy":
-        grid = np.load(path, allow_pickle=False).astype(float)
+        try:
+            grid = np.load(path, allow_pickle=False).astype(float)
+        except (OSError, ValueError) as exc:
+            raise ScenarioError(f"{source}: world.heightmap: cannot read {path} as a numpy array ({exc})") from None
     else:
         import cv2
 

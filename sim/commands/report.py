@@ -34,11 +34,20 @@ def register(subparsers) -> None:
     p.set_defaults(handler=report)
 
 
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ReportError(f"{path}: cannot read ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ReportError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+
+
 def _read_events(path: Path) -> list[dict]:
     events = []
     if not path.exists():
         return events
-    lines = path.read_text(encoding="utf-8").splitlines()
+    lines = _read_text(path).splitlines()
     for number, line in enumerate(lines, 1):
         try:
             events.append(json.loads(line))
@@ -54,7 +63,7 @@ def _read_summary(path: Path) -> dict | None:
     if not path.exists():
         return None
     try:
-        summary = json.loads(path.read_text(encoding="utf-8"))
+        summary = json.loads(_read_text(path))
     except json.JSONDecodeError as exc:
         raise ReportError(f"{path}: not JSON ({exc.msg} at line {exc.lineno})") from None
     if not isinstance(summary, dict):

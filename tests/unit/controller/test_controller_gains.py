@@ -60,6 +60,9 @@ def test_malformed_files_name_the_file_and_key(tmp_path):
         load_gains(bad)
     with pytest.raises(GainsError, match="cannot read"):
         load_gains(tmp_path / "missing.toml")
+    bad.write_bytes(b"\xff\xfe[position]")
+    with pytest.raises(GainsError, match="g.toml: malformed TOML"):
+        load_gains(bad)
 
 
 def test_written_gains_load_back(tmp_path):

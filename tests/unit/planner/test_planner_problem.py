@@ -97,6 +97,9 @@ def test_load_reports_bad_json(tmp_path):
         LandingProblem.load(path)
     with pytest.raises(ProblemError, match="cannot read"):
         LandingProblem.load(tmp_path / "missing.json")
+    path.write_bytes(b"\xff\xfe{}")
+    with pytest.raises(ProblemError, match="p.json: not UTF-8"):
+        LandingProblem.load(path)
 
 
 def test_random_problem_follows_the_paper():

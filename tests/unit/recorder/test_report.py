@@ -48,3 +48,6 @@ def test_report_bad_folders_exit_2(tmp_path, capsys):
     (tmp_path / "summary.json").write_text("{oops")
     assert main(["report", str(tmp_path)]) == 2
     assert "summary.json: not JSON" in capsys.readouterr().err
+    (tmp_path / "summary.json").write_bytes(b"\xff\xfe{}")
+    assert main(["report", str(tmp_path)]) == 2
+    assert "summary.json: not UTF-8" in capsys.readouterr().err

@@ -112,6 +112,20 @@ def test_bad_toml_names_file(tmp_path):
         load_scenario(path)
 
 
+def test_unreadable_files_name_the_file(raw, tmp_path):
+    with pytest.raises(ScenarioError, match=f"{tmp_path}: cannot read scenario file"):
+        load_scenario(tmp_path)  # a folder
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe name = 1")
+    with pytest.raises(ScenarioError, match=f"{binary}: not UTF-8"):
+        load_scenario(binary)
+    (tmp_path / "map.npy").write_text("not a numpy file")
+    raw["world"].update(terrain="heightmap", heightmap="map.npy")
+    sc = parse_scenario(raw, source="s.toml", base_dir=tmp_path)
+    with pytest.raises(ScenarioError, match="s.toml: world.heightmap: cannot read"):
+        build_terrain(sc)
+
+
 def test_set_overrides_apply_before_validation(tmp_path):
     path = write(tmp_path, SCENARIO_TOML)
     sc = load_scenario(path, overrides=parse_set_options(
