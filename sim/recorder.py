@@ -26,7 +26,7 @@ import numpy as np
 
 from sim.video import HudState, SiteHud, VideoConfig
 
-__all__ = ["Recorder", "RecorderError", "RecorderStats", "Terminated", "HudState", "SiteHud", "VideoConfig",
+__all__ = ["Recorder", "RecorderError", "OutputFolderError", "RecorderStats", "Terminated", "HudState", "SiteHud", "VideoConfig",
            "EVENTS_FILE", "TELEMETRY_FILE", "SUMMARY_FILE"]
 
 EVENTS_FILE = "events.jsonl"
@@ -36,6 +36,12 @@ SUMMARY_FILE = "summary.json"
 
 class RecorderError(ValueError):
     """Inconsistent use of the recorder (telemetry fields changing, finish twice)."""
+
+
+class OutputFolderError(ValueError):
+    """The output folder cannot be created (a file is in the way, no permission)."""
+
+    input_error = True
 
 
 class Terminated(KeyboardInterrupt):
@@ -144,7 +150,10 @@ class Recorder:
     def __init__(self, out_dir: str | os.PathLike, model=None, video: VideoConfig | None = None,
                  run_info: dict[str, Any] | None = None, telemetry_flush_s: float = 1.0):
         self.out_dir = Path(out_dir)
-        self.out_dir.mkdir(parents=True, exist_ok=True)
+        try:
+            self.out_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputFolderError(f"output folder {self.out_dir}: cannot be created ({exc.strerror})") from None
         # A previous run's files would be mistaken for this one's.
         for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE, (video or VideoConfig()).filename):
             (self.out_dir / name).unlink(missing_ok=True)

@@ -9,7 +9,7 @@ import signal
 import numpy as np
 import pytest
 
-from sim.recorder import Recorder, RecorderError, Terminated, to_jsonable
+from sim.recorder import OutputFolderError, Recorder, RecorderError, Terminated, to_jsonable
 
 
 def read_events(out_dir):
@@ -126,3 +126,11 @@ def test_to_jsonable():
         {"a": 3, "b": [1.5, None], "4": [0.0, 0.0]}
     with pytest.raises(RecorderError, match="object"):
         to_jsonable(object())
+
+
+def test_output_folder_that_cannot_be_made_is_an_input_error(tmp_path):
+    in_the_way = tmp_path / "a_file"
+    in_the_way.write_text("")
+    with pytest.raises(OutputFolderError, match=f"output folder {in_the_way}: cannot be created") as err:
+        Recorder(in_the_way)
+    assert err.value.input_error
