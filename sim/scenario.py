@@ -452,7 +452,9 @@ def _apply_override(raw: dict, key: str, text: str, source: str) -> None:
             raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:i + 1])} is not a table")
         node = nxt
     if isinstance(node, list):
-        raise ScenarioError(f"{source}: --set {key}: name a site, e.g. sites.<name>.<key>")
+        if node and all(isinstance(t, dict) for t in node):
+            raise ScenarioError(f"{source}: --set {key}: name a site, e.g. sites.<name>.<key>")
+        raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:-1])} is not a table")
     node[parts[-1]] = _parse_value(text)
 
 

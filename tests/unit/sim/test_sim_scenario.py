@@ -138,6 +138,8 @@ def test_set_overrides_apply_before_validation(tmp_path):
         load_scenario(path, overrides={"mission.cruise_height_m": "'high'"})
     with pytest.raises(ScenarioError, match="KEY=VALUE"):
         parse_set_options(["memory_slots"])
+    with pytest.raises(ScenarioError, match="--set base.xy.x: base.xy is not a table"):
+        load_scenario(path, overrides={"base.xy.x": "1"})
 
 
 def test_flat_pads_on_hills(raw):
