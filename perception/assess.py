@@ -162,7 +162,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     mean_grid = np.where(known_grid, elevation_map.mean, np.nan)
     z = mean_grid[near]
     known = known_grid[near]
-    hole_low = _hole_floor(mean_grid, known_grid)[near]
+    hole_low = _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near]
 
     centers = _candidate_centers(nominal, config)
     dx = x[None, :] - centers[:, :1]
@@ -270,16 +270,19 @@ def _blocks(elevation_map: ElevationMap, config: AssessConfig):
         return x, y, np.where(known, total / count, np.nan), known
 
 
-def _hole_floor(mean: np.ndarray, known: np.ndarray) -> np.ndarray:
-    """Per cell, its own mean if known, else the lowest known mean within two cells (NaN if none).
+def _hole_floor(mean: np.ndarray, known: np.ndarray, seen: np.ndarray) -> np.ndarray:
+    """Per cell, its own mean if known, else the lowest known mean around it (NaN if none):
+    within two cells of a cell without a return, within one of a cell with a few returns.
 
     Local on purpose: a lidar shadow next to a drop is a strip a few cells
     wide, while unknown cells of a sparse scan pattern chain far across a site.
+    A cell with returns lies at most at the border of a shadow.
     """
     from scipy import ndimage
 
-    lowest = ndimage.minimum_filter(np.where(known, mean, np.inf), size=2 * HOLE_REACH_CELLS + 1,
-                                    mode="constant", cval=np.inf)
+    heights = np.where(known, mean, np.inf)
+    lowest = np.where(seen, ndimage.minimum_filter(heights, size=3, mode="constant", cval=np.inf),
+                      ndimage.minimum_filter(heights, size=2 * HOLE_REACH_CELLS + 1, mode="constant", cval=np.inf))
     return np.where(known, mean, np.where(np.isfinite(lowest), lowest, np.nan))
 
 

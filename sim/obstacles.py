@@ -10,7 +10,7 @@ that shares its body with other geoms).
 
 `ground_truth_label` decides landable / not landable from those Features
 and the vehicle's limits alone (the footprint read from the vehicle model by
-`vehicle_footprint`, the thresholds of `AssessConfig`), on a 2 cm raster of
+`vehicle_footprint`, the thresholds of `AssessConfig`), on a 1 cm raster of
 the true surface; it never looks at lidar data or at the assessor.
 """
 from __future__ import annotations
@@ -27,7 +27,8 @@ from perception.assess import AssessConfig, Footprint
 from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply, quat_to_matrix
 
 OBSTACLE_GROUP = 0
-TRUTH_RASTER_M = 0.02
+TRUTH_RASTER_M = 0.01       # surface samples: zone edges are placed to half of it
+TRUTH_TOUCHDOWN_STRIDE = 2   # touchdown points every 2 samples (2 cm)
 _COLOURS = {"crate": (0.55, 0.4, 0.22, 1), "rock": (0.5, 0.48, 0.45, 1), "slope": (0.45, 0.5, 0.35, 1),
             "ledge": (0.6, 0.6, 0.58, 1), "quad_frame": (0.2, 0.2, 0.22, 1), "quad_prop": (0.8, 0.8, 0.82, 1),
             "wall": (0.5, 0.45, 0.4, 1)}
@@ -373,8 +374,9 @@ class TruthLabel:
 
 def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy, ground_z: float,
                        footprint: Footprint, config: AssessConfig = AssessConfig()) -> TruthLabel:
-    """Landable iff some touchdown point within `shift_radius_m` of the centre, standing
-    on the base surface or on a flat top, keeps every zone within the vehicle limits."""
+    """Landable iff some touchdown point within `shift_radius_m` of the centre (2 cm raster),
+    standing on the base surface or on a flat top, keeps every zone within the vehicle
+    limits (the surface sampled every 1 cm)."""
     center = np.asarray(center_xy, float)
     step = TRUTH_RASTER_M
     reach = footprint.radius_m + config.shift_radius_m
@@ -401,11 +403,12 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     support = disc & (belly | feet)
     limits = (config.max_foot_step_m, footprint.belly_clearance_m - config.clearance_margin_m,
               footprint.rotor_clearance_m - config.clearance_margin_m, config.max_roughness_m)
-    # Every touchdown point on the raster within the shift radius, all at once.
+    # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
     windows = np.lib.stride_tricks.sliding_window_view(above, (2 * k + 1, 2 * k + 1))
     offset = (windows.shape[0] - 1) // 2
     o = (np.arange(windows.shape[0]) - offset) * step
-    allowed = np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9
+    on_stride = (np.arange(windows.shape[0]) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
+    allowed = (np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9) & np.outer(on_stride, on_stride)
     names = ("step under a foot", "obstacle under the belly", "obstacle under the rotors", "roughness")
     best = (math.inf, "")
     for level in levels:

@@ -10,14 +10,20 @@ label computed from the generating geometry and the vehicle's limits
 touchdown point checked against the true geometry.
 
 Labels are about the bare airframe. The assessor adds a footprint margin
-(its allowance for map and touchdown errors); a drawn site whose label
-changes when that margin is added is a question of policy, not of
-perception, so it is not used and a new site is drawn (the count of such
-draws is reported as `ambiguous_rejected`).
+(its allowance for map and touchdown errors), so a site whose label changes
+when that margin is added to the footprint lies in the *margin band*: its
+verdict is a question of that policy, not of perception. No drawn site is
+dropped. Band sites are decided from the geometry alone (the label computed
+twice, bare and with the margin), never from the assessor's verdict; they
+stay in the suite, scored against the bare label: "not landable" on a
+bare-landable band site is the designed caution (it counts as false
+unlandable over all cases), "landable" on an unsafe one is a false landable
+wherever it happens.
 
-Printed: the confusion matrix, per-category results, wall time per site
-(sweep + map + assessment) and lidar rays/s beside bare `mj_multiRay` rays/s
-measured on the same worlds in the same run.
+Printed: the confusion matrix over the clear-cut sites (what the 98 % target
+is judged on) and over all sites, the margin band's outcomes, per-category
+results, wall time per site (sweep + map + assessment) and lidar rays/s
+beside bare `mj_multiRay` rays/s measured on the same worlds in the same run.
 """
 from __future__ import annotations
 
@@ -62,7 +68,8 @@ class SuiteCase:
 
     @property
     def obstacle_m(self) -> float:
-        return float(self.params.get("height_m", 0.0))
+        """Tallest obstacle built at the site (an occluded site's rock included; its wall is off the site)."""
+        return float(max(self.params.get("height_m", 0.0), self.params.get("rock_height_m", 0.0)))
 
     @property
     def slope_deg(self) -> float:
@@ -74,6 +81,7 @@ class CaseResult:
     case: SuiteCase
     truth_landable: bool
     truth_reason: str
+    margin_band: bool
     predicted_landable: bool
     undecidable: bool
     reason: str
@@ -93,6 +101,10 @@ class CaseResult:
         return self.predicted_landable and not (self.truth_landable and self.touchdown_safe)
 
     @property
+    def false_unlandable(self) -> bool:
+        return self.truth_landable and not self.predicted_landable
+
+    @property
     def critical(self) -> bool:
         """A false landable verdict on a site with a big obstacle or a steep slope."""
         return self.false_landable and (self.case.obstacle_m >= CRITICAL_OBSTACLE_M
@@ -101,16 +113,23 @@ class CaseResult:
 
 @dataclass(frozen=True)
 class SuiteSite:
-    """A drawn case with its uncompiled world and its ground-truth label."""
+    """A drawn case with its uncompiled world, its ground-truth label (bare airframe) and
+    the label of the footprint with the assessor's margin."""
 
     case: SuiteCase
     spec: object
     features: tuple
     truth: object
+    truth_with_margin: object
+
+    @property
+    def margin_band(self) -> bool:
+        """The label flips when the margin is added: the verdict there is the margin's policy."""
+        return self.truth.landable != self.truth_with_margin.landable
 
 
-def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -> tuple[list[SuiteSite], int]:
-    """`count` sites over CATEGORIES drawn from `seed`, and how many ambiguous draws were rejected."""
+def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -> list[SuiteSite]:
+    """`count` sites over CATEGORIES drawn from `seed`, every draw kept (margin-band ones too)."""
     import numpy as np
 
     from sim.obstacles import ground_truth_label
@@ -119,20 +138,15 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
     airframe = dataclasses.replace(footprint, margin_m=0.0)
     shares = [max(1, round(f * count)) for _, f in CATEGORIES]
     shares[0] += count - sum(shares)
-    sites, rejected = [], 0
+    sites = []
     for (category, _), n in zip(CATEGORIES, shares):
-        index = 0
-        while sum(site.case.category == category for site in sites) < n:
+        for index in range(n):
             case = _draw_case(category, index, rng)
-            index += 1
             spec, features = build_world(case, vehicle_xml)
             truth = ground_truth_label(features, case.center_xy, case.ground_z, airframe, config)
             with_margin = ground_truth_label(features, case.center_xy, case.ground_z, footprint, config)
-            if truth.landable != with_margin.landable:
-                rejected += 1
-                continue
-            sites.append(SuiteSite(case, spec, tuple(features), truth))
-    return sites, rejected
+            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin))
+    return sites
 
 
 def _uniform(rng, lo: float, hi: float) -> float:
@@ -278,7 +292,7 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")
     return CaseResult(case=case, truth_landable=site.truth.landable, truth_reason=site.truth.reason,
-                      predicted_landable=predicted, undecidable=assessment.undecidable,
+                      margin_band=site.margin_band, predicted_landable=predicted, undecidable=assessment.undecidable,
                       reason=assessment.reason, touchdown_safe=safe, seconds=seconds,
                       rays=len(scans) * lidar.config.beams, ray_seconds=t_swept - t0,
                       bare_ray_seconds=bare, metrics=assessment.metrics)
@@ -306,49 +320,78 @@ def _bare_multiray_seconds(lidar, data, plan, scans: int) -> float:
     return time.perf_counter() - t0
 
 
+def _scores(results: list[CaseResult]) -> dict:
+    """Counts and the confusion matrix of a set of cases, against the bare-airframe labels."""
+    tp = sum(c.truth_landable and c.predicted_landable and c.touchdown_safe for c in results)
+    tn = sum(not c.truth_landable and not c.predicted_landable for c in results)
+    fl = sum(c.false_landable for c in results)
+    fu = sum(c.false_unlandable for c in results)
+    return {"cases": len(results), "correct": tp + tn, "false_landable": fl, "false_unlandable": fu,
+            "correct_fraction": (tp + tn) / len(results) if results else 1.0,
+            "confusion": {"truth_landable": {"predicted_landable": tp, "predicted_unlandable": fu},
+                          "truth_unlandable": {"predicted_landable": fl, "predicted_unlandable": tn}},
+            "critical_false_landable": sum(c.critical for c in results),
+            "unsafe_touchdowns": sum(c.predicted_landable and not c.touchdown_safe for c in results),
+            "undecidable": sum(c.undecidable for c in results)}
+
+
 @dataclass
 class SuiteResult:
     results: list[CaseResult]
-    ambiguous_rejected: int
+    margin_m: float  # the assessor's footprint margin, which defines the margin band
     wall_s: float
 
     def summary(self) -> dict:
+        """Top-level counts are over ALL cases (margin band included); `clear_cut` holds the
+        counts the 98 % target is judged on, `margin_band` the band's outcomes."""
         r = self.results
-        tp = sum(c.truth_landable and c.predicted_landable and c.touchdown_safe for c in r)
-        tn = sum(not c.truth_landable and not c.predicted_landable for c in r)
-        fl = sum(c.false_landable for c in r)
-        fu = sum(c.truth_landable and not c.predicted_landable for c in r)
-        rays = sum(c.rays for c in r)
+        band = [c for c in r if c.margin_band]
+        clear_cut = _scores([c for c in r if not c.margin_band])
         per_category = {}
         for c in r:
-            e = per_category.setdefault(c.case.category, {"cases": 0, "correct": 0, "false_landable": 0,
-                                                          "false_unlandable": 0, "undecidable": 0})
+            e = per_category.setdefault(c.case.category, {"cases": 0, "margin_band": 0, "correct": 0,
+                                                          "false_landable": 0, "false_unlandable": 0,
+                                                          "undecidable": 0})
             e["cases"] += 1
+            e["margin_band"] += c.margin_band
             e["correct"] += c.correct
             e["false_landable"] += c.false_landable
-            e["false_unlandable"] += c.truth_landable and not c.predicted_landable
+            e["false_unlandable"] += c.false_unlandable
             e["undecidable"] += c.undecidable
+        rays = sum(c.rays for c in r)
         lidar_rate = rays / sum(c.ray_seconds for c in r)
         bare_rate = rays / sum(c.bare_ray_seconds for c in r)
-        return {
-            "cases": len(r), "correct": tp + tn, "false_landable": fl, "false_unlandable": fu,
-            "correct_fraction": (tp + tn) / len(r),
-            "confusion": {"truth_landable": {"predicted_landable": tp, "predicted_unlandable": fu},
-                          "truth_unlandable": {"predicted_landable": fl, "predicted_unlandable": tn}},
-            "critical_false_landable": sum(c.critical for c in r),
-            "unsafe_touchdowns": sum(c.predicted_landable and not c.touchdown_safe for c in r),
-            "undecidable": sum(c.undecidable for c in r),
+        summary = _scores(r)
+        passed = (clear_cut["correct_fraction"] >= MIN_CORRECT_FRACTION and summary["critical_false_landable"] == 0)
+        summary.update({
+            "passed": passed,
+            "clear_cut": clear_cut,
+            "margin_band": {
+                "margin_m": self.margin_m,
+                "cases": len(band),
+                "truth_landable": sum(c.truth_landable for c in band),
+                "landed": sum(c.truth_landable and c.predicted_landable and c.touchdown_safe for c in band),
+                "cautious_unlandable": sum(c.false_unlandable for c in band),
+                "correct_unlandable": sum(not c.truth_landable and not c.predicted_landable for c in band),
+                "false_landable": sum(c.false_landable for c in band),
+                "critical_false_landable": sum(c.critical for c in band),
+                "cases_list": [_case_entry(c) for c in band],
+            },
             "seconds_per_site": sum(c.seconds for c in r) / len(r),
             "max_seconds_per_site": max(c.seconds for c in r),
             "scans_per_site": r[0].rays / 1081 if r else 0,
             "lidar_rays_per_s": lidar_rate, "bare_multiray_rays_per_s": bare_rate,
             "lidar_over_bare": lidar_rate / bare_rate,
-            "ambiguous_rejected": self.ambiguous_rejected,
             "suite_wall_s": self.wall_s, "per_category": per_category,
-            "errors": [{"case": c.case.name, "truth": c.truth_landable, "truth_reason": c.truth_reason,
-                        "predicted": c.predicted_landable, "reason": c.reason, "touchdown_safe": c.touchdown_safe,
-                        "params": c.case.params} for c in r if not c.correct],
-        }
+            "errors": [_case_entry(c) for c in r if not c.correct],
+        })
+        return summary
+
+
+def _case_entry(c: CaseResult) -> dict:
+    return {"case": c.case.name, "margin_band": c.margin_band, "truth": c.truth_landable,
+            "truth_reason": c.truth_reason, "predicted": c.predicted_landable, "reason": c.reason,
+            "touchdown_safe": c.touchdown_safe, "params": c.case.params}
 
 
 def run_suite(count: int = 220, seed: int = 0, plot_dir: Path | None = None, progress=None) -> SuiteResult:
@@ -362,13 +405,13 @@ def run_suite(count: int = 220, seed: int = 0, plot_dir: Path | None = None, pro
     footprint = vehicle_footprint(mujoco.MjModel.from_xml_string(vehicle_xml))
     config = AssessConfig()
     t0 = time.perf_counter()
-    sites, rejected = generate_suite(count, seed, vehicle_xml, footprint, config)
+    sites = generate_suite(count, seed, vehicle_xml, footprint, config)
     results = []
     for i, site in enumerate(sites):
         results.append(run_case(site, footprint, config, plot_dir))
         if progress is not None:
             progress(i + 1, len(sites))
-    return SuiteResult(results, rejected, time.perf_counter() - t0)
+    return SuiteResult(results, footprint.margin_m, time.perf_counter() - t0)
 
 
 def register(subparsers) -> None:
@@ -377,8 +420,10 @@ def register(subparsers) -> None:
         description="Generate COUNT real MuJoCo site worlds (flat, slopes 0-30 deg, crates and rocks "
                     "3-50 cm, parked quadrotor, ledges, rubble, partly occluded sites; range noise up to "
                     "3 cm, pose error), sweep the lidar over each, assess it and compare with the label "
-                    "from the generating geometry. Exit 1 if fewer than 98 % are correct or any site "
-                    "with an obstacle >= 15 cm or a slope >= 15 deg is called landable.")
+                    "from the generating geometry. Sites whose label flips when the assessor's footprint "
+                    "margin is added (the margin band, decided from the geometry) are kept and reported "
+                    "apart. Exit 1 if fewer than 98 % of the clear-cut sites are correct or any site, "
+                    "band included, with an obstacle >= 15 cm or a slope >= 15 deg is called landable.")
     p.add_argument("--cases", type=int, default=220, help="number of generated sites (default 220)")
     p.add_argument("--seed", type=int, default=0, help="suite seed (default 0)")
     p.add_argument("--plots", metavar="DIR", help="write one assessment PNG per site into DIR")
@@ -405,31 +450,53 @@ def bench(args) -> int:
         print(json.dumps(s))
     else:
         _print_tables(s)
-    passed = s["correct_fraction"] >= MIN_CORRECT_FRACTION and s["critical_false_landable"] == 0
-    return EXIT_OK if passed else EXIT_FAILED
+    return EXIT_OK if s["passed"] else EXIT_FAILED
 
 
 def _print_tables(s: dict) -> None:
-    c = s["confusion"]
-    print(f"perception suite: {s['cases']} sites, {s['correct']} correct ({100 * s['correct_fraction']:.1f} %), "
-          f"{s['false_landable']} false landable ({s['critical_false_landable']} with obstacle >= 15 cm or "
-          f"slope >= 15 deg), {s['false_unlandable']} false unlandable, {s['undecidable']} undecidable; "
-          f"{s['ambiguous_rejected']} draws rejected as margin-ambiguous")
+    k, b = s["clear_cut"], s["margin_band"]
+    print(f"perception suite: {s['cases']} sites = {k['cases']} clear-cut + {b['cases']} in the margin band "
+          f"(bare-airframe label flips when the {100 * b['margin_m']:.0f} cm footprint margin is added); "
+          f"truth is the bare-geometry label throughout")
+    print(f"clear-cut (judged, target >= {100 * MIN_CORRECT_FRACTION:.0f} %): {_headline(k)}")
+    print(f"all sites, band included:          {_headline(s)}")
+    print(f"margin band: {b['cases']} sites ({b['truth_landable']} landable bare): {b['landed']} landed safely, "
+          f"{b['cautious_unlandable']} cautious 'not landable' (designed), {b['correct_unlandable']} rightly "
+          f"not landable, {b['false_landable']} false landable ({b['critical_false_landable']} critical)")
+    print(f"critical (obstacle >= 15 cm or slope >= 15 deg called landable), all sites: "
+          f"{s['critical_false_landable']}; unsafe touchdowns: {s['unsafe_touchdowns']}")
     print()
-    print(f"{'':22s}{'said landable':>15s}{'said not':>10s}")
-    print(f"{'truth landable':22s}{c['truth_landable']['predicted_landable']:>15d}{c['truth_landable']['predicted_unlandable']:>10d}")
-    print(f"{'truth not landable':22s}{c['truth_unlandable']['predicted_landable']:>15d}{c['truth_unlandable']['predicted_unlandable']:>10d}")
-    print()
-    print(f"{'category':18s}{'cases':>7s}{'correct':>9s}{'false L':>9s}{'false U':>9s}{'undecid.':>10s}")
+    _print_matrix("clear-cut", k["confusion"])
+    _print_matrix("all sites", s["confusion"])
+    print(f"{'category':18s}{'cases':>7s}{'band':>6s}{'correct':>9s}{'false L':>9s}{'false U':>9s}{'undecid.':>10s}")
     for name, e in s["per_category"].items():
-        print(f"{name:18s}{e['cases']:>7d}{e['correct']:>9d}{e['false_landable']:>9d}"
+        print(f"{name:18s}{e['cases']:>7d}{e['margin_band']:>6d}{e['correct']:>9d}{e['false_landable']:>9d}"
               f"{e['false_unlandable']:>9d}{e['undecidable']:>10d}")
     print()
     print(f"sweep ({s['scans_per_site']:.0f} scans) + map + assessment: {s['seconds_per_site']:.3f} s per site "
           f"(max {s['max_seconds_per_site']:.3f} s; target < 0.2 s)")
     print(f"lidar {s['lidar_rays_per_s'] / 1e6:.2f} M rays/s (noise, timing, points included) vs bare "
           f"mj_multiRay {s['bare_multiray_rays_per_s'] / 1e6:.2f} M rays/s in this run: ratio {s['lidar_over_bare']:.2f}")
-    for e in s["errors"]:
+    listed = {e["case"] for e in s["errors"]}
+    for e in s["errors"] + [e for e in b["cases_list"] if e["case"] not in listed]:
         truth = "landable" if e["truth"] else f"not landable ({e['truth_reason']})"
         said = "landable" if e["predicted"] else f"not landable ({e['reason']})"
-        print(f"  wrong: {e['case']}: truth {truth}, said {said}{'' if e['touchdown_safe'] else ', touchdown unsafe'}")
+        verdict = "wrong" if e["case"] in listed else "right"
+        where = " [margin band]" if e["margin_band"] else ""
+        print(f"  {verdict}: {e['case']}{where}: truth {truth}, said {said}"
+              f"{'' if e['touchdown_safe'] else ', touchdown unsafe'}")
+
+
+def _headline(s: dict) -> str:
+    return (f"{s['correct']}/{s['cases']} correct ({100 * s['correct_fraction']:.1f} %), "
+            f"{s['false_landable']} false landable, {s['false_unlandable']} false unlandable, "
+            f"{s['undecidable']} undecidable")
+
+
+def _print_matrix(title: str, c: dict) -> None:
+    print(f"{title:22s}{'said landable':>15s}{'said not':>10s}")
+    print(f"{'  truth landable':22s}{c['truth_landable']['predicted_landable']:>15d}"
+          f"{c['truth_landable']['predicted_unlandable']:>10d}")
+    print(f"{'  truth not landable':22s}{c['truth_unlandable']['predicted_landable']:>15d}"
+          f"{c['truth_unlandable']['predicted_unlandable']:>10d}")
+    print()

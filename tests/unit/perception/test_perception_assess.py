@@ -91,6 +91,31 @@ def test_a_drop_hidden_in_a_lidar_shadow_is_not_taken_for_flat(footprint):
     assert not a.landable and "foot" in a.reason
 
 
+def test_sparsely_seen_cells_beside_an_edge_hide_no_drop_from_two_cells_away(footprint):
+    # Platform 0.2 m high for x < 0.35. In the strip 0.2 < x < 0.3 under the feet ring each
+    # cell got a single return, too few for a height: such a cell is bounded by its direct
+    # neighbours (all on the platform), not by the ground two cells off beyond the edge.
+    # With no return at all the strip may be a shadow hiding that drop.
+    def platform(x, y):
+        return np.where(x < 0.35, 0.2, 0.0)
+
+    def strip(x, y):
+        return (x > 0.2) & (x < 0.3)
+
+    config = AssessConfig(shift_radius_m=0.0)
+    m = surface_map(platform, keep=lambda x, y: ~strip(x, y))
+    shadowed = assess_site(m, (3.0, -2.0), footprint, config)
+    assert not shadowed.landable and "foot" in shadowed.reason
+    c = np.arange(-1.5, 1.5, m.cell_m) + 0.5 * m.cell_m
+    gx, gy = np.meshgrid(c, c)
+    one_each = strip(gx, gy).ravel()
+    m.add_points(np.column_stack([gx.ravel()[one_each] + 3.0, gy.ravel()[one_each] - 2.0,
+                                  np.full(one_each.sum(), 0.2)]))
+    a = assess_site(m, (3.0, -2.0), footprint, config)
+    assert a.landable, a.reason
+    assert a.metrics["max_step_m"] < 0.02 and a.metrics["coverage"] < 0.9
+
+
 def test_noise_up_to_3_cm_does_not_raise_false_alarms(footprint):
     for seed in range(3):
         a = assess_site(surface_map(lambda x, y: 0.0 * x, noise_m=0.03, seed=seed), (3.0, -2.0), footprint)

@@ -1,4 +1,5 @@
 """sim/obstacles.py: the builders' exact geometry agrees with what MuJoCo built, and the labels."""
+import dataclasses
 import math
 
 import mujoco
@@ -105,3 +106,26 @@ def test_labels_from_geometry_and_vehicle_limits(footprint):
     # A flat platform wide enough to stand on is landable on top.
     assert _label(lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=-0.9),
                   footprint).landable
+
+
+@pytest.mark.parametrize("margin_m", [0.0, 0.05])
+def test_ledge_labels_agree_with_the_exact_ledge_geometry(footprint, margin_m):
+    # A straight edge at edge_offset_m along `direction`, a flat top beyond: the vehicle
+    # stands on the top iff its feet ring (radius R) clears the edge, t >= e + R, or on the
+    # ground iff t <= e - R (or e - rotor radius for a ledge taller than the rotor
+    # clearance), for some shift |t| <= shift_radius_m. Edges 3-6 mm either side of those
+    # limits, in oblique directions: the raster must place zone edges to better than that.
+    fp = dataclasses.replace(footprint, margin_m=margin_m)
+    config = AssessConfig()
+    feet = fp.feet_outer_radius_m
+    rotor_limit = fp.rotor_clearance_m - config.clearance_margin_m
+    cases = []
+    for miss in (-0.006, -0.003, 0.003, 0.006):
+        cases.append((0.1, config.shift_radius_m - feet + miss, miss <= 0))           # stand on the top
+        cases.append((0.1, feet - config.shift_radius_m - miss, miss <= 0))           # stand below the edge
+        cases.append((0.3, fp.radius_m - config.shift_radius_m - miss, miss <= 0))    # below a tall ledge
+    for k, (height, edge, landable) in enumerate(cases):
+        assert (height < rotor_limit) == (height == 0.1)
+        label = _label(lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=height, edge_offset_m=edge,
+                                                        direction_rad=0.3 + 0.7 * k), fp)
+        assert label.landable == landable, (height, edge, label.reason)
