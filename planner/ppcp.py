@@ -90,7 +90,7 @@ def _rehash(keys, vals, new_size):
 
 
 @njit(cache=True, inline="always")
-def _has_room(n, keys, V, stats, rows):
+def _has_room(keys, V, stats, rows):
     return stats[_ROWS] + rows <= V.shape[0] and 2 * (stats[_KEYS] + rows) <= keys.size
 
 
@@ -460,7 +460,7 @@ def _find_pivot(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, keys, val
         s = a
         gc = push[c, s]
         sbad = bad | (np.int64(1) << s)
-        if top + 2 > cap or not _has_room(n, keys, V, stats, 2):
+        if top + 2 > cap or not _has_room(keys, V, stats, 2):
             stats[_STACK_FULL] = 1
             return False
         slot = _slot(keys, sbad)
@@ -530,7 +530,7 @@ def _extract(n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr, pre
                         best, site = c, i
             tree[0, node], tree[1, node] = _KIND_LAND, site
         else:
-            if not _has_room(n, keys, V, stats, n + 2):
+            if not _has_room(keys, V, stats, n + 2):
                 return -2
             row = _get_row(bad, n, k, heuristic, cost, fly, mem_mask, mem_sites, keys, vals, V, A, stamp, stats)
             a = A[row, loc * M + mem]
@@ -581,7 +581,7 @@ def _run(budget, n, k, heuristic, cost, fly, mem_mask, mem_sites, push, pre_ptr,
     """
     for _ in range(budget):
         if stats[_PHASE] == _PHASE_SEARCH:
-            if not _has_room(n, keys, V, stats, n + 2):
+            if not _has_room(keys, V, stats, n + 2):
                 return STATUS_GROW
             if stats[_LOGGED] < log.shape[0]:
                 log[stats[_LOGGED], 0] = stats[_PLOC]
