@@ -253,6 +253,17 @@ def _height_colors(z_m: np.ndarray, span_m: float) -> np.ndarray:
     return np.hstack([rgb, np.ones((len(z_m), 1))]).astype(np.float32)
 
 
+class _Frustum:
+    """A rendered GL camera: position, axes (right, up, forward) and half-angle tangents."""
+
+    def __init__(self, gl_cam: mujoco.MjvGLCamera, aspect: float):
+        self.pos = np.array(gl_cam.pos)
+        self.forward, self.up = np.array(gl_cam.forward), np.array(gl_cam.up)
+        self.right = np.cross(self.forward, self.up)
+        self.tan_y = max(abs(gl_cam.frustum_top), abs(gl_cam.frustum_bottom)) / gl_cam.frustum_near
+        self.tan_x = self.tan_y * aspect
+
+
 def _cull_height_fields(scene: mujoco.MjvScene, aspect: float) -> None:
     """Drop height-field tiles wholly outside the view frustum from the scene.
 
@@ -260,31 +271,24 @@ def _cull_height_fields(scene: mujoco.MjvScene, aspect: float) -> None:
     triangles are most of a frame's cost; a chase camera sees a fraction of
     the tiles.
     """
-    cam = scene.camera[0]
-    pos, forward, up = np.asarray(cam.pos), np.asarray(cam.forward), np.asarray(cam.up)
-    right = np.cross(forward, up)
-    tan_y = max(abs(cam.frustum_top), abs(cam.frustum_bottom)) / cam.frustum_near
-    tan_x = tan_y * aspect
+    view = _Frustum(scene.camera[0], aspect)
+    tan_x, tan_y = view.tan_x, view.tan_y
     slack_x, slack_y = math.sqrt(1.0 + tan_x ** 2), math.sqrt(1.0 + tan_y ** 2)
     for i in range(scene.ngeom):
         geom = scene.geoms[i]
         if geom.type != mujoco.mjtGeom.mjGEOM_HFIELD:
             continue
-        v = np.asarray(geom.pos) - pos
-        x, y, z, r = float(v @ right), float(v @ up), float(v @ forward), geom.modelrbound
+        v = np.asarray(geom.pos) - view.pos
+        x, y, z, r = float(v @ view.right), float(v @ view.up), float(v @ view.forward), geom.modelrbound
         if z < -r or abs(x) - tan_x * z > r * slack_x or abs(y) - tan_y * z > r * slack_y:
             geom.type = mujoco.mjtGeom.mjGEOM_NONE
 
 
-class _Projection:
+class _Projection(_Frustum):
     """World point -> pixel (u right, v down) of an image rendered with a GL camera."""
 
     def __init__(self, gl_cam: mujoco.MjvGLCamera, shape: tuple[int, ...], aspect: float):
-        self.pos = np.array(gl_cam.pos)
-        self.forward, self.up = np.array(gl_cam.forward), np.array(gl_cam.up)
-        self.right = np.cross(self.forward, self.up)
-        self.tan_y = max(abs(gl_cam.frustum_top), abs(gl_cam.frustum_bottom)) / gl_cam.frustum_near
-        self.tan_x = self.tan_y * aspect
+        super().__init__(gl_cam, aspect)
         self.height, self.width = shape[:2]
 
     def __call__(self, point_m: np.ndarray) -> tuple[int, int]:
