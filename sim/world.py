@@ -50,13 +50,11 @@ class World:
     def reset(self) -> None:
         """Vehicle standing on the base pad, motors off, facing the goal."""
         mujoco.mj_resetData(self.model, self.data)
-        jnt = self.model.body_jntadr[self.vehicle_body_id]
-        adr = self.model.jnt_qposadr[jnt]
         goal = np.asarray(self.scenario.goal_xy) - self.base_ground_m[:2]
-        yaw = math.atan2(goal[1], goal[0])
-        self.data.qpos[adr:adr + 3] = self.base_ground_m + [0.0, 0.0, self.rest_height_m + 0.002]
-        self.data.qpos[adr + 3:adr + 7] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
-        mujoco.mj_forward(self.model, self.data)
+        # 2 mm above the pad: the feet settle onto it instead of starting in penetration.
+        standing = self.base_ground_m + [0.0, 0.0, self.rest_height_m + 0.002]
+        Vehicle(self.model, self.data).place(self.data, standing, yaw_rad=math.atan2(goal[1], goal[0]),
+                                             motors_hover=False)
 
     def footprint(self, margin_m: float = 0.05):
         """The vehicle's landing geometry for the assessor."""
