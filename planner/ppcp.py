@@ -33,7 +33,7 @@ from numba import njit
 
 from planner.plan import Plan
 from planner.policy import FlyTo, Land, Node, ReturnToBase, expected_cost, tree_size
-from planner.problem import LandingProblem, ProblemError
+from planner.problem import LandingProblem, ProblemError, random_problem
 
 ACT_NONE = -1  # not yet explored
 ACT_RETURN = -2
@@ -888,8 +888,6 @@ def solve_ppcp(problem: LandingProblem, memory_slots: int = 0, time_limit_s: flo
 
 def warm_up() -> None:
     """Load (or compile) every numba kernel once, so that later timings measure planning only."""
-    from planner.problem import random_problem
-
     for k in (0, 1):
         solve_ppcp(random_problem(12, 0), k)
         solver = PPCPSolver(random_problem(12, 0), k)
