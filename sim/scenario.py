@@ -22,7 +22,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from planner import ALGORITHMS
+from planner import ALGORITHMS, LandingProblem
 
 TERRAINS = ("flat", "hills", "heightmap")
 TRUTHS = ("clear", "blocked", "slope", "rough")
@@ -787,8 +787,6 @@ def landing_problem(scenario: Scenario, terrain: Terrain | None = None):
     base pad plus `return2base_penalty` (coming home undelivered); land2goal =
     factor x distance(site, goal) as in the seed paper.
     """
-    from planner.problem import LandingProblem
-
     terrain = terrain or build_terrain(scenario)
     base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     points = [base_ground] + [hover_point(scenario, terrain, s.xy) for s in scenario.sites]
