@@ -6,6 +6,7 @@ MuJoCo runs) live in `sim/commands/tune.py`; this module scores and draws them.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from pathlib import Path
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
@@ -76,6 +77,12 @@ def _first_time(t: np.ndarray, mask: np.ndarray) -> float:
     return float(t[idx[0]]) if len(idx) else float("nan")
 
 
+def _save(fig, path_png) -> None:
+    """Save a figure, making its folder as `landsite run --out` does."""
+    Path(path_png).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path_png, dpi=110)
+
+
 def plot_step(path_png: str, t_s, setpoint, response, label: str, unit: str, metrics: StepMetrics,
               altitude_m=None) -> None:
     import matplotlib
@@ -102,7 +109,7 @@ def plot_step(path_png: str, t_s, setpoint, response, label: str, unit: str, met
         ax2.grid(alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
     fig.tight_layout()
-    fig.savefig(path_png, dpi=110)
+    _save(fig, path_png)
     plt.close(fig)
 
 
@@ -128,7 +135,7 @@ def plot_track(path_png: str, reference_m, flown_m, metrics: TrackingMetrics, ti
     ax2.set_ylabel("tracking error [cm]")
     ax2.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path_png, dpi=110)
+    _save(fig, path_png)
     plt.close(fig)
 
 

@@ -7,6 +7,7 @@ repeats its first outcome, so forgetting policies are charged what they cost.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Union
 
 import numpy as np
@@ -252,5 +253,6 @@ def plot_policy(problem: LandingProblem, node: Node, path_png, site_xy=None, bas
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(loc="best", fontsize=8)
     fig.tight_layout()
+    Path(path_png).parent.mkdir(parents=True, exist_ok=True)  # as `landsite run --out` does
     fig.savefig(path_png, dpi=120)
     plt.close(fig)
