@@ -357,12 +357,25 @@ def _objective(loop: str, axis: str | None, base_overrides: dict, args):
     return cost
 
 
+def _check_writable(path_text: str) -> None:
+    from pathlib import Path
+
+    path = Path(path_text)
+    if path.is_dir():
+        raise TuneError(f"--out {path}: is a folder; give the gains file to write")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TuneError(f"--out {path}: cannot create its folder ({exc.strerror})") from None
+
+
 def _cmd_auto(args) -> int:
     from controller.gains import GainsError, load_specs, parse_assignments, write_gains
     from controller.tuning import search_gains
 
     if args.evaluations < 2:
         raise TuneError("--evaluations must be at least 2")
+    _check_writable(args.out)  # now, not after minutes of search
     specs = load_specs(args.gains)
     keys = tuple(args.keys) if args.keys else AUTO_KEYS[args.loop]
     for k in keys:
