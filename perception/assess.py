@@ -91,6 +91,7 @@ class AssessConfig:
     ransac_hypotheses: int = 256
     ransac_seed: int = 0
     confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
+    peak_spread_k: float = 0.25       # a feet cell's step is raised by this many of its spread in excess of the noise
 
     def __post_init__(self) -> None:
         require_range("max_slope_deg", self.max_slope_deg, 0.0, 60.0, lo_open=True)
@@ -108,6 +109,7 @@ class AssessConfig:
         require_int("ransac_hypotheses", self.ransac_hypotheses, lo=1)
         require_int("ransac_seed", self.ransac_seed, lo=0)
         require_range("confident_margin", self.confident_margin, 0.0, 10.0, lo_open=True)
+        require_range("peak_spread_k", self.peak_spread_k, 0.0, 2.0)
 
 
 @dataclass(frozen=True)
@@ -162,6 +164,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     mean_grid = np.where(known_grid, elevation_map.mean, np.nan)
     z = mean_grid[near]
     known = known_grid[near]
+    peak_excess = _peak_excess(np.where(known_grid, elevation_map.spread, np.nan)[near])
     hole_low = _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near]
 
     centers = _candidate_centers(nominal, config)
@@ -186,7 +189,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     # checked against that drop; unknown cells never count as coverage.
     level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
     hidden_drop = np.where(in_footprint & ~known[None, :], hole_low[None, :] - level, np.nan)
-    deviation = np.fmax(np.abs(residual), np.abs(hidden_drop))
+    deviation = np.fmax(np.abs(residual) + config.peak_spread_k * peak_excess[None, :], np.abs(hidden_drop))
     # Cells belong to zones by their centres; the footprint margin covers the cell size.
     belly = r < footprint.belly_radius_m
     feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
@@ -268,6 +271,20 @@ def _blocks(elevation_map: ElevationMap, config: AssessConfig):
     known = count >= config.min_points_per_cell
     with np.errstate(invalid="ignore", divide="ignore"):
         return x, y, np.where(known, total / count, np.nan), known
+
+
+def _peak_excess(spread: np.ndarray) -> np.ndarray:
+    """Per cell, the part of its height spread that the range noise does not explain (m, 0 where unknown).
+
+    A cell mean averages a rock's peak or a step's top edge down; the cell's
+    spread beyond the noise floor is the height variation inside it. The
+    noise floor is the median spread of the known cells around the site:
+    most cells are level ground, so it holds range noise and pose jitter
+    without knowing the lidar's configuration.
+    """
+    finite = np.isfinite(spread)
+    floor = float(np.median(spread[finite])) if finite.any() else 0.0
+    return np.where(finite, np.sqrt(np.maximum(np.where(finite, spread, 0.0) ** 2 - floor * floor, 0.0)), 0.0)
 
 
 def _hole_floor(mean: np.ndarray, known: np.ndarray, seen: np.ndarray) -> np.ndarray:

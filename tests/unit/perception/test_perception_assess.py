@@ -60,6 +60,19 @@ def test_small_rock_under_the_belly_is_tolerated_but_not_under_a_foot(footprint)
     assert not under_foot.landable and "foot" in under_foot.reason
 
 
+@pytest.mark.parametrize("seed", [1, 3])
+def test_a_peak_averaged_under_the_limit_in_its_cell_is_still_a_step(footprint, seed):
+    # A 4.5 cm ridge 20 cm wide under a foot: its 5 cm cell means read 3.95-4.0 cm for these
+    # noise draws; the spread inside the peak's cells beyond the noise floor puts it back over 4 cm.
+    r_foot = footprint.feet_radius_m + 0.013  # on the centre of the 5 cm cell the foot stands in
+    m = surface_map(lambda x, y: np.maximum(0.0, 0.045 * (1.0 - np.abs(x - r_foot) / 0.1)) * (np.abs(y) < 0.1),
+                    noise_m=0.005, density=8000, seed=seed)
+    from_means = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, peak_spread_k=0.0))
+    assert from_means.landable and from_means.metrics["max_step_m"] < 0.04
+    a = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not a.landable and "foot" in a.reason
+
+
 def test_touchdown_shifts_away_from_an_obstacle_beside_the_centre(footprint):
     m = surface_map(lambda x, y: box(x, y, 0.4, 0.0, 0.08, 0.3))
     nominal_only = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
