@@ -5,6 +5,8 @@ import argparse
 import json
 import sys
 
+from sim.commands.argtypes import non_negative_int, positive_int
+
 
 def register(bench_subparsers) -> None:
     parser = bench_subparsers.add_parser(
@@ -16,30 +18,16 @@ def register(bench_subparsers) -> None:
     )
     parser.add_argument("--quick", action="store_true",
                         help="a smoke run: 5 instances per row, 20 sites only past the paper, Fig. 8 with 4 x 10")
-    parser.add_argument("--samples", type=_positive_int, default=None, metavar="N",
+    parser.add_argument("--samples", type=positive_int, default=None, metavar="N",
                         help="instances per Fig. 7 row (default 100)")
     parser.add_argument("--no-extended", action="store_true",
                         help="skip the rows past the paper (20-50 sites memoryless, 20 sites with one slot)")
-    parser.add_argument("--fig8-scenarios", type=_positive_int, default=None, metavar="N", help="default 50")
-    parser.add_argument("--fig8-truths", type=_positive_int, default=None, metavar="N",
+    parser.add_argument("--fig8-scenarios", type=positive_int, default=None, metavar="N", help="default 50")
+    parser.add_argument("--fig8-truths", type=positive_int, default=None, metavar="N",
                         help="ground truths per scenario (50)")
-    parser.add_argument("--seed", type=_non_negative_int, default=0, help="instance seed family (default 0)")
+    parser.add_argument("--seed", type=non_negative_int, default=0, help="instance seed family (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     parser.set_defaults(handler=run)
-
-
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:

@@ -6,6 +6,8 @@ import json
 import sys
 from pathlib import Path
 
+from sim.commands.argtypes import non_negative_int, positive_float
+
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser(
@@ -15,31 +17,17 @@ def register(subparsers) -> None:
                     "Prints a readable tree, or one JSON plan object per line with --json.",
     )
     parser.add_argument("problems", nargs="+", metavar="PROBLEM.json", help="landing problem files")
-    parser.add_argument("--memory", type=_non_negative_int, default=0, metavar="K",
+    parser.add_argument("--memory", type=non_negative_int, default=0, metavar="K",
                         help="PPCP memory slots: remember the last K sites found good (default 0)")
     parser.add_argument("--algorithm", choices=("ppcp", "exact", "assumptive"), default="ppcp",
                         help="ppcp (default); exact: full-memory belief DP, at most 13 sites; "
                              "assumptive: the paper's baseline")
-    parser.add_argument("--time-limit", type=_positive_float, default=None, metavar="S",
+    parser.add_argument("--time-limit", type=positive_float, default=None, metavar="S",
                         help="PPCP anytime limit in seconds: return the best policy so far (converged: false)")
     parser.add_argument("--json", action="store_true", help="print one JSON plan object per line")
     parser.add_argument("--plot", type=Path, default=None, metavar="OUT.png",
                         help="draw the policy over the site map (several problems: OUT-1.png, OUT-2.png, ...)")
     parser.set_defaults(handler=run)
-
-
-def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:
