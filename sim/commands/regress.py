@@ -67,14 +67,14 @@ def check(scenario, summary: dict) -> list[str]:
 def regress(args: argparse.Namespace) -> int:
     from sim.commands.run import progress_printer
     from sim.mission import run_scenario
-    from sim.scenario import load_scenario
+    from sim.scenario import ScenarioError, load_scenario
 
     files = scenario_files(args.paths)
     scenarios = [load_scenario(f, seed=seed) for seed in (args.seed or [None]) for f in files]
     scenarios = [s for s in scenarios if s.expect is not None]
     if not scenarios:
-        print("landsite regress: no scenario with an [expect] table", file=sys.stderr)
-        return 1
+        where = ", ".join(args.paths or [str(DEFAULT_SUITE)])
+        raise ScenarioError(f"{where}: no scenario with an [expect] table to check ({len(files)} files)")
     rows, failed, sensed, agree = [], 0, 0, 0
     for sc in scenarios:
         summary = run_scenario(sc, progress=progress_printer())

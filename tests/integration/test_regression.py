@@ -28,3 +28,8 @@ def test_a_wrong_expectation_fails(tmp_path, capsys):
     wrong.write_text(text.replace('landed_site = "sure"', 'landed_site = "doubtful"'))
     assert main(["regress", str(wrong)]) == 1
     assert "landed at sure, expected doubtful" in capsys.readouterr().out
+
+
+def test_nothing_to_check_is_bad_input(tmp_path, capsys):
+    assert main(["regress", str(tmp_path)]) == 2
+    assert f"{tmp_path}: no scenario with an [expect] table" in capsys.readouterr().err
