@@ -17,7 +17,9 @@ against the vehicle's limits:
   else that candidate is undecidable.
 
 Thresholds work on cell means, not on raw points, so range noise does not
-raise false alarms. The best landable candidate (lowest landing cost) wins;
+raise false alarms; under the feet a cell's step is raised by `peak_spread_k`
+times its spread beyond the site's noise floor, because a 5 cm cell mean
+averages a rock's peak down below what a 2 cm foot stands on. The best landable candidate (lowest landing cost) wins;
 if none is landable the reason is that of the candidate closest to passing.
 """
 from __future__ import annotations
