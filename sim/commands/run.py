@@ -6,7 +6,7 @@ import sys
 import time
 
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
-FAILED_OUTCOMES = ("crashed", "timeout", "aborted")
+FAILED_OUTCOMES = ("crashed", "timeout")  # "aborted" (interrupted) exits 130 before this
 
 
 def register(subparsers) -> None:
