@@ -36,7 +36,8 @@ from perception.elevation import ElevationMap
 
 TUKEY_C = 2.0  # residuals beyond 2 scales get no weight: a step of a few cm must not tilt the plane
 HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding it are looked for
-REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
+REFINED_HYPOTHESES = 6
+NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter  # best plane hypotheses per candidate that are refined and compared
 
 
 @dataclass(frozen=True)
@@ -166,7 +167,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     mean_grid = np.where(known_grid, elevation_map.mean, np.nan)
     z = mean_grid[near]
     known = known_grid[near]
-    peak_excess = _peak_excess(np.where(known_grid, elevation_map.spread, np.nan)[near])
+    peak_excess = _peak_excess(np.where(known_grid, elevation_map.spread, np.nan)[near], elevation_map.count[near])
     hole_low = _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near]
 
     centers = _candidate_centers(nominal, config)
@@ -275,8 +276,9 @@ def _blocks(elevation_map: ElevationMap, config: AssessConfig):
         return x, y, np.where(known, total / count, np.nan), known
 
 
-def _peak_excess(spread: np.ndarray) -> np.ndarray:
-    """Per cell, the part of its height spread that the range noise does not explain (m, 0 where unknown).
+def _peak_excess(spread: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Per cell, the part of its height spread that the range noise does not explain (m, 0 where unknown);
+    `count` is the cell's number of returns.
 
     A cell mean averages a rock's peak or a step's top edge down; the cell's
     spread beyond the noise floor is the height variation inside it. The
@@ -286,7 +288,10 @@ def _peak_excess(spread: np.ndarray) -> np.ndarray:
     """
     finite = np.isfinite(spread)
     floor = float(np.median(spread[finite])) if finite.any() else 0.0
-    return np.where(finite, np.sqrt(np.maximum(np.where(finite, spread, 0.0) ** 2 - floor * floor, 0.0)), 0.0)
+    # The sample variance of n noisy points scatters by sqrt(2 / (n - 1)) of the noise variance:
+    # a sparse level cell must not read as a peak because its few returns happened to spread.
+    noise_var = floor * floor * (1.0 + NOISE_VARIANCE_SIGMAS * np.sqrt(2.0 / np.maximum(count - 1, 1)))
+    return np.where(finite, np.sqrt(np.maximum(np.where(finite, spread, 0.0) ** 2 - noise_var, 0.0)), 0.0)
 
 
 def _hole_floor(mean: np.ndarray, known: np.ndarray, seen: np.ndarray) -> np.ndarray:

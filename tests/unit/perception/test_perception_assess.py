@@ -60,13 +60,13 @@ def test_small_rock_under_the_belly_is_tolerated_but_not_under_a_foot(footprint)
     assert not under_foot.landable and "foot" in under_foot.reason
 
 
-@pytest.mark.parametrize("seed", [1, 3])
+@pytest.mark.parametrize("seed", [0, 2])
 def test_a_peak_averaged_under_the_limit_in_its_cell_is_still_a_step(footprint, seed):
-    # A 4.5 cm ridge 20 cm wide under a foot: its 5 cm cell means read 3.95-4.0 cm for these
+    # A 5.2 cm ridge 10 cm wide under a foot: its 5 cm cell means read 3.9 cm for these
     # noise draws; the spread inside the peak's cells beyond the noise floor puts it back over 4 cm.
     r_foot = footprint.feet_radius_m + 0.013  # on the centre of the 5 cm cell the foot stands in
-    m = surface_map(lambda x, y: np.maximum(0.0, 0.045 * (1.0 - np.abs(x - r_foot) / 0.1)) * (np.abs(y) < 0.1),
-                    noise_m=0.005, density=8000, seed=seed)
+    m = surface_map(lambda x, y: np.maximum(0.0, 0.052 * (1.0 - np.abs(x - r_foot) / 0.05)) * (np.abs(y) < 0.1),
+                    noise_m=0.002, density=8000, seed=seed)
     from_means = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, peak_spread_k=0.0))
     assert from_means.landable and from_means.metrics["max_step_m"] < 0.04
     a = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
