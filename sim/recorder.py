@@ -144,16 +144,22 @@ class RecorderStats:
                 f"samples, {self.telemetry_writes} writes, {self.telemetry_write_ms:.0f} ms")
 
 
+def make_output_folder(out_dir: str | os.PathLike) -> Path:
+    """Create the run's output folder (and parents); an OutputFolderError naming it if that fails."""
+    path = Path(out_dir)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputFolderError(f"output folder {path}: cannot be created ({exc.strerror})") from None
+    return path
+
+
 class Recorder:
     """Writes one run's output folder. Use as a context manager (docs/recording.md)."""
 
     def __init__(self, out_dir: str | os.PathLike, model=None, video: VideoConfig | None = None,
                  run_info: dict[str, Any] | None = None, telemetry_flush_s: float = 1.0):
-        self.out_dir = Path(out_dir)
-        try:
-            self.out_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise OutputFolderError(f"output folder {self.out_dir}: cannot be created ({exc.strerror})") from None
+        self.out_dir = make_output_folder(out_dir)
         # A previous run's files would be mistaken for this one's.
         for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE, (video or VideoConfig()).filename):
             (self.out_dir / name).unlink(missing_ok=True)

@@ -52,12 +52,13 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from sim.mission import Mission, plan_mission
-    from sim.recorder import Recorder
+    from sim.recorder import Recorder, make_output_folder
     from sim.scenario import load_scenario, parse_set_options
     from sim.world import build_world
 
     scenario = load_scenario(args.scenario, overrides=parse_set_options(args.set), seed=args.seed)
-    out = Path(args.out) if args.out else Path("runs") / scenario.name
+    # Before the world is built: a folder that cannot be made should fail in a second, not after it.
+    out = make_output_folder(args.out if args.out else Path("runs") / scenario.name)
     world = build_world(scenario)
     problem, plan = plan_mission(scenario, world)
     video = None

@@ -57,6 +57,18 @@ def test_bad_scenario_exits_2(tmp_path, capsys):
     assert main(["run", str(PAPER), "--set", "sites.site1.p_good=1.5"]) == 2
 
 
+def test_an_output_folder_that_cannot_be_made_exits_2_before_the_world_is_built(tmp_path, capsys, monkeypatch):
+    in_the_way = tmp_path / "file"
+    in_the_way.write_text("not a folder")
+
+    def no_world(scenario):
+        raise AssertionError("the world was built before the output folder was checked")
+
+    monkeypatch.setattr("sim.world.build_world", no_world)
+    assert main(["run", str(PAPER), "--out", str(in_the_way / "run")]) == 2
+    assert f"output folder {in_the_way / 'run'}: cannot be created" in capsys.readouterr().err
+
+
 def test_tilt_limit_ends_the_run_as_crashed(tmp_path):
     out = tmp_path / "tilt"
     assert main(["run", str(SHORT), "--out", str(out), "--set", "mission.tilt_limit_deg=3"]) == 1
