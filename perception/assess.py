@@ -83,18 +83,18 @@ class AssessConfig:
     max_foot_step_m: float = 0.04
     clearance_margin_m: float = 0.03
     max_roughness_m: float = 0.03
-    min_coverage: float = 0.8
+    min_coverage: float = 0.7
     min_points_per_cell: int = 3
     plane_radius_factor: float = 1.5  # the plane is fitted over this many footprint radii
     plane_cell_m: float = 0.1         # cell size the plane is fitted on (block means of map cells)
     shift_radius_m: float = 0.2
     shift_step_m: float = 0.05
-    inlier_scale_m: float = 0.015     # residual scale of the plane fit (cell-mean noise)
+    inlier_scale_m: float = 0.01      # residual scale of the plane fit (block-mean noise); a 5 cm step is 5 of it
     plane_iterations: int = 5
     ransac_hypotheses: int = 256
     ransac_seed: int = 0
     confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
-    peak_spread_k: float = 0.25       # a feet cell's step is raised by this many of its spread in excess of the noise
+    peak_spread_k: float = 0.4        # a feet cell's step is raised by this many of its spread in excess of the noise
 
     def __post_init__(self) -> None:
         require_range("max_slope_deg", self.max_slope_deg, 0.0, 60.0, lo_open=True)

@@ -370,6 +370,8 @@ class TruthLabel:
     reason: str
     slope_deg: float
     max_height_m: float     # highest true surface above the base within the footprint reach
+    limit_usage: float      # at the best touchdown point, the largest metric as a fraction of its limit
+                            # (slope included): < 1 landable, > 1 not; near 1 the site sits on a limit
 
 
 def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy, ground_z: float,
@@ -423,8 +425,10 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
             worst = int(np.argmax(usage[i]))
             best = (float(usage[i].max()), f"{names[worst]} {values[i, worst]:.3f} m > {limits[worst]:.3f} m")
     max_height = float(np.max(above))
+    usage = max(best[0], slope_deg / config.max_slope_deg)
     if slope_deg > config.max_slope_deg:
-        return TruthLabel(False, f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg", slope_deg, max_height)
+        return TruthLabel(False, f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg", slope_deg, max_height,
+                          usage)
     if best[0] > 1.0:
-        return TruthLabel(False, best[1], slope_deg, max_height)
-    return TruthLabel(True, "", slope_deg, max_height)
+        return TruthLabel(False, best[1], slope_deg, max_height, usage)
+    return TruthLabel(True, "", slope_deg, max_height, usage)

@@ -47,6 +47,9 @@ CATEGORIES = (
 CRITICAL_OBSTACLE_M = 0.15
 CRITICAL_SLOPE_DEG = 15.0
 MIN_CORRECT_FRACTION = 0.98
+# Bins of the truth's limit usage (the best touchdown point's largest metric over its limit): near 1 a
+# site sits on a limit, where a few mm of noise decide.
+USAGE_BINS = (0.0, 0.8, 1.0, 1.25, math.inf)
 
 
 @dataclass(frozen=True)
@@ -81,6 +84,7 @@ class CaseResult:
     case: SuiteCase
     truth_landable: bool
     truth_reason: str
+    truth_limit_usage: float
     margin_band: bool
     predicted_landable: bool
     undecidable: bool
@@ -292,7 +296,7 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")
     return CaseResult(case=case, truth_landable=site.truth.landable, truth_reason=site.truth.reason,
-                      margin_band=site.margin_band, predicted_landable=predicted, undecidable=assessment.undecidable,
+                      truth_limit_usage=site.truth.limit_usage, margin_band=site.margin_band, predicted_landable=predicted, undecidable=assessment.undecidable,
                       reason=assessment.reason, touchdown_safe=safe, seconds=seconds,
                       rays=len(scans) * lidar.config.beams, ray_seconds=t_swept - t0,
                       bare_ray_seconds=bare, metrics=assessment.metrics)
@@ -384,13 +388,26 @@ class SuiteResult:
             "lidar_over_bare": lidar_rate / bare_rate,
             "suite_wall_s": self.wall_s, "per_category": per_category,
             "errors": [_case_entry(c) for c in r if not c.correct],
+            "by_truth_limit_usage": _by_usage(r),
         })
         return summary
 
 
+def _by_usage(results: list[CaseResult]) -> list[dict]:
+    """Cases and errors per bin of the truth's limit usage: where on the way to a limit the errors lie."""
+    bins = []
+    for lo, hi in zip(USAGE_BINS[:-1], USAGE_BINS[1:]):
+        inside = [c for c in results if lo <= c.truth_limit_usage < hi]
+        bins.append({"usage_from": lo, "usage_to": hi, "cases": len(inside),
+                     "wrong": sum(not c.correct for c in inside),
+                     "wrong_in_margin_band": sum(not c.correct and c.margin_band for c in inside)})
+    return bins
+
+
 def _case_entry(c: CaseResult) -> dict:
     return {"case": c.case.name, "margin_band": c.margin_band, "truth": c.truth_landable,
-            "truth_reason": c.truth_reason, "predicted": c.predicted_landable, "reason": c.reason,
+            "truth_reason": c.truth_reason, "truth_limit_usage": c.truth_limit_usage,
+            "predicted": c.predicted_landable, "reason": c.reason,
             "touchdown_safe": c.touchdown_safe, "params": c.case.params}
 
 
@@ -468,6 +485,11 @@ def _print_tables(s: dict) -> None:
     print()
     _print_matrix("clear-cut", k["confusion"])
     _print_matrix("all sites", s["confusion"])
+    print(f"{'truth limit usage':18s}{'cases':>7s}{'wrong':>7s}{'in band':>9s}   (usage: the best touchdown point's "
+          f"largest metric / its limit; > 1 not landable)")
+    for b in s["by_truth_limit_usage"]:
+        print(f"{b['usage_from']:>6.2f} - {b['usage_to']:<9.2f}{b['cases']:>7d}{b['wrong']:>7d}{b['wrong_in_margin_band']:>9d}")
+    print()
     print(f"{'category':18s}{'cases':>7s}{'band':>6s}{'correct':>9s}{'false L':>9s}{'false U':>9s}{'undecid.':>10s}")
     for name, e in s["per_category"].items():
         print(f"{name:18s}{e['cases']:>7d}{e['margin_band']:>6d}{e['correct']:>9d}{e['false_landable']:>9d}"

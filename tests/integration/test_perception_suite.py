@@ -50,6 +50,8 @@ def test_generated_suite_confusion_matrix():
     assert s["critical_false_landable"] == 0, s["errors"]
     assert s["unsafe_touchdowns"] == 0, s["errors"]
     assert s["passed"]
+    bins = s["by_truth_limit_usage"]
+    assert sum(b["cases"] for b in bins) == s["cases"] and sum(b["wrong"] for b in bins) == len(s["errors"])
     # Noise and pose error really vary over the suite.
     noise = [r.case.range_noise_m for r in result.results]
     assert max(noise) > 0.028 and min(noise) < 0.002

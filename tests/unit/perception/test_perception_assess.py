@@ -88,6 +88,18 @@ def test_ledge_edge_is_a_step_whichever_level_the_plane_takes(footprint):
     assert a.metrics["slope_deg"] < 2.0  # the step is not explained away by a tilted plane
 
 
+@pytest.mark.parametrize("height_m", [0.05, 0.055])
+def test_a_ledge_just_over_the_step_limit_is_not_fitted_as_a_ramp(footprint, height_m):
+    # With a 1.5 cm inlier scale a 5 cm step is about 3 scales: MSAC then scores a plane tilted 4 deg across
+    # the edge (residuals within +-2.7 cm) above either level, and the site passes as a gentle ramp.
+    m = surface_map(lambda x, y: np.where(x > 0.0, height_m, 0.0), noise_m=0.02, density=1500)
+    wide_scale = assess_site(m, (3.0, -2.0), footprint, AssessConfig(inlier_scale_m=0.015))
+    assert wide_scale.landable and wide_scale.metrics["slope_deg"] > 3.0
+    a = assess_site(m, (3.0, -2.0), footprint)
+    assert a.metrics["slope_deg"] < 1.0
+    assert not a.landable and "foot" in a.reason
+
+
 def test_too_little_coverage_is_undecidable(footprint):
     m = surface_map(lambda x, y: 0.0 * x, keep=lambda x, y: np.hypot(x, y) > 0.9)
     a = assess_site(m, (3.0, -2.0), footprint)

@@ -108,6 +108,23 @@ def test_labels_from_geometry_and_vehicle_limits(footprint):
                   footprint).landable
 
 
+@pytest.mark.parametrize("slope_deg", [2.0, 6.0, 9.5, 10.5, 14.0])
+def test_limit_usage_is_the_fraction_of_the_nearest_limit(footprint, slope_deg):
+    label = _label(lambda s, r: obstacles.add_slope_patch(s, CENTER, GROUND, r, slope_deg=slope_deg), footprint)
+    assert label.limit_usage == pytest.approx(slope_deg / AssessConfig().max_slope_deg)
+    assert label.landable == (label.limit_usage <= 1.0)
+
+
+def test_limit_usage_of_steps_under_a_foot(footprint):
+    r_foot = footprint.feet_radius_m
+    for height_m in (0.03, 0.05):
+        step = _label(lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(0.05, 0.05), height_m=height_m,
+                                                       offset_xy=(r_foot, 0.0), yaw_rad=0.0),
+                      footprint, shift_radius_m=0.0)
+        assert step.limit_usage == pytest.approx(height_m / AssessConfig().max_foot_step_m, rel=0.02)
+        assert step.landable == (height_m < AssessConfig().max_foot_step_m)
+
+
 @pytest.mark.parametrize("margin_m", [0.0, 0.05])
 def test_ledge_labels_agree_with_the_exact_ledge_geometry(footprint, margin_m):
     # A straight edge at edge_offset_m along `direction`, a flat top beyond: the vehicle
