@@ -425,10 +425,10 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
             worst = int(np.argmax(usage[i]))
             best = (float(usage[i].max()), f"{names[worst]} {values[i, worst]:.3f} m > {limits[worst]:.3f} m")
     max_height = float(np.max(above))
-    usage = max(best[0], slope_deg / config.max_slope_deg)
+    limit_usage = max(best[0], slope_deg / config.max_slope_deg)
     if slope_deg > config.max_slope_deg:
         return TruthLabel(False, f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg", slope_deg, max_height,
-                          usage)
+                          limit_usage)
     if best[0] > 1.0:
-        return TruthLabel(False, best[1], slope_deg, max_height, usage)
-    return TruthLabel(True, "", slope_deg, max_height, usage)
+        return TruthLabel(False, best[1], slope_deg, max_height, limit_usage)
+    return TruthLabel(True, "", slope_deg, max_height, limit_usage)

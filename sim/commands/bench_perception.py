@@ -296,7 +296,8 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")
     return CaseResult(case=case, truth_landable=site.truth.landable, truth_reason=site.truth.reason,
-                      truth_limit_usage=site.truth.limit_usage, margin_band=site.margin_band, predicted_landable=predicted, undecidable=assessment.undecidable,
+                      truth_limit_usage=site.truth.limit_usage, margin_band=site.margin_band,
+                      predicted_landable=predicted, undecidable=assessment.undecidable,
                       reason=assessment.reason, touchdown_safe=safe, seconds=seconds,
                       rays=len(scans) * lidar.config.beams, ray_seconds=t_swept - t0,
                       bare_ray_seconds=bare, metrics=assessment.metrics)
