@@ -488,8 +488,8 @@ def _print_tables(s: dict) -> None:
     _print_matrix("all sites", s["confusion"])
     print(f"{'truth limit usage':18s}{'cases':>7s}{'wrong':>7s}{'in band':>9s}   (usage: the best touchdown point's "
           f"largest metric / its limit; > 1 not landable)")
-    for b in s["by_truth_limit_usage"]:
-        print(f"{b['usage_from']:>6.2f} - {b['usage_to']:<9.2f}{b['cases']:>7d}{b['wrong']:>7d}{b['wrong_in_margin_band']:>9d}")
+    for u in s["by_truth_limit_usage"]:
+        print(f"{u['usage_from']:>6.2f} - {u['usage_to']:<9.2f}{u['cases']:>7d}{u['wrong']:>7d}{u['wrong_in_margin_band']:>9d}")
     print()
     print(f"{'category':18s}{'cases':>7s}{'band':>6s}{'correct':>9s}{'false L':>9s}{'false U':>9s}{'undecid.':>10s}")
     for name, e in s["per_category"].items():

@@ -88,3 +88,14 @@ def test_bench_perception_json_has_the_contract_keys(capsys):
     assert s["lidar_rays_per_s"] > 0 and s["bare_multiray_rays_per_s"] > s["lidar_rays_per_s"]
     passed = s["clear_cut"]["correct_fraction"] >= MIN_CORRECT_FRACTION and s["critical_false_landable"] == 0
     assert s["passed"] == passed and status == (0 if passed else 1)
+
+
+def test_bench_perception_prints_its_tables(capsys):
+    from sim.cli import main
+
+    status = main(["bench", "perception", "--cases", "9"])
+    out = capsys.readouterr().out
+    assert status in (0, 1)
+    for heading in ("clear-cut (judged", "all sites, band included", "margin band:", "truth limit usage", "category",
+                    "M rays/s"):
+        assert heading in out
