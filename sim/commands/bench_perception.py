@@ -50,6 +50,12 @@ MIN_CORRECT_FRACTION = 0.98
 # Bins of the truth's limit usage (the best touchdown point's largest metric over its limit): near 1 a
 # site sits on a limit, where a few mm of noise decide.
 USAGE_BINS = (0.0, 0.8, 1.0, 1.25, math.inf)
+# Positional slack of a landable site: the widest footprint margin it still fits with, found to
+# SLACK_RESOLUTION_M up to SLACK_MAX_M. It gives the score an assessor knowing the geometry exactly
+# would reach when it keeps a positional allowance (touchdown and map error) of each of CEILING_ALLOWANCES_M.
+SLACK_MAX_M = 0.08
+SLACK_RESOLUTION_M = 0.0025
+CEILING_ALLOWANCES_M = (0.01, 0.02, 0.03, 0.05)
 
 
 @dataclass(frozen=True)
@@ -85,6 +91,7 @@ class CaseResult:
     truth_landable: bool
     truth_reason: str
     truth_limit_usage: float
+    position_slack_m: float | None
     margin_band: bool
     predicted_landable: bool
     undecidable: bool
@@ -125,6 +132,7 @@ class SuiteSite:
     features: tuple
     truth: object
     truth_with_margin: object
+    position_slack_m: float | None  # landable sites only: the widest margin the bare site still fits with
 
     @property
     def margin_band(self) -> bool:
@@ -149,8 +157,29 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
             spec, features = build_world(case, vehicle_xml)
             truth = ground_truth_label(features, case.center_xy, case.ground_z, airframe, config)
             with_margin = ground_truth_label(features, case.center_xy, case.ground_z, footprint, config)
-            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin))
+            slack = _position_slack(features, case, airframe, config) if truth.landable else None
+            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin, slack))
     return sites
+
+
+def _position_slack(features, case: SuiteCase, airframe, config) -> float:
+    """The widest footprint margin (to SLACK_RESOLUTION_M, at most SLACK_MAX_M) a landable site still
+    fits with: how far the vehicle may miss the best touchdown point. A wider margin only adds to
+    every zone, so the label is monotonic in it and bisection holds."""
+    from sim.obstacles import ground_truth_label
+
+    fits, fails = 0.0, SLACK_MAX_M
+    if ground_truth_label(features, case.center_xy, case.ground_z,
+                         dataclasses.replace(airframe, margin_m=fails), config).landable:
+        return SLACK_MAX_M
+    while fails - fits > SLACK_RESOLUTION_M:
+        middle = 0.5 * (fits + fails)
+        if ground_truth_label(features, case.center_xy, case.ground_z,
+                              dataclasses.replace(airframe, margin_m=middle), config).landable:
+            fits = middle
+        else:
+            fails = middle
+    return fits
 
 
 def _uniform(rng, lo: float, hi: float) -> float:
@@ -296,7 +325,8 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")
     return CaseResult(case=case, truth_landable=site.truth.landable, truth_reason=site.truth.reason,
-                      truth_limit_usage=site.truth.limit_usage, margin_band=site.margin_band,
+                      truth_limit_usage=site.truth.limit_usage, position_slack_m=site.position_slack_m,
+                      margin_band=site.margin_band,
                       predicted_landable=predicted, undecidable=assessment.undecidable,
                       reason=assessment.reason, touchdown_safe=safe, seconds=seconds,
                       rays=len(scans) * lidar.config.beams, ray_seconds=t_swept - t0,
@@ -390,6 +420,10 @@ class SuiteResult:
             "suite_wall_s": self.wall_s, "per_category": per_category,
             "errors": [_case_entry(c) for c in r if not c.correct],
             "by_truth_limit_usage": _by_usage(r),
+            "exact_geometry_ceiling": [
+                {"allowance_m": m, "correct_fraction": 1.0 - sum(
+                    c.position_slack_m is not None and c.position_slack_m < m for c in r) / len(r)}
+                for m in CEILING_ALLOWANCES_M],
         })
         return summary
 
@@ -408,6 +442,7 @@ def _by_usage(results: list[CaseResult]) -> list[dict]:
 def _case_entry(c: CaseResult) -> dict:
     return {"case": c.case.name, "margin_band": c.margin_band, "truth": c.truth_landable,
             "truth_reason": c.truth_reason, "truth_limit_usage": c.truth_limit_usage,
+            "position_slack_m": c.position_slack_m,
             "predicted": c.predicted_landable, "reason": c.reason,
             "touchdown_safe": c.touchdown_safe, "params": c.case.params}
 
@@ -490,6 +525,10 @@ def _print_tables(s: dict) -> None:
           f"largest metric / its limit; > 1 not landable)")
     for u in s["by_truth_limit_usage"]:
         print(f"{u['usage_from']:>6.2f} - {u['usage_to']:<9.2f}{u['cases']:>7d}{u['wrong']:>7d}{u['wrong_in_margin_band']:>9d}")
+    print()
+    print("exact-geometry ceiling (an assessor knowing every surface exactly, keeping a positional allowance): "
+          + ", ".join(f"{100 * e['allowance_m']:.0f} cm {100 * e['correct_fraction']:.1f} %"
+                      for e in s["exact_geometry_ceiling"]))
     print()
     print(f"{'category':18s}{'cases':>7s}{'band':>6s}{'correct':>9s}{'false L':>9s}{'false U':>9s}{'undecid.':>10s}")
     for name, e in s["per_category"].items():

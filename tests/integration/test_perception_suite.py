@@ -50,6 +50,8 @@ def test_generated_suite_confusion_matrix():
     assert s["critical_false_landable"] == 0, s["errors"]
     assert s["unsafe_touchdowns"] == 0, s["errors"]
     assert s["passed"]
+    ceiling = [e["correct_fraction"] for e in s["exact_geometry_ceiling"]]
+    assert ceiling == sorted(ceiling, reverse=True) and ceiling[0] <= 1.0
     bins = s["by_truth_limit_usage"]
     assert sum(b["cases"] for b in bins) == s["cases"] and sum(b["wrong"] for b in bins) == len(s["errors"])
     # Noise and pose error really vary over the suite.
@@ -72,6 +74,10 @@ def test_every_draw_is_kept_and_the_band_comes_from_the_geometry():
         with_margin = ground_truth_label(site.features, c.center_xy, c.ground_z, footprint, config)
         assert site.truth.landable == truth.landable
         assert site.margin_band == (truth.landable != with_margin.landable)
+        # The positional slack of a landable site says the same: it is in the band iff it cannot keep the margin.
+        assert (site.position_slack_m is not None) == truth.landable
+        if truth.landable:
+            assert site.margin_band == (site.position_slack_m < footprint.margin_m)
         flips += site.margin_band
     assert flips >= 1
 
