@@ -168,17 +168,16 @@ def _position_slack(features, case: SuiteCase, airframe, config) -> float:
     every zone, so the label is monotonic in it and bisection holds."""
     from sim.obstacles import ground_truth_label
 
-    fits, fails = 0.0, SLACK_MAX_M
-    if ground_truth_label(features, case.center_xy, case.ground_z,
-                         dataclasses.replace(airframe, margin_m=fails), config).landable:
+    def landable_with(margin_m: float) -> bool:
+        return ground_truth_label(features, case.center_xy, case.ground_z,
+                                  dataclasses.replace(airframe, margin_m=margin_m), config).landable
+
+    if landable_with(SLACK_MAX_M):
         return SLACK_MAX_M
+    fits, fails = 0.0, SLACK_MAX_M
     while fails - fits > SLACK_RESOLUTION_M:
         middle = 0.5 * (fits + fails)
-        if ground_truth_label(features, case.center_xy, case.ground_z,
-                              dataclasses.replace(airframe, margin_m=middle), config).landable:
-            fits = middle
-        else:
-            fails = middle
+        fits, fails = (middle, fails) if landable_with(middle) else (fits, middle)
     return fits
 
 
