@@ -2,7 +2,8 @@
 
 Cells are square, `cell_m` wide (5 cm by default: a foot is a 2 cm sphere,
 and 10 cm cells average a 6 cm rock down to half its height), covering a square of side 2 * half_size_m
-around `center_xy`. Points outside are ignored. A cell nobody hit has count
+around `center_xy`. Points outside are ignored, and so are points above
+`max_z_m`: a ceiling or an overhang the upper beams see is not the ground. A cell nobody hit has count
 0 and NaN mean and spread: unknown, never flat. Scans fuse by accumulating
 sums, so the order of scans does not matter.
 """
@@ -17,12 +18,14 @@ from perception.lidar import Scan
 
 
 class ElevationMap:
-    def __init__(self, center_xy: tuple[float, float], half_size_m: float = 1.5, cell_m: float = 0.05):
+    def __init__(self, center_xy: tuple[float, float], half_size_m: float = 1.5, cell_m: float = 0.05,
+                 max_z_m: float = math.inf):
         require_range("cell_m", cell_m, 0.0, 10.0, lo_open=True)
         require_range("half_size_m", half_size_m, 0.0, 1000.0, lo_open=True)
         if half_size_m < cell_m:
             raise PerceptionError(f"half_size_m: must be at least one cell ({cell_m} m), got {half_size_m}")
         self.cell_m = float(cell_m)
+        self.max_z_m = float(max_z_m)
         self.cells = int(math.ceil(2.0 * half_size_m / cell_m))
         self.center_xy = np.asarray(center_xy, float)
         self.half_size_m = 0.5 * self.cells * self.cell_m
@@ -38,7 +41,8 @@ class ElevationMap:
         """Fuse world points (k, 3); returns how many fell inside the map."""
         points = np.asarray(points_m, float).reshape(-1, 3)
         ij = np.floor((points[:, :2] - self.origin_xy) / self.cell_m).astype(np.int64)
-        inside = np.all((ij >= 0) & (ij < self.cells), axis=1) & np.isfinite(points[:, 2])
+        z_all = points[:, 2]
+        inside = np.all((ij >= 0) & (ij < self.cells), axis=1) & np.isfinite(z_all) & (z_all <= self.max_z_m)
         if not inside.any():
             return 0
         z = points[inside, 2]

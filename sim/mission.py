@@ -1,19 +1,22 @@
 """The mission executive: fly the planner's policy tree with live outcomes.
 
-`FlyTo(i)`: fly the leg to the hover point over site i at cruise height,
-settle, sweep the lidar by yawing the vehicle (a scan every scan period),
+`FlyTo(i)`: fly the planned route (`sim/routes.py`: up to the cruise floor,
+around or over structures, down to the hover point) to site i as one smooth
+trajectory, settle, sweep the lidar by yawing the vehicle (a scan every scan period),
 assess; an undecidable site is swept once more and then counts as bad.
 Branch on the perceived outcome. `Land(i)`: if i is not the current site,
 fly back and quick-sense it (a shorter sweep), then descend until the
 touchdown detector fires. `ReturnToBase`: fly home and land on the pad.
 
 Safety monitors run at every control tick and end the run: a contact of any
-vehicle geom but the feet, tilt beyond the limit, leaving the map, a
+vehicle geom but the feet, any contact with a structure, tilt beyond the limit, leaving the map, a
 non-finite state (`crashed`), or the time limit (`timeout`).
 
 Cost accounting uses the planner's cost model: the same actions priced with
 measured flight (path length or time) and the real touchdown point, beside
-the planner's expected cost and the model cost of the branch taken.
+the planner's expected cost and the model cost of the branch taken. Each
+flown leg is logged beside its plan (`legs`), and the closest approach of the
+airframe to any structure over the whole flight (`min_clearance_m`).
 """
 from __future__ import annotations
 
@@ -22,11 +25,13 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+import mujoco
 import numpy as np
 
 from controller.state import tilt_rad
 from sim.flight import AIR_DENSITY_KGPM3
-from sim.scenario import Scenario, flight_leg, hover_point, land2goal_cost
+from sim.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
+from sim.scenario import Scenario
 from sim.world import World
 
 TOUCHDOWN_SETTLE_S = 0.5
@@ -41,6 +46,9 @@ MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
 VIDEO_SCAN_STRIDE = 8
 VIDEO_SCANS_SHOWN = 40
+# Within this of a structure (by the airframe's bounding sphere), the clearance is
+# measured geom to geom; further out the bounding-sphere distance is exact enough.
+EXACT_CLEARANCE_WITHIN_M = 1.0
 
 
 class MissionEnded(Exception):
@@ -85,7 +93,7 @@ class Mission:
     `progress(phase, t_s)` is called about once per sim second for the CLI.
     """
 
-    def __init__(self, scenario: Scenario, world: World, problem, plan, recorder=None,
+    def __init__(self, scenario: Scenario, world: World, problem, plan, routes: RouteTable, recorder=None,
                  progress: Callable[[str, float], None] | None = None):
         from controller.gains import load_gains
         from perception.assess import AssessConfig
@@ -97,6 +105,7 @@ class Mission:
         self.world = world
         self.problem = problem
         self.plan = plan
+        self.routes = routes
         self.recorder = recorder
         self.progress = progress
         m = scenario.mission
@@ -115,6 +124,14 @@ class Mission:
         self._vehicle_geom[list(world.vehicle_geom_ids)] = True
         self._body_geom = self._vehicle_geom.copy()  # vehicle geoms that must never touch anything
         self._body_geom[list(world.foot_geom_ids)] = False
+        self._structure_geom = np.zeros(world.model.ngeom, bool)
+        self._structure_geom[list(world.structure_geom_ids)] = True
+        self._structure_geom_ids = np.array(sorted(world.structure_geom_ids), int)
+        self._vehicle_geom_ids = np.array(sorted(world.vehicle_geom_ids), int)
+        self._bounding_radius_m = self._vehicle_bounding_radius_m()
+        self.min_clearance_m = math.inf
+        self.legs: list[dict[str, Any]] = []
+        self.flown_paths: list[np.ndarray] = []  # waypoints of every leg flown or in flight, for the video
         self.phase = "idle"
         self.target: str | None = None
         self.message = ""
@@ -133,7 +150,7 @@ class Mission:
         self._scan_points: np.ndarray | None = None
         self.touchdown_error_m: float | None = None
         self._open_leg: tuple[float, float] | None = None  # (t, distance) at the start of the leg in flight
-        self._cruise_from_t: float | None = None
+        self._cruise_from_z: float | None = None
         self.touchdown_xyz: np.ndarray | None = None
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
 
@@ -195,48 +212,61 @@ class Mission:
         site = self.scenario.sites[site_index]
         target = hover_point(self.scenario, self.world.terrain, site.xy)
         self._set_phase("takeoff" if location is None else "cruise", site.name)
-        self._fly_leg(target, cost_kind="fly", where=f"{self._loc_name(location)}->{site.name}")
+        route = self.routes.route(self._route_index(location), site_index + 1)
+        self._fly_leg(route, target, cost_kind="fly", where=f"{self._loc_name(location)}->{site.name}")
 
     def _return_to_base(self, location: int | None) -> None:
         base_xy = self.scenario.base_xy
         self._set_phase("return", "base")
         target = hover_point(self.scenario, self.world.terrain, base_xy)
+        where = f"{self._loc_name(location)}->base"
         self._open_leg = self._measure_start()
-        self._fly_leg(target, cost_kind=None, where="")
+        self._fly_leg(self.routes.route(self._route_index(location), 0), target, cost_kind=None, where=where)
         self._descend(np.array([*base_xy, self.world.base_ground_m[2]]), "base")
-        self.costs.add("return2base", f"{self._loc_name(location)}->base",
-                       self._measured_since(self._open_leg) + self.scenario.planner.return2base_penalty)
+        flown = self._measured_since(self._open_leg)
+        self.legs[-1]["flown_length_m"] = self.distance_m - self._open_leg[1]
+        self.costs.add("return2base", where, flown + self.scenario.planner.return2base_penalty)
         self._open_leg = None
 
-    def _fly_leg(self, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
-        from controller.trajectory import MinJerkPath, unwrap_yaw
+    def _fly_leg(self, route: Route, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
+        """Fly `route`'s trajectory from where the vehicle is to `target_m` (the route's end, or
+        the hover point above it when the route ends on the ground)."""
+        from controller.trajectory import CornerPath, unwrap_yaw
 
         start = self.flight.estimate.position_m.copy()
-        leg = flight_leg(self.scenario, self.world.terrain, start, target_m)
         yaw0 = self.flight.estimate.yaw_rad
         d = target_m[:2] - start[:2]
         heading = unwrap_yaw(yaw0, math.atan2(d[1], d[0])) if np.hypot(*d) > MIN_TURN_DISTANCE_M else yaw0
-        # Turn over the horizontal segment, the long one: the same turn (up to
-        # half a revolution after a sweep) squeezed into a one-metre climb
-        # saturates the motors on yaw torque.
-        wps = leg.waypoints_m
-        turned_at = next((i + 1 for i in range(len(wps) - 1)
-                          if math.dist(wps[i, :2], wps[i + 1, :2]) > 0.05), 1)
-        yaws = [yaw0 if i < turned_at else heading for i in range(len(wps))]
+        # The planned waypoints (with any the clearance check inserted) are kept;
+        # only the ends move to where the vehicle is and where it must stop.
+        waypoints = route.trajectory.waypoints_m.copy()
+        waypoints[0], waypoints[-1] = start, target_m
         t0 = self.flight.t
+        ref = CornerPath(waypoints, yaw0, heading, start_time_s=t0, limits=path_limits(self.scenario))
+        self.flown_paths.append(waypoints)
+        leg_start = self._measure_start()
         if cost_kind is not None:
-            self._open_leg = self._measure_start()
-        ref = MinJerkPath(leg.waypoints_m, yaws, start_time_s=t0, durations_s=leg.durations_s)
+            self._open_leg = leg_start
         self.flight.set_reference(ref)
         if self.phase == "takeoff":
-            self._cruise_from_t = t0 + float(leg.durations_s[0])  # the climb is the first segment
+            self._cruise_from_z = float(waypoints[1, 2]) - ARRIVAL_TOLERANCE_M  # the climb ends at the first corner
         settle = self.scenario.mission.settle_time_s
         self._run_until(lambda f: f.t >= ref.end_time_s + settle
                         and np.linalg.norm(f.estimate.position_m - target_m) < ARRIVAL_TOLERANCE_M,
-                        ref.end_time_s - t0 + settle + LEG_TIMEOUT_MARGIN_S, f"reach {where or 'base'}")
+                        ref.end_time_s - t0 + settle + LEG_TIMEOUT_MARGIN_S, f"reach {where.split('->')[-1]}")
+        names = where.split("->")
+        self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
+                          "flown_length_m": self.distance_m - leg_start[1],
+                          "planned_cost": route.cost(self.scenario.planner.cost_model),
+                          "straight_length_m": route.straight_length_m,
+                          "planned_duration_s": route.duration_s, "flown_duration_s": self.flight.t - t0,
+                          "waypoints_m": route.waypoints_m.round(3).tolist()})
         if cost_kind is not None:
             self.costs.add(cost_kind, where, self._measured_since(self._open_leg))
             self._open_leg = None
+
+    def _route_index(self, location: int | None) -> int:
+        return 0 if location is None else location + 1
 
     def _measure_start(self) -> tuple[float, float]:
         return self.flight.t, self.distance_m
@@ -257,7 +287,9 @@ class Mission:
         self._set_phase("quicksense" if quick else "sense", site.name)
         if not quick:
             self.visited.append(site.name)
-        emap = ElevationMap(site.xy, half_size_m=sc.world.pad_radius_m)
+        # Returns from above half the scan height (a ceiling, an overhang) are not the site's ground.
+        ground_z = float(self.world.site_ground_m[site_index][2])
+        emap = ElevationMap(site.xy, half_size_m=sc.world.pad_radius_m, max_z_m=ground_z + 0.5 * m.scan_height_m)
         self._event("sense_start", site=site.name, quick=quick)
         # A quick check is one sweep, never repeated; a full sense may re-scan
         # (sweeping back) while the site is undecidable.
@@ -361,8 +393,8 @@ class Mission:
         d, w = self.world.data, self.world
         t = flight.t
         self._monitor(t)
-        if self._cruise_from_t is not None and t >= self._cruise_from_t:
-            self._cruise_from_t = None
+        if self._cruise_from_z is not None and flight.estimate.position_m[2] >= self._cruise_from_z:
+            self._cruise_from_z = None
             self._set_phase("cruise", self.target)
         if self._scan_sink is not None:
             self._scan_sink(t)
@@ -391,11 +423,14 @@ class Mission:
             raise MissionEnded("crashed", "non-finite simulation state")
         if d.ncon:
             pairs = d.contact.geom[:d.ncon]
-            hit = self._body_geom[pairs] & ~self._vehicle_geom[pairs[:, ::-1]]
+            hit = ((self._body_geom[pairs] & ~self._vehicle_geom[pairs[:, ::-1]])
+                   | (self._vehicle_geom[pairs] & self._structure_geom[pairs[:, ::-1]]))
             if hit.any():
                 k, side = np.argwhere(hit)[0]
                 g, other = pairs[k, side], pairs[k, 1 - side]
                 raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
+        if len(self._structure_geom_ids):
+            self._update_clearance()
         tilt = float(tilt_rad(d.xquat[w.vehicle_body_id]))
         self.max_tilt_rad = max(self.max_tilt_rad, tilt)
         if tilt > self.tilt_limit_rad:
@@ -404,6 +439,25 @@ class Mission:
             raise MissionEnded("crashed", "left the map")
         if t > self.scenario.mission.time_limit_s:
             raise MissionEnded("timeout", f"time limit {self.scenario.mission.time_limit_s:.0f} s")
+
+    def _vehicle_bounding_radius_m(self) -> float:
+        m, d, body = self.world.model, self.world.data, self.world.vehicle_body_id
+        centre = d.xpos[body]
+        return float(max(np.linalg.norm(d.geom_xpos[g] - centre) + m.geom_rbound[g] for g in self._vehicle_geom_ids))
+
+    def _update_clearance(self) -> None:
+        """Closest approach of the airframe to any structure: by its bounding sphere
+        when far, geom to geom (`mj_geomDistance`) when within `EXACT_CLEARANCE_WITHIN_M`."""
+        w = self.world
+        centre = w.data.xpos[w.vehicle_body_id]
+        sphere = float(w.prior.structure_clearance_m(centre)[0]) - self._bounding_radius_m
+        if sphere >= EXACT_CLEARANCE_WITHIN_M:
+            self.min_clearance_m = min(self.min_clearance_m, sphere)
+            return
+        for s in self._structure_geom_ids:
+            for g in self._vehicle_geom_ids:
+                distance = mujoco.mj_geomDistance(w.model, w.data, int(g), int(s), EXACT_CLEARANCE_WITHIN_M + 1.0, None)
+                self.min_clearance_m = min(self.min_clearance_m, float(distance))
 
     def _record(self, flight, t: float, thrust: np.ndarray) -> None:
         d, w = self.world.data, self.world
@@ -433,7 +487,8 @@ class Mission:
         return HudState(phase=self.phase, target_site=self.target, sites=sites,
                         expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual + (
                             0.0 if self._open_leg is None else self._measured_since(self._open_leg)),
-                        message=self.message, title=self.scenario.name)
+                        message=self.message, title=self.scenario.name,
+                        planned_paths_m=tuple(self.flown_paths))
 
     # ------------------------------------------------------------ bookkeeping
     def _set_phase(self, phase: str, target: str | None) -> None:
@@ -480,19 +535,24 @@ class Mission:
             "touchdown_error_m": self.touchdown_error_m,
             "touchdown_m": None if self.touchdown_xyz is None else [float(x) for x in self.touchdown_xyz],
             "max_tilt_deg": math.degrees(self.max_tilt_rad),
+            "min_clearance_m": None if math.isinf(self.min_clearance_m) else self.min_clearance_m,
+            "legs": [dict(leg) for leg in self.legs],
+            "route_planning_time_s": self.routes.planning_time_s,
             "plan": self.plan.to_dict(),
         }
 
 
 def plan_mission(scenario: Scenario, world: World):
-    """The planner's problem (priors + geometry) and its plan."""
+    """The routes between every pair of locations on the prior map, the planner's
+    problem priced with them (priors + geometry) and its plan."""
     from planner import solve
-    from sim.scenario import landing_problem
+    from sim.routes import landing_problem, plan_routes
 
-    problem = landing_problem(scenario, world.terrain)
+    routes = plan_routes(scenario, world.prior)
+    problem = landing_problem(scenario, routes)
     p = scenario.planner
     plan = solve(problem, algorithm=p.algorithm, memory_slots=p.memory_slots, time_limit_s=p.time_limit_s)
-    return problem, plan
+    return problem, plan, routes
 
 
 def run_scenario(scenario: Scenario, recorder=None, progress=None) -> dict[str, Any]:
@@ -500,5 +560,5 @@ def run_scenario(scenario: Scenario, recorder=None, progress=None) -> dict[str, 
     from sim.world import build_world
 
     world = build_world(scenario)
-    problem, plan = plan_mission(scenario, world)
-    return Mission(scenario, world, problem, plan, recorder=recorder, progress=progress).run()
+    problem, plan, routes = plan_mission(scenario, world)
+    return Mission(scenario, world, problem, plan, routes, recorder=recorder, progress=progress).run()

@@ -1,14 +1,15 @@
 """PNG plots of a finished (or interrupted) run, into its output folder.
 
-- `top_view.png`: terrain heights, base, goal, sites coloured by perceived
-  outcome, the flown path and the policy tree.
+- `top_view.png`: terrain heights, the structures (footprints shaded by top
+  height), base, goal, sites coloured by perceived outcome, the planned path of
+  each flown leg (dashed) beside the flown path, and the policy tree.
 - `timeseries.png`: altitude, speed, tilt and motor thrusts over time, with
   the mission phases as background bands.
 - `assessment_<site>.png`: each sensed site's elevation map and verdict, by
   `perception.assess.plot_assessment`.
 
 Inputs are the run's own files (`summary.json`, `telemetry.npz`) plus the
-scenario and terrain for the map. Matplotlib runs headless (Agg figures, no
+scenario and its prior map (`sim.terrain.PriorMap`: terrain and structures). Matplotlib runs headless (Agg figures, no
 pyplot state), so plotting is safe from any thread.
 """
 from __future__ import annotations
@@ -24,6 +25,10 @@ from controller.state import tilt_rad
 from sim.recorder import SUMMARY_FILE, TELEMETRY_FILE
 
 OUTCOME_COLORS = {"good": "#2ca02c", "bad": "#d62728", "unknown": "#9e9e9e"}
+PLANNED_PATH_COLOR = "#e03ce6"   # the video's planned-path magenta; the flown path is blue
+# Structure footprints take this part of the grey colormap (low = light), so the
+# lowest stays visible on the terrain and the tallest does not hide its label.
+STRUCTURE_SHADES = (0.3, 0.85)
 PHASE_COLORS = ("#1f77b4", "#ff7f0e", "#2ca02c", "#d62728", "#9467bd", "#8c564b", "#e377c2",
                 "#7f7f7f", "#bcbd22", "#17becf")
 
@@ -90,10 +95,46 @@ def _draw_policy(ax, policy: dict, points: np.ndarray) -> None:
     draw(policy, 0, 0, True)
 
 
-def plot_top_view(path_png: Path, scenario, terrain, summary: Mapping[str, Any],
-                  telemetry: Mapping[str, np.ndarray] | None) -> Path:
+def _draw_structures(fig, ax, structures) -> None:
+    """Footprints filled by top height (grey: darker is taller), each labelled with it;
+    cylinders as circles. The patches carry gid "structure_<name>"."""
+    from matplotlib import colormaps
+    from matplotlib.cm import ScalarMappable
+    from matplotlib.colors import ListedColormap, Normalize
+    from matplotlib.patches import Circle, Polygon
+
+    tops = np.array([s.top_z_m for s in structures])
+    cmap = ListedColormap(colormaps["Greys"](np.linspace(*STRUCTURE_SHADES, 256)))
+    norm = Normalize(tops.min(), max(tops.max(), tops.min() + 1.0))
+    for s in structures:
+        style = dict(facecolor=cmap(norm(s.top_z_m)), edgecolor="k", lw=0.8, zorder=3, gid=f"structure_{s.name}")
+        if s.shape == "cylinder":
+            ax.add_patch(Circle(s.center_xy_m, s.half_xy_m[0], **style))
+        else:
+            ax.add_patch(Polygon(s.footprint_outline_xy(), closed=True, **style))
+        ax.annotate(f"{s.name}\n{s.top_z_m:.1f} m", s.center_xy_m, ha="center", va="center", fontsize=6,
+                    color="w" if norm(s.top_z_m) > 0.5 else "k", zorder=3)
+    fig.colorbar(ScalarMappable(norm, cmap), ax=ax, label="structure top [m]", location="bottom", shrink=0.6,
+                 aspect=40)
+
+
+def _draw_planned_paths(ax, legs) -> None:
+    """The planned path of each flown leg (`summary["legs"][i]["waypoints_m"]`), dashed and
+    over the flown path: where the vehicle followed the plan, both show."""
+    label = "planned paths"
+    for leg in legs:
+        waypoints = np.asarray(leg.get("waypoints_m", ()), float).reshape(-1, 3)
+        if len(waypoints) >= 2:
+            ax.plot(waypoints[:, 0], waypoints[:, 1], "--", color=PLANNED_PATH_COLOR, lw=1.4, label=label,
+                    zorder=4.5, gid="planned_path")
+            label = None
+
+
+def top_view_figure(scenario, prior, summary: Mapping[str, Any], telemetry: Mapping[str, np.ndarray] | None):
+    """The top view as a matplotlib Figure (what `plot_top_view` saves)."""
     fig = _figure(7.5, 6.5)
     ax = fig.add_subplot()
+    terrain = prior.terrain
     h = terrain.heights_m
     ny, nx = h.shape
     x0, y0 = terrain.origin_xy_m
@@ -110,6 +151,9 @@ def plot_top_view(path_png: Path, scenario, terrain, summary: Mapping[str, Any],
     policy = _policy_dict((summary.get("plan") or {}).get("policy"))
     if policy:
         _draw_policy(ax, policy, points)
+    if prior.structures:
+        _draw_structures(fig, ax, prior.structures)
+    _draw_planned_paths(ax, summary.get("legs") or ())
     if telemetry is not None and len(telemetry.get("position_m", ())):
         path = telemetry["position_m"]
         ax.plot(path[:, 0], path[:, 1], color="#1f3cff", lw=1.6, label="flown path", zorder=4)
@@ -131,7 +175,12 @@ def plot_top_view(path_png: Path, scenario, terrain, summary: Mapping[str, Any],
     outcome = summary.get("outcome", "?") + (f" at {landed}" if landed else "")
     ax.set_title(f"{scenario.name}: {outcome}   (policy: solid after good, dashed after bad)", fontsize=10)
     ax.legend(loc="lower right", fontsize=7, framealpha=0.85)
-    fig.savefig(path_png)
+    return fig
+
+
+def plot_top_view(path_png: Path, scenario, prior, summary: Mapping[str, Any],
+                  telemetry: Mapping[str, np.ndarray] | None) -> Path:
+    top_view_figure(scenario, prior, summary, telemetry).savefig(path_png)
     return path_png
 
 
@@ -191,15 +240,16 @@ def plot_assessments(out_dir: Path, assessments: Mapping[str, tuple[Any, Any]]) 
     return paths
 
 
-def plot_run(out_dir: str | Path, scenario, terrain, summary: Mapping[str, Any] | None = None,
+def plot_run(out_dir: str | Path, scenario, prior, summary: Mapping[str, Any] | None = None,
              assessments: Mapping[str, tuple[Any, Any]] | None = None) -> list[Path]:
-    """All plots of one run; reads summary.json (unless given) and telemetry.npz from out_dir."""
+    """All plots of one run; reads summary.json (unless given) and telemetry.npz from out_dir.
+    `prior` is the run's `sim.terrain.PriorMap` (terrain and structures)."""
     out_dir = Path(out_dir)
     if summary is None:
         summary_path = out_dir / SUMMARY_FILE
         summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
     telemetry = load_telemetry(out_dir)
-    paths = [plot_top_view(out_dir / "top_view.png", scenario, terrain, summary, telemetry)]
+    paths = [plot_top_view(out_dir / "top_view.png", scenario, prior, summary, telemetry)]
     if telemetry is not None and len(telemetry["time_s"]):
         paths.append(plot_timeseries(out_dir / "timeseries.png", telemetry, title=scenario.name))
     else:

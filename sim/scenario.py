@@ -5,8 +5,8 @@ the prior knowledge the planner gets (site positions, `p_good`, costs, the
 prior terrain map), the ground truth the world is built from (`truth`,
 `obstacle`, `slope_deg`, `rubble_m`), and settings of the run (wind,
 controller and lidar overrides, mission limits, `[expect]`). Only
-`sim/world.py` reads the truth; `landing_problem` uses priors and geometry
-only.
+`sim/world.py` reads the truth; `sim.routes.landing_problem` uses priors and
+geometry only. Terrain and structure geometry live in `sim/terrain.py`.
 
 Every key is documented in `docs/scenarios.md`. Every error names the file
 and the key (`ScenarioError`, an input error: the CLI exits 2).
@@ -20,11 +20,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
-import numpy as np
-
-from planner import ALGORITHMS, LandingProblem
+from planner import ALGORITHMS
 
 TERRAINS = ("flat", "hills", "heightmap")
+SHAPES = ("box", "cylinder")
 TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
@@ -53,6 +52,8 @@ class WorldConfig:
     tile_m: float = 40.0
     pad_radius_m: float = 3.0
     pad_blend_m: float = 4.0
+    ceiling_m: float | None = None
+    path_cell_m: float = 1.0
 
     @property
     def half_extent_m(self) -> tuple[float, float]:
@@ -89,6 +90,20 @@ class SiteConfig:
 
 
 @dataclass(frozen=True)
+class StructureConfig:
+    """A box (`size_m` = length along x, width along y, height, before `yaw_deg`)
+    or a vertical cylinder (`radius_m`, `height_m`), centred at `xy` on the map."""
+
+    name: str
+    shape: str
+    xy: tuple[float, float]
+    size_m: tuple[float, float, float] | None = None
+    yaw_deg: float = 0.0
+    radius_m: float | None = None
+    height_m: float | None = None
+
+
+@dataclass(frozen=True)
 class WindConfig:
     mean_mps: tuple[float, float] = (0.0, 0.0)
     gust_mps: float = 0.0
@@ -108,6 +123,7 @@ class MissionConfig:
     max_rescans: int = 1
     time_limit_s: float = 300.0
     tilt_limit_deg: float = 60.0
+    clearance_m: float = 0.6
 
 
 @dataclass(frozen=True)
@@ -118,6 +134,8 @@ class ExpectConfig:
     max_touchdown_error_m: float = 0.5
     cost_rel_tol: float = 0.15
     perceived_equals_truth: bool = True
+    min_clearance_m: float = 0.3
+    min_detour_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -130,6 +148,7 @@ class Scenario:
     goal_xy: tuple[float, float]
     planner: PlannerConfig
     sites: tuple[SiteConfig, ...]
+    structures: tuple[StructureConfig, ...] = ()
     wind: WindConfig = field(default_factory=WindConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
     controller_overrides: tuple[tuple[str, Any], ...] = ()
@@ -187,6 +206,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     goal_xy = r.table("goal").done_with(lambda t: t.xy("xy"))
     planner = _planner(r.table("planner", required=False))
     sites = tuple(_site(t) for t in r.array_of_tables("sites"))
+    structures = tuple(_structure(t, i) for i, t in enumerate(r.array_of_tables("structures", required=False)))
     wind = _wind(r.table("wind", required=False))
     mission = _mission(r.table("mission", required=False))
     controller = _controller_overrides(r.table("controller", required=False))
@@ -198,6 +218,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     r.finish()
 
     _check_geometry(source, world, base_xy, goal_xy, sites, planner)
+    _check_structures(source, world, base_xy, sites, structures)
     if expect is not None:
         names = {s.name for s in sites}
         if expect.landed_site is not None and expect.landed_site not in names:
@@ -206,7 +227,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
             if v not in names:
                 raise ScenarioError(f"{source}: expect.visited: no site named {v!r}")
     return Scenario(name=name, source=source, seed=seed, world=world, base_xy=base_xy,
-                    goal_xy=goal_xy, planner=planner, sites=sites, wind=wind,
+                    goal_xy=goal_xy, planner=planner, sites=sites, structures=structures, wind=wind,
                     mission=mission, controller_overrides=controller,
                     lidar_overrides=lidar, assess_overrides=assess, estimator_noise=noise, expect=expect,
                     description=description)
@@ -238,6 +259,8 @@ def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
         tile_m=t.number("tile_m", default=d.tile_m, lo=5.0, hi=500.0),
         pad_radius_m=t.number("pad_radius_m", default=d.pad_radius_m, lo=1.0, hi=20.0),
         pad_blend_m=t.number("pad_blend_m", default=d.pad_blend_m, lo=0.5, hi=50.0),
+        ceiling_m=t.number("ceiling_m", default=None, lo=2.0, hi=200.0),
+        path_cell_m=t.number("path_cell_m", default=d.path_cell_m, lo=0.1, hi=5.0),
     )
     t.finish()
     return cfg
@@ -284,6 +307,32 @@ def _site(t: "_Reader") -> SiteConfig:
     return cfg
 
 
+def _structure(t: "_Reader", index: int) -> StructureConfig:
+    shape = t.choice("shape", SHAPES)
+    needs = {"box": ("size_m",), "cylinder": ("radius_m", "height_m")}
+    for key in ("size_m", "yaw_deg", "radius_m", "height_m"):
+        owner = "box" if key in ("size_m", "yaw_deg") else "cylinder"
+        if owner != shape and key in t.keys():
+            t._fail(key, f"only for shape = {owner!r} (shape is {shape!r})")
+    for key in needs[shape]:
+        if key not in t.keys():
+            t._fail(key, f"required when shape = {shape!r}")
+    size = None
+    if shape == "box":
+        size = t.numbers("size_m", 3, lo=0.05, hi=2000.0)
+    cfg = StructureConfig(
+        name=t.string("name", default=f"structure{index}"),
+        shape=shape,
+        xy=t.xy("xy"),
+        size_m=size,
+        yaw_deg=t.number("yaw_deg", default=0.0, lo=-360.0, hi=360.0) if shape == "box" else 0.0,
+        radius_m=t.number("radius_m", lo=0.02, hi=500.0) if shape == "cylinder" else None,
+        height_m=t.number("height_m", lo=0.05, hi=500.0) if shape == "cylinder" else None,
+    )
+    t.finish()
+    return cfg
+
+
 def _wind(t: "_Reader") -> WindConfig:
     d = WindConfig()
     cfg = WindConfig(
@@ -310,7 +359,7 @@ def _mission(t: "_Reader") -> MissionConfig:
 
 
 _MISSION_RANGES = {
-    "cruise_height_m": (2.0, 100.0),
+    "cruise_height_m": (1.5, 100.0),
     "cruise_speed_mps": (0.5, 20.0),
     "climb_speed_mps": (0.3, 10.0),
     "max_accel_mps2": (0.5, 10.0),
@@ -320,6 +369,7 @@ _MISSION_RANGES = {
     "settle_time_s": (0.0, 10.0),
     "time_limit_s": (1.0, 7200.0),
     "tilt_limit_deg": (2.0, 90.0),
+    "clearance_m": (0.1, 20.0),
 }
 
 
@@ -378,6 +428,8 @@ def _expect(t: "_Reader") -> ExpectConfig:
         max_touchdown_error_m=t.number("max_touchdown_error_m", default=d.max_touchdown_error_m, lo=0.0),
         cost_rel_tol=t.number("cost_rel_tol", default=d.cost_rel_tol, lo=0.0, hi=10.0),
         perceived_equals_truth=t.boolean("perceived_equals_truth", default=d.perceived_equals_truth),
+        min_clearance_m=t.number("min_clearance_m", default=d.min_clearance_m, lo=0.0),
+        min_detour_m=t.number("min_detour_m", default=None, lo=0.0),
     )
     t.finish()
     if cfg.landed_site is not None and cfg.outcome != "landed":
@@ -403,12 +455,39 @@ def _check_geometry(source, world, base_xy, goal_xy, sites, planner) -> None:
             raise ScenarioError(f"{source}: {key}.xy: site {s.name!r} at {list(s.xy)} is off the map "
                                 f"(size_m {list(world.size_m)}, centred at 0, margin {margin} m)")
         for other, xy in seen.items():
-            if math.dist(xy, s.xy) < 2.0 * (world.pad_radius_m + world.pad_blend_m):
+            if math.dist(xy, s.xy) < 2.0 * world.pad_radius_m:
                 raise ScenarioError(f"{source}: {key}.xy: site {s.name!r} is {math.dist(xy, s.xy):.1f} m from "
-                                    f"{other!r}; pads need {2 * (world.pad_radius_m + world.pad_blend_m):.1f} m")
+                                    f"{other!r}; landing areas (pad_radius_m {world.pad_radius_m}) need "
+                                    f"{2 * world.pad_radius_m:.1f} m")
         seen[s.name] = s.xy
     if planner.memory_slots > len(sites):
         raise ScenarioError(f"{source}: planner.memory_slots: {planner.memory_slots} > number of sites {len(sites)}")
+
+
+def _check_structures(source, world, base_xy, sites, structures) -> None:
+    """Structures stay on the map and off the base and every site's landing area."""
+    from sim.terrain import Structure  # sim.terrain builds on these dataclasses: import it late
+
+    hx, hy = world.half_extent_m
+    areas = [("base", base_xy)] + [(f"site {s.name!r}", s.xy) for s in sites]
+    seen: set[str] = set()
+    for i, cfg in enumerate(structures):
+        key = f"structures[{i}]"
+        if cfg.name in seen:
+            raise ScenarioError(f"{source}: {key}.name: duplicate structure name {cfg.name!r}")
+        seen.add(cfg.name)
+        half = (0.5 * cfg.size_m[0], 0.5 * cfg.size_m[1]) if cfg.shape == "box" else (cfg.radius_m, cfg.radius_m)
+        solid = Structure(cfg.name, cfg.shape, cfg.xy, half, math.radians(cfg.yaw_deg), 0.0, 1.0)
+        outline = solid.footprint_outline_xy()
+        if (abs(outline[:, 0]) > hx).any() or (abs(outline[:, 1]) > hy).any():
+            raise ScenarioError(f"{source}: {key}: structure {cfg.name!r} reaches off the map "
+                                f"(size_m {list(world.size_m)}, centred at 0)")
+        for what, xy in areas:
+            gap = float(solid.footprint_distance_m(xy))
+            if gap < world.pad_radius_m:
+                raise ScenarioError(f"{source}: {key}: structure {cfg.name!r} covers the landing area of {what} "
+                                    f"(its footprint is {max(gap, 0.0):.1f} m from the centre, "
+                                    f"pad_radius_m {world.pad_radius_m})")
 
 
 # --------------------------------------------------------------------------
@@ -559,16 +638,29 @@ class _Reader:
     def xy(self, key):
         return self.pair(key)
 
+    def numbers(self, key, n: int, lo: float | None = None, hi: float | None = None) -> tuple[float, ...]:
+        v = self._get(key, None, True)
+        if (not isinstance(v, list) or len(v) != n
+                or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
+            self._fail(key, f"expected {n} numbers, got {v!r}")
+        out = tuple(float(x) for x in v)
+        for x in out:
+            if not math.isfinite(x) or (lo is not None and x < lo) or (hi is not None and x > hi):
+                self._fail(key, f"{list(v)}: each must be finite and in [{lo}, {hi}]")
+        return out
+
     def table(self, key, required: bool = True) -> "_Reader":
         v = self._get(key, None, required)
         if v is not None and not isinstance(v, dict):
             self._fail(key, f"expected a table [{self.where}{key}], got {type(v).__name__}")
         return _Reader(v, self.source, f"{self.where}{key}.")
 
-    def array_of_tables(self, key) -> list["_Reader"]:
-        v = self._get(key, None, True)
+    def array_of_tables(self, key, required: bool = True) -> list["_Reader"]:
+        v = self._get(key, None, required)
+        if v is None:
+            return []
         if not isinstance(v, list) or not all(isinstance(x, dict) for x in v):
-            self._fail(key, "expected an array of tables [[sites]]")
+            self._fail(key, f"expected an array of tables [[{key}]]")
         return [_Reader(x, self.source, f"{self.where}{key}[{i}].") for i, x in enumerate(v)]
 
     def flatten(self, prefix: str) -> dict[str, Any]:
@@ -600,218 +692,3 @@ class _Reader:
         unknown = sorted(set(self._t) - self._used)
         if unknown:
             self._fail(unknown[0], "unknown key")
-
-
-# --------------------------------------------------------------------------
-# Prior terrain (known to the planner and the mission, like the paper's prior map)
-# --------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Terrain:
-    """Height grid z[iy, ix] at x = x0 + ix * res, y = y0 + iy * res, with flat pads
-    at the base and at every site. Deterministic in the scenario (and its seed)."""
-
-    heights_m: np.ndarray
-    origin_xy_m: tuple[float, float]
-    resolution_m: float
-
-    def heights_at(self, xy: np.ndarray) -> np.ndarray:
-        """Bilinear heights at points (k, 2) (the grid is what the world's height field holds)."""
-        xy = np.asarray(xy, float).reshape(-1, 2)
-        ny, nx = self.heights_m.shape
-        f = (xy - self.origin_xy_m) / self.resolution_m
-        i = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
-        a = np.clip(f - i, 0.0, 1.0)
-        h = self.heights_m
-        ix, iy, ax, ay = i[:, 0], i[:, 1], a[:, 0], a[:, 1]
-        return ((1 - ay) * ((1 - ax) * h[iy, ix] + ax * h[iy, ix + 1])
-                + ay * ((1 - ax) * h[iy + 1, ix] + ax * h[iy + 1, ix + 1]))
-
-    def height_at(self, xy) -> float:
-        return float(self.heights_at(np.asarray(xy[:2], float))[0])
-
-    def max_along(self, a_xy, b_xy, corridor_m: float = 2.0) -> float:
-        """Highest terrain within `corridor_m` of the segment a-b (cruise altitude basis)."""
-        a, b = np.asarray(a_xy, float)[:2], np.asarray(b_xy, float)[:2]
-        n = max(2, int(math.dist(a, b) / self.resolution_m) + 2)
-        line = a + np.linspace(0.0, 1.0, n)[:, None] * (b - a)
-        offsets = np.array([(0, 0), (corridor_m, 0), (-corridor_m, 0), (0, corridor_m), (0, -corridor_m)])
-        return float(self.heights_at((line[:, None, :] + offsets[None]).reshape(-1, 2)).max())
-
-
-def build_terrain(scenario: Scenario) -> Terrain:
-    w = scenario.world
-    hx, hy = w.half_extent_m
-    nx = int(round(w.size_m[0] / w.resolution_m)) + 1
-    ny = int(round(w.size_m[1] / w.resolution_m)) + 1
-    xs = np.linspace(-hx, hx, nx)
-    ys = np.linspace(-hy, hy, ny)
-    X, Y = np.meshgrid(xs, ys)
-    if w.terrain == "flat":
-        z = np.zeros_like(X)
-    elif w.terrain == "hills":
-        z = _hills(X, Y, w.relief_m, w.hill_wavelength_m, np.random.default_rng([scenario.seed, 0x7E44]))
-    else:
-        z = _heightmap(w.heightmap, X, Y, w, scenario.source)
-    res = (xs[1] - xs[0]) if nx > 1 else w.resolution_m
-    coarse = Terrain(z, (float(xs[0]), float(ys[0])), float(res))
-    pads = [scenario.base_xy] + [s.xy for s in scenario.sites]
-    for xy in pads:
-        pad_z = coarse.height_at(xy)
-        d = np.hypot(X - xy[0], Y - xy[1])
-        # smoothstep from the pad (weight 1) to the untouched terrain (weight 0)
-        s = np.clip((d - w.pad_radius_m) / w.pad_blend_m, 0.0, 1.0)
-        weight = 1.0 - s * s * (3.0 - 2.0 * s)
-        z = weight * pad_z + (1.0 - weight) * z
-    z -= z.min()
-    return Terrain(np.ascontiguousarray(z), (float(xs[0]), float(ys[0])), float(res))
-
-
-def _hills(X, Y, relief_m, wavelength_m, rng) -> np.ndarray:
-    """A sum of seeded Gaussian bumps of about `wavelength_m` size, scaled to
-    `relief_m` peak to peak."""
-    area = (X.max() - X.min() + wavelength_m) * (Y.max() - Y.min() + wavelength_m)
-    n = max(3, int(2.0 * area / wavelength_m ** 2))
-    cx = rng.uniform(X.min() - wavelength_m / 2, X.max() + wavelength_m / 2, n)
-    cy = rng.uniform(Y.min() - wavelength_m / 2, Y.max() + wavelength_m / 2, n)
-    sigma = rng.uniform(0.25, 0.5, n) * wavelength_m
-    amp = rng.uniform(-1.0, 1.0, n)
-    z = np.zeros_like(X)
-    for i in range(n):
-        z += amp[i] * np.exp(-((X - cx[i]) ** 2 + (Y - cy[i]) ** 2) / (2 * sigma[i] ** 2))
-    span = z.max() - z.min()
-    return (z - z.min()) * (relief_m / span) if span > 0 else z
-
-
-def _heightmap(path: Path, X, Y, w: WorldConfig, source: str) -> np.ndarray:
-    """A grey image or .npy array stretched over the map; 0..max -> 0..relief_m."""
-    if path.suffix == ".npy":
-        try:
-            grid = np.load(path, allow_pickle=False).astype(float)
-        except (OSError, ValueError) as exc:
-            raise ScenarioError(f"{source}: world.heightmap: cannot read {path} as a numpy array ({exc})") from None
-    else:
-        import cv2
-
-        grid = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
-        if grid is None:
-            raise ScenarioError(f"{source}: world.heightmap: cannot read image {path}")
-        grid = grid.astype(float)
-    if grid.ndim != 2 or min(grid.shape) < 2 or not np.all(np.isfinite(grid)):
-        raise ScenarioError(f"{source}: world.heightmap: {path} must be a finite 2-D grid of at least 2x2")
-    grid = grid - grid.min()
-    if grid.max() > 0:
-        grid *= w.relief_m / grid.max()
-    from scipy.ndimage import map_coordinates
-
-    hx, hy = w.half_extent_m
-    # row 0 of the image is the map's north (+y) edge
-    rows = (hy - Y) / (2 * hy) * (grid.shape[0] - 1)
-    cols = (X + hx) / (2 * hx) * (grid.shape[1] - 1)
-    return map_coordinates(grid, [rows, cols], order=1, mode="nearest")
-
-
-# --------------------------------------------------------------------------
-# Flight legs and the planner's problem (priors + geometry, never truth)
-# --------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Leg:
-    """A flight between two hover points: climb to cruise altitude, cruise,
-    descend. `waypoints_m` are the corners; each segment is flown rest to rest
-    along a minimum-jerk profile limited by speed and acceleration."""
-
-    waypoints_m: np.ndarray  # (k, 3)
-    durations_s: np.ndarray  # (k-1,)
-
-    @property
-    def length_m(self) -> float:
-        return float(np.sum(np.linalg.norm(np.diff(self.waypoints_m, axis=0), axis=1)))
-
-    @property
-    def duration_s(self) -> float:
-        return float(np.sum(self.durations_s))
-
-
-def flight_leg(scenario: Scenario, terrain: Terrain, start_m, end_m) -> Leg:
-    """The leg the mission flies from hover point `start_m` to hover point `end_m`, each segment
-    timed as `controller.trajectory.MinJerkPath` would time it."""
-    from controller.trajectory import MIN_SEGMENT_DURATION_S, min_jerk_duration_s
-
-    m = scenario.mission
-    start, end = np.asarray(start_m, float), np.asarray(end_m, float)
-    cruise_z = terrain.max_along(start[:2], end[:2]) + m.cruise_height_m
-    cruise_z = max(cruise_z, start[2], end[2])
-    pts = [start]
-    if cruise_z - start[2] > 0.05:
-        pts.append(np.array([start[0], start[1], cruise_z]))
-    if math.dist(start[:2], end[:2]) > 0.05:
-        pts.append(np.array([end[0], end[1], cruise_z]))
-    if cruise_z - end[2] > 0.05:
-        pts.append(end)
-    if len(pts) == 1:
-        pts.append(end)
-    wp = np.array(pts)
-    durations = []
-    for a, b in zip(wp[:-1], wp[1:]):
-        horizontal = math.dist(a[:2], b[:2]) > 1e-6
-        speed = m.cruise_speed_mps if horizontal else m.climb_speed_mps
-        durations.append(max(MIN_SEGMENT_DURATION_S,
-                             min_jerk_duration_s(float(np.linalg.norm(b - a)), speed, m.max_accel_mps2)))
-    return Leg(wp, np.array(durations))
-
-
-def hover_point(scenario: Scenario, terrain: Terrain, xy) -> np.ndarray:
-    return np.array([xy[0], xy[1], terrain.height_at(xy) + scenario.mission.scan_height_m])
-
-
-def leg_cost(scenario: Scenario, leg: Leg) -> float:
-    return leg.length_m if scenario.planner.cost_model == "length" else leg.duration_s
-
-
-def land2goal_cost(scenario: Scenario, site: SiteConfig, touchdown_xy=None) -> float:
-    if site.land2goal_cost is not None:
-        return site.land2goal_cost
-    xy = site.xy if touchdown_xy is None else touchdown_xy
-    return scenario.planner.land2goal_factor * math.dist(tuple(xy[:2]), scenario.goal_xy)
-
-
-def landing_problem(scenario: Scenario, terrain: Terrain | None = None):
-    """The planner's LandingProblem from priors and geometry only.
-
-    fly_cost[a][b] is the cost (path length or flight time) of the leg between
-    the hover points over a and b (0 = base, where the vehicle starts on the
-    ground); return2base is the leg from the site's hover point down onto the
-    base pad plus `return2base_penalty` (coming home undelivered); land2goal =
-    factor x distance(site, goal) as in the seed paper.
-    """
-    terrain = terrain or build_terrain(scenario)
-    base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
-    points = [base_ground] + [hover_point(scenario, terrain, s.xy) for s in scenario.sites]
-    n = len(scenario.sites)
-    fly = np.zeros((n + 1, n + 1))
-    for a in range(n + 1):
-        for b in range(1, n + 1):
-            if a != b:
-                fly[a, b] = leg_cost(scenario, flight_leg(scenario, terrain, points[a], points[b]))
-    back = np.array([leg_cost(scenario, flight_leg(scenario, terrain, points[i + 1], base_ground))
-                     for i in range(n)])
-    fly[1:, 0] = back
-    back = back + scenario.planner.return2base_penalty
-    sites = scenario.sites
-    return LandingProblem.from_matrix(
-        names=scenario.site_names,
-        p_good=np.array([s.p_good for s in sites]),
-        sense_cost=np.array([s.sense_cost for s in sites]),
-        land_cost=np.array([s.land_cost for s in sites]),
-        land2goal_cost=np.array([land2goal_cost(scenario, s) for s in sites]),
-        quicksense_cost=np.array([s.quicksense_cost for s in sites]),
-        return2base_cost=back,
-        fly_cost=fly,
-        site_xy=np.array([s.xy for s in sites]),
-        base_xy=np.array(scenario.base_xy),
-        goal_xy=np.array(scenario.goal_xy),
-        source=scenario.source,
-    )

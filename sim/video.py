@@ -6,7 +6,9 @@ Three parts, used in this order for every frame by `sim.recorder.Recorder`:
   view at key moments) and, at a lower rate, an overview inset into one
   offscreen framebuffer, with shadows, reflections and multisampling off and
   off-screen terrain tiles culled, and draws the current lidar sweep as small
-  camera-facing triangles (a third of the cost of boxes in the renderer).
+  camera-facing triangles (a third of the cost of boxes in the renderer), and
+  the planned path of each leg flown so far as line geoms. The ceiling of an
+  indoor world (geomgroup 5) is never drawn: it would hide the vehicle.
 - `draw_hud` writes sim time, phase, target site, each site's prior and
   perceived outcome, and expected vs accumulated cost onto the image.
 - `VideoEncoder` encodes in a background thread with PyAV/libx264 (PyAV
@@ -32,11 +34,17 @@ import mujoco
 import numpy as np
 
 from sim.vehicle import ROOT_BODY, VEHICLE_GEOMGROUP
-from sim.world import MARKER_GROUP
+from sim.world import CEILING_GROUP, MARKER_GROUP
 
 AIRSPACE_HEIGHT_M = 10.0   # the overview frames the markers and this much air above them
 
 VEHICLE_MARK_RGB = (255, 170, 0)   # the vehicle on the overview map; outcome colours are for sites
+FLOWN_TRACK_RGB = (40, 90, 255)
+PLANNED_PATH_RGB = (255, 60, 230)  # magenta: apart from the blue track, the orange vehicle and the site colours
+# Planned-path segments added to the main scene per frame: each is a geom of the
+# scene's fixed budget, so long polylines are subsampled to fit.
+MAX_PATH_SEGMENTS = 200
+PATH_WIDTH_PX = 2.0                # line width of the planned paths in the 3D view, at 360 px frame height
 OUTCOME_COLORS_RGB = {
     "unknown": (170, 170, 170),
     "good": (70, 220, 90),
@@ -139,6 +147,7 @@ class HudState:
     accumulated_cost: float = 0.0
     message: str = ""
     title: str = ""
+    planned_paths_m: tuple[np.ndarray, ...] = ()   # (k, 3) planned polylines of the legs flown so far
 
 
 # ---------------------------------------------------------------- rendering
@@ -292,10 +301,41 @@ class _Projection(_Frustum):
         self.height, self.width = shape[:2]
 
     def __call__(self, point_m: np.ndarray) -> tuple[int, int]:
-        v = np.asarray(point_m, float) - self.pos
-        depth = max(float(v @ self.forward), 1e-6)
-        x, y = float(v @ self.right) / (depth * self.tan_x), float(v @ self.up) / (depth * self.tan_y)
-        return int(round((x + 1.0) * 0.5 * self.width)), int(round((1.0 - y) * 0.5 * self.height))
+        u, v = self.pixels(point_m)[0]
+        return int(u), int(v)
+
+    def pixels(self, points_m: np.ndarray) -> np.ndarray:
+        """(k, 3) world points -> (k, 2) int32 pixels, for OpenCV polylines."""
+        v = np.asarray(points_m, float).reshape(-1, 3) - self.pos
+        depth = np.maximum(v @ self.forward, 1e-6)
+        x, y = (v @ self.right) / (depth * self.tan_x), (v @ self.up) / (depth * self.tan_y)
+        uv = np.column_stack([(x + 1.0) * 0.5 * self.width, (1.0 - y) * 0.5 * self.height])
+        # Points behind the camera project arbitrarily far: keep them off-image but within int32.
+        return np.clip(np.round(uv), -1e5, 1e5).astype(np.int32)
+
+
+def _polylines(paths_m: tuple[np.ndarray, ...]) -> list[np.ndarray]:
+    """The paths as (k, 3) float arrays of their finite vertices, those with a segment left."""
+    paths = [np.asarray(p, float).reshape(-1, 3) for p in paths_m]
+    paths = [p[np.isfinite(p).all(axis=1)] for p in paths]
+    return [p for p in paths if len(p) >= 2]
+
+
+def _path_segments(paths_m: tuple[np.ndarray, ...], max_segments: int) -> np.ndarray:
+    """(n, 2, 3) segments of the polylines, at most `max_segments`: a polyline keeps
+    evenly spaced vertices (its ends among them) in proportion to its share of all
+    segments; when even one segment each is too many, the oldest paths go."""
+    paths = _polylines(paths_m)
+    total = sum(len(p) - 1 for p in paths)
+    if total == 0 or max_segments <= 0:
+        return np.empty((0, 2, 3))
+    segments = []
+    for p in paths:
+        keep = len(p) - 1 if total <= max_segments else max(1, (len(p) - 1) * max_segments // total)
+        if keep < len(p) - 1:
+            p = p[np.round(np.linspace(0, len(p) - 1, keep + 1)).astype(int)]
+        segments.append(np.stack([p[:-1], p[1:]], axis=1))
+    return np.concatenate(segments)[-max_segments:]
 
 
 class SceneRenderer:
@@ -319,7 +359,8 @@ class SceneRenderer:
                                "set MUJOCO_GL=egl before mujoco is imported and install Mesa's EGL "
                                "(libegl1, libgl1-mesa-dri)") from exc
         self._ctx = _make_context(model, w, h)
-        self._main_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200 + config.max_scan_points)
+        self._main_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200 + MAX_PATH_SEGMENTS
+                                           + config.max_scan_points)
         self._inset_scene = mujoco.MjvScene(model, maxgeom=model.ngeom + 200)
         for scene in (self._main_scene, self._inset_scene):
             scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
@@ -327,6 +368,9 @@ class SceneRenderer:
         self._option = mujoco.MjvOption()
         for group in (VEHICLE_GEOMGROUP, MARKER_GROUP):
             self._option.geomgroup[group] = 1
+        # Off by default already; said here because a ceiling drawn would hide the vehicle from above.
+        self._option.geomgroup[CEILING_GROUP] = 0
+        self._path_width_px = PATH_WIDTH_PX * h / 360.0
         self._perturb = mujoco.MjvPerturb()
         self._cameras: dict[str, mujoco.MjvCamera] = {}
         self._full_rect = mujoco.MjrRect(0, 0, w, h)
@@ -345,16 +389,20 @@ class SceneRenderer:
         self._track_px: list[tuple[int, int]] = []
         self._bottom_up = np.empty((h, w, 3), np.uint8)
         self._triangle_mat = np.eye(3)
+        self._zero3, self._eye9 = np.zeros(3), np.eye(3).ravel()
+        self._path_rgba = np.array([*PLANNED_PATH_RGB, 255], np.float32) / 255.0
 
     def render(self, data: mujoco.MjData, main_view: str, out: np.ndarray,
                scan_points: np.ndarray | None = None, hud: HudState | None = None) -> None:
         """Draw `main_view` ("chase", "bird" or "overview") full frame into `out` (h, w, 3), with
         the overview as inset (the chase view when the overview is the main view); `hud`
-        gives the sites to mark on the overview map."""
+        gives the sites to mark on the overview map and the planned paths to draw."""
         self._gl.make_current()
         mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, main_view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._main_scene)
         _cull_height_fields(self._main_scene, self._aspect)
+        if hud is not None and hud.planned_paths_m:
+            self._add_paths(hud.planned_paths_m)
         if scan_points is not None and len(scan_points) and self.config.max_scan_points:
             self._add_points(scan_points)
         mujoco.mjr_render(self._full_rect, self._main_scene, self._ctx)
@@ -412,19 +460,24 @@ class SceneRenderer:
 
     def _draw_overview_map(self, data: mujoco.MjData, hud: HudState | None) -> None:
         """The overview as a map: the static scene (no vehicle) rendered once;
-        each frame the sites in their perceived-outcome colours, the flown track
-        and the vehicle (an orange dot) are drawn on it. Redrawing the whole terrain for a
+        each frame the planned paths (magenta), the sites in their perceived-outcome
+        colours, the flown track (blue) and the vehicle (an orange dot) are drawn on it. Redrawing the whole terrain for a
         vehicle a few pixels wide costs more than the main view; the marker is
         easier to see, too."""
         if self._overview_map is None:
-            static = mujoco.MjvOption()
+            static = mujoco.MjvOption()   # terrain, structures (group 1) and markers; no vehicle, no ceiling
             static.geomgroup[MARKER_GROUP] = 1
+            static.geomgroup[CEILING_GROUP] = 0
             self._render_inset(data, "overview", static)
             self._overview_map = self._inset_pixels.copy()
             self._overview_projection = _Projection(self._inset_scene.camera[0], self._inset_pixels.shape, self._aspect)
         inset, project = self._inset_pixels, self._overview_projection
         np.copyto(inset, self._overview_map)
         scale = max(1, inset.shape[0] // 100)
+        # Under the flown track and twice as wide, so where the track follows the plan both show.
+        paths = [project.pixels(p) for p in _polylines(hud.planned_paths_m)] if hud is not None else []
+        if paths:
+            cv2.polylines(inset, paths, False, PLANNED_PATH_RGB, 2 * scale, cv2.LINE_AA)
         for site in hud.sites if hud is not None else ():
             if site.position_m is not None:
                 u, v = project(site.position_m)
@@ -439,9 +492,23 @@ class SceneRenderer:
         if not self._track_px or abs(u - self._track_px[-1][0]) + abs(v - self._track_px[-1][1]) >= 1:
             self._track_px.append((u, v))
         if len(self._track_px) > 1:
-            cv2.polylines(inset, [np.array(self._track_px, np.int32)], False, (40, 90, 255), scale, cv2.LINE_AA)
+            cv2.polylines(inset, [np.array(self._track_px, np.int32)], False, FLOWN_TRACK_RGB, scale, cv2.LINE_AA)
         cv2.circle(inset, (u, v), 4 * scale, (20, 20, 20), -1, cv2.LINE_AA)
         cv2.circle(inset, (u, v), 3 * scale, VEHICLE_MARK_RGB, -1, cv2.LINE_AA)
+
+    def _add_paths(self, paths_m: tuple[np.ndarray, ...]) -> None:
+        """Planned paths as line geoms: a fixed width in pixels (a thin path stays
+        visible far ahead) and one primitive each, cheaper to draw than capsules."""
+        scene = self._main_scene
+        segments = _path_segments(paths_m, min(MAX_PATH_SEGMENTS, scene.maxgeom - scene.ngeom))
+        first = scene.ngeom
+        for i, (a, b) in enumerate(segments):
+            geom = scene.geoms[first + i]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_LINE, self._zero3, self._zero3, self._eye9,
+                                self._path_rgba)
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_LINE, self._path_width_px, a, b)
+            geom.emission = 1.0   # flat colour whatever the light
+        scene.ngeom = first + len(segments)
 
     def _add_points(self, points_m: np.ndarray) -> None:
         scene = self._main_scene

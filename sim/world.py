@@ -1,8 +1,12 @@
 """The mission world, composed with `mujoco.MjSpec` from a scenario.
 
 Terrain: the scenario's prior height grid as height-field tiles (a tile's ray
-cost grows with its own z range, so the map is cut into tiles), flattened
-pads at the base and the sites. The vehicle: `models/quadrotor.xml`
+cost grows with its own z range, so the map is cut into tiles), level pads
+at the base and the sites (`sim/terrain.py`). Structures of the prior map:
+boxes and cylinders in geomgroup `STRUCTURE_GROUP`, named `structure_<name>`;
+an indoor ceiling is a slab in `CEILING_GROUP`, which collides and reflects
+the lidar but which the video's cameras do not draw (it would hide the
+vehicle). The vehicle: `models/quadrotor.xml`
 as the root of the spec (names unprefixed). Site contents per the scenario's truth:
 `sim/obstacles.py`. Markers (site rings, base pad, goal flag) are visual
 only: geomgroup 4, contype = conaffinity = 0, so they neither collide nor
@@ -19,10 +23,16 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.scenario import Scenario, ScenarioError, Terrain, build_terrain
+from sim.scenario import Scenario, ScenarioError
+from sim.terrain import CEILING_THICKNESS_M, PriorMap, Structure, Terrain, build_prior_map
 from sim.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 
 MARKER_GROUP = 4
+STRUCTURE_GROUP = 1
+# The lidar sees geomgroup 5 (its ray-only group); renderers leave it off.
+CEILING_GROUP = 5
+STRUCTURE_PREFIX = "structure_"
+CEILING_NAME = "ceiling"
 
 _SITE_COLOURS = ((0.95, 0.75, 0.1), (0.2, 0.6, 0.95), (0.85, 0.3, 0.85),
                  (0.3, 0.85, 0.5), (0.95, 0.45, 0.2), (0.6, 0.6, 0.95))
@@ -33,7 +43,7 @@ class World:
     """A compiled mission world. `site_ground_m[i]` is the centre of site i's pad on the ground."""
 
     scenario: Scenario
-    terrain: Terrain
+    prior: PriorMap
     model: mujoco.MjModel
     data: mujoco.MjData
     base_ground_m: np.ndarray
@@ -43,6 +53,11 @@ class World:
     vehicle_body_id: int
     rest_height_m: float  # CoM height above flat ground when standing on the feet
     rotor_disc_area_m2: float  # one propeller disc (geom prop0)
+    structure_geom_ids: frozenset[int]  # structures and the ceiling
+
+    @property
+    def terrain(self) -> Terrain:
+        return self.prior.terrain
 
     def height_at(self, xy) -> float:
         return self.terrain.height_at(xy)
@@ -68,8 +83,9 @@ class World:
         return buf.tobytes()
 
 
-def build_world(scenario: Scenario) -> World:
-    terrain = build_terrain(scenario)
+def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
+    prior = prior or build_prior_map(scenario)
+    terrain = prior.terrain
     # The vehicle file is the root of the spec, so every vehicle name, default
     # class, option and keyframe stays exactly as authored (what attaching
     # with an empty prefix would give, without its save-ambiguity warning).
@@ -80,12 +96,13 @@ def build_world(scenario: Scenario) -> World:
     _set_options(spec, scenario)
     _add_visual_assets(spec)
     _add_terrain(spec, terrain, scenario)
+    _add_structures(spec, prior, scenario)
 
     base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
     _add_site_contents(spec, scenario, site_ground)
     _add_markers(spec, scenario, terrain, base_ground, site_ground)
-    _add_cameras(spec, scenario, terrain)
+    _add_cameras(spec, scenario, prior)
 
     model = spec.compile()
     data = mujoco.MjData(model)
@@ -93,8 +110,10 @@ def build_world(scenario: Scenario) -> World:
     vehicle_geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == body_id))
     feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FEET)
     prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
-    world = World(scenario, terrain, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
-                  Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2))
+    structure_geoms = frozenset(g for g in range(model.ngeom) if model.geom(g).name.startswith(STRUCTURE_PREFIX)
+                                or model.geom(g).name == CEILING_NAME)
+    world = World(scenario, prior, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
+                  Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2), structure_geoms)
     world.reset()
     return world
 
@@ -120,6 +139,9 @@ def _add_visual_assets(spec: mujoco.MjSpec) -> None:
                      rgb1=[0.42, 0.5, 0.32], rgb2=[0.38, 0.46, 0.29], width=256, height=256)
     spec.add_material(name="ground", textures=["", "ground"], texrepeat=[8, 8], reflectance=0.0)
     spec.add_material(name="pad", rgba=[0.55, 0.55, 0.58, 1.0])
+    spec.add_material(name="structure_box", rgba=[0.72, 0.68, 0.62, 1.0], specular=0.1)
+    spec.add_material(name="structure_cylinder", rgba=[0.45, 0.33, 0.22, 1.0], specular=0.05)
+    spec.add_material(name="ceiling", rgba=[0.8, 0.8, 0.8, 0.3])
     spec.add_material(name="marker_base", rgba=[0.95, 0.95, 0.95, 0.9])
     spec.add_material(name="marker_goal", rgba=[0.9, 0.1, 0.1, 1.0])
     for i, rgb in enumerate(_SITE_COLOURS):
@@ -151,6 +173,28 @@ def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> N
                 name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name,
                 pos=[x0 + 0.5 * (ix0 + ix1) * res, y0 + 0.5 * (iy0 + iy1) * res, lo],
                 material="ground", group=0, friction=[1.0, 0.01, 0.001])
+
+
+def _add_structures(spec: mujoco.MjSpec, prior: PriorMap, scenario: Scenario) -> None:
+    for s in prior.structures:
+        _structure_geom(spec.worldbody, s)
+    if prior.ceiling_m is not None:
+        hx, hy = scenario.world.half_extent_m
+        spec.worldbody.add_geom(name=CEILING_NAME, type=mujoco.mjtGeom.mjGEOM_BOX,
+                                pos=[0.0, 0.0, prior.ceiling_m + 0.5 * CEILING_THICKNESS_M],
+                                size=[hx, hy, 0.5 * CEILING_THICKNESS_M], material="ceiling", group=CEILING_GROUP)
+
+
+def _structure_geom(body, s: Structure):
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), s.yaw_rad)
+    if s.shape == "box":
+        kind, size = mujoco.mjtGeom.mjGEOM_BOX, [*s.half_xy_m, s.half_height_m]
+    else:
+        kind, size = mujoco.mjtGeom.mjGEOM_CYLINDER, [s.half_xy_m[0], s.half_height_m, 0.0]
+    return body.add_geom(name=f"{STRUCTURE_PREFIX}{s.name}", type=kind, pos=s.center_m.tolist(), quat=quat.tolist(),
+                         size=size, material=f"structure_{s.shape}", group=STRUCTURE_GROUP,
+                         friction=[1.0, 0.01, 0.001])
 
 
 # What a blocked site holds: obstacles clearly too big to land on or beside.
@@ -245,7 +289,7 @@ def _look_at_quat(eye, target) -> list[float]:
     return quat.tolist()
 
 
-def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain) -> None:
+def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None:
     heading = np.asarray(scenario.goal_xy, float) - np.asarray(scenario.base_xy, float)
     heading = heading / (np.linalg.norm(heading) or 1.0)
     chase_offset = np.array([-3.5 * heading[0], -3.5 * heading[1], 1.8])
@@ -253,7 +297,7 @@ def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain) -> N
                                        pos=chase_offset.tolist(), quat=_look_at_quat(chase_offset, [0, 0, 0]),
                                        fovy=60.0)
     hx, hy = scenario.world.half_extent_m
-    top = float(terrain.heights_m.max())
+    top = max([float(prior.terrain.heights_m.max())] + [s.top_z_m for s in prior.structures])
     eye = np.array([0.0, -1.25 * hy, top + 1.1 * max(hx, hy)])
     spec.worldbody.add_camera(name="overview", mode=mujoco.mjtCamLight.mjCAMLIGHT_FIXED,
                               pos=eye.tolist(), quat=_look_at_quat(eye, [0.0, -0.1 * hy, 0.0]), fovy=55.0)

@@ -35,9 +35,9 @@ def _fly(scenario, out: Path, video) -> tuple[dict, dict | None]:
     from sim.world import build_world
 
     world = build_world(scenario)
-    problem, plan = plan_mission(scenario, world)
+    problem, plan, routes = plan_mission(scenario, world)
     with Recorder(out, world.model, video=video, run_info={"scenario": scenario.name}) as rec:
-        summary = Mission(scenario, world, problem, plan, recorder=rec).run()
+        summary = Mission(scenario, world, problem, plan, routes, recorder=rec).run()
         stats = rec.stats().to_dict()
         rec.finish(summary)
     return summary, stats

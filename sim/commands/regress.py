@@ -13,8 +13,9 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "regress", help="run scenarios with an [expect] table and report pass/fail (exit 1 on any failure)",
         description="Fly every scenario (without video) and compare outcome, landed site, sites sensed in "
-                    "order, touchdown error, actual cost against the model cost of the branch taken, and "
-                    "perceived site outcomes against the truth. Prints a table; exit 1 on any failure.")
+                    "order, touchdown error, actual cost against the model cost of the branch taken, "
+                    "perceived site outcomes against the truth, the closest approach to structures and the "
+                    "planned detour around them. Prints a table; exit 1 on any failure.")
     p.add_argument("paths", nargs="*", metavar="SCENARIO_OR_DIR",
                    help=f"scenario files or folders of them (default {DEFAULT_SUITE})")
     p.add_argument("--seed", type=int, action="append", metavar="N",
@@ -56,6 +57,14 @@ def check(scenario, summary: dict) -> list[str]:
         if model is not None and abs(summary["actual_cost"] - model) > e.cost_rel_tol * model:
             failures.append(f"actual cost {summary['actual_cost']:.1f} differs from the model cost "
                             f"{model:.1f} by more than {100 * e.cost_rel_tol:.0f} %")
+    clearance = summary.get("min_clearance_m")
+    if clearance is not None and clearance < e.min_clearance_m:
+        failures.append(f"came {clearance:.2f} m from a structure, expected at least {e.min_clearance_m} m")
+    if e.min_detour_m is not None:
+        detour = sum(leg["planned_length_m"] - leg["straight_length_m"] for leg in summary["legs"])
+        if detour < e.min_detour_m:
+            failures.append(f"planned legs {detour:.1f} m longer than straight ones, expected at least "
+                            f"{e.min_detour_m} m")
     if e.perceived_equals_truth:
         wrong = [name for name, ok in summary["perceived_equals_truth"].items() if not ok]
         if wrong:
@@ -87,7 +96,8 @@ def regress(args: argparse.Namespace) -> int:
             print(json.dumps({"scenario": sc.name, "seed": sc.seed, "pass": not failures, "failures": failures,
                               **{k: summary[k] for k in ("outcome", "landed_site", "visited", "touchdown_error_m",
                                                          "expected_cost", "model_cost", "actual_cost",
-                                                         "sim_time_s", "wall_time_s")}}), flush=True)
+                                                         "min_clearance_m", "sim_time_s", "wall_time_s")}}),
+                  flush=True)
         elif sys.stderr.isatty():
             sys.stderr.write("\r" + " " * 40 + "\r")
     if not args.json:

@@ -60,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
     # Before the world is built: a folder that cannot be made should fail in a second, not after it.
     out = make_output_folder(args.out if args.out else Path("runs") / scenario.name)
     world = build_world(scenario)
-    problem, plan = plan_mission(scenario, world)
+    problem, plan, routes = plan_mission(scenario, world)
     video = None
     if args.video:
         from sim.video import VideoConfig
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     progress = progress_printer()
     with Recorder(out, world.model, video=video,
                   run_info={"scenario": scenario.name, "seed": scenario.seed, "source": scenario.source}) as rec:
-        mission = Mission(scenario, world, problem, plan, recorder=rec, progress=progress)
+        mission = Mission(scenario, world, problem, plan, routes, recorder=rec, progress=progress)
         summary = mission.run()
         rec.finish(summary)
     if progress is not None:
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plots:
         from sim.plots import plot_run
 
-        plot_run(out, scenario, world.terrain, summary, assessments=mission.assessments)
+        plot_run(out, scenario, world.prior, summary, assessments=mission.assessments)
     print(f"{scenario.name}: {summary['outcome']}"
           + (f" at {summary['landed_site']}" if summary["landed_site"] else "")
           + f"; visited {' -> '.join(summary['visited']) or 'none'}; cost {summary['actual_cost']:.1f} "

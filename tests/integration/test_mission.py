@@ -9,7 +9,8 @@ import pytest
 from planner import solve
 from sim.cli import main
 from sim.mission import Mission, MissionEnded, plan_mission, run_scenario
-from sim.scenario import landing_problem, load_scenario
+from sim.routes import landing_problem
+from sim.scenario import load_scenario
 from sim.world import build_world
 
 pytestmark = pytest.mark.slow
@@ -19,7 +20,8 @@ PAPER = SUITE / "paper_blocked_first.toml"
 SHORT = SUITE / "high_probability_clear.toml"
 
 SUMMARY_KEYS = {"scenario", "seed", "outcome", "landed_site", "visited", "sensed", "expected_cost",
-                "actual_cost", "sim_time_s", "wall_time_s", "touchdown_error_m", "max_tilt_deg", "plan"}
+                "actual_cost", "sim_time_s", "wall_time_s", "touchdown_error_m", "max_tilt_deg", "plan",
+                "min_clearance_m", "legs"}
 TELEMETRY_KEYS = {"time_s", "position_m", "velocity_mps", "attitude_quat", "body_rates_radps",
                   "setpoint_position_m", "setpoint_velocity_mps", "setpoint_yaw_rad", "motor_thrust_n", "phase"}
 
@@ -45,6 +47,12 @@ def test_run_writes_the_contract_files(tmp_path, capsys):
     assert tel["time_s"][-1] == pytest.approx(summary["sim_time_s"], abs=0.05)
     landed_xy = tel["position_m"][-1, :2]
     assert np.linalg.norm(landed_xy - [36, 14]) < 0.5
+    assert summary["min_clearance_m"] is None  # an open field
+    assert [(leg["from"], leg["to"]) for leg in summary["legs"]] == [("base", "site1"), ("site1", "site2")]
+    plan_event = next(e for e in events if e["kind"] == "plan")
+    for leg, (a, b) in zip(summary["legs"], [(0, 1), (1, 2)]):
+        assert plan_event["problem"]["fly_cost"][a][b] == pytest.approx(leg["planned_cost"])
+        assert leg["flown_length_m"] == pytest.approx(leg["planned_length_m"], rel=0.1)
     assert "site2" in capsys.readouterr().out
 
 
@@ -86,8 +94,8 @@ def test_time_limit_ends_the_run_as_timeout(tmp_path):
 def test_body_contact_is_a_crash():
     scenario = load_scenario(SHORT)
     world = build_world(scenario)
-    problem, plan = plan_mission(scenario, world)
-    mission = Mission(scenario, world, problem, plan)
+    problem, plan, routes = plan_mission(scenario, world)
+    mission = Mission(scenario, world, problem, plan, routes)
     # Lay the vehicle on its back on the pad: the rotors touch the ground.
     d = world.data
     d.qpos[2] = world.base_ground_m[2] + 0.03
@@ -98,11 +106,34 @@ def test_body_contact_is_a_crash():
     assert end.value.outcome == "crashed" and "body contact" in end.value.reason
 
 
+def test_touching_a_structure_with_the_feet_is_a_crash_and_clearance_is_geom_to_geom():
+    scenario = load_scenario(SHORT, overrides={
+        "structures": '[{name = "shed", shape = "box", xy = [-20, -40], size_m = [4, 4, 2]}]'})
+    world = build_world(scenario)
+    problem, plan, routes = plan_mission(scenario, world)
+    mission = Mission(scenario, world, problem, plan, routes)
+    d = world.data
+    # Hover 0.5 m beside the shed's west wall (x = -22), level: clearance measured, no contact.
+    d.qpos[:3] = [-22.5, -40.0, 1.0]
+    d.qpos[3:7] = [1.0, 0.0, 0.0, 0.0]
+    mujoco.mj_forward(world.model, d)
+    mission._monitor(0.0)
+    prop_reach_x = 0.1591 + 0.127  # at yaw 0 the propeller discs sit on the diagonals
+    assert mission.min_clearance_m == pytest.approx(0.5 - prop_reach_x, abs=0.01)
+    # Stand it on the roof: only the feet touch, and that is a crash too.
+    d.qpos[:3] = [-20.0, -40.0, 2.0 + world.rest_height_m - 0.002]
+    mujoco.mj_forward(world.model, d)
+    with pytest.raises(MissionEnded) as end:
+        mission._monitor(0.0)
+    assert end.value.outcome == "crashed" and "structure_shed" in end.value.reason
+
+
 def test_same_scenario_twice_same_summary():
     scenario = load_scenario(SUITE / "windy_crate.toml")
     a, b = run_scenario(scenario), run_scenario(scenario)
     for s in (a, b):  # wall-clock measurements are the only allowed difference
         s.pop("wall_time_s")
+        s.pop("route_planning_time_s")
         for key in [k for k in s["plan"] if k.startswith("planning_") and k.endswith("time_s")]:
             s["plan"].pop(key)
     assert a == b

@@ -7,15 +7,17 @@ import numpy as np
 import pytest
 
 from sim.recorder import Recorder
-from sim.scenario import build_terrain, load_scenario
+from sim.scenario import load_scenario
+from sim.terrain import build_prior_map
 
 DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 
 
 @pytest.fixture(scope="session")
 def demo_scenario():
+    """The demo scenario and its prior map."""
     scenario = load_scenario(DEMO)
-    return scenario, build_terrain(scenario)
+    return scenario, build_prior_map(scenario)
 
 
 def scripted_flight(rec: Recorder, scenario, terrain, until_s: float = 40.0) -> None:
@@ -65,8 +67,8 @@ def fly_script():
 
 @pytest.fixture
 def finished_run(tmp_path, demo_scenario):
-    scenario, terrain = demo_scenario
+    scenario, prior = demo_scenario
     with Recorder(tmp_path, run_info={"scenario": "demo", "seed": 7}) as rec:
-        scripted_flight(rec, scenario, terrain)
+        scripted_flight(rec, scenario, prior.terrain)
         rec.finish(SUMMARY)
     return tmp_path

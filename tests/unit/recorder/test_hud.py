@@ -60,3 +60,21 @@ def test_video_config_from_command_line_text():
             VideoConfig.from_options(bad)
     with pytest.raises(VideoError, match="even"):
         VideoConfig.from_options("641x360")
+
+
+def test_planned_paths_are_subsampled_to_the_segment_budget():
+    from sim.video import _path_segments
+
+    current = np.column_stack([np.linspace(0, 50, 500), np.zeros(500), np.full(500, 5.0)])
+    older = np.array([[0.0, 0.0, 5.0], [0.0, 10.0, 5.0], [np.nan, 0.0, 0.0], [5.0, 10.0, 5.0]])
+    segments = _path_segments((older, current), 100)
+    assert segments.shape == (100, 2, 3)
+    assert np.isfinite(segments).all()
+    # Both paths keep their ends; the long one keeps most of the budget.
+    assert np.allclose(segments[0, 0], older[0]) and np.allclose(segments[-1, 1], current[-1])
+    assert (segments[:, 0, 0] == 0.0).sum() <= 3
+    assert len(_path_segments((older, current), 10_000)) == 2 + 499
+    # With room for fewer segments than paths, the latest paths stay.
+    many = tuple(np.array([[k, 0.0, 5.0], [k, 1.0, 5.0]]) for k in range(10))
+    assert np.allclose(_path_segments(many, 3)[:, 0, 0], [7, 8, 9])
+    assert _path_segments((), 100).shape == (0, 2, 3)

@@ -21,10 +21,10 @@ def test_report_of_finished_run(finished_run, capsys):
 
 
 def test_report_of_interrupted_run_exits_1(tmp_path, demo_scenario, fly_script, capsys):
-    scenario, terrain = demo_scenario
+    scenario, prior = demo_scenario
     try:
         with Recorder(tmp_path) as rec:
-            fly_script(rec, scenario, terrain, until_s=10.0)
+            fly_script(rec, scenario, prior.terrain, until_s=10.0)
             raise KeyboardInterrupt
     except KeyboardInterrupt:
         pass

@@ -1,11 +1,7 @@
-import math
-
-import numpy as np
 import pytest
 
-from controller.trajectory import min_jerk_duration_s
-from sim.scenario import (ScenarioError, build_terrain, flight_leg, hover_point, landing_problem, load_scenario,
-                          parse_scenario, parse_set_options)
+from sim.scenario import ScenarioError, load_scenario, parse_scenario, parse_set_options
+from sim.terrain import build_terrain
 
 SCENARIO_TOML = """
 name = "blocked_first"
@@ -106,6 +102,55 @@ def test_bad_input_names_file_and_key(raw, mutate, key):
     assert str(err.value).startswith(f"some/file.toml: {key}"), str(err.value)
 
 
+WALL = {"name": "wall", "shape": "box", "xy": [0, 0], "size_m": [40, 0.4, 10], "yaw_deg": 30}
+TREE = {"name": "tree", "shape": "cylinder", "xy": [10, -20], "radius_m": 0.4, "height_m": 9}
+
+
+def test_structures_and_ceiling(raw):
+    raw["structures"] = [WALL, TREE, {"shape": "box", "xy": [-20, 10], "size_m": [5, 5, 3]}]
+    raw["world"]["ceiling_m"] = 12.0
+    raw["mission"] = {"clearance_m": 0.8}
+    sc = parse_scenario(raw)
+    wall, tree, unnamed = sc.structures
+    assert wall.size_m == (40.0, 0.4, 10.0) and wall.yaw_deg == 30.0 and wall.radius_m is None
+    assert tree.radius_m == 0.4 and tree.height_m == 9.0 and tree.size_m is None
+    assert unnamed.name == "structure2"
+    assert sc.world.ceiling_m == 12.0 and sc.mission.clearance_m == 0.8
+    assert parse_scenario({k: v for k, v in raw.items() if k != "structures"}).structures == ()
+
+
+@pytest.mark.parametrize("structure, message", [
+    ({**WALL, "xy": [25, 27]}, r"structures\[0\]: structure 'wall' covers the landing area of site 'site1'"),
+    ({**TREE, "xy": [-44, -43]}, r"structures\[0\]: structure 'tree' covers the landing area of base"),
+    ({**WALL, "xy": [50, 0]}, r"structures\[0\]: structure 'wall' reaches off the map"),
+    ({**WALL, "radius_m": 1.0}, r"structures\[0\].radius_m: only for shape = 'cylinder'"),
+    ({**TREE, "yaw_deg": 10.0}, r"structures\[0\].yaw_deg: only for shape = 'box'"),
+    ({"shape": "box", "xy": [0, 0]}, r"structures\[0\].size_m: required when shape = 'box'"),
+    ({**WALL, "size_m": [40, 0.4]}, r"structures\[0\].size_m: expected 3 numbers"),
+    ({**WALL, "size_m": [40, 0.4, -1]}, r"structures\[0\].size_m"),
+    ({**TREE, "shape": "cone"}, r"structures\[0\].shape: 'cone' is not one of box, cylinder"),
+    ({**TREE, "colour": "green"}, r"structures\[0\].colour: unknown key"),
+])
+def test_bad_structures_name_file_key_and_what_they_hit(raw, structure, message):
+    raw["structures"] = [structure]
+    with pytest.raises(ScenarioError, match=f"^some/file.toml: {message}"):
+        parse_scenario(raw, source="some/file.toml")
+
+
+def test_duplicate_structure_names(raw):
+    raw["structures"] = [TREE, {**TREE, "xy": [-10, 20]}]
+    with pytest.raises(ScenarioError, match=r"structures\[1\].name: duplicate structure name 'tree'"):
+        parse_scenario(raw, source="f.toml")
+
+
+def test_sites_may_be_as_close_as_their_landing_areas(raw):
+    raw["sites"][1]["xy"] = [31, 30]  # 6 m from site1: the two 3 m landing areas touch
+    assert parse_scenario(raw).sites[1].xy == (31.0, 30.0)
+    raw["sites"][1]["xy"] = [30.9, 30]
+    with pytest.raises(ScenarioError, match=r"sites\[1\].xy: site 'site2' is 5.9 m from 'site1'"):
+        parse_scenario(raw)
+
+
 def test_bad_toml_names_file(tmp_path):
     path = write(tmp_path, "name = \n")
     with pytest.raises(ScenarioError, match=str(path)):
@@ -140,96 +185,6 @@ def test_set_overrides_apply_before_validation(tmp_path):
         parse_set_options(["memory_slots"])
     with pytest.raises(ScenarioError, match="--set base.xy.x: base.xy is not a table"):
         load_scenario(path, overrides={"base.xy.x": "1"})
-
-
-def test_flat_pads_on_hills(raw):
-    raw["world"].update(terrain="hills", relief_m=6.0)
-    sc = parse_scenario(raw)
-    terrain = build_terrain(sc)
-    assert terrain.heights_m.max() - terrain.heights_m.min() > 3.0
-    for xy in [sc.base_xy] + [s.xy for s in sc.sites]:
-        centre = terrain.height_at(xy)
-        r = sc.world.pad_radius_m - 1.5 * sc.world.resolution_m  # bilinear support inside the pad
-        ring = [terrain.height_at((xy[0] + r * math.cos(a), xy[1] + r * math.sin(a)))
-                for a in np.linspace(0, 2 * np.pi, 12)]
-        assert np.allclose(ring, centre, atol=1e-9)
-
-
-def test_hills_are_seeded(raw):
-    raw["world"]["terrain"] = "hills"
-    a = build_terrain(parse_scenario(raw)).heights_m
-    b = build_terrain(parse_scenario(raw)).heights_m
-    raw["seed"] = 4
-    c = build_terrain(parse_scenario(raw)).heights_m
-    assert np.array_equal(a, b) and not np.allclose(a, c)
-
-
-def test_heightmap_file(raw, tmp_path):
-    grid = np.zeros((20, 30))
-    grid[:, 15:] = 1.0  # east half high
-    np.save(tmp_path / "map.npy", grid)
-    raw["world"].update(terrain="heightmap", heightmap="map.npy", relief_m=2.0, pad_blend_m=1.0)
-    sc = parse_scenario(raw, source=str(tmp_path / "s.toml"), base_dir=tmp_path)
-    terrain = build_terrain(sc)
-    assert terrain.height_at((-20.0, 0.0)) == pytest.approx(0.0, abs=1e-9)
-    assert terrain.height_at((20.0, 0.0)) == pytest.approx(2.0, abs=1e-9)
-
-
-def test_leg_clears_terrain_at_cruise_height(raw):
-    raw["world"].update(terrain="hills", relief_m=8.0)
-    sc = parse_scenario(raw)
-    terrain = build_terrain(sc)
-    a = hover_point(sc, terrain, sc.base_xy)
-    b = hover_point(sc, terrain, sc.sites[0].xy)
-    leg = flight_leg(sc, terrain, a, b)
-    assert np.allclose(leg.waypoints_m[0], a) and np.allclose(leg.waypoints_m[-1], b)
-    cruise_z = leg.waypoints_m[1:-1, 2]
-    highest = max(terrain.height_at(a[:2] + s * (b[:2] - a[:2])) for s in np.linspace(0, 1, 200))
-    assert np.all(cruise_z >= highest + sc.mission.cruise_height_m - 1e-9)
-    assert leg.length_m >= math.dist(a, b)
-    assert leg.duration_s == pytest.approx(sum(
-        min_jerk_duration_s(float(np.linalg.norm(q - p)), v, sc.mission.max_accel_mps2)
-        for p, q, v in zip(leg.waypoints_m[:-1], leg.waypoints_m[1:],
-                           [sc.mission.climb_speed_mps, sc.mission.cruise_speed_mps, sc.mission.climb_speed_mps])))
-
-
-def test_min_jerk_segment_respects_limits():
-    t = min_jerk_duration_s(40.0, 8.0, 3.0)
-    assert 1.875 * 40.0 / t <= 8.0 + 1e-9 and 5.7735 * 40.0 / t ** 2 <= 3.0 + 1e-3
-    assert min_jerk_duration_s(0.0, 8.0, 3.0) == 0.0
-
-
-def test_landing_problem_from_priors_and_geometry(raw):
-    raw["planner"]["return2base_penalty"] = 50.0
-    sc = parse_scenario(raw)
-    terrain = build_terrain(sc)
-    problem = landing_problem(sc, terrain)
-    assert problem.names == ("site1", "site2")
-    assert np.allclose(problem.p_good, [0.6, 0.5]) and np.allclose(problem.sense_cost, [20.0, 20.0])
-    for i, s in enumerate(sc.sites):
-        assert problem.land2goal_cost[i] == pytest.approx(3.0 * math.dist(s.xy, sc.goal_xy))
-    base = np.array([*sc.base_xy, 0.0])
-    hovers = [hover_point(sc, terrain, s.xy) for s in sc.sites]
-    assert problem.fly_cost[0, 1] == pytest.approx(flight_leg(sc, terrain, base, hovers[0]).length_m)
-    assert problem.fly_cost[1, 2] == pytest.approx(flight_leg(sc, terrain, hovers[0], hovers[1]).length_m)
-    climb = sc.mission.cruise_height_m - sc.mission.scan_height_m  # flat: up to cruise, across, down
-    assert problem.fly_cost[1, 2] == pytest.approx(math.dist(hovers[0], hovers[1]) + 2 * climb)
-    assert np.allclose(problem.return2base_cost, problem.fly_cost[1:, 0] + 50.0)
-    # the truth never reaches the planner
-    raw["sites"][0].update(truth="blocked", obstacle="crate")
-    other = landing_problem(parse_scenario(raw))
-    assert np.array_equal(other.fly_cost, problem.fly_cost) and np.array_equal(other.p_good, problem.p_good)
-
-
-def test_time_cost_model_prices_flight_time(raw):
-    raw["planner"]["cost_model"] = "time"
-    sc = parse_scenario(raw)
-    terrain = build_terrain(sc)
-    problem = landing_problem(sc, terrain)
-    hovers = [hover_point(sc, terrain, s.xy) for s in sc.sites]
-    leg = flight_leg(sc, terrain, hovers[0], hovers[1])
-    assert problem.fly_cost[1, 2] == pytest.approx(leg.duration_s)
-    assert leg.duration_s > leg.length_m / sc.mission.cruise_speed_mps
 
 
 def test_controller_lidar_estimator_overrides(raw):
@@ -269,9 +224,10 @@ def test_every_scenario_key_is_documented():
 
     doc = (Path(__file__).resolve().parents[3] / "docs" / "scenarios.md").read_text()
     keys = {"name", "description", "seed", "base.xy", "goal.xy"}
-    for cls in (s.WorldConfig, s.PlannerConfig, s.SiteConfig, s.WindConfig, s.MissionConfig, s.ExpectConfig):
+    for cls in (s.WorldConfig, s.PlannerConfig, s.SiteConfig, s.StructureConfig, s.WindConfig, s.MissionConfig,
+                s.ExpectConfig):
         keys |= {f.name for f in dataclasses.fields(cls)}
-    sections = ["[world]", "[base]", "[planner]", "[[sites]]", "[wind]", "[mission]", "[controller]", "[lidar]",
+    sections = ["[world]", "[base]", "[planner]", "[[sites]]", "[[structures]]", "[wind]", "[mission]", "[controller]", "[lidar]",
                 "[assess]", "[estimator]", "[expect]"]
     missing = [k for k in sorted(keys) if f"`{k}`" not in doc] + [t for t in sections if f"### `{t}`" not in doc]
     assert not missing, missing

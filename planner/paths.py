@@ -1,0 +1,874 @@
+"""Collision-free all-pairs flight paths on an occupancy grid (pure numpy/scipy/numba).
+
+Free space for the vehicle's centre: at least `inflation_m` from every
+occupied cell (each occupied cell centre stands for the whole cube around it)
+and from the ceiling plane, inside the grid, `floor_m[column] <= z <= top_m`.
+Paths are true 3D shortest paths in that space up to the tolerances below:
+over a low building, around a tall one, over hills of the floor.
+
+Pipeline, measured in `planner/paths_bench.py`:
+
+1. `SpaceIndex.build`: one scipy feature transform (nearest occupied cell of
+   every cell). Clearance at any point is then the exact distance to the
+   union of occupied cubes: the cubes nearest to the 8 surrounding cell
+   centres and their 26-neighbours (cheaper candidate sets were off by up to
+   13 cm at the stair steps of yawed buildings).
+2. A* per source on a coarse 26-connected lattice (`search_cell_m`, 2 m by
+   default), toward every later point not in direct line of sight, with the
+   heuristic min over those targets of the Euclidean distance. Lattice nodes
+   and edges are checked lazily and cached in the index, so a second call on
+   the same space reuses them. A pair the coarse lattice misses (a passage
+   narrower than the lattice) is searched again on the 1 m lattice.
+3. Each lattice path is pulled taut against the exact clearance: greedy
+   line-of-sight shortcuts, then rounds of densifying bends and moving each
+   vertex toward the chord of its neighbours while both segments stay free,
+   so a path wraps an inflated corner as a polyline close to the true arc.
+
+Segment checks are exact for the floor (column by column) and the ceiling,
+and for clearance bound the whole segment, not samples: an interval whose
+end clearances c0, c1 cover it (the two balls overlap) is free down to the
+radius of their intersection circle, so it is split only until that radius
+is within `segment_tolerance_m` of the inflation.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from numba import njit
+from scipy import ndimage
+
+# Lattice directions: every (dx, dy, dz) in {-1, 0, 1}^3 but zero, in an order
+# where direction d and 25 - d are opposite.
+_DIRS = np.array([(dx, dy, dz) for dz in (-1, 0, 1) for dy in (-1, 0, 1) for dx in (-1, 0, 1)
+                  if (dx, dy, dz) != (0, 0, 0)], dtype=np.int64)
+
+_NODE_UNKNOWN, _NODE_FREE, _NODE_BLOCKED = 0, 1, 2
+_EPS = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class FlightSpace:
+    """Where the vehicle's centre may fly, on a voxel grid (cell centres at origin_m + index * cell_m, index order [iz, iy, ix])."""
+
+    occupied: np.ndarray  # bool (nz, ny, nx): cell centre inside a structure or the terrain (raw geometry, NOT inflated)
+    origin_m: tuple[float, float, float]  # centre of cell [0, 0, 0] (x, y, z)
+    cell_m: float
+    floor_m: np.ndarray  # float (ny, nx): lowest altitude the vehicle centre may cruise at in each column
+    top_m: float  # highest altitude of the vehicle centre (ceiling minus inflation, or a sky limit)
+    inflation_m: float  # the centre keeps at least this from every occupied surface (vehicle radius + clearance)
+
+
+@dataclass(frozen=True)
+class PathConfig:
+    search_cell_m: float = 2.0  # coarse search lattice spacing; passages it misses fall back to the 1 m grid
+    floor_tolerance_m: float = 0.05  # a query point this far below its floor is accepted and lifted onto it
+    segment_tolerance_m: float = 0.002  # a checked segment may pass this much closer than the inflation
+    refine_rounds: int = 4  # densify-and-relax rounds after the line-of-sight shortcut
+    relax_sweeps: int = 3  # vertex relaxation sweeps per round
+    bend_min_deg: float = 2.0  # bends below this are left alone by densification
+    connect_rings: int = 3  # lattice cells around a query point searched for a visible node
+
+
+class PathError(ValueError):
+    """A query point outside free space, or a pair with no path; the message names them."""
+
+    input_error = True
+
+
+@dataclass
+class PathSet:
+    points_m: np.ndarray  # (k, 3) the query points
+    lengths_m: np.ndarray  # (k, k) symmetric path lengths, 0 on the diagonal
+    stats: dict  # timings (s) of each stage, node counts, grid-biased lengths, ... for the bench
+    _paths: dict = field(default_factory=dict, repr=False)  # (a, b) with a < b -> (m, 3) polyline
+
+    def path(self, a: int, b: int) -> np.ndarray:
+        """(m, 3) polyline from points_m[a] to points_m[b] inclusive (the reverse of path(b, a))."""
+        k = len(self.points_m)
+        if not (0 <= a < k and 0 <= b < k):
+            raise IndexError(f"path({a}, {b}): points are 0..{k - 1}")
+        if a == b:
+            return self.points_m[a:a + 1].copy()
+        return self._paths[(a, b)].copy() if a < b else self._paths[(b, a)][::-1].copy()
+
+
+# ---------------------------------------------------------------------------------------------
+# Numba kernels. Geometry travels as `geo = (feat, occ, floor_c, prm)`, all in cell units with
+# cell [0, 0, 0] at the origin: feat/occ flat over [iz, iy, ix], floor_c (ny, nx), and
+# prm = [nx, ny, nz, ceiling_c, top_c, radius_c, tol_c, has_occupied].
+
+@njit(cache=True)
+def _clearance(px, py, pz, feat, occ, prm):
+    """Exact distance (cells) from (px, py, pz) to the union of occupied cubes and the ceiling plane."""
+    nx, ny, nz = int(prm[0]), int(prm[1]), int(prm[2])
+    ceiling = max(prm[3] - pz, 0.0)
+    if prm[7] == 0.0:
+        return ceiling
+    nyx = ny * nx
+    x0, y0, z0 = int(math.floor(px)), int(math.floor(py)), int(math.floor(pz))
+    uniq = np.empty(8, np.int64)
+    nu = 0
+    for a in range(2):
+        z = min(max(z0 + a, 0), nz - 1)
+        for b in range(2):
+            y = min(max(y0 + b, 0), ny - 1)
+            for c in range(2):
+                x = min(max(x0 + c, 0), nx - 1)
+                f = feat[z * nyx + y * nx + x]
+                seen = False
+                for u in range(nu):
+                    if uniq[u] == f:
+                        seen = True
+                        break
+                if not seen:
+                    uniq[nu] = f
+                    nu += 1
+    best = ceiling * ceiling
+    for u in range(nu):
+        f = uniq[u]
+        fz, fy, fx = f // nyx, (f // nx) % ny, f % nx
+        for gz in range(max(fz - 1, 0), min(fz + 2, nz)):
+            dz = max(abs(pz - gz) - 0.5, 0.0)
+            for gy in range(max(fy - 1, 0), min(fy + 2, ny)):
+                dy = max(abs(py - gy) - 0.5, 0.0)
+                for gx in range(max(fx - 1, 0), min(fx + 2, nx)):
+                    if occ[gz * nyx + gy * nx + gx]:
+                        dx = max(abs(px - gx) - 0.5, 0.0)
+                        d = dz * dz + dy * dy + dx * dx
+                        if d < best:
+                            best = d
+    return math.sqrt(best)
+
+
+@njit(cache=True)
+def _clearance_many(pts, feat, occ, prm):
+    out = np.empty(pts.shape[0])
+    for i in range(pts.shape[0]):
+        out[i] = _clearance(pts[i, 0], pts[i, 1], pts[i, 2], feat, occ, prm)
+    return out
+
+
+@njit(cache=True)
+def _in_grid(px, py, prm):
+    return -0.5 <= px <= prm[0] - 0.5 and -0.5 <= py <= prm[1] - 0.5
+
+
+@njit(cache=True)
+def _floor_at(px, py, floor_c, prm):
+    ix = min(max(int(math.floor(px + 0.5)), 0), int(prm[0]) - 1)
+    iy = min(max(int(math.floor(py + 0.5)), 0), int(prm[1]) - 1)
+    return floor_c[iy, ix]
+
+
+@njit(cache=True)
+def _floor_ok_at(px, py, z, floor_c, prm):
+    """z is above the floor of every column whose closed square holds (px, py)."""
+    nx, ny = int(prm[0]), int(prm[1])
+    for ex in (-1e-7, 1e-7):
+        ix = min(max(int(math.floor(px + 0.5 + ex)), 0), nx - 1)
+        for ey in (-1e-7, 1e-7):
+            iy = min(max(int(math.floor(py + 0.5 + ey)), 0), ny - 1)
+            if z < floor_c[iy, ix] - _EPS:
+                return False
+    return True
+
+
+@njit(cache=True)
+def _segment_floor_ok(a, b, floor_c, prm):
+    """The segment is above the (piecewise constant) floor all along: z is linear, so checking it where
+    the segment enters and leaves each column is exact."""
+    if not (_floor_ok_at(a[0], a[1], a[2], floor_c, prm) and _floor_ok_at(b[0], b[1], b[2], floor_c, prm)):
+        return False
+    for axis in range(2):
+        lo, hi = min(a[axis], b[axis]), max(a[axis], b[axis])
+        span = b[axis] - a[axis]
+        if abs(span) < 1e-12:
+            continue
+        k = math.ceil(lo - 0.5)
+        while k + 0.5 <= hi:
+            t = (k + 0.5 - a[axis]) / span
+            if 0.0 <= t <= 1.0:
+                px = a[0] + t * (b[0] - a[0])
+                py = a[1] + t * (b[1] - a[1])
+                if not _floor_ok_at(px, py, a[2] + t * (b[2] - a[2]), floor_c, prm):
+                    return False
+            k += 1
+    return True
+
+
+@njit(cache=True)
+def _lens_bound(c0, c1, length):
+    """Lower bound on the clearance along a segment of `length` whose ends have clearance c0, c1."""
+    if c0 + c1 <= length:
+        return -1.0
+    if length < 1e-12:
+        return min(c0, c1)
+    x = (length * length + c0 * c0 - c1 * c1) / (2.0 * length)
+    if x <= 0.0:
+        return c0
+    if x >= length:
+        return c1
+    return math.sqrt(max(c0 * c0 - x * x, 0.0))
+
+
+@njit(cache=True)
+def _segment_free_c(a, b, c0, c1, geo):
+    """Segment a-b in free space, given the end clearances c0, c1 (cells)."""
+    feat, occ, floor_c, prm = geo
+    r, tol = prm[5], prm[6]
+    if c0 < r - _EPS or c1 < r - _EPS:
+        return False
+    if max(a[2], b[2]) > prm[4] + _EPS:
+        return False
+    if not (_in_grid(a[0], a[1], prm) and _in_grid(b[0], b[1], prm)):
+        return False
+    if not _segment_floor_ok(a, b, floor_c, prm):
+        return False
+    dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    length = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if _lens_bound(c0, c1, length) >= r - tol:
+        return True
+    # Depth-first split of [t0, t1]; interior samples may sit tol/2 inside, so the split stops
+    # once an interval is short enough for its lens bound to pass.
+    stack_t = np.empty((64, 4))
+    stack_t[0, 0], stack_t[0, 1], stack_t[0, 2], stack_t[0, 3] = 0.0, 1.0, c0, c1
+    top = 1
+    while top > 0:
+        top -= 1
+        t0, t1, e0, e1 = stack_t[top, 0], stack_t[top, 1], stack_t[top, 2], stack_t[top, 3]
+        span = (t1 - t0) * length
+        if _lens_bound(e0, e1, span) >= r - tol or span < 1e-4:
+            continue
+        tm = 0.5 * (t0 + t1)
+        em = _clearance(a[0] + tm * dx, a[1] + tm * dy, a[2] + tm * dz, feat, occ, prm)
+        if em < r - 0.5 * tol:
+            return False
+        if top + 2 > stack_t.shape[0]:
+            grown = np.empty((stack_t.shape[0] * 2, 4))
+            grown[:top] = stack_t[:top]
+            stack_t = grown
+        stack_t[top, 0], stack_t[top, 1], stack_t[top, 2], stack_t[top, 3] = tm, t1, em, e1
+        stack_t[top + 1, 0], stack_t[top + 1, 1], stack_t[top + 1, 2], stack_t[top + 1, 3] = t0, tm, e0, em
+        top += 2
+    return True
+
+
+@njit(cache=True)
+def _point_clear(p, geo):
+    feat, occ, _, prm = geo
+    return _clearance(p[0], p[1], p[2], feat, occ, prm)
+
+
+@njit(cache=True)
+def _segment_free(a, b, geo):
+    return _segment_free_c(a, b, _point_clear(a, geo), _point_clear(b, geo), geo)
+
+
+@njit(cache=True)
+def _node_pos(node, dims, step):
+    mx, my = dims[0], dims[1]
+    kx, ky, kz = node % mx, (node // mx) % my, node // (mx * my)
+    return np.array([kx * step[0], ky * step[0], kz * step[1]], dtype=np.float64)
+
+
+@njit(cache=True)
+def _node_free(node, dims, step, state, nclear, geo):
+    """Cached: the lattice node lies in free space (its clearance is cached too)."""
+    s = state[node]
+    if s == 0:
+        _, _, floor_c, prm = geo
+        p = _node_pos(node, dims, step)
+        c = _point_clear(p, geo)
+        nclear[node] = c
+        ok = (c >= prm[5] and p[2] <= prm[4] + _EPS and _floor_ok_at(p[0], p[1], p[2], floor_c, prm))
+        s = 1 if ok else 2
+        state[node] = s
+    return s == 1
+
+
+_MASK_DONE = np.uint32(1 << 26)
+
+
+@njit(cache=True)
+def _node_mask(u, dims, step, state, nclear, mask, floor_hi, geo):
+    """Cached: bit d set when the lattice edge from free node u in direction d is free (bit 26: computed).
+    An edge already decided from its other end is read from there; one whose end clearances cover it and
+    that stays above every floor within a lattice step of u needs no segment check."""
+    m = mask[u]
+    if m & _MASK_DONE:
+        return m
+    mx, my, mz = dims[0], dims[1], dims[2]
+    kx, ky, kz = u % mx, (u // mx) % my, u // (mx * my)
+    a = _node_pos(u, dims, step)
+    prm = geo[3]
+    m = _MASK_DONE
+    for d in range(26):
+        x, y, z = kx + _DIRS[d, 0], ky + _DIRS[d, 1], kz + _DIRS[d, 2]
+        if x < 0 or y < 0 or z < 0 or x >= mx or y >= my or z >= mz:
+            continue
+        v = (z * my + y) * mx + x
+        if not _node_free(v, dims, step, state, nclear, geo):
+            continue
+        mv = mask[v]
+        if mv & _MASK_DONE:
+            ok = (mv >> np.uint32(25 - d)) & np.uint32(1) != 0
+        else:
+            ddx, ddy, ddz = _DIRS[d, 0] * step[0], _DIRS[d, 1] * step[0], _DIRS[d, 2] * step[1]
+            length = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
+            ok = (min(kz, z) * step[1] >= floor_hi[ky, kx] + _EPS
+                  and _lens_bound(nclear[u], nclear[v], length) >= prm[5] - prm[6])
+            if not ok:
+                ok = _segment_free_c(a, _node_pos(v, dims, step), nclear[u], nclear[v], geo)
+        if ok:
+            m |= np.uint32(1 << d)
+    mask[u] = m
+    return m
+
+
+@njit(cache=True)
+def _grow(keys, vals):
+    nk = np.empty(2 * keys.shape[0])
+    nv = np.empty(2 * keys.shape[0], np.int64)
+    nk[:keys.shape[0]] = keys
+    nv[:keys.shape[0]] = vals
+    return nk, nv
+
+
+@njit(cache=True, inline="always")
+def _sift_up(keys, vals, size, key, val):
+    """Push (key, val) on the binary min-heap keys[:size]; returns the new size."""
+    i = size
+    while i > 0:
+        parent = (i - 1) >> 1
+        if keys[parent] <= key:
+            break
+        keys[i], vals[i] = keys[parent], vals[parent]
+        i = parent
+    keys[i], vals[i] = key, val
+    return size + 1
+
+
+@njit(cache=True, inline="always")
+def _sift_down(keys, vals, size):
+    """Move the last entry keys[size] to the root and restore the heap on keys[:size]."""
+    key, val = keys[size], vals[size]
+    i = 0
+    while True:
+        child = 2 * i + 1
+        if child >= size:
+            break
+        if child + 1 < size and keys[child + 1] < keys[child]:
+            child += 1
+        if key <= keys[child]:
+            break
+        keys[i], vals[i] = keys[child], vals[child]
+        i = child
+    keys[i], vals[i] = key, val
+
+
+@njit(cache=True, inline="always")
+def _heuristic(x, y, z, tgt_pts):
+    h = np.inf
+    for t in range(tgt_pts.shape[0]):
+        ex, ey, ez = x - tgt_pts[t, 0], y - tgt_pts[t, 1], z - tgt_pts[t, 2]
+        h = min(h, ex * ex + ey * ey + ez * ez)
+    return math.sqrt(h)
+
+
+@njit(cache=True)
+def _astar(dims, step, state, nclear, mask, floor_hi, geo, src_nodes, src_cost, tgt_ptr, tgt_nodes, tgt_cost, tgt_pts):
+    """A* from a set of seeded lattice nodes toward several targets (each reached through its own seeded
+    nodes), with the heuristic min over targets of the Euclidean distance, which stays consistent.
+    Returns (best cost per target, node it was reached through, parent array, expanded count)."""
+    mx, my, mz = dims[0], dims[1], dims[2]
+    n = mx * my * mz
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, np.int64)
+    closed = np.zeros(n, np.bool_)
+    n_tgt = tgt_ptr.shape[0] - 1
+    best = np.full(n_tgt, np.inf)
+    best_node = np.full(n_tgt, -1, np.int64)
+    # node -> targets it connects to, for the cost check at expansion
+    is_tgt = np.zeros(n, np.bool_)
+    for j in range(tgt_nodes.shape[0]):
+        is_tgt[tgt_nodes[j]] = True
+    weights = np.empty(26)
+    offsets = np.empty(26, np.int64)
+    for d in range(26):
+        offsets[d] = (_DIRS[d, 2] * my + _DIRS[d, 1]) * mx + _DIRS[d, 0]
+        ddx, ddy, ddz = _DIRS[d, 0] * step[0], _DIRS[d, 1] * step[0], _DIRS[d, 2] * step[1]
+        weights[d] = math.sqrt(ddx * ddx + ddy * ddy + ddz * ddz)
+    keys = np.empty(1024)
+    vals = np.empty(1024, np.int64)
+    size = 0
+
+    sxy, sz = float(step[0]), float(step[1])
+    for j in range(src_nodes.shape[0]):
+        v = src_nodes[j]
+        if src_cost[j] < g[v]:
+            g[v] = src_cost[j]
+            h = _heuristic(v % mx * sxy, v // mx % my * sxy, v // (mx * my) * sz, tgt_pts)
+            if size == keys.shape[0]:
+                keys, vals = _grow(keys, vals)
+            size = _sift_up(keys, vals, size, g[v] + h, v)
+    expanded = 0
+    worst = np.inf  # the largest best cost over the targets: none can improve once f reaches it
+    while size > 0:
+        f, u = keys[0], vals[0]
+        size -= 1
+        _sift_down(keys, vals, size)
+        if closed[u]:
+            continue
+        if f >= worst:
+            break
+        closed[u] = True
+        expanded += 1
+        if is_tgt[u]:
+            for t in range(n_tgt):
+                for j in range(tgt_ptr[t], tgt_ptr[t + 1]):
+                    if tgt_nodes[j] == u and g[u] + tgt_cost[j] < best[t]:
+                        best[t] = g[u] + tgt_cost[j]
+                        best_node[t] = u
+                worst = best.max()
+        m = mask[u]
+        if not m & _MASK_DONE:
+            m = _node_mask(u, dims, step, state, nclear, mask, floor_hi, geo)
+        kx, ky, kz = u % mx, (u // mx) % my, u // (mx * my)
+        gu = g[u]
+        for d in range(26):
+            if not (m >> np.uint32(d)) & np.uint32(1):
+                continue
+            v = u + offsets[d]
+            cand = gu + weights[d]
+            if cand >= g[v]:
+                continue
+            g[v] = cand
+            parent[v] = u
+            h = _heuristic((kx + _DIRS[d, 0]) * sxy, (ky + _DIRS[d, 1]) * sxy, (kz + _DIRS[d, 2]) * sz, tgt_pts)
+            if size == keys.shape[0]:
+                keys, vals = _grow(keys, vals)
+            size = _sift_up(keys, vals, size, cand + h, v)
+    return best, best_node, parent, expanded
+
+
+@njit(cache=True)
+def _polyline_length(poly):
+    total = 0.0
+    for i in range(poly.shape[0] - 1):
+        d = poly[i + 1] - poly[i]
+        total += math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
+    return total
+
+
+@njit(cache=True)
+def _shortcut(poly, clear, geo):
+    """Greedy line of sight: from each kept vertex jump to the farthest vertex found by doubling then
+    bisection on the index (visibility is not monotone, the later rounds catch what this misses)."""
+    n = poly.shape[0]
+    keep = np.empty(n, np.int64)
+    keep[0] = 0
+    m = 1
+    i = 0
+    while i < n - 1:
+        if _segment_free_c(poly[i], poly[n - 1], clear[i], clear[n - 1], geo):
+            j = n - 1
+        else:
+            good, stride = i + 1, 1
+            bad = n - 1
+            while good + stride < n - 1:
+                probe = good + stride
+                if _segment_free_c(poly[i], poly[probe], clear[i], clear[probe], geo):
+                    good = probe
+                    stride *= 2
+                else:
+                    bad = probe
+                    break
+            while bad - good > 1:
+                mid = (good + bad) // 2
+                if _segment_free_c(poly[i], poly[mid], clear[i], clear[mid], geo):
+                    good = mid
+                else:
+                    bad = mid
+            j = good
+        keep[m] = j
+        m += 1
+        i = j
+    out = np.empty((m, 3))
+    out_c = np.empty(m)
+    for k in range(m):
+        out[k] = poly[keep[k]]
+        out_c[k] = clear[keep[k]]
+    return out, out_c
+
+
+@njit(cache=True)
+def _cut_corners(poly, clear, cos_min, geo):
+    """Replace each bend sharper than acos(cos_min) by two vertices on its segments, as far out as the
+    cut between them stays free (bisection), so the cut ends up tangent to what the bend wraps. The
+    pieces kept are parts of free segments, so only the cut needs a check. Repeated, the polyline
+    closes on the arc around an inflated corner."""
+    n = poly.shape[0]
+    out = np.empty((2 * n, 3))
+    out_c = np.empty(2 * n)
+    out[0], out_c[0] = poly[0], clear[0]
+    m = 1
+    for i in range(1, n - 1):
+        v = poly[i]
+        da, db = poly[i - 1] - v, poly[i + 1] - v
+        la, lb = math.sqrt(da @ da), math.sqrt(db @ db)
+        if la < 1e-6 or lb < 1e-6 or -(da @ db) / (la * lb) >= cos_min:
+            out[m], out_c[m] = v, clear[i]
+            m += 1
+            continue
+        da, db = da / la, db / lb
+        lo, hi = 0.0, 0.5 * min(la, lb)
+        best = 0.0
+        best_u1, best_u2 = v, v
+        c1 = c2 = 0.0
+        for it in range(8):
+            step = hi if it == 0 else 0.5 * (lo + hi)
+            u1, u2 = v + step * da, v + step * db
+            e1, e2 = _point_clear(u1, geo), _point_clear(u2, geo)
+            if _segment_free_c(u1, u2, e1, e2, geo):
+                best, best_u1, best_u2, c1, c2 = step, u1, u2, e1, e2
+                if it == 0:
+                    break
+                lo = step
+            else:
+                hi = step
+        if best > 0.0:
+            out[m], out_c[m] = best_u1, c1
+            out[m + 1], out_c[m + 1] = best_u2, c2
+            m += 2
+        else:
+            out[m], out_c[m] = v, clear[i]
+            m += 1
+    out[m], out_c[m] = poly[n - 1], clear[n - 1]
+    return out[:m + 1].copy(), out_c[:m + 1].copy()
+
+
+@njit(cache=True)
+def _relax(poly, clear, sweeps, geo):
+    """Move each interior vertex toward the chord of its neighbours, as far as both segments stay free
+    (bisection on the move), so the polyline tightens around the obstacles it touches."""
+    n = poly.shape[0]
+    for _ in range(sweeps):
+        for i in range(1, n - 1):
+            a, b, p = poly[i - 1], poly[i + 1], poly[i]
+            ab = b - a
+            den = ab @ ab
+            t = 0.0 if den < 1e-12 else min(max(((p - a) @ ab) / den, 0.0), 1.0)
+            target = a + t * ab
+            move = target - p
+            if move @ move < 1e-8:
+                continue
+            lo, hi = 0.0, 1.0
+            best_q = p.copy()
+            best_c = clear[i]
+            for it in range(7):
+                s = hi if it == 0 else 0.5 * (lo + hi)
+                q = p + s * move
+                cq = _point_clear(q, geo)
+                if (_segment_free_c(a, q, clear[i - 1], cq, geo)
+                        and _segment_free_c(q, b, cq, clear[i + 1], geo)):
+                    best_q, best_c = q, cq
+                    if it == 0:
+                        break
+                    lo = s
+                else:
+                    hi = s
+            poly[i] = best_q
+            clear[i] = best_c
+    return poly, clear
+
+
+@njit(cache=True)
+def _refine(poly, rounds, sweeps, cos_min, geo):
+    n = poly.shape[0]
+    clear = np.empty(n)
+    for i in range(n):
+        clear[i] = _point_clear(poly[i], geo)
+    poly, clear = _shortcut(poly, clear, geo)
+    for _ in range(rounds):
+        if poly.shape[0] <= 2:
+            break
+        poly, clear = _cut_corners(poly, clear, cos_min, geo)
+        poly, clear = _relax(poly, clear, sweeps, geo)
+        poly, clear = _shortcut(poly, clear, geo)
+    return poly
+
+
+# ---------------------------------------------------------------------------------------------
+# Python side.
+
+class _Lattice:
+    """A search lattice over the fine grid (every `step` cells) with its lazily filled node/edge caches."""
+
+    def __init__(self, shape_zyx: tuple[int, int, int], step_xy: int, step_z: int, floor_c: np.ndarray):
+        nz, ny, nx = shape_zyx
+        self.step = np.array([step_xy, step_z], dtype=np.int64)
+        self.dims = np.array([(nx - 1) // step_xy + 1, (ny - 1) // step_xy + 1, (nz - 1) // step_z + 1],
+                             dtype=np.int64)
+        n = int(np.prod(self.dims))
+        self.state = np.zeros(n, np.int8)
+        self.nclear = np.zeros(n)
+        self.mask = np.zeros(n, np.uint32)
+        # highest floor an edge from each lattice column can pass over (it spans one step each way)
+        self.floor_hi = np.ascontiguousarray(
+            ndimage.maximum_filter(floor_c, size=2 * step_xy + 1, mode="nearest")[::step_xy, ::step_xy])
+
+    @property
+    def n_nodes(self) -> int:
+        return int(np.prod(self.dims))
+
+    def node_at(self, kx: int, ky: int, kz: int) -> int:
+        return int((kz * self.dims[1] + ky) * self.dims[0] + kx)
+
+
+class SpaceIndex:
+    """Everything `plan_all_pairs` derives from a FlightSpace once: the feature transform and the search
+    lattices with their caches. Reuse it across calls on the same (unchanged) space."""
+
+    def __init__(self, space: FlightSpace, config: PathConfig = PathConfig()):
+        t0 = time.perf_counter()
+        occupied = np.asarray(space.occupied, dtype=bool)
+        if occupied.ndim != 3:
+            raise PathError(f"occupied must be (nz, ny, nx), got shape {occupied.shape}")
+        nz, ny, nx = occupied.shape
+        floor_m = np.asarray(space.floor_m, dtype=float)
+        if floor_m.shape != (ny, nx):
+            raise PathError(f"floor_m must be (ny, nx) = {(ny, nx)}, got {floor_m.shape}")
+        if not (space.cell_m > 0 and space.inflation_m >= 0):
+            raise PathError("cell_m must be > 0 and inflation_m >= 0")
+        self.space = space
+        self.config = config
+        self.origin = np.asarray(space.origin_m, dtype=float)
+        self.cell = float(space.cell_m)
+        has_occ = bool(occupied.any())
+        if has_occ:
+            idx = ndimage.distance_transform_edt(~occupied, return_distances=False, return_indices=True)
+            feat = ((idx[0].astype(np.int64) * ny + idx[1]) * nx + idx[2]).astype(np.int64).ravel()
+        else:
+            feat = np.zeros(occupied.size, np.int64)
+        oz = self.origin[2]
+        prm = np.array([nx, ny, nz,
+                        (space.top_m + space.inflation_m - oz) / self.cell,
+                        (space.top_m - oz) / self.cell,
+                        space.inflation_m / self.cell,
+                        config.segment_tolerance_m / self.cell,
+                        1.0 if has_occ else 0.0])
+        self.geo = (feat, occupied.ravel().view(np.uint8), (floor_m - oz) / self.cell, prm)
+        step = max(1, int(round(config.search_cell_m / self.cell)))
+        self.lattices = {1: _Lattice((nz, ny, nx), 1, 1, self.geo[2])}
+        if step > 1:
+            self.lattices[step] = _Lattice((nz, ny, nx), step, step, self.geo[2])
+        self.search_step = step
+        self.build_s = time.perf_counter() - t0
+
+    def to_cells(self, points_m: np.ndarray) -> np.ndarray:
+        return (points_m - self.origin) / self.cell
+
+    def to_m(self, points_c: np.ndarray) -> np.ndarray:
+        return points_c * self.cell + self.origin
+
+
+def clearance_m(space: FlightSpace | SpaceIndex, points_m) -> np.ndarray:
+    """Distance (m) from each point (k, 3) to the nearest occupied surface (structures, terrain) or to the
+    ceiling plane top_m + inflation_m; exact for the occupied cubes, so accurate to well under a cm. Used to
+    check smoothed trajectories against the clearance. Pass a SpaceIndex to skip the feature transform."""
+    index = space if isinstance(space, SpaceIndex) else SpaceIndex(space)
+    pts = np.atleast_2d(np.asarray(points_m, dtype=float))
+    if pts.shape[1] != 3:
+        raise PathError(f"points must be (k, 3), got shape {pts.shape}")
+    feat, occ, _, prm = index.geo
+    return _clearance_many(np.ascontiguousarray(index.to_cells(pts)), feat, occ, prm) * index.cell
+
+
+def _label(i: int, names) -> str:
+    return f"{names[i]!r} (point {i})" if names is not None else f"point {i}"
+
+
+def _check_and_lift(index: SpaceIndex, pts_c: np.ndarray, names) -> np.ndarray:
+    """Each query point's start for the search: itself, or lifted onto the floor when just below it."""
+    feat, occ, floor_c, prm = index.geo
+    cell, space = index.cell, index.space
+    tol_c = index.config.floor_tolerance_m / cell
+    lifted = pts_c.copy()
+    for i, p in enumerate(pts_c):
+        where = f"{_label(i, names)} at {np.round(index.to_m(p), 3).tolist()} m"
+        if not np.all(np.isfinite(p)):
+            raise PathError(f"{where}: not a finite position")
+        if not _in_grid(p[0], p[1], prm):
+            raise PathError(f"{where}: outside the grid")
+        if p[2] > prm[4] + _EPS:
+            raise PathError(f"{where}: above top_m {space.top_m:g} m")
+        floor = _floor_at(p[0], p[1], floor_c, prm)
+        if p[2] < floor - tol_c:
+            raise PathError(f"{where}: {(floor - p[2]) * cell:.3f} m below the floor of its column "
+                            f"({floor * cell + index.origin[2]:.3f} m)")
+        lifted[i, 2] = max(p[2], floor)
+        c = _clearance(lifted[i, 0], lifted[i, 1], lifted[i, 2], feat, occ, prm) * cell
+        if c < space.inflation_m - _EPS:
+            raise PathError(f"{where}: {c:.3f} m from an obstacle or the ceiling, inflation is "
+                            f"{space.inflation_m:g} m")
+        if not _segment_floor_ok(lifted[i], lifted[i], floor_c, prm):
+            raise PathError(f"{where}: below the floor of a neighbouring column")
+    return lifted
+
+
+def _connectors(index: SpaceIndex, lattice: _Lattice, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lattice nodes in free space with a free segment to p, from the lattice cell around p outwards."""
+    geo = index.geo
+    sxy, sz = int(lattice.step[0]), int(lattice.step[1])
+    base = np.floor([p[0] / sxy, p[1] / sxy, p[2] / sz]).astype(int)
+    for ring in range(index.config.connect_rings):
+        nodes, costs = [], []
+        lo, hi = base - ring, base + 1 + ring
+        for kz in range(max(lo[2], 0), min(hi[2], lattice.dims[2] - 1) + 1):
+            for ky in range(max(lo[1], 0), min(hi[1], lattice.dims[1] - 1) + 1):
+                for kx in range(max(lo[0], 0), min(hi[0], lattice.dims[0] - 1) + 1):
+                    node = lattice.node_at(kx, ky, kz)
+                    if not _node_free(node, lattice.dims, lattice.step, lattice.state, lattice.nclear, geo):
+                        continue
+                    q = np.array([kx * sxy, ky * sxy, kz * sz], dtype=float)
+                    if _segment_free(p, q, geo):
+                        nodes.append(node)
+                        costs.append(float(np.linalg.norm(q - p)))
+        if nodes:
+            return np.array(nodes, np.int64), np.array(costs)
+    return np.zeros(0, np.int64), np.zeros(0)
+
+
+def _search(index: SpaceIndex, lattice: _Lattice, start: np.ndarray, goals: list[np.ndarray],
+            conn_cache: dict, key_start, keys_goal) -> tuple[list[np.ndarray | None], int]:
+    """Lattice polylines (cells) from start to each goal, None where the lattice has no path."""
+
+    def conn(key, p):
+        if (lattice.n_nodes, key) not in conn_cache:
+            conn_cache[(lattice.n_nodes, key)] = _connectors(index, lattice, p)
+        return conn_cache[(lattice.n_nodes, key)]
+
+    src_nodes, src_cost = conn(key_start, start)
+    tgt = [conn(k, g) for k, g in zip(keys_goal, goals)]
+    if len(src_nodes) == 0:
+        return [None] * len(goals), 0
+    ptr = np.zeros(len(goals) + 1, np.int64)
+    ptr[1:] = np.cumsum([len(t[0]) for t in tgt])
+    tgt_nodes = np.concatenate([t[0] for t in tgt]) if ptr[-1] else np.zeros(0, np.int64)
+    tgt_cost = np.concatenate([t[1] for t in tgt]) if ptr[-1] else np.zeros(0)
+    best, best_node, parent, expanded = _astar(lattice.dims, lattice.step, lattice.state, lattice.nclear,
+                                               lattice.mask, lattice.floor_hi, index.geo, src_nodes, src_cost, ptr, tgt_nodes,
+                                               tgt_cost, np.array(goals, dtype=float))
+    sxy, sz = lattice.step
+    out = []
+    for t, goal in enumerate(goals):
+        if not np.isfinite(best[t]):
+            out.append(None)
+            continue
+        chain = []
+        node = int(best_node[t])
+        while node >= 0:
+            chain.append(node)
+            node = int(parent[node])
+        chain.reverse()
+        nodes = np.array(chain, np.int64)
+        mx, my = lattice.dims[0], lattice.dims[1]
+        pos = np.stack([(nodes % mx) * sxy, (nodes // mx % my) * sxy, nodes // (mx * my) * sz], axis=1)
+        out.append(np.vstack([start, pos.astype(float), goal]))
+    return out, expanded
+
+
+def plan_all_pairs(space: FlightSpace | SpaceIndex, points_m, names=None, config: PathConfig = PathConfig()) -> PathSet:
+    """Shortest free paths between every pair of `points_m` (k, 3). Pass a SpaceIndex (built once per space)
+    instead of the FlightSpace to reuse its transform and caches; its own config is then used."""
+    t_start = time.perf_counter()
+    if isinstance(space, SpaceIndex):
+        index, cold = space, False
+    else:
+        index, cold = SpaceIndex(space, config), True
+    config = index.config
+    pts_m = np.atleast_2d(np.asarray(points_m, dtype=float))
+    if pts_m.ndim != 2 or pts_m.shape[1] != 3:
+        raise PathError(f"points must be (k, 3), got shape {pts_m.shape}")
+    k = len(pts_m)
+    if names is not None and len(names) != k:
+        raise PathError(f"{len(names)} names for {k} points")
+    t0 = time.perf_counter()
+    pts_c = index.to_cells(pts_m)
+    starts = _check_and_lift(index, pts_c, names)
+    geo = index.geo
+
+    # Pairs in direct line of sight need no search.
+    lattice_paths: dict[tuple[int, int], np.ndarray] = {}
+    for a in range(k):
+        for b in range(a + 1, k):
+            if _segment_free(starts[a], starts[b], geo):
+                lattice_paths[(a, b)] = np.vstack([starts[a], starts[b]])
+    t_sight = time.perf_counter()
+
+    conn_cache: dict = {}
+    expanded = {step: 0 for step in index.lattices}
+    fallbacks = []
+    for a in range(k - 1):
+        todo = [b for b in range(a + 1, k) if (a, b) not in lattice_paths]
+        for step in sorted(index.lattices, reverse=True):
+            if not todo:
+                break
+            found, n_exp = _search(index, index.lattices[step], starts[a], [starts[b] for b in todo],
+                                   conn_cache, a, todo)
+            expanded[step] += n_exp
+            for b, poly in zip(todo, found):
+                if poly is not None:
+                    lattice_paths[(a, b)] = poly
+                    if step != index.search_step:
+                        fallbacks.append((a, b))
+            todo = [b for b in todo if (a, b) not in lattice_paths]
+        if todo:
+            raise PathError("no free path between " + ", ".join(f"{_label(a, names)} and {_label(b, names)}"
+                                                               for b in todo))
+    t_search = time.perf_counter()
+
+    cos_min = math.cos(math.radians(config.bend_min_deg))
+    lengths = np.zeros((k, k))
+    grid_lengths = np.zeros((k, k))
+    paths = {}
+    for (a, b), poly in lattice_paths.items():
+        grid_lengths[a, b] = grid_lengths[b, a] = _polyline_length(poly) * index.cell
+        taut = _refine(np.ascontiguousarray(poly), config.refine_rounds, config.relax_sweeps, cos_min, geo)
+        # A lifted query point starts with its short vertical hop onto the floor.
+        pieces = [pts_c[a:a + 1]] if starts[a, 2] != pts_c[a, 2] else []
+        pieces.append(taut)
+        if starts[b, 2] != pts_c[b, 2]:
+            pieces.append(pts_c[b:b + 1])
+        poly_m = index.to_m(np.vstack(pieces))
+        paths[(a, b)] = poly_m
+        lengths[a, b] = lengths[b, a] = _polyline_length(poly_m)
+    t_end = time.perf_counter()
+    stats = {
+        "index_build_s": index.build_s if cold else 0.0,
+        "cold": cold,
+        "check_s": t_sight - t0,
+        "search_s": t_search - t_sight,
+        "refine_s": t_end - t_search,
+        "total_s": t_end - t_start,
+        "pairs": k * (k - 1) // 2,
+        "pairs_in_sight": sum(1 for p in lattice_paths.values() if len(p) == 2),
+        "fine_fallback_pairs": fallbacks,
+        "search_cell_m": index.search_step * index.cell,
+        "nodes_expanded": {f"{step * index.cell:g}m": n for step, n in expanded.items()},
+        "lattice_nodes": {f"{step * index.cell:g}m": lat.n_nodes for step, lat in index.lattices.items()},
+        "grid_lengths_m": grid_lengths,
+    }
+    return PathSet(points_m=pts_m.copy(), lengths_m=lengths, stats=stats, _paths=paths)
+
+
+def warm_up() -> None:
+    """Load (or compile) every numba kernel once, so that later timings measure planning only."""
+    occupied = np.zeros((6, 12, 12), dtype=bool)
+    occupied[:, 2:10, 5] = True
+    space = FlightSpace(occupied, (0.0, 0.0, 0.0), 1.0, np.full((12, 12), 1.0), 4.0, 0.6)
+    plan_all_pairs(space, [[2.0, 5.0, 2.0], [9.0, 6.0, 2.0], [2.0, 11.0, 1.5]])
+    clearance_m(space, [[0.0, 0.0, 0.0]])
