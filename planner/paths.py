@@ -1,34 +1,42 @@
 """Collision-free all-pairs flight paths on an occupancy grid (pure numpy/scipy/numba).
 
 Free space for the vehicle's centre: at least `inflation_m` from every
-occupied cell (each occupied cell centre stands for the whole cube around it)
-and from the ceiling plane, inside the grid, `floor_m[column] <= z <= top_m`.
-Paths are true 3D shortest paths in that space up to the tolerances below:
-over a low building, around a tall one, over hills of the floor.
+occupied cell (each occupied cell centre stands for the cube around it) and
+from the ceiling plane top_m + inflation_m, inside the grid's columns, and
+`floor_m[column] <= z <= top_m`. Paths are 3D shortest paths in that space up
+to the tolerances below: over a low building, around a tall one, over hills
+of the floor. Measured by `landsite bench paths` (planner/paths_bench.py).
 
-Pipeline, measured in `planner/paths_bench.py`:
-
-1. `SpaceIndex.build`: one scipy feature transform (nearest occupied cell of
-   every cell). Clearance at any point is then the exact distance to the
-   union of occupied cubes: the cubes nearest to the 8 surrounding cell
-   centres and their 26-neighbours (cheaper candidate sets were off by up to
-   13 cm at the stair steps of yawed buildings).
-2. A* per source on a coarse 26-connected lattice (`search_cell_m`, 2 m by
-   default), toward every later point not in direct line of sight, with the
-   heuristic min over those targets of the Euclidean distance. Lattice nodes
-   and edges are checked lazily and cached in the index, so a second call on
-   the same space reuses them. A pair the coarse lattice misses (a passage
-   narrower than the lattice) is searched again on the 1 m lattice.
-3. Each lattice path is pulled taut against the exact clearance: greedy
-   line-of-sight shortcuts, then rounds of densifying bends and moving each
-   vertex toward the chord of its neighbours while both segments stay free,
-   so a path wraps an inflated corner as a polyline close to the true arc.
+1. `SpaceIndex`: one scipy feature transform (nearest occupied cell of every
+   cell). Clearance at any point is then exact for the union of occupied
+   cubes: the nearest cubes of the 8 surrounding cell centres and their
+   26-neighbours (the 8 alone were off by up to 13 cm at the stair steps of
+   yawed buildings).
+2. A* per source on a 26-connected lattice of every 2nd cell
+   (`search_cell_m`), toward every later point not in direct sight, with the
+   heuristic min over those targets of the Euclidean distance (consistent,
+   so the search stops once the smallest f reaches the worst target's cost).
+   Nodes and edges are checked lazily and cached in the index. A pair the
+   lattice misses (a passage narrower than it) is searched again on every
+   cell. On the bench city, 15 sites, cold: the 1 m lattice took 1.65 s,
+   2 m 0.27 s, 3 m 0.15 s and 4 m 0.13 s, but with 3 or 4 m 8 of the 120
+   pairs came out over 2 % (up to 10 %) longer than the best any lattice
+   found (passages lost), against 1 of 120 (5 %) with 2 m or 1 m: the
+   lattice picks the homotopy class, and its metric bias can pick the
+   longer of two routes that are within a few % of each other.
+3. Each lattice polyline is pulled taut: greedy line-of-sight shortcuts,
+   then rounds of corner cutting (each bend replaced by the widest free cut,
+   which ends up tangent to what it wraps) and shortcuts again, so a path
+   wraps an inflated corner as a polyline close to the true arc. Moving each
+   vertex toward its neighbours' chord instead got stuck on collinear
+   vertices (5 % long around a wall end) and, added to corner cutting, cost
+   3x the refinement time for < 0.01 % of length.
 
 Segment checks are exact for the floor (column by column) and the ceiling,
-and for clearance bound the whole segment, not samples: an interval whose
-end clearances c0, c1 cover it (the two balls overlap) is free down to the
-radius of their intersection circle, so it is split only until that radius
-is within `segment_tolerance_m` of the inflation.
+and bound the clearance over the whole segment, not at samples: an interval
+whose end clearances c0, c1 overlap is free down to the radius of the two
+balls' intersection circle, so it is split only until that radius is within
+`segment_tolerance_m` of the inflation.
 """
 from __future__ import annotations
 
@@ -49,7 +57,7 @@ _NODE_UNKNOWN, _NODE_FREE, _NODE_BLOCKED = 0, 1, 2
 _EPS = 1e-9
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False)  # eq=False: array fields do not compare as a whole; identity hash
 class FlightSpace:
     """Where the vehicle's centre may fly, on a voxel grid (cell centres at origin_m + index * cell_m, index order [iz, iy, ix])."""
 
@@ -66,9 +74,8 @@ class PathConfig:
     search_cell_m: float = 2.0  # coarse search lattice spacing; passages it misses fall back to the 1 m grid
     floor_tolerance_m: float = 0.05  # a query point this far below its floor is accepted and lifted onto it
     segment_tolerance_m: float = 0.002  # a checked segment may pass this much closer than the inflation
-    refine_rounds: int = 4  # densify-and-relax rounds after the line-of-sight shortcut
-    relax_sweeps: int = 3  # vertex relaxation sweeps per round
-    bend_min_deg: float = 2.0  # bends below this are left alone by densification
+    refine_rounds: int = 6  # corner-cutting rounds after the line-of-sight shortcut (each halves the bends)
+    bend_min_deg: float = 2.0  # bends below this are not cut
     connect_rings: int = 3  # lattice cells around a query point searched for a visible node
 
 
@@ -157,23 +164,21 @@ def _in_grid(px, py, prm):
 
 
 @njit(cache=True)
-def _floor_at(px, py, floor_c, prm):
-    ix = min(max(int(math.floor(px + 0.5)), 0), int(prm[0]) - 1)
-    iy = min(max(int(math.floor(py + 0.5)), 0), int(prm[1]) - 1)
-    return floor_c[iy, ix]
-
-
-@njit(cache=True)
-def _floor_ok_at(px, py, z, floor_c, prm):
-    """z is above the floor of every column whose closed square holds (px, py)."""
+def _floor_under(px, py, floor_c, prm):
+    """The highest floor of the columns whose closed square holds (px, py)."""
     nx, ny = int(prm[0]), int(prm[1])
+    top = -np.inf
     for ex in (-1e-7, 1e-7):
         ix = min(max(int(math.floor(px + 0.5 + ex)), 0), nx - 1)
         for ey in (-1e-7, 1e-7):
             iy = min(max(int(math.floor(py + 0.5 + ey)), 0), ny - 1)
-            if z < floor_c[iy, ix] - _EPS:
-                return False
-    return True
+            top = max(top, floor_c[iy, ix])
+    return top
+
+
+@njit(cache=True)
+def _floor_ok_at(px, py, z, floor_c, prm):
+    return z >= _floor_under(px, py, floor_c, prm) - _EPS
 
 
 @njit(cache=True)
@@ -199,7 +204,7 @@ def _segment_floor_ok(a, b, floor_c, prm):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _lens_bound(c0, c1, length):
     """Lower bound on the clearance along a segment of `length` whose ends have clearance c0, c1."""
     if c0 + c1 <= length:
@@ -278,15 +283,15 @@ def _node_pos(node, dims, step):
 def _node_free(node, dims, step, state, nclear, geo):
     """Cached: the lattice node lies in free space (its clearance is cached too)."""
     s = state[node]
-    if s == 0:
+    if s == _NODE_UNKNOWN:
         _, _, floor_c, prm = geo
         p = _node_pos(node, dims, step)
         c = _point_clear(p, geo)
         nclear[node] = c
         ok = (c >= prm[5] and p[2] <= prm[4] + _EPS and _floor_ok_at(p[0], p[1], p[2], floor_c, prm))
-        s = 1 if ok else 2
+        s = _NODE_FREE if ok else _NODE_BLOCKED
         state[node] = s
-    return s == 1
+    return s == _NODE_FREE
 
 
 _MASK_DONE = np.uint32(1 << 26)
@@ -310,7 +315,8 @@ def _node_mask(u, dims, step, state, nclear, mask, floor_hi, geo):
         if x < 0 or y < 0 or z < 0 or x >= mx or y >= my or z >= mz:
             continue
         v = (z * my + y) * mx + x
-        if not _node_free(v, dims, step, state, nclear, geo):
+        sv = state[v]
+        if sv == _NODE_BLOCKED or (sv == _NODE_UNKNOWN and not _node_free(v, dims, step, state, nclear, geo)):
             continue
         mv = mask[v]
         if mv & _MASK_DONE:
@@ -551,42 +557,7 @@ def _cut_corners(poly, clear, cos_min, geo):
 
 
 @njit(cache=True)
-def _relax(poly, clear, sweeps, geo):
-    """Move each interior vertex toward the chord of its neighbours, as far as both segments stay free
-    (bisection on the move), so the polyline tightens around the obstacles it touches."""
-    n = poly.shape[0]
-    for _ in range(sweeps):
-        for i in range(1, n - 1):
-            a, b, p = poly[i - 1], poly[i + 1], poly[i]
-            ab = b - a
-            den = ab @ ab
-            t = 0.0 if den < 1e-12 else min(max(((p - a) @ ab) / den, 0.0), 1.0)
-            target = a + t * ab
-            move = target - p
-            if move @ move < 1e-8:
-                continue
-            lo, hi = 0.0, 1.0
-            best_q = p.copy()
-            best_c = clear[i]
-            for it in range(7):
-                s = hi if it == 0 else 0.5 * (lo + hi)
-                q = p + s * move
-                cq = _point_clear(q, geo)
-                if (_segment_free_c(a, q, clear[i - 1], cq, geo)
-                        and _segment_free_c(q, b, cq, clear[i + 1], geo)):
-                    best_q, best_c = q, cq
-                    if it == 0:
-                        break
-                    lo = s
-                else:
-                    hi = s
-            poly[i] = best_q
-            clear[i] = best_c
-    return poly, clear
-
-
-@njit(cache=True)
-def _refine(poly, rounds, sweeps, cos_min, geo):
+def _refine(poly, rounds, cos_min, geo):
     n = poly.shape[0]
     clear = np.empty(n)
     for i in range(n):
@@ -596,7 +567,6 @@ def _refine(poly, rounds, sweeps, cos_min, geo):
         if poly.shape[0] <= 2:
             break
         poly, clear = _cut_corners(poly, clear, cos_min, geo)
-        poly, clear = _relax(poly, clear, sweeps, geo)
         poly, clear = _shortcut(poly, clear, geo)
     return poly
 
@@ -605,32 +575,34 @@ def _refine(poly, rounds, sweeps, cos_min, geo):
 # Python side.
 
 class _Lattice:
-    """A search lattice over the fine grid (every `step` cells) with its lazily filled node/edge caches."""
+    """A search lattice on every `step`-th cell of the grid, with its lazily filled node/edge caches
+    (state, clearance and free-edge mask per node: kernels `_node_free`, `_node_mask`)."""
 
-    def __init__(self, shape_zyx: tuple[int, int, int], step_xy: int, step_z: int, floor_c: np.ndarray):
+    def __init__(self, shape_zyx: tuple[int, int, int], step: int, floor_c: np.ndarray):
         nz, ny, nx = shape_zyx
-        self.step = np.array([step_xy, step_z], dtype=np.int64)
-        self.dims = np.array([(nx - 1) // step_xy + 1, (ny - 1) // step_xy + 1, (nz - 1) // step_z + 1],
-                             dtype=np.int64)
-        n = int(np.prod(self.dims))
-        self.state = np.zeros(n, np.int8)
-        self.nclear = np.zeros(n)
-        self.mask = np.zeros(n, np.uint32)
-        # highest floor an edge from each lattice column can pass over (it spans one step each way)
+        self.step = step
+        self.steps = np.array([step, step], dtype=np.int64)  # (horizontal, vertical) for the kernels
+        self.dims = np.array([(nx - 1) // step + 1, (ny - 1) // step + 1, (nz - 1) // step + 1], dtype=np.int64)
+        self.n_nodes = int(np.prod(self.dims))
+        self.state = np.zeros(self.n_nodes, np.int8)
+        self.nclear = np.zeros(self.n_nodes)
+        self.mask = np.zeros(self.n_nodes, np.uint32)
+        # the highest floor an edge from each lattice column can pass over (it spans a step each way)
         self.floor_hi = np.ascontiguousarray(
-            ndimage.maximum_filter(floor_c, size=2 * step_xy + 1, mode="nearest")[::step_xy, ::step_xy])
-
-    @property
-    def n_nodes(self) -> int:
-        return int(np.prod(self.dims))
+            ndimage.maximum_filter(floor_c, size=2 * step + 1, mode="nearest")[::step, ::step])
 
     def node_at(self, kx: int, ky: int, kz: int) -> int:
         return int((kz * self.dims[1] + ky) * self.dims[0] + kx)
 
+    def node_xyz(self, nodes: np.ndarray) -> np.ndarray:
+        mx, my = self.dims[0], self.dims[1]
+        return self.step * np.stack([nodes % mx, nodes // mx % my, nodes // (mx * my)], axis=1).astype(float)
+
 
 class SpaceIndex:
-    """Everything `plan_all_pairs` derives from a FlightSpace once: the feature transform and the search
-    lattices with their caches. Reuse it across calls on the same (unchanged) space."""
+    """Everything plan_all_pairs derives from a FlightSpace: the feature transform (built here) and the
+    search lattices with their node/edge caches (built and filled on first use). Reuse one across calls
+    on the same, unchanged space; a second call then skips the transform and most segment checks."""
 
     def __init__(self, space: FlightSpace, config: PathConfig = PathConfig()):
         t0 = time.perf_counter()
@@ -642,31 +614,32 @@ class SpaceIndex:
         if floor_m.shape != (ny, nx):
             raise PathError(f"floor_m must be (ny, nx) = {(ny, nx)}, got {floor_m.shape}")
         if not (space.cell_m > 0 and space.inflation_m >= 0):
-            raise PathError("cell_m must be > 0 and inflation_m >= 0")
+            raise PathError(f"cell_m must be > 0 and inflation_m >= 0, got {space.cell_m}, {space.inflation_m}")
         self.space = space
         self.config = config
+        self.shape = occupied.shape
         self.origin = np.asarray(space.origin_m, dtype=float)
         self.cell = float(space.cell_m)
-        has_occ = bool(occupied.any())
-        if has_occ:
+        has_occupied = bool(occupied.any())
+        if has_occupied:
             idx = ndimage.distance_transform_edt(~occupied, return_distances=False, return_indices=True)
-            feat = ((idx[0].astype(np.int64) * ny + idx[1]) * nx + idx[2]).astype(np.int64).ravel()
+            feat = ((idx[0].astype(np.int64) * ny + idx[1]) * nx + idx[2]).ravel()
         else:
             feat = np.zeros(occupied.size, np.int64)
         oz = self.origin[2]
-        prm = np.array([nx, ny, nz,
-                        (space.top_m + space.inflation_m - oz) / self.cell,
-                        (space.top_m - oz) / self.cell,
-                        space.inflation_m / self.cell,
-                        config.segment_tolerance_m / self.cell,
-                        1.0 if has_occ else 0.0])
+        prm = np.array([nx, ny, nz, (space.top_m + space.inflation_m - oz) / self.cell, (space.top_m - oz) / self.cell,
+                        space.inflation_m / self.cell, config.segment_tolerance_m / self.cell,
+                        1.0 if has_occupied else 0.0])
         self.geo = (feat, occupied.ravel().view(np.uint8), (floor_m - oz) / self.cell, prm)
-        step = max(1, int(round(config.search_cell_m / self.cell)))
-        self.lattices = {1: _Lattice((nz, ny, nx), 1, 1, self.geo[2])}
-        if step > 1:
-            self.lattices[step] = _Lattice((nz, ny, nx), step, step, self.geo[2])
-        self.search_step = step
+        self.search_step = max(1, int(round(config.search_cell_m / self.cell)))
+        self.steps = sorted({self.search_step, 1}, reverse=True)  # the search lattice, then the fallback
+        self._lattices: dict[int, _Lattice] = {}
         self.build_s = time.perf_counter() - t0
+
+    def lattice(self, step: int) -> _Lattice:
+        if step not in self._lattices:
+            self._lattices[step] = _Lattice(self.shape, step, self.geo[2])
+        return self._lattices[step]
 
     def to_cells(self, points_m: np.ndarray) -> np.ndarray:
         return (points_m - self.origin) / self.cell
@@ -677,11 +650,12 @@ class SpaceIndex:
 
 def clearance_m(space: FlightSpace | SpaceIndex, points_m) -> np.ndarray:
     """Distance (m) from each point (k, 3) to the nearest occupied surface (structures, terrain) or to the
-    ceiling plane top_m + inflation_m; exact for the occupied cubes, so accurate to well under a cm. Used to
-    check smoothed trajectories against the clearance. Pass a SpaceIndex to skip the feature transform."""
+    ceiling plane top_m + inflation_m: exact for the occupied cells taken as cubes, so far better than the
+    few cm needed. Used to check smoothed trajectories against the clearance. Pass the SpaceIndex of the
+    space when there is one, to skip the feature transform."""
     index = space if isinstance(space, SpaceIndex) else SpaceIndex(space)
     pts = np.atleast_2d(np.asarray(points_m, dtype=float))
-    if pts.shape[1] != 3:
+    if pts.ndim != 2 or pts.shape[1] != 3:
         raise PathError(f"points must be (k, 3), got shape {pts.shape}")
     feat, occ, _, prm = index.geo
     return _clearance_many(np.ascontiguousarray(index.to_cells(pts)), feat, occ, prm) * index.cell
@@ -692,10 +666,10 @@ def _label(i: int, names) -> str:
 
 
 def _check_and_lift(index: SpaceIndex, pts_c: np.ndarray, names) -> np.ndarray:
-    """Each query point's start for the search: itself, or lifted onto the floor when just below it."""
+    """Each query point's start for the search (cells): itself, or lifted onto its floor when within the
+    tolerance below it. Raises PathError for a point outside free space."""
     feat, occ, floor_c, prm = index.geo
     cell, space = index.cell, index.space
-    tol_c = index.config.floor_tolerance_m / cell
     lifted = pts_c.copy()
     for i, p in enumerate(pts_c):
         where = f"{_label(i, names)} at {np.round(index.to_m(p), 3).tolist()} m"
@@ -705,35 +679,33 @@ def _check_and_lift(index: SpaceIndex, pts_c: np.ndarray, names) -> np.ndarray:
             raise PathError(f"{where}: outside the grid")
         if p[2] > prm[4] + _EPS:
             raise PathError(f"{where}: above top_m {space.top_m:g} m")
-        floor = _floor_at(p[0], p[1], floor_c, prm)
-        if p[2] < floor - tol_c:
+        floor = _floor_under(p[0], p[1], floor_c, prm)
+        if p[2] < floor - index.config.floor_tolerance_m / cell:
             raise PathError(f"{where}: {(floor - p[2]) * cell:.3f} m below the floor of its column "
                             f"({floor * cell + index.origin[2]:.3f} m)")
         lifted[i, 2] = max(p[2], floor)
-        c = _clearance(lifted[i, 0], lifted[i, 1], lifted[i, 2], feat, occ, prm) * cell
+        c = min(_clearance(p[0], p[1], p[2], feat, occ, prm), _clearance(*lifted[i], feat, occ, prm)) * cell
         if c < space.inflation_m - _EPS:
-            raise PathError(f"{where}: {c:.3f} m from an obstacle or the ceiling, inflation is "
+            raise PathError(f"{where}: {c:.3f} m from an obstacle or the ceiling, closer than the inflation "
                             f"{space.inflation_m:g} m")
-        if not _segment_floor_ok(lifted[i], lifted[i], floor_c, prm):
-            raise PathError(f"{where}: below the floor of a neighbouring column")
     return lifted
 
 
 def _connectors(index: SpaceIndex, lattice: _Lattice, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Lattice nodes in free space with a free segment to p, from the lattice cell around p outwards."""
-    geo = index.geo
-    sxy, sz = int(lattice.step[0]), int(lattice.step[1])
-    base = np.floor([p[0] / sxy, p[1] / sxy, p[2] / sz]).astype(int)
+    """Free lattice nodes with a free segment to p and their distances (cells), from the lattice cell
+    around p outwards, ring by ring until some are found."""
+    geo, step = index.geo, lattice.step
+    base = np.floor(p / step).astype(int)
     for ring in range(index.config.connect_rings):
         nodes, costs = [], []
-        lo, hi = base - ring, base + 1 + ring
-        for kz in range(max(lo[2], 0), min(hi[2], lattice.dims[2] - 1) + 1):
-            for ky in range(max(lo[1], 0), min(hi[1], lattice.dims[1] - 1) + 1):
-                for kx in range(max(lo[0], 0), min(hi[0], lattice.dims[0] - 1) + 1):
+        lo, hi = np.maximum(base - ring, 0), np.minimum(base + 1 + ring, lattice.dims - 1)
+        for kz in range(lo[2], hi[2] + 1):
+            for ky in range(lo[1], hi[1] + 1):
+                for kx in range(lo[0], hi[0] + 1):
                     node = lattice.node_at(kx, ky, kz)
-                    if not _node_free(node, lattice.dims, lattice.step, lattice.state, lattice.nclear, geo):
+                    if not _node_free(node, lattice.dims, lattice.steps, lattice.state, lattice.nclear, geo):
                         continue
-                    q = np.array([kx * sxy, ky * sxy, kz * sz], dtype=float)
+                    q = step * np.array([kx, ky, kz], dtype=float)
                     if _segment_free(p, q, geo):
                         nodes.append(node)
                         costs.append(float(np.linalg.norm(q - p)))
@@ -742,53 +714,44 @@ def _connectors(index: SpaceIndex, lattice: _Lattice, p: np.ndarray) -> tuple[np
     return np.zeros(0, np.int64), np.zeros(0)
 
 
-def _search(index: SpaceIndex, lattice: _Lattice, start: np.ndarray, goals: list[np.ndarray],
-            conn_cache: dict, key_start, keys_goal) -> tuple[list[np.ndarray | None], int]:
-    """Lattice polylines (cells) from start to each goal, None where the lattice has no path."""
+def _search(index: SpaceIndex, lattice: _Lattice, starts: np.ndarray, a: int, goals: list[int],
+            connectors: dict) -> tuple[dict[int, np.ndarray], int]:
+    """Lattice polylines (cells) from point a to each goal point the lattice reaches, and the nodes
+    expanded. `connectors` caches each point's lattice connections across sources."""
 
-    def conn(key, p):
-        if (lattice.n_nodes, key) not in conn_cache:
-            conn_cache[(lattice.n_nodes, key)] = _connectors(index, lattice, p)
-        return conn_cache[(lattice.n_nodes, key)]
+    def conn(i):
+        if (lattice.step, i) not in connectors:
+            connectors[(lattice.step, i)] = _connectors(index, lattice, starts[i])
+        return connectors[(lattice.step, i)]
 
-    src_nodes, src_cost = conn(key_start, start)
-    tgt = [conn(k, g) for k, g in zip(keys_goal, goals)]
+    src_nodes, src_cost = conn(a)
     if len(src_nodes) == 0:
-        return [None] * len(goals), 0
-    ptr = np.zeros(len(goals) + 1, np.int64)
-    ptr[1:] = np.cumsum([len(t[0]) for t in tgt])
-    tgt_nodes = np.concatenate([t[0] for t in tgt]) if ptr[-1] else np.zeros(0, np.int64)
-    tgt_cost = np.concatenate([t[1] for t in tgt]) if ptr[-1] else np.zeros(0)
-    best, best_node, parent, expanded = _astar(lattice.dims, lattice.step, lattice.state, lattice.nclear,
-                                               lattice.mask, lattice.floor_hi, index.geo, src_nodes, src_cost, ptr, tgt_nodes,
-                                               tgt_cost, np.array(goals, dtype=float))
-    sxy, sz = lattice.step
-    out = []
-    for t, goal in enumerate(goals):
-        if not np.isfinite(best[t]):
-            out.append(None)
-            continue
-        chain = []
-        node = int(best_node[t])
-        while node >= 0:
-            chain.append(node)
-            node = int(parent[node])
-        chain.reverse()
-        nodes = np.array(chain, np.int64)
-        mx, my = lattice.dims[0], lattice.dims[1]
-        pos = np.stack([(nodes % mx) * sxy, (nodes // mx % my) * sxy, nodes // (mx * my) * sz], axis=1)
-        out.append(np.vstack([start, pos.astype(float), goal]))
-    return out, expanded
+        return {}, 0
+    tgt = [conn(b) for b in goals]
+    ptr = np.concatenate([[0], np.cumsum([len(nodes) for nodes, _ in tgt])]).astype(np.int64)
+    tgt_nodes = np.concatenate([nodes for nodes, _ in tgt]).astype(np.int64)
+    tgt_cost = np.concatenate([costs for _, costs in tgt]).astype(float)
+    best, best_node, parent, expanded = _astar(
+        lattice.dims, lattice.steps, lattice.state, lattice.nclear, lattice.mask, lattice.floor_hi, index.geo,
+        src_nodes, src_cost, ptr, tgt_nodes, tgt_cost, np.ascontiguousarray(starts[goals]))
+    found = {}
+    for t, b in enumerate(goals):
+        if np.isfinite(best[t]):
+            chain = [int(best_node[t])]
+            while parent[chain[-1]] >= 0:
+                chain.append(int(parent[chain[-1]]))
+            nodes = lattice.node_xyz(np.array(chain[::-1], np.int64))
+            found[b] = np.vstack([starts[a], nodes, starts[b]])
+    return found, expanded
 
 
 def plan_all_pairs(space: FlightSpace | SpaceIndex, points_m, names=None, config: PathConfig = PathConfig()) -> PathSet:
-    """Shortest free paths between every pair of `points_m` (k, 3). Pass a SpaceIndex (built once per space)
-    instead of the FlightSpace to reuse its transform and caches; its own config is then used."""
+    """Shortest free paths between every pair of `points_m` (k, 3); `names` label points in errors.
+    Pass a SpaceIndex of the space instead of the FlightSpace to reuse its transform and caches (its own
+    config then applies)."""
     t_start = time.perf_counter()
-    if isinstance(space, SpaceIndex):
-        index, cold = space, False
-    else:
-        index, cold = SpaceIndex(space, config), True
+    index = space if isinstance(space, SpaceIndex) else SpaceIndex(space, config)
+    cold = index is not space
     config = index.config
     pts_m = np.atleast_2d(np.asarray(points_m, dtype=float))
     if pts_m.ndim != 2 or pts_m.shape[1] != 3:
@@ -796,71 +759,68 @@ def plan_all_pairs(space: FlightSpace | SpaceIndex, points_m, names=None, config
     k = len(pts_m)
     if names is not None and len(names) != k:
         raise PathError(f"{len(names)} names for {k} points")
-    t0 = time.perf_counter()
+    t_check = time.perf_counter()
     pts_c = index.to_cells(pts_m)
     starts = _check_and_lift(index, pts_c, names)
     geo = index.geo
 
     # Pairs in direct line of sight need no search.
-    lattice_paths: dict[tuple[int, int], np.ndarray] = {}
+    raw: dict[tuple[int, int], np.ndarray] = {}
     for a in range(k):
         for b in range(a + 1, k):
             if _segment_free(starts[a], starts[b], geo):
-                lattice_paths[(a, b)] = np.vstack([starts[a], starts[b]])
-    t_sight = time.perf_counter()
+                raw[(a, b)] = np.vstack([starts[a], starts[b]])
+    in_sight = len(raw)
+    t_search = time.perf_counter()
 
-    conn_cache: dict = {}
-    expanded = {step: 0 for step in index.lattices}
+    connectors: dict = {}
+    expanded = dict.fromkeys(index.steps, 0)
     fallbacks = []
     for a in range(k - 1):
-        todo = [b for b in range(a + 1, k) if (a, b) not in lattice_paths]
-        for step in sorted(index.lattices, reverse=True):
+        todo = [b for b in range(a + 1, k) if (a, b) not in raw]
+        for step in index.steps:
             if not todo:
                 break
-            found, n_exp = _search(index, index.lattices[step], starts[a], [starts[b] for b in todo],
-                                   conn_cache, a, todo)
-            expanded[step] += n_exp
-            for b, poly in zip(todo, found):
-                if poly is not None:
-                    lattice_paths[(a, b)] = poly
-                    if step != index.search_step:
-                        fallbacks.append((a, b))
-            todo = [b for b in todo if (a, b) not in lattice_paths]
+            found, n_expanded = _search(index, index.lattice(step), starts, a, todo, connectors)
+            expanded[step] += n_expanded
+            for b, poly in found.items():
+                raw[(a, b)] = poly
+                if step != index.search_step:
+                    fallbacks.append((a, b))
+            todo = [b for b in todo if b not in found]
         if todo:
             raise PathError("no free path between " + ", ".join(f"{_label(a, names)} and {_label(b, names)}"
                                                                for b in todo))
-    t_search = time.perf_counter()
+    t_refine = time.perf_counter()
 
     cos_min = math.cos(math.radians(config.bend_min_deg))
     lengths = np.zeros((k, k))
     grid_lengths = np.zeros((k, k))
     paths = {}
-    for (a, b), poly in lattice_paths.items():
+    for (a, b), poly in raw.items():
         grid_lengths[a, b] = grid_lengths[b, a] = _polyline_length(poly) * index.cell
-        taut = _refine(np.ascontiguousarray(poly), config.refine_rounds, config.relax_sweeps, cos_min, geo)
-        # A lifted query point starts with its short vertical hop onto the floor.
-        pieces = [pts_c[a:a + 1]] if starts[a, 2] != pts_c[a, 2] else []
-        pieces.append(taut)
+        pieces = [_refine(np.ascontiguousarray(poly), config.refine_rounds, cos_min, geo)]
+        # a lifted query point keeps its short vertical hop onto the floor
+        if starts[a, 2] != pts_c[a, 2]:
+            pieces.insert(0, pts_c[a:a + 1])
         if starts[b, 2] != pts_c[b, 2]:
             pieces.append(pts_c[b:b + 1])
-        poly_m = index.to_m(np.vstack(pieces))
-        paths[(a, b)] = poly_m
-        lengths[a, b] = lengths[b, a] = _polyline_length(poly_m)
+        paths[(a, b)] = index.to_m(np.vstack(pieces))
+        lengths[a, b] = lengths[b, a] = _polyline_length(paths[(a, b)])
     t_end = time.perf_counter()
     stats = {
-        "index_build_s": index.build_s if cold else 0.0,
         "cold": cold,
-        "check_s": t_sight - t0,
-        "search_s": t_search - t_sight,
-        "refine_s": t_end - t_search,
+        "index_build_s": index.build_s if cold else 0.0,
+        "check_s": t_search - t_check,
+        "search_s": t_refine - t_search,
+        "refine_s": t_end - t_refine,
         "total_s": t_end - t_start,
         "pairs": k * (k - 1) // 2,
-        "pairs_in_sight": sum(1 for p in lattice_paths.values() if len(p) == 2),
+        "pairs_in_sight": in_sight,
         "fine_fallback_pairs": fallbacks,
         "search_cell_m": index.search_step * index.cell,
-        "nodes_expanded": {f"{step * index.cell:g}m": n for step, n in expanded.items()},
-        "lattice_nodes": {f"{step * index.cell:g}m": lat.n_nodes for step, lat in index.lattices.items()},
-        "grid_lengths_m": grid_lengths,
+        "nodes_expanded": {f"{step * index.cell:g} m": n for step, n in expanded.items()},
+        "grid_lengths_m": grid_lengths,  # the lattice polylines before shortcutting (straight when in sight)
     }
     return PathSet(points_m=pts_m.copy(), lengths_m=lengths, stats=stats, _paths=paths)
 

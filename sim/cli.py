@@ -18,7 +18,7 @@ import sys
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 COMMANDS = ("plan", "run", "regress", "report", "tune")
-BENCH_TARGETS = ("planner", "sim", "perception", "mission")
+BENCH_TARGETS = ("planner", "sim", "perception", "mission", "paths")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 

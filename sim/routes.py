@@ -33,6 +33,11 @@ PATH_MARGIN_M = 0.15
 # Routes leave and join the cruise floor this far above it: the grid's floor is
 # interpolated between cell centres, the terrain between its own samples.
 FLOOR_MARGIN_M = 0.05
+# Path-planning cells when `world.path_cell_m` is not given; where a pair has no
+# path the grid is refined down to FINEST_CELL_M before the file is refused.
+OUTDOOR_CELL_M = 1.0
+INDOOR_CELL_M = 0.25
+FINEST_CELL_M = 0.25
 # Vertical climbs and descents are checked at this spacing.
 COLUMN_STEP_M = 0.25
 
@@ -114,7 +119,8 @@ def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable
     base = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     points = np.array([base] + [hover_point(scenario, terrain, s.xy) for s in scenario.sites])
     keep_m = trajectory_clearance_m(scenario)
-    space = flight_space(prior, w.path_cell_m, m.cruise_height_m, keep_m + PATH_MARGIN_M)
+    cell_m = w.path_cell_m or (INDOOR_CELL_M if w.ceiling_m is not None else OUTDOOR_CELL_M)
+    space = flight_space(prior, cell_m, m.cruise_height_m, keep_m + PATH_MARGIN_M)
     _check_heights(scenario, terrain, points, space.top_m)
     # The cruise floor over each location, a little above the grid's own floor
     # (interpolated between cell centres on hills).
@@ -123,10 +129,17 @@ def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable
     entries[:, 2] = np.minimum(np.maximum(floor, points[:, 2]), space.top_m)
     for name, p, e in zip(names, points, entries):
         _check_column(scenario, prior, name, p, e, keep_m)
-    try:
-        paths = plan_all_pairs(space, entries, names=names)
-    except PathError as exc:
-        raise ScenarioError(f"{scenario.source}: structures: {exc}") from None
+    while True:
+        try:
+            paths = plan_all_pairs(space, entries, names=names)
+            break
+        except PathError as exc:
+            # Cells a structure touches count as solid, so a passage a few cells
+            # wide may close on a coarse grid: look again on a finer one.
+            if space.cell_m <= FINEST_CELL_M:
+                raise ScenarioError(f"{scenario.source}: structures: {exc} (on {space.cell_m:g} m cells)") from None
+            space = flight_space(prior, max(FINEST_CELL_M, 0.5 * space.cell_m), m.cruise_height_m,
+                                 keep_m + PATH_MARGIN_M)
     limits = path_limits(scenario)
     routes = {}
     for a in range(len(names)):

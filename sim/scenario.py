@@ -53,7 +53,7 @@ class WorldConfig:
     pad_radius_m: float = 3.0
     pad_blend_m: float = 4.0
     ceiling_m: float | None = None
-    path_cell_m: float = 1.0
+    path_cell_m: float | None = None  # None: sim.routes picks (finer indoors)
 
     @property
     def half_extent_m(self) -> tuple[float, float]:
@@ -260,7 +260,7 @@ def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
         pad_radius_m=t.number("pad_radius_m", default=d.pad_radius_m, lo=1.0, hi=20.0),
         pad_blend_m=t.number("pad_blend_m", default=d.pad_blend_m, lo=0.5, hi=50.0),
         ceiling_m=t.number("ceiling_m", default=None, lo=2.0, hi=200.0),
-        path_cell_m=t.number("path_cell_m", default=d.path_cell_m, lo=0.1, hi=5.0),
+        path_cell_m=t.number("path_cell_m", default=None, lo=0.1, hi=5.0),
     )
     t.finish()
     return cfg

@@ -164,6 +164,11 @@ def format_report(out_dir: Path, all_events: bool = False) -> tuple[str, bool]:
         lines.append(f"  time       sim {_fmt(sim_s, '.1f', ' s')}, wall {_fmt(wall_s, '.1f', ' s')}{speed}")
         lines.append(f"  touchdown  error {_fmt(summary.get('touchdown_error_m'), '.3f', ' m')}, "
                      f"max tilt {_fmt(summary.get('max_tilt_deg'), '.1f', ' deg')}")
+        for leg in summary.get("legs") or []:
+            lines.append(f"  leg        {leg['from']} -> {leg['to']}: planned {leg['planned_length_m']:.1f} m "
+                         f"(straight {leg['straight_length_m']:.1f} m), flown {leg['flown_length_m']:.1f} m")
+        if summary.get("min_clearance_m") is not None:
+            lines.append(f"  clearance  closest approach to a structure {summary['min_clearance_m']:.2f} m")
         plan = summary.get("plan") or {}
         if plan:
             lines.append(f"  plan       {plan.get('algorithm', '?')}, {plan.get('memory_slots', '?')} memory slots, "

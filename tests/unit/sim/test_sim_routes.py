@@ -3,8 +3,10 @@ import math
 import numpy as np
 import pytest
 
-from sim.routes import FLOOR_MARGIN_M, hover_point, landing_problem, plan_routes, trajectory_clearance_m, vehicle_radius_m
+from planner.paths import PathError, plan_all_pairs
+from sim.routes import FLOOR_MARGIN_M, PATH_MARGIN_M, hover_point, landing_problem, plan_routes, trajectory_clearance_m, vehicle_radius_m
 from sim.scenario import ScenarioError, parse_scenario
+from sim.terrain import flight_space
 
 
 def test_vehicle_radius_is_the_propeller_tips():
@@ -99,11 +101,15 @@ def test_indoor_heights_are_checked(raw):
 
 
 def test_an_enclosed_site_has_no_route(raw):
-    x, y = raw["sites"][0]["xy"]
-    raw["world"]["ceiling_m"] = 6.0
+    raw["world"]["size_m"] = [50, 50]
+    raw["base"]["xy"] = [-18, -18]
+    raw["goal"]["xy"] = [12, 12]
+    raw["sites"][0]["xy"] = x, y = [10, 10]
+    raw["sites"][1]["xy"] = [15, -15]
+    raw["world"]["ceiling_m"] = 4.0
     raw["mission"] = {"cruise_height_m": 2.0, "scan_height_m": 2.0}
     raw["structures"] = [
-        {"name": f"w{i}", "shape": "box", "xy": [x + dx, y + dy], "size_m": [sx, sy, 6]}
+        {"name": f"w{i}", "shape": "box", "xy": [x + dx, y + dy], "size_m": [sx, sy, 4]}
         for i, (dx, dy, sx, sy) in enumerate([(-5, 0, 0.4, 10.4), (5, 0, 0.4, 10.4), (0, -5, 10.4, 0.4),
                                               (0, 5, 10.4, 0.4)])]
     with pytest.raises(ScenarioError, match="in.toml: structures: .*site1"):
@@ -114,3 +120,24 @@ def test_hover_point(raw):
     sc = parse_scenario(raw)
     routes = plan_routes(sc)
     assert np.allclose(routes.points_m[1], hover_point(sc, routes.prior.terrain, sc.sites[0].xy))
+
+
+def test_a_doorway_too_narrow_for_coarse_cells_is_found_on_finer_ones(raw):
+    raw["world"].update(size_m=[50, 50], ceiling_m=4.0, path_cell_m=1.0)
+    raw["base"]["xy"], raw["goal"]["xy"] = [-15, -10], [12, 12]
+    raw["sites"][0]["xy"], raw["sites"][1]["xy"] = [15, -10], [15, 10]
+    raw["mission"] = {"cruise_height_m": 2.0, "scan_height_m": 2.0, "clearance_m": 0.6}
+    # a wall across the map at x = 0 with a 3 m doorway at y = -1.5..1.5
+    raw["structures"] = [{"name": "south", "shape": "box", "xy": [0, -13.25], "size_m": [0.3, 23.5, 4]},
+                         {"name": "north", "shape": "box", "xy": [0, 13.25], "size_m": [0.3, 23.5, 4]}]
+    sc = parse_scenario(raw)
+    routes = plan_routes(sc)
+    coarse = flight_space(routes.prior, 1.0, 2.0, trajectory_clearance_m(sc) + PATH_MARGIN_M)
+    with pytest.raises(PathError, match="no free path"):  # the doorway is closed on 1 m cells
+        plan_all_pairs(coarse, np.column_stack([routes.points_m[:, :2], np.full(3, 2.0 + FLOOR_MARGIN_M)]))
+    route = routes.route(0, 1)
+    crossing = route.waypoints_m[np.argmin(np.abs(route.waypoints_m[:, 0]))]
+    assert abs(crossing[1]) < 1.5 - trajectory_clearance_m(sc) + 0.05
+    samples = np.array([route.trajectory.sample(t).position_m
+                        for t in np.linspace(route.trajectory.start_time_s, route.trajectory.end_time_s, 3000)])
+    assert routes.prior.structure_clearance_m(samples).min() >= trajectory_clearance_m(sc) - 0.02
