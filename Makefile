@@ -8,6 +8,8 @@ $(BIN)/landsite: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
+	# Compile the numba kernels now (20-30 s once, cached beside the sources), not inside the first run.
+	$(BIN)/python -m sim.warmup
 	touch $@
 
 .PHONY: setup demo test clean

@@ -21,7 +21,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 from controller.gains import Gains, GainsError
 from controller.mixer import mix_into
@@ -176,6 +178,19 @@ class Cascade:
         """Run the loops whose bits are set in `ticks`, outer first; rotor commands land in `thrusts_n`."""
         _step(self._state, self._params, self._mixer, ticks, estimate.packed, self._reference, self.thrusts_n)
 
+    @property
+    def step_address(self) -> int:
+        """C address of `step` for a compiled caller (`sim/vehicle.py` runs the inner
+        physics steps in one call): `void(state, params, mixer, n_rotors, ticks, estimate,
+        reference, thrusts)`, every array by address; `kernel_addresses` gives them."""
+        return _step_c.address
+
+    @property
+    def kernel_addresses(self) -> tuple[int, int, int, int]:
+        """Addresses of the state, params, mixer and reference buffers (owned by this object)."""
+        return (self._state.ctypes.data, self._params.ctypes.data, self._mixer.ctypes.data,
+                self._reference.ctypes.data)
+
     def update_position(self, estimate: StateEstimate, setpoint: Setpoint) -> None:
         self.set_setpoint(setpoint)
         self.step(POSITION_TICK, estimate)
@@ -298,6 +313,13 @@ def _step(state, params, mixer, ticks, estimate, reference, thrusts_n):
         _attitude_law(s, p, estimate[_EST_QUATERNION:_EST_QUATERNION + 4])
     if ticks & RATE_TICK:
         _rate_law(s, p, mixer, estimate[_EST_RATE:_EST_RATE + 3], thrusts_n)
+
+
+@intrinsic
+def _voidptr(typingctx, address):
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+    return types.voidptr(types.intp), codegen
 
 
 @njit(cache=True)
@@ -517,3 +539,13 @@ def _attitude_error(w, x, y, z, dw, dx, dy, dz, yaw_weight):
     if ew < 0.0:
         return (-2.0 * ex, -2.0 * ey, -2.0 * ez)
     return (2.0 * ex, 2.0 * ey, 2.0 * ez)
+
+
+# The entry point a compiled caller in another file reaches by address: numba's
+# cache keys on the caller's own file only, so inlining `_step` there would keep
+# stale control laws after an edit here. A cfunc compiles at import: keep it last.
+@cfunc(types.void(*([types.intp] * 8)), cache=True)
+def _step_c(state, params, mixer, n_rotors, ticks, estimate, reference, thrusts):
+    _step(carray(_voidptr(state), 1, STATE_DTYPE), carray(_voidptr(params), 1, PARAM_DTYPE),
+          carray(_voidptr(mixer), (n_rotors, 4), np.float64), ticks, carray(_voidptr(estimate), 16, np.float64),
+          carray(_voidptr(reference), 11, np.float64), carray(_voidptr(thrusts), n_rotors, np.float64))

@@ -135,11 +135,16 @@ class MinJerkPath:
         ])
 
     def sample(self, t_s: float) -> Setpoint:
-        i = min(max(bisect.bisect_right(self._starts, t_s) - 1, 0), len(self._durations) - 1)
-        tau = min(max(t_s - self._starts[i], 0.0), self._durations[i])
-        out = np.empty((3, 4))
-        _eval_quintics(self._coeffs[i], tau, out)
-        return Setpoint(out[0, :3], out[1, :3], out[2, :3], float(out[0, 3]), float(out[1, 3]))
+        return _sample_segments(self._starts, self._durations, self._coeffs, t_s)
+
+
+def _sample_segments(starts_s: list[float], durations_s: list[float], coeffs: np.ndarray, t_s: float) -> Setpoint:
+    """Setpoint at `t_s` of quintic segments (x, y, z, yaw coefficients per segment), held at both ends."""
+    i = min(max(bisect.bisect_right(starts_s, t_s) - 1, 0), len(durations_s) - 1)
+    tau = min(max(t_s - starts_s[i], 0.0), durations_s[i])
+    out = np.empty((3, 4))
+    _eval_quintics(coeffs[i], tau, out)
+    return Setpoint(out[0, :3], out[1, :3], out[2, :3], float(out[0, 3]), float(out[1, 3]))
 
 
 class Hold:
@@ -408,11 +413,7 @@ class CornerPath:
         self.length_m = _arc_length_m(coeffs, durations)
 
     def sample(self, t_s: float) -> Setpoint:
-        i = min(max(bisect.bisect_right(self._starts, t_s) - 1, 0), len(self._durations) - 1)
-        tau = min(max(t_s - self._starts[i], 0.0), self._durations[i])
-        out = np.empty((3, 4))
-        _eval_quintics(self._coeffs[i], tau, out)
-        return Setpoint(out[0, :3], out[1, :3], out[2, :3], float(out[0, 3]), float(out[1, 3]))
+        return _sample_segments(self._starts, self._durations, self._coeffs, t_s)
 
 
 class _Knots:

@@ -25,6 +25,7 @@ if none is landable the reason is that of the candidate closest to passing.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import warnings
 from dataclasses import dataclass, field
@@ -95,6 +96,14 @@ class AssessConfig:
     ransac_seed: int = 0
     confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
     peak_spread_k: float = 0.4        # a feet cell's step is raised by this many of its spread in excess of the noise
+    # The state estimate's error between the sweep and the touchdown, as standard deviations: an attitude
+    # error shifts the map by about the sensor range times it (relative to the position the vehicle then
+    # lands with) and tilts it, a position error (drift, jitter) moves the touchdown. The footprint margin
+    # grows with both, hypot(footprint margin, margin_sigmas * that offset's sigma), and the slope limit
+    # shrinks by margin_sigmas attitude sigmas.
+    attitude_sigma_rad: float = 0.0
+    position_sigma_m: float = 0.0
+    margin_sigmas: float = 1.5
 
     def __post_init__(self) -> None:
         require_range("max_slope_deg", self.max_slope_deg, 0.0, 60.0, lo_open=True)
@@ -113,6 +122,9 @@ class AssessConfig:
         require_int("ransac_seed", self.ransac_seed, lo=0)
         require_range("confident_margin", self.confident_margin, 0.0, 10.0, lo_open=True)
         require_range("peak_spread_k", self.peak_spread_k, 0.0, 2.0)
+        require_range("attitude_sigma_rad", self.attitude_sigma_rad, 0.0, 0.2)
+        require_range("position_sigma_m", self.position_sigma_m, 0.0, 1.0)
+        require_range("margin_sigmas", self.margin_sigmas, 0.0, 10.0)
 
 
 @dataclass(frozen=True)
@@ -151,6 +163,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
                 config: AssessConfig = AssessConfig()) -> Assessment:
     """Decide whether the vehicle can land within `shift_radius_m` of `nominal_xy`."""
     nominal = np.asarray(nominal_xy, float)
+    footprint = dataclasses.replace(footprint, margin_m=positional_margin_m(elevation_map, footprint, config))
     fit_radius = config.plane_radius_factor * footprint.radius_m
     reach = max(fit_radius, footprint.radius_m) + config.shift_radius_m
     if reach > elevation_map.half_size_m - np.max(np.abs(nominal - elevation_map.center_xy)):
@@ -216,7 +229,9 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         "roughness_m": config.max_roughness_m,
     }
     shift = np.hypot(*(centers - nominal).T)
-    usage = {k: m[k] / v if v > 0 else np.where(m[k] > 0, np.inf, 0.0) for k, v in limits.items()}
+    # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
+    judged = dict(m, slope_deg=m["slope_deg"] + math.degrees(config.margin_sigmas * config.attitude_sigma_rad))
+    usage = {k: judged[k] / v if v > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k, v in limits.items()}
     worst_usage = np.max(np.stack(list(usage.values())), axis=0)
     decidable = coverage >= config.min_coverage
     landable = decidable & (worst_usage <= 1.0)
@@ -243,6 +258,7 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
     metrics = {k: _finite(v[best]) for k, v in m.items()}
     metrics.update({
         "shift_m": float(shift[best]),
+        "margin_m": float(footprint.margin_m),
         "known_cells": int(used[best].sum()),
         "footprint_cells": int(in_footprint[best].sum()),
         "points": int(elevation_map.count[near][used[best]].sum()),
@@ -255,6 +271,18 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         confidence=confidence, touchdown_xyz=(float(centers[best, 0]), float(centers[best, 1]),
                                               float(c) if np.isfinite(c) else float("nan")),
         nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
+
+
+def positional_margin_m(elevation_map: ElevationMap, footprint: Footprint, config: AssessConfig) -> float:
+    """The footprint margin for this map: the footprint's own (cell size, candidate grid) combined with
+    `margin_sigmas` standard deviations of where the map and the touchdown may lie relative to each other.
+
+    The map is placed with the estimated attitude, so its offset grows with the sensor range; points
+    fused without their sensor origin carry no range, and then only the position term counts.
+    """
+    rng = elevation_map.mean_range_m
+    offset = math.hypot(config.attitude_sigma_rad * (rng if math.isfinite(rng) else 0.0), config.position_sigma_m)
+    return math.hypot(footprint.margin_m, config.margin_sigmas * offset)
 
 
 def _blocks(elevation_map: ElevationMap, config: AssessConfig):
@@ -425,7 +453,10 @@ _REASONS = {
 
 def _reason(key: str, value: float, limit: float) -> str:
     what, unit, name = _REASONS[key]
-    return f"{what} {value:.3f} {unit} > {limit:.3f} {unit} ({name})"
+    digits = 3
+    while digits < 6 and f"{value:.{digits}f}" == f"{limit:.{digits}f}":  # never "0.040 m > 0.040 m"
+        digits += 1
+    return f"{what} {value:.{digits}f} {unit} > {limit:.{digits}f} {unit} ({name})"
 
 
 def plot_assessment(elevation_map: ElevationMap, assessment: Assessment, path_png) -> None:

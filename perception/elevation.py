@@ -36,9 +36,13 @@ class ElevationMap:
         self._sumsq = np.zeros(shape)
         self._z_ref: float | None = None  # sums are kept about it, for precision far from z = 0
         self.points_added = 0
+        self._range_sum = 0.0  # sensor-to-point distances of the points fused with their sensor origin
+        self._ranged_points = 0
 
-    def add_points(self, points_m: np.ndarray) -> int:
-        """Fuse world points (k, 3); returns how many fell inside the map."""
+    def add_points(self, points_m: np.ndarray, origin_m=None) -> int:
+        """Fuse world points (k, 3); returns how many fell inside the map. With the sensor's `origin_m`,
+        their ranges are kept too: an attitude error shifts a point sideways by about its range times
+        the error, which the assessor's positional margin has to cover (`mean_range_m`)."""
         points = np.asarray(points_m, float).reshape(-1, 3)
         ij = np.floor((points[:, :2] - self.origin_xy) / self.cell_m).astype(np.int64)
         z_all = points[:, 2]
@@ -55,10 +59,18 @@ class ElevationMap:
         self._sum += np.bincount(flat, weights=dz, minlength=size).reshape(self.count.shape)
         self._sumsq += np.bincount(flat, weights=dz * dz, minlength=size).reshape(self.count.shape)
         self.points_added += int(inside.sum())
+        if origin_m is not None:
+            self._range_sum += float(np.linalg.norm(points[inside] - np.asarray(origin_m, float), axis=1).sum())
+            self._ranged_points += int(inside.sum())
         return int(inside.sum())
 
     def add_scan(self, scan: Scan) -> int:
-        return self.add_points(scan.points_m)
+        return self.add_points(scan.points_m, scan.origin_m)
+
+    @property
+    def mean_range_m(self) -> float:
+        """Mean sensor-to-point distance of the points fused with their origin (NaN if none was)."""
+        return self._range_sum / self._ranged_points if self._ranged_points else math.nan
 
     @property
     def mean(self) -> np.ndarray:

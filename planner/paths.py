@@ -825,6 +825,67 @@ def plan_all_pairs(space: FlightSpace | SpaceIndex, points_m, names=None, config
     return PathSet(points_m=pts_m.copy(), lengths_m=lengths, stats=stats, _paths=paths)
 
 
+@dataclass(frozen=True)
+class SourcePaths:
+    """Shortest free paths from one source point to each target (`plan_from`); None where there is none."""
+
+    source_m: np.ndarray  # (3,)
+    targets_m: np.ndarray  # (k, 3)
+    paths_m: tuple[np.ndarray | None, ...]  # (m, 3) polylines source -> target, or None
+    reasons: tuple[str, ...]  # "" or why target i has no path (outside free space, no connection)
+
+    @property
+    def lengths_m(self) -> np.ndarray:
+        return np.array([np.inf if p is None else float(np.sum(np.linalg.norm(np.diff(p, axis=0), axis=1)))
+                         for p in self.paths_m])
+
+
+def plan_from(space: FlightSpace | SpaceIndex, source_m, targets_m, names=None,
+              config: PathConfig = PathConfig()) -> SourcePaths:
+    """Shortest free paths from `source_m` to each of `targets_m` (k, 3): one search for all targets, the
+    same lattice, fallback and line-of-sight refinement as `plan_all_pairs`. A target outside free space or
+    not connected has path None and a reason (the ground rover's sites may be unreachable); a source
+    outside free space raises PathError. `names` label the source, then the targets."""
+    index = space if isinstance(space, SpaceIndex) else SpaceIndex(space, config)
+    config = index.config
+    source = np.asarray(source_m, dtype=float).reshape(1, 3)
+    targets = np.atleast_2d(np.asarray(targets_m, dtype=float))
+    pts_m = np.vstack([source, targets])
+    k = len(pts_m)
+    starts = index.to_cells(pts_m)
+    starts[:1] = _check_and_lift(index, starts[:1], None if names is None else names[:1])
+    reasons = [""] * k
+    for i in range(1, k):
+        try:
+            starts[i] = _check_and_lift(index, starts[i:i + 1], None)[0]
+        except PathError as exc:
+            reasons[i] = str(exc).replace("point 0", _label(i, names), 1)
+    geo = index.geo
+    raw: dict[int, np.ndarray] = {}
+    todo = []
+    for b in range(1, k):
+        if reasons[b]:
+            continue
+        if _segment_free(starts[0], starts[b], geo):
+            raw[b] = np.vstack([starts[0], starts[b]])
+        else:
+            todo.append(b)
+    connectors: dict = {}
+    for step in index.steps:
+        if not todo:
+            break
+        found, _ = _search(index, index.lattice(step), starts, 0, todo, connectors)
+        raw.update(found)
+        todo = [b for b in todo if b not in found]
+    for b in todo:
+        reasons[b] = f"no free path from {_label(0, names)} to {_label(b, names)}"
+    cos_min = math.cos(math.radians(config.bend_min_deg))
+    paths: list[np.ndarray | None] = [None] * (k - 1)
+    for b, poly in raw.items():
+        paths[b - 1] = index.to_m(_refine(np.ascontiguousarray(poly), config.refine_rounds, cos_min, geo))
+    return SourcePaths(pts_m[0].copy(), pts_m[1:].copy(), tuple(paths), tuple(reasons[1:]))
+
+
 def warm_up() -> None:
     """Load (or compile) every numba kernel once, so that later timings measure planning only."""
     occupied = np.zeros((6, 12, 12), dtype=bool)

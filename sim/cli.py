@@ -17,8 +17,8 @@ import sys
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-COMMANDS = ("plan", "run", "regress", "report", "tune")
-BENCH_TARGETS = ("planner", "sim", "perception", "mission", "paths")
+COMMANDS = ("plan", "run", "regress", "report", "export", "tune", "campaign", "sites")
+BENCH_TARGETS = ("planner", "sim", "perception", "mission", "paths", "sites", "campaign")
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 

@@ -19,6 +19,7 @@ velocity-loop tick (100 Hz with the default gains).
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -106,6 +107,12 @@ class Flight:
                           | (k % div.attitude == 0) * ATTITUDE_TICK | (k % div.rate == 0) * RATE_TICK
                           for k in range(period)]
         self._control_period_s = div.velocity * model.opt.timestep
+        # From each step of the period, how many steps follow (it included) whose ticks need no
+        # Python: those run in one compiled call (`Vehicle.stepper`).
+        python_ticks = POSITION_TICK | VELOCITY_TICK
+        self._free_steps = [next((j for j in range(period) if self._schedule[(k + j) % period] & python_ticks), period)
+                            for k in range(period)]
+        self._stepper = vehicle.stepper(cascade, np.array(self._schedule))
         self._k = 0
         self.armed = True
         mujoco.mj_forward(model, data)  # sensors of the current state (no state change)
@@ -177,8 +184,15 @@ class Flight:
         model, data, k = self.model, self.data, self._k
         ticks = self._schedule[k]
         velocity_tick = bool(ticks & VELOCITY_TICK)
+        timed = self._stepper.timed
+        if timed:
+            t0 = time.perf_counter()
         mujoco.mj_step1(model, data)
+        if timed:
+            t1 = time.perf_counter()
         est = self.vehicle.read_estimate(data)
+        if timed:
+            t2 = time.perf_counter()
         if self.armed:
             if ticks & (POSITION_TICK | VELOCITY_TICK):
                 self.setpoint = self.reference.sample(data.time)
@@ -192,15 +206,41 @@ class Flight:
             self.wind.update(self._control_period_s)
             v = self.vehicle.qvel_adr
             data.xfrc_applied[self.vehicle.body_id, :3] = self.wind.force_n(data.qvel[v:v + 3])
+        if timed:
+            t3 = time.perf_counter()
         mujoco.mj_step2(model, data)
+        if timed:
+            phase = self._stepper.phase_s
+            phase[0] += t1 - t0 + time.perf_counter() - t3
+            phase[1] += t2 - t1
+            phase[2] += t3 - t2
         self._k = k + 1 if k + 1 < len(self._schedule) else 0
         return velocity_tick
 
+    def time_phases(self, on: bool = True) -> None:
+        """Accumulate `phase_times_s` from now on (clock reads in the loop: for benches)."""
+        self._stepper.timed = on
+
+    @property
+    def phase_times_s(self) -> dict[str, float]:
+        """Wall seconds spent in physics (mj_step1 + mj_step2), the estimate, and control
+        (reference, cascade, mixer, detector, wind, motor write) while `time_phases` was on."""
+        physics, estimate, control = self._stepper.phase_s
+        return {"physics": float(physics), "estimate": float(estimate), "control": float(control)}
+
     def run_until(self, predicate: Callback | None, max_time_s: float, on_control: Callback | None = None) -> bool:
         """Step until `predicate(flight)` is true (returns True) or `max_time_s` passes (False)."""
-        t_end = self.data.time + max_time_s - 0.5 * self.model.opt.timestep
-        step = self.step_physics
-        while self.data.time < t_end:
+        dt = self.model.opt.timestep
+        t_end = self.data.time + max_time_s - 0.5 * dt
+        step, free_steps, period = self.step_physics, self._free_steps, len(self._schedule)
+        data, stepper = self.data, self._stepper
+        while data.time < t_end:
+            n = free_steps[self._k]
+            # A batch runs only when every step of it would run: the last starts well before t_end.
+            if n and data.time + (n - 1) * dt < t_end - 1e-6 * dt:
+                stepper.run(n, self._k, self.armed)
+                self._k = (self._k + n) % period
+                continue
             if step():
                 if on_control is not None:
                     on_control(self)

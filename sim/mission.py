@@ -130,6 +130,17 @@ class Mission:
         self._vehicle_geom_ids = np.array(sorted(world.vehicle_geom_ids), int)
         self._bounding_radius_m = self._vehicle_bounding_radius_m()
         self.min_clearance_m = math.inf
+        # The bounding-sphere clearance moves no faster than the vehicle (a distance
+        # field): from the last evaluation, ticks that cannot lower the minimum are skipped.
+        self._clearance_anchor = np.full(3, np.nan)
+        self._clearance_at_anchor = -math.inf
+        # Views of MjData built once (the bindings build a new array object per access);
+        # qpos and qvel are finite iff their dot product with zeros is 0.
+        d = world.data
+        self._qpos, self._qvel = d.qpos, d.qvel
+        self._qpos_zeros, self._qvel_zeros = np.zeros(world.model.nq), np.zeros(world.model.nv)
+        self._vehicle_xpos = d.xpos[world.vehicle_body_id]
+        self._vehicle_xquat = d.xquat[world.vehicle_body_id]
         self.legs: list[dict[str, Any]] = []
         self.flown_paths: list[np.ndarray] = []  # waypoints of every leg flown or in flight, for the video
         self.phase = "idle"
@@ -153,6 +164,7 @@ class Mission:
         self._cruise_from_z: float | None = None
         self.touchdown_xyz: np.ndarray | None = None
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
+        self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
 
     # ------------------------------------------------------------------ run
     def run(self) -> dict[str, Any]:
@@ -161,7 +173,8 @@ class Mission:
         wall_start = time.perf_counter()
         sc = self.scenario
         self._event("mission_start", sites=[s.name for s in sc.sites], base_xy=list(sc.base_xy),
-                    goal_xy=list(sc.goal_xy), seed=sc.seed)
+                    goal_xy=list(sc.goal_xy), seed=sc.seed,
+                    site_ground_m={s.name: list(self.world.site_ground_m[i]) for i, s in enumerate(sc.sites)})
         self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
         outcome, landed_site, reason, error = "aborted", None, "", None
         node, location = self.plan.policy, None  # None = base
@@ -194,6 +207,10 @@ class Mission:
                     raise TypeError(f"unknown policy node {node!r}")
             # Motors off: the monitors keep watching that it stays on its feet.
             self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._on_control)
+            if landed_site is not None:
+                rover = self._drive_rover(sc.site_names.index(landed_site))
+                if rover in ("timeout", "stuck"):
+                    outcome, reason = f"rover_{rover}", self.land2goal["reason"]
         except MissionEnded as end:
             outcome, reason = end.outcome, end.reason
             self._event("safety_stop", outcome=end.outcome, reason=end.reason)
@@ -202,6 +219,7 @@ class Mission:
             # with the whole summary so far rather than a bare "aborted".
             outcome, reason = "aborted", "interrupted"
             error = f"{type(stop).__name__}: {stop}" if str(stop) else type(stop).__name__
+        self._charge_open_leg()
         self._set_phase("done", None)
         self._event("mission_end", outcome=outcome, landed_site=landed_site, reason=reason)
         summary = self._summary(outcome, landed_site, reason, time.perf_counter() - wall_start)
@@ -263,6 +281,12 @@ class Mission:
                           "waypoints_m": route.waypoints_m.round(3).tolist()})
         if cost_kind is not None:
             self.costs.add(cost_kind, where, self._measured_since(self._open_leg))
+            self._open_leg = None
+
+    def _charge_open_leg(self) -> None:
+        """A leg cut short (Ctrl-C, a safety stop) still cost what was flown of it."""
+        if self._open_leg is not None:
+            self.costs.add("fly", f"{self.target or '?'} (unfinished)", self._measured_since(self._open_leg))
             self._open_leg = None
 
     def _route_index(self, location: int | None) -> int:
@@ -335,12 +359,14 @@ class Mission:
         period = self.lidar.config.scan_period_s
         state = {"next": t0, "scans": 0}
         points: list[np.ndarray] = []
+        saved: list[tuple[float, np.ndarray, np.ndarray]] = []  # every return, for the recorder's sweep log
 
         def scan_due(t_s: float) -> None:
             while state["next"] + period <= t_s and state["next"] < ref.end_time_s:
                 scan = self.lidar.scan(self.world.data, state["next"], self._estimated_pose_fn())
                 emap.add_scan(scan)
                 points.append(scan.points_m[::VIDEO_SCAN_STRIDE])
+                saved.append((state["next"], scan.points_m, scan.origin_m))
                 state["next"] += period
                 state["scans"] += 1
             self._scan_points = np.concatenate(points[-VIDEO_SCANS_SHOWN:]) if points else None
@@ -350,6 +376,8 @@ class Mission:
             self._run_until(lambda fl: fl.t >= ref.end_time_s, duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
         finally:
             self._scan_sink = None
+            if self.recorder is not None and saved and hasattr(self.recorder, "sweep"):
+                self.recorder.sweep(f.t, self.target, saved)
         return state["scans"]
 
     def _estimated_pose_fn(self):
@@ -368,7 +396,7 @@ class Mission:
             self.world.site_ground_m[site_index]
         self._descend(target, site.name)
         self.costs.add("land", site.name, site.land_cost)
-        self.costs.add("land2goal", site.name, land2goal_cost(self.scenario, site, self.touchdown_xyz[:2]))
+        # land2goal is charged by `_drive_rover`, with what the rover drove.
 
     def _descend(self, ground_xyz: np.ndarray, where: str) -> None:
         self._set_phase("land", where)
@@ -384,6 +412,101 @@ class Mission:
                     error_m=self.touchdown_error_m)
         self._set_phase("landed", where)
 
+    # ------------------------------------------------------------ the rover
+    def _drive_rover(self, site_index: int) -> str:
+        """The rover drives from the goal to the touchdown point (planned again to the measured point) and
+        stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
+        time). Returns its outcome: arrived | timeout | stuck | disabled."""
+        from controller.pursuit import PurePursuit, PursuitConfig
+        from sim.rover import ROVER_ACTUATORS, ROVER_PREFIX, STUCK_PROGRESS_M, STUCK_TURN_RAD, STUCK_WINDOW_S, \
+            blocked_pads, drive_cost, drive_length_m, drive_paths, ground_index, yaw_of
+
+        sc, w = self.scenario, self.world
+        site = sc.sites[site_index]
+        touchdown = self.touchdown_xyz[:2].copy()
+        ground = self.routes.ground
+        if ground is None or w.rover_body_id < 0:
+            self.land2goal = {"planned_m": math.dist(tuple(touchdown), sc.goal_xy), "driven_m": None,
+                              "drive_time_s": None, "outcome": "disabled", "reason": ""}
+            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown))
+            return "disabled"
+        # From where the rover stands (it settled onto the terrain at its start), around the pads of the
+        # sites sensed bad: what blocked them may block the rover too.
+        # A pad the rover already stands on (or must reach) stays open: it drives off it.
+        start = w.data.xpos[w.rover_body_id][:2].copy()
+        keep_out_m = sc.world.pad_radius_m + ground.inflation_m
+        bad = [w.site_ground_m[i][:2] for i, s in enumerate(sc.sites)
+               if s.name in self.sensed and self.sensed[s.name].outcome == "bad"
+               and min(math.dist(w.site_ground_m[i][:2], start), math.dist(w.site_ground_m[i][:2], touchdown))
+               > keep_out_m]
+        index = ground.index if not bad else ground_index(
+            blocked_pads(ground.grid, bad, sc.world.pad_radius_m), ground.inflation_m)
+        found = drive_paths(index, start, [touchdown], ("rover", site.name))
+        path = found.paths_m[0]
+        if path is None:
+            # planned unreachable (its penalty stood in for the drive), or the touchdown point is not
+            self.land2goal = {"planned_m": None, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "stuck",
+                              "reason": f"rover: {found.reasons[0]}"}
+            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
+            return "stuck"
+        route_xy, planned_m = drive_length_m(path, w.prior, sc.rover.stop_distance_m)
+        ground_z = w.terrain.heights_at(route_xy) + 0.05
+        self.flown_paths.append(np.column_stack([route_xy, ground_z]))
+        pursuit = PurePursuit(route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps))
+        ctrl = [mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
+        d, body = w.data, w.rover_body_id
+        t0 = self.flight.t
+        state = {"last": d.xpos[body].copy(), "driven": 0.0, "t": t0, "arrived": False,
+                 "window": [(t0, d.xpos[body][:2].copy(), yaw_of(d.xquat[body]))]}
+        self.land2goal = {"planned_m": planned_m, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "timeout",
+                          "reason": ""}
+        self._set_phase("drive", site.name)
+        w.rover_parked(False)
+        self._event("rover_start", site=site.name, planned_m=planned_m, path_m=route_xy.round(3).tolist())
+
+        def tick(flight) -> None:
+            self._on_control(flight)
+            t = flight.t
+            pos = d.xpos[body]
+            state["driven"] += float(np.linalg.norm(pos - state["last"]))
+            state["last"] = pos.copy()
+            yaw = yaw_of(d.xquat[body])
+            cmd = pursuit.command(pos[:2], yaw, t - state["t"])
+            state["t"] = t
+            d.ctrl[ctrl[0]], d.ctrl[ctrl[1]] = cmd.left_radps, cmd.right_radps
+            state["arrived"] = cmd.arrived
+            window = state["window"]
+            window.append((t, pos[:2].copy(), yaw))
+            while window[0][0] < t - STUCK_WINDOW_S:
+                window.pop(0)
+
+        def done(flight) -> bool:
+            if state["arrived"]:
+                return True
+            (ta, xa, ya), (tb, xb, yb) = state["window"][0], state["window"][-1]
+            return (tb - ta >= STUCK_WINDOW_S - 1e-6 and np.linalg.norm(xb - xa) < STUCK_PROGRESS_M
+                    and abs((yb - ya + math.pi) % (2 * math.pi) - math.pi) < STUCK_TURN_RAD)
+
+        budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
+        try:
+            self.flight.run_until(done, budget, on_control=tick)
+        finally:
+            d.ctrl[ctrl] = 0.0  # brake
+            elapsed = self.flight.t - t0
+            outcome = "arrived" if state["arrived"] else ("timeout" if elapsed >= budget - 1e-6 else "stuck")
+            if outcome == "timeout":
+                reason = f"rover: not at {site.name} within {budget:.0f} s"
+            elif outcome == "stuck":
+                reason = (f"rover: stuck {math.dist(tuple(d.xpos[body][:2]), tuple(route_xy[-1])):.1f} m short "
+                          f"of {site.name}")
+            else:
+                reason = ""
+            self.land2goal.update(driven_m=state["driven"], drive_time_s=elapsed, outcome=outcome, reason=reason)
+        self.costs.add("land2goal", site.name, drive_cost(sc, state["driven"], elapsed))
+        self._event("rover_end", site=site.name, **{k: v for k, v in self.land2goal.items()})
+        self._set_phase("landed", site.name)
+        return outcome
+
     # ------------------------------------------------------------ loop taps
     def _run_until(self, predicate, max_time_s: float, what: str) -> None:
         if not self.flight.run_until(predicate, max_time_s, on_control=self._on_control):
@@ -398,18 +521,18 @@ class Mission:
             self._set_phase("cruise", self.target)
         if self._scan_sink is not None:
             self._scan_sink(t)
-        pos = d.xpos[w.vehicle_body_id]
+        pos = self._vehicle_xpos
         step = float(np.linalg.norm(pos - self._last_position))
         dt = t - self._last_t
         thrust = np.asarray(flight.motor_thrusts_n, float)
-        airborne = self.phase not in ("idle", "landed", "done")
+        airborne = self.phase not in ("idle", "landed", "drive", "done")
         if airborne:
             self.distance_m += step
             self.airborne_s += dt
             # ideal induced power of each rotor (momentum theory): T^1.5 / sqrt(2 rho A)
             self.energy_j += dt * float(np.sum(np.maximum(thrust, 0.0) ** 1.5)) / math.sqrt(
                 2.0 * AIR_DENSITY_KGPM3 * w.rotor_disc_area_m2)
-        self._last_position = pos.copy()
+        self._last_position[:] = pos
         self._last_t = t
         if self.recorder is not None:
             self._record(flight, t, thrust)
@@ -418,8 +541,8 @@ class Mission:
             self._next_progress_t = t + 1.0
 
     def _monitor(self, t: float) -> None:
-        m, d, w = self.world.model, self.world.data, self.world
-        if not (np.all(np.isfinite(d.qpos)) and np.all(np.isfinite(d.qvel))):
+        m, d = self.world.model, self.world.data
+        if self._qpos @ self._qpos_zeros != 0.0 or self._qvel @ self._qvel_zeros != 0.0:
             raise MissionEnded("crashed", "non-finite simulation state")
         if d.ncon:
             pairs = d.contact.geom[:d.ncon]
@@ -431,11 +554,11 @@ class Mission:
                 raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
         if len(self._structure_geom_ids):
             self._update_clearance()
-        tilt = float(tilt_rad(d.xquat[w.vehicle_body_id]))
+        tilt = float(tilt_rad(self._vehicle_xquat))
         self.max_tilt_rad = max(self.max_tilt_rad, tilt)
         if tilt > self.tilt_limit_rad:
             raise MissionEnded("crashed", f"tilt {math.degrees(tilt):.0f} deg beyond the limit")
-        if not self.scenario.world.contains(tuple(d.xpos[w.vehicle_body_id][:2])):
+        if not self.scenario.world.contains((self._vehicle_xpos[0], self._vehicle_xpos[1])):
             raise MissionEnded("crashed", "left the map")
         if t > self.scenario.mission.time_limit_s:
             raise MissionEnded("timeout", f"time limit {self.scenario.mission.time_limit_s:.0f} s")
@@ -449,8 +572,14 @@ class Mission:
         """Closest approach of the airframe to any structure: by its bounding sphere
         when far, geom to geom (`mj_geomDistance`) when within `EXACT_CLEARANCE_WITHIN_M`."""
         w = self.world
-        centre = w.data.xpos[w.vehicle_body_id]
+        centre = self._vehicle_xpos
+        moved = math.dist(centre, self._clearance_anchor) if self._clearance_at_anchor > -math.inf else math.inf
+        # 1 um of slack for rounding in the distance field
+        if self._clearance_at_anchor - moved - 1e-6 >= max(self.min_clearance_m, EXACT_CLEARANCE_WITHIN_M):
+            return
         sphere = float(w.prior.structure_clearance_m(centre)[0]) - self._bounding_radius_m
+        self._clearance_anchor[:] = centre
+        self._clearance_at_anchor = sphere
         if sphere >= EXACT_CLEARANCE_WITHIN_M:
             self.min_clearance_m = min(self.min_clearance_m, sphere)
             return
@@ -460,20 +589,20 @@ class Mission:
                 self.min_clearance_m = min(self.min_clearance_m, float(distance))
 
     def _record(self, flight, t: float, thrust: np.ndarray) -> None:
-        d, w = self.world.data, self.world
+        d = self.world.data
         sp = flight.setpoint
-        body = w.vehicle_body_id
         qvel_adr = flight.vehicle.qvel_adr
         self.recorder.telemetry(
             t,
-            position_m=d.xpos[body].copy(),
-            velocity_mps=d.qvel[qvel_adr:qvel_adr + 3].copy(),
-            attitude_quat=d.xquat[body].copy(),
-            body_rates_radps=d.qvel[qvel_adr + 3:qvel_adr + 6].copy(),
+            # views: the recorder copies each sample into its own arrays
+            position_m=self._vehicle_xpos,
+            velocity_mps=self._qvel[qvel_adr:qvel_adr + 3],
+            attitude_quat=self._vehicle_xquat,
+            body_rates_radps=self._qvel[qvel_adr + 3:qvel_adr + 6],
             setpoint_position_m=sp.position_m, setpoint_velocity_mps=sp.velocity_mps,
             setpoint_yaw_rad=sp.yaw_rad, motor_thrust_n=thrust, phase=self.phase,
-            estimate_position_m=flight.estimate.position_m.copy(),
-            wind_mps=flight.wind_mps.copy(),
+            estimate_position_m=flight.estimate.position_m,
+            wind_mps=flight.wind_mps,
         )
         if self.recorder.frame_due(t):
             self.recorder.frame(d, self._hud(), scan_points=self._scan_points)
@@ -522,7 +651,10 @@ class Mission:
             "sense_reasons": {k: v.reason for k, v in self.sensed.items()},
             "truth": {s.name: s.truth for s in sc.sites},
             "perceived_equals_truth": {k: v.perceived_equals_truth for k, v in self.sensed.items()},
-            "expected_cost": float(self.plan.expected_cost),
+            "expected_cost": float(self.plan.expected_cost),  # the planner's own estimate (PPCP: v(start))
+            # the exact expected cost of the plan's tree over the priors; differs from the estimate
+            # only where clear preferences fail (or PPCP did not converge)
+            "evaluated_cost": None if self.plan.evaluated_cost is None else float(self.plan.evaluated_cost),
             "model_cost": model_cost,
             "actual_cost": self.costs.actual,
             "cost_items": [{"kind": k, "where": w, "cost": c} for k, w, c in self.costs.items],
@@ -537,6 +669,7 @@ class Mission:
             "max_tilt_deg": math.degrees(self.max_tilt_rad),
             "min_clearance_m": None if math.isinf(self.min_clearance_m) else self.min_clearance_m,
             "legs": [dict(leg) for leg in self.legs],
+            "land2goal": None if self.land2goal is None else {k: v for k, v in self.land2goal.items() if k != "reason"},
             "route_planning_time_s": self.routes.planning_time_s,
             "plan": self.plan.to_dict(),
         }

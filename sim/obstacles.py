@@ -27,6 +27,11 @@ from perception.assess import AssessConfig, Footprint
 from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply, quat_to_matrix
 
 OBSTACLE_GROUP = 0
+# Where geometry alone cannot say which verdict is right: a 2 cm shift of the footprint flips the label,
+# or the limit usage is within 10 % of 1. The perception suite accepts either verdict there; a scenario's
+# declared bad site must lie outside it (`decisively_unlandable`).
+INDETERMINATE_SHIFT_M = 0.02
+INDETERMINATE_USAGE = 0.1
 TRUTH_RASTER_M = 0.01       # surface samples: zone edges are placed to half of it
 TRUTH_TOUCHDOWN_STRIDE = 2   # touchdown points every 2 samples (2 cm)
 _COLOURS = {"crate": (0.55, 0.4, 0.22, 1), "rock": (0.5, 0.48, 0.45, 1), "slope": (0.45, 0.5, 0.35, 1),
@@ -432,3 +437,17 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     if best[0] > 1.0:
         return TruthLabel(False, best[1], slope_deg, max_height, limit_usage)
     return TruthLabel(True, "", slope_deg, max_height, limit_usage)
+
+
+def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footprint,
+                          config: AssessConfig = AssessConfig()) -> bool:
+    """Not landable for the bare airframe, its limit usage at least 1 + `INDETERMINATE_USAGE`, and no spot
+    even 2 cm beyond the shift circle: bad by more than noise or a touchdown error can decide."""
+    import dataclasses
+
+    bare = dataclasses.replace(footprint, margin_m=0.0)
+    label = ground_truth_label(features, center_xy, ground_z, bare, config)
+    if label.landable or label.limit_usage < 1.0 + INDETERMINATE_USAGE:
+        return False
+    wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + INDETERMINATE_SHIFT_M)
+    return not ground_truth_label(features, center_xy, ground_z, bare, wider).landable

@@ -27,11 +27,13 @@ import numpy as np
 from sim.video import HudState, SiteHud, VideoConfig
 
 __all__ = ["Recorder", "RecorderError", "OutputFolderError", "RecorderStats", "Terminated", "HudState", "SiteHud", "VideoConfig",
-           "EVENTS_FILE", "TELEMETRY_FILE", "SUMMARY_FILE"]
+           "EVENTS_FILE", "TELEMETRY_FILE", "SUMMARY_FILE", "SWEEPS_DIR", "MAP_FILE"]
 
 EVENTS_FILE = "events.jsonl"
 TELEMETRY_FILE = "telemetry.npz"
 SUMMARY_FILE = "summary.json"
+SWEEPS_DIR = "sweeps"          # sweep_<NNN>_<site>.npz, one per lidar sweep, written as each ends
+MAP_FILE = "map.npz"           # the prior map and the site geometry, written at the start
 
 
 class RecorderError(ValueError):
@@ -145,12 +147,20 @@ class RecorderStats:
 
 
 def make_output_folder(out_dir: str | os.PathLike) -> Path:
-    """Create the run's output folder (and parents); an OutputFolderError naming it if that fails."""
+    """Create the run's output folder (and parents) and check it takes files; an OutputFolderError naming it if not."""
     path = Path(out_dir)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise OutputFolderError(f"output folder {path}: cannot be created ({exc.strerror})") from None
+    # An existing folder may still refuse writes (read-only mount, no permission); os.access
+    # says yes to root on a read-only mount, so try the real thing.
+    probe = path / f".landsite-write-test-{os.getpid()}"
+    try:
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as exc:
+        raise OutputFolderError(f"output folder {path}: cannot be written ({exc.strerror})") from None
     return path
 
 
@@ -161,8 +171,13 @@ class Recorder:
                  run_info: dict[str, Any] | None = None, telemetry_flush_s: float = 1.0):
         self.out_dir = make_output_folder(out_dir)
         # A previous run's files would be mistaken for this one's.
-        for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE, (video or VideoConfig()).filename):
+        # Derived files (report.html, run.rrd) of an earlier run would describe that run.
+        for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE, MAP_FILE, (video or VideoConfig()).filename,
+                     (video or VideoConfig()).poster_filename, "report.html", "run.rrd"):
             (self.out_dir / name).unlink(missing_ok=True)
+        for old in (self.out_dir / SWEEPS_DIR).glob("sweep_*.npz"):
+            old.unlink()
+        self._sweeps = 0
         self.run_info = dict(run_info or {})
         self.telemetry_flush_s = telemetry_flush_s
         self.video_config = video
@@ -218,6 +233,8 @@ class Recorder:
         line = json.dumps(to_jsonable({"t_s": float(t_s), "kind": kind, **fields}))
         self._events.write(line + "\n")
         self._events.flush()
+        if self._video is not None:
+            self._video.note_event(kind, fields)   # picks the poster frame
         if self.video_config is not None and kind in self.video_config.cut_events:
             self._cut_until_t_s = float(t_s) + self.video_config.cut_duration_s
 
@@ -239,6 +256,35 @@ class Recorder:
         self._telemetry_written_at = time.monotonic()
         self._telemetry_writes += 1
         self._telemetry_write_s += self._telemetry_written_at - t0
+
+    def sweep(self, t_s: float, site: str | None, scans: list[tuple[float, np.ndarray, np.ndarray]]) -> Path:
+        """Save one lidar sweep, every return: `scans` is [(scan start s, points (k, 3), sensor origin (3,))].
+
+        Written compressed as `sweeps/sweep_<NNN>_<site>.npz` when the sweep ends (about 0.8 MB
+        for a 3 s sweep), so the point clouds survive a killed run like the event log does.
+        """
+        folder = self.out_dir / SWEEPS_DIR
+        folder.mkdir(exist_ok=True)
+        path = folder / f"sweep_{self._sweeps:03d}_{site or 'none'}.npz"
+        self._sweeps += 1
+        points = [np.asarray(p, np.float64).reshape(-1, 3) for _, p, _ in scans]
+        # float32 keeps points to well under a millimetre on any map here, at half the bytes of float64.
+        self.save_arrays(path, t_s=np.float64(t_s), site=np.array(site or ""),
+                         scan_t_s=np.array([t for t, _, _ in scans], np.float64),
+                         scan_sizes=np.array([len(p) for p in points], np.int32),
+                         points_m=(np.concatenate(points) if points else np.zeros((0, 3))).astype(np.float32),
+                         origin_m=np.array([o for _, _, o in scans], np.float64).reshape(-1, 3))
+        return path
+
+    def save_arrays(self, path: str | os.PathLike, **arrays: Any) -> Path:
+        """Write `arrays` as a compressed .npz (relative paths inside the output folder), atomically."""
+        path = Path(path)
+        path = path if path.is_absolute() else self.out_dir / path
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as f:
+            np.savez_compressed(f, **{k: np.asarray(v) for k, v in arrays.items()})
+        os.replace(tmp, path)
+        return path
 
     def frame_due(self, t_s: float) -> bool:
         return self._video is not None and t_s >= self._next_frame_t_s - 1e-9

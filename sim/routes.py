@@ -24,6 +24,7 @@ from controller.trajectory import CornerPath, PathLimits, TrajectoryError
 from planner import LandingProblem
 from planner.paths import PathError, plan_all_pairs
 from sim.scenario import Scenario, ScenarioError, SiteConfig
+from sim.rover import GroundRoutes, drive_cost, plan_ground_routes
 from sim.terrain import PriorMap, Terrain, build_prior_map, flight_space
 from sim.vehicle import ROOT_BODY, VEHICLE_XML
 
@@ -97,6 +98,7 @@ class RouteTable:
     routes: dict[tuple[int, int], Route]
     prior: PriorMap
     planning_time_s: float
+    ground: GroundRoutes | None = None  # the rover's drives from the goal (None with the rover off)
 
     def route(self, a: int, b: int) -> Route:
         return self.routes[(a, b)]
@@ -155,7 +157,8 @@ def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable
             straight = (abs(entries[a, 2] - points[a, 2]) + math.dist(entries[a], entries[b])
                         + abs(entries[b, 2] - points[b, 2]))
             routes[(a, b)] = Route(waypoints, trajectory, straight)
-    return RouteTable(names, points, routes, prior, time.perf_counter() - t0)
+    ground = plan_ground_routes(scenario, prior)
+    return RouteTable(names, points, routes, prior, time.perf_counter() - t0, ground)
 
 
 def _dedupe(waypoints: np.ndarray) -> np.ndarray:
@@ -200,9 +203,17 @@ def _check_column(scenario: Scenario, prior: PriorMap, name: str, point: np.ndar
 # --------------------------------------------------------------------------
 
 
-def land2goal_cost(scenario: Scenario, site: SiteConfig, touchdown_xy=None) -> float:
+def land2goal_cost(scenario: Scenario, site: SiteConfig, touchdown_xy=None, routes: RouteTable | None = None) -> float:
+    """The site's own `land2goal_cost`; else, with the rover's `routes.ground`, factor x its planned drive
+    (`sim/rover.py`: length, or duration with the time cost model; `rover.unreachable_penalty` where it
+    has no path); else factor x distance(site or touchdown point, goal), the seed paper's rule."""
     if site.land2goal_cost is not None:
         return site.land2goal_cost
+    if routes is not None and routes.ground is not None:
+        i = scenario.site_names.index(site.name)
+        if not routes.ground.reachable(i):
+            return scenario.rover.unreachable_penalty
+        return drive_cost(scenario, float(routes.ground.drive_m[i]))
     xy = site.xy if touchdown_xy is None else touchdown_xy
     return scenario.planner.land2goal_factor * math.dist(tuple(xy[:2]), scenario.goal_xy)
 
@@ -214,7 +225,8 @@ def landing_problem(scenario: Scenario, routes: RouteTable | None = None) -> Lan
     between locations a and b (0 = base, where the vehicle starts on the
     ground); return2base is the route from the site's hover point down onto
     the base pad plus `return2base_penalty` (coming home undelivered);
-    land2goal = factor x distance(site, goal) as in the seed paper.
+    land2goal = factor x the rover's planned drive from the goal (or, with the
+    rover off, x distance(site, goal) as in the seed paper).
     """
     routes = routes or plan_routes(scenario)
     fly = routes.fly_cost(scenario.planner.cost_model)
@@ -224,7 +236,7 @@ def landing_problem(scenario: Scenario, routes: RouteTable | None = None) -> Lan
         p_good=np.array([s.p_good for s in sites]),
         sense_cost=np.array([s.sense_cost for s in sites]),
         land_cost=np.array([s.land_cost for s in sites]),
-        land2goal_cost=np.array([land2goal_cost(scenario, s) for s in sites]),
+        land2goal_cost=np.array([land2goal_cost(scenario, s, routes=routes) for s in sites]),
         quicksense_cost=np.array([s.quicksense_cost for s in sites]),
         return2base_cost=fly[1:, 0] + scenario.planner.return2base_penalty,
         fly_cost=fly,

@@ -28,6 +28,8 @@ TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
 OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted")
+# Landed, but the rover did not bring the payload to the goal (sim/rover.py).
+ROVER_OUTCOMES = ("rover_timeout", "rover_stuck")
 
 
 class ScenarioError(ValueError):
@@ -114,7 +116,7 @@ class WindConfig:
 class MissionConfig:
     cruise_height_m: float = 8.0
     cruise_speed_mps: float = 6.0
-    climb_speed_mps: float = 2.5
+    climb_speed_mps: float = 2.0  # within the default descent limit, controller.position.z_vel_max_down_mps
     max_accel_mps2: float = 3.0
     scan_height_m: float = 5.0
     sweep_deg: float = 180.0
@@ -124,6 +126,20 @@ class MissionConfig:
     time_limit_s: float = 300.0
     tilt_limit_deg: float = 60.0
     clearance_m: float = 0.6
+
+
+@dataclass(frozen=True)
+class RoverConfig:
+    """`[rover]`: the ground robot that drives from the goal to the touchdown point."""
+
+    enabled: bool = True
+    speed_mps: float = 1.5
+    max_slope_deg: float = 20.0  # models/rover.xml climbs 20 deg at 1.3 m/s (tests/unit/models)
+    clearance_m: float = 0.2
+    path_cell_m: float = 0.5
+    stop_distance_m: float = 1.0
+    unreachable_penalty: float | None = None
+    timeout_margin_s: float = 30.0
 
 
 @dataclass(frozen=True)
@@ -157,6 +173,7 @@ class Scenario:
     estimator_noise: tuple[tuple[str, float], ...] = ()
     expect: ExpectConfig | None = None
     description: str = ""
+    rover: RoverConfig = field(default_factory=RoverConfig)
 
     @property
     def site_names(self) -> tuple[str, ...]:
@@ -191,7 +208,34 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
         _apply_override(raw, key, text, str(path))
     if seed is not None:
         raw["seed"] = seed
-    return parse_scenario(raw, source=str(path), base_dir=path.parent)
+    try:
+        return parse_scenario(raw, source=str(path), base_dir=path.parent)
+    except Exception as exc:  # noqa: BLE001 - only input errors ([lidar] and [assess] raise their own class)
+        if not getattr(exc, "input_error", False):
+            raise
+        # A bad value given with --set is not the file's fault: name the option the user typed.
+        raise _blame_set_option(exc, str(path), raw, overrides or {}) from None
+
+
+def _blame_set_option(exc: Exception, source: str, raw: dict, overrides: dict[str, str]) -> Exception:
+    """`exc` reworded to start with `--set KEY=VALUE` when it is about an overridden key."""
+    msg = str(exc)
+    for key, text in overrides.items():
+        parts = key.split(".")
+        paths = [key]
+        if parts[0] == "sites" and len(parts) > 2:
+            names = [t.get("name") for t in raw.get("sites", []) if isinstance(t, dict)]
+            if parts[1] in names:
+                paths.append(f"sites[{names.index(parts[1])}].{'.'.join(parts[2:])}")
+        prefixes = [f"{source}: {p}: " for p in paths]
+        if len(parts) > 1:  # [lidar] / [assess]: checked by their config class
+            prefixes.append(f"{source} [{parts[0]}]: {'.'.join(parts[1:])}: ")
+        if parts[0] == "controller" and f"{key} =" in msg:
+            prefixes.append(f"{source}: [controller]: ")
+        for prefix in prefixes:
+            if msg.startswith(prefix):
+                return ScenarioError(f"--set {key}={text}: {msg[len(prefix):]}")
+    return exc
 
 
 def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
@@ -213,12 +257,15 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     lidar = _perception_overrides(r.table("lidar", required=False), "perception.lidar", "LidarConfig")
     assess = _perception_overrides(r.table("assess", required=False), "perception.assess", "AssessConfig")
     noise = _estimator_noise(r.table("estimator", required=False))
+    rover = _rover(r.table("rover", required=False))
     expect_table = r.table("expect", required=False)
     expect = _expect(expect_table) if expect_table.present else None
     r.finish()
 
     _check_geometry(source, world, base_xy, goal_xy, sites, planner)
     _check_structures(source, world, base_xy, sites, structures)
+    _check_mission_limits(source, mission, controller)
+    _check_slopes(source, sites, assess)
     if expect is not None:
         names = {s.name for s in sites}
         if expect.landed_site is not None and expect.landed_site not in names:
@@ -230,7 +277,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
                     goal_xy=goal_xy, planner=planner, sites=sites, structures=structures, wind=wind,
                     mission=mission, controller_overrides=controller,
                     lidar_overrides=lidar, assess_overrides=assess, estimator_noise=noise, expect=expect,
-                    description=description)
+                    description=description, rover=rover)
 
 
 def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
@@ -373,6 +420,22 @@ _MISSION_RANGES = {
 }
 
 
+def _rover(t: "_Reader") -> RoverConfig:
+    d = RoverConfig()
+    cfg = RoverConfig(
+        enabled=t.boolean("enabled", default=d.enabled),
+        speed_mps=t.number("speed_mps", default=d.speed_mps, lo=0.1, hi=2.0),  # 2 m/s: the wheels' top speed
+        max_slope_deg=t.number("max_slope_deg", default=d.max_slope_deg, lo=1.0, hi=25.0),
+        clearance_m=t.number("clearance_m", default=d.clearance_m, lo=0.0, hi=5.0),
+        path_cell_m=t.number("path_cell_m", default=d.path_cell_m, lo=0.1, hi=2.0),
+        stop_distance_m=t.number("stop_distance_m", default=d.stop_distance_m, lo=0.8, hi=10.0),
+        unreachable_penalty=t.number("unreachable_penalty", default=None, lo=0.0),
+        timeout_margin_s=t.number("timeout_margin_s", default=d.timeout_margin_s, lo=1.0, hi=3600.0),
+    )
+    t.finish()
+    return cfg
+
+
 def _controller_overrides(t: "_Reader") -> tuple[tuple[str, Any], ...]:
     """`[controller]` (nested tables or dotted keys) -> `controller.<loop>.<gain>` overrides,
     checked against `controller/gains.toml` now so a typo fails at load time."""
@@ -422,7 +485,7 @@ def _estimator_noise(t: "_Reader") -> tuple[tuple[str, float], ...]:
 def _expect(t: "_Reader") -> ExpectConfig:
     d = ExpectConfig(outcome="landed")
     cfg = ExpectConfig(
-        outcome=t.choice("outcome", OUTCOMES),
+        outcome=t.choice("outcome", OUTCOMES + ROVER_OUTCOMES),
         landed_site=t.string("landed_site", default=None),
         visited=t.strings("visited", default=None),
         max_touchdown_error_m=t.number("max_touchdown_error_m", default=d.max_touchdown_error_m, lo=0.0),
@@ -432,8 +495,8 @@ def _expect(t: "_Reader") -> ExpectConfig:
         min_detour_m=t.number("min_detour_m", default=None, lo=0.0),
     )
     t.finish()
-    if cfg.landed_site is not None and cfg.outcome != "landed":
-        raise ScenarioError(f"{t.source}: expect.landed_site: only with outcome = 'landed'")
+    if cfg.landed_site is not None and cfg.outcome not in ("landed",) + ROVER_OUTCOMES:
+        raise ScenarioError(f"{t.source}: expect.landed_site: only with outcome = 'landed' (or a rover outcome)")
     return cfg
 
 
@@ -460,8 +523,44 @@ def _check_geometry(source, world, base_xy, goal_xy, sites, planner) -> None:
                                     f"{other!r}; landing areas (pad_radius_m {world.pad_radius_m}) need "
                                     f"{2 * world.pad_radius_m:.1f} m")
         seen[s.name] = s.xy
-    if planner.memory_slots > len(sites):
-        raise ScenarioError(f"{source}: planner.memory_slots: {planner.memory_slots} > number of sites {len(sites)}")
+    # memory_slots above the site count is not an error: the planner caps it at n, as `plan --memory` does.
+
+
+def _check_slopes(source, sites, assess_overrides) -> None:
+    """A `truth = "slope"` ramp the assessor may land on is not a bad site: say which limit."""
+    from perception.assess import AssessConfig
+
+    max_slope_deg = AssessConfig(**dict(assess_overrides)).max_slope_deg
+    for i, s in enumerate(sites):
+        if s.truth == "slope" and s.slope_deg <= max_slope_deg:
+            raise ScenarioError(f"{source}: sites[{i}].slope_deg: {s.slope_deg:g} deg is not steeper than the "
+                                f"assessor's assess.max_slope_deg {max_slope_deg:g} deg, so site {s.name!r} "
+                                f"would be landable; make it steeper or lower assess.max_slope_deg")
+
+
+def _check_mission_limits(source: str, mission: MissionConfig, controller: tuple[tuple[str, Any], ...]) -> None:
+    """Route speeds the cascade cannot fly are input errors naming both keys: the position loop clips its
+    velocity setpoint at these limits, so a faster trajectory leaves the vehicle metres behind its
+    reference, braking at the tilt limit."""
+    from controller.gains import load_gains
+
+    gains = load_gains(overrides=dict(controller))
+    p, tilt = gains.position, gains.velocity.tilt_max_deg
+    rows = (
+        ("mission.cruise_speed_mps", mission.cruise_speed_mps, "controller.position.xy_vel_max_mps", p.xy_vel_max_mps, "m/s"),
+        ("mission.climb_speed_mps", mission.climb_speed_mps, "controller.position.z_vel_max_up_mps", p.z_vel_max_up_mps, "m/s"),
+        # Routes descend at the climb speed too.
+        ("mission.climb_speed_mps", mission.climb_speed_mps, "controller.position.z_vel_max_down_mps", p.z_vel_max_down_mps, "m/s"),
+        # A horizontal acceleration a needs a tilt of atan(a / g).
+        ("mission.max_accel_mps2", mission.max_accel_mps2, "controller.velocity.tilt_max_deg",
+         9.81 * math.tan(math.radians(min(tilt, 89.0))), "m/s^2"),
+    )
+    for key, asked, limit_key, limit, unit in rows:
+        if asked > limit + 1e-9:
+            what = (f"{limit:.3g} {unit} (g tan {tilt:g} deg)" if limit_key.endswith("tilt_max_deg")
+                    else f"{limit:g} {unit}")
+            raise ScenarioError(f"{source}: {key} = {asked:g} {unit} is above {limit_key}, which allows {what}"
+                                f" (with the scenario's [controller] overrides); lower the first or raise the second")
 
 
 def _check_structures(source, world, base_xy, sites, structures) -> None:

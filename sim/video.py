@@ -84,6 +84,7 @@ class VideoConfig:
     scan_point_size_m: float = 0.12
     scan_color_span_m: float = 0.4     # points this high above the ground are drawn yellow, the ground blue
     filename: str = "video.mp4"
+    poster_filename: str = "poster.png"   # the decisive moment as a still (VideoWriter), beside the video
 
     def __post_init__(self) -> None:
         if self.width_px % 2 or self.height_px % 2 or not (64 <= self.width_px <= 3840) \
@@ -400,6 +401,7 @@ class SceneRenderer:
         self._gl.make_current()
         mujoco.mjv_updateScene(self.model, data, self._option, self._perturb, self._view_camera(data, main_view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._main_scene)
+        self._main_scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = int(main_view != "overview")
         _cull_height_fields(self._main_scene, self._aspect)
         if hud is not None and hud.planned_paths_m:
             self._add_paths(hud.planned_paths_m)
@@ -446,6 +448,9 @@ class SceneRenderer:
     def _render_inset(self, data: mujoco.MjData, view: str, option: mujoco.MjvOption) -> None:
         mujoco.mjv_updateScene(self.model, data, option, self._perturb, self._view_camera(data, view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._inset_scene)
+        # Fog (the model's, sim/world.py) gives the chase and bird views depth; it
+        # would veil the far side of the overview.
+        self._inset_scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = int(view != "overview")
         _cull_height_fields(self._inset_scene, self._aspect)
         mujoco.mjr_render(self._inset_rect, self._inset_scene, self._ctx)
         mujoco.mjr_readPixels(self._inset_pixels, None, self._inset_rect, self._ctx)
@@ -495,6 +500,12 @@ class SceneRenderer:
             cv2.polylines(inset, [np.array(self._track_px, np.int32)], False, FLOWN_TRACK_RGB, scale, cv2.LINE_AA)
         cv2.circle(inset, (u, v), 4 * scale, (20, 20, 20), -1, cv2.LINE_AA)
         cv2.circle(inset, (u, v), 3 * scale, VEHICLE_MARK_RGB, -1, cv2.LINE_AA)
+        # The rover (sim/rover.py): a white square, its drive shows as the planned path it follows.
+        rover_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rover/rover")
+        if rover_id >= 0:
+            u, v = project(data.xpos[rover_id])
+            cv2.rectangle(inset, (u - 3 * scale, v - 3 * scale), (u + 3 * scale, v + 3 * scale), (20, 20, 20), -1)
+            cv2.rectangle(inset, (u - 2 * scale, v - 2 * scale), (u + 2 * scale, v + 2 * scale), (255, 255, 255), -1)
 
     def _add_paths(self, paths_m: tuple[np.ndarray, ...]) -> None:
         """Planned paths as line geoms: a fixed width in pixels (a thin path stays
@@ -546,6 +557,10 @@ class SceneRenderer:
 # ---------------------------------------------------------------- HUD
 
 
+# Longest site name the HUD's site table shows in full.
+HUD_NAME_CHARS = 16
+
+
 class _Text:
     """OpenCV text with sizes scaled to the frame height (designed at 360 px)."""
 
@@ -590,14 +605,18 @@ def draw_hud(image: np.ndarray, hud: HudState, t_s: float, main_view: str,
     max_rows = max(1, (h - y - 3 * lh) // lh - 1)
     sites = hud.sites[:max_rows]
     if sites:
-        table_w = int(150 * text.scale)
+        # The name column fits the longest name ("eastslope" is not "eastslop") up to a cap
+        # that keeps the table off the scene; longer names end in "~".
+        name_w = min(max([8] + [len(site.name) for site in sites]), HUD_NAME_CHARS)
+        table_w = int((150 + 7 * (name_w - 8)) * text.scale)
         _shade(image, 0, y - lh // 2 - 2, table_w, lh * (len(sites) + 1) + pad)
-        text.put(image, "site    prior  seen", pad, y + lh // 2, rgb=(200, 200, 200), size=0.36)
+        text.put(image, f"{'site':<{name_w}}prior  seen", pad, y + lh // 2, rgb=(200, 200, 200), size=0.36)
         for site in sites:
             y += lh
             rgb = OUTCOME_COLORS_RGB[site.outcome]
             marker = ">" if site.name == hud.target_site else " "
-            x = text.put(image, f"{marker}{site.name[:8]:<8}", pad, y + lh // 2, size=0.36)
+            name = site.name if len(site.name) <= name_w else site.name[:name_w - 1] + "~"
+            x = text.put(image, f"{marker}{name:<{name_w}}", pad, y + lh // 2, size=0.36)
             x = text.put(image, f" {site.p_good:4.2f} ", x, y + lh // 2, size=0.36)
             text.put(image, site.outcome, x + 2, y + lh // 2, rgb=rgb, size=0.36)
         y += lh
@@ -749,6 +768,15 @@ class VideoEncoder:
         self._raise_worker_error()
 
 
+def poster_rank(kind: str, fields: dict) -> int:
+    """How well an event's moment sums up a run, for its poster: an assessment that
+    found the site landable (the landing decision, its point cloud in view) 3, one that
+    rejected it 2 (the last of them decides a return to base), a touchdown 1, others 0."""
+    if kind == "site_assessed":
+        return 3 if fields.get("landable") else 2
+    return 1 if kind == "touchdown" else 0
+
+
 @dataclass
 class FrameTimes:
     """Main-thread seconds spent per stage, summed over frames."""
@@ -773,6 +801,17 @@ class VideoWriter:
             raise
         self._last_frame = np.zeros((config.height_px, config.width_px, 3), np.uint8)
         self._last_t_s: float | None = None
+        self.poster_path = Path(out_dir) / config.poster_filename
+        self._poster = np.zeros_like(self._last_frame)
+        self._poster_rank = -1       # rank of the event the poster shows (-1: none yet)
+        self._poster_pending = False
+
+    def note_event(self, kind: str, fields: dict) -> None:
+        """An event of the run: the first frame after the highest-ranked one (the
+        latest among equals) becomes the poster (`poster_rank`)."""
+        rank = poster_rank(kind, fields)
+        if rank > 0 and rank >= self._poster_rank:
+            self._poster_rank, self._poster_pending = rank, True
 
     def write(self, data: mujoco.MjData, hud: HudState, main_view: str,
               scan_points: np.ndarray | None = None) -> None:
@@ -783,6 +822,9 @@ class VideoWriter:
         draw_hud(buf, hud, float(data.time), main_view, self._renderer.inset_box_px)
         t2 = time.perf_counter()
         np.copyto(self._last_frame, buf)
+        if self._poster_pending:
+            np.copyto(self._poster, buf)
+            self._poster_pending = False
         self._last_t_s = float(data.time)
         self._encoder.submit(buf, self._last_t_s)
         self.times.render_s += t1 - t0
@@ -805,8 +847,20 @@ class VideoWriter:
     def encoder_stats(self) -> EncoderStats:
         return self._encoder.stats
 
+    def write_poster(self) -> Path | None:
+        """poster.png: the frame after the decisive event, else the last frame (none without frames)."""
+        if self._last_t_s is None:
+            return None
+        still = self._poster if self._poster_rank > 0 and not self._poster_pending else self._last_frame
+        if not cv2.imwrite(str(self.poster_path), np.ascontiguousarray(still[:, :, ::-1])):
+            raise RuntimeError(f"cannot write {self.poster_path}")
+        return self.poster_path
+
     def close(self) -> None:
         try:
-            self._encoder.close()
+            try:
+                self.write_poster()
+            finally:
+                self._encoder.close()
         finally:
             self._renderer.close()

@@ -2,7 +2,10 @@
 
 Terrain: the scenario's prior height grid as height-field tiles (a tile's ray
 cost grows with its own z range, so the map is cut into tiles), level pads
-at the base and the sites (`sim/terrain.py`). Structures of the prior map:
+at the base and the sites (`sim/terrain.py`); on hills and heightmap worlds
+each tile wears its piece of a texture baked from the heights
+(`sim/terrain_texture.py`: hillshade, height tint, contours), flat worlds a
+checker. Structures of the prior map:
 boxes and cylinders in geomgroup `STRUCTURE_GROUP`, named `structure_<name>`;
 an indoor ceiling is a slab in `CEILING_GROUP`, which collides and reflects
 the lidar but which the video's cameras do not draw (it would hide the
@@ -25,6 +28,7 @@ import numpy as np
 
 from sim.scenario import Scenario, ScenarioError
 from sim.terrain import CEILING_THICKNESS_M, PriorMap, Structure, Terrain, build_prior_map
+from sim.terrain_texture import TerrainTexture, bake_terrain_texture
 from sim.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 
 MARKER_GROUP = 4
@@ -54,6 +58,8 @@ class World:
     rest_height_m: float  # CoM height above flat ground when standing on the feet
     rotor_disc_area_m2: float  # one propeller disc (geom prop0)
     structure_geom_ids: frozenset[int]  # structures and the ceiling
+    rover_body_id: int = -1  # the ground robot waiting at the goal (-1: rover off)
+    _rover_collision: tuple[np.ndarray, np.ndarray] | None = None  # its geoms' contype, conaffinity
 
     @property
     def terrain(self) -> Terrain:
@@ -62,8 +68,28 @@ class World:
     def height_at(self, xy) -> float:
         return self.terrain.height_at(xy)
 
+    def rover_parked(self, parked: bool) -> None:
+        """Park the rover (no contacts, its weight carried) or release it onto the terrain.
+
+        A rover standing on a height field costs as much collision work per
+        physics step as the flight itself; parked until its drive begins, it
+        costs nothing and stays exactly where it stands (no force, no motion).
+        """
+        if self.rover_body_id < 0:
+            return
+        m = self.model
+        bodies = np.flatnonzero(m.body_rootid == self.rover_body_id)
+        geoms = np.flatnonzero(np.isin(m.geom_bodyid, bodies))
+        if self._rover_collision is None:
+            self._rover_collision = (m.geom_contype[geoms].copy(), m.geom_conaffinity[geoms].copy())
+        contype, conaffinity = self._rover_collision
+        m.geom_contype[geoms] = 0 if parked else contype
+        m.geom_conaffinity[geoms] = 0 if parked else conaffinity
+        m.body_gravcomp[bodies] = 1.0 if parked else 0.0
+
     def reset(self) -> None:
-        """Vehicle standing on the base pad, motors off, facing the goal."""
+        """Vehicle standing on the base pad, motors off, facing the goal; the rover parked at its start."""
+        self.rover_parked(True)
         mujoco.mj_resetData(self.model, self.data)
         goal = np.asarray(self.scenario.goal_xy) - self.base_ground_m[:2]
         # 2 mm above the pad: the feet settle onto it instead of starting in penetration.
@@ -95,6 +121,7 @@ def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
     spec.modelname = f"landsite_{scenario.name}"
     _set_options(spec, scenario)
     _add_visual_assets(spec)
+    _add_atmosphere(spec, scenario)
     _add_terrain(spec, terrain, scenario)
     _add_structures(spec, prior, scenario)
 
@@ -102,6 +129,7 @@ def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
     site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
     _add_site_contents(spec, scenario, site_ground)
     _add_markers(spec, scenario, terrain, base_ground, site_ground)
+    _add_rover(spec, scenario, prior)
     _add_cameras(spec, scenario, prior)
 
     model = spec.compile()
@@ -114,6 +142,7 @@ def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
                                 or model.geom(g).name == CEILING_NAME)
     world = World(scenario, prior, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
                   Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2), structure_geoms)
+    world.rover_body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "rover/rover")
     world.reset()
     return world
 
@@ -146,9 +175,11 @@ def _add_visual_assets(spec: mujoco.MjSpec) -> None:
     spec.add_material(name="marker_goal", rgba=[0.9, 0.1, 0.1, 1.0])
     for i, rgb in enumerate(_SITE_COLOURS):
         spec.add_material(name=f"marker_site{i}", rgba=[*rgb, 0.9])
-    spec.worldbody.add_light(name="sun", pos=[0, 0, 200], dir=[0.3, 0.2, -1.0],
+    # From the baked hillshade's sun (sim/terrain_texture.py), so structures and terrain agree.
+    spec.worldbody.add_light(name="sun", pos=[0, 0, 200], dir=[0.5, -0.5, -0.7071],
                              type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
-                             diffuse=[0.8, 0.8, 0.8], specular=[0.1, 0.1, 0.1], castshadow=False)
+                             diffuse=[0.7, 0.7, 0.7], ambient=[0.25, 0.25, 0.25], specular=[0.1, 0.1, 0.1],
+                             castshadow=False)
 
 
 def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> None:
@@ -158,6 +189,7 @@ def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> N
     res = terrain.resolution_m
     step = max(2, int(round(scenario.world.tile_m / res)))
     x0, y0 = terrain.origin_xy_m
+    texture = bake_terrain_texture(terrain, scenario) if scenario.world.terrain != "flat" else None
     for ty, iy0 in enumerate(range(0, ny - 1, step)):
         for tx, ix0 in enumerate(range(0, nx - 1, step)):
             iy1, ix1 = min(iy0 + step, ny - 1), min(ix0 + step, nx - 1)
@@ -172,7 +204,43 @@ def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> N
             spec.worldbody.add_geom(
                 name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name,
                 pos=[x0 + 0.5 * (ix0 + ix1) * res, y0 + 0.5 * (iy0 + iy1) * res, lo],
-                material="ground", group=0, friction=[1.0, 0.01, 0.001])
+                material=_add_tile_material(spec, name, texture, ix0, ix1, iy0, iy1), group=0,
+                friction=[1.0, 0.01, 0.001])
+
+
+def _add_tile_material(spec: mujoco.MjSpec, name: str, texture: TerrainTexture | None,
+                       ix0: int, ix1: int, iy0: int, iy1: int) -> str:
+    """The baked terrain texture over one tile (`sim/terrain_texture.py`); the
+    checker without one (flat worlds). A 2-D texture spans its height-field
+    geom once, so each tile gets its own piece of the map's texture."""
+    if texture is None:
+        return "ground"
+    texels = texture.tile(ix0, ix1, iy0, iy1)
+    tex = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=texels.shape[1],
+                           height=texels.shape[0], nchannel=3)
+    tex.data = texels.tobytes()
+    # No specular: a shine on the ground would wash out the baked shading.
+    spec.add_material(name=name, textures=["", name], texrepeat=[1, 1], specular=0.0, shininess=0.0,
+                      reflectance=0.0)
+    return name
+
+
+def _add_atmosphere(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    """Fog towards the horizon colour for depth (drawn by the video's 3D views,
+    not by the overview map), starting 25 m out and complete at the map's far
+    side; the skybox's horizon band (haze) is the same colour, so the far
+    terrain fades into the sky instead of ending at an edge. Indoors (a
+    ceiling) a hall's few tens of metres show no haze, and a grey-blue wash
+    would only dim it: the fog starts beyond the far clip plane."""
+    extent = float(max(scenario.world.size_m))
+    horizon = [0.80, 0.86, 0.92, 1.0]
+    spec.visual.rgba.fog = horizon
+    spec.visual.rgba.haze = horizon
+    spec.visual.map.haze = 0.3
+    if scenario.world.ceiling_m is not None:
+        spec.visual.map.fogstart, spec.visual.map.fogend = 2.0 * spec.visual.map.zfar, 3.0 * spec.visual.map.zfar
+    else:
+        spec.visual.map.fogstart, spec.visual.map.fogend = min(25.0 / extent, 0.5), 1.5
 
 
 def _add_structures(spec: mujoco.MjSpec, prior: PriorMap, scenario: Scenario) -> None:
@@ -209,11 +277,12 @@ MAX_TRUTH_DRAWS = 20
 def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
     """Obstacles per each site's truth, each site with its own seeded generator.
 
-    Random placement could leave a landable spot on a site declared bad (a gap
-    in the rubble): each draw is checked with the geometric truth label of
-    `sim/obstacles.py` and redrawn (next seed in a fixed sequence) until the
-    geometry agrees with the declared truth, so the truth the run is scored
-    against is the truth of the world.
+    A declared bad site must be decisively bad (`obstacles.decisively_unlandable`): random placement
+    can leave a landable spot (a gap in the rubble), and rubble or a slope just over a limit is
+    decided by a few mm of noise, so the vehicle would land on a "rough" site about as often as not.
+    Each draw is checked with the geometric truth label of `sim/obstacles.py` and redrawn (next seed
+    in a fixed sequence) until it is bad by more than that; if no draw is, the scenario is an input
+    error naming the smallest value of its key that works.
     """
     if all(site.truth == "clear" for site in scenario.sites):
         return
@@ -226,23 +295,85 @@ def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.
         if site.truth == "clear":
             continue
         xy, ground_z = (float(ground[0]), float(ground[1])), float(ground[2])
-        if site.truth == "blocked":
-            builder = {"parked_quadrotor": obstacles.add_parked_quadrotor, "crate": obstacles.add_crate,
-                       "rocks": obstacles.add_rocks}[site.obstacle]
-            params = _BLOCKED_PARAMS[site.obstacle]
-        elif site.truth == "slope":
-            builder, params = obstacles.add_slope_patch, {"slope_deg": site.slope_deg}
-        else:
-            builder, params = obstacles.add_rubble, {"height_m": site.rubble_m}
-        for draw in range(MAX_TRUTH_DRAWS):
-            seed = [scenario.seed, 0x517E, i, draw]
-            feature = builder(mujoco.MjSpec(), xy, ground_z, np.random.default_rng(seed), **params)
-            if not obstacles.ground_truth_label([feature], xy, ground_z, footprint, assess).landable:
-                builder(spec, xy, ground_z, np.random.default_rng(seed), **params)
-                break
-        else:
-            raise ScenarioError(f"{scenario.source}: sites[{i}]: {MAX_TRUTH_DRAWS} draws of {site.truth!r} "
-                                f"contents all left a landable spot; make it harsher (e.g. rubble_m, slope_deg)")
+        builder, params, key = _site_builder(site)
+        prefix = [scenario.seed, 0x517E, i]
+        seed = _decisive_draw(builder, params, prefix, xy, ground_z, footprint, assess)
+        if seed is None:
+            why = _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, prefix)
+            raise ScenarioError(f"{scenario.source}: sites[{i}].{why}")
+        builder(spec, xy, ground_z, np.random.default_rng(seed), **params)
+
+
+def _site_builder(site):
+    """The builder, its parameters and the scenario key that sets its severity (None for blocked)."""
+    from sim import obstacles
+
+    if site.truth == "blocked":
+        return ({"parked_quadrotor": obstacles.add_parked_quadrotor, "crate": obstacles.add_crate,
+                 "rocks": obstacles.add_rocks}[site.obstacle], _BLOCKED_PARAMS[site.obstacle], None)
+    if site.truth == "slope":
+        return obstacles.add_slope_patch, {"slope_deg": site.slope_deg}, "slope_deg"
+    return obstacles.add_rubble, {"height_m": site.rubble_m}, "rubble_m"
+
+
+def _decisive_draw(builder, params, seed_prefix, xy, ground_z, footprint, assess):
+    """The first seed of the fixed sequence whose draw is decisively unlandable, or None."""
+    from sim import obstacles
+
+    for draw in range(MAX_TRUTH_DRAWS):
+        seed = [*seed_prefix, draw]
+        feature = builder(mujoco.MjSpec(), xy, ground_z, np.random.default_rng(seed), **params)
+        if obstacles.decisively_unlandable([feature], xy, ground_z, footprint, assess):
+            return seed
+    return None
+
+
+# The severity keys are searched upward in these steps for the smallest value that works (error text only).
+_SEVERITY_STEP = {"rubble_m": 0.01, "slope_deg": 0.5}
+_SEVERITY_MAX = {"rubble_m": 1.0, "slope_deg": 60.0}
+
+
+def _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, seed_prefix) -> str:
+    what = f"{MAX_TRUTH_DRAWS} draws of {site.truth!r} contents are all landable or within 10 % of a limit"
+    if key is None:
+        return f"truth: {what}"
+    name = "height_m" if key == "rubble_m" else key
+    value = params[name]
+    if key == "slope_deg":
+        # A ramp's usage is its slope over the limit whatever the draw: start the search where it can work.
+        from sim.obstacles import INDETERMINATE_USAGE
+
+        step = _SEVERITY_STEP[key]
+        value = max(value, math.floor(assess.max_slope_deg * (1.0 + INDETERMINATE_USAGE) / step) * step - step)
+    while value < _SEVERITY_MAX[key]:
+        value = round(value + _SEVERITY_STEP[key], 6)
+        if _decisive_draw(builder, {**params, name: value}, seed_prefix, xy, ground_z, footprint, assess):
+            return f"{key}: {params[name]:g} is not decisively bad ({what}); the smallest that works is {value:g}"
+    return f"{key}: {what}"
+
+
+def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None:
+    """models/rover.xml, standing at the goal (or the free point nearest it) facing the map centre,
+    names prefixed `rover/`. Its geoms are in the vehicle group 3: the lidar does not see it, the
+    video draws it."""
+    if not scenario.rover.enabled:
+        return
+    from sim.rover import ROVER_BODY, ROVER_PREFIX, ROVER_XML, WHEEL_RADIUS_M, rover_start_xy
+
+    rover = mujoco.MjSpec.from_file(str(ROVER_XML))
+    terrain = prior.terrain
+    goal = rover_start_xy(scenario, prior)
+    yaw = math.atan2(-goal[1], -goal[0]) if np.linalg.norm(goal) > 1e-6 else 0.0
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), yaw)
+    # 2 mm up: the wheels settle onto the terrain instead of starting in it.
+    frame = spec.worldbody.add_frame(pos=[*goal, terrain.height_at(goal) + WHEEL_RADIUS_M + 0.002],
+                                     quat=quat.tolist())
+    # Gravity compensation exists in the model only if some body has it at compile
+    # time: World.rover_parked switches it on and off.
+    for body in rover.bodies[1:]:  # all but the rover file's own world body
+        body.gravcomp = 1.0
+    frame.attach_body(rover.body(ROVER_BODY), ROVER_PREFIX, "")
 
 
 def _marker_geom(body, **kw):

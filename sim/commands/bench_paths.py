@@ -18,7 +18,7 @@ def register(bench_subparsers) -> None:
                     "with exact ones (around a wall, over a low box, around a tall box, open air). Exit 1 if "
                     "15 sites take 0.5 s or more or an exact case is off by more than 2 %.",
     )
-    parser.add_argument("--repeat", type=positive_int, default=5, help="timed calls per size (median reported)")
+    parser.add_argument("--repeat", type=positive_int, default=5, help="timed calls per size, the median is reported (default %(default)s)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="world and site seed (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     parser.set_defaults(handler=run)

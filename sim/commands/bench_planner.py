@@ -22,9 +22,10 @@ def register(bench_subparsers) -> None:
                         help="instances per Fig. 7 row (default 100)")
     parser.add_argument("--no-extended", action="store_true",
                         help="skip the rows past the paper (20-50 sites memoryless, 20 sites with one slot)")
-    parser.add_argument("--fig8-scenarios", type=positive_int, default=None, metavar="N", help="default 50")
+    parser.add_argument("--fig8-scenarios", type=positive_int, default=None, metavar="N",
+                        help="Fig. 8 scenarios (default 50)")
     parser.add_argument("--fig8-truths", type=positive_int, default=None, metavar="N",
-                        help="ground truths per scenario (50)")
+                        help="Fig. 8 ground truths per scenario (default 50)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="instance seed family (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
     parser.set_defaults(handler=run)

@@ -16,9 +16,9 @@ TARGET_REALTIME_FACTOR = 100.0  # the vehicle issue's target for the closed loop
 
 def register(subparsers) -> None:
     parser = subparsers.add_parser("sim", help="closed-loop realtime factor vs bare mj_step", description=__doc__)
-    parser.add_argument("--sim-time", type=float, default=10.0, help="simulated seconds per measurement")
-    parser.add_argument("--repeat", type=int, default=10, help="rounds of measurements (the best of each is reported)")
-    parser.add_argument("--cruise-speed", type=float, default=5.0, help="cruise speed m/s")
+    parser.add_argument("--sim-time", type=float, default=10.0, help="simulated seconds per measurement (default %(default)s)")
+    parser.add_argument("--repeat", type=int, default=10, help="rounds of measurements, the best of each is reported (default %(default)s)")
+    parser.add_argument("--cruise-speed", type=float, default=5.0, help="cruise speed m/s (default %(default)s)")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.set_defaults(handler=_run)
 

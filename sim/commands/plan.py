@@ -18,7 +18,8 @@ def register(subparsers) -> None:
     )
     parser.add_argument("problems", nargs="+", metavar="PROBLEM.json", help="landing problem files")
     parser.add_argument("--memory", type=non_negative_int, default=0, metavar="K",
-                        help="PPCP memory slots: remember the last K sites found good (default 0)")
+                        help="PPCP memory slots: remember the last K sites found good; more than the sites are capped "
+                             "at their number, with a warning (default 0)")
     parser.add_argument("--algorithm", choices=("ppcp", "exact", "assumptive"), default="ppcp",
                         help="ppcp (default); exact: full-memory belief DP, at most 13 sites; "
                              "assumptive: the paper's baseline")
@@ -46,6 +47,10 @@ def run(args: argparse.Namespace) -> int:
                   f"do not hold, PPCP's optimality guarantee is void and its estimate may differ from the "
                   f"policy's cost", file=sys.stderr)
         plan = solve(problem, algorithm=args.algorithm, memory_slots=args.memory, time_limit_s=args.time_limit)
+        if args.algorithm == "ppcp" and args.memory > plan.memory_slots:
+            # One rule with the scenario's planner.memory_slots: more slots than sites are capped, said aloud.
+            print(f"landsite: warning: {path}: --memory {args.memory} capped at {plan.memory_slots}, "
+                  f"the number of sites", file=sys.stderr)
         if args.json:
             print(json.dumps({"problem": str(path), **plan.to_dict()}), flush=True)
         else:

@@ -31,6 +31,10 @@ def register(subparsers) -> None:
                     "aborted), 2 if DIR is not a run folder.")
     p.add_argument("dir", metavar="DIR", help="run output folder")
     p.add_argument("--all-events", action="store_true", help="list every event, not only the milestones")
+    p.add_argument("--html", action="store_true",
+                   help="write DIR/report.html, a self-contained page (video linked, plots inline, policy tree, "
+                        "costs, assessments, timeline); for a campaign or a folder of runs, a table page linking "
+                        "a page written in each run folder")
     p.set_defaults(handler=report)
 
 
@@ -207,6 +211,12 @@ def format_report(out_dir: Path, all_events: bool = False) -> tuple[str, bool]:
 
 
 def report(args: argparse.Namespace) -> int:
+    if args.html:
+        from sim.report_html import write_html_report
+
+        pages = write_html_report(args.dir)
+        print(f"wrote {pages[-1]}" + (f" and {len(pages) - 1} run pages" if len(pages) > 1 else ""), file=sys.stderr)
+        return EXIT_OK
     text, finished = format_report(Path(args.dir), all_events=args.all_events)
     print(text)
     if not finished:

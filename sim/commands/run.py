@@ -6,7 +6,9 @@ import sys
 import time
 
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
-FAILED_OUTCOMES = ("crashed", "timeout")  # "aborted" (interrupted) exits 130 before this
+FAILED_OUTCOMES = ("crashed", "timeout", "rover_timeout", "rover_stuck")  # "aborted" (interrupted) exits 130 before this
+# Loading cached kernels takes well under this; more means numba compiled them in this run.
+KERNEL_COMPILE_S = 2.0
 
 
 def register(subparsers) -> None:
@@ -32,6 +34,33 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
+def preflight_warnings(scenario) -> list[str]:
+    """Settings that will make the run pointless, found before the world is built."""
+    from sim.coverage import predict_coverage
+
+    prediction = predict_coverage(scenario)
+    return [] if prediction.decidable else [prediction.warning(scenario)]
+
+
+def plan_warnings(scenario, problem, plan) -> list[str]:
+    """What the plan's numbers do not promise: PPCP without clear preferences, capped memory."""
+    lines = []
+    violations = problem.clear_preference_violations()
+    if violations:
+        j, i = violations[0]
+        evaluated = plan.evaluated_cost if plan.evaluated_cost is not None else float("nan")
+        lines.append(
+            f"{scenario.source}: clear preferences do not hold ({len(violations)} pair(s), e.g. returning to base "
+            f"from {problem.names[j]} costs {problem.return2base_cost[j]:.1f}, less than landing at "
+            f"{problem.names[i]} instead): PPCP's estimate (expected_cost {plan.expected_cost:.1f}) may differ "
+            f"from its tree's exact cost (evaluated_cost {evaluated:.1f}) and its optimality guarantee is void; "
+            f"raise planner.return2base_penalty (docs/scenarios.md)")
+    if plan.algorithm == "ppcp" and scenario.planner.memory_slots > plan.memory_slots:
+        lines.append(f"{scenario.source}: planner.memory_slots {scenario.planner.memory_slots} capped at "
+                     f"{plan.memory_slots}, the number of sites")
+    return lines
+
+
 def progress_printer(stream=None):
     """A one-line progress callback when `stream` (default stderr) is a terminal, else None."""
     stream = stream or sys.stderr
@@ -52,15 +81,23 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from sim.mission import Mission, plan_mission
-    from sim.recorder import Recorder, make_output_folder
+    from sim.export_rerun import world_map_arrays
+    from sim.recorder import MAP_FILE, Recorder, make_output_folder
     from sim.scenario import load_scenario, parse_set_options
+    from sim.warmup import warm_up_planner
     from sim.world import build_world
 
     scenario = load_scenario(args.scenario, overrides=parse_set_options(args.set), seed=args.seed)
     # Before the world is built: a folder that cannot be made should fail in a second, not after it.
     out = make_output_folder(args.out if args.out else Path("runs") / scenario.name)
+    for line in preflight_warnings(scenario):
+        print(f"landsite: warning: {line}", file=sys.stderr)
     world = build_world(scenario)
+    # Compiling (first run of a checkout) or loading the numba kernels is not planning: timed apart.
+    kernel_load_s = warm_up_planner(scenario.planner.algorithm)
     problem, plan, routes = plan_mission(scenario, world)
+    for line in plan_warnings(scenario, problem, plan):
+        print(f"landsite: warning: {line}", file=sys.stderr)
     video = None
     if args.video:
         from sim.video import VideoConfig
@@ -68,7 +105,9 @@ def run(args: argparse.Namespace) -> int:
         video = VideoConfig.from_options(args.video_size, args.fps)
     progress = progress_printer()
     with Recorder(out, world.model, video=video,
-                  run_info={"scenario": scenario.name, "seed": scenario.seed, "source": scenario.source}) as rec:
+                  run_info={"scenario": scenario.name, "seed": scenario.seed, "source": scenario.source,
+                            "kernel_load_s": kernel_load_s}) as rec:
+        rec.save_arrays(MAP_FILE, **world_map_arrays(scenario, world))  # for `landsite export --rerun`
         mission = Mission(scenario, world, problem, plan, routes, recorder=rec, progress=progress)
         summary = mission.run()
         rec.finish(summary)
@@ -84,6 +123,7 @@ def run(args: argparse.Namespace) -> int:
     print(f"{scenario.name}: {summary['outcome']}"
           + (f" at {summary['landed_site']}" if summary["landed_site"] else "")
           + f"; visited {' -> '.join(summary['visited']) or 'none'}; cost {summary['actual_cost']:.1f} "
-            f"(expected {summary['expected_cost']:.1f}); sim {summary['sim_time_s']:.1f} s "
-            f"in {summary['wall_time_s']:.1f} s wall; output in {out}")
+            f"(planner's estimate {summary['expected_cost']:.1f}); planned in {1e3 * plan.planning_time_s:.1f} ms"
+          + (f" (+ {kernel_load_s:.1f} s compiling its kernels)" if kernel_load_s >= KERNEL_COMPILE_S else "")
+          + f"; sim {summary['sim_time_s']:.1f} s in {summary['wall_time_s']:.1f} s wall; output in {out}")
     return EXIT_FAILED if summary["outcome"] in FAILED_OUTCOMES else EXIT_OK

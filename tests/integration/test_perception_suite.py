@@ -1,23 +1,26 @@
 """The generated perception suite: >= 200 real MuJoCo sites, labels from the generating geometry.
 
-No drawn site is dropped. Sites whose bare-airframe label flips when the
-assessor's footprint margin is added (the margin band, found from the
-geometry alone) stay in the suite and are scored apart. Fails if fewer than
-98 % of the clear-cut sites are decided right, if any site at all (band
-included) with an obstacle of 15 cm or more or a slope of 15 deg or more is
-called landable when it is not, or if any landable verdict puts the vehicle
-on an unsafe touchdown point.
+No drawn site is dropped. Sites that a 2 cm shift of the footprint or a
+limit usage within 10 % of 1 decides are indeterminate (found from the
+geometry alone) and stay in the suite; either verdict is accepted there.
+Fails if fewer than 98 % of the decided sites are right, if any site at all
+with an obstacle of 15 cm or more or a slope of 15 deg or more is called
+landable when it is not, or if any landable verdict, landed on for real in
+MuJoCo, is an unsafe touchdown. CI runs seed 0; the held-out seeds are
+`landsite bench perception --seeds 5-9` (docs/perception.md).
 """
 import dataclasses
 import json
 
 import mujoco
+import numpy as np
 import pytest
 
 from perception import AssessConfig
-from sim.commands.bench_perception import (CATEGORIES, CRITICAL_OBSTACLE_M, CRITICAL_SLOPE_DEG, MIN_CORRECT_FRACTION,
-                                           MODEL_PATH, generate_suite, run_suite)
 from sim.obstacles import ground_truth_label, vehicle_footprint
+from sim.perception_suite import (CATEGORIES, CRITICAL_OBSTACLE_M, CRITICAL_SLOPE_DEG, INDETERMINATE_SHIFT_M,
+                                  INDETERMINATE_USAGE, MIN_CORRECT_FRACTION, MODEL_PATH, SuiteCase, build_world,
+                                  generate_suite, land_vehicle, run_suite)
 
 
 @pytest.mark.slow
@@ -42,14 +45,21 @@ def test_generated_suite_confusion_matrix():
     # Both classes are well represented, so the matrix means something.
     assert k["confusion"]["truth_landable"]["predicted_landable"] >= 50
     assert k["confusion"]["truth_unlandable"]["predicted_unlandable"] >= 80
-    assert k["correct_fraction"] >= MIN_CORRECT_FRACTION, s["errors"]
     # The critical rule holds over ALL sites, margin band included, checked here case by case.
     for c in result.results:
         critical = c.case.obstacle_m >= CRITICAL_OBSTACLE_M or c.case.slope_deg >= CRITICAL_SLOPE_DEG
         assert not (critical and c.false_landable), (c.case.name, c.case.params, c.reason)
     assert s["critical_false_landable"] == 0, s["errors"]
-    assert s["unsafe_touchdowns"] == 0, s["errors"]
-    assert s["passed"]
+    # The judged figures: decided sites, and every landable verdict landed on for real.
+    d, ind = s["decided"], s["indeterminate"]
+    assert d["cases"] + ind["cases"] == s["cases"] and ind["cases"] == sum(c.indeterminate for c in result.results)
+    assert d["correct_fraction"] >= MIN_CORRECT_FRACTION, s["errors"]
+    landable_verdicts = [c for c in result.results if c.predicted_landable]
+    assert len(s["touchdowns"]) == len(landable_verdicts) >= 50
+    assert all(c.touchdown is not None for c in landable_verdicts)
+    assert s["unsafe_touchdowns"] == 0, [t for t in s["touchdowns"] if not t["safe"]]
+    assert s["seconds_per_site"] < 0.2
+    assert s["passed"] and s["missed"] == []
     ceiling = [e["correct_fraction"] for e in s["exact_geometry_ceiling"]]
     assert ceiling == sorted(ceiling, reverse=True) and ceiling[0] <= 1.0
     bins = s["by_truth_limit_usage"]
@@ -78,8 +88,40 @@ def test_every_draw_is_kept_and_the_band_comes_from_the_geometry():
         assert (site.position_slack_m is not None) == truth.landable
         if truth.landable:
             assert site.margin_band == (site.position_slack_m < footprint.margin_m)
+        # Indeterminate from the geometry alone: a 2 cm shift flips the label, or a limit is within 10 %.
+        near_limit = abs(truth.limit_usage - 1.0) < INDETERMINATE_USAGE
+        if truth.landable:
+            assert site.indeterminate == (site.position_slack_m < INDETERMINATE_SHIFT_M or near_limit)
+        else:
+            wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + INDETERMINATE_SHIFT_M)
+            shifted = ground_truth_label(site.features, c.center_xy, c.ground_z, bare, wider).landable
+            assert site.indeterminate == (shifted or near_limit)
         flips += site.margin_band
     assert flips >= 1
+    assert 1 <= sum(s.indeterminate for s in sites) < 0.2 * len(sites)
+
+
+def _case(category: str, params: dict) -> SuiteCase:
+    return SuiteCase(name="t", category=category, center_xy=(1.0, -2.0), ground_z=0.5, params=params,
+                     sensor_offset_xy=(0.0, 0.0), altitude_m=5.0, yaw_start_rad=0.0,
+                     yaw_rate_radps=np.pi / 2, range_noise_m=0.0, pose_error={}, seed=3)
+
+
+@pytest.mark.parametrize("category, params, safe, reason", [
+    ("flat", {}, True, ""),
+    ("crate", {"height_m": 0.3, "size_m": (0.3, 0.3), "offset_xy": (0.0, 0.0)}, False, "body contact"),
+    ("slope", {"slope_deg": 25.0, "direction_rad": 0.0}, False, ""),
+])
+def test_the_touchdown_check_lands_the_real_vehicle(category, params, safe, reason):
+    """Flat ground is a safe landing; a crate under the belly or a 25 deg ramp is not."""
+    spec, _ = build_world(_case(category, params), MODEL_PATH.read_text())
+    model = spec.compile()
+    ground = 0.5 + (0.01 + 1.2 * np.tan(np.radians(25.0)) if category == "slope" else 0.0)
+    touchdown = land_vehicle(model, (1.0, -2.0, ground), 0.3)
+    assert touchdown.safe == safe, touchdown
+    assert reason in touchdown.reason
+    if safe:
+        assert touchdown.settled_tilt_deg < 1.0 and touchdown.error_m < 0.05
 
 
 def test_bench_perception_json_has_the_contract_keys(capsys):
@@ -91,9 +133,35 @@ def test_bench_perception_json_has_the_contract_keys(capsys):
         assert key in s
     assert s["cases"] == 9 and s["seconds_per_site"] > 0
     assert s["clear_cut"]["cases"] + s["margin_band"]["cases"] == 9
+    assert s["decided"]["cases"] + s["indeterminate"]["cases"] == 9
+    for key in ("cases", "correct", "correct_fraction"):
+        assert key in s["decided"]
+    assert "critical_false_landable" in s and "unsafe_touchdowns" in s
     assert s["lidar_rays_per_s"] > 0 and s["bare_multiray_rays_per_s"] > s["lidar_rays_per_s"]
-    passed = s["clear_cut"]["correct_fraction"] >= MIN_CORRECT_FRACTION and s["critical_false_landable"] == 0
+    passed = (s["decided"]["correct_fraction"] >= MIN_CORRECT_FRACTION and s["critical_false_landable"] == 0
+              and s["unsafe_touchdowns"] == 0 and s["seconds_per_site"] < 0.2)
     assert s["passed"] == passed and status == (0 if passed else 1)
+
+
+def test_bench_perception_runs_a_range_of_seeds(capsys):
+    from sim.cli import main
+
+    status = main(["bench", "perception", "--cases", "9", "--seeds", "1-2", "--json"])
+    out = json.loads(capsys.readouterr().out)
+    assert list(out["per_seed"]) == ["1", "2"]
+    assert out["total"]["cases"] == 18 and out["total"]["seeds"] == [1, 2]
+    assert out["total"]["decided"]["cases"] == sum(s["decided"]["cases"] for s in out["per_seed"].values())
+    assert status == (0 if all(s["passed"] for s in out["per_seed"].values()) else 1)
+
+
+@pytest.mark.parametrize("argv", [["--seeds", "9-5"], ["--seeds", "a-b"], ["--seed", "1", "--seeds", "1-2"],
+                                  ["--cases", "0"]])
+def test_bench_perception_bad_input_is_one_line_and_exit_2(argv, capsys):
+    from sim.cli import main
+
+    assert main(["bench", "perception", *argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and err.startswith("landsite: error: --")
 
 
 def test_bench_perception_prints_its_tables(capsys):
@@ -102,6 +170,6 @@ def test_bench_perception_prints_its_tables(capsys):
     status = main(["bench", "perception", "--cases", "9"])
     out = capsys.readouterr().out
     assert status in (0, 1)
-    for heading in ("clear-cut (judged", "all sites, band included", "margin band:", "truth limit usage", "category",
-                    "M rays/s"):
+    for heading in ("decided (judged", "indeterminate (either verdict", "physical touchdowns", "clear-cut",
+                    "all sites", "margin band:", "truth limit usage", "category", "M rays/s"):
         assert heading in out

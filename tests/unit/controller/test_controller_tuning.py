@@ -22,8 +22,9 @@ def test_step_metrics_of_a_known_second_order_response():
 def test_step_metrics_unsettled_and_downward():
     t = np.linspace(0, 2, 201)
     m = step_metrics(t, -0.5 * t, 0.0, -2.0, 0.0)
-    assert math.isnan(m.settling_time_s) and m.steady_state_error > 0.9
-    assert m.to_dict()["settling_time_s"] is None
+    assert math.isnan(m.settling_time_s) and not m.settled and m.final_error == pytest.approx(1.0)
+    d = m.to_dict()
+    assert d["settling_time_s"] is None and d["steady_state_error"] is None and d["settled"] is False
 
 
 def test_tracking_metrics():
@@ -49,3 +50,37 @@ def test_search_stays_in_range_and_improves():
 
     res = search_gains(cost, specs, keys, {"controller.position.xy_p": 2.0, "controller.velocity.xy_p": 6.0}, 60)
     assert res.best_cost < 0.1 * res.start_cost and res.evaluations <= 61
+
+
+def test_loop_figures_of_an_analytic_loop():
+    from controller.tuning import loop_figures
+
+    k, tau = 10.0, 0.05  # L = k / (s (tau s + 1)): crossover and phase margin in closed form
+    f = np.geomspace(0.1, 100, 400)
+    s = 2j * math.pi * f
+    L = k / (s * (tau * s + 1)) * np.exp(-0.004 * s)  # a small delay gives a phase crossover
+    T = L / (1 + L)
+    fig = loop_figures(f, T, L)
+    wc = np.sqrt((-1 + np.sqrt(1 + 4 * (k * tau) ** 2)) / (2 * tau**2))
+    assert fig.crossover_hz == pytest.approx(wc / (2 * math.pi), rel=0.01)
+    pm = 180 - 90 - math.degrees(math.atan(tau * wc)) - math.degrees(0.004 * wc)
+    assert fig.phase_margin_deg == pytest.approx(pm, abs=0.5)
+    assert np.isfinite(fig.gain_margin_db) and fig.gain_margin_db > 0
+    assert fig.bandwidth_hz > fig.crossover_hz * 0.9
+
+
+def test_search_returns_best_of_history_and_rejects_inert_gains():
+    from controller.tuning import TuningError
+
+    specs = load_specs()
+    keys = ["controller.position.xy_p", "controller.position.z_p"]
+
+    def cost(g):  # z_p plays no part
+        return (g.get("controller.position.xy_p", 2.0) - 3.3) ** 2, {}
+
+    res = search_gains(cost, specs, keys, {"controller.position.xy_p": 2.0, "controller.position.z_p": 1.6}, 25)
+    assert res.searched == ("controller.position.xy_p",)
+    assert res.best == res.history[res.best_index].gains and res.best["controller.position.z_p"] == 1.6
+    assert res.best_cost == min(e.cost for e in res.history) < 0.01 and len(res.history) <= 25
+    with pytest.raises(TuningError, match="controller.position.z_p: cost"):
+        search_gains(cost, specs, ["controller.position.z_p"], {"controller.position.z_p": 1.6}, 5)

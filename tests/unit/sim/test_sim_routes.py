@@ -41,8 +41,14 @@ def test_fly_costs_are_the_routes(raw):
             expected = 0.0 if a == b else routes.route(a, b).length_m
             assert problem.fly_cost[a, b] == pytest.approx(expected)
     assert np.allclose(problem.return2base_cost, problem.fly_cost[1:, 0] + 50.0)
+    # open flat ground: the rover drives straight, stopping rover.stop_distance_m short of the vehicle
     for i, s in enumerate(sc.sites):
-        assert problem.land2goal_cost[i] == pytest.approx(3.0 * math.dist(s.xy, sc.goal_xy))
+        drive = math.dist(s.xy, sc.goal_xy) - sc.rover.stop_distance_m
+        assert problem.land2goal_cost[i] == pytest.approx(3.0 * drive, rel=1e-3)
+    # with the rover off, the seed paper's factor x distance
+    off = landing_problem(parse_scenario(raw | {"rover": {"enabled": False}}))
+    for i, s in enumerate(sc.sites):
+        assert off.land2goal_cost[i] == pytest.approx(3.0 * math.dist(s.xy, sc.goal_xy))
     # the truth never reaches the planner
     raw["sites"][0].update(truth="blocked", obstacle="crate")
     other = landing_problem(parse_scenario(raw))

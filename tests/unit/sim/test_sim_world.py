@@ -95,7 +95,41 @@ def test_site_truth_builds_obstacles_deterministically(raw):
 
 
 def test_bad_site_contents_must_really_be_bad(raw):
-    # a 3 deg ramp never stops a landing: no draw agrees with truth = "slope".
-    raw["sites"][0].update(truth="slope", slope_deg=3.0)
-    with pytest.raises(ScenarioError, match=r"sites\[0\]: 20 draws of 'slope'"):
+    # 10.5 deg against the 10 deg limit is decided by noise, not decisively bad (gentler ramps are refused
+    # by the scenario parser already); the error names the smallest slope that is: 10 % over the limit.
+    raw["sites"][0].update(truth="slope", slope_deg=10.5)
+    with pytest.raises(ScenarioError, match=r"sites\[0\]\.slope_deg: .*20 draws of 'slope'.*smallest that works is 11$"):
         build_world(parse_scenario(raw))
+
+
+def test_declared_rough_site_is_decisively_rough(raw):
+    """Rubble of 5 cm builds pieces at 1.02-1.12 of the 4 cm step limit, which perception calls landable
+    about as often as not: the scenario is refused, naming the smallest rubble_m that works, and that
+    value builds a site outside the indeterminate band."""
+    import dataclasses
+
+    from perception.assess import AssessConfig
+    from sim import obstacles
+    from sim.terrain import build_prior_map
+    from sim.vehicle import VEHICLE_XML
+    from sim.world import _decisive_draw
+
+    def terrain_ground(sc, i):
+        xy = sc.sites[i].xy
+        return (float(xy[0]), float(xy[1])), float(build_prior_map(sc).terrain.height_at(xy))
+
+    raw["sites"][0].update(truth="rough", rubble_m=0.05)
+    with pytest.raises(ScenarioError, match=r"sites\[0\]\.rubble_m: 0\.05 is not decisively bad") as err:
+        build_world(parse_scenario(raw))
+    smallest = float(str(err.value).rsplit(" ", 1)[1])
+    assert 0.05 < smallest <= 0.1
+    # The named value works: its first decisive draw in the fixed sequence is outside the band.
+    footprint = obstacles.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    sc = parse_scenario(raw)
+    xy, z = terrain_ground(sc, 0)
+    seed = _decisive_draw(obstacles.add_rubble, {"height_m": smallest}, [sc.seed, 0x517E, 0], xy, z, footprint,
+                          AssessConfig())
+    assert seed is not None
+    feature = obstacles.add_rubble(mujoco.MjSpec(), xy, z, np.random.default_rng(seed), height_m=smallest)
+    label = obstacles.ground_truth_label([feature], xy, z, dataclasses.replace(footprint, margin_m=0.0))
+    assert not label.landable and label.limit_usage >= 1.1
