@@ -169,7 +169,8 @@ class Recorder:
 
     def __init__(self, out_dir: str | os.PathLike, model=None, video: VideoConfig | None = None,
                  run_info: dict[str, Any] | None = None, telemetry_flush_s: float = 1.0):
-        self.out_dir = make_output_folder(out_dir)
+        # Absolute, so a path built on it is never taken as relative to it again.
+        self.out_dir = make_output_folder(out_dir).resolve()
         # A previous run's files would be mistaken for this one's.
         # Derived files (report.html, run.rrd) of an earlier run would describe that run.
         for name in (EVENTS_FILE, TELEMETRY_FILE, SUMMARY_FILE, MAP_FILE, (video or VideoConfig()).filename,

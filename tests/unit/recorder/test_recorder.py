@@ -134,3 +134,12 @@ def test_output_folder_that_cannot_be_made_is_an_input_error(tmp_path):
     with pytest.raises(OutputFolderError, match=f"output folder {in_the_way}: cannot be created") as err:
         Recorder(in_the_way)
     assert err.value.input_error
+
+
+def test_a_relative_output_folder_keeps_sweeps_inside_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with Recorder("runs/rel") as rec:
+        path = rec.sweep(1.0, "site1", [(0.0, np.zeros((4, 3)), np.zeros(3))])
+        rec.finish({"outcome": "landed"})
+    assert path == tmp_path / "runs" / "rel" / "sweeps" / "sweep_000_site1.npz"
+    assert np.load(path)["points_m"].shape == (4, 3)
