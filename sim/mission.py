@@ -430,18 +430,23 @@ class Mission:
                               "drive_time_s": None, "outcome": "disabled", "reason": ""}
             self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown))
             return "disabled"
-        # From where the rover stands (it settled onto the terrain at its start), around the pads of the
-        # sites sensed bad: what blocked them may block the rover too.
-        # A pad the rover already stands on (or must reach) stays open: it drives off it.
+        # From where the rover stands, around the pads of every other site not sensed good: what made
+        # a site bad, or the unknown contents of one never sensed, may stop the rover too. A pad next to
+        # where the rover stands (or must reach) is closed only as far as leaves it room there.
         start = w.data.xpos[w.rover_body_id][:2].copy()
-        keep_out_m = sc.world.pad_radius_m + ground.inflation_m
-        bad = [w.site_ground_m[i][:2] for i, s in enumerate(sc.sites)
-               if s.name in self.sensed and self.sensed[s.name].outcome == "bad"
-               and min(math.dist(w.site_ground_m[i][:2], start), math.dist(w.site_ground_m[i][:2], touchdown))
-               > keep_out_m]
-        index = ground.index if not bad else ground_index(
-            blocked_pads(ground.grid, bad, sc.world.pad_radius_m), ground.inflation_m)
+        grid = ground.grid
+        for i, s in enumerate(sc.sites):
+            if i == site_index or (s.name in self.sensed and self.sensed[s.name].outcome == "good"):
+                continue
+            centre = w.site_ground_m[i][:2]
+            room_m = min(math.dist(centre, start), math.dist(centre, touchdown)) - ground.inflation_m \
+                - 2.0 * grid.cell_m
+            if min(sc.world.pad_radius_m, room_m) > 0.0:
+                grid = blocked_pads(grid, [centre], min(sc.world.pad_radius_m, room_m))
+        index = ground.index if grid is ground.grid else ground_index(grid, ground.inflation_m)
         found = drive_paths(index, start, [touchdown], ("rover", site.name))
+        if found.paths_m[0] is None and grid is not ground.grid:  # the pads close the way: drive across them
+            found = drive_paths(ground.index, start, [touchdown], ("rover", site.name))
         path = found.paths_m[0]
         if path is None:
             # planned unreachable (its penalty stood in for the drive), or the touchdown point is not

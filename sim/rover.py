@@ -43,6 +43,9 @@ STUCK_TURN_RAD = 0.3
 MAX_START_OFFSET_M = 10.0
 # Kept beyond the inflation when picking that point (the grid's clearance is approximate there).
 START_MARGIN_M = 0.1
+# The rover waits this much further from every landing area than its pad radius, so its
+# drive can keep clear of the contents of every pad near it (they may spill past the pad).
+START_PAD_MARGIN_M = 1.0
 
 
 @functools.cache
@@ -139,7 +142,7 @@ def start_xy(scenario: Scenario, grid: GroundGrid, inflation_m: float) -> np.nda
     inside them."""
     from scipy import ndimage
 
-    grid = blocked_pads(grid, [s.xy for s in scenario.sites], scenario.world.pad_radius_m)
+    grid = blocked_pads(grid, [s.xy for s in scenario.sites], scenario.world.pad_radius_m + START_PAD_MARGIN_M)
     goal = np.asarray(scenario.goal_xy, float)
     clearance = (ndimage.distance_transform_edt(~grid.blocked) - 0.5) * grid.cell_m if grid.blocked.any() \
         else np.full(grid.blocked.shape, np.inf)
