@@ -45,17 +45,8 @@ class Quintic:
     def __init__(self, x0: float, v0: float, a0: float, x1: float, v1: float, a1: float, duration_s: float) -> None:
         if not duration_s > 0.0:
             raise TrajectoryError(f"segment duration must be positive, got {duration_s}")
-        T = duration_s
-        self.duration_s = T
-        h = x1 - x0
-        self.c = np.array([
-            x0,
-            v0,
-            a0 / 2.0,
-            (20 * h - (8 * v1 + 12 * v0) * T - (3 * a0 - a1) * T * T) / (2 * T**3),
-            (-30 * h + (14 * v1 + 16 * v0) * T + (3 * a0 - 2 * a1) * T * T) / (2 * T**4),
-            (12 * h - 6 * (v1 + v0) * T + (a1 - a0) * T * T) / (2 * T**5),
-        ])
+        self.duration_s = duration_s
+        self.c = _quintic_coeffs(*([float(v)] for v in (x0, v0, a0, x1, v1, a1)), duration_s)[0]
 
     def eval(self, t: float) -> tuple[float, float, float]:
         """(x, x', x'') at time t, clamped to [0, T]."""

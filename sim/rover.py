@@ -87,17 +87,12 @@ class GroundRoutes:
 def ground_grid(prior: PriorMap, cell_m: float, max_slope_deg: float) -> GroundGrid:
     """The prior map as the rover sees it: structures (cells within half a cell of a footprint, so a thin
     wall closes its cells) and terrain too steep to climb."""
-    t = prior.terrain
-    xs, ys = t.grid_xy_m()
-    x = np.arange(xs[0], xs[-1] + 1e-9, cell_m)
-    y = np.arange(ys[0], ys[-1] + 1e-9, cell_m)
-    X, Y = np.meshgrid(x, y)
-    heights = t.heights_at(np.column_stack([X.ravel(), Y.ravel()])).reshape(X.shape)
+    X, Y, heights = prior.terrain.resampled(cell_m)
     blocked = steep_cells(heights, cell_m, max_slope_deg)
     xy = np.stack([X, Y], axis=-1)
     for s in prior.structures:
         blocked |= s.footprint_distance_m(xy) <= 0.5 * cell_m
-    return GroundGrid(blocked, heights, (float(x[0]), float(y[0])), float(cell_m))
+    return GroundGrid(blocked, heights, (float(X[0, 0]), float(Y[0, 0])), float(cell_m))
 
 
 def drive_length_m(path_xy: np.ndarray, prior: PriorMap, stop_distance_m: float) -> tuple[np.ndarray, float]:

@@ -61,6 +61,12 @@ class Terrain:
         x0, y0 = self.origin_xy_m
         return x0 + self.resolution_m * np.arange(nx), y0 + self.resolution_m * np.arange(ny)
 
+    def resampled(self, cell_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cell-centre coordinates X, Y and heights (ny, nx) on a `cell_m` grid over the same map."""
+        xs, ys = self.grid_xy_m()
+        X, Y = np.meshgrid(np.arange(xs[0], xs[-1] + 1e-9, cell_m), np.arange(ys[0], ys[-1] + 1e-9, cell_m))
+        return X, Y, self.heights_at(np.column_stack([X.ravel(), Y.ravel()])).reshape(X.shape)
+
 
 def build_terrain(scenario: Scenario) -> Terrain:
     w = scenario.world
@@ -309,12 +315,7 @@ def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflatio
     """The prior map on a voxel grid over the whole map: terrain and structures
     occupied, the cruise floor `floor_height_m` above the terrain, the top at the
     ceiling (less the inflation) or above the tallest structure."""
-    t = prior.terrain
-    xs, ys = t.grid_xy_m()
-    x = np.arange(xs[0], xs[-1] + 1e-9, cell_m)
-    y = np.arange(ys[0], ys[-1] + 1e-9, cell_m)
-    X, Y = np.meshgrid(x, y)
-    ground = t.heights_at(np.column_stack([X.ravel(), Y.ravel()])).reshape(X.shape)
+    X, Y, ground = prior.terrain.resampled(cell_m)
     floor = ground + floor_height_m
     if prior.ceiling_m is not None:
         top = prior.ceiling_m - inflation_m
@@ -335,5 +336,5 @@ def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflatio
             continue
         iy, ix = np.nonzero(near)
         occupied[:, iy, ix] |= s.signed_distance_m(points[:, iy, ix]) <= reach
-    return FlightSpace(occupied=occupied, origin_m=(float(x[0]), float(y[0]), 0.0), cell_m=float(cell_m),
+    return FlightSpace(occupied=occupied, origin_m=(float(X[0, 0]), float(Y[0, 0]), 0.0), cell_m=float(cell_m),
                        floor_m=floor, top_m=float(top), inflation_m=float(inflation_m))

@@ -23,9 +23,10 @@ def _unwritable_folder(tmp_path: Path) -> Path:
     folder.chmod(0o555)
     if _refuses(folder):
         return folder
-    if _refuses(Path("/sys")):  # root writes through permissions; sysfs refuses new files even to root
-        return Path("/sys")
-    pytest.skip("no folder here refuses writes (running as root and /sys takes files)")
+    # Root writes through permissions; procfs refuses new files even to root.
+    proc = Path("/proc")
+    assert _refuses(proc), "no folder here refuses writes, not even /proc"
+    return proc
 
 
 def _refuses(folder: Path) -> bool:
