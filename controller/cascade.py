@@ -22,11 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import carray, cfunc, njit, types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
 from controller.gains import Gains, GainsError
 from controller.mixer import mix_into
+from controller.native import voidptr
 from controller.state import ESTIMATE_LAYOUT, Airframe, Setpoint, StateEstimate
 
 LOOP_NAMES = ("position", "velocity", "attitude", "rate")
@@ -315,13 +314,6 @@ def _step(state, params, mixer, ticks, estimate, reference, thrusts_n):
         _rate_law(s, p, mixer, estimate[_EST_RATE:_EST_RATE + 3], thrusts_n)
 
 
-@intrinsic
-def _voidptr(typingctx, address):
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], cgutils.voidptr_t)
-    return types.voidptr(types.intp), codegen
-
-
 @njit(cache=True)
 def _clamp(x, lo, hi):
     return min(max(x, lo), hi)
@@ -546,6 +538,6 @@ def _attitude_error(w, x, y, z, dw, dx, dy, dz, yaw_weight):
 # stale control laws after an edit here. A cfunc compiles at import: keep it last.
 @cfunc(types.void(*([types.intp] * 8)), cache=True)
 def _step_c(state, params, mixer, n_rotors, ticks, estimate, reference, thrusts):
-    _step(carray(_voidptr(state), 1, STATE_DTYPE), carray(_voidptr(params), 1, PARAM_DTYPE),
-          carray(_voidptr(mixer), (n_rotors, 4), np.float64), ticks, carray(_voidptr(estimate), 16, np.float64),
-          carray(_voidptr(reference), 11, np.float64), carray(_voidptr(thrusts), n_rotors, np.float64))
+    _step(carray(voidptr(state), 1, STATE_DTYPE), carray(voidptr(params), 1, PARAM_DTYPE),
+          carray(voidptr(mixer), (n_rotors, 4), np.float64), ticks, carray(voidptr(estimate), 16, np.float64),
+          carray(voidptr(reference), 11, np.float64), carray(voidptr(thrusts), n_rotors, np.float64))

@@ -22,9 +22,14 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+from numba import carray, cfunc, njit, types
 
+from controller.native import voidptr
 from controller.state import Setpoint
-from controller.trajectory import Quintic, TrajectoryError, min_jerk_duration_s
+from controller.trajectory import (DESCENT_FAST_DURATION_S, DESCENT_FLOOR_Z, DESCENT_HAS_FAST, DESCENT_SLOW_SPEED,
+                                   DESCENT_SLOW_START_S, DESCENT_SLOW_START_Z, DESCENT_START_S, DESCENT_X,
+                                   DESCENT_Y, DESCENT_YAW, TABLE_DESCENT, Quintic, ReferenceTable,
+                                   TrajectoryError, min_jerk_duration_s)
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,19 @@ class Descent:
         return Setpoint(np.array([self.xy_m[0], self.xy_m[1], z]), np.array([0.0, 0.0, vz]),
                         np.array([0.0, 0.0, az]), self.yaw_rad, 0.0)
 
+    @property
+    def table(self) -> ReferenceTable:
+        params = np.zeros(10)
+        params[DESCENT_X], params[DESCENT_Y], params[DESCENT_YAW] = self.xy_m[0], self.xy_m[1], self.yaw_rad
+        params[DESCENT_START_S], params[DESCENT_SLOW_START_S] = self.start_time_s, self.slow_start_time_s
+        params[DESCENT_SLOW_START_Z], params[DESCENT_SLOW_SPEED] = self._slow_start_z, self.profile.slow_speed_mps
+        params[DESCENT_FLOOR_Z] = self._floor_z
+        coeffs = np.zeros((1, 4, 6))
+        if self._fast is not None:
+            params[DESCENT_HAS_FAST], params[DESCENT_FAST_DURATION_S] = 1.0, self._fast.duration_s
+            coeffs[0, 0] = self._fast.c
+        return ReferenceTable(TABLE_DESCENT, np.zeros(1), np.zeros(1), coeffs, params)
+
 
 class LandingStage(IntEnum):
     FLYING = 0
@@ -109,15 +127,36 @@ class DetectorConfig:
     landed_hold_s: float = 0.3
 
 
+# `TouchdownDetector.state`: the stage, since when each stage's condition has held (NaN: not
+# holding), the time LANDED was declared (NaN before).
+DETECTOR_STAGE, DETECTOR_SINCE_CONTACT, DETECTOR_SINCE_MAYBE, DETECTOR_SINCE_LANDED, DETECTOR_LANDED_TIME = range(5)
+DETECTOR_STATE_SIZE = 5
+
+
 class TouchdownDetector:
+    """The stages over a small state array, so the compiled flight loop runs the same update."""
+
     def __init__(self, config: DetectorConfig = DetectorConfig()) -> None:
         self.config = config
+        c = config
+        self.config_array = np.array([c.vz_max_mps, c.vxy_max_mps, c.descent_command_mps,
+                                      c.ground_contact_thrust_ratio, c.low_thrust_ratio, c.body_rate_max_radps,
+                                      c.ground_contact_hold_s, c.maybe_landed_hold_s, c.landed_hold_s])
+        self.state = np.zeros(DETECTOR_STATE_SIZE)
         self.reset()
 
     def reset(self) -> None:
-        self.stage = LandingStage.FLYING
-        self._since = {LandingStage.GROUND_CONTACT: None, LandingStage.MAYBE_LANDED: None, LandingStage.LANDED: None}
-        self.landed_time_s: float | None = None
+        self.state[:] = np.nan
+        self.state[DETECTOR_STAGE] = LandingStage.FLYING
+
+    @property
+    def stage(self) -> LandingStage:
+        return LandingStage(int(self.state[DETECTOR_STAGE]))
+
+    @property
+    def landed_time_s(self) -> float | None:
+        t = self.state[DETECTOR_LANDED_TIME]
+        return None if math.isnan(t) else float(t)
 
     @property
     def landed(self) -> bool:
@@ -126,37 +165,58 @@ class TouchdownDetector:
     def update(self, t_s: float, thrust_ratio: float, velocity_mps, velocity_setpoint_z_mps: float,
                body_rate_radps) -> LandingStage:
         """One detector tick; `thrust_ratio` is commanded collective / hover thrust."""
-        if self.stage == LandingStage.LANDED:
-            return self.stage
-        c = self.config
         vx, vy, vz = velocity_mps
-        contact = (velocity_setpoint_z_mps < -c.descent_command_mps and abs(vz) < c.vz_max_mps
-                   and math.hypot(vx, vy) < c.vxy_max_mps and thrust_ratio < c.ground_contact_thrust_ratio)
-        if not contact:  # the in-flight case, every tick: no stage can hold
-            for stage in self._since:
-                self._since[stage] = None
-            self.stage = LandingStage.FLYING
-            return self.stage
         wx, wy, wz = body_rate_radps
-        maybe = thrust_ratio < c.low_thrust_ratio and math.sqrt(wx * wx + wy * wy + wz * wz) < c.body_rate_max_radps
-        held_contact = self._held(LandingStage.GROUND_CONTACT, True, t_s, c.ground_contact_hold_s)
-        held_maybe = self._held(LandingStage.MAYBE_LANDED, held_contact and maybe, t_s, c.maybe_landed_hold_s)
-        held_landed = self._held(LandingStage.LANDED, held_maybe, t_s, c.landed_hold_s)
-        if held_landed:
-            self.stage = LandingStage.LANDED
-            self.landed_time_s = t_s
-        elif held_maybe:
-            self.stage = LandingStage.MAYBE_LANDED
-        elif held_contact:
-            self.stage = LandingStage.GROUND_CONTACT
-        else:
-            self.stage = LandingStage.FLYING
-        return self.stage
+        return LandingStage(detector_update(self.state, self.config_array, t_s, thrust_ratio, vx, vy, vz,
+                                            velocity_setpoint_z_mps, wx, wy, wz))
 
-    def _held(self, stage: LandingStage, condition: bool, t_s: float, hold_s: float) -> bool:
-        if not condition:
-            self._since[stage] = None
-            return False
-        if self._since[stage] is None:
-            self._since[stage] = t_s
-        return t_s - self._since[stage] >= hold_s
+
+@njit(cache=True)
+def _held(state, since, condition, t_s, hold_s):
+    if not condition:
+        state[since] = np.nan
+        return False
+    if math.isnan(state[since]):
+        state[since] = t_s
+    return t_s - state[since] >= hold_s
+
+
+@njit(cache=True)
+def detector_update(state, config, t_s, thrust_ratio, vx, vy, vz, velocity_setpoint_z_mps, wx, wy, wz):
+    """`TouchdownDetector.update` on its state array and `config_array`; returns the stage."""
+    if state[DETECTOR_STAGE] == 3:  # LANDED
+        return 3
+    vz_max, vxy_max, descent_command, contact_thrust, low_thrust, rate_max = (
+        config[0], config[1], config[2], config[3], config[4], config[5])
+    contact = (velocity_setpoint_z_mps < -descent_command and abs(vz) < vz_max
+               and math.hypot(vx, vy) < vxy_max and thrust_ratio < contact_thrust)
+    if not contact:  # the in-flight case, every tick: no stage can hold
+        state[DETECTOR_SINCE_CONTACT] = state[DETECTOR_SINCE_MAYBE] = state[DETECTOR_SINCE_LANDED] = np.nan
+        state[DETECTOR_STAGE] = 0
+        return 0
+    maybe = thrust_ratio < low_thrust and math.sqrt(wx * wx + wy * wy + wz * wz) < rate_max
+    held_contact = _held(state, DETECTOR_SINCE_CONTACT, True, t_s, config[6])
+    held_maybe = _held(state, DETECTOR_SINCE_MAYBE, held_contact and maybe, t_s, config[7])
+    held_landed = _held(state, DETECTOR_SINCE_LANDED, held_maybe, t_s, config[8])
+    if held_landed:
+        stage = 3
+        state[DETECTOR_LANDED_TIME] = t_s
+    elif held_maybe:
+        stage = 2
+    elif held_contact:
+        stage = 1
+    else:
+        stage = 0
+    state[DETECTOR_STAGE] = stage
+    return stage
+
+
+# `detector_update` for a compiled caller in another file (sim/stepping.py), by address:
+# void(state, config, t_s, thrust_ratio, vx, vy, vz, velocity_setpoint_z, wx, wy, wz).
+@cfunc(types.void(types.intp, types.intp, *([types.float64] * 9)), cache=True)
+def _detector_update_c(state, config, t_s, thrust_ratio, vx, vy, vz, velocity_setpoint_z_mps, wx, wy, wz):
+    detector_update(carray(voidptr(state), DETECTOR_STATE_SIZE, np.float64), carray(voidptr(config), 9, np.float64),
+                    t_s, thrust_ratio, vx, vy, vz, velocity_setpoint_z_mps, wx, wy, wz)
+
+
+DETECTOR_UPDATE_ADDRESS = _detector_update_c.address

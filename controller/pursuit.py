@@ -9,6 +9,9 @@ stop at the path's end, and slowed on tight arcs; a bearing beyond
 skid-steer kinematics with an effective track (the wheels scrub sideways in
 a turn, so the yaw rate is lower than a differential drive's) and are scaled
 together into the wheel speed limit, which keeps the arc.
+
+The law is one compiled function (`pursuit_command`), so a compiled loop
+(sim/rover.py's drive tick) runs the very code `PurePursuit.command` runs.
 """
 from __future__ import annotations
 
@@ -16,6 +19,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from controller.native import fma
 
 
 @dataclass(frozen=True)
@@ -66,77 +72,172 @@ class PurePursuit:
         self._seg_len = np.linalg.norm(seg, axis=1)
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
         self.length_m = float(self._cum[-1])
-        self._s = 0.0  # progress along the path: only moves forward, so a path that doubles back is followed
-        self._speed = 0.0
+        self._config_array = config_array(config)
+        self._state = np.zeros(2)  # S_PROGRESS, S_SPEED
 
     def point_at(self, s_m: float) -> np.ndarray:
-        s = min(max(s_m, 0.0), self.length_m)
-        i = int(np.clip(np.searchsorted(self._cum, s, side="right") - 1, 0, len(self._seg_len) - 1))
-        u = (s - self._cum[i]) / self._seg_len[i] if self._seg_len[i] > 0 else 0.0
-        return self.path[i] + u * (self.path[i + 1] - self.path[i])
+        out = np.empty(2)
+        _point_at(self.path, self._cum, self._seg_len, self.length_m, s_m, out)
+        return out
 
-    def _project(self, xy: np.ndarray) -> float:
-        """Arc length of the closest path point within a window ahead of the last progress."""
-        window = self._s + 2.0 * self.config.lookahead_m + 1.0
-        best_s, best_d = self._s, math.inf
-        i0 = int(max(np.searchsorted(self._cum, self._s, side="right") - 1, 0))
-        for i in range(i0, len(self._seg_len)):
-            if self._cum[i] > window:
-                break
-            a, d = self.path[i], self.path[i + 1] - self.path[i]
-            L2 = float(d @ d)
-            u = 0.0 if L2 == 0 else float(np.clip((xy - a) @ d / L2, 0.0, 1.0))
-            dist = float(np.linalg.norm(a + u * d - xy))
-            s = self._cum[i] + u * self._seg_len[i]
-            if dist < best_d and s >= self._s:
-                best_s, best_d = s, dist
-        return best_s
+    @property
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(path, cumulative length, segment lengths, config, state) for `pursuit_command`."""
+        return self.path, self._cum, self._seg_len, self._config_array, self._state
 
     def command(self, xy, yaw_rad: float, dt_s: float) -> WheelCommand:
-        c = self.config
-        xy = np.asarray(xy, float)[:2]
-        self._s = self._project(xy)
-        end = self.path[-1]
-        to_end = float(np.linalg.norm(end - xy))
-        remaining = max(self.length_m - self._s, to_end if self._s >= self.length_m - 1e-9 else 0.0)
-        if to_end <= c.arrive_tolerance_m or (self._s >= self.length_m - 1e-9 and self._behind(end, xy, yaw_rad)):
-            self._speed = 0.0
-            return WheelCommand(0.0, 0.0, 0.0, 0.0, 0.0, True)
-        target = self.point_at(self._s + c.lookahead_m)
-        if np.linalg.norm(target - xy) < 0.5 * c.lookahead_m:
-            target = end  # near the end the lookahead point collapses onto it: aim at the end itself
-        dx, dy = target - xy
-        alpha = _wrap(math.atan2(dy, dx) - yaw_rad)
-        distance = max(math.hypot(dx, dy), 1e-6)
-        curvature = 2.0 * math.sin(alpha) / distance
-        if abs(alpha) > math.radians(c.turn_in_place_deg):
-            if self._speed > 0.0:  # brake along the arc first, then turn on the spot
-                self._speed = max(self._speed - c.max_accel_mps2 * dt_s, 0.0)
-                return self._wheels(self._speed, self._speed * curvature, remaining)
-            return self._wheels(0.0, math.copysign(c.turn_rate_radps, alpha), remaining)
-        v_stop = math.sqrt(2.0 * c.max_accel_mps2 * max(remaining, 0.0))
-        v_turn = math.sqrt(c.max_lateral_accel_mps2 / abs(curvature)) if curvature != 0 else math.inf
-        v_goal = min(c.cruise_speed_mps, v_stop, v_turn)
-        # slow starts from standstill, stops by the same limit
-        self._speed = float(np.clip(v_goal, self._speed - c.max_accel_mps2 * dt_s, self._speed + c.max_accel_mps2 * dt_s))
-        return self._wheels(self._speed, self._speed * curvature, remaining)
-
-    def _behind(self, end: np.ndarray, xy: np.ndarray, yaw_rad: float) -> bool:
-        """Past the end: the end point lies behind the rover (it overshot the last bit)."""
-        d = end - xy
-        return float(d @ [math.cos(yaw_rad), math.sin(yaw_rad)]) <= 0.0
-
-    def _wheels(self, v: float, omega: float, remaining: float) -> WheelCommand:
-        c = self.config
-        half = 0.5 * c.effective_track_m * omega
-        left, right = (v - half) / c.wheel_radius_m, (v + half) / c.wheel_radius_m
-        peak = max(abs(left), abs(right))
-        if peak > c.max_wheel_speed_radps:
-            scale = c.max_wheel_speed_radps / peak  # both sides together: the same arc, slower
-            left, right, v, omega = left * scale, right * scale, v * scale, omega * scale
-            self._speed = v
-        return WheelCommand(left, right, v, omega, remaining, False)
+        out = np.empty(6)
+        pursuit_command(self.path, self._cum, self._seg_len, self.length_m, self._config_array, self._state,
+                        float(xy[0]), float(xy[1]), float(yaw_rad), float(dt_s), out)
+        return WheelCommand(float(out[0]), float(out[1]), float(out[2]), float(out[3]), float(out[4]),
+                            bool(out[5]))
 
 
+# `PurePursuit` config as an array, and its state: progress along the path (only moves
+# forward, so a path that doubles back is followed) and the speed asked for.
+(C_CRUISE, C_LOOKAHEAD, C_ACCEL, C_WHEEL_MAX, C_WHEEL_RADIUS, C_TRACK, C_TURN_IN_PLACE, C_TURN_RATE, C_LATERAL,
+ C_ARRIVE) = range(10)
+S_PROGRESS, S_SPEED = 0, 1
+
+
+def config_array(c: PursuitConfig) -> np.ndarray:
+    return np.array([c.cruise_speed_mps, c.lookahead_m, c.max_accel_mps2, c.max_wheel_speed_radps, c.wheel_radius_m,
+                     c.effective_track_m, math.radians(c.turn_in_place_deg), c.turn_rate_radps,
+                     c.max_lateral_accel_mps2, c.arrive_tolerance_m])
+
+
+# numpy's 2-vector dot (BLAS: a running fused multiply-add) and norm, to the bit
+@njit(cache=True)
+def _dot2(ax, ay, bx, by):
+    return fma(ay, by, ax * bx)
+
+
+@njit(cache=True)
+def _norm2(x, y):
+    return math.sqrt(fma(y, y, x * x))
+
+
+@njit(cache=True)
+def _segment_at(cum, s):
+    """searchsorted(cum, s, side="right") - 1"""
+    i = 0
+    while i < cum.shape[0] and cum[i] <= s:
+        i += 1
+    return i - 1
+
+
+@njit(cache=True)
+def _point_at(path, cum, seg_len, length, s_m, out):
+    s = min(max(s_m, 0.0), length)
+    i = min(max(_segment_at(cum, s), 0), seg_len.shape[0] - 1)
+    u = (s - cum[i]) / seg_len[i] if seg_len[i] > 0 else 0.0
+    out[0] = path[i, 0] + u * (path[i + 1, 0] - path[i, 0])
+    out[1] = path[i, 1] + u * (path[i + 1, 1] - path[i, 1])
+
+
+@njit(cache=True)
+def _project(path, cum, seg_len, cfg, progress, x, y):
+    """Arc length of the closest path point within a window ahead of the last progress."""
+    window = progress + 2.0 * cfg[C_LOOKAHEAD] + 1.0
+    best_s, best_d = progress, math.inf
+    i0 = max(_segment_at(cum, progress), 0)
+    for i in range(i0, seg_len.shape[0]):
+        if cum[i] > window:
+            break
+        ax, ay = path[i, 0], path[i, 1]
+        dx, dy = path[i + 1, 0] - ax, path[i + 1, 1] - ay
+        L2 = _dot2(dx, dy, dx, dy)
+        u = 0.0 if L2 == 0 else min(max(_dot2(x - ax, y - ay, dx, dy) / L2, 0.0), 1.0)
+        dist = _norm2(ax + u * dx - x, ay + u * dy - y)
+        s = cum[i] + u * seg_len[i]
+        if dist < best_d and s >= progress:
+            best_s, best_d = s, dist
+    return best_s
+
+
+@njit(cache=True)
+def py_hypot(x, y):
+    """CPython 3.11's `math.hypot` of two finite numbers (its `vector_norm`), to the bit."""
+    ax, ay = abs(x), abs(y)
+    top = max(ax, ay)
+    if top == 0.0:
+        return top
+    _, exponent = math.frexp(top)
+    scale = math.ldexp(1.0, -exponent)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for v in (ax, ay):
+        v *= scale
+        hi = v * v
+        lo = fma(v, v, -hi)
+        total = csum + hi
+        frac2 += hi - (total - csum)
+        csum = total
+        frac1 += lo
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    hi = -h * h
+    lo = fma(-h, h, -hi)
+    total = csum + hi
+    frac2 += hi - (total - csum)
+    csum = total
+    frac1 += lo
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return h / scale
+
+
+@njit(cache=True)
+def _wheels(cfg, state, v, omega, remaining, out):
+    half = 0.5 * cfg[C_TRACK] * omega
+    left, right = (v - half) / cfg[C_WHEEL_RADIUS], (v + half) / cfg[C_WHEEL_RADIUS]
+    peak = max(abs(left), abs(right))
+    if peak > cfg[C_WHEEL_MAX]:
+        scale = cfg[C_WHEEL_MAX] / peak  # both sides together: the same arc, slower
+        left, right, v, omega = left * scale, right * scale, v * scale, omega * scale
+        state[S_SPEED] = v
+    out[0], out[1], out[2], out[3], out[4], out[5] = left, right, v, omega, remaining, 0.0
+
+
+@njit(cache=True)
+def pursuit_command(path, cum, seg_len, length, cfg, state, x, y, yaw, dt, out):
+    """Wheel command into `out` (left, right rad/s, speed m/s, yaw rate rad/s, remaining m, arrived)."""
+    progress = _project(path, cum, seg_len, cfg, state[S_PROGRESS], x, y)
+    state[S_PROGRESS] = progress
+    n = path.shape[0]
+    ex, ey = path[n - 1, 0], path[n - 1, 1]
+    to_end = _norm2(ex - x, ey - y)
+    at_end = progress >= length - 1e-9
+    remaining = max(length - progress, to_end if at_end else 0.0)
+    # past the end: the end point lies behind the rover (it overshot the last bit)
+    if to_end <= cfg[C_ARRIVE] or (at_end and _dot2(ex - x, ey - y, math.cos(yaw), math.sin(yaw)) <= 0.0):
+        state[S_SPEED] = 0.0
+        out[0], out[1], out[2], out[3], out[4], out[5] = 0.0, 0.0, 0.0, 0.0, 0.0, 1.0
+        return
+    target = np.empty(2)
+    _point_at(path, cum, seg_len, length, progress + cfg[C_LOOKAHEAD], target)
+    if _norm2(target[0] - x, target[1] - y) < 0.5 * cfg[C_LOOKAHEAD]:
+        target[0], target[1] = ex, ey  # near the end the lookahead point collapses onto it: aim at the end itself
+    dx, dy = target[0] - x, target[1] - y
+    alpha = _wrap(math.atan2(dy, dx) - yaw)
+    distance = max(py_hypot(dx, dy), 1e-6)
+    curvature = 2.0 * math.sin(alpha) / distance
+    speed = state[S_SPEED]
+    if abs(alpha) > cfg[C_TURN_IN_PLACE]:
+        if speed > 0.0:  # brake along the arc first, then turn on the spot
+            speed = max(speed - cfg[C_ACCEL] * dt, 0.0)
+            state[S_SPEED] = speed
+            _wheels(cfg, state, speed, speed * curvature, remaining, out)
+            return
+        _wheels(cfg, state, 0.0, math.copysign(cfg[C_TURN_RATE], alpha), remaining, out)
+        return
+    v_stop = math.sqrt(2.0 * cfg[C_ACCEL] * max(remaining, 0.0))
+    v_turn = math.sqrt(cfg[C_LATERAL] / abs(curvature)) if curvature != 0 else math.inf
+    v_goal = min(cfg[C_CRUISE], v_stop, v_turn)
+    # slow starts from standstill, stops by the same limit
+    speed = min(max(v_goal, speed - cfg[C_ACCEL] * dt), speed + cfg[C_ACCEL] * dt)
+    state[S_SPEED] = speed
+    _wheels(cfg, state, speed, speed * curvature, remaining, out)
+
+
+@njit(cache=True)
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi

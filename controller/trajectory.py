@@ -8,6 +8,11 @@
 - `Quintic`: one axis, boundary position/velocity/acceleration at both ends
   (minimum jerk for given boundary conditions); the building block.
 - `Hold`, `Step` (raw step, for step-response tuning), `Figure8`, `Circle`.
+
+`MinJerkPath`, `CornerPath` and `Hold` (and `controller.landing.Descent`)
+also give a `ReferenceTable`: the same reference as arrays, which the
+compiled flight loop samples with `sample_table`, the very arithmetic of
+their `sample`, so the loop need not call back into Python to follow them.
 """
 from __future__ import annotations
 
@@ -16,8 +21,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
 
+from controller.native import voidptr
 from controller.state import Setpoint
 
 # Peak speed and acceleration of a rest-to-rest minimum-jerk move of length L
@@ -128,6 +134,10 @@ class MinJerkPath:
     def sample(self, t_s: float) -> Setpoint:
         return _sample_segments(self._starts, self._durations, self._coeffs, t_s)
 
+    @property
+    def table(self) -> "ReferenceTable":
+        return ReferenceTable.segments(self._starts, self._durations, self._coeffs)
+
 
 def _sample_segments(starts_s: list[float], durations_s: list[float], coeffs: np.ndarray, t_s: float) -> Setpoint:
     """Setpoint at `t_s` of quintic segments (x, y, z, yaw coefficients per segment), held at both ends."""
@@ -136,6 +146,71 @@ def _sample_segments(starts_s: list[float], durations_s: list[float], coeffs: np
     out = np.empty((3, 4))
     _eval_quintics(coeffs[i], tau, out)
     return Setpoint(out[0, :3], out[1, :3], out[2, :3], float(out[0, 3]), float(out[1, 3]))
+
+
+# `ReferenceTable.kind`: quintic segments (x, y, z, yaw), or a landing descent (controller.landing).
+TABLE_SEGMENTS, TABLE_DESCENT = 0, 1
+# `ReferenceTable.params` of a descent: x, y, yaw, start time, slow-phase start time and height,
+# slow speed, floor height, whether it has a fast quintic, that quintic's duration.
+(DESCENT_X, DESCENT_Y, DESCENT_YAW, DESCENT_START_S, DESCENT_SLOW_START_S, DESCENT_SLOW_START_Z,
+ DESCENT_SLOW_SPEED, DESCENT_FLOOR_Z, DESCENT_HAS_FAST, DESCENT_FAST_DURATION_S) = range(10)
+
+
+@dataclass(frozen=True)
+class ReferenceTable:
+    """A reference as arrays for `sample_table`: segment start times and durations (s), quintic
+    coefficients (segment, axis x/y/z/yaw, power), and for a descent its `params` (see DESCENT_*)."""
+
+    kind: int
+    starts_s: np.ndarray
+    durations_s: np.ndarray
+    coeffs: np.ndarray
+    params: np.ndarray
+
+    @classmethod
+    def segments(cls, starts_s, durations_s, coeffs) -> "ReferenceTable":
+        # A start time past the last segment (MinJerkPath keeps its end there) changes no lookup.
+        durations = np.array(durations_s, float)
+        return cls(TABLE_SEGMENTS, np.array(starts_s[:len(durations)], float), durations,
+                   np.ascontiguousarray(coeffs, float), np.zeros(10))
+
+
+@njit(cache=True)
+def sample_table(kind, starts_s, durations_s, coeffs, params, t_s, out):
+    """Setpoint at `t_s` into `out` (position 3, velocity 3, acceleration 3, yaw, yaw rate: the
+    cascade's reference layout), as `sample` of the reference the table came from gives it."""
+    values = np.empty((3, 4))
+    if kind == TABLE_SEGMENTS:
+        # bisect_right(starts, t) - 1, clamped to the segments
+        n = starts_s.shape[0]
+        i = 0
+        while i < n and starts_s[i] <= t_s:
+            i += 1
+        i = min(max(i - 1, 0), n - 1)
+        tau = min(max(t_s - starts_s[i], 0.0), durations_s[i])
+        _eval_quintics(coeffs[i], tau, values)
+        for a in range(3):
+            out[a] = values[0, a]
+            out[3 + a] = values[1, a]
+            out[6 + a] = values[2, a]
+        out[9] = values[0, 3]
+        out[10] = values[1, 3]
+        return
+    p = params
+    if p[DESCENT_HAS_FAST] != 0.0 and t_s < p[DESCENT_SLOW_START_S]:
+        tau = min(max(t_s - p[DESCENT_START_S], 0.0), p[DESCENT_FAST_DURATION_S])
+        _eval_quintics(coeffs[0], tau, values)
+        z, vz, az = values[0, 0], values[1, 0], values[2, 0]
+    else:
+        z = p[DESCENT_SLOW_START_Z] - p[DESCENT_SLOW_SPEED] * (t_s - p[DESCENT_SLOW_START_S])
+        vz, az = -p[DESCENT_SLOW_SPEED], 0.0
+        if z <= p[DESCENT_FLOOR_Z]:
+            z, vz = p[DESCENT_FLOOR_Z], 0.0
+    out[0], out[1], out[2] = p[DESCENT_X], p[DESCENT_Y], z
+    out[3], out[4], out[5] = 0.0, 0.0, vz
+    out[6], out[7], out[8] = 0.0, 0.0, az
+    out[9] = p[DESCENT_YAW]
+    out[10] = 0.0
 
 
 class Hold:
@@ -148,6 +223,14 @@ class Hold:
 
     def sample(self, t_s: float) -> Setpoint:
         return self._sample
+
+    @property
+    def table(self) -> "ReferenceTable":
+        # One constant segment of zero duration: c0 + 0 * (...) is c0 to the bit.
+        coeffs = np.zeros((1, 4, 6))
+        coeffs[0, :3, 0] = self.position_m
+        coeffs[0, 3, 0] = self.yaw_rad
+        return ReferenceTable.segments([0.0], [0.0], coeffs)
 
 
 @dataclass(frozen=True)
@@ -406,6 +489,10 @@ class CornerPath:
     def sample(self, t_s: float) -> Setpoint:
         return _sample_segments(self._starts, self._durations, self._coeffs, t_s)
 
+    @property
+    def table(self) -> "ReferenceTable":
+        return ReferenceTable.segments(self._starts, self._durations, self._coeffs)
+
 
 class _Knots:
     """Where the segments of a CornerPath join: the waypoints plus a shoulder knot each side of every
@@ -580,3 +667,17 @@ def _arc_length_m(coeffs: np.ndarray, durations: np.ndarray) -> float:
     vel = _eval_segments(coeffs, np.arange(len(durations))[:, None], durations[:, None] * frac)[1]
     weights = np.tile(_GL_WEIGHTS, k) / (2.0 * k)
     return float((np.linalg.norm(vel, axis=-1) @ weights * durations).sum())
+
+
+# `sample_table` for a compiled caller in another file (sim/stepping.py), by address:
+# void(kind, n_segments, starts, durations, coeffs, params, t_s, out), arrays by address.
+@cfunc(types.void(types.intp, types.intp, types.intp, types.intp, types.intp, types.intp, types.float64,
+                  types.intp), cache=True)
+def _sample_table_c(kind, n_segments, starts, durations, coeffs, params, t_s, out):
+    sample_table(kind, carray(voidptr(starts), n_segments, np.float64),
+                 carray(voidptr(durations), n_segments, np.float64),
+                 carray(voidptr(coeffs), (n_segments, 4, 6), np.float64), carray(voidptr(params), 10, np.float64),
+                 t_s, carray(voidptr(out), 11, np.float64))
+
+
+SAMPLE_TABLE_ADDRESS = _sample_table_c.address

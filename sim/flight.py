@@ -31,6 +31,8 @@ from controller.gains import Gains, load_gains
 from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
+from sim.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, Loop, NormalPool, Reached, RunCode,
+                          TickWatch)
 from sim.vehicle import SensorNoise, Vehicle, VehicleError
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -43,6 +45,8 @@ LAND_OFFSET_MAX_M = 0.3
 PATH_START_TOLERANCE_M = 0.5
 # Slack beyond the descent profile's expected contact time before `land` gives up.
 LAND_TIMEOUT_MARGIN_S = 10.0
+# Physics steps of noise drawn ahead per call into the compiled loop.
+RESERVE_STEPS = 1000
 
 Callback = Callable[["Flight"], object]
 
@@ -70,23 +74,18 @@ class WindConfig:
 
 
 class Wind:
-    def __init__(self, config: WindConfig) -> None:
+    def __init__(self, config: WindConfig, dt_s: float) -> None:
+        """Gusts updated every `dt_s` (the velocity-loop period)."""
         self.config = config
-        self._rng = np.random.default_rng(config.seed)
-        self._gust = self._rng.normal(0.0, config.gust_mps, 2) if config.gust_mps > 0 else np.zeros(2)
+        rng = np.random.default_rng(config.seed)
+        self.gust = rng.normal(0.0, config.gust_mps, 2) if config.gust_mps > 0 else np.zeros(2)
         self.velocity_mps = np.array([*config.mean_mps, 0.0])
-
-    def update(self, dt_s: float) -> np.ndarray:
-        c = self.config
-        if c.gust_mps > 0.0:
-            decay = math.exp(-dt_s / c.gust_time_constant_s)
-            self._gust = decay * self._gust + c.gust_mps * math.sqrt(1 - decay * decay) * self._rng.standard_normal(2)
-        self.velocity_mps[:2] = np.asarray(c.mean_mps) + self._gust
-        return self.velocity_mps
-
-    def force_n(self, vehicle_velocity_mps: np.ndarray) -> np.ndarray:
-        rel = self.velocity_mps - vehicle_velocity_mps
-        return 0.5 * AIR_DENSITY_KGPM3 * self.config.drag_area_m2 * np.linalg.norm(rel) * rel
+        self.pool = NormalPool(rng)
+        # The update's constants, computed once as the per-tick formulas would compute them.
+        self.decay = math.exp(-dt_s / config.gust_time_constant_s)
+        self.kick = config.gust_mps * math.sqrt(1 - self.decay * self.decay)
+        self.force_scale = 0.5 * AIR_DENSITY_KGPM3 * config.drag_area_m2
+        self.gusty = config.gust_mps > 0.0
 
 
 class Flight:
@@ -96,31 +95,23 @@ class Flight:
         if abs(cascade.physics_dt_s - model.opt.timestep) > 1e-12:
             raise VehicleError(f"cascade built for dt {cascade.physics_dt_s} s, model timestep is {model.opt.timestep} s")
         self.model, self.data, self.vehicle, self.cascade = model, data, vehicle, cascade
-        self.wind = Wind(wind) if wind is not None and (wind.gust_mps > 0 or any(wind.mean_mps)) else None
+        div = cascade.divisors
+        self._control_period_s = div.velocity * model.opt.timestep
+        self.wind = (Wind(wind, self._control_period_s)
+                     if wind is not None and (wind.gust_mps > 0 or any(wind.mean_mps)) else None)
         self.detector = TouchdownDetector(detector)
         self.descent_profile = descent
         self.spool_down_s = spool_down_s
-        div = cascade.divisors
         # Which loops tick at each physics step, over one period of all loops.
         period = math.lcm(div.position, div.velocity, div.attitude, div.rate)
         self._schedule = [(k % div.position == 0) * POSITION_TICK | (k % div.velocity == 0) * VELOCITY_TICK
                           | (k % div.attitude == 0) * ATTITUDE_TICK | (k % div.rate == 0) * RATE_TICK
                           for k in range(period)]
-        self._control_period_s = div.velocity * model.opt.timestep
-        # From each step of the period, how many steps follow (it included) whose ticks need no
-        # Python: those run in one compiled call (`Vehicle.stepper`).
-        python_ticks = POSITION_TICK | VELOCITY_TICK
-        self._free_steps = [next((j for j in range(period) if self._schedule[(k + j) % period] & python_ticks), period)
-                            for k in range(period)]
-        self._stepper = vehicle.stepper(cascade, np.array(self._schedule))
-        self._k = 0
-        self.armed = True
+        self._loop = Loop(self)
         mujoco.mj_forward(model, data)  # sensors of the current state (no state change)
         self.estimate: StateEstimate = vehicle.read_estimate(data)
-        self.reference = Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad)
-        self.setpoint: Setpoint = self.reference.sample(data.time)
-        self.landing_stage = LandingStage.FLYING
-        self._landing = False
+        self.set_reference(Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad))
+        cascade.set_setpoint(self.reference.sample(data.time))
         cascade.reset(self.estimate)
 
     @classmethod
@@ -135,6 +126,22 @@ class Flight:
     @property
     def t(self) -> float:
         return self.data.time
+
+    @property
+    def armed(self) -> bool:
+        """Motors under control (False from the step the detector says LANDED in a `land()`)."""
+        return bool(self._loop.ints[L_ARMED])
+
+    @property
+    def setpoint(self) -> Setpoint:
+        """The reference sample the outer loops last took (a copy)."""
+        r = self.cascade._reference
+        return Setpoint(r[0:3].copy(), r[3:6].copy(), r[6:9].copy(), float(r[9]), float(r[10]))
+
+    @property
+    def landing_stage(self) -> LandingStage:
+        """The touchdown detector's stage (it runs at every velocity tick while armed)."""
+        return self.detector.stage
 
     @property
     def motor_thrusts_n(self) -> np.ndarray:
@@ -164,16 +171,25 @@ class Flight:
         """Period of `on_control` / `predicate` calls (the velocity loop)."""
         return self._control_period_s
 
+    @property
+    def _landing(self) -> bool:
+        return bool(self._loop.ints[L_LANDING])
+
+    @_landing.setter
+    def _landing(self, on: bool) -> None:
+        self._loop.ints[L_LANDING] = on
+
     def set_reference(self, reference) -> None:
-        """Any object with `sample(t_s) -> Setpoint` (see controller.trajectory)."""
+        """Any object with `sample(t_s) -> Setpoint` (see controller.trajectory); one with a
+        `table` is followed inside the compiled loop."""
         self.reference = reference
+        self._loop.set_table(getattr(reference, "table", None))
 
     def arm(self) -> None:
         """Motors on (again, after a landing or `vehicle.place`), integrators cleared, holding the current position."""
-        self.armed = True
+        self._loop.ints[L_ARMED] = 1
         self.estimate = self.vehicle.read_estimate(self.data)
         self.detector.reset()
-        self.landing_stage = LandingStage.FLYING
         self.cascade.thrust_ceiling_fraction = 1.0
         self.cascade.reset(self.estimate)
         self.set_reference(Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad))
@@ -181,72 +197,78 @@ class Flight:
     # --- the loop ---------------------------------------------------------
     def step_physics(self) -> bool:
         """One physics step; returns True when the velocity loop (and callbacks) ticked."""
-        model, data, k = self.model, self.data, self._k
-        ticks = self._schedule[k]
-        velocity_tick = bool(ticks & VELOCITY_TICK)
-        timed = self._stepper.timed
-        if timed:
-            t0 = time.perf_counter()
-        mujoco.mj_step1(model, data)
-        if timed:
-            t1 = time.perf_counter()
-        est = self.vehicle.read_estimate(data)
-        if timed:
-            t2 = time.perf_counter()
-        if self.armed:
-            if ticks & (POSITION_TICK | VELOCITY_TICK):
-                self.setpoint = self.reference.sample(data.time)
-                self.cascade.set_setpoint(self.setpoint)
-            self.cascade.step(ticks, est)
-            if velocity_tick:
-                self._update_landing()  # may disarm: motors idle from this step on
-            if ticks & RATE_TICK and self.armed:
-                self.vehicle.write_thrusts(data, self.cascade.thrusts_n)
-        if velocity_tick and self.wind is not None:
-            self.wind.update(self._control_period_s)
-            v = self.vehicle.qvel_adr
-            data.xfrc_applied[self.vehicle.body_id, :3] = self.wind.force_n(data.qvel[v:v + 3])
-        if timed:
-            t3 = time.perf_counter()
-        mujoco.mj_step2(model, data)
-        if timed:
-            phase = self._stepper.phase_s
-            phase[0] += t1 - t0 + time.perf_counter() - t3
-            phase[1] += t2 - t1
-            phase[2] += t3 - t2
-        self._k = k + 1 if k + 1 < len(self._schedule) else 0
-        return velocity_tick
+        loop = self._loop
+        ticks = self._schedule[loop.ints[L_K]]
+        loop.set_stop(None)
+        self._reserve_draws(1)
+        loop.run(math.inf, None, callback=False, max_steps=1, presampled=self._presample(ticks))
+        self.estimate.time_s = float(loop.floats[F_EST_TIME])
+        return bool(ticks & VELOCITY_TICK)
 
     def time_phases(self, on: bool = True) -> None:
         """Accumulate `phase_times_s` from now on (clock reads in the loop: for benches)."""
-        self._stepper.timed = on
+        self._loop.timed = on
 
     @property
     def phase_times_s(self) -> dict[str, float]:
-        """Wall seconds spent in physics (mj_step1 + mj_step2), the estimate, and control
-        (reference, cascade, mixer, detector, wind, motor write) while `time_phases` was on."""
-        physics, estimate, control = self._stepper.phase_s
-        return {"physics": float(physics), "estimate": float(estimate), "control": float(control)}
+        """Wall seconds spent in physics (mj_step1 + mj_step2), the estimate, control
+        (reference, cascade, mixer, detector, wind, motor write) and a `TickWatch`'s
+        per-tick work while `time_phases` was on."""
+        physics, estimate, control, watch = self._loop.phase_s
+        return {"physics": float(physics), "estimate": float(estimate), "control": float(control),
+                "watch": float(watch)}
 
     def run_until(self, predicate: Callback | None, max_time_s: float, on_control: Callback | None = None) -> bool:
-        """Step until `predicate(flight)` is true (returns True) or `max_time_s` passes (False)."""
+        """Step until `predicate(flight)` is true (returns True) or `max_time_s` passes (False).
+
+        `on_control` with a `watch` (a `TickWatch`) is called only for the ticks its watch
+        hands to Python; a stop condition that is `Reached` or `LANDED` is tested in the
+        compiled loop. Any other callback or predicate runs at every velocity tick.
+        """
         dt = self.model.opt.timestep
         t_end = self.data.time + max_time_s - 0.5 * dt
-        step, free_steps, period = self.step_physics, self._free_steps, len(self._schedule)
-        data, stepper = self.data, self._stepper
-        while data.time < t_end:
-            n = free_steps[self._k]
-            # A batch runs only when every step of it would run: the last starts well before t_end.
-            if n and data.time + (n - 1) * dt < t_end - 1e-6 * dt:
-                stepper.run(n, self._k, self.armed)
-                self._k = (self._k + n) % period
+        watch: TickWatch | None = getattr(on_control, "watch", None)
+        compiled_stop = predicate is None or isinstance(predicate, Reached) or predicate is LANDED
+        callback = not compiled_stop or (on_control is not None and watch is None)
+        loop = self._loop
+        loop.set_stop(predicate if compiled_stop else None)
+        if watch is not None:
+            watch.refresh()
+        presampled = False
+        while True:
+            self._reserve_draws(RESERVE_STEPS)
+            code = loop.run(t_end, watch, callback, presampled=presampled)
+            presampled = False
+            self.estimate.time_s = float(loop.floats[F_EST_TIME])
+            if watch is not None:
+                watch.take_rows()
+            if code == RunCode.END:
+                return False
+            if code == RunCode.DONE:
+                return True
+            if code == RunCode.BEFORE_STEP:
+                presampled = self._presample(self._schedule[loop.ints[L_K]])
                 continue
-            if step():
+            if code == RunCode.AFTER_TICK:
                 if on_control is not None:
                     on_control(self)
                 if predicate is not None and predicate(self):
                     return True
+                if watch is not None:
+                    watch.refresh()
+
+    def _presample(self, ticks: int) -> bool:
+        """Sample a reference without a table for a step whose outer loops tick; True if sampled."""
+        if self.armed and ticks & (POSITION_TICK | VELOCITY_TICK) and not self._loop.ints[L_HAS_TABLE]:
+            self.cascade.set_setpoint(self.reference.sample(self.data.time))
+            return True
         return False
+
+    def _reserve_draws(self, steps: int) -> None:
+        """Noise draws for `steps` physics steps ahead (the loop returns for more)."""
+        self.vehicle.noise_pool.reserve(steps * self.vehicle.noise_width)
+        if self.wind is not None and self.wind.gusty:
+            self.wind.pool.reserve(2 * (steps // len(self._schedule) + 1) * len(self._schedule))
 
     # --- manoeuvres -----------------------------------------------------------
     def fly_to(self, waypoints_m, yaw_rad: float | None = None, cruise_speed_mps: float = 3.0,
@@ -266,10 +288,7 @@ class Flight:
         self.set_reference(path)
         goal = wps[-1]
 
-        def arrived(f: Flight) -> bool:
-            return (f.t >= path.end_time_s and np.linalg.norm(f.estimate.position_m - goal) < tolerance_m
-                    and np.linalg.norm(f.estimate.velocity_mps) < ARRIVED_SPEED_MPS)
-
+        arrived = Reached(path.end_time_s, tuple(goal), tolerance_m, ARRIVED_SPEED_MPS)
         return self.run_until(arrived, path.end_time_s - self.t + timeout_margin_s, on_control)
 
     def hover(self, position_m, duration_s: float, yaw_rad: float | None = None, yaw_to_rad: float | None = None,
@@ -308,7 +327,7 @@ class Flight:
         self._landing = True
         budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + LAND_TIMEOUT_MARGIN_S
         try:
-            return self.run_until(lambda f: f.landed, budget, on_control)
+            return self.run_until(LANDED, budget, on_control)
         finally:
             self._landing = False
             self.cascade.ground_contact = False
@@ -321,32 +340,6 @@ class Flight:
         if np.linalg.norm(sp - self.estimate.position_m) < PATH_START_TOLERANCE_M:
             return sp.copy()
         return self.estimate.position_m.copy()
-
-    def _update_landing(self) -> None:
-        """The detector runs at every velocity tick (its stage is telemetry); only `land()` acts on it."""
-        cascade = self.cascade
-        hover = self.vehicle.airframe.hover_thrust_n
-        stage = self.detector.update(self.data.time, cascade.collective_thrust_n / hover,
-                                     self.estimate.velocity_mps.tolist(), cascade.velocity_setpoint_mps[2],
-                                     self.estimate.body_rate_radps.tolist())
-        self.landing_stage = stage
-        if not self._landing:
-            return
-        cascade.ground_contact = stage >= LandingStage.GROUND_CONTACT
-        if stage == LandingStage.LANDED:
-            self.armed = False
-            cascade.thrusts_n[:] = 0.0
-            self.vehicle.write_thrusts(self.data, cascade.thrusts_n)
-            cascade.thrust_ceiling_fraction = 1.0
-            cascade.ground_contact = False
-        elif stage >= LandingStage.GROUND_CONTACT:
-            # Spool the collective down from hover to zero over spool_down_s.
-            full = self.vehicle.airframe.thrust_max_n
-            step = hover / full * self._control_period_s / self.spool_down_s
-            current = min(cascade.thrust_ceiling_fraction, cascade.collective_thrust_n / full)
-            cascade.thrust_ceiling_fraction = max(current - step, 0.0)
-        else:
-            cascade.thrust_ceiling_fraction = 1.0
 
 
 def _finite_point(what: str, values) -> np.ndarray:

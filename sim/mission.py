@@ -10,7 +10,9 @@ touchdown detector fires. `ReturnToBase`: fly home and land on the pad.
 
 Safety monitors run at every control tick and end the run: a contact of any
 vehicle geom but the feet, any contact with a structure, tilt beyond the limit, leaving the map, a
-non-finite state (`crashed`), or the time limit (`timeout`).
+non-finite state (`crashed`), or the time limit (`timeout`). The per-tick work (monitors,
+odometry, telemetry) runs in Python only for the ticks that need it (`_Watch`: a
+contact, a scan or frame due, a check near its limit); the compiled loop does the rest.
 
 Cost accounting uses the planner's cost model: the same actions priced with
 measured flight (path length or time) and the real touchdown point, beside
@@ -32,6 +34,10 @@ from controller.state import tilt_rad
 from sim.flight import AIR_DENSITY_KGPM3
 from sim.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
 from sim.scenario import Scenario
+from sim.stepping import (O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X, O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS,
+                          W_AIRBORNE, W_ANCHOR_X, W_ANCHOR_Z, W_AT_ANCHOR, W_CLEARANCE_FLOOR, W_CLEARANCE_ON,
+                          W_COS_TILT, W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_TIME_LIMIT, Reached,
+                          TickWatch)
 from sim.world import World
 
 TOUCHDOWN_SETTLE_S = 0.5
@@ -49,6 +55,11 @@ VIDEO_SCANS_SHOWN = 40
 # Within this of a structure (by the airframe's bounding sphere), the clearance is
 # measured geom to geom; further out the bounding-sphere distance is exact enough.
 EXACT_CLEARANCE_WITHIN_M = 1.0
+
+
+def tilt_from_cos(cos_tilt: float) -> float:
+    """`controller.state.tilt_rad` from the cosine it computes."""
+    return float(np.arccos(np.clip(np.asarray(cos_tilt), -1.0, 1.0)))
 
 
 class MissionEnded(Exception):
@@ -150,13 +161,15 @@ class Mission:
         self.sensed: dict[str, SiteRecord] = {}
         self.assessments: dict[str, tuple[Any, Any]] = {}  # site -> (ElevationMap, Assessment), for the plots
         self.visited: list[str] = []
-        self.max_tilt_rad = 0.0
-        self.distance_m = 0.0
+        self._tap = _ControlTap(self)
+        self._odometry = self._tap.watch.odometry
+        self._odometry[O_MIN_COS_TILT] = math.inf
+        self._max_tilt_python_rad = 0.0  # of the ticks Python monitored; the loop keeps the others'
         self.energy_j = 0.0
-        self.airborne_s = 0.0
-        self._last_position = world.data.xpos[world.vehicle_body_id].copy()
-        self._last_t = 0.0
+        self._last_position = self._odometry[O_LAST_X:O_LAST_Z + 1]
+        self._last_position[:] = world.data.xpos[world.vehicle_body_id]
         self._next_progress_t = 0.0
+        self._scan_due_t = math.inf  # when the sweep in progress fires its next scan
         self._scan_sink: Callable[[float], None] | None = None
         self._scan_points: np.ndarray | None = None
         self.touchdown_error_m: float | None = None
@@ -165,6 +178,37 @@ class Mission:
         self.touchdown_xyz: np.ndarray | None = None
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
         self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
+
+    # ------------------------------------------------ odometry (shared with the compiled loop)
+    @property
+    def distance_m(self) -> float:
+        return float(self._odometry[O_DISTANCE])
+
+    @distance_m.setter
+    def distance_m(self, value: float) -> None:
+        self._odometry[O_DISTANCE] = value
+
+    @property
+    def airborne_s(self) -> float:
+        return float(self._odometry[O_AIRBORNE_S])
+
+    @airborne_s.setter
+    def airborne_s(self, value: float) -> None:
+        self._odometry[O_AIRBORNE_S] = value
+
+    @property
+    def _last_t(self) -> float:
+        return float(self._odometry[O_LAST_T])
+
+    @_last_t.setter
+    def _last_t(self, value: float) -> None:
+        self._odometry[O_LAST_T] = value
+
+    @property
+    def max_tilt_rad(self) -> float:
+        """Largest tilt over every monitored tick (arccos is monotonic: the loop keeps the smallest cosine)."""
+        looped = float(tilt_from_cos(self._odometry[O_MIN_COS_TILT])) if math.isfinite(self._odometry[O_MIN_COS_TILT]) else 0.0
+        return max(self._max_tilt_python_rad, looped)
 
     # ------------------------------------------------------------------ run
     def run(self) -> dict[str, Any]:
@@ -206,7 +250,7 @@ class Mission:
                 else:
                     raise TypeError(f"unknown policy node {node!r}")
             # Motors off: the monitors keep watching that it stays on its feet.
-            self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._on_control)
+            self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._tap)
             if landed_site is not None:
                 rover = self._drive_rover(sc.site_names.index(landed_site))
                 if rover in ("timeout", "stuck"):
@@ -269,8 +313,7 @@ class Mission:
         if self.phase == "takeoff":
             self._cruise_from_z = float(waypoints[1, 2]) - ARRIVAL_TOLERANCE_M  # the climb ends at the first corner
         settle = self.scenario.mission.settle_time_s
-        self._run_until(lambda f: f.t >= ref.end_time_s + settle
-                        and np.linalg.norm(f.estimate.position_m - target_m) < ARRIVAL_TOLERANCE_M,
+        self._run_until(Reached(ref.end_time_s + settle, tuple(target_m), ARRIVAL_TOLERANCE_M),
                         ref.end_time_s - t0 + settle + LEG_TIMEOUT_MARGIN_S, f"reach {where.split('->')[-1]}")
         names = where.split("->")
         self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
@@ -370,12 +413,15 @@ class Mission:
                 state["next"] += period
                 state["scans"] += 1
             self._scan_points = np.concatenate(points[-VIDEO_SCANS_SHOWN:]) if points else None
+            self._scan_due_t = state["next"] + period if state["next"] < ref.end_time_s else math.inf
 
         self._scan_sink = scan_due
+        self._scan_due_t = t0 + period
         try:
-            self._run_until(lambda fl: fl.t >= ref.end_time_s, duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
+            self._run_until(Reached(ref.end_time_s), duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
         finally:
             self._scan_sink = None
+            self._scan_due_t = math.inf
             if self.recorder is not None and saved and hasattr(self.recorder, "sweep"):
                 self.recorder.sweep(f.t, self.target, saved)
         return state["scans"]
@@ -401,7 +447,7 @@ class Mission:
     def _descend(self, ground_xyz: np.ndarray, where: str) -> None:
         self._set_phase("land", where)
         self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
-        landed = self.flight.land(np.asarray(ground_xyz, float), on_control=self._on_control,
+        landed = self.flight.land(np.asarray(ground_xyz, float), on_control=self._tap,
                                   max_time_s=LANDING_TIMEOUT_S)
         if not landed:
             raise MissionEnded("timeout", f"no touchdown detected at {where}")
@@ -514,7 +560,7 @@ class Mission:
 
     # ------------------------------------------------------------ loop taps
     def _run_until(self, predicate, max_time_s: float, what: str) -> None:
-        if not self.flight.run_until(predicate, max_time_s, on_control=self._on_control):
+        if not self.flight.run_until(predicate, max_time_s, on_control=self._tap):
             raise MissionEnded("timeout", f"{what}: not done within {max_time_s:.1f} s")
 
     def _on_control(self, flight) -> None:
@@ -530,8 +576,7 @@ class Mission:
         step = float(np.linalg.norm(pos - self._last_position))
         dt = t - self._last_t
         thrust = np.asarray(flight.motor_thrusts_n, float)
-        airborne = self.phase not in ("idle", "landed", "drive", "done")
-        if airborne:
+        if self._airborne:
             self.distance_m += step
             self.airborne_s += dt
             # ideal induced power of each rotor (momentum theory): T^1.5 / sqrt(2 rho A)
@@ -560,13 +605,51 @@ class Mission:
         if len(self._structure_geom_ids):
             self._update_clearance()
         tilt = float(tilt_rad(self._vehicle_xquat))
-        self.max_tilt_rad = max(self.max_tilt_rad, tilt)
+        self._max_tilt_python_rad = max(self._max_tilt_python_rad, tilt)
         if tilt > self.tilt_limit_rad:
             raise MissionEnded("crashed", f"tilt {math.degrees(tilt):.0f} deg beyond the limit")
         if not self.scenario.world.contains((self._vehicle_xpos[0], self._vehicle_xpos[1])):
             raise MissionEnded("crashed", "left the map")
         if t > self.scenario.mission.time_limit_s:
             raise MissionEnded("timeout", f"time limit {self.scenario.mission.time_limit_s:.0f} s")
+
+    def _refresh_watch(self, w: np.ndarray) -> None:
+        """The compiled loop's copy of `_on_control`'s tests: a tick passing all of them needs no Python."""
+        sc = self.scenario
+        w[W_TIME_LIMIT] = sc.mission.time_limit_s
+        w[W_HALF_X], w[W_HALF_Y] = sc.world.half_extent_m
+        w[W_COS_TILT] = math.cos(self.tilt_limit_rad)
+        frame_due = getattr(self.recorder, "frame_due_from_s", 0.0) if self.recorder is not None else math.inf
+        progress_due = self._next_progress_t if self.progress is not None else math.inf
+        w[W_NEXT_PYTHON_T] = min(self._scan_due_t, frame_due, progress_due)
+        w[W_CRUISE_FROM_Z] = self._cruise_from_z if self._cruise_from_z is not None else math.inf
+        w[W_AIRBORNE] = self._airborne
+        w[W_CLEARANCE_ON] = len(self._structure_geom_ids) > 0
+        w[W_ANCHOR_X:W_ANCHOR_Z + 1] = self._clearance_anchor
+        w[W_AT_ANCHOR] = self._clearance_at_anchor
+        w[W_CLEARANCE_FLOOR] = max(self.min_clearance_m, EXACT_CLEARANCE_WITHIN_M)
+
+    def _take_rows(self, rows: np.ndarray) -> None:
+        """Ticks the compiled loop did: their energy and telemetry."""
+        columns, at = {}, 0
+        for name, width in ROW_FIELDS:
+            columns[name] = rows[:, at] if width == 1 else rows[:, at:at + width]
+            at += width
+        if self._airborne:
+            # per tick as `_on_control` adds it: dt * sum(T^1.5) / sqrt(2 rho A), summed in tick order
+            thrust = np.ascontiguousarray(np.maximum(columns["motor_thrust_n"], 0.0))
+            increments = columns["dt_s"] * np.sum(thrust ** 1.5, axis=1) / math.sqrt(
+                2.0 * AIR_DENSITY_KGPM3 * self.world.rotor_disc_area_m2)
+            for increment in increments.tolist():
+                self.energy_j += increment
+        if self.recorder is not None:
+            names = [name for name, _ in ROW_FIELDS if name not in ("time_s", "dt_s")]
+            fields = {name: columns[name] for name in names}
+            self.recorder.telemetry_rows(columns["time_s"], self.phase, **fields)
+
+    @property
+    def _airborne(self) -> bool:
+        return self.phase not in ("idle", "landed", "drive", "done")
 
     def _vehicle_bounding_radius_m(self) -> float:
         m, d, body = self.world.model, self.world.data, self.world.vehicle_body_id
@@ -678,6 +761,29 @@ class Mission:
             "route_planning_time_s": self.routes.planning_time_s,
             "plan": self.plan.to_dict(),
         }
+
+
+class _Watch(TickWatch):
+    def __init__(self, mission: "Mission") -> None:
+        super().__init__()
+        self.mission = mission
+
+    def refresh(self) -> None:
+        self.mission._refresh_watch(self.params)
+
+    def flush(self, rows: np.ndarray) -> None:
+        self.mission._take_rows(rows)
+
+
+class _ControlTap:
+    """The mission's per-tick work: called in Python for the ticks its `watch` hands over."""
+
+    def __init__(self, mission: "Mission") -> None:
+        self.mission = mission
+        self.watch = _Watch(mission)
+
+    def __call__(self, flight) -> None:
+        self.mission._on_control(flight)
 
 
 def plan_mission(scenario: Scenario, world: World):

@@ -109,6 +109,33 @@ class _TelemetryBuffer:
             values.append(str(sample[name]))
         self.n += 1
 
+    def extend(self, t_s: np.ndarray, fields: dict[str, Any]) -> None:
+        """Several samples at once: numeric fields (k, ...) arrays, text fields one string for all."""
+        k = len(t_s)
+        sample = {"time_s": t_s, **fields}
+        if self.n == 0 and not self._numeric:
+            self._start({name: value if isinstance(value, str) else value[0] for name, value in sample.items()})
+        expected = set(self._numeric) | set(self._text)
+        if set(sample) != expected:
+            missing, extra = sorted(expected - set(sample)), sorted(set(sample) - expected)
+            raise RecorderError(f"telemetry fields changed: missing {missing}, unexpected {extra}")
+        size = len(self._numeric["time_s"])
+        if self.n + k > size:
+            while size < self.n + k:
+                size *= 2
+            for name, arr in self._numeric.items():
+                grown = np.empty((size,) + arr.shape[1:], arr.dtype)
+                grown[:self.n] = arr[:self.n]
+                self._numeric[name] = grown
+        for name, arr in self._numeric.items():
+            values = np.asarray(sample[name], dtype=np.float64)
+            if values.shape != (k,) + arr.shape[1:]:
+                raise RecorderError(f"telemetry field {name}: shape {values.shape[1:]}, first sample had {arr.shape[1:]}")
+            arr[self.n:self.n + k] = values
+        for name, values in self._text.items():
+            values.extend([str(sample[name])] * k)
+        self.n += k
+
     def _start(self, sample: dict[str, Any]) -> None:
         for name, value in sample.items():
             if isinstance(value, str):
@@ -246,6 +273,21 @@ class Recorder:
         if time.monotonic() - self._telemetry_written_at >= self.telemetry_flush_s:
             self.flush_telemetry()
 
+    def telemetry_rows(self, t_s: np.ndarray, phase: str, **fields: np.ndarray) -> None:
+        """Samples of several ticks at once, all in `phase`: each field (ticks, ...) (docs/recording.md)."""
+        if len(t_s) == 0:
+            return
+        self._last_t_s = max(self._last_t_s, float(t_s[-1]))
+        ordered = dict(fields)
+        # the field order of `telemetry` samples, so either may come first
+        names = list(ordered)
+        at = names.index("motor_thrust_n") + 1 if "motor_thrust_n" in names else len(names)
+        names.insert(at, "phase")
+        ordered["phase"] = phase
+        self._telemetry.extend(np.asarray(t_s, np.float64), {name: ordered[name] for name in names})
+        if time.monotonic() - self._telemetry_written_at >= self.telemetry_flush_s:
+            self.flush_telemetry()
+
     def flush_telemetry(self) -> None:
         """Rewrite telemetry.npz atomically with every sample so far."""
         t0 = time.monotonic()
@@ -288,7 +330,12 @@ class Recorder:
         return path
 
     def frame_due(self, t_s: float) -> bool:
-        return self._video is not None and t_s >= self._next_frame_t_s - 1e-9
+        return t_s >= self.frame_due_from_s
+
+    @property
+    def frame_due_from_s(self) -> float:
+        """Sim time from which `frame_due` is true (inf without video)."""
+        return self._next_frame_t_s - 1e-9 if self._video is not None else math.inf
 
     def frame(self, data, hud: HudState, scan_points: np.ndarray | None = None) -> bool:
         """Render, draw the HUD and queue one frame if one is due at data.time."""

@@ -10,19 +10,15 @@ the one place MuJoCo data becomes a controller `StateEstimate`.
 """
 from __future__ import annotations
 
-import ctypes
 import math
 from dataclasses import dataclass
 from pathlib import Path
 
 import mujoco
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
 
-from controller.cascade import RATE_TICK
 from controller.state import ESTIMATE_LAYOUT, ESTIMATE_SIZE, Airframe, StateEstimate
+from sim.stepping import NormalPool
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 VEHICLE_XML = MODELS_DIR / "quadrotor.xml"
@@ -111,6 +107,8 @@ class Vehicle:
         self._ctrl = data.ctrl
         self.noise = noise if noise is not None and not noise.is_zero else None
         self._rng = np.random.default_rng(seed)
+        # Draws per estimate: white noise for every entry, then an axis (3) and an angle (1) of attitude noise.
+        self.noise_width = 0
         if self.noise is not None:
             n = self.noise
             self._sigma = np.zeros(ESTIMATE_SIZE)
@@ -122,7 +120,9 @@ class Vehicle:
             for field, sigma in (("position_m", n.position_bias_sigma_m), ("body_rate_radps", n.gyro_bias_sigma_radps)):
                 start, size = ESTIMATE_LAYOUT[field]
                 self._bias[start:start + size] = self._rng.normal(0.0, sigma, size)
-            self._white = np.zeros(ESTIMATE_SIZE)
+            self.noise_width = ESTIMATE_SIZE + (4 if n.attitude_sigma_rad > 0.0 else 0)
+        # the draws after the biases, shared with the compiled loop
+        self.noise_pool = NormalPool(self._rng)
 
     # --- model introspection -------------------------------------------
     def _id(self, obj: mujoco.mjtObj, name: str) -> int:
@@ -200,13 +200,13 @@ class Vehicle:
         else:
             np.take(sensordata, self._sensor_order, out=packed)
         if self.noise is not None:
-            self._rng.standard_normal(out=self._white)
-            packed += self._white * self._sigma + self._bias
+            draws = self.noise_pool.take(self.noise_width)
+            packed += draws[:ESTIMATE_SIZE] * self._sigma + self._bias
             if self.noise.attitude_sigma_rad > 0.0:
                 q = self.estimate.quaternion_wxyz
                 dq = np.empty(4)
-                mujoco.mju_axisAngle2Quat(dq, _unit(self._rng.standard_normal(3)),
-                                          abs(self._rng.normal(0.0, self.noise.attitude_sigma_rad)))
+                mujoco.mju_axisAngle2Quat(dq, _unit(draws[ESTIMATE_SIZE:ESTIMATE_SIZE + 3]),
+                                          abs(self.noise.attitude_sigma_rad * draws[ESTIMATE_SIZE + 3]))
                 mujoco.mju_mulQuat(q, q.copy(), dq)
                 q /= np.linalg.norm(q)
         self.estimate.time_s = data.time
@@ -220,10 +220,6 @@ class Vehicle:
             ctrl[self.actuator_ids] = thrusts_n
         if not self._unit_gain:
             ctrl[self.actuator_ids] *= self._ctrl_per_newton
-
-    def stepper(self, cascade, schedule: np.ndarray) -> "Stepper":
-        """Physics steps under `cascade` on `self.data`, several per compiled call (see `Stepper`)."""
-        return Stepper(self, cascade, schedule)
 
     def place(self, data: mujoco.MjData, position_m, yaw_rad: float = 0.0, velocity_mps=(0.0, 0.0, 0.0),
               motors_hover: bool = True) -> None:
@@ -244,161 +240,10 @@ class Vehicle:
         return data.xipos[self.body_id]
 
 
-class Stepper:
-    """Runs physics steps whose loop ticks need no Python (no reference sample, no
-    detector, no callback) in one compiled call: per step `mj_step1`, the estimate
-    as `Vehicle.read_estimate` makes it (noise drawn for the whole call beforehand,
-    in the order the per-step reads draw it), `cascade.step(schedule[k])`, the motor
-    write on rate ticks while armed, `mj_step2`. The same operations in the same
-    order as stepping one at a time from Python, so the same results to the bit.
-    MuJoCo and the cascade are reached by C address; an `mju_error` inside
-    `mj_step` would abort the process instead of raising.
-    """
-
-    def __init__(self, vehicle: Vehicle, cascade, schedule: np.ndarray) -> None:
-        model, data, noise = vehicle.model, vehicle.data, vehicle.noise
-        self.vehicle = vehicle
-        self.schedule = np.ascontiguousarray(schedule, dtype=np.int64)
-        state, params, mixer, reference = cascade.kernel_addresses
-        self._native = np.array([_MJ_STEP1, _MJ_STEP2, _MJU_MULQUAT, _MJU_AXISANGLE2QUAT, model._address,
-                                 data._address, cascade.step_address, state, params, mixer,
-                                 cascade.thrusts_n.shape[0], reference, vehicle.estimate.packed.ctypes.data,
-                                 cascade.thrusts_n.ctypes.data, _CLOCK_GETTIME], dtype=np.int64)
-        self._keep = (model, data, cascade)  # the addresses above stay valid while these live
-        self._ctrl_index = np.ascontiguousarray(vehicle.actuator_ids, dtype=np.int64)
-        self._ctrl_scale = np.ascontiguousarray(vehicle._ctrl_per_newton, dtype=np.float64)
-        self._thrusts = cascade.thrusts_n
-        # Seconds in physics (mj_step1 + mj_step2), estimate and control, accumulated
-        # while `timed` (clock reads cost ~0.1 us a step, so benches only).
-        self.timed = False
-        self.phase_s = np.zeros(3)
-        self._clock = np.zeros(2, dtype=np.int64)  # struct timespec
-        if noise is None:
-            self._white = np.zeros((len(self.schedule), 0))
-            self._sigma = self._bias = np.zeros(ESTIMATE_SIZE)
-            self._attitude_sigma = 0.0
-        else:
-            width = ESTIMATE_SIZE + (4 if noise.attitude_sigma_rad > 0.0 else 0)
-            self._white = np.zeros((len(self.schedule), width))
-            self._sigma, self._bias = vehicle._sigma, vehicle._bias
-            self._attitude_sigma = noise.attitude_sigma_rad
-
-    def run(self, n: int, k: int, armed: bool) -> None:
-        """`n` steps from schedule index `k` (n <= len(schedule))."""
-        v = self.vehicle
-        white = self._white[:n]
-        if white.shape[1]:
-            v._rng.standard_normal(out=white)
-        _run_steps(self._native, n, k, armed, self.schedule, v._sensordata, v._sensor_order, v.estimate.packed,
-                   white, self._sigma, self._bias, self._attitude_sigma, v._ctrl, self._ctrl_index,
-                   self._ctrl_scale, v._unit_gain, self._thrusts, self.timed, self.phase_s, self._clock)
-        v.estimate.time_s = v.data.time
-
-
-# Offsets into StateEstimate.packed, as literals: numba's cache keys on this file only.
-_EST_QUATERNION = 6
-if ESTIMATE_LAYOUT["quaternion_wxyz"][0] != _EST_QUATERNION or ESTIMATE_SIZE != 16:
-    raise ImportError("sim.vehicle estimate offsets disagree with controller.state.ESTIMATE_LAYOUT")
-
-
-def _c_address(name: str) -> int:
-    return ctypes.cast(getattr(_LIBMUJOCO, name), ctypes.c_void_p).value
-
-
-# The library the bindings already loaded (dlopen hands back the same one).
-_LIBMUJOCO = ctypes.CDLL(str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
-_MJ_STEP1, _MJ_STEP2 = _c_address("mj_step1"), _c_address("mj_step2")
-_MJU_MULQUAT, _MJU_AXISANGLE2QUAT = _c_address("mju_mulQuat"), _c_address("mju_axisAngle2Quat")
-_CLOCK_GETTIME = ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).value
-_CLOCK_MONOTONIC = 1
-
-
-@intrinsic
-def _call_c(typingctx, address, args):
-    """Call the C function at `address` (void return) with the tuple `args` (ints, floats)."""
-    def codegen(context, builder, signature, llargs):
-        values = [builder.extract_value(llargs[1], i) for i in range(len(signature.args[1]))]
-        fnty = ir.FunctionType(ir.VoidType(), [value.type for value in values])
-        builder.call(builder.inttoptr(llargs[0], fnty.as_pointer()), values)
-        return context.get_dummy_value()
-    return types.void(address, args), codegen
-
-
-@intrinsic
-def _fma(typingctx, a, b, c):
-    def codegen(context, builder, signature, args):
-        d = ir.DoubleType()
-        return builder.call(builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d])), args)
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
-@njit(cache=True)
-def _norm(v):
-    """`np.linalg.norm` of a short vector to the bit: its BLAS dot is a running fused multiply-add."""
-    s = v[0] * v[0]
-    for i in range(1, v.shape[0]):
-        s = _fma(v[i], v[i], s)
-    return math.sqrt(s)
-
-
-@njit(cache=True)
-def _now(clock_gettime, timespec):
-    _call_c(clock_gettime, (_CLOCK_MONOTONIC, timespec.ctypes.data))
-    return timespec[0] + 1e-9 * timespec[1]
-
-
-@njit(cache=True)
-def _run_steps(native, n, k, armed, schedule, sensordata, sensor_order, packed, white, sigma, bias,
-               attitude_sigma, ctrl, ctrl_index, ctrl_scale, unit_gain, thrusts_n, timed, phase_s, timespec):
-    step1, step2, mulquat, axisangle, model, data = native[0], native[1], native[2], native[3], native[4], native[5]
-    control, state, params, mixer, n_rotors, reference, estimate, thrusts = (
-        native[6], native[7], native[8], native[9], native[10], native[11], native[12], native[13])
-    q = packed[_EST_QUATERNION:_EST_QUATERNION + 4]
-    axis, dq, q_before = np.empty(3), np.empty(4), np.empty(4)
-    clock = native[14]
-    t0 = t1 = t2 = t3 = 0.0
-    for i in range(n):
-        ticks = schedule[k]
-        if timed:
-            t0 = _now(clock, timespec)
-        _call_c(step1, (model, data))
-        if timed:
-            t1 = _now(clock, timespec)
-        for j in range(packed.shape[0]):
-            packed[j] = sensordata[sensor_order[j]]
-        if white.shape[1]:
-            w = white[i]
-            for j in range(packed.shape[0]):
-                packed[j] += w[j] * sigma[j] + bias[j]
-            if attitude_sigma > 0.0:
-                # after the estimate's own draws: the axis (3), then the angle (1)
-                norm = _norm(w[16:19])
-                if norm > 0.0:
-                    for j in range(3):
-                        axis[j] = w[16 + j] / norm
-                else:
-                    axis[0], axis[1], axis[2] = 1.0, 0.0, 0.0
-                _call_c(axisangle, (dq.ctypes.data, axis.ctypes.data, abs(attitude_sigma * w[19])))
-                q_before[:] = q
-                _call_c(mulquat, (q.ctypes.data, q_before.ctypes.data, dq.ctypes.data))
-                norm = _norm(q)
-                for j in range(4):
-                    q[j] /= norm
-        if timed:
-            t2 = _now(clock, timespec)
-        if armed:
-            _call_c(control, (state, params, mixer, n_rotors, ticks, estimate, reference, thrusts))
-            if ticks & RATE_TICK:
-                for r in range(thrusts_n.shape[0]):
-                    ctrl[ctrl_index[r]] = thrusts_n[r] if unit_gain else thrusts_n[r] * ctrl_scale[r]
-        if timed:
-            t3 = _now(clock, timespec)
-        _call_c(step2, (model, data))
-        if timed:
-            phase_s[0] += t1 - t0 + _now(clock, timespec) - t3
-            phase_s[1] += t2 - t1
-            phase_s[2] += t3 - t2
-        k = k + 1 if k + 1 < schedule.shape[0] else 0
+# The compiled loop (sim/stepping.py) reads the estimate by these offsets.
+if (ESTIMATE_LAYOUT["body_rate_radps"][0], ESTIMATE_LAYOUT["quaternion_wxyz"][0], ESTIMATE_LAYOUT["position_m"][0],
+        ESTIMATE_LAYOUT["velocity_mps"][0], ESTIMATE_SIZE) != (0, 6, 10, 13, 16):
+    raise ImportError("sim.stepping estimate offsets disagree with controller.state.ESTIMATE_LAYOUT")
 
 
 def load_scene(path: Path | str = SCENE_FLAT_XML) -> tuple[mujoco.MjModel, mujoco.MjData]:

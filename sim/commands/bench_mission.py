@@ -62,14 +62,17 @@ def _fly(scenario, out: Path, video, timed: bool = False) -> tuple[dict, dict | 
         stats = rec.stats().to_dict()
         rec.finish(summary)
     if timed:
-        phases.update(mission.flight.phase_times_s)
+        looped = mission.flight.phase_times_s
+        # the compiled loop's share of the per-tick monitoring and logging (its `TickWatch`)
+        phases["monitors"] += looped.pop("watch")
+        phases.update(looped)
         phases["other"] = summary["wall_time_s"] - sum(phases.values())
     return summary, stats, phases
 
 
 def _time_phases(mission, recorder, phases: dict) -> list:
     """Wrap the mission's parts in clocks; returns what to put back. The flight loop
-    times physics, estimate and control itself (`Flight.time_phases`)."""
+    times physics, estimate, control and its share of the monitors itself (`Flight.time_phases`)."""
     import time
 
     import perception.assess
