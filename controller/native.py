@@ -1,4 +1,4 @@
-"""Helpers for compiled entry points that a compiled caller in another file reaches by C address.
+"""Helpers for compiled code that calls, or is called, by C address across files.
 
 numba's cache keys on a function's own file only, so a kernel elsewhere that
 inlined these control laws would keep stale copies after an edit here; a
@@ -27,3 +27,14 @@ def fma(typingctx, a, b, c):
         d = ir.DoubleType()
         return builder.call(builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d])), args)
     return types.float64(types.float64, types.float64, types.float64), codegen
+
+
+@intrinsic
+def call_void(typingctx, address, args):
+    """Call the C function at `address` (void return) with the tuple `args` (ints, floats)."""
+    def codegen(context, builder, signature, llargs):
+        values = [builder.extract_value(llargs[1], i) for i in range(len(signature.args[1]))]
+        fnty = ir.FunctionType(ir.VoidType(), [value.type for value in values])
+        builder.call(builder.inttoptr(llargs[0], fnty.as_pointer()), values)
+        return context.get_dummy_value()
+    return types.void(address, args), codegen

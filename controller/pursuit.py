@@ -19,9 +19,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
 
-from controller.native import fma
+from controller.native import fma, voidptr
 
 
 @dataclass(frozen=True)
@@ -241,3 +241,16 @@ def pursuit_command(path, cum, seg_len, length, cfg, state, x, y, yaw, dt, out):
 @njit(cache=True)
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+# `pursuit_command` for a compiled caller in another file (sim/rover.py), by address: void(path,
+# n_points, cum, seg_len, length, cfg, state, x, y, yaw, dt, out), arrays by address.
+@cfunc(types.void(types.intp, types.intp, types.intp, types.intp, types.float64, types.intp, types.intp,
+                  types.float64, types.float64, types.float64, types.float64, types.intp), cache=True)
+def _pursuit_command_c(path, n_points, cum, seg_len, length, cfg, state, x, y, yaw, dt, out):
+    pursuit_command(carray(voidptr(path), (n_points, 2), np.float64), carray(voidptr(cum), n_points, np.float64),
+                    carray(voidptr(seg_len), n_points - 1, np.float64), length, carray(voidptr(cfg), 10, np.float64),
+                    carray(voidptr(state), 2, np.float64), x, y, yaw, dt, carray(voidptr(out), 6, np.float64))
+
+
+PURSUIT_COMMAND_ADDRESS = _pursuit_command_c.address

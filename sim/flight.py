@@ -32,7 +32,7 @@ from controller.landing import Descent, DescentProfile, DetectorConfig, LandingS
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
 from sim.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, Loop, NormalPool, Reached, RunCode,
-                          TickWatch)
+                          TickHook, TickWatch)
 from sim.vehicle import SensorNoise, Vehicle, VehicleError
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -222,13 +222,14 @@ class Flight:
         """Step until `predicate(flight)` is true (returns True) or `max_time_s` passes (False).
 
         `on_control` with a `watch` (a `TickWatch`) is called only for the ticks its watch
-        hands to Python; a stop condition that is `Reached` or `LANDED` is tested in the
-        compiled loop. Any other callback or predicate runs at every velocity tick.
+        hands to Python; a stop condition that is `Reached`, `LANDED` or the watch's
+        `TickHook` is tested in the compiled loop. Any other callback or predicate runs at
+        every velocity tick.
         """
         dt = self.model.opt.timestep
         t_end = self.data.time + max_time_s - 0.5 * dt
         watch: TickWatch | None = getattr(on_control, "watch", None)
-        compiled_stop = predicate is None or isinstance(predicate, Reached) or predicate is LANDED
+        compiled_stop = predicate is None or isinstance(predicate, (Reached, TickHook)) or predicate is LANDED
         callback = not compiled_stop or (on_control is not None and watch is None)
         loop = self._loop
         loop.set_stop(predicate if compiled_stop else None)

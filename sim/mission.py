@@ -34,7 +34,7 @@ from controller.state import tilt_rad
 from sim.flight import AIR_DENSITY_KGPM3
 from sim.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
 from sim.scenario import Scenario
-from sim.stepping import (O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X, O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS,
+from sim.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X, O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS,
                           W_AIRBORNE, W_ANCHOR_X, W_ANCHOR_Z, W_AT_ANCHOR, W_CLEARANCE_FLOOR, W_CLEARANCE_ON,
                           W_COS_TILT, W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_TIME_LIMIT, Reached,
                           TickWatch)
@@ -463,9 +463,9 @@ class Mission:
         """The rover drives from the goal to the touchdown point (planned again to the measured point) and
         stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
         time). Returns its outcome: arrived | timeout | stuck | disabled."""
-        from controller.pursuit import PurePursuit, PursuitConfig
-        from sim.rover import ROVER_ACTUATORS, ROVER_PREFIX, STUCK_PROGRESS_M, STUCK_TURN_RAD, STUCK_WINDOW_S, \
-            blocked_pads, drive_cost, drive_length_m, drive_paths, ground_index, yaw_of
+        from controller.pursuit import PursuitConfig
+        from sim.rover import ROVER_ACTUATORS, ROVER_PREFIX, Drive, blocked_pads, drive_cost, drive_length_m, \
+            drive_paths, ground_index
 
         sc, w = self.scenario, self.world
         site = sc.sites[site_index]
@@ -503,48 +503,25 @@ class Mission:
         route_xy, planned_m = drive_length_m(path, w.prior, sc.rover.stop_distance_m)
         ground_z = w.terrain.heights_at(route_xy) + 0.05
         self.flown_paths.append(np.column_stack([route_xy, ground_z]))
-        pursuit = PurePursuit(route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps))
         ctrl = [mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
         d, body = w.data, w.rover_body_id
         t0 = self.flight.t
-        state = {"last": d.xpos[body].copy(), "driven": 0.0, "t": t0, "arrived": False,
-                 "window": [(t0, d.xpos[body][:2].copy(), yaw_of(d.xquat[body]))]}
+        drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps), t0,
+                      self.flight.control_period_s)
         self.land2goal = {"planned_m": planned_m, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "timeout",
                           "reason": ""}
         self._set_phase("drive", site.name)
         w.rover_parked(False)
         self._event("rover_start", site=site.name, planned_m=planned_m, path_m=route_xy.round(3).tolist())
-
-        def tick(flight) -> None:
-            self._on_control(flight)
-            t = flight.t
-            pos = d.xpos[body]
-            state["driven"] += float(np.linalg.norm(pos - state["last"]))
-            state["last"] = pos.copy()
-            yaw = yaw_of(d.xquat[body])
-            cmd = pursuit.command(pos[:2], yaw, t - state["t"])
-            state["t"] = t
-            d.ctrl[ctrl[0]], d.ctrl[ctrl[1]] = cmd.left_radps, cmd.right_radps
-            state["arrived"] = cmd.arrived
-            window = state["window"]
-            window.append((t, pos[:2].copy(), yaw))
-            while window[0][0] < t - STUCK_WINDOW_S:
-                window.pop(0)
-
-        def done(flight) -> bool:
-            if state["arrived"]:
-                return True
-            (ta, xa, ya), (tb, xb, yb) = state["window"][0], state["window"][-1]
-            return (tb - ta >= STUCK_WINDOW_S - 1e-6 and np.linalg.norm(xb - xa) < STUCK_PROGRESS_M
-                    and abs((yb - ya + math.pi) % (2 * math.pi) - math.pi) < STUCK_TURN_RAD)
-
         budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
+        self._tap.watch.hook = drive  # each control tick drives, after the mission's own work
         try:
-            self.flight.run_until(done, budget, on_control=tick)
+            self.flight.run_until(drive, budget, on_control=self._tap)
         finally:
+            self._tap.watch.hook = None
             d.ctrl[ctrl] = 0.0  # brake
             elapsed = self.flight.t - t0
-            outcome = "arrived" if state["arrived"] else ("timeout" if elapsed >= budget - 1e-6 else "stuck")
+            outcome = "arrived" if drive.arrived else ("timeout" if elapsed >= budget - 1e-6 else "stuck")
             if outcome == "timeout":
                 reason = f"rover: not at {site.name} within {budget:.0f} s"
             elif outcome == "stuck":
@@ -552,8 +529,8 @@ class Mission:
                           f"of {site.name}")
             else:
                 reason = ""
-            self.land2goal.update(driven_m=state["driven"], drive_time_s=elapsed, outcome=outcome, reason=reason)
-        self.costs.add("land2goal", site.name, drive_cost(sc, state["driven"], elapsed))
+            self.land2goal.update(driven_m=drive.driven_m, drive_time_s=elapsed, outcome=outcome, reason=reason)
+        self.costs.add("land2goal", site.name, drive_cost(sc, drive.driven_m, elapsed))
         self._event("rover_end", site=site.name, **{k: v for k, v in self.land2goal.items()})
         self._set_phase("landed", site.name)
         return outcome
@@ -595,6 +572,7 @@ class Mission:
         if self._qpos @ self._qpos_zeros != 0.0 or self._qvel @ self._qvel_zeros != 0.0:
             raise MissionEnded("crashed", "non-finite simulation state")
         if d.ncon:
+            self._tap.watch.learn_contacts(d)
             pairs = d.contact.geom[:d.ncon]
             hit = ((self._body_geom[pairs] & ~self._vehicle_geom[pairs[:, ::-1]])
                    | (self._vehicle_geom[pairs] & self._structure_geom[pairs[:, ::-1]]))
@@ -765,8 +743,11 @@ class Mission:
 
 class _Watch(TickWatch):
     def __init__(self, mission: "Mission") -> None:
-        super().__init__()
+        super().__init__(ngeom=mission.world.model.ngeom)
         self.mission = mission
+        self.geom_flags[mission._body_geom] |= GEOM_BODY
+        self.geom_flags[mission._vehicle_geom] |= GEOM_VEHICLE
+        self.geom_flags[mission._structure_geom] |= GEOM_STRUCTURE
 
     def refresh(self) -> None:
         self.mission._refresh_watch(self.params)
@@ -784,6 +765,8 @@ class _ControlTap:
 
     def __call__(self, flight) -> None:
         self.mission._on_control(flight)
+        if self.watch.hook is not None:
+            self.watch.hook.tick(flight.t)
 
 
 def plan_mission(scenario: Scenario, world: World):

@@ -18,6 +18,7 @@ import os
 import signal
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 from typing import Any
@@ -206,6 +207,9 @@ class Recorder:
         for old in (self.out_dir / SWEEPS_DIR).glob("sweep_*.npz"):
             old.unlink()
         self._sweeps = 0
+        # Sweeps are compressed in a thread of their own (~25 ms each that the flight need not wait for).
+        self._sweep_writer: ThreadPoolExecutor | None = None
+        self._sweep_writes: list[Future] = []
         self.run_info = dict(run_info or {})
         self.telemetry_flush_s = telemetry_flush_s
         self.video_config = video
@@ -303,8 +307,9 @@ class Recorder:
     def sweep(self, t_s: float, site: str | None, scans: list[tuple[float, np.ndarray, np.ndarray]]) -> Path:
         """Save one lidar sweep, every return: `scans` is [(scan start s, points (k, 3), sensor origin (3,))].
 
-        Written compressed as `sweeps/sweep_<NNN>_<site>.npz` when the sweep ends (about 0.8 MB
-        for a 3 s sweep), so the point clouds survive a killed run like the event log does.
+        Written compressed as `sweeps/sweep_<NNN>_<site>.npz` as each sweep ends (about 0.8 MB for a
+        3 s sweep), so the point clouds survive a killed run like the event log does; the writing
+        happens in a thread, finished by `finish`/`close` (a failed write raises there, or at the next sweep).
         """
         folder = self.out_dir / SWEEPS_DIR
         folder.mkdir(exist_ok=True)
@@ -312,12 +317,25 @@ class Recorder:
         self._sweeps += 1
         points = [np.asarray(p, np.float64).reshape(-1, 3) for _, p, _ in scans]
         # float32 keeps points to well under a millimetre on any map here, at half the bytes of float64.
-        self.save_arrays(path, t_s=np.float64(t_s), site=np.array(site or ""),
-                         scan_t_s=np.array([t for t, _, _ in scans], np.float64),
-                         scan_sizes=np.array([len(p) for p in points], np.int32),
-                         points_m=(np.concatenate(points) if points else np.zeros((0, 3))).astype(np.float32),
-                         origin_m=np.array([o for _, _, o in scans], np.float64).reshape(-1, 3))
+        arrays = dict(t_s=np.float64(t_s), site=np.array(site or ""),
+                      scan_t_s=np.array([t for t, _, _ in scans], np.float64),
+                      scan_sizes=np.array([len(p) for p in points], np.int32),
+                      points_m=(np.concatenate(points) if points else np.zeros((0, 3))).astype(np.float32),
+                      origin_m=np.array([o for _, _, o in scans], np.float64).reshape(-1, 3))
+        self._raise_failed_sweep_writes()
+        if self._sweep_writer is None:
+            self._sweep_writer = ThreadPoolExecutor(max_workers=1, thread_name_prefix="sweep-writer")
+        self._sweep_writes.append(self._sweep_writer.submit(self.save_arrays, path, **arrays))
         return path
+
+    def _raise_failed_sweep_writes(self, wait: bool = False) -> None:
+        pending = []
+        for future in self._sweep_writes:
+            if wait or future.done():
+                future.result()
+            else:
+                pending.append(future)
+        self._sweep_writes = pending
 
     def save_arrays(self, path: str | os.PathLike, **arrays: Any) -> Path:
         """Write `arrays` as a compressed .npz (relative paths inside the output folder), atomically."""
@@ -389,8 +407,13 @@ class Recorder:
                 finally:
                     self._video.close()
         finally:
-            self.flush_telemetry()
-            self._events.close()
+            try:
+                self.flush_telemetry()
+                self._events.close()
+            finally:
+                if self._sweep_writer is not None:
+                    self._sweep_writer.shutdown(wait=True)
+                self._raise_failed_sweep_writes(wait=True)
 
     def stats(self) -> RecorderStats:
         frames = self._video.times.frames if self._video else 0

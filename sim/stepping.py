@@ -35,6 +35,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 from controller.cascade import POSITION_TICK, RATE_TICK, STATE_DTYPE, VELOCITY_TICK
+from controller.native import call_void, fma
 from controller.landing import DETECTOR_UPDATE_ADDRESS
 from controller.trajectory import SAMPLE_TABLE_ADDRESS
 
@@ -54,7 +55,7 @@ class RunCode(IntEnum):
 (F_T_END, F_HOVER_N, F_THRUST_MAX_N, F_SPOOL_STEP, F_ATTITUDE_SIGMA, F_WIND_DECAY, F_WIND_KICK,
  F_WIND_FORCE_SCALE, F_STOP_TIME, F_STOP_TOL, F_STOP_SPEED, F_STOP_X, F_STOP_Y, F_STOP_Z, F_STOP_HAS_TARGET,
  F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME) = range(18)
-STOP_NONE, STOP_REACHED, STOP_LANDED = 0, 1, 2
+STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK = 0, 1, 2, 3
 
 # `TickWatch.params`: NaN or inf switches a check off.
 (W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE, W_CLEARANCE_ON,
@@ -140,11 +141,25 @@ class TickWatch:
     the rows written since the last flush.
     """
 
-    def __init__(self, capacity: int = 1024) -> None:
+    def __init__(self, capacity: int = 1024, ngeom: int = 0) -> None:
         self.params = np.full(WATCH_PARAMS, np.nan)
         self.odometry = np.zeros(ODOMETRY_SIZE)
         self.rows = np.zeros((capacity, ROW_SIZE))
         self.n_rows = np.zeros(1, dtype=np.int64)
+        # Per geom: GEOM_BODY (a vehicle geom that must touch nothing), GEOM_VEHICLE, GEOM_STRUCTURE.
+        # A contact between a body geom and a non-vehicle geom, or a vehicle geom and a
+        # structure, needs Python; so does any contact while `contacts` (the address of
+        # mjData.contact, its stride and the geom pair's offset) is unknown (0).
+        self.geom_flags = np.zeros(ngeom, dtype=np.uint8)
+        self.contacts = np.zeros(3, dtype=np.int64)
+        # A compiled per-tick step after the watch's own work (see `TickHook`), or none.
+        self.hook: TickHook | None = None
+
+    def learn_contacts(self, data: mujoco.MjData) -> None:
+        """Where `data` keeps its contacts (call with data.ncon > 0): MuJoCo allocates them at the
+        start of its arena, one place for the life of the MjData; checked again at every call."""
+        dist, geom = np.asarray(data.contact.dist), np.asarray(data.contact.geom)
+        self.contacts[:] = (dist.ctypes.data, geom.strides[0], geom.ctypes.data - dist.ctypes.data)
 
     def refresh(self) -> None:
         raise NotImplementedError
@@ -157,6 +172,26 @@ class TickWatch:
         if n:
             self.flush(self.rows[:n])
             self.n_rows[0] = 0
+
+
+GEOM_BODY, GEOM_VEHICLE, GEOM_STRUCTURE = 1, 2, 4
+
+
+class TickHook:
+    """A compiled step the loop runs at every velocity tick after the watch's work, and in Python
+    `tick(t_s)` the same code: `address` of a cfunc void(descriptor address, t_s), its
+    `descriptor` (int64 addresses and sizes of its state), `done` a float64 array whose first
+    entry it sets non-zero to stop the run (a stop condition: pass the hook as `predicate`)."""
+
+    address: int
+    descriptor: np.ndarray
+    done: np.ndarray
+
+    def tick(self, t_s: float) -> None:
+        raise NotImplementedError
+
+    def __call__(self, flight) -> bool:
+        return bool(self.done[0])
 
 
 class Loop:
@@ -216,6 +251,7 @@ class Loop:
         self._vehicle_xquat = data.xquat[vehicle.body_id]
         self._qvel_adr = vehicle.qvel_adr
         self._no_watch = TickWatch(capacity=0)
+        self._no_hook = np.zeros(3, dtype=np.int64)
         self.set_table(None)
         # Seconds in physics (mj_step1 + mj_step2), estimate, control and the watch, accumulated
         # while `timed` (clock reads cost ~0.1 us each, so benches only).
@@ -251,6 +287,8 @@ class Loop:
                 f[F_STOP_X], f[F_STOP_Y], f[F_STOP_Z] = predicate.position_m
         elif predicate is LANDED:
             i[L_STOP_KIND] = STOP_LANDED
+        elif isinstance(predicate, TickHook):
+            i[L_STOP_KIND] = STOP_HOOK
         else:
             i[L_STOP_KIND] = STOP_NONE
 
@@ -265,6 +303,8 @@ class Loop:
         i[L_PRESAMPLED] = presampled
         self.floats[F_T_END] = t_end_s
         w = watch if watch is not None else self._no_watch
+        hook = self._no_hook if w.hook is None else np.array(
+            [w.hook.address, w.hook.descriptor.ctypes.data, w.hook.done.ctypes.data], dtype=np.int64)
         d = self._detector
         starts, durations, coeffs, params = self._table
         return RunCode(_run(
@@ -273,7 +313,8 @@ class Loop:
             self._ctrl_index, self._ctrl_scale, self._thrusts, self._cascade_state, self._reference, starts,
             durations, coeffs, params, d.state, d.config_array, self.wind_pool.buffer, self.wind_pool.cursor,
             self._gust, self._wind_velocity, self._xfrc, self._qpos, self._qvel, self._qvel_adr, w.params,
-            w.odometry, w.rows, w.n_rows, self._vehicle_xpos, self._vehicle_xquat, self.phase_s, self._clock))
+            w.odometry, w.rows, w.n_rows, w.geom_flags, w.contacts, hook, self._vehicle_xpos, self._vehicle_xquat,
+            self.phase_s, self._clock))
 
 
 # --- addresses ---------------------------------------------------------------------
@@ -313,17 +354,6 @@ _GROUND_CONTACT, _LANDED, _DETECTOR_STAGE = 1, 3, 0
 
 # --- compiled helpers --------------------------------------------------------------
 @intrinsic
-def _call_c(typingctx, address, args):
-    """Call the C function at `address` (void return) with the tuple `args` (ints, floats)."""
-    def codegen(context, builder, signature, llargs):
-        values = [builder.extract_value(llargs[1], i) for i in range(len(signature.args[1]))]
-        fnty = ir.FunctionType(ir.VoidType(), [value.type for value in values])
-        builder.call(builder.inttoptr(llargs[0], fnty.as_pointer()), values)
-        return context.get_dummy_value()
-    return types.void(address, args), codegen
-
-
-@intrinsic
 def _load(typingctx, address, kind):
     """The float64 (kind 0.0) or int32 (kind 0) at `address`."""
     is_float = isinstance(kind, types.Float)
@@ -336,31 +366,23 @@ def _load(typingctx, address, kind):
     return result(address, kind), codegen
 
 
-@intrinsic
-def _fma(typingctx, a, b, c):
-    def codegen(context, builder, signature, args):
-        d = ir.DoubleType()
-        return builder.call(builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d])), args)
-    return types.float64(types.float64, types.float64, types.float64), codegen
-
-
 @njit(cache=True)
 def _norm(v):
     """`np.linalg.norm` of a short vector to the bit: its BLAS dot is a running fused multiply-add."""
     s = v[0] * v[0]
     for i in range(1, v.shape[0]):
-        s = _fma(v[i], v[i], s)
+        s = fma(v[i], v[i], s)
     return math.sqrt(s)
 
 
 @njit(cache=True)
 def _norm3(x, y, z):
-    return math.sqrt(_fma(z, z, _fma(y, y, x * x)))
+    return math.sqrt(fma(z, z, fma(y, y, x * x)))
 
 
 @njit(cache=True)
 def _now(clock_gettime, timespec):
-    _call_c(clock_gettime, (_CLOCK_MONOTONIC, timespec.ctypes.data))
+    call_void(clock_gettime, (_CLOCK_MONOTONIC, timespec.ctypes.data))
     return timespec[0] + 1e-9 * timespec[1]
 
 
@@ -371,9 +393,26 @@ def _write_ctrl(ctrl, ctrl_index, ctrl_scale, unit_gain, thrusts_n):
 
 
 @njit(cache=True)
-def _needs_python(t, w, odo, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capacity):
+def _contact_needs_python(ncon, geom_flags, contacts):
+    if contacts[0] == 0:
+        return True
+    base, stride, offset = contacts[0], contacts[1], contacts[2]
+    for c in range(ncon):
+        g1 = _load(base + c * stride + offset, 0)
+        g2 = _load(base + c * stride + offset + 4, 0)
+        f1, f2 = geom_flags[g1], geom_flags[g2]
+        if ((f1 & GEOM_BODY and not f2 & GEOM_VEHICLE) or (f2 & GEOM_BODY and not f1 & GEOM_VEHICLE)
+                or (f1 & GEOM_VEHICLE and f2 & GEOM_STRUCTURE) or (f2 & GEOM_VEHICLE and f1 & GEOM_STRUCTURE)):
+            return True
+    return False
+
+
+@njit(cache=True)
+def _needs_python(t, w, odo, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capacity, geom_flags, contacts):
     """Whether the caller's Python must do this tick (W_* of `TickWatch.params`)."""
-    if ncon > 0 or t > w[W_TIME_LIMIT] or t >= w[W_NEXT_PYTHON_T] or n_rows >= capacity:
+    if t > w[W_TIME_LIMIT] or t >= w[W_NEXT_PYTHON_T] or n_rows >= capacity:
+        return True
+    if ncon > 0 and _contact_needs_python(ncon, geom_flags, contacts):
         return True
     if cos_tilt < w[W_COS_TILT] + _COS_TILT_SLACK:
         return True
@@ -398,7 +437,7 @@ def _needs_python(t, w, odo, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, c
 def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise, noise_at, sigma, bias, ctrl,
          ctrl_index, ctrl_scale, thrusts_n, cascade_state, reference, starts, durations, coeffs, table_params,
          detector_state, detector_config, wind_noise, wind_at, gust, wind_velocity, xfrc, qpos, qvel, qvel_adr,
-         watch, odometry, rows, n_rows, xpos, xquat, phase_s, timespec):
+         watch, odometry, rows, n_rows, geom_flags, contacts, hook, xpos, xquat, phase_s, timespec):
     step1, step2, mulquat, axisangle, model, data = native[0], native[1], native[2], native[3], native[4], native[5]
     control, state, params, mixer, n_rotors, reference_adr, estimate, thrusts = (
         native[6], native[7], native[8], native[9], native[10], native[11], native[12], native[13])
@@ -435,7 +474,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             break
         if timed:
             t0 = _now(clock, timespec)
-        _call_c(step1, (model, data))
+        call_void(step1, (model, data))
         if timed:
             t1 = _now(clock, timespec)
         for j in range(packed.shape[0]):
@@ -454,9 +493,9 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                         axis[j] = w[16 + j] / norm
                 else:
                     axis[0], axis[1], axis[2] = 1.0, 0.0, 0.0
-                _call_c(axisangle, (dq.ctypes.data, axis.ctypes.data, abs(attitude_sigma * w[19])))
+                call_void(axisangle, (dq.ctypes.data, axis.ctypes.data, abs(attitude_sigma * w[19])))
                 q_before[:] = q
-                _call_c(mulquat, (q.ctypes.data, q_before.ctypes.data, dq.ctypes.data))
+                call_void(mulquat, (q.ctypes.data, q_before.ctypes.data, dq.ctypes.data))
                 norm = _norm(q)
                 for j in range(4):
                     q[j] /= norm
@@ -464,12 +503,12 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             t2 = _now(clock, timespec)
         if armed:
             if sample:
-                _call_c(sample_table, (table_kind, n_segments, starts.ctypes.data, durations.ctypes.data,
+                call_void(sample_table, (table_kind, n_segments, starts.ctypes.data, durations.ctypes.data,
                                        coeffs.ctypes.data, table_params.ctypes.data, t, reference_adr))
-            _call_c(control, (state, params, mixer, n_rotors, ticks, estimate, reference_adr, thrusts))
+            call_void(control, (state, params, mixer, n_rotors, ticks, estimate, reference_adr, thrusts))
             if velocity_tick:
                 # the touchdown detector runs at every velocity tick; only a landing acts on it
-                _call_c(detector_update, (detector_state.ctypes.data, detector_config.ctypes.data, t,
+                call_void(detector_update, (detector_state.ctypes.data, detector_config.ctypes.data, t,
                                           s.collective_thrust_n / floats[F_HOVER_N],
                                           packed[_EST_VELOCITY], packed[_EST_VELOCITY + 1],
                                           packed[_EST_VELOCITY + 2], s.velocity_setpoint_mps[2],
@@ -507,7 +546,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             xfrc[0], xfrc[1], xfrc[2] = scale * rx, scale * ry, scale * rz
         if timed:
             t3 = _now(clock, timespec)
-        _call_c(step2, (model, data))
+        call_void(step2, (model, data))
         if timed:
             t4 = _now(clock, timespec)
             phase_s[0] += t1 - t0 + t4 - t3
@@ -527,7 +566,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                 t0 = _now(clock, timespec)
             cos_tilt = 1.0 - 2.0 * (xquat[1] * xquat[1] + xquat[2] * xquat[2])
             if _needs_python(t, watch, odometry, qpos, qvel, xpos, cos_tilt, packed, _load(ncon_adr, 0),
-                             n_rows[0], rows.shape[0]):
+                             n_rows[0], rows.shape[0], geom_flags, contacts):
                 code = 2
                 break
             dt = t - odometry[O_LAST_T]
@@ -551,6 +590,8 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             row[22:26] = thrusts_n
             row[26:29] = packed[_EST_POSITION:_EST_POSITION + 3]
             row[29:32] = wind_velocity
+            if hook[0] != 0:
+                call_void(hook[0], (hook[1], t))
             if timed:
                 phase_s[3] += _now(clock, timespec) - t0
         if stop_kind == STOP_REACHED:
@@ -565,6 +606,10 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                 break
         elif stop_kind == STOP_LANDED:
             if detector_state[_DETECTOR_STAGE] == _LANDED:
+                code = 1
+                break
+        elif stop_kind == STOP_HOOK:
+            if _load(hook[2], 0.0) != 0.0:
                 code = 1
                 break
     ints[L_K], ints[L_ARMED] = k, armed

@@ -212,7 +212,9 @@ def test_mission_style_flight_in_an_attached_world():
 def test_bench_sim_reports_both_rates(capsys):
     assert main(["bench", "sim", "--sim-time", "1", "--repeat", "1", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert out["closed_loop_realtime_factor"] > 0 and out["bare_step_realtime_factor"] > out["closed_loop_realtime_factor"]
+    # The closed loop does mj_step's work and more, all compiled: never faster than one batched mj_step call.
+    assert 0 < out["closed_loop_realtime_factor"] < out["bare_step_batched_realtime_factor"]
+    assert out["bare_step_realtime_factor"] > 0
 
 
 @pytest.mark.filterwarnings("ignore:Attaching a spec with an empty prefix")
