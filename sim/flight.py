@@ -14,12 +14,14 @@ Mission-facing API (see docs/controller.md):
   running), flight.final_descent, flight.landed, flight.landed_time_s,
   flight.armed, flight.wind_mps.
 `on_control(flight)` and `predicate(flight)` are called at every
-velocity-loop tick (100 Hz with the default gains).
+velocity-loop tick (100 Hz with the default gains), unless they come in a
+form the compiled loop (`sim/stepping.py`) runs itself: an `on_control`
+with a `watch` is called only for the ticks its watch hands to Python, and
+`Reached`, `LANDED` and a `TickHook` are tested inside the loop.
 """
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Callable
 
@@ -108,6 +110,9 @@ class Flight:
                           | (k % div.attitude == 0) * ATTITUDE_TICK | (k % div.rate == 0) * RATE_TICK
                           for k in range(period)]
         self._loop = Loop(self)
+        # False: every tick's per-tick work in Python even when it comes with a `TickWatch`
+        # (the reference the compiled ticks are checked against).
+        self.compiled_ticks = True
         mujoco.mj_forward(model, data)  # sensors of the current state (no state change)
         self.estimate: StateEstimate = vehicle.read_estimate(data)
         self.set_reference(Hold(self.estimate.position_m.copy(), self.estimate.yaw_rad))
@@ -228,7 +233,7 @@ class Flight:
         """
         dt = self.model.opt.timestep
         t_end = self.data.time + max_time_s - 0.5 * dt
-        watch: TickWatch | None = getattr(on_control, "watch", None)
+        watch: TickWatch | None = getattr(on_control, "watch", None) if self.compiled_ticks else None
         compiled_stop = predicate is None or isinstance(predicate, (Reached, TickHook)) or predicate is LANDED
         callback = not compiled_stop or (on_control is not None and watch is None)
         loop = self._loop

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import ctypes
 import math
-import time
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -34,7 +33,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.extending import intrinsic
 
-from controller.cascade import POSITION_TICK, RATE_TICK, STATE_DTYPE, VELOCITY_TICK
+from controller.cascade import POSITION_TICK, RATE_TICK, VELOCITY_TICK
 from controller.native import call_void, fma
 from controller.landing import DETECTOR_UPDATE_ADDRESS
 from controller.trajectory import SAMPLE_TABLE_ADDRESS

@@ -140,6 +140,37 @@ def test_same_scenario_twice_same_summary():
     assert a["outcome"] == "landed" and a["sim_time_s"] > 30.0
 
 
+def _fly(path, compiled: bool, out: Path):
+    from sim.recorder import Recorder
+
+    scenario = load_scenario(path)
+    world = build_world(scenario)
+    problem, plan, routes = plan_mission(scenario, world)
+    with Recorder(out, world.model) as rec:
+        mission = Mission(scenario, world, problem, plan, routes, recorder=rec)
+        mission.flight.compiled_ticks = compiled
+        summary = mission.run()
+        rec.finish(summary)
+    for key in ("wall_time_s", "route_planning_time_s"):
+        summary.pop(key)
+    for key in [k for k in summary["plan"] if k.startswith("planning_") and k.endswith("time_s")]:
+        summary["plan"].pop(key)
+    return summary, dict(np.load(out / "telemetry.npz"))
+
+
+@pytest.mark.parametrize("name", ["paper_blocked_first", "windy_crate"])
+def test_compiled_ticks_fly_the_mission_python_ticks_fly(name, tmp_path):
+    """Estimator noise, the rover's drive (paper_blocked_first) and gusts (windy_crate): every tick's
+    work in Python, or only the ticks that need it, gives the same mission to the bit."""
+    compiled, compiled_telemetry = _fly(SUITE / f"{name}.toml", True, tmp_path / "compiled")
+    python, python_telemetry = _fly(SUITE / f"{name}.toml", False, tmp_path / "python")
+    assert compiled == python
+    assert compiled["outcome"] == "landed" and compiled["land2goal"]["outcome"] == "arrived"
+    assert compiled_telemetry.keys() == python_telemetry.keys()
+    for key, values in python_telemetry.items():
+        np.testing.assert_array_equal(compiled_telemetry[key], values, err_msg=key)
+
+
 def test_memory_slot_changes_the_route():
     scenario = load_scenario(SUITE / "memory_slot_route.toml")
     problem = landing_problem(scenario)
