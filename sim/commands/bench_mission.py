@@ -101,7 +101,9 @@ def _time_phases(mission, recorder, phases: dict) -> list:
     return restore
 
 
-def _bare_physics_realtime_factor(scenario, sim_s: float = 10.0) -> float:
+def _bare_physics_realtime_factor(scenario, sim_s: float = 10.0, rover_on_terrain: bool = False) -> float:
+    """`mj_step` alone, vehicle on the base pad at hover thrust; the rover parked (as while the
+    vehicle flies) or standing on the terrain with its wheel contacts (as while it drives)."""
     import time
 
     import mujoco
@@ -110,6 +112,7 @@ def _bare_physics_realtime_factor(scenario, sim_s: float = 10.0) -> float:
     from sim.world import build_world
 
     world = build_world(scenario)
+    world.rover_parked(not rover_on_terrain)
     vehicle = Vehicle(world.model, world.data)
     vehicle.write_thrusts(world.data, vehicle.airframe.hover_thrusts_n)
     m, d = world.model, world.data
@@ -123,7 +126,7 @@ def _bare_physics_realtime_factor(scenario, sim_s: float = 10.0) -> float:
 def _bench_one(scenario, tmp: Path, repeat: int) -> tuple[dict, dict]:
     """Rounds interleave the plain mission, the timed one and bare physics, so a burst of
     load from other processes hits them alike; each figure is the best of its rounds."""
-    best_wall, best_bare, phases, summary = float("inf"), 0.0, None, None
+    best_wall, best_bare, best_bare_drive, phases, summary = float("inf"), 0.0, 0.0, None, None
     for r in range(repeat):
         summary, _, _ = _fly(scenario, tmp / f"plain{r}", None)
         best_wall = min(best_wall, summary["wall_time_s"])
@@ -131,11 +134,21 @@ def _bench_one(scenario, tmp: Path, repeat: int) -> tuple[dict, dict]:
         if phases is None or timed_summary["wall_time_s"] < phases["wall_time_s"]:
             phases = timed_phases | {"wall_time_s": timed_summary["wall_time_s"]}
         best_bare = max(best_bare, _bare_physics_realtime_factor(scenario))
+        if (summary.get("land2goal") or {}).get("drive_time_s"):
+            best_bare_drive = max(best_bare_drive, _bare_physics_realtime_factor(scenario, rover_on_terrain=True))
     rtf = summary["sim_time_s"] / best_wall
+    # The same world in the configuration of each part of the mission, weighted by its simulated time:
+    # while the rover drives, its wheel contacts on the height field cost as much again as the flight.
+    drive_s = (summary.get("land2goal") or {}).get("drive_time_s") or 0.0
+    bare_phased = summary["sim_time_s"] / ((summary["sim_time_s"] - drive_s) / best_bare
+                                           + (drive_s / best_bare_drive if drive_s else 0.0))
     timed_wall = phases.pop("wall_time_s")
     result = {"scenario": scenario.name, "outcome": summary["outcome"], "sim_time_s": summary["sim_time_s"],
               "wall_time_s": best_wall, "realtime_factor": rtf, "ratio_to_target": rtf / TARGET_REALTIME_FACTOR,
               "bare_physics_realtime_factor": best_bare, "ratio_to_bare_physics": rtf / best_bare,
+              "bare_physics_rover_driving_realtime_factor": best_bare_drive or None,
+              "bare_physics_mission_phases_realtime_factor": bare_phased,
+              "ratio_to_bare_physics_mission_phases": rtf / bare_phased,
               "phase_wall_s": phases, "phase_fraction": {k: v / timed_wall for k, v in phases.items()},
               "timed_wall_time_s": timed_wall,
               # the rover's drive after touchdown is part of the mission and of its realtime factor
@@ -176,12 +189,16 @@ def bench(args: argparse.Namespace) -> int:
     out = {**worst, "target_realtime_factor": TARGET_REALTIME_FACTOR}
     if len(results) > 1:
         out.update(scenarios=results, min_ratio_to_bare_physics=worst["ratio_to_bare_physics"],
+                   min_ratio_to_bare_physics_mission_phases=min(r["ratio_to_bare_physics_mission_phases"]
+                                                                for r in results),
                    total_sim_time_s=sum(r["sim_time_s"] for r in results),
                    total_wall_time_s=sum(r["wall_time_s"] for r in results))
     if args.json:
         print(json.dumps(out))
     elif len(results) > 1:
-        print(f"worst ratio to bare physics: {worst['ratio_to_bare_physics']:.2f} ({worst['scenario']})")
+        phased = min(results, key=lambda r: r["ratio_to_bare_physics_mission_phases"])
+        print(f"worst ratio to bare physics: {worst['ratio_to_bare_physics']:.2f} ({worst['scenario']}); "
+              f"by mission phase: {phased['ratio_to_bare_physics_mission_phases']:.2f} ({phased['scenario']})")
     return 1 if failed else 0
 
 
@@ -192,9 +209,13 @@ def _print_one(r: dict, video: bool) -> None:
         print(f"  rover on: drove {rover['driven_m']:.1f} m in {rover['drive_time_s']:.1f} s of it ({rover['outcome']})")
     else:
         print("  rover off")
-    print(f"  bare physics, same world      {r['bare_physics_realtime_factor']:8.1f} x real time")
+    print(f"  bare physics, same world      {r['bare_physics_realtime_factor']:8.1f} x real time (rover parked)")
+    if r["bare_physics_rover_driving_realtime_factor"]:
+        print(f"  bare physics, rover on ground {r['bare_physics_rover_driving_realtime_factor']:8.1f} x real time; "
+              f"weighted by the mission's flight and drive time {r['bare_physics_mission_phases_realtime_factor']:.1f}x")
     print(f"  mission, no video             {r['realtime_factor']:8.1f} x real time "
-          f"({r['wall_time_s']:.2f} s wall; {r['ratio_to_bare_physics']:.2f} of bare physics; "
+          f"({r['wall_time_s']:.2f} s wall; {r['ratio_to_bare_physics']:.2f} of bare physics, "
+          f"{r['ratio_to_bare_physics_mission_phases']:.2f} of it by mission phase; "
           f"target {TARGET_REALTIME_FACTOR:.0f}x: {r['ratio_to_target']:.2f} of target)")
     split = ", ".join(f"{k} {100 * v:.0f}%" for k, v in r["phase_fraction"].items())
     print(f"  wall time ({r['timed_wall_time_s']:.2f} s timed run): {split}")

@@ -193,3 +193,17 @@ def test_undecidable_site_is_bad_after_one_rescan(tmp_path):
     assessed = [e for e in events if e["kind"] == "site_assessed"]
     assert all(e["undecidable"] and e["sweeps"] == 2 and "undecidable after 1 re-scan" in e["reason"]
                for e in assessed)
+
+
+def test_bench_mission_reports_the_split_and_both_bare_physics_figures(capsys):
+    assert main(["bench", "mission", str(SHORT), "--repeat", "1", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["ratio_to_bare_physics"] == pytest.approx(out["realtime_factor"] / out["bare_physics_realtime_factor"])
+    assert out["ratio_to_bare_physics_mission_phases"] == pytest.approx(
+        out["realtime_factor"] / out["bare_physics_mission_phases_realtime_factor"])
+    phases = out["phase_wall_s"]
+    assert set(phases) == {"physics", "estimate", "control", "monitors", "lidar", "assessment", "recording", "other"}
+    assert sum(phases.values()) == pytest.approx(out["timed_wall_time_s"])
+    assert phases["physics"] > 0 and phases["lidar"] > 0 and phases["monitors"] > 0
+    if out["rover"]["drive_time_s"]:
+        assert out["bare_physics_rover_driving_realtime_factor"] > 0
