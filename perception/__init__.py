@@ -1,7 +1,12 @@
 """Perception: from lidar rays to a landing decision.
 
-`lidar` casts scans with `mj_multiRay` (the only use of MuJoCo here),
-`elevation` grids the points, `assess` decides whether a site is landable.
+`lidar` casts scans with the results of `mj_multiRay`, through `raycast`, a
+compiled ray caster of our own: the terrain is height fields, and MuJoCo's
+height-field ray has no early exit at the first hit, so `raycast` marches the
+terrain cell by cell and stops there; the other geoms use its ports of
+MuJoCo's ray functions (a model with a geom type it does not handle is cast
+by `mj_multiRay` itself). `elevation` grids the points, `assess` decides
+whether a site is landable.
 This package never imports `sim`, `planner` or `controller`.
 """
 from perception.assess import AssessConfig, Assessment, Footprint, assess_site, plot_assessment

@@ -1,18 +1,36 @@
-"""A 2D scanning lidar of the Hokuyo UTM-30LX class over `mj_multiRay`.
+"""A 2D scanning lidar of the Hokuyo UTM-30LX class, cast with `mj_multiRay`'s semantics.
 
-One scan = one `mj_multiRay` call from the sensor's optical centre. The
+One scan = all beams from the sensor's optical centre, cast against the
+model's lidar-visible geoms (`RAY_GEOMGROUPS`) with the results of one
+`mj_multiRay` call (nearest hit, its distance and surface normal). The
 scanner turns its mirror once per `scan_period_s`, so beam k leaves at
 t_start + scan_period * (k-th beam angle from the start of the fan) / 360 deg;
 while the vehicle turns, each beam's direction uses the sensor attitude at
 its own time. The origin of all beams is the sensor position at mid-scan (at
 hover speeds it moves a few mm within 25 ms).
 
+The rays are cast by our own compiled code (`perception/raycast.py`), not by
+MuJoCo: the terrain is height-field tiles, and MuJoCo's ray against a height
+field tests every triangle in the rectangle under the ray's segment through
+the field's top box with no early exit at the first hit, so when the hills
+are higher than the vehicle one grazing beam costs thousands of triangle
+tests. The caster marches the ray cell by cell and stops at the first hit;
+the other geom types are ports of MuJoCo's own ray functions, with the geom
+poses read from `MjData` at every scan, so the results are `mj_multiRay`'s
+to rounding (tested against it). What stays with MuJoCo: a model with a
+visible geom type the caster does not handle (SDF) is cast with
+`mj_multiRay` itself (`Lidar._scan_multiray`, the former implementation).
+A whole scan is two compiled calls (`raycast.lidar_rays`, then
+`raycast.lidar_points` after the noise draw).
+
 MuJoCo adds no sensor errors; this module adds them, all drawn from the
 lidar's own seeded generator: Gaussian range noise, random dropouts that
 grow at grazing incidence, no return beyond `max_incidence_deg` or outside
 [min_range_m, max_range_m], and the points are placed in the world with the
 *estimated* pose (`pose_fn`), so the state estimate's error is carried into
-the point cloud exactly as on a real vehicle.
+the point cloud exactly as on a real vehicle. The draws per scan are
+`rng.random(beams)` then `rng.normal(0, range_noise_m, returns)`, in that
+order, whichever path casts the rays.
 """
 from __future__ import annotations
 
@@ -23,6 +41,7 @@ from typing import Callable
 import mujoco
 import numpy as np
 
+from perception import raycast
 from perception.config import PerceptionError, require_int, require_range
 from perception.pose import Pose, interpolate, quat_from_rotvec, quat_multiply
 
@@ -116,7 +135,9 @@ class Lidar:
 
     Poses passed in (`pose_fn`, `true_pose_fn`) are poses of the site's root
     body (the vehicle body the state estimate describes); the fixed mount
-    offset of the site is read from the model once here.
+    offset of the site is read from the model once here, and so are the
+    geometry and visibility of the geoms the beams can hit (their poses are
+    read from `data` at every scan).
     """
 
     def __init__(self, model: mujoco.MjModel, config: LidarConfig = LidarConfig(), site: str = "lidar"):
@@ -135,8 +156,14 @@ class Lidar:
         self._geomid = np.zeros(n, dtype=np.int32)
         self._dist = np.zeros(n)
         self._normal = np.zeros(3 * n)
+        self._beams = np.zeros((n, 3))   # the true beam directions of the last scan, in the world
+        self._hit = np.zeros(n, dtype=np.bool_)
         self._cos_max_incidence = math.cos(math.radians(config.max_incidence_deg))
         self.rng = np.random.default_rng(config.seed)
+        # The compiled caster (perception/raycast.py); None: `mj_multiRay` (a visible geom
+        # type the caster does not handle). Tests set it to None to compare with MuJoCo.
+        caster = raycast.RayCaster(model, RAY_GEOMGROUPS)
+        self._caster = caster if caster.supported else None
 
     def true_pose_fn(self, data: mujoco.MjData) -> PoseFn:
         """The root body's true pose near `data.time`, extrapolated with its twist."""
@@ -154,6 +181,35 @@ class Lidar:
         scan comes from `true_pose_fn` if given (kinematic sweeps), else it
         is extrapolated from `data` (the flying vehicle).
         """
+        if self._caster is None:
+            return self._scan_multiray(data, t_start_s, pose_fn, true_pose_fn)
+        cfg = self.config
+        t_end_s = t_start_s + cfg.scan_period_s
+        truth = true_pose_fn or self.true_pose_fn(data)
+        start, end = truth(t_start_s), truth(t_end_s)
+        # The random draws, in the order of `_scan_multiray`: one uniform per beam, then one
+        # Gaussian per return.
+        uniform = self.rng.random(cfg.beams)
+        mount = self.mount
+        returns = raycast.lidar_rays(
+            _vec(start.position_m), _vec(start.quat_wxyz), _vec(end.position_m), _vec(end.quat_wxyz),
+            mount.position_m, mount.quat_wxyz, self._directions, self._fraction, uniform,
+            float(cfg.min_range_m), float(cfg.max_range_m), self._cos_max_incidence, float(cfg.dropout_prob),
+            float(cfg.grazing_dropout_prob), *self._caster.tables, data.geom_xpos, data.geom_xmat,
+            self._beams, self._geomid, self._dist, self._normal.reshape(-1, 3), self._hit)
+        noise = self.rng.normal(0.0, cfg.range_noise_m, returns)
+        est_start, est_end = pose_fn(t_start_s), pose_fn(t_end_s)
+        ranges, points, origin = raycast.lidar_points(
+            _vec(est_start.position_m), _vec(est_start.quat_wxyz), _vec(est_end.position_m),
+            _vec(est_end.quat_wxyz), mount.position_m, mount.quat_wxyz, self._directions, self._fraction,
+            self._hit, self._dist, noise)
+        return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
+                    points_m=points, origin_m=origin)
+
+    def _scan_multiray(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
+                       true_pose_fn: PoseFn | None) -> Scan:
+        """`scan` with one `mj_multiRay` call and numpy around it (the reference the
+        compiled scan is tested against, and the path for models it does not handle)."""
         cfg = self.config
         t_end_s = t_start_s + cfg.scan_period_s
         truth = true_pose_fn or self.true_pose_fn(data)
@@ -196,6 +252,11 @@ def constant_twist_pose_fn(pose: Pose, velocity_mps: np.ndarray, angular_velocit
         return Pose(position + v * dt, quat_multiply(quat, turn) if body_rates else quat_multiply(turn, quat))
 
     return at
+
+
+def _vec(x) -> np.ndarray:
+    """A pose component as the compiled scan takes it: contiguous float64 (no copy if it is)."""
+    return np.ascontiguousarray(x, dtype=np.float64)
 
 
 def _mount_in_root(model: mujoco.MjModel, site_id: int) -> Pose:

@@ -38,8 +38,43 @@ def warm_up_controller() -> float:
     return time.perf_counter() - t0
 
 
+def warm_up_lidar() -> float:
+    """One scan and one plain cast in a small world with every geom type the lidar's ray
+    caster handles (perception/raycast.py: `lidar_rays`, `lidar_points`, `_cast`)."""
+    import mujoco
+    import numpy as np
+
+    from perception.lidar import Lidar, LidarConfig
+    from perception.pose import Pose, quat_from_yaw
+
+    t0 = time.perf_counter()
+    spec = mujoco.MjSpec()
+    x = np.linspace(-4.0, 4.0, 9)
+    spec.add_hfield(name="ground", size=[4.0, 4.0, 1.0, 0.5], nrow=9, ncol=9,
+                    userdata=(0.5 + 0.5 * np.sin(x)[:, None] * np.cos(x)[None, :]).ravel().tolist())
+    spec.add_mesh(name="rock", uservert=[0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1])
+    world = spec.worldbody
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="ground")
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], pos=[0, 0, -1])
+    for kind, pos in ((mujoco.mjtGeom.mjGEOM_BOX, [1, 0, 1.5]), (mujoco.mjtGeom.mjGEOM_SPHERE, [-1, 0, 1.5]),
+                      (mujoco.mjtGeom.mjGEOM_CAPSULE, [0, 1, 1.5]), (mujoco.mjtGeom.mjGEOM_CYLINDER, [0, -1, 1.5]),
+                      (mujoco.mjtGeom.mjGEOM_ELLIPSOID, [2, 2, 1.5])):
+        world.add_body(pos=pos).add_geom(type=kind, size=[0.2, 0.3, 0.25])
+    world.add_body(pos=[-2, -2, 1.2]).add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="rock")
+    world.add_body(name="sensor", mocap=True).add_site(name="lidar")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    lidar = Lidar(model, LidarConfig(beams=181))
+    pose = Pose(np.array([0.0, 0.0, 3.0]), quat_from_yaw(0.3))
+    lidar.scan(data, 0.0, lambda t: pose, lambda t: pose)
+    lidar._caster.cast(data, pose.position_m, lidar._beams, 30.0)
+    return time.perf_counter() - t0
+
+
 def warm_up_kernels() -> dict[str, float]:
-    return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact"), "controller_s": warm_up_controller()}
+    return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact"), "controller_s": warm_up_controller(),
+            "lidar_s": warm_up_lidar()}
 
 
 def main() -> int:
