@@ -649,10 +649,14 @@ class Mission:
         if sphere >= EXACT_CLEARANCE_WITHIN_M:
             self.min_clearance_m = min(self.min_clearance_m, sphere)
             return
-        for s in self._structure_geom_ids:
-            for g in self._vehicle_geom_ids:
-                distance = mujoco.mj_geomDistance(w.model, w.data, int(g), int(s), EXACT_CLEARANCE_WITHIN_M + 1.0, None)
-                self.min_clearance_m = min(self.min_clearance_m, float(distance))
+        # Pairs whose bounding spheres are no closer than the minimum so far cannot lower it.
+        m, d = w.model, w.data
+        s_ids, g_ids = self._structure_geom_ids, self._vehicle_geom_ids
+        bound = (np.linalg.norm(d.geom_xpos[s_ids][:, None] - d.geom_xpos[g_ids][None], axis=2)
+                 - m.geom_rbound[s_ids][:, None] - m.geom_rbound[g_ids][None])
+        for i, j in zip(*np.nonzero(bound < self.min_clearance_m)):
+            distance = mujoco.mj_geomDistance(m, d, int(g_ids[j]), int(s_ids[i]), EXACT_CLEARANCE_WITHIN_M + 1.0, None)
+            self.min_clearance_m = min(self.min_clearance_m, float(distance))
 
     def _record(self, flight, t: float, thrust: np.ndarray) -> None:
         d = self.world.data
