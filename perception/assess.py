@@ -19,8 +19,17 @@ against the vehicle's limits:
 Thresholds work on cell means, not on raw points, so range noise does not
 raise false alarms; under the feet a cell's step is raised by `peak_spread_k`
 times its spread beyond the site's noise floor, because a 5 cm cell mean
-averages a rock's peak down below what a 2 cm foot stands on. The best landable candidate (lowest landing cost) wins;
-if none is landable the reason is that of the candidate closest to passing.
+averages a rock's peak down below what a 2 cm foot stands on. A cell across
+a zone border is judged, zone by zone, on the returns of its sub-cells
+(`ElevationMap.sub_stats`) inside that zone, and a sub-cell whose mean stands
+out of its cell's is judged on its own too. Belly and rotor heights are judged
+`margin_sigmas` standard errors of their mean on the unsafe side. The
+positional margin grows with the estimate's reported uncertainty
+(`positional_margin_m`). The best landable
+candidate (lowest landing cost) wins; when no grid candidate passes, the grid
+points that could pass somewhere in their grid cell are refined on a finer
+grid (`refine_step_m`) first. If none is landable the reason is that of the
+candidate closest to passing.
 """
 from __future__ import annotations
 
@@ -33,12 +42,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from perception.config import PerceptionError, require_int, require_range
-from perception.elevation import ElevationMap
+from perception.elevation import SUB, ElevationMap
 
 TUKEY_C = 2.0  # residuals beyond 2 scales get no weight: a step of a few cm must not tilt the plane
 HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding it are looked for
-REFINED_HYPOTHESES = 6
-NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter  # best plane hypotheses per candidate that are refined and compared
+REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
+NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter
+REFINE_LEVELS = 2  # margin reductions a grid candidate is tried with to rank it for refinement
 
 
 @dataclass(frozen=True)
@@ -90,6 +100,10 @@ class AssessConfig:
     plane_cell_m: float = 0.1         # cell size the plane is fitted on (block means of map cells)
     shift_radius_m: float = 0.2
     shift_step_m: float = 0.05
+    # When no grid candidate passes: the grid points that could pass somewhere in their grid cell are
+    # refined on this finer grid over that cell (0: no refinement), at most refine_candidates of them.
+    refine_step_m: float = 0.01
+    refine_candidates: int = 6
     inlier_scale_m: float = 0.01      # residual scale of the plane fit (block-mean noise); a 5 cm step is 5 of it
     plane_iterations: int = 5
     ransac_hypotheses: int = 256
@@ -100,7 +114,8 @@ class AssessConfig:
     # error shifts the map by about the sensor range times it (relative to the position the vehicle then
     # lands with) and tilts it, a position error (drift, jitter) moves the touchdown. The footprint margin
     # grows with both, hypot(footprint margin, margin_sigmas * that offset's sigma), and the slope limit
-    # shrinks by margin_sigmas attitude sigmas.
+    # shrinks by margin_sigmas attitude sigmas. margin_sigmas is also how many standard errors the belly
+    # and rotor heights are raised by, and the allowance a distinct sub-cell is judged with.
     attitude_sigma_rad: float = 0.0
     position_sigma_m: float = 0.0
     margin_sigmas: float = 1.5
@@ -116,6 +131,11 @@ class AssessConfig:
         require_range("plane_cell_m", self.plane_cell_m, 0.0, 1.0, lo_open=True)
         require_range("shift_radius_m", self.shift_radius_m, 0.0, 10.0)
         require_range("shift_step_m", self.shift_step_m, 0.0, 10.0, lo_open=True)
+        require_range("refine_step_m", self.refine_step_m, 0.0, self.shift_step_m)
+        if 0.0 < self.refine_step_m < 0.1 * self.shift_step_m:
+            raise PerceptionError(f"refine_step_m: must be 0 or >= shift_step_m / 10 "
+                                  f"({0.1 * self.shift_step_m}), got {self.refine_step_m}")
+        require_int("refine_candidates", self.refine_candidates, lo=1)
         require_range("inlier_scale_m", self.inlier_scale_m, 0.0, 1.0, lo_open=True)
         require_int("plane_iterations", self.plane_iterations, lo=1)
         require_int("ransac_hypotheses", self.ransac_hypotheses, lo=1)
@@ -173,68 +193,256 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
             f"around {tuple(nominal)} does not fit in the map (half_size_m {elevation_map.half_size_m} m "
             f"around {tuple(elevation_map.center_xy)})")
 
+    site = _site_cells(elevation_map, nominal, reach, footprint.radius_m + config.shift_radius_m, config)
+    centers = _candidate_centers(nominal, config)
+    ev = _evaluate(site, centers, _planes(site, centers, fit_radius, footprint, config), footprint, config)
+    if not ev["landable"].any() and config.refine_step_m > 0:
+        # The grid may miss a spot between its points: look between the grid points that could still
+        # pass somewhere in their grid cell (docs/perception.md, "Local candidate refinement").
+        fine = _refined_centers(site, centers, ev, footprint, config)
+        if len(fine):
+            fine_ev = _evaluate(site, fine, _planes(site, fine, fit_radius, footprint, config), footprint, config)
+            centers = np.concatenate([centers, fine])
+            ev = {k: np.concatenate([v, fine_ev[k]]) if k != "m" and k != "usage" else
+                  {kk: np.concatenate([vv, fine_ev[k][kk]]) for kk, vv in v.items()} for k, v in ev.items()}
+    return _verdict(elevation_map, site, nominal, centers, ev, footprint, config)
+
+
+def _site_cells(elevation_map: ElevationMap, nominal: np.ndarray, reach: float, zone_reach: float,
+                config: AssessConfig) -> dict:
+    """The map cells any candidate footprint can touch (within `zone_reach` of the nominal centre), their
+    sub-cells, and the plane-fit blocks within `reach`, flattened, with what the checks need."""
     cx, cy = elevation_map.cell_centers()
-    near = np.hypot(cx - nominal[0], cy - nominal[1]) <= reach + elevation_map.cell_m
-    x, y = cx[near], cy[near]
+    dist = np.hypot(cx - nominal[0], cy - nominal[1])
     known_grid = elevation_map.count >= config.min_points_per_cell
     mean_grid = np.where(known_grid, elevation_map.mean, np.nan)
-    z = mean_grid[near]
-    known = known_grid[near]
-    peak_excess = _peak_excess(np.where(known_grid, elevation_map.spread, np.nan)[near], elevation_map.count[near])
-    hole_low = _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near]
-
-    centers = _candidate_centers(nominal, config)
-    dx = x[None, :] - centers[:, :1]
-    dy = y[None, :] - centers[:, 1:]
-    r = np.hypot(dx, dy)
-    in_footprint = r <= footprint.radius_m
-    used = in_footprint & known[None, :]
-    coverage = used.sum(1) / np.maximum(in_footprint.sum(1), 1)
-
+    spread_grid = np.where(known_grid, elevation_map.spread, np.nan)
+    floor = _noise_floor(spread_grid[dist <= reach + elevation_map.cell_m])
+    near = dist <= zone_reach + elevation_map.cell_m
     # The plane is fitted on coarser cells (block means): as good for a plane, several times cheaper.
     px, py, pz, pknown = _blocks(elevation_map, config)
     pnear = np.hypot(px - nominal[0], py - nominal[1]) <= reach + config.plane_cell_m
-    px, py, pz, pknown = px[pnear], py[pnear], pz[pnear], pknown[pnear]
+    count, mean = elevation_map.count[near], mean_grid[near]
+
+    # Sub-cells (SUB x SUB per cell), rows = cells, columns = sub-cells.
+    n = elevation_map.cells
+    sub = [a.reshape(n, SUB, n, SUB).transpose(0, 2, 1, 3)[near].reshape(-1, SUB * SUB).astype(float)
+           for a in elevation_map.sub_stats()]
+    offsets = ((np.arange(SUB) + 0.5) / SUB - 0.5) * elevation_map.cell_m
+    sub_dy, sub_dx = (v.ravel() for v in np.meshgrid(offsets, offsets, indexing="ij"))
+    sub_n = sub[0]
+    sub_enough = sub_n >= config.min_points_per_cell
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sub_mean = np.where(sub_enough, sub[1] / sub_n + elevation_map.z_ref, np.nan)
+    # A sub-cell whose mean stands out of its cell's by more than margin_sigmas of its own noise holds
+    # structure the cell mean averages away (a block's edge, a rock's flank): it is judged on its own.
+    sub_noise = config.margin_sigmas * floor / np.sqrt(np.maximum(sub_n, 1))
+    distinct = sub_enough & known_grid[near][:, None] & (np.abs(sub_mean - mean[:, None]) > sub_noise)
+    cell_i, sub_j = np.nonzero(distinct)
+    return {
+        "nominal": nominal, "near": near, "floor": floor,
+        "x": cx[near], "y": cy[near], "z": mean, "known": known_grid[near], "count": count,
+        "peak_excess": _peak_excess(spread_grid[near], count, floor),
+        "hole_low": _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near],
+        "sub_n": sub_n, "sub_sum": sub[1], "sub_sumsq": sub[2], "z_ref": elevation_map.z_ref,
+        "sub_dx": sub_dx, "sub_dy": sub_dy, "sub_reach": float(np.hypot(offsets[0], offsets[0])),
+        "distinct_cell": cell_i, "distinct_dx": sub_dx[sub_j], "distinct_dy": sub_dy[sub_j],
+        "distinct_mean": sub_mean[cell_i, sub_j], "distinct_noise": sub_noise[cell_i, sub_j],
+        "px": px[pnear], "py": py[pnear], "pz": np.where(pknown[pnear], pz[pnear], 0.0), "pknown": pknown[pnear],
+    }
+
+
+def _planes(site: dict, centers: np.ndarray, fit_radius: float, footprint: Footprint,
+            config: AssessConfig) -> np.ndarray:
+    px, py, pknown = site["px"], site["py"], site["pknown"]
     fitted = (np.hypot(px[None, :] - centers[:, :1], py[None, :] - centers[:, 1:]) <= fit_radius) & pknown[None, :]
-    plane = _robust_planes(px, py, np.where(pknown, pz, 0.0), pknown, centers, fitted, footprint.radius_m, config)
-    residual = z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])
-    residual = np.where(used, residual, np.nan)
+    return _robust_planes(px, py, site["pz"], pknown, centers, fitted, footprint.radius_m, config)
+
+
+def _zone(r: np.ndarray, footprint: Footprint) -> np.ndarray:
+    """Zone of a distance from the touchdown point: 0 belly, 1 feet, 2 rotors, 3 outside the footprint."""
+    return ((r >= footprint.belly_radius_m).astype(np.int8) + (r > footprint.feet_outer_radius_m)
+            + (r > footprint.radius_m))
+
+
+def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Footprint,
+              config: AssessConfig, sub_cells: bool = True) -> dict:
+    """Metrics, limit usage and verdict of every candidate touchdown point (rows of `centers`) on its plane.
+
+    A cell belongs to the zone its centre lies in. With `sub_cells`, a cell across a zone border is judged,
+    for each zone its sub-cells reach, on the returns of those sub-cells alone (when they hold at least
+    `min_points_per_cell`; else the whole cell, in its centre's zone only), and every distinct sub-cell
+    (`_site_cells`) is judged on its own as well, less margin_sigmas of its noise.
+    """
+    x, y, z, known = site["x"], site["y"], site["z"], site["known"]
+    dx = x[None, :] - centers[:, :1]
+    dy = y[None, :] - centers[:, 1:]
+    r = np.hypot(dx, dy)
+    zone = _zone(r, footprint)
+    in_footprint = zone < 3
+    used = in_footprint & known[None, :]
+    coverage = used.sum(1) / np.maximum(in_footprint.sum(1), 1)
+    level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
+    residual = np.where(used, z[None, :] - level, np.nan)
     # A lidar shadow hides what lies below the line of sight past its occluder, so an
     # unknown cell may hide a drop down to the lowest known height around its hole (the
     # ground behind a ledge), never something taller than the visible occluder. Feet are
     # checked against that drop; unknown cells never count as coverage.
-    level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
-    hidden_drop = np.where(in_footprint & ~known[None, :], hole_low[None, :] - level, np.nan)
-    deviation = np.fmax(np.abs(residual) + config.peak_spread_k * peak_excess[None, :], np.abs(hidden_drop))
-    # Cells belong to zones by their centres; the footprint margin covers the cell size.
-    belly = r < footprint.belly_radius_m
-    feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
-    rotor = r > footprint.feet_outer_radius_m
+    hidden_drop = np.where(in_footprint & ~known[None, :], site["hole_low"][None, :] - level, np.nan)
+    # Value margins: belly and rotor heights are judged margin_sigmas standard errors of their cell's
+    # mean on the unsafe side (feet cells are not: see docs/perception.md, "Value margins").
+    sigma = site["floor"] / np.sqrt(np.maximum(site["count"], 1))
+    values = [residual + config.margin_sigmas * sigma[None, :],
+              np.fmax(np.abs(residual) + config.peak_spread_k * site["peak_excess"][None, :], np.abs(hidden_drop)),
+              residual + config.margin_sigmas * sigma[None, :]]
+    if sub_cells:
+        border = np.zeros_like(in_footprint)
+        for edge in (footprint.belly_radius_m, footprint.feet_outer_radius_m, footprint.radius_m):
+            border |= np.abs(r - edge) < site["sub_reach"]
+        zone = np.where(border, 4, zone)  # judged below, sub-cell by sub-cell
+    with _quiet_nan_warnings():
+        worst = [_nanmax(np.where(zone == k, v, np.nan)) for k, v in enumerate(values)]
+    if sub_cells:
+        worst = [np.fmax(w, b) for w, b in zip(worst, _border_cells(site, centers, plane, border, footprint,
+                                                                     config, values, hidden_drop))]
+        worst = [np.fmax(w, d) for w, d in zip(worst, _distinct_subcells(site, centers, plane, footprint))]
     support = r <= footprint.feet_outer_radius_m
-
     with _quiet_nan_warnings():
         m = {
             "coverage": coverage,
             "slope_deg": np.degrees(np.arctan(np.hypot(plane[:, 0], plane[:, 1]))),
             "roughness_m": np.sqrt(np.nanmean(np.where(support, residual, np.nan) ** 2, axis=1)),
-            "max_step_m": _nanmax(np.where(feet, deviation, np.nan)),
-            "max_belly_height_m": _nanmax(np.where(belly, residual, np.nan)),
-            "max_rotor_height_m": _nanmax(np.where(rotor, residual, np.nan)),
+            "max_step_m": np.where(np.isfinite(worst[1]), worst[1], 0.0),
+            "max_belly_height_m": np.where(np.isfinite(worst[0]), worst[0], 0.0),
+            "max_rotor_height_m": np.where(np.isfinite(worst[2]), worst[2], 0.0),
         }
-    limits = {
+    limits = _limits(footprint, config)
+    # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
+    judged = dict(m, slope_deg=m["slope_deg"] + math.degrees(config.margin_sigmas * config.attitude_sigma_rad))
+    usage = {k: judged[k] / v if v > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k, v in limits.items()}
+    worst_usage = np.max(np.stack(list(usage.values())), axis=0)
+    decidable = coverage >= config.min_coverage
+    return {"plane": plane, "used": used, "in_footprint": in_footprint, "coverage": coverage, "m": m,
+            "usage": usage, "worst_usage": worst_usage, "decidable": decidable,
+            "landable": decidable & (worst_usage <= 1.0)}
+
+
+def _border_cells(site: dict, centers: np.ndarray, plane: np.ndarray, border: np.ndarray, footprint: Footprint,
+                  config: AssessConfig, values: list, hidden_drop: np.ndarray) -> list:
+    """Per candidate and zone, the worst value of the cells across a zone border (`border`), each judged
+    in every zone its sub-cells lie in on those sub-cells' returns (whole-cell values where too few)."""
+    k, i = np.nonzero(border)
+    out = [np.full(len(centers), np.nan) for _ in range(3)]
+    if not len(k):
+        return out
+    sx = site["x"][i][:, None] + site["sub_dx"] - centers[k, :1]
+    sy = site["y"][i][:, None] + site["sub_dy"] - centers[k, 1:]
+    sub_zone = _zone(np.hypot(sx, sy), footprint)
+    cdx, cdy = site["x"][i] - centers[k, 0], site["y"][i] - centers[k, 1]
+    centre_zone = _zone(np.hypot(cdx, cdy), footprint)
+    level = plane[k, 0] * cdx + plane[k, 1] * cdy + plane[k, 2]
+    n_all, s_all, q_all = site["sub_n"][i], site["sub_sum"][i], site["sub_sumsq"][i]
+    for zone in range(3):
+        inside = sub_zone == zone
+        n = np.where(inside, n_all, 0.0).sum(1)
+        enough = n >= config.min_points_per_cell
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mean = np.where(inside, s_all, 0.0).sum(1) / n
+            spread = np.sqrt(np.maximum(np.where(inside, q_all, 0.0).sum(1) / n - mean * mean, 0.0))
+        res = mean + site["z_ref"] - level
+        if zone == 1:
+            v = np.abs(res) + config.peak_spread_k * _peak_excess(spread, n, site["floor"])
+        else:
+            v = res + config.margin_sigmas * site["floor"] / np.sqrt(np.maximum(n, 1))
+        # Too few returns inside: the whole cell's value, in the zone of its centre only.
+        v = np.where(enough, v, np.where(centre_zone == zone, values[zone][k, i], np.nan))
+        if zone == 1:  # a shadow's hidden drop stays with the cell's centre
+            v = np.fmax(v, np.where(centre_zone == zone, np.abs(hidden_drop[k, i]), np.nan))
+        ok = np.isfinite(v)
+        np.fmax.at(out[zone], k[ok], v[ok])
+    return out
+
+
+def _distinct_subcells(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Footprint) -> list:
+    """Per candidate and zone, the worst distinct sub-cell (`_site_cells`), less margin_sigmas of its noise."""
+    i = site["distinct_cell"]
+    out = [np.full(len(centers), np.nan) for _ in range(3)]
+    if not len(i):
+        return out
+    sx = site["x"][i][None, :] + site["distinct_dx"][None, :] - centers[:, :1]
+    sy = site["y"][i][None, :] + site["distinct_dy"][None, :] - centers[:, 1:]
+    zone = _zone(np.hypot(sx, sy), footprint)
+    res = site["distinct_mean"][None, :] - (plane[:, :1] * sx + plane[:, 1:2] * sy + plane[:, 2:])
+    noise = site["distinct_noise"][None, :]
+    with _quiet_nan_warnings():
+        for k, v in ((0, res - noise), (1, np.abs(res) - noise), (2, res - noise)):
+            out[k] = np.nanmax(np.where(zone == k, v, np.nan), axis=1)
+    return out
+
+
+def _limits(footprint: Footprint, config: AssessConfig) -> dict:
+    return {
         "slope_deg": config.max_slope_deg,
         "max_step_m": config.max_foot_step_m,
         "max_belly_height_m": footprint.belly_clearance_m - config.clearance_margin_m,
         "max_rotor_height_m": footprint.rotor_clearance_m - config.clearance_margin_m,
         "roughness_m": config.max_roughness_m,
     }
+
+
+def _refined_centers(site: dict, centers: np.ndarray, ev: dict, footprint: Footprint,
+                     config: AssessConfig) -> np.ndarray:
+    """Touchdown points between the grid points, around the grid points that could still pass in their
+    grid cell.
+
+    A footprint moved by d has every zone inside the same zone of the unmoved footprint widened by d, so a
+    point within d of a grid point can only pass if the grid point passes with its margin reduced by d (on
+    about the same plane). The grid points are ranked by the smallest reduction, in REFINE_LEVELS steps up
+    to the half diagonal of their grid cell, they pass with (cell centres only, for speed); the best
+    `refine_candidates` of them are refined on a `refine_step_m` grid over their cell, within the shift
+    radius. Grid points just outside the shift circle count too (with the plane of the nearest
+    candidate): their cells reach into it.
+    """
+    d = config.shift_step_m / math.sqrt(2.0)
+    nominal = site["nominal"]
+    outer = _candidate_centers(nominal, dataclasses.replace(config, shift_radius_m=config.shift_radius_m + d))
+    outer = outer[np.hypot(*(outer - nominal).T) > config.shift_radius_m + 1e-9]
+    points = np.concatenate([centers, outer])
+    nearest = np.argmin(np.hypot(outer[:, None, 0] - centers[None, :, 0], outer[:, None, 1] - centers[None, :, 1]),
+                        axis=1)
+    a, b, c = ev["plane"][nearest].T
+    moved = outer - centers[nearest]
+    plane = np.concatenate([ev["plane"], np.stack([a, b, c + a * moved[:, 0] + b * moved[:, 1]], axis=1)])
+    decidable = np.concatenate([ev["decidable"], np.ones(len(outer), bool)])
+    need = np.full(len(points), np.inf)
+    usage_at_need = np.full(len(points), np.inf)
+    for j in range(REFINE_LEVELS, 0, -1):
+        loose = dataclasses.replace(footprint, margin_m=max(0.0, footprint.margin_m - d * j / REFINE_LEVELS))
+        near = _evaluate(site, points, plane, loose, config, sub_cells=False)
+        ok = near["landable"] & decidable
+        need = np.where(ok, j, need)
+        usage_at_need = np.where(ok, near["worst_usage"], usage_at_need)
+    hopeful = np.flatnonzero(np.isfinite(need))
+    if not len(hopeful):
+        return np.empty((0, 2))
+    order = np.lexsort((usage_at_need[hopeful], need[hopeful]))
+    seeds = points[hopeful[order[:config.refine_candidates]]]
+    k = int(math.floor(0.5 * config.shift_step_m / config.refine_step_m + 1e-9))
+    g = np.arange(-k, k + 1) * config.refine_step_m
+    ox, oy = np.meshgrid(g, g)
+    offsets = np.stack([ox.ravel(), oy.ravel()], axis=1)
+    offsets = offsets[np.any(offsets != 0.0, axis=1)]
+    fine = (seeds[:, None, :] + offsets[None, :, :]).reshape(-1, 2)
+    return fine[np.hypot(*(fine - nominal).T) <= config.shift_radius_m + 1e-9]
+
+
+def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, centers: np.ndarray, ev: dict,
+             footprint: Footprint, config: AssessConfig) -> Assessment:
+    """The landable candidate with the lowest landing cost, else the one closest to passing."""
+    m, usage, worst_usage, coverage = ev["m"], ev["usage"], ev["worst_usage"], ev["coverage"]
+    decidable, landable, plane, used = ev["decidable"], ev["landable"], ev["plane"], ev["used"]
+    limits = _limits(footprint, config)
     shift = np.hypot(*(centers - nominal).T)
-    # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
-    judged = dict(m, slope_deg=m["slope_deg"] + math.degrees(config.margin_sigmas * config.attitude_sigma_rad))
-    usage = {k: judged[k] / v if v > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k, v in limits.items()}
-    worst_usage = np.max(np.stack(list(usage.values())), axis=0)
-    decidable = coverage >= config.min_coverage
-    landable = decidable & (worst_usage <= 1.0)
     cost = 1.0 + np.sum(np.stack(list(usage.values())), axis=0) + (
         shift / config.shift_radius_m if config.shift_radius_m > 0 else 0.0)
 
@@ -260,8 +468,8 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
         "shift_m": float(shift[best]),
         "margin_m": float(footprint.margin_m),
         "known_cells": int(used[best].sum()),
-        "footprint_cells": int(in_footprint[best].sum()),
-        "points": int(elevation_map.count[near][used[best]].sum()),
+        "footprint_cells": int(ev["in_footprint"][best].sum()),
+        "points": int(elevation_map.count[site["near"]][used[best]].sum()),
         "plane_normal": _unit([-a, -b, 1.0]) if np.isfinite(c) else None,
         "limits": {k: float(v) for k, v in limits.items()} | {"min_coverage": config.min_coverage},
     })
@@ -304,18 +512,21 @@ def _blocks(elevation_map: ElevationMap, config: AssessConfig):
         return x, y, np.where(known, total / count, np.nan), known
 
 
-def _peak_excess(spread: np.ndarray, count: np.ndarray) -> np.ndarray:
+def _noise_floor(spread: np.ndarray) -> float:
+    """The median spread of the known cells around the site: most cells are level ground, so it holds
+    range noise and pose jitter without knowing the lidar's configuration."""
+    finite = np.isfinite(spread)
+    return float(np.median(spread[finite])) if finite.any() else 0.0
+
+
+def _peak_excess(spread: np.ndarray, count: np.ndarray, floor: float) -> np.ndarray:
     """Per cell, the part of its height spread that the range noise does not explain (m, 0 where unknown);
-    `count` is the cell's number of returns.
+    `count` is the cell's number of returns, `floor` the noise floor (`_noise_floor`).
 
     A cell mean averages a rock's peak or a step's top edge down; the cell's
-    spread beyond the noise floor is the height variation inside it. The
-    noise floor is the median spread of the known cells around the site:
-    most cells are level ground, so it holds range noise and pose jitter
-    without knowing the lidar's configuration.
+    spread beyond the noise floor is the height variation inside it.
     """
     finite = np.isfinite(spread)
-    floor = float(np.median(spread[finite])) if finite.any() else 0.0
     # The sample variance of n noisy points scatters by sqrt(2 / (n - 1)) of the noise variance:
     # a sparse level cell must not read as a peak because its few returns happened to spread.
     noise_var = floor * floor * (1.0 + NOISE_VARIANCE_SIGMAS * np.sqrt(2.0 / np.maximum(count - 1, 1)))

@@ -16,6 +16,8 @@ import numpy as np
 from perception.config import PerceptionError, require_range
 from perception.lidar import Scan
 
+SUB = 2  # sub-cells per cell side kept as well (2.5 cm for the default 5 cm cells)
+
 
 class ElevationMap:
     def __init__(self, center_xy: tuple[float, float], half_size_m: float = 1.5, cell_m: float = 0.05,
@@ -34,6 +36,12 @@ class ElevationMap:
         self.count = np.zeros(shape, dtype=np.int64)
         self._sum = np.zeros(shape)
         self._sumsq = np.zeros(shape)
+        # The same sums on cells of half the size (SUB x SUB per cell): where inside a cell its returns lie,
+        # for the assessor's zone boundaries (`sub_stats`).
+        sub = (SUB * self.cells, SUB * self.cells)
+        self._sub_count = np.zeros(sub, dtype=np.int64)
+        self._sub_sum = np.zeros(sub)
+        self._sub_sumsq = np.zeros(sub)
         self._z_ref: float | None = None  # sums are kept about it, for precision far from z = 0
         self.points_added = 0
         self._range_sum = 0.0  # sensor-to-point distances of the points fused with their sensor origin
@@ -58,6 +66,14 @@ class ElevationMap:
         self.count += np.bincount(flat, minlength=size).reshape(self.count.shape)
         self._sum += np.bincount(flat, weights=dz, minlength=size).reshape(self.count.shape)
         self._sumsq += np.bincount(flat, weights=dz * dz, minlength=size).reshape(self.count.shape)
+        n = SUB * self.cells
+        parent = ij[inside] * SUB  # sub-cells nest in their cell whatever the rounding at a cell border
+        sub_ij = np.clip(np.floor((points[inside, :2] - self.origin_xy) / (self.cell_m / SUB)).astype(np.int64),
+                         parent, parent + SUB - 1)
+        sub_flat = sub_ij[:, 1] * n + sub_ij[:, 0]
+        self._sub_count += np.bincount(sub_flat, minlength=n * n).reshape(self._sub_count.shape)
+        self._sub_sum += np.bincount(sub_flat, weights=dz, minlength=n * n).reshape(self._sub_count.shape)
+        self._sub_sumsq += np.bincount(sub_flat, weights=dz * dz, minlength=n * n).reshape(self._sub_count.shape)
         self.points_added += int(inside.sum())
         if origin_m is not None:
             self._range_sum += float(np.linalg.norm(points[inside] - np.asarray(origin_m, float), axis=1).sum())
@@ -85,6 +101,16 @@ class ElevationMap:
             m = self._sum / self.count
             var = np.maximum(self._sumsq / self.count - m * m, 0.0)
         return np.where(self.count > 0, np.sqrt(var), np.nan)
+
+    def sub_stats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Count, sum and sum of squares of the heights (about `z_ref`) on sub-cells of `cell_m / SUB`,
+        each (SUB * cells, SUB * cells) indexed [iy, ix]; sub-cell (iy, ix) lies in cell (iy // SUB, ix // SUB)."""
+        return self._sub_count, self._sub_sum, self._sub_sumsq
+
+    @property
+    def z_ref(self) -> float:
+        """The height the sums are kept about (0 before the first point)."""
+        return self._z_ref or 0.0
 
     def cell_centers(self) -> tuple[np.ndarray, np.ndarray]:
         """x and y of the cell centres, each (cells, cells) indexed [iy, ix]."""

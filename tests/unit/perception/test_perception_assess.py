@@ -28,7 +28,9 @@ def test_flat_ground_is_landable_at_the_nominal_centre(footprint):
     assert a.landable and not a.undecidable and a.reason == ""
     assert a.touchdown_xyz == pytest.approx((3.0, -2.0, 7.0), abs=0.01)
     assert a.metrics["slope_deg"] < 1.0 and a.metrics["coverage"] == pytest.approx(1.0)
-    assert 1.0 <= a.landing_cost < 1.5 and a.confidence > 0.8
+    # Above 1 by the noise: the steps and heights a noisy pad reads, belly and rotor heights judged a few
+    # standard errors on the unsafe side.
+    assert 1.0 <= a.landing_cost < 1.75 and a.confidence > 0.8
 
 
 @pytest.mark.parametrize("slope_deg, landable", [(5.0, True), (9.0, True), (12.0, False), (25.0, False)])
@@ -63,14 +65,18 @@ def test_small_rock_under_the_belly_is_tolerated_but_not_under_a_foot(footprint)
 @pytest.mark.parametrize("seed", [0, 2])
 def test_a_peak_averaged_under_the_limit_in_its_cell_is_still_a_step(footprint, seed):
     # A 5.2 cm ridge 10 cm wide under a foot: its 5 cm cell means read 3.9 cm for these
-    # noise draws; the spread inside the peak's cells beyond the noise floor puts it back over 4 cm.
+    # noise draws; the spread inside the peak's cells beyond the noise floor puts it back over 4 cm,
+    # and so do the peak's 2.5 cm sub-cells.
     r_foot = footprint.feet_radius_m + 0.013  # on the centre of the 5 cm cell the foot stands in
     m = surface_map(lambda x, y: np.maximum(0.0, 0.052 * (1.0 - np.abs(x - r_foot) / 0.05)) * (np.abs(y) < 0.1),
                     noise_m=0.002, density=8000, seed=seed)
-    from_means = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, peak_spread_k=0.0))
-    assert from_means.landable and from_means.metrics["max_step_m"] < 0.04
+    ridge = (np.abs(m.cell_centers()[1] + 2.0) < 0.1) & (np.abs(m.cell_centers()[0] - 3.0 - r_foot) < 0.05)
+    assert np.nanmax(np.where(ridge, m.mean, np.nan)) < 0.04  # no cell mean reaches the limit
     a = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
     assert not a.landable and "foot" in a.reason
+    # The peak's sub-cells stand out of their cells' means and are judged on their own as well.
+    sub_cells_alone = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, peak_spread_k=0.0))
+    assert not sub_cells_alone.landable and sub_cells_alone.metrics["max_step_m"] > 0.04
 
 
 def test_touchdown_shifts_away_from_an_obstacle_beside_the_centre(footprint):
@@ -165,3 +171,95 @@ def test_undecidable_assessment_serialises_and_plots(tmp_path, footprint):
     assert d["undecidable"] and d["landing_cost"] is None and d["touchdown_xyz"][2] is None
     plot_assessment(m, a, tmp_path / "empty.png")
     assert (tmp_path / "empty.png").stat().st_size > 5_000
+
+
+def lattice_map(height, center=(3.0, -2.0), per_sub_cell=2, noise_m=0.01) -> ElevationMap:
+    """A map of points on a regular lattice, `per_sub_cell` x `per_sub_cell` in every 2.5 cm sub-cell,
+    at `height(x, y)` (relative to the centre) plus +-noise_m in a balanced pattern: every sub-cell's and
+    cell's mean is the surface's mean over it, and every spread is noise_m on level ground."""
+    m = ElevationMap(center, half_size_m=1.5)
+    step = 0.025 / per_sub_cell
+    g = -1.5 + (np.arange(int(round(3.0 / step))) + 0.5) * step
+    x, y = np.meshgrid(g, g)
+    sign = np.where((np.arange(x.shape[0])[:, None] + np.arange(x.shape[1])[None, :]) % 2 == 0, 1.0, -1.0)
+    z = height(x, y) + noise_m * sign
+    m.add_points(np.column_stack([x.ravel() + center[0], y.ravel() + center[1], z.ravel()]))
+    return m
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_spot_between_the_grid_points_is_found_by_the_local_refinement(footprint, seed):
+    # Two 1 m walls leave a corridor 0.8 m wide whose axis lies half way between the 5 cm grid points:
+    # every grid candidate has a wall inside its rotor ring, the points 1-2 cm off the grid do not.
+    axis, half = 0.025, 0.40
+    m = surface_map(lambda x, y: np.where(np.abs(x - axis) > half, 1.0, 0.0), noise_m=0.005, density=16000, seed=seed)
+    grid_only = assess_site(m, (3.0, -2.0), footprint, AssessConfig(refine_step_m=0.0))
+    assert not grid_only.landable and "rotors" in grid_only.reason
+    a = assess_site(m, (3.0, -2.0), footprint)
+    assert a.landable, a.reason
+    dx = a.touchdown_xyz[0] - 3.0
+    assert abs(dx - axis) <= 0.005 + 1e-9            # off the grid, on the corridor's axis
+    assert half - abs(dx - axis) > footprint.rotor_radius_m  # the bare airframe is clear of both walls
+    assert a.metrics["shift_m"] <= 0.2 + 1e-9
+
+
+def test_a_cell_across_the_feet_ring_border_is_judged_on_its_returns_inside(footprint):
+    # A 12 cm block fills the outer half of the cells at x 0.25-0.30 m: their outer sub-cells lie beyond
+    # the margin-widened feet ring (0.282 m), under the rotors, where 12 cm is allowed; their inner
+    # sub-cells are level. The whole cell's mean (6 cm) would read as a step under a foot.
+    config = AssessConfig(shift_radius_m=0.0)
+    outside = lattice_map(lambda x, y: np.where((x >= 0.275) & (x < 0.30) & (np.abs(y) < 0.05), 0.12, 0.0))
+    a = assess_site(outside, (3.0, -2.0), footprint, config)
+    assert footprint.feet_outer_radius_m == pytest.approx(0.282, abs=0.001)
+    assert a.landable, a.reason
+    assert a.metrics["max_step_m"] < 0.02 and a.metrics["max_rotor_height_m"] == pytest.approx(0.12 + 0.015, abs=0.01)
+    # One sub-cell further in, the block is under the feet.
+    inside = lattice_map(lambda x, y: np.where((x >= 0.25) & (x < 0.275) & (np.abs(y) < 0.05), 0.12, 0.0))
+    b = assess_site(inside, (3.0, -2.0), footprint, config)
+    assert not b.landable and "foot" in b.reason and b.metrics["max_step_m"] > 0.1
+
+
+def test_a_sub_cell_standing_out_of_its_cell_is_a_step_under_a_foot(footprint):
+    # A 7 cm knob fills one 2.5 cm sub-cell in the feet ring: its cell's mean reads 1.75 cm and even with
+    # the cell's spread beyond the noise the cell stays under the 4 cm step limit; the sub-cell does not.
+    knob = lattice_map(lambda x, y: np.where((x >= 0.20) & (x < 0.225) & (y >= 0.0) & (y < 0.025), 0.07, 0.0),
+                       per_sub_cell=2, noise_m=0.002)
+    iy, ix = int((-2.0 + 0.01 - knob.origin_xy[1]) // knob.cell_m), int((3.21 - knob.origin_xy[0]) // knob.cell_m)
+    assert knob.mean[iy, ix] == pytest.approx(0.0175, abs=0.001)
+    a = assess_site(knob, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not a.landable and "foot" in a.reason
+    assert a.metrics["max_step_m"] > 0.06
+    # Without it (a 3 cm knob, within the limit) the site is landable: the check is the knob's height.
+    low = lattice_map(lambda x, y: np.where((x >= 0.20) & (x < 0.225) & (y >= 0.0) & (y < 0.025), 0.03, 0.0),
+                      per_sub_cell=2, noise_m=0.002)
+    assert assess_site(low, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0)).landable
+
+
+def test_belly_heights_are_judged_a_few_standard_errors_on_the_unsafe_side(footprint):
+    # A 7.5 cm block under the belly (limit 8 cm) seen with 4 returns per cell and 1 cm of noise: its
+    # mean is 7.5 cm, 1.5 standard errors above that (0.75 cm) it breaks the limit.
+    block = lattice_map(lambda x, y: np.where((np.abs(x) < 0.05) & (np.abs(y) < 0.05), 0.075, 0.0),
+                        per_sub_cell=1, noise_m=0.01)
+    a = assess_site(block, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not a.landable and "belly" in a.reason
+    assert a.metrics["max_belly_height_m"] == pytest.approx(0.075 + 1.5 * 0.01 / 2, abs=0.002)
+    plain = assess_site(block, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, margin_sigmas=0.0))
+    assert plain.landable, plain.reason
+    assert plain.metrics["max_belly_height_m"] == pytest.approx(0.075, abs=0.002)
+
+
+def test_the_positional_margin_grows_with_the_reported_uncertainty_from_the_footprints(footprint):
+    from perception.assess import positional_margin_m
+
+    m = surface_map(lambda x, y: 0.0 * x, noise_m=0.01)
+    assert positional_margin_m(m, footprint, AssessConfig()) == footprint.margin_m
+    # Points fused without their sensor origin carry no range: only the position term counts.
+    config = AssessConfig(attitude_sigma_rad=0.002, position_sigma_m=0.03)
+    assert positional_margin_m(m, footprint, config) == pytest.approx(math.hypot(0.05, 1.5 * 0.03))
+    ranged = ElevationMap((3.0, -2.0), half_size_m=1.5)
+    ranged.add_points(np.array([[3.0 + dx, -2.0, 0.0] for dx in np.linspace(-1, 1, 50)]), origin_m=(3.0, -2.0, 6.0))
+    assert ranged.mean_range_m == pytest.approx(np.mean(np.hypot(np.linspace(-1, 1, 50), 6.0)))
+    assert positional_margin_m(ranged, footprint, config) == pytest.approx(
+        math.hypot(0.05, 1.5 * math.hypot(0.002 * ranged.mean_range_m, 0.03)))
+    a = assess_site(m, (3.0, -2.0), footprint, config)
+    assert a.landable and a.metrics["margin_m"] == pytest.approx(math.hypot(0.05, 0.045))

@@ -32,6 +32,7 @@ def test_default_lidar_is_the_hokuyo_utm30lx():
 @pytest.mark.parametrize("key, value", [
     ("max_slope_deg", 0.0), ("max_foot_step_m", -0.01), ("min_coverage", 1.5), ("shift_radius_m", -0.1),
     ("min_points_per_cell", 0), ("plane_radius_factor", 0.5), ("ransac_hypotheses", 0), ("peak_spread_k", -0.1),
+    ("refine_step_m", -0.01), ("refine_step_m", 0.06), ("refine_step_m", 0.001), ("refine_candidates", 0),
 ])
 def test_bad_assess_config_names_the_key(key, value):
     with pytest.raises(PerceptionError, match=key):

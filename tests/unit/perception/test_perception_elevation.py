@@ -35,3 +35,27 @@ def test_cell_centres_and_extent():
     x, y = m.cell_centers()
     assert x[0, 0] == pytest.approx(0.85) and y[-1, 0] == pytest.approx(2.15)
     assert m.extent() == pytest.approx((0.8, 1.2, 1.8, 2.2))
+
+
+def test_sub_cells_nest_in_their_cells_and_say_where_the_returns_are():
+    from perception.elevation import SUB
+
+    rng = np.random.default_rng(1)
+    m = ElevationMap((0.0, 0.0), half_size_m=0.5, cell_m=0.1)
+    pts = np.column_stack([rng.uniform(-0.5, 0.5, (2000, 2)), rng.normal(3.0, 0.1, 2000)])
+    pts[:10, :2] = 0.0  # on cell and sub-cell borders
+    m.add_points(pts)
+    count, total, squares = m.sub_stats()
+    assert SUB == 2 and count.shape == (2 * m.cells, 2 * m.cells)
+    n = m.cells
+    # Every cell's sums are its sub-cells' sums, border points included.
+    np.testing.assert_array_equal(count.reshape(n, SUB, n, SUB).sum(axis=(1, 3)), m.count)
+    with np.errstate(invalid="ignore"):
+        mean = total.reshape(n, SUB, n, SUB).sum(axis=(1, 3)) / m.count + m.z_ref
+    np.testing.assert_allclose(mean, m.mean, rtol=0, atol=1e-9)
+    assert squares.shape == count.shape
+    # A return lands in the sub-cell holding it: [0.05, 0.1) x [-0.05, 0) is sub-cell (iy 9, ix 11).
+    one = ElevationMap((0.0, 0.0), half_size_m=0.5, cell_m=0.1)
+    one.add_points(np.array([[0.07, -0.02, 1.5]]))
+    c, s, _ = one.sub_stats()
+    assert c[9, 11] == 1 and c.sum() == 1 and s[9, 11] + one.z_ref == pytest.approx(1.5)
