@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 
 from perception.config import PerceptionError, require_range
 from perception.lidar import Scan
@@ -42,6 +43,7 @@ class ElevationMap:
         self._sub_count = np.zeros(sub, dtype=np.int64)
         self._sub_sum = np.zeros(sub)
         self._sub_sumsq = np.zeros(sub)
+        self._scratch, self._sub_scratch = np.zeros((2, self.count.size)), np.zeros((2, self._sub_count.size))
         self._z_ref: float | None = None  # sums are kept about it, for precision far from z = 0
         self.points_added = 0
         self._range_sum = 0.0  # sensor-to-point distances of the points fused with their sensor origin
@@ -62,18 +64,14 @@ class ElevationMap:
             self._z_ref = float(z[0])
         dz = z - self._z_ref
         flat = ij[inside, 1] * self.cells + ij[inside, 0]
-        size = self.cells * self.cells
-        self.count += np.bincount(flat, minlength=size).reshape(self.count.shape)
-        self._sum += np.bincount(flat, weights=dz, minlength=size).reshape(self.count.shape)
-        self._sumsq += np.bincount(flat, weights=dz * dz, minlength=size).reshape(self.count.shape)
+        _accumulate(flat, dz, self.count.reshape(-1), self._sum.reshape(-1), self._sumsq.reshape(-1), self._scratch)
         n = SUB * self.cells
         parent = ij[inside] * SUB  # sub-cells nest in their cell whatever the rounding at a cell border
         sub_ij = np.clip(np.floor((points[inside, :2] - self.origin_xy) / (self.cell_m / SUB)).astype(np.int64),
                          parent, parent + SUB - 1)
         sub_flat = sub_ij[:, 1] * n + sub_ij[:, 0]
-        self._sub_count += np.bincount(sub_flat, minlength=n * n).reshape(self._sub_count.shape)
-        self._sub_sum += np.bincount(sub_flat, weights=dz, minlength=n * n).reshape(self._sub_count.shape)
-        self._sub_sumsq += np.bincount(sub_flat, weights=dz * dz, minlength=n * n).reshape(self._sub_count.shape)
+        _accumulate(sub_flat, dz, self._sub_count.reshape(-1), self._sub_sum.reshape(-1), self._sub_sumsq.reshape(-1),
+                    self._sub_scratch)
         self.points_added += int(inside.sum())
         if origin_m is not None:
             self._range_sum += float(np.linalg.norm(points[inside] - np.asarray(origin_m, float), axis=1).sum())
@@ -122,3 +120,22 @@ class ElevationMap:
         x0, y0 = self.origin_xy
         side = self.cells * self.cell_m
         return (x0, x0 + side, y0, y0 + side)
+
+
+@njit(cache=True)
+def _accumulate(cells, dz, count, total, total_sq, scratch):
+    """count/total/total_sq[cell] += one scan's count, sum and sum of squares per cell, summed per scan
+    first (as `np.bincount` sums, in point order) and touching only the cells the scan hit."""
+    sums, sums_sq = scratch[0], scratch[1]
+    for i in range(cells.shape[0]):
+        c = cells[i]
+        sums[c] += dz[i]
+        sums_sq[c] += dz[i] * dz[i]
+    for i in range(cells.shape[0]):
+        c = cells[i]
+        count[c] += 1
+        if sums[c] != 0.0 or sums_sq[c] != 0.0:
+            total[c] += sums[c]
+            total_sq[c] += sums_sq[c]
+            sums[c] = sums_sq[c] = 0.0
+
