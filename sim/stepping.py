@@ -407,7 +407,7 @@ def _contact_needs_python(ncon, geom_flags, contacts):
 
 
 @njit(cache=True)
-def _needs_python(t, w, odo, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capacity, geom_flags, contacts):
+def _needs_python(t, w, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capacity, geom_flags, contacts):
     """Whether the caller's Python must do this tick (W_* of `TickWatch.params`)."""
     if t > w[W_TIME_LIMIT] or t >= w[W_NEXT_PYTHON_T] or n_rows >= capacity:
         return True
@@ -564,7 +564,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             if timed:
                 t0 = _now(clock, timespec)
             cos_tilt = 1.0 - 2.0 * (xquat[1] * xquat[1] + xquat[2] * xquat[2])
-            if _needs_python(t, watch, odometry, qpos, qvel, xpos, cos_tilt, packed, _load(ncon_adr, 0),
+            if _needs_python(t, watch, qpos, qvel, xpos, cos_tilt, packed, _load(ncon_adr, 0),
                              n_rows[0], rows.shape[0], geom_flags, contacts):
                 code = 2
                 break
