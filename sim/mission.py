@@ -621,9 +621,13 @@ class Mission:
             for increment in increments.tolist():
                 self.energy_j += increment
         if self.recorder is not None:
-            names = [name for name, _ in ROW_FIELDS if name not in ("time_s", "dt_s")]
-            fields = {name: columns[name] for name in names}
-            self.recorder.telemetry_rows(columns["time_s"], self.phase, **fields)
+            c = columns  # the fields and order of `_record`
+            self.recorder.telemetry_rows(
+                c["time_s"], position_m=c["position_m"], velocity_mps=c["velocity_mps"],
+                attitude_quat=c["attitude_quat"], body_rates_radps=c["body_rates_radps"],
+                setpoint_position_m=c["setpoint_position_m"], setpoint_velocity_mps=c["setpoint_velocity_mps"],
+                setpoint_yaw_rad=c["setpoint_yaw_rad"], motor_thrust_n=c["motor_thrust_n"], phase=self.phase,
+                estimate_position_m=c["estimate_position_m"], wind_mps=c["wind_mps"])
 
     @property
     def _airborne(self) -> bool:

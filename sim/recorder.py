@@ -277,18 +277,13 @@ class Recorder:
         if time.monotonic() - self._telemetry_written_at >= self.telemetry_flush_s:
             self.flush_telemetry()
 
-    def telemetry_rows(self, t_s: np.ndarray, phase: str, **fields: np.ndarray) -> None:
-        """Samples of several ticks at once, all in `phase`: each field (ticks, ...) (docs/recording.md)."""
+    def telemetry_rows(self, t_s: np.ndarray, **fields: Any) -> None:
+        """Samples of several ticks at once, fields in `telemetry`'s order: each numeric field
+        (ticks, ...), each text field one string for all (docs/recording.md)."""
         if len(t_s) == 0:
             return
         self._last_t_s = max(self._last_t_s, float(t_s[-1]))
-        ordered = dict(fields)
-        # the field order of `telemetry` samples, so either may come first
-        names = list(ordered)
-        at = names.index("motor_thrust_n") + 1 if "motor_thrust_n" in names else len(names)
-        names.insert(at, "phase")
-        ordered["phase"] = phase
-        self._telemetry.extend(np.asarray(t_s, np.float64), {name: ordered[name] for name in names})
+        self._telemetry.extend(np.asarray(t_s, np.float64), fields)
         if time.monotonic() - self._telemetry_written_at >= self.telemetry_flush_s:
             self.flush_telemetry()
 
