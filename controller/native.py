@@ -38,3 +38,13 @@ def call_void(typingctx, address, args):
         builder.call(builder.inttoptr(llargs[0], fnty.as_pointer()), values)
         return context.get_dummy_value()
     return types.void(address, args), codegen
+
+
+@intrinsic
+def call_double(typingctx, address, args):
+    """Call the C function at `address` returning a double with the tuple `args` (ints, floats)."""
+    def codegen(context, builder, signature, llargs):
+        values = [builder.extract_value(llargs[1], i) for i in range(len(signature.args[1]))]
+        fnty = ir.FunctionType(ir.DoubleType(), [value.type for value in values])
+        return builder.call(builder.inttoptr(llargs[0], fnty.as_pointer()), values)
+    return types.float64(address, args), codegen

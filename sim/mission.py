@@ -34,10 +34,10 @@ from controller.state import tilt_rad
 from sim.flight import AIR_DENSITY_KGPM3
 from sim.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
 from sim.scenario import Scenario
-from sim.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X, O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS,
-                          W_AIRBORNE, W_ANCHOR_X, W_ANCHOR_Z, W_AT_ANCHOR, W_CLEARANCE_FLOOR, W_CLEARANCE_ON,
-                          W_COS_TILT, W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_TIME_LIMIT, Reached,
-                          TickWatch)
+from sim.clearance import StructureClearance
+from sim.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
+                          O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS, W_AIRBORNE, W_COS_TILT, W_CRUISE_FROM_Z, W_HALF_X,
+                          W_HALF_Y, W_NEXT_PYTHON_T, W_TIME_LIMIT, Reached, TickWatch)
 from sim.world import World
 
 TOUCHDOWN_SETTLE_S = 0.5
@@ -52,9 +52,6 @@ MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
 VIDEO_SCAN_STRIDE = 8
 VIDEO_SCANS_SHOWN = 40
-# Within this of a structure (by the airframe's bounding sphere), the clearance is
-# measured geom to geom; further out the bounding-sphere distance is exact enough.
-EXACT_CLEARANCE_WITHIN_M = 1.0
 
 
 def tilt_from_cos(cos_tilt: float) -> float:
@@ -137,14 +134,9 @@ class Mission:
         self._body_geom[list(world.foot_geom_ids)] = False
         self._structure_geom = np.zeros(world.model.ngeom, bool)
         self._structure_geom[list(world.structure_geom_ids)] = True
-        self._structure_geom_ids = np.array(sorted(world.structure_geom_ids), int)
-        self._vehicle_geom_ids = np.array(sorted(world.vehicle_geom_ids), int)
-        self._bounding_radius_m = self._vehicle_bounding_radius_m()
-        self.min_clearance_m = math.inf
-        # The bounding-sphere clearance moves no faster than the vehicle (a distance
-        # field): from the last evaluation, ticks that cannot lower the minimum are skipped.
-        self._clearance_anchor = np.full(3, np.nan)
-        self._clearance_at_anchor = -math.inf
+        self._clearance = StructureClearance(world.model, world.data, world.prior, world.vehicle_body_id,
+                                             world.vehicle_geom_ids, world.structure_geom_ids) \
+            if world.structure_geom_ids else None
         # Views of MjData built once (the bindings build a new array object per access);
         # qpos and qvel are finite iff their dot product with zeros is 0.
         d = world.data
@@ -178,6 +170,11 @@ class Mission:
         self.touchdown_xyz: np.ndarray | None = None
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
         self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
+
+    @property
+    def min_clearance_m(self) -> float:
+        """Closest approach of the airframe to a structure or the ceiling so far (inf without either)."""
+        return math.inf if self._clearance is None else self._clearance.min_clearance_m
 
     # ------------------------------------------------ odometry (shared with the compiled loop)
     @property
@@ -580,8 +577,8 @@ class Mission:
                 k, side = np.argwhere(hit)[0]
                 g, other = pairs[k, side], pairs[k, 1 - side]
                 raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
-        if len(self._structure_geom_ids):
-            self._update_clearance()
+        if self._clearance is not None:
+            self._clearance.update()
         tilt = float(tilt_rad(self._vehicle_xquat))
         self._max_tilt_python_rad = max(self._max_tilt_python_rad, tilt)
         if tilt > self.tilt_limit_rad:
@@ -602,10 +599,6 @@ class Mission:
         w[W_NEXT_PYTHON_T] = min(self._scan_due_t, frame_due, progress_due)
         w[W_CRUISE_FROM_Z] = self._cruise_from_z if self._cruise_from_z is not None else math.inf
         w[W_AIRBORNE] = self._airborne
-        w[W_CLEARANCE_ON] = len(self._structure_geom_ids) > 0
-        w[W_ANCHOR_X:W_ANCHOR_Z + 1] = self._clearance_anchor
-        w[W_AT_ANCHOR] = self._clearance_at_anchor
-        w[W_CLEARANCE_FLOOR] = max(self.min_clearance_m, EXACT_CLEARANCE_WITHIN_M)
 
     def _take_rows(self, rows: np.ndarray) -> None:
         """Ticks the compiled loop did: their energy and telemetry."""
@@ -632,35 +625,6 @@ class Mission:
     @property
     def _airborne(self) -> bool:
         return self.phase not in ("idle", "landed", "drive", "done")
-
-    def _vehicle_bounding_radius_m(self) -> float:
-        m, d, body = self.world.model, self.world.data, self.world.vehicle_body_id
-        centre = d.xpos[body]
-        return float(max(np.linalg.norm(d.geom_xpos[g] - centre) + m.geom_rbound[g] for g in self._vehicle_geom_ids))
-
-    def _update_clearance(self) -> None:
-        """Closest approach of the airframe to any structure: by its bounding sphere
-        when far, geom to geom (`mj_geomDistance`) when within `EXACT_CLEARANCE_WITHIN_M`."""
-        w = self.world
-        centre = self._vehicle_xpos
-        moved = math.dist(centre, self._clearance_anchor) if self._clearance_at_anchor > -math.inf else math.inf
-        # 1 um of slack for rounding in the distance field
-        if self._clearance_at_anchor - moved - 1e-6 >= max(self.min_clearance_m, EXACT_CLEARANCE_WITHIN_M):
-            return
-        sphere = float(w.prior.structure_clearance_m(centre)[0]) - self._bounding_radius_m
-        self._clearance_anchor[:] = centre
-        self._clearance_at_anchor = sphere
-        if sphere >= EXACT_CLEARANCE_WITHIN_M:
-            self.min_clearance_m = min(self.min_clearance_m, sphere)
-            return
-        # Pairs whose bounding spheres are no closer than the minimum so far cannot lower it.
-        m, d = w.model, w.data
-        s_ids, g_ids = self._structure_geom_ids, self._vehicle_geom_ids
-        bound = (np.linalg.norm(d.geom_xpos[s_ids][:, None] - d.geom_xpos[g_ids][None], axis=2)
-                 - m.geom_rbound[s_ids][:, None] - m.geom_rbound[g_ids][None])
-        for i, j in zip(*np.nonzero(bound < self.min_clearance_m)):
-            distance = mujoco.mj_geomDistance(m, d, int(g_ids[j]), int(s_ids[i]), EXACT_CLEARANCE_WITHIN_M + 1.0, None)
-            self.min_clearance_m = min(self.min_clearance_m, float(distance))
 
     def _record(self, flight, t: float, thrust: np.ndarray) -> None:
         d = self.world.data
@@ -756,6 +720,8 @@ class _Watch(TickWatch):
         self.geom_flags[mission._body_geom] |= GEOM_BODY
         self.geom_flags[mission._vehicle_geom] |= GEOM_VEHICLE
         self.geom_flags[mission._structure_geom] |= GEOM_STRUCTURE
+        if mission._clearance is not None:
+            self.clearance[:] = (mission._clearance.address, mission._clearance.descriptor.ctypes.data)
 
     def refresh(self) -> None:
         self.mission._refresh_watch(self.params)

@@ -57,9 +57,8 @@ class RunCode(IntEnum):
 STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK = 0, 1, 2, 3
 
 # `TickWatch.params`: NaN or inf switches a check off.
-(W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE, W_CLEARANCE_ON,
- W_ANCHOR_X, W_ANCHOR_Y, W_ANCHOR_Z, W_AT_ANCHOR, W_CLEARANCE_FLOOR) = range(13)
-WATCH_PARAMS = 13
+(W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE) = range(7)
+WATCH_PARAMS = 7
 # `TickWatch.odometry`
 O_DISTANCE, O_AIRBORNE_S, O_LAST_X, O_LAST_Y, O_LAST_Z, O_LAST_T, O_MIN_COS_TILT = range(7)
 ODOMETRY_SIZE = 7
@@ -68,9 +67,8 @@ ROW_FIELDS = (("time_s", 1), ("dt_s", 1), ("position_m", 3), ("velocity_mps", 3)
               ("body_rates_radps", 3), ("setpoint_position_m", 3), ("setpoint_velocity_mps", 3),
               ("setpoint_yaw_rad", 1), ("motor_thrust_n", 4), ("estimate_position_m", 3), ("wind_mps", 3))
 ROW_SIZE = sum(n for _, n in ROW_FIELDS)
-# Slack on the watch's tilt and clearance tests, so a tick they pass is one Python's exact tests pass.
+# Slack on the watch's tilt test, so a tick it passes is one Python's exact test passes.
 _COS_TILT_SLACK = 1e-9
-_CLEARANCE_SLACK_M = 1e-9
 
 
 class NormalPool:
@@ -151,6 +149,9 @@ class TickWatch:
         # mjData.contact, its stride and the geom pair's offset) is unknown (0).
         self.geom_flags = np.zeros(ngeom, dtype=np.uint8)
         self.contacts = np.zeros(3, dtype=np.int64)
+        # The address and descriptor of a compiled clearance step run at every tick the
+        # watch covers (`sim.clearance.StructureClearance`), or zeros.
+        self.clearance = np.zeros(2, dtype=np.int64)
         # A compiled per-tick step after the watch's own work (see `TickHook`), or none.
         self.hook: TickHook | None = None
 
@@ -312,12 +313,13 @@ class Loop:
             self._ctrl_index, self._ctrl_scale, self._thrusts, self._cascade_state, self._reference, starts,
             durations, coeffs, params, d.state, d.config_array, self.wind_pool.buffer, self.wind_pool.cursor,
             self._gust, self._wind_velocity, self._xfrc, self._qpos, self._qvel, self._qvel_adr, w.params,
-            w.odometry, w.rows, w.n_rows, w.geom_flags, w.contacts, hook, self._vehicle_xpos, self._vehicle_xquat,
-            self.phase_s, self._clock))
+            w.odometry, w.rows, w.n_rows, w.geom_flags, w.contacts, w.clearance, hook, self._vehicle_xpos,
+            self._vehicle_xquat, self.phase_s, self._clock))
 
 
 # --- addresses ---------------------------------------------------------------------
-def _c_address(name: str) -> int:
+def mujoco_address(name: str) -> int:
+    """The C address of MuJoCo's function `name`."""
     return ctypes.cast(getattr(_LIBMUJOCO, name), ctypes.c_void_p).value
 
 
@@ -340,8 +342,8 @@ def _ncon_address(data: mujoco.MjData) -> int:
 
 # The library the bindings already loaded (dlopen hands back the same one).
 _LIBMUJOCO = ctypes.CDLL(str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
-_MJ_STEP1, _MJ_STEP2 = _c_address("mj_step1"), _c_address("mj_step2")
-_MJU_MULQUAT, _MJU_AXISANGLE2QUAT = _c_address("mju_mulQuat"), _c_address("mju_axisAngle2Quat")
+_MJ_STEP1, _MJ_STEP2 = mujoco_address("mj_step1"), mujoco_address("mj_step2")
+_MJU_MULQUAT, _MJU_AXISANGLE2QUAT = mujoco_address("mju_mulQuat"), mujoco_address("mju_axisAngle2Quat")
 _CLOCK_GETTIME = ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).value
 _CLOCK_MONOTONIC = 1
 # Offsets into StateEstimate.packed, as literals (numba's cache keys on this file only);
@@ -425,10 +427,6 @@ def _needs_python(t, w, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capaci
     for j in range(qvel.shape[0]):
         if not math.isfinite(qvel[j]):
             return True
-    if w[W_CLEARANCE_ON] != 0.0:
-        moved = _norm3(xpos[0] - w[W_ANCHOR_X], xpos[1] - w[W_ANCHOR_Y], xpos[2] - w[W_ANCHOR_Z])
-        if not (w[W_AT_ANCHOR] - moved - 1e-6 - _CLEARANCE_SLACK_M >= w[W_CLEARANCE_FLOOR]):
-            return True
     return False
 
 
@@ -436,7 +434,7 @@ def _needs_python(t, w, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capaci
 def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise, noise_at, sigma, bias, ctrl,
          ctrl_index, ctrl_scale, thrusts_n, cascade_state, reference, starts, durations, coeffs, table_params,
          detector_state, detector_config, wind_noise, wind_at, gust, wind_velocity, xfrc, qpos, qvel, qvel_adr,
-         watch, odometry, rows, n_rows, geom_flags, contacts, hook, xpos, xquat, phase_s, timespec):
+         watch, odometry, rows, n_rows, geom_flags, contacts, clearance, hook, xpos, xquat, phase_s, timespec):
     step1, step2, mulquat, axisangle, model, data = native[0], native[1], native[2], native[3], native[4], native[5]
     control, state, params, mixer, n_rotors, reference_adr, estimate, thrusts = (
         native[6], native[7], native[8], native[9], native[10], native[11], native[12], native[13])
@@ -568,6 +566,8 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                              n_rows[0], rows.shape[0], geom_flags, contacts):
                 code = 2
                 break
+            if clearance[0] != 0:
+                call_void(clearance[0], (clearance[1],))
             dt = t - odometry[O_LAST_T]
             if watch[W_AIRBORNE] != 0.0:
                 odometry[O_DISTANCE] += _norm3(xpos[0] - odometry[O_LAST_X], xpos[1] - odometry[O_LAST_Y],
