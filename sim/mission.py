@@ -36,8 +36,9 @@ from sim.routes import Route, RouteTable, hover_point, land2goal_cost, path_limi
 from sim.scenario import Scenario
 from sim.clearance import StructureClearance
 from sim.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
-                          O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS, W_AIRBORNE, W_COS_TILT, W_CRUISE_FROM_Z, W_HALF_X,
-                          W_HALF_Y, W_NEXT_PYTHON_T, W_TIME_LIMIT, Reached, TickWatch)
+                          O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS, SNAPSHOT_FIELDS, W_AIRBORNE, W_COS_TILT,
+                          W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_SCAN_END, W_SCAN_NEXT,
+                          W_SCAN_PERIOD, W_TIME_LIMIT, Reached, TickWatch)
 from sim.world import World
 
 TOUCHDOWN_SETTLE_S = 0.5
@@ -125,6 +126,8 @@ class Mission:
             noise=SensorNoise(**dict(scenario.estimator_noise)), seed=scenario.seed)
         lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
         self.lidar = Lidar(world.model, lidar_cfg)
+        if self.lidar.body_id != world.vehicle_body_id:
+            raise ValueError("the lidar is not on the vehicle's body (the compiled loop snapshots that body for scans)")
         self.footprint = world.footprint()
         self.assess_config = AssessConfig(**dict(scenario.assess_overrides))
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
@@ -161,9 +164,8 @@ class Mission:
         self._last_position = self._odometry[O_LAST_X:O_LAST_Z + 1]
         self._last_position[:] = world.data.xpos[world.vehicle_body_id]
         self._next_progress_t = 0.0
-        self._scan_due_t = math.inf  # when the sweep in progress fires its next scan
-        self._scan_sink: Callable[[float], None] | None = None
-        self._scan_points: np.ndarray | None = None
+        self._sweep_state: _SweepScans | None = None  # the scans of the sweep in progress
+        self._video_scans: list[np.ndarray] = []  # the points of the last scans, for the video
         self.touchdown_error_m: float | None = None
         self._open_leg: tuple[float, float] | None = None  # (t, distance) at the start of the leg in flight
         self._cruise_from_z: float | None = None
@@ -396,32 +398,48 @@ class Mission:
         t0 = f.t
         ref = MinJerkPath([here, here], [yaw0, yaw0 + span_rad], start_time_s=t0, durations_s=[duration_s])
         f.set_reference(ref)
-        period = self.lidar.config.scan_period_s
-        state = {"next": t0, "scans": 0}
-        points: list[np.ndarray] = []
-        saved: list[tuple[float, np.ndarray, np.ndarray]] = []  # every return, for the recorder's sweep log
-
-        def scan_due(t_s: float) -> None:
-            while state["next"] + period <= t_s and state["next"] < ref.end_time_s:
-                scan = self.lidar.scan(self.world.data, state["next"], self._estimated_pose_fn())
-                emap.add_scan(scan)
-                points.append(scan.points_m[::VIDEO_SCAN_STRIDE])
-                saved.append((state["next"], scan.points_m, scan.origin_m))
-                state["next"] += period
-                state["scans"] += 1
-            self._scan_points = np.concatenate(points[-VIDEO_SCANS_SHOWN:]) if points else None
-            self._scan_due_t = state["next"] + period if state["next"] < ref.end_time_s else math.inf
-
-        self._scan_sink = scan_due
-        self._scan_due_t = t0 + period
+        sweep = _SweepScans(emap, t0, self.lidar.config.scan_period_s, ref.end_time_s)
+        self._sweep_state = sweep
+        self._video_scans = []
         try:
             self._run_until(Reached(ref.end_time_s), duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
         finally:
-            self._scan_sink = None
-            self._scan_due_t = math.inf
-            if self.recorder is not None and saved and hasattr(self.recorder, "sweep"):
-                self.recorder.sweep(f.t, self.target, saved)
-        return state["scans"]
+            self._sweep_state = None
+            if self.recorder is not None and sweep.saved and hasattr(self.recorder, "sweep"):
+                self.recorder.sweep(f.t, self.target, sweep.saved)
+        return sweep.scans
+
+    def _fire_scans(self, t_s: float, pose_fn, true_pose_fn=None) -> None:
+        """The sweep's scans due at tick `t_s`: `pose_fn` the tick's state estimate, `true_pose_fn`
+        the vehicle's true motion from that tick (None: from the world now, the tick itself)."""
+        sweep = self._sweep_state
+        while sweep.next_s + sweep.period_s <= t_s and sweep.next_s < sweep.end_s:
+            scan = self.lidar.scan(self.world.data, sweep.next_s, pose_fn, true_pose_fn)
+            sweep.emap.add_scan(scan)
+            self._video_scans.append(scan.points_m[::VIDEO_SCAN_STRIDE])
+            del self._video_scans[:-VIDEO_SCANS_SHOWN]
+            sweep.saved.append((sweep.next_s, scan.points_m, scan.origin_m))
+            sweep.next_s += sweep.period_s
+            sweep.scans += 1
+
+    def _take_snapshots(self, snapshots: np.ndarray) -> None:
+        """Ticks of the compiled loop that had scans due: fire them from each tick's snapshot."""
+        from perception.lidar import constant_twist_pose_fn
+        from perception.pose import Pose
+
+        columns, at = [], 0
+        for _, width in SNAPSHOT_FIELDS:
+            columns.append(slice(at, at + width))
+            at += width
+        time, est_time, est_p, est_q, est_v, est_w, p, q, twist = columns
+        for snap in snapshots.copy():
+            t = float(snap[time][0])
+            # as `_estimated_pose_fn` and `Lidar.true_pose_fn` build them at the tick
+            pose_fn = constant_twist_pose_fn(Pose(snap[est_p], snap[est_q]), snap[est_v], snap[est_w],
+                                             float(snap[est_time][0]))
+            v = snap[twist]
+            true_pose_fn = constant_twist_pose_fn(Pose(snap[p], snap[q]), v[3:], v[:3], t, body_rates=False)
+            self._fire_scans(t, pose_fn, true_pose_fn)
 
     def _estimated_pose_fn(self):
         """The body pose the state estimate gives, moved on with its velocity and body rates."""
@@ -544,8 +562,8 @@ class Mission:
         if self._cruise_from_z is not None and flight.estimate.position_m[2] >= self._cruise_from_z:
             self._cruise_from_z = None
             self._set_phase("cruise", self.target)
-        if self._scan_sink is not None:
-            self._scan_sink(t)
+        if self._sweep_state is not None:
+            self._fire_scans(t, self._estimated_pose_fn())
         pos = self._vehicle_xpos
         step = float(np.linalg.norm(pos - self._last_position))
         dt = t - self._last_t
@@ -596,7 +614,12 @@ class Mission:
         w[W_COS_TILT] = math.cos(self.tilt_limit_rad)
         frame_due = getattr(self.recorder, "frame_due_from_s", 0.0) if self.recorder is not None else math.inf
         progress_due = self._next_progress_t if self.progress is not None else math.inf
-        w[W_NEXT_PYTHON_T] = min(self._scan_due_t, frame_due, progress_due)
+        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due)
+        sweep = self._sweep_state
+        if sweep is None:
+            w[W_SCAN_END] = -math.inf
+        else:
+            w[W_SCAN_NEXT], w[W_SCAN_PERIOD], w[W_SCAN_END] = sweep.next_s, sweep.period_s, sweep.end_s
         w[W_CRUISE_FROM_Z] = self._cruise_from_z if self._cruise_from_z is not None else math.inf
         w[W_AIRBORNE] = self._airborne
 
@@ -643,7 +666,8 @@ class Mission:
             wind_mps=flight.wind_mps,
         )
         if self.recorder.frame_due(t):
-            self.recorder.frame(d, self._hud(), scan_points=self._scan_points)
+            self.recorder.frame(d, self._hud(),
+                                scan_points=np.concatenate(self._video_scans) if self._video_scans else None)
 
     def _hud(self):
         from sim.recorder import HudState, SiteHud
@@ -713,6 +737,18 @@ class Mission:
         }
 
 
+@dataclass
+class _SweepScans:
+    """The scans of one sweep: every `period_s` from `next_s` until `end_s`, into `emap`."""
+
+    emap: Any
+    next_s: float
+    period_s: float
+    end_s: float
+    scans: int = 0
+    saved: list = field(default_factory=list)  # (t_s, points, origin) of every scan, for the recorder
+
+
 class _Watch(TickWatch):
     def __init__(self, mission: "Mission") -> None:
         super().__init__(ngeom=mission.world.model.ngeom)
@@ -728,6 +764,9 @@ class _Watch(TickWatch):
 
     def flush(self, rows: np.ndarray) -> None:
         self.mission._take_rows(rows)
+
+    def scan(self, snapshots: np.ndarray) -> None:
+        self.mission._take_snapshots(snapshots)
 
 
 class _ControlTap:

@@ -57,8 +57,9 @@ class RunCode(IntEnum):
 STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK = 0, 1, 2, 3
 
 # `TickWatch.params`: NaN or inf switches a check off.
-(W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE) = range(7)
-WATCH_PARAMS = 7
+(W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE, W_SCAN_NEXT,
+ W_SCAN_PERIOD, W_SCAN_END) = range(10)
+WATCH_PARAMS = 10
 # `TickWatch.odometry`
 O_DISTANCE, O_AIRBORNE_S, O_LAST_X, O_LAST_Y, O_LAST_Z, O_LAST_T, O_MIN_COS_TILT = range(7)
 ODOMETRY_SIZE = 7
@@ -67,6 +68,11 @@ ROW_FIELDS = (("time_s", 1), ("dt_s", 1), ("position_m", 3), ("velocity_mps", 3)
               ("body_rates_radps", 3), ("setpoint_position_m", 3), ("setpoint_velocity_mps", 3),
               ("setpoint_yaw_rad", 1), ("motor_thrust_n", 4), ("estimate_position_m", 3), ("wind_mps", 3))
 ROW_SIZE = sum(n for _, n in ROW_FIELDS)
+# `TickWatch.snapshots` columns: what a lidar scan due at a tick reads of that tick (sim/mission.py).
+SNAPSHOT_FIELDS = (("time_s", 1), ("estimate_time_s", 1), ("estimate_position_m", 3), ("estimate_quat", 4),
+                   ("estimate_velocity_mps", 3), ("estimate_body_rates_radps", 3), ("position_m", 3),
+                   ("quat", 4), ("twist", 6))
+SNAPSHOT_SIZE = sum(n for _, n in SNAPSHOT_FIELDS)
 # Slack on the watch's tilt test, so a tick it passes is one Python's exact test passes.
 _COS_TILT_SLACK = 1e-9
 
@@ -133,16 +139,24 @@ class TickWatch:
 
     `params` (W_*) say which ticks need Python (the caller's `on_control` then
     runs for that tick instead); on the others the loop keeps `odometry`
-    (O_*) and appends a row (ROW_FIELDS) to `rows`. `refresh()` is called
-    before the loop runs and after every Python tick; `flush(rows)` takes
-    the rows written since the last flush.
+    (O_*) and appends a row (ROW_FIELDS) to `rows`. While scans are due
+    (every W_SCAN_PERIOD from W_SCAN_NEXT until W_SCAN_END, as
+    sim/mission.py's sweep fires them) the loop appends a snapshot
+    (SNAPSHOT_FIELDS) of each tick that has one due, for Python to scan
+    later from: the world the lidar sees does not move while the vehicle
+    sweeps. `refresh()` is called before the loop runs and after every
+    Python tick; after each run `flush(rows)` takes the rows and
+    `scan(snapshots)` the snapshots written since, before any Python tick.
     """
 
     def __init__(self, capacity: int = 1024, ngeom: int = 0) -> None:
         self.params = np.full(WATCH_PARAMS, np.nan)
+        self.params[W_SCAN_END] = -math.inf
         self.odometry = np.zeros(ODOMETRY_SIZE)
         self.rows = np.zeros((capacity, ROW_SIZE))
         self.n_rows = np.zeros(1, dtype=np.int64)
+        self.snapshots = np.zeros((capacity // 4, SNAPSHOT_SIZE))
+        self.n_snapshots = np.zeros(1, dtype=np.int64)
         # Per geom: GEOM_BODY (a vehicle geom that must touch nothing), GEOM_VEHICLE, GEOM_STRUCTURE.
         # A contact between a body geom and a non-vehicle geom, or a vehicle geom and a
         # structure, needs Python; so does any contact while `contacts` (the address of
@@ -167,11 +181,19 @@ class TickWatch:
     def flush(self, rows: np.ndarray) -> None:
         raise NotImplementedError
 
+    def scan(self, snapshots: np.ndarray) -> None:
+        raise NotImplementedError
+
     def take_rows(self) -> None:
+        """Hand over what the loop wrote: the rows, then the snapshots."""
         n = int(self.n_rows[0])
         if n:
             self.flush(self.rows[:n])
             self.n_rows[0] = 0
+        n = int(self.n_snapshots[0])
+        if n:
+            self.scan(self.snapshots[:n])
+            self.n_snapshots[0] = 0
 
 
 GEOM_BODY, GEOM_VEHICLE, GEOM_STRUCTURE = 1, 2, 4
@@ -205,8 +227,8 @@ class Loop:
                                  data._address, cascade.step_address, state, params, mixer,
                                  cascade.thrusts_n.shape[0], reference, vehicle.estimate.packed.ctypes.data,
                                  cascade.thrusts_n.ctypes.data, _CLOCK_GETTIME, _time_address(data),
-                                 _ncon_address(data), SAMPLE_TABLE_ADDRESS, DETECTOR_UPDATE_ADDRESS],
-                                dtype=np.int64)
+                                 _ncon_address(data), SAMPLE_TABLE_ADDRESS, DETECTOR_UPDATE_ADDRESS,
+                                 _MJ_OBJECT_VELOCITY, vehicle.body_id], dtype=np.int64)
         self._keep = (model, data, cascade)  # the addresses above stay valid while these live
         self.ints = np.zeros(15, dtype=np.int64)
         self.floats = np.zeros(18)
@@ -252,6 +274,7 @@ class Loop:
         self._qvel_adr = vehicle.qvel_adr
         self._no_watch = TickWatch(capacity=0)
         self._no_hook = np.zeros(3, dtype=np.int64)
+        self._twist = np.zeros(6)
         self.set_table(None)
         # Seconds in physics (mj_step1 + mj_step2), estimate, control and the watch, accumulated
         # while `timed` (clock reads cost ~0.1 us each, so benches only).
@@ -313,8 +336,8 @@ class Loop:
             self._ctrl_index, self._ctrl_scale, self._thrusts, self._cascade_state, self._reference, starts,
             durations, coeffs, params, d.state, d.config_array, self.wind_pool.buffer, self.wind_pool.cursor,
             self._gust, self._wind_velocity, self._xfrc, self._qpos, self._qvel, self._qvel_adr, w.params,
-            w.odometry, w.rows, w.n_rows, w.geom_flags, w.contacts, w.clearance, hook, self._vehicle_xpos,
-            self._vehicle_xquat, self.phase_s, self._clock))
+            w.odometry, w.rows, w.n_rows, w.snapshots, w.n_snapshots, w.geom_flags, w.contacts, w.clearance, hook,
+            self._vehicle_xpos, self._vehicle_xquat, self._twist, self.phase_s, self._clock))
 
 
 # --- addresses ---------------------------------------------------------------------
@@ -344,6 +367,7 @@ def _ncon_address(data: mujoco.MjData) -> int:
 _LIBMUJOCO = ctypes.CDLL(str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
 _MJ_STEP1, _MJ_STEP2 = mujoco_address("mj_step1"), mujoco_address("mj_step2")
 _MJU_MULQUAT, _MJU_AXISANGLE2QUAT = mujoco_address("mju_mulQuat"), mujoco_address("mju_axisAngle2Quat")
+_MJ_OBJECT_VELOCITY = mujoco_address("mj_objectVelocity")
 _CLOCK_GETTIME = ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).value
 _CLOCK_MONOTONIC = 1
 # Offsets into StateEstimate.packed, as literals (numba's cache keys on this file only);
@@ -409,9 +433,10 @@ def _contact_needs_python(ncon, geom_flags, contacts):
 
 
 @njit(cache=True)
-def _needs_python(t, w, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capacity, geom_flags, contacts):
+def _needs_python(t, w, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capacity, scan_due, snapshots_full,
+                  geom_flags, contacts):
     """Whether the caller's Python must do this tick (W_* of `TickWatch.params`)."""
-    if t > w[W_TIME_LIMIT] or t >= w[W_NEXT_PYTHON_T] or n_rows >= capacity:
+    if t > w[W_TIME_LIMIT] or t >= w[W_NEXT_PYTHON_T] or n_rows >= capacity or (scan_due and snapshots_full):
         return True
     if ncon > 0 and _contact_needs_python(ncon, geom_flags, contacts):
         return True
@@ -434,11 +459,13 @@ def _needs_python(t, w, qpos, qvel, xpos, cos_tilt, packed, ncon, n_rows, capaci
 def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise, noise_at, sigma, bias, ctrl,
          ctrl_index, ctrl_scale, thrusts_n, cascade_state, reference, starts, durations, coeffs, table_params,
          detector_state, detector_config, wind_noise, wind_at, gust, wind_velocity, xfrc, qpos, qvel, qvel_adr,
-         watch, odometry, rows, n_rows, geom_flags, contacts, clearance, hook, xpos, xquat, phase_s, timespec):
+         watch, odometry, rows, n_rows, snapshots, n_snapshots, geom_flags, contacts, clearance, hook, xpos, xquat,
+         twist, phase_s, timespec):
     step1, step2, mulquat, axisangle, model, data = native[0], native[1], native[2], native[3], native[4], native[5]
     control, state, params, mixer, n_rotors, reference_adr, estimate, thrusts = (
         native[6], native[7], native[8], native[9], native[10], native[11], native[12], native[13])
     clock, time_adr, ncon_adr, sample_table, detector_update = native[14], native[15], native[16], native[17], native[18]
+    object_velocity, body_id = native[19], native[20]
     k, armed, landing = ints[L_K], ints[L_ARMED] != 0, ints[L_LANDING] != 0
     has_table, table_kind, n_segments = ints[L_HAS_TABLE] != 0, ints[L_TABLE_KIND], ints[L_N_SEGMENTS]
     watch_on, callback, width = ints[L_WATCH] != 0, ints[L_CALLBACK] != 0, ints[L_NOISE_WIDTH]
@@ -562,10 +589,29 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             if timed:
                 t0 = _now(clock, timespec)
             cos_tilt = 1.0 - 2.0 * (xquat[1] * xquat[1] + xquat[2] * xquat[2])
-            if _needs_python(t, watch, qpos, qvel, xpos, cos_tilt, packed, _load(ncon_adr, 0),
-                             n_rows[0], rows.shape[0], geom_flags, contacts):
+            scan_next, scan_period = watch[W_SCAN_NEXT], watch[W_SCAN_PERIOD]
+            scan_due = scan_next + scan_period <= t and scan_next < watch[W_SCAN_END]
+            if _needs_python(t, watch, qpos, qvel, xpos, cos_tilt, packed, _load(ncon_adr, 0), n_rows[0],
+                             rows.shape[0], scan_due, n_snapshots[0] >= snapshots.shape[0], geom_flags, contacts):
                 code = 2
                 break
+            if scan_due:
+                call_void(object_velocity, (model, data, np.int32(1), np.int32(body_id), twist.ctypes.data,
+                                            np.int32(0)))  # mjOBJ_BODY, world frame
+                snap = snapshots[n_snapshots[0]]
+                n_snapshots[0] += 1
+                snap[0], snap[1] = t, floats[F_EST_TIME]
+                snap[2:5] = packed[_EST_POSITION:_EST_POSITION + 3]
+                snap[5:9] = packed[_EST_QUATERNION:_EST_QUATERNION + 4]
+                snap[9:12] = packed[_EST_VELOCITY:_EST_VELOCITY + 3]
+                snap[12:15] = packed[_EST_RATE:_EST_RATE + 3]
+                snap[15:18] = xpos
+                snap[18:22] = xquat
+                snap[22:28] = twist
+                # the scans this tick fires, as the sweep counts them
+                while scan_next + scan_period <= t and scan_next < watch[W_SCAN_END]:
+                    scan_next += scan_period
+                watch[W_SCAN_NEXT] = scan_next
             if clearance[0] != 0:
                 call_void(clearance[0], (clearance[1],))
             dt = t - odometry[O_LAST_T]

@@ -155,20 +155,27 @@ def _fly(path, compiled: bool, out: Path):
         summary.pop(key)
     for key in [k for k in summary["plan"] if k.startswith("planning_") and k.endswith("time_s")]:
         summary["plan"].pop(key)
-    return summary, dict(np.load(out / "telemetry.npz"))
+    sweeps = {path.name: dict(np.load(path)) for path in sorted((out / "sweeps").glob("*.npz"))}
+    return summary, dict(np.load(out / "telemetry.npz")), sweeps
 
 
 @pytest.mark.parametrize("name", ["paper_blocked_first", "windy_crate"])
 def test_compiled_ticks_fly_the_mission_python_ticks_fly(name, tmp_path):
     """Estimator noise, the rover's drive (paper_blocked_first) and gusts (windy_crate): every tick's
-    work in Python, or only the ticks that need it, gives the same mission to the bit."""
-    compiled, compiled_telemetry = _fly(SUITE / f"{name}.toml", True, tmp_path / "compiled")
-    python, python_telemetry = _fly(SUITE / f"{name}.toml", False, tmp_path / "python")
+    work in Python, or only the ticks that need it (the lidar scanning later from the loop's
+    snapshots), gives the same mission to the bit: summary, telemetry and every lidar return."""
+    compiled, compiled_telemetry, compiled_sweeps = _fly(SUITE / f"{name}.toml", True, tmp_path / "compiled")
+    python, python_telemetry, python_sweeps = _fly(SUITE / f"{name}.toml", False, tmp_path / "python")
     assert compiled == python
     assert compiled["outcome"] == "landed" and compiled["land2goal"]["outcome"] == "arrived"
     assert compiled_telemetry.keys() == python_telemetry.keys()
     for key, values in python_telemetry.items():
         np.testing.assert_array_equal(compiled_telemetry[key], values, err_msg=key)
+    assert len(python_sweeps) >= 2 and compiled_sweeps.keys() == python_sweeps.keys()
+    for sweep, arrays in python_sweeps.items():
+        assert arrays["points_m"].shape[0] > 1000
+        for key, values in arrays.items():
+            np.testing.assert_array_equal(compiled_sweeps[sweep][key], values, err_msg=f"{sweep} {key}")
 
 
 def test_memory_slot_changes_the_route():
