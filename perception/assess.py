@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from perception import assess_kernels as kernels
 from perception.config import PerceptionError, require_int, require_range
 from perception.elevation import SUB, ElevationMap
 
@@ -603,30 +604,25 @@ def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarra
     cx, cy = np.repeat(centers[:, 0], k), np.repeat(centers[:, 1], k)
     t = top.ravel()
     plane = np.stack([ga[t], gb[t], g0[t] + ga[t] * cx + gb[t] * cy], axis=1)
-    dx, dy = x[None, :] - cx[:, None], y[None, :] - cy[:, None]
-    rows_used = np.repeat(used, k, axis=0)
-    plane = _tukey_refine(plane, dx, dy, z, rows_used, TUKEY_C * tol, config.plane_iterations)
-    r = z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])
-    refined = np.where(rows_used, np.minimum(r * r, tol * tol), 0.0).sum(1).reshape(n, k)
+    centers = np.ascontiguousarray(centers, dtype=float)
+    plane = _tukey_refine(plane, x, y, z, centers, k, used, TUKEY_C * tol, config.plane_iterations)
+    refined = np.empty(n * k)
+    kernels.truncated_losses(plane, x, y, z, centers, k, used, tol, refined, np.empty(len(x)))
+    refined = refined.reshape(n, k)
     best = np.argmin(np.where(np.isfinite(refined), refined, np.inf), axis=1)
     plane = plane.reshape(n, k, 3)[np.arange(n), best]
     plane[used.sum(1) < 3] = np.nan
     return plane
 
 
-def _tukey_refine(plane: np.ndarray, dx: np.ndarray, dy: np.ndarray, z: np.ndarray, used: np.ndarray,
-                  c: float, iterations: int) -> np.ndarray:
-    """Iteratively reweighted least squares with Tukey's biweight at fixed cut-off `c`."""
-    ridge = 1e-9 * np.eye(3)  # keeps rows with collinear cells solvable
+def _tukey_refine(plane: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray, centers: np.ndarray, k: int,
+                  used: np.ndarray, c: float, iterations: int) -> np.ndarray:
+    """Iteratively reweighted least squares with Tukey's biweight at fixed cut-off `c`; row r of `plane`
+    is about centre r // k over the cells `used[r // k]`."""
+    lhs, rhs, scratch = np.empty((len(plane), 3, 3)), np.empty((len(plane), 3)), np.empty((9, len(x)))
     for _ in range(iterations):
-        u = (z[None, :] - (plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:])) / c
-        w = np.where(used & (np.abs(u) < 1.0), (1.0 - u * u) ** 2, 0.0)
-        wx, wy = w * dx, w * dy
-        sxx, sxy, syy = (wx * dx).sum(1), (wx * dy).sum(1), (wy * dy).sum(1)
-        sx, sy, s1 = wx.sum(1), wy.sum(1), w.sum(1)
-        lhs = np.stack([np.stack([sxx, sxy, sx], 1), np.stack([sxy, syy, sy], 1),
-                        np.stack([sx, sy, s1], 1)], 1) + ridge
-        rhs = np.stack([(wx * z).sum(1), (wy * z).sum(1), (w * z).sum(1)], 1)
+        # A ridge of 1e-9 keeps rows with collinear cells solvable; LAPACK solves (its order is its own).
+        kernels.tukey_normal_equations(plane, x, y, z, centers, k, used, c, lhs, rhs, scratch)
         plane = np.linalg.solve(lhs, rhs[..., None])[..., 0]
     return plane
 

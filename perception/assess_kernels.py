@@ -1,0 +1,145 @@
+"""Compiled inner loops of the site assessment (`perception/assess.py`), the same numbers to the bit.
+
+Each kernel replaces a chain of numpy expressions over (rows, cells) arrays
+and reproduces it operation by operation: the same elementwise operations in
+the same order (numba contracts no multiply-add), and every row sum in
+numpy's own order (`pairwise_sum`). What numpy does in an order a loop cannot
+follow (einsum's SIMD accumulation, argsort's tie order, LAPACK's solve)
+stays with numpy in the caller. The tests compare each kernel with the numpy
+expression it replaces on random inputs.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+PW_BLOCKSIZE = 128  # numpy's pairwise summation block (numpy/_core/src/umath/loops_utils.h.src)
+STACK_DEPTH = 64  # halvings of a pairwise sum: far more than any array has
+
+
+@njit(cache=True)
+def _block_sum(a, lo, n):
+    """numpy's pairwise sum of a[lo:lo + n] for n <= PW_BLOCKSIZE: eight interleaved accumulators."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = 8
+    while i < n - n % 8:
+        j = lo + i
+        r0 += a[j]
+        r1 += a[j + 1]
+        r2 += a[j + 2]
+        r3 += a[j + 3]
+        r4 += a[j + 4]
+        r5 += a[j + 5]
+        r6 += a[j + 6]
+        r7 += a[j + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < n:
+        res += a[lo + i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def sum_stack():
+    """Scratch for `row_sum`: per pending half, its start, length and halves summed, and their sums."""
+    return np.empty((STACK_DEPTH, 3), dtype=np.int64), np.empty((STACK_DEPTH, 2))
+
+
+@njit(cache=True)
+def row_sum(a, stack):
+    """`a.sum()` of a contiguous 1-D float64 array, to the bit: numpy's `pairwise_sum_DOUBLE` (halved,
+    at multiples of eight, down to blocks of PW_BLOCKSIZE) added to a zero start. The halving is walked
+    with an explicit stack (`sum_stack()`) as numba's cache cannot load a recursive function."""
+    n = a.shape[0]
+    if n <= PW_BLOCKSIZE:
+        return 0.0 + _block_sum(a, 0, n)
+    todo, halves = stack
+    todo[0, 0], todo[0, 1], todo[0, 2] = 0, n, 0
+    top = 0
+    while True:
+        lo, m, done = todo[top, 0], todo[top, 1], todo[top, 2]
+        if m > PW_BLOCKSIZE and done < 2:  # sum the next half first
+            half = m // 2
+            half -= half % 8
+            todo[top, 2] = done + 1
+            top += 1
+            todo[top, 0] = lo if done == 0 else lo + half
+            todo[top, 1] = half if done == 0 else m - half
+            todo[top, 2] = 0
+            continue
+        value = _block_sum(a, lo, m) if m <= PW_BLOCKSIZE else halves[top, 0] + halves[top, 1]
+        if top == 0:
+            return 0.0 + value
+        top -= 1
+        halves[top, todo[top, 2] - 1] = value
+
+
+@njit(cache=True)
+def tukey_normal_equations(plane, x, y, z, centers, k, used, c, lhs, rhs, scratch):
+    """One IRLS step's weighted normal equations of `assess._tukey_refine`, into `lhs` (rows, 3, 3,
+    ridge added) and `rhs` (rows, 3).
+
+    Row r refines plane r (z = a dx + b dy + c0) about centre r // k over the cells `used[r // k]`;
+    dx, dy are the cells' x, y less that centre. `scratch` is (9, cells).
+    """
+    cells = x.shape[0]
+    stack = sum_stack()
+    for r in range(plane.shape[0]):
+        cx, cy = centers[r // k, 0], centers[r // k, 1]
+        a, b, c0 = plane[r, 0], plane[r, 1], plane[r, 2]
+        row = used[r // k]
+        for j in range(cells):
+            dx = x[j] - cx
+            dy = y[j] - cy
+            u = (z[j] - (a * dx + b * dy + c0)) / c
+            w = 0.0
+            if row[j] and abs(u) < 1.0:
+                t = 1.0 - u * u
+                w = t * t
+            wx = w * dx
+            wy = w * dy
+            scratch[0, j] = wx * dx
+            scratch[1, j] = wx * dy
+            scratch[2, j] = wy * dy
+            scratch[3, j] = wx
+            scratch[4, j] = wy
+            scratch[5, j] = w
+            scratch[6, j] = wx * z[j]
+            scratch[7, j] = wy * z[j]
+            scratch[8, j] = w * z[j]
+        sxx, sxy, syy = row_sum(scratch[0], stack), row_sum(scratch[1], stack), row_sum(scratch[2], stack)
+        sx, sy, s1 = row_sum(scratch[3], stack), row_sum(scratch[4], stack), row_sum(scratch[5], stack)
+        # + the ridge 1e-9 * eye(3), off-diagonal zeros included (they turn a -0.0 into 0.0 as numpy's do)
+        lhs[r, 0, 0], lhs[r, 0, 1], lhs[r, 0, 2] = sxx + 1e-9, sxy + 0.0, sx + 0.0
+        lhs[r, 1, 0], lhs[r, 1, 1], lhs[r, 1, 2] = sxy + 0.0, syy + 1e-9, sy + 0.0
+        lhs[r, 2, 0], lhs[r, 2, 1], lhs[r, 2, 2] = sx + 0.0, sy + 0.0, s1 + 1e-9
+        rhs[r, 0], rhs[r, 1] = row_sum(scratch[6], stack), row_sum(scratch[7], stack)
+        rhs[r, 2] = row_sum(scratch[8], stack)
+
+
+@njit(cache=True)
+def truncated_losses(plane, x, y, z, centers, k, used, tol, out, scratch):
+    """Per row of `tukey_normal_equations`' layout, the sum over the used cells of min(residual^2, tol^2)
+    (`assess._robust_planes`' score of a refined plane), into `out`. `scratch` is (cells,)."""
+    tol2 = tol * tol
+    stack = sum_stack()
+    for r in range(plane.shape[0]):
+        cx, cy = centers[r // k, 0], centers[r // k, 1]
+        a, b, c0 = plane[r, 0], plane[r, 1], plane[r, 2]
+        row = used[r // k]
+        for j in range(x.shape[0]):
+            v = 0.0
+            if row[j]:
+                res = z[j] - (a * (x[j] - cx) + b * (y[j] - cy) + c0)
+                v = res * res
+                if v > tol2:  # np.minimum, NaN staying NaN
+                    v = tol2
+            scratch[j] = v
+        out[r] = row_sum(scratch, stack)
