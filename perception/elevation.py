@@ -43,7 +43,10 @@ class ElevationMap:
         self._sub_count = np.zeros(sub, dtype=np.int64)
         self._sub_sum = np.zeros(sub)
         self._sub_sumsq = np.zeros(sub)
-        self._scratch, self._sub_scratch = np.zeros((2, self.count.size)), np.zeros((2, self._sub_count.size))
+        scratch, sub_scratch = np.zeros((2, self.count.size)), np.zeros((2, self._sub_count.size))
+        self._flat_sums = (self.count.reshape(-1), self._sum.reshape(-1), self._sumsq.reshape(-1), scratch,
+                           self._sub_count.reshape(-1), self._sub_sum.reshape(-1), self._sub_sumsq.reshape(-1),
+                           sub_scratch)  # views, in `_fuse`'s order
         self._z_ref: float | None = None  # sums are kept about it, for precision far from z = 0
         self.points_added = 0
         self._range_sum = 0.0  # sensor-to-point distances of the points fused with their sensor origin
@@ -53,30 +56,20 @@ class ElevationMap:
         """Fuse world points (k, 3); returns how many fell inside the map. With the sensor's `origin_m`,
         their ranges are kept too: an attitude error shifts a point sideways by about its range times
         the error, which the assessor's positional margin has to cover (`mean_range_m`)."""
-        points = np.asarray(points_m, float).reshape(-1, 3)
-        ij = np.floor((points[:, :2] - self.origin_xy) / self.cell_m).astype(np.int64)
-        z_all = points[:, 2]
-        inside = np.all((ij >= 0) & (ij < self.cells), axis=1) & np.isfinite(z_all) & (z_all <= self.max_z_m)
-        if not inside.any():
+        points = np.ascontiguousarray(points_m, dtype=float).reshape(-1, 3)
+        with_origin = origin_m is not None
+        origin = np.asarray(origin_m if with_origin else (0.0, 0.0, 0.0), float)
+        inside, z_ref, ranges = _fuse(points, self.origin_xy, self.cell_m, self.cell_m / SUB, self.cells,
+                                      self.max_z_m, math.nan if self._z_ref is None else self._z_ref, with_origin,
+                                      origin, *self._flat_sums)
+        if not inside:
             return 0
-        z = points[inside, 2]
-        if self._z_ref is None:
-            self._z_ref = float(z[0])
-        dz = z - self._z_ref
-        flat = ij[inside, 1] * self.cells + ij[inside, 0]
-        _accumulate(flat, dz, self.count.reshape(-1), self._sum.reshape(-1), self._sumsq.reshape(-1), self._scratch)
-        n = SUB * self.cells
-        parent = ij[inside] * SUB  # sub-cells nest in their cell whatever the rounding at a cell border
-        sub_ij = np.clip(np.floor((points[inside, :2] - self.origin_xy) / (self.cell_m / SUB)).astype(np.int64),
-                         parent, parent + SUB - 1)
-        sub_flat = sub_ij[:, 1] * n + sub_ij[:, 0]
-        _accumulate(sub_flat, dz, self._sub_count.reshape(-1), self._sub_sum.reshape(-1), self._sub_sumsq.reshape(-1),
-                    self._sub_scratch)
-        self.points_added += int(inside.sum())
-        if origin_m is not None:
-            self._range_sum += float(np.linalg.norm(points[inside] - np.asarray(origin_m, float), axis=1).sum())
-            self._ranged_points += int(inside.sum())
-        return int(inside.sum())
+        self._z_ref = z_ref
+        self.points_added += inside
+        if with_origin:
+            self._range_sum += float(ranges.sum())  # numpy's pairwise sum, as before the kernel
+            self._ranged_points += inside
+        return inside
 
     def add_scan(self, scan: Scan) -> int:
         return self.add_points(scan.points_m, scan.origin_m)
@@ -139,3 +132,34 @@ def _accumulate(cells, dz, count, total, total_sq, scratch):
             total_sq[c] += sums_sq[c]
             sums[c] = sums_sq[c] = 0.0
 
+
+@njit(cache=True)
+def _fuse(points, origin_xy, cell_m, sub_cell_m, cells, max_z, z_ref, with_origin, origin,
+          count, total, total_sq, scratch, sub_count, sub_total, sub_total_sq, sub_scratch):
+    """`add_points`' fusion of the points (k, 3) inside the map (cell index in range, z finite and at most
+    `max_z`): their heights about `z_ref` (the first inside point's if NaN) accumulated into the cells
+    and sub-cells (`_accumulate`). Returns how many were inside, `z_ref` and (with the sensor's `origin`)
+    their ranges. The arithmetic is that of the former numpy form: floor((p - origin_xy) / cell_m) per
+    axis, a sub-cell clipped into its cell, a range sqrt((dx^2 + dy^2) + dz^2) as `np.linalg.norm` by rows."""
+    k = points.shape[0]
+    flat, sub_flat, dz, ranges = np.empty(k, np.int64), np.empty(k, np.int64), np.empty(k), np.empty(k)
+    n = SUB * cells
+    m = 0
+    for i in range(k):
+        x, y, z = points[i, 0], points[i, 1], points[i, 2]
+        fx, fy = np.floor((x - origin_xy[0]) / cell_m), np.floor((y - origin_xy[1]) / cell_m)
+        if not (0.0 <= fx < cells and 0.0 <= fy < cells and np.isfinite(z) and z <= max_z):
+            continue
+        if np.isnan(z_ref):
+            z_ref = z
+        ix, iy = int(fx), int(fy)
+        sx = min(max(int(np.floor((x - origin_xy[0]) / sub_cell_m)), SUB * ix), SUB * ix + SUB - 1)
+        sy = min(max(int(np.floor((y - origin_xy[1]) / sub_cell_m)), SUB * iy), SUB * iy + SUB - 1)
+        flat[m], sub_flat[m], dz[m] = iy * cells + ix, sy * n + sx, z - z_ref
+        if with_origin:
+            d0, d1, d2 = x - origin[0], y - origin[1], z - origin[2]
+            ranges[m] = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
+        m += 1
+    _accumulate(flat[:m], dz[:m], count, total, total_sq, scratch)
+    _accumulate(sub_flat[:m], dz[:m], sub_count, sub_total, sub_total_sq, sub_scratch)
+    return m, z_ref, ranges[:m]

@@ -59,3 +59,48 @@ def test_sub_cells_nest_in_their_cells_and_say_where_the_returns_are():
     one.add_points(np.array([[0.07, -0.02, 1.5]]))
     c, s, _ = one.sub_stats()
     assert c[9, 11] == 1 and c.sum() == 1 and s[9, 11] + one.z_ref == pytest.approx(1.5)
+
+
+def numpy_fusion(m, points, origin=None):
+    """The vectorised `add_points` that `elevation._fuse` replaced: the cells' and sub-cells' sums by
+    `np.bincount` per batch, and the ranges' sum; the same numbers to the bit."""
+    from perception.elevation import SUB
+
+    z = points[:, 2]
+    with np.errstate(invalid="ignore"):
+        ij = np.floor((points[:, :2] - m.origin_xy) / m.cell_m).astype(np.int64)
+        inside = np.all((ij >= 0) & (ij < m.cells), axis=1) & np.isfinite(z) & (z <= m.max_z_m)
+    z_ref = float(z[inside][0])
+    dz = z[inside] - z_ref
+    n = SUB * m.cells
+    parent = ij[inside] * SUB
+    sub_ij = np.clip(np.floor((points[inside, :2] - m.origin_xy) / (m.cell_m / SUB)).astype(np.int64),
+                     parent, parent + SUB - 1)
+    out = []
+    for flat, size in ((ij[inside, 1] * m.cells + ij[inside, 0], m.cells ** 2),
+                       (sub_ij[:, 1] * n + sub_ij[:, 0], n * n)):
+        out += [np.bincount(flat, minlength=size), np.bincount(flat, dz, size), np.bincount(flat, dz * dz, size)]
+    ranges = np.linalg.norm(points[inside] - np.asarray(origin, float), axis=1).sum() if origin is not None else 0.0
+    return out, z_ref, ranges, int(inside.sum())
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_fusion_is_the_numpy_one_to_the_bit(seed):
+    rng = np.random.default_rng(seed)
+    k = 3000
+    points = np.column_stack([rng.uniform(-1.3, 1.3, (k, 2)) + (2.0, -1.0), rng.normal(40.0, 0.3, k)])
+    points[::97, 2] = np.nan   # no height
+    points[::89, 2] = 41.5      # above max_z_m
+    points[::83, 0] = np.inf    # no position
+    points[::7, :2] = np.round(points[::7, :2] * 40.0) / 40.0  # on cell and sub-cell borders
+    m = ElevationMap((2.0, -1.0), half_size_m=1.0, cell_m=0.05, max_z_m=41.0)
+    origin = (2.1, -0.9, 45.0)
+    (count, total, total_sq, sub_count, sub_total, sub_total_sq), z_ref, ranges, points_inside = numpy_fusion(
+        m, points, origin)
+    assert m.add_points(points, origin_m=origin) == points_inside
+    sub_n, sub_s, sub_q = m.sub_stats()
+    assert m.z_ref == z_ref and m.points_added == points_inside
+    assert np.array_equal(m.count.ravel(), count) and np.array_equal(sub_n.ravel(), sub_count)
+    for got, ref in ((m._sum, total), (m._sumsq, total_sq), (sub_s, sub_total), (sub_q, sub_total_sq)):
+        assert np.array_equal(got.ravel().view(np.int64), ref.view(np.int64))
+    assert m.mean_range_m == ranges / points_inside
