@@ -158,6 +158,7 @@ class Lidar:
         self._normal = np.zeros(3 * n)
         self._beams = np.zeros((n, 3))   # the true beam directions of the last scan, in the world
         self._hit = np.zeros(n, dtype=np.bool_)
+        self._true_ends, self._estimated_ends = np.zeros((2, 7)), np.zeros((2, 7))  # (position, quaternion) rows
         self._cos_max_incidence = math.cos(math.radians(config.max_incidence_deg))
         self.rng = np.random.default_rng(config.seed)
         # The compiled caster (perception/raycast.py); None: `mj_multiRay` (a visible geom
@@ -169,8 +170,8 @@ class Lidar:
         """The root body's true pose near `data.time`, extrapolated with its twist."""
         twist = np.zeros(6)
         mujoco.mj_objectVelocity(self.model, data, mujoco.mjtObj.mjOBJ_BODY, self.body_id, twist, 0)
-        return constant_twist_pose_fn(Pose(data.xpos[self.body_id].copy(), data.xquat[self.body_id].copy()),
-                                      twist[3:].copy(), twist[:3].copy(), float(data.time), body_rates=False)
+        return constant_twist_pose_fn(Pose(data.xpos[self.body_id], data.xquat[self.body_id]), twist[3:], twist[:3],
+                                      float(data.time), body_rates=False)  # (copied by ConstantTwist)
 
     def scan(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
              true_pose_fn: PoseFn | None = None) -> Scan:
@@ -185,24 +186,21 @@ class Lidar:
             return self._scan_multiray(data, t_start_s, pose_fn, true_pose_fn)
         cfg = self.config
         t_end_s = t_start_s + cfg.scan_period_s
-        truth = true_pose_fn or self.true_pose_fn(data)
-        start, end = truth(t_start_s), truth(t_end_s)
+        truth = _scan_ends(true_pose_fn or self.true_pose_fn(data), t_start_s, t_end_s, self._true_ends)
         # The random draws, in the order of `_scan_multiray`: one uniform per beam, then one
         # Gaussian per return.
         uniform = self.rng.random(cfg.beams)
         mount = self.mount
         returns = raycast.lidar_rays(
-            _vec(start.position_m), _vec(start.quat_wxyz), _vec(end.position_m), _vec(end.quat_wxyz),
-            mount.position_m, mount.quat_wxyz, self._directions, self._fraction, uniform,
-            float(cfg.min_range_m), float(cfg.max_range_m), self._cos_max_incidence, float(cfg.dropout_prob),
+            truth[0, :3], truth[0, 3:], truth[1, :3], truth[1, 3:], mount.position_m, mount.quat_wxyz,
+            self._directions, self._fraction, uniform, float(cfg.min_range_m), float(cfg.max_range_m), self._cos_max_incidence, float(cfg.dropout_prob),
             float(cfg.grazing_dropout_prob), *self._caster.tables, data.geom_xpos, data.geom_xmat,
             self._beams, self._geomid, self._dist, self._normal.reshape(-1, 3), self._hit)
         noise = self.rng.normal(0.0, cfg.range_noise_m, returns)
-        est_start, est_end = pose_fn(t_start_s), pose_fn(t_end_s)
+        est = _scan_ends(pose_fn, t_start_s, t_end_s, self._estimated_ends)
         ranges, points, origin = raycast.lidar_points(
-            _vec(est_start.position_m), _vec(est_start.quat_wxyz), _vec(est_end.position_m),
-            _vec(est_end.quat_wxyz), mount.position_m, mount.quat_wxyz, self._directions, self._fraction,
-            self._hit, self._dist, noise)
+            est[0, :3], est[0, 3:], est[1, :3], est[1, 3:], mount.position_m, mount.quat_wxyz, self._directions,
+            self._fraction, self._hit, self._dist, noise)
         return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
                     points_m=points, origin_m=origin)
 
@@ -235,6 +233,28 @@ class Lidar:
                     points_m=points, origin_m=0.5 * (est_start.position_m + est_end.position_m))
 
 
+class ConstantTwist:
+    """A pose at `t_ref_s` moved on at constant velocity and angular velocity: a `PoseFn`.
+
+    Built by `constant_twist_pose_fn`; `Lidar.scan` evaluates it compiled at a scan's two ends
+    (`raycast.twist_poses`, the same numbers as `__call__`).
+    """
+
+    def __init__(self, pose: Pose, velocity_mps, angular_velocity_radps, t_ref_s: float, body_rates: bool):
+        self.position = np.array(pose.position_m, dtype=float)
+        self.quat = np.array(pose.quat_wxyz, dtype=float)
+        self.velocity = np.array(velocity_mps, dtype=float)
+        self.angular_velocity = np.array(angular_velocity_radps, dtype=float)
+        self.t_ref_s = t_ref_s
+        self.body_rates = body_rates
+
+    def __call__(self, t_s: float) -> Pose:
+        dt = t_s - self.t_ref_s
+        turn = quat_from_rotvec(self.angular_velocity * dt)
+        return Pose(self.position + self.velocity * dt,
+                    quat_multiply(self.quat, turn) if self.body_rates else quat_multiply(turn, self.quat))
+
+
 def constant_twist_pose_fn(pose: Pose, velocity_mps: np.ndarray, angular_velocity_radps: np.ndarray,
                            t_ref_s: float, body_rates: bool = True) -> PoseFn:
     """A pose at `t_ref_s` moved on at constant velocity and angular velocity.
@@ -243,20 +263,20 @@ def constant_twist_pose_fn(pose: Pose, velocity_mps: np.ndarray, angular_velocit
     attitude, world-frame velocity and the body rates (gyro, `body_rates`)
     or world-frame angular velocity.
     """
-    position, quat = np.asarray(pose.position_m, float), np.asarray(pose.quat_wxyz, float)
-    v, w = np.asarray(velocity_mps, float), np.asarray(angular_velocity_radps, float)
-
-    def at(t_s: float) -> Pose:
-        dt = t_s - t_ref_s
-        turn = quat_from_rotvec(w * dt)
-        return Pose(position + v * dt, quat_multiply(quat, turn) if body_rates else quat_multiply(turn, quat))
-
-    return at
+    return ConstantTwist(pose, velocity_mps, angular_velocity_radps, t_ref_s, body_rates)
 
 
-def _vec(x) -> np.ndarray:
-    """A pose component as the compiled scan takes it: contiguous float64 (no copy if it is)."""
-    return np.ascontiguousarray(x, dtype=np.float64)
+def _scan_ends(pose_fn: PoseFn, t_start_s: float, t_end_s: float, out: np.ndarray) -> np.ndarray:
+    """The poses of `pose_fn` at a scan's start and end as rows (position, quaternion) of `out` (2, 7)."""
+    if isinstance(pose_fn, ConstantTwist):
+        f = pose_fn
+        raycast.twist_poses(f.position, f.quat, f.velocity, f.angular_velocity, t_start_s - f.t_ref_s,
+                            t_end_s - f.t_ref_s, f.body_rates, out)
+    else:
+        for row, t_s in enumerate((t_start_s, t_end_s)):
+            pose = pose_fn(t_s)
+            out[row, :3], out[row, 3:] = pose.position_m, pose.quat_wxyz
+    return out
 
 
 def _mount_in_root(model: mujoco.MjModel, site_id: int) -> Pose:

@@ -860,6 +860,26 @@ def _compose(pos, quat, mount_pos, mount_quat):
     return p, q
 
 
+@njit(cache=True, error_model="numpy")
+def twist_poses(position, quat, velocity, angular_velocity, dt0, dt1, body_rates, out):
+    """perception.lidar.ConstantTwist at dt0 and dt1 after its reference time, as rows
+    (position (3), quaternion (4)) of `out` (2, 7): one call for a scan's two ends."""
+    for row in range(2):
+        dt = dt0 if row == 0 else dt1
+        for i in range(3):
+            out[row, i] = position[i] + velocity[i] * dt
+        # pose.quat_from_rotvec(w dt)
+        x, y, z = angular_velocity[0] * dt, angular_velocity[1] * dt, angular_velocity[2] * dt
+        angle = math.sqrt(x * x + y * y + z * z)
+        s = math.sin(0.5 * angle) / angle if angle > 1e-12 else 0.5
+        t0, t1, t2, t3 = math.cos(0.5 * angle), x * s, y * s, z * s
+        if body_rates:
+            q = _quat_multiply(quat[0], quat[1], quat[2], quat[3], t0, t1, t2, t3)
+        else:
+            q = _quat_multiply(t0, t1, t2, t3, quat[0], quat[1], quat[2], quat[3])
+        out[row, 3], out[row, 4], out[row, 5], out[row, 6] = q
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def _mat_mul(a, b):
     """3x3 row-major product a b."""

@@ -160,3 +160,20 @@ def test_points_on_a_height_field_terrain_tile():
     surface = RegularGridInterpolator((x, x), field.T)
     expected = -10.0 + z_top * surface(p[inside, :2])
     np.testing.assert_allclose(p[inside, 2], expected, atol=0.02)
+
+
+@pytest.mark.parametrize("body_rates", [True, False])
+def test_scan_ends_compiled_are_the_python_poses_to_the_bit(body_rates):
+    """`Lidar.scan` evaluates a constant twist compiled at the scan's ends; the same numbers as calling it."""
+    from perception.lidar import _scan_ends
+
+    rng = np.random.default_rng(int(body_rates))
+    for k in range(200):
+        q = rng.normal(size=4)
+        w = rng.normal(0.0, 2.0, 3) * (1e-14 if k % 10 == 0 else 1.0)  # and the small-angle branch
+        twist = constant_twist_pose_fn(Pose(rng.normal(0.0, 50.0, 3), q / np.linalg.norm(q)),
+                                       rng.normal(0.0, 3.0, 3), w, rng.uniform(0.0, 100.0), body_rates=body_rates)
+        t0 = twist.t_ref_s + rng.uniform(-0.1, 0.1)
+        ends = _scan_ends(twist, t0, t0 + 0.025, np.zeros((2, 7)))
+        python = _scan_ends(lambda t: twist(t), t0, t0 + 0.025, np.zeros((2, 7)))
+        assert np.array_equal(ends.view(np.int64), python.view(np.int64))
