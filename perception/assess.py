@@ -33,10 +33,8 @@ candidate closest to passing.
 """
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 import math
-import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -260,12 +258,6 @@ def _planes(site: dict, centers: np.ndarray, fit_radius: float, footprint: Footp
     return _robust_planes(px, py, site["pz"], pknown, centers, fitted, footprint.radius_m, config)
 
 
-def _zone(r: np.ndarray, footprint: Footprint) -> np.ndarray:
-    """Zone of a distance from the touchdown point: 0 belly, 1 feet, 2 rotors, 3 outside the footprint."""
-    return ((r >= footprint.belly_radius_m).astype(np.int8) + (r > footprint.feet_outer_radius_m)
-            + (r > footprint.radius_m))
-
-
 def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Footprint,
               config: AssessConfig, sub_cells: bool = True) -> dict:
     """Metrics, limit usage and verdict of every candidate touchdown point (rows of `centers`) on its plane.
@@ -275,48 +267,33 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
     `min_points_per_cell`; else the whole cell, in its centre's zone only), and every distinct sub-cell
     (`_site_cells`) is judged on its own as well, less margin_sigmas of its noise.
     """
-    x, y, z, known = site["x"], site["y"], site["z"], site["known"]
-    dx = x[None, :] - centers[:, :1]
-    dy = y[None, :] - centers[:, 1:]
-    r = np.hypot(dx, dy)
-    zone = _zone(r, footprint)
-    in_footprint = zone < 3
-    used = in_footprint & known[None, :]
-    coverage = used.sum(1) / np.maximum(in_footprint.sum(1), 1)
-    level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
-    residual = np.where(used, z[None, :] - level, np.nan)
-    # A lidar shadow hides what lies below the line of sight past its occluder, so an
-    # unknown cell may hide a drop down to the lowest known height around its hole (the
-    # ground behind a ledge), never something taller than the visible occluder. Feet are
-    # checked against that drop; unknown cells never count as coverage.
-    hidden_drop = np.where(in_footprint & ~known[None, :], site["hole_low"][None, :] - level, np.nan)
-    # Value margins: belly and rotor heights are judged margin_sigmas standard errors of their cell's
-    # mean on the unsafe side (feet cells are not: see docs/perception.md, "Value margins").
-    sigma = site["floor"] / np.sqrt(np.maximum(site["count"], 1))
-    values = [residual + config.margin_sigmas * sigma[None, :],
-              np.fmax(np.abs(residual) + config.peak_spread_k * site["peak_excess"][None, :], np.abs(hidden_drop)),
-              residual + config.margin_sigmas * sigma[None, :]]
-    if sub_cells:
-        border = np.zeros_like(in_footprint)
-        for edge in (footprint.belly_radius_m, footprint.feet_outer_radius_m, footprint.radius_m):
-            border |= np.abs(r - edge) < site["sub_reach"]
-        zone = np.where(border, 4, zone)  # judged below, sub-cell by sub-cell
-    with _quiet_nan_warnings():
-        worst = [_nanmax(np.where(zone == k, v, np.nan)) for k, v in enumerate(values)]
-    if sub_cells:
-        worst = [np.fmax(w, b) for w, b in zip(worst, _border_cells(site, centers, plane, border, footprint,
-                                                                     config, values, hidden_drop))]
-        worst = [np.fmax(w, d) for w, d in zip(worst, _distinct_subcells(site, centers, plane, footprint))]
-    support = r <= footprint.feet_outer_radius_m
-    with _quiet_nan_warnings():
-        m = {
-            "coverage": coverage,
-            "slope_deg": np.degrees(np.arctan(np.hypot(plane[:, 0], plane[:, 1]))),
-            "roughness_m": np.sqrt(np.nanmean(np.where(support, residual, np.nan) ** 2, axis=1)),
-            "max_step_m": np.where(np.isfinite(worst[1]), worst[1], 0.0),
-            "max_belly_height_m": np.where(np.isfinite(worst[0]), worst[0], 0.0),
-            "max_rotor_height_m": np.where(np.isfinite(worst[2]), worst[2], 0.0),
-        }
+    n, cells = len(centers), len(site["x"])
+    used, in_footprint = np.empty((n, cells), bool), np.empty((n, cells), bool)
+    n_used, n_footprint = np.empty(n, np.int64), np.empty(n, np.int64)
+    worst, roughness_sq = np.empty((3, n)), np.empty(n)
+    # A lidar shadow hides what lies below the line of sight past its occluder, so an unknown cell may hide
+    # a drop down to the lowest known height around its hole (the ground behind a ledge), never something
+    # taller than the visible occluder: feet are checked against that drop; unknown cells never count as
+    # coverage. Value margins: belly and rotor heights are judged margin_sigmas standard errors of their
+    # cell's mean on the unsafe side (feet cells are not: see docs/perception.md, "Value margins").
+    kernels.evaluate_cells(
+        np.ascontiguousarray(centers, dtype=float), np.ascontiguousarray(plane, dtype=float), site["x"], site["y"],
+        site["z"], site["known"], site["floor"] / np.sqrt(np.maximum(site["count"], 1)), site["hole_low"],
+        site["peak_excess"], np.array([footprint.belly_radius_m, footprint.feet_outer_radius_m, footprint.radius_m]),
+        site["sub_reach"], config.margin_sigmas, config.peak_spread_k, NOISE_VARIANCE_SIGMAS,
+        config.min_points_per_cell, site["floor"], site["z_ref"], sub_cells, site["sub_n"], site["sub_sum"],
+        site["sub_sumsq"], site["sub_dx"], site["sub_dy"], site["distinct_cell"], site["distinct_dx"],
+        site["distinct_dy"], site["distinct_mean"], site["distinct_noise"],
+        used, in_footprint, n_used, n_footprint, worst, roughness_sq)
+    coverage = n_used / np.maximum(n_footprint, 1)
+    m = {
+        "coverage": coverage,
+        "slope_deg": np.degrees(np.arctan(np.hypot(plane[:, 0], plane[:, 1]))),
+        "roughness_m": np.sqrt(roughness_sq),
+        "max_step_m": np.where(np.isfinite(worst[1]), worst[1], 0.0),
+        "max_belly_height_m": np.where(np.isfinite(worst[0]), worst[0], 0.0),
+        "max_rotor_height_m": np.where(np.isfinite(worst[2]), worst[2], 0.0),
+    }
     limits = _limits(footprint, config)
     # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
     judged = dict(m, slope_deg=m["slope_deg"] + math.degrees(config.margin_sigmas * config.attitude_sigma_rad))
@@ -326,59 +303,6 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
     return {"plane": plane, "used": used, "in_footprint": in_footprint, "coverage": coverage, "m": m,
             "usage": usage, "worst_usage": worst_usage, "decidable": decidable,
             "landable": decidable & (worst_usage <= 1.0)}
-
-
-def _border_cells(site: dict, centers: np.ndarray, plane: np.ndarray, border: np.ndarray, footprint: Footprint,
-                  config: AssessConfig, values: list, hidden_drop: np.ndarray) -> list:
-    """Per candidate and zone, the worst value of the cells across a zone border (`border`), each judged
-    in every zone its sub-cells lie in on those sub-cells' returns (whole-cell values where too few)."""
-    k, i = np.nonzero(border)
-    out = [np.full(len(centers), np.nan) for _ in range(3)]
-    if not len(k):
-        return out
-    sx = site["x"][i][:, None] + site["sub_dx"] - centers[k, :1]
-    sy = site["y"][i][:, None] + site["sub_dy"] - centers[k, 1:]
-    sub_zone = _zone(np.hypot(sx, sy), footprint)
-    cdx, cdy = site["x"][i] - centers[k, 0], site["y"][i] - centers[k, 1]
-    centre_zone = _zone(np.hypot(cdx, cdy), footprint)
-    level = plane[k, 0] * cdx + plane[k, 1] * cdy + plane[k, 2]
-    n_all, s_all, q_all = site["sub_n"][i], site["sub_sum"][i], site["sub_sumsq"][i]
-    for zone in range(3):
-        inside = sub_zone == zone
-        n = np.where(inside, n_all, 0.0).sum(1)
-        enough = n >= config.min_points_per_cell
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mean = np.where(inside, s_all, 0.0).sum(1) / n
-            spread = np.sqrt(np.maximum(np.where(inside, q_all, 0.0).sum(1) / n - mean * mean, 0.0))
-        res = mean + site["z_ref"] - level
-        if zone == 1:
-            v = np.abs(res) + config.peak_spread_k * _peak_excess(spread, n, site["floor"])
-        else:
-            v = res + config.margin_sigmas * site["floor"] / np.sqrt(np.maximum(n, 1))
-        # Too few returns inside: the whole cell's value, in the zone of its centre only.
-        v = np.where(enough, v, np.where(centre_zone == zone, values[zone][k, i], np.nan))
-        if zone == 1:  # a shadow's hidden drop stays with the cell's centre
-            v = np.fmax(v, np.where(centre_zone == zone, np.abs(hidden_drop[k, i]), np.nan))
-        ok = np.isfinite(v)
-        np.fmax.at(out[zone], k[ok], v[ok])
-    return out
-
-
-def _distinct_subcells(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Footprint) -> list:
-    """Per candidate and zone, the worst distinct sub-cell (`_site_cells`), less margin_sigmas of its noise."""
-    i = site["distinct_cell"]
-    out = [np.full(len(centers), np.nan) for _ in range(3)]
-    if not len(i):
-        return out
-    sx = site["x"][i][None, :] + site["distinct_dx"][None, :] - centers[:, :1]
-    sy = site["y"][i][None, :] + site["distinct_dy"][None, :] - centers[:, 1:]
-    zone = _zone(np.hypot(sx, sy), footprint)
-    res = site["distinct_mean"][None, :] - (plane[:, :1] * sx + plane[:, 1:2] * sy + plane[:, 2:])
-    noise = site["distinct_noise"][None, :]
-    with _quiet_nan_warnings():
-        for k, v in ((0, res - noise), (1, np.abs(res) - noise), (2, res - noise)):
-            out[k] = np.nanmax(np.where(zone == k, v, np.nan), axis=1)
-    return out
 
 
 def _limits(footprint: Footprint, config: AssessConfig) -> dict:
@@ -625,19 +549,6 @@ def _tukey_refine(plane: np.ndarray, x: np.ndarray, y: np.ndarray, z: np.ndarray
         kernels.tukey_normal_equations(plane, x, y, z, centers, k, used, c, lhs, rhs, scratch)
         plane = np.linalg.solve(lhs, rhs[..., None])[..., 0]
     return plane
-
-
-@contextlib.contextmanager
-def _quiet_nan_warnings():
-    """All-NaN rows (candidates with no known cell) are expected; silence numpy about them."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", category=RuntimeWarning)
-        yield
-
-
-def _nanmax(a: np.ndarray) -> np.ndarray:
-    """Row maxima ignoring NaN; 0 for rows with nothing in that zone (nothing can touch)."""
-    return np.where(np.all(np.isnan(a), axis=1), 0.0, np.nanmax(np.where(np.isnan(a), -np.inf, a), axis=1))
 
 
 def _finite(v: float) -> float | None:

@@ -10,6 +10,8 @@ expression it replaces on random inputs.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -143,3 +145,124 @@ def truncated_losses(plane, x, y, z, centers, k, used, tol, out, scratch):
                     v = tol2
             scratch[j] = v
         out[r] = row_sum(scratch, stack)
+
+
+@njit(cache=True, error_model="numpy")
+def _zone(r, belly_r, feet_r, outer_r):
+    """assess._zone of one distance."""
+    return (1 if r >= belly_r else 0) + (1 if r > feet_r else 0) + (1 if r > outer_r else 0)
+
+
+@njit(cache=True, error_model="numpy")
+def _fmax(a, b):
+    """np.fmax: the other where one is NaN."""
+    if a != a:
+        return b
+    if b != b:
+        return a
+    return a if a >= b else b
+
+
+@njit(cache=True, error_model="numpy")
+def evaluate_cells(centers, plane, x, y, z, known, sigma, hole_low, peak_excess, radii, sub_reach, margin_sigmas,
+                   peak_spread_k, noise_sigmas, min_points, floor, z_ref, sub_cells, sub_n, sub_sum, sub_sumsq,
+                   sub_dx, sub_dy, distinct_cell, distinct_dx, distinct_dy, distinct_mean, distinct_noise,
+                   used, in_footprint, n_used, n_footprint, worst, roughness_sq):
+    """The per-cell part of `assess._evaluate` for every candidate (rows of `centers`, their planes):
+    into `used` and `in_footprint` (candidates, cells), their row counts, `worst` (3 zones, candidates:
+    the worst belly height, foot step, rotor height; cells across a zone border and distinct sub-cells
+    judged on their sub-cells' returns and on their own when `sub_cells`) and `roughness_sq` (the mean
+    squared residual under the feet support, NaN without a known cell there).
+    `sigma` is a cell's standard error (floor / sqrt(count)), `radii` the belly, feet and outer radius.
+    The arrays are `assess._site_cells`' (sub-cell sums (cells, SUB * SUB)), the scalars its config's."""
+    belly_r, feet_r, outer_r = radii[0], radii[1], radii[2]
+    cells = x.shape[0]
+    nsub = sub_dx.shape[0]
+    squares = np.empty(cells)
+    stack = sum_stack()
+    for q in range(centers.shape[0]):
+        cx, cy = centers[q, 0], centers[q, 1]
+        a, b, c = plane[q, 0], plane[q, 1], plane[q, 2]
+        best = np.full(3, -np.inf)   # _nanmax over the cells of each zone: 0 when there is none
+        seen = np.zeros(3, np.bool_)
+        border_worst = np.full(3, np.nan)
+        nu, nf, supported = 0, 0, 0
+        for j in range(cells):
+            dx, dy = x[j] - cx, y[j] - cy
+            r = math.hypot(dx, dy)
+            zone = _zone(r, belly_r, feet_r, outer_r)
+            inside = zone < 3
+            u = inside and known[j]
+            used[q, j], in_footprint[q, j] = u, inside
+            nu += u
+            nf += inside
+            level = a * dx + b * dy + c
+            residual = z[j] - level if u else np.nan
+            hidden = hole_low[j] - level if inside and not known[j] else np.nan
+            v0 = residual + margin_sigmas * sigma[j]
+            v1 = _fmax(abs(residual) + peak_spread_k * peak_excess[j], abs(hidden))
+            values = (v0, v1, v0)
+            sq = residual * residual if r <= feet_r else np.nan
+            if sq == sq:
+                squares[j] = sq
+                supported += 1
+            else:
+                squares[j] = 0.0
+            across = sub_cells and (abs(r - belly_r) < sub_reach or abs(r - feet_r) < sub_reach
+                                    or abs(r - outer_r) < sub_reach)
+            if not across:
+                if zone < 3 and values[zone] == values[zone]:
+                    seen[zone] = True
+                    best[zone] = max(best[zone], values[zone])
+                continue
+            # Across a zone border: each zone on the returns of the sub-cells inside it.
+            for k in range(3):
+                # In order from 0.0, as numpy sums so few: the zeros it adds for the other sub-cells change nothing.
+                n = s = sq_sum = 0.0
+                for i in range(nsub):
+                    sx, sy = x[j] + sub_dx[i] - cx, y[j] + sub_dy[i] - cy
+                    if _zone(math.hypot(sx, sy), belly_r, feet_r, outer_r) == k:
+                        n += sub_n[j, i]
+                        s += sub_sum[j, i]
+                        sq_sum += sub_sumsq[j, i]
+                if n >= min_points:
+                    mean = s / n
+                    var = sq_sum / n - mean * mean
+                    spread = math.sqrt(var if var >= 0.0 or var != var else 0.0)
+                    res = mean + z_ref - level
+                    if k == 1:
+                        v = abs(res) + peak_spread_k * _peak_excess(spread, n, floor, noise_sigmas)
+                    else:
+                        v = res + margin_sigmas * floor / math.sqrt(max(n, 1.0))
+                else:  # (an unknown cell's sub-cells never hold enough: its hidden drop stays with its centre)
+                    v = values[k] if zone == k else np.nan
+                if np.isfinite(v):
+                    border_worst[k] = _fmax(border_worst[k], v)
+        n_used[q], n_footprint[q] = nu, nf
+        for k in range(3):
+            worst[k, q] = _fmax(best[k] if seen[k] else 0.0, border_worst[k])
+        roughness_sq[q] = row_sum(squares, stack) / supported  # 0 / 0 without any: NaN, as numpy's
+        if not sub_cells:
+            continue
+        # Distinct sub-cells, each on its own less its noise (np.nanmax: NaN when a zone has none).
+        distinct = np.full(3, np.nan)
+        for d in range(distinct_cell.shape[0]):
+            sx = x[distinct_cell[d]] + distinct_dx[d] - cx
+            sy = y[distinct_cell[d]] + distinct_dy[d] - cy
+            zone = _zone(math.hypot(sx, sy), belly_r, feet_r, outer_r)
+            if zone == 3:
+                continue
+            res = distinct_mean[d] - (a * sx + b * sy + c)
+            v = (abs(res) if zone == 1 else res) - distinct_noise[d]
+            if v == v and not v <= distinct[zone]:
+                distinct[zone] = v
+        for k in range(3):
+            worst[k, q] = _fmax(worst[k, q], distinct[k])
+
+
+@njit(cache=True, error_model="numpy")
+def _peak_excess(spread, n, floor, noise_sigmas):
+    """assess._peak_excess of one finite spread of n returns (`noise_sigmas`: its NOISE_VARIANCE_SIGMAS)."""
+    noise_var = floor * floor * (1.0 + noise_sigmas * math.sqrt(2.0 / max(n - 1.0, 1.0)))
+    excess = spread * spread - noise_var
+    return math.sqrt(excess if excess >= 0.0 else 0.0)
