@@ -254,7 +254,10 @@ def _site_cells(elevation_map: ElevationMap, nominal: np.ndarray, reach: float, 
 def _planes(site: dict, centers: np.ndarray, fit_radius: float, footprint: Footprint,
             config: AssessConfig) -> np.ndarray:
     px, py, pknown = site["px"], site["py"], site["pknown"]
-    fitted = (np.hypot(px[None, :] - centers[:, :1], py[None, :] - centers[:, 1:]) <= fit_radius) & pknown[None, :]
+    fitted = np.empty((len(centers), len(px)), bool)
+    kernels.within_mask(np.ascontiguousarray(centers[:, 0]), np.ascontiguousarray(centers[:, 1]), px, py, fit_radius,
+                        fitted)
+    fitted &= pknown[None, :]
     return _robust_planes(px, py, site["pz"], pknown, centers, fitted, footprint.radius_m, config)
 
 
@@ -505,9 +508,10 @@ def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarra
     rng = np.random.default_rng(config.ransac_seed)
     h = config.ransac_hypotheses
     first = rng.choice(idx, h)
-    # The other two points of a triple lie within one footprint radius of the first.
-    near = np.hypot(x[idx][None, :] - x[first][:, None], y[idx][None, :] - y[first][:, None]) <= radius_m
-    pick = np.argsort(rng.random(near.shape) + ~near, axis=1)[:, :2]
+    # The other two points of a triple lie within one footprint radius of the first: the two of
+    # lowest uniform draw among them.
+    pick = np.empty((h, 2), np.int64)
+    kernels.hypothesis_pairs(x[idx], y[idx], np.searchsorted(idx, first), radius_m, rng.random((h, len(idx))), pick)
     tri = np.stack([first, idx[pick[:, 0]], idx[pick[:, 1]]], axis=1)
     p = np.stack([x[tri], y[tri], z[tri]], axis=2)                      # (h, 3 points, xyz)
     normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
@@ -515,12 +519,9 @@ def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarra
     normal[~valid, 2] = 1.0
     ga, gb = -normal[:, 0] / normal[:, 2], -normal[:, 1] / normal[:, 2]  # z = ga x + gb y + g0
     g0 = p[:, 0, 2] - ga * p[:, 0, 0] - gb * p[:, 0, 1]
-    res = z[:, None] - (ga[None, :] * x[:, None] + gb[None, :] * y[:, None] + g0[None, :])  # (cells, h)
     tol = config.inlier_scale_m
-    loss = np.where(known[:, None], np.minimum(res * res, tol * tol), 0.0)
-    loss[:, ~valid] = 1e9
-    # einsum, not BLAS: on a busy 2-core machine BLAS threads cost more than they bring here.
-    score = np.einsum("nc,ch->nh", used.astype(float), loss)           # (candidates, h)
+    score = np.empty((n, h))                                            # (candidates, h)
+    kernels.hypothesis_scores(x, y, z, known, ga, gb, g0, valid, tol, used, np.empty((len(x), h)), score)
     k = min(REFINED_HYPOTHESES, h)
     top = np.argsort(score, axis=1)[:, :k]                              # (candidates, k)
 

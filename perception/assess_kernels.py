@@ -266,3 +266,69 @@ def _peak_excess(spread, n, floor, noise_sigmas):
     noise_var = floor * floor * (1.0 + noise_sigmas * math.sqrt(2.0 / max(n - 1.0, 1.0)))
     excess = spread * spread - noise_var
     return math.sqrt(excess if excess >= 0.0 else 0.0)
+
+
+@njit(cache=True)
+def _within(dx, dy, radius):
+    """np.hypot(dx, dy) <= radius, decided exactly but with libm's hypot only near the circle: the
+    squared distance is off by a few ulps at most, far less than the 1e-9 relative margin."""
+    d2 = dx * dx + dy * dy
+    r2 = radius * radius
+    if d2 < r2 * (1.0 - 1e-9):
+        return True
+    if d2 > r2 * (1.0 + 1e-9):
+        return False
+    return math.hypot(dx, dy) <= radius
+
+
+@njit(cache=True)
+def within_mask(ax, ay, bx, by, radius, out):
+    """out[i, j] = np.hypot(bx[j] - ax[i], by[j] - ay[i]) <= radius."""
+    for i in range(ax.shape[0]):
+        for j in range(bx.shape[0]):
+            out[i, j] = _within(bx[j] - ax[i], by[j] - ay[i], radius)
+
+
+@njit(cache=True)
+def hypothesis_pairs(xi, yi, first, radius, keys, pick):
+    """`assess._robust_planes`' other two points of each hypothesis (rows of `pick`, as indices into xi, yi):
+    np.argsort(keys + ~near, axis=1)[:, :2], with near within `radius` of point first[h], found without
+    sorting (the keys are uniform draws, distinct but with probability 2^-40 or so)."""
+    for h in range(first.shape[0]):
+        fx, fy = xi[first[h]], yi[first[h]]
+        b0 = b1 = np.inf
+        i0 = i1 = 0
+        for j in range(xi.shape[0]):
+            key = keys[h, j] + (0.0 if _within(xi[j] - fx, yi[j] - fy, radius) else 1.0)
+            if key < b0:
+                b1, i1 = b0, i0
+                b0, i0 = key, j
+            elif key < b1:
+                b1, i1 = key, j
+        pick[h, 0], pick[h, 1] = i0, i1
+
+
+@njit(cache=True)
+def hypothesis_scores(x, y, z, known, ga, gb, g0, valid, tol, used, loss, score):
+    """`assess._robust_planes`' MSAC scores: score[n, h] = sum over the cells used[n] of the truncated
+    squared residual min(res^2, tol^2) of hypothesis h (z = ga x + gb y + g0; 1e9 if not valid), the cells
+    in order from 0.0 as np.einsum sums them; its zero products for the other cells change nothing, the
+    losses being finite. `loss` is scratch (cells, hypotheses)."""
+    tol2 = tol * tol
+    for c in range(x.shape[0]):
+        for h in range(ga.shape[0]):
+            v = 0.0
+            if known[c]:
+                res = z[c] - (ga[h] * x[c] + gb[h] * y[c] + g0[h])
+                v = res * res
+                if v > tol2:
+                    v = tol2
+            loss[c, h] = v if valid[h] else 1e9
+    score[:] = 0.0
+    for n in range(used.shape[0]):
+        row = score[n]
+        for c in range(x.shape[0]):
+            if used[n, c]:
+                lc = loss[c]
+                for h in range(row.shape[0]):
+                    row[h] += lc[h]

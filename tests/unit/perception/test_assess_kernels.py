@@ -69,6 +69,49 @@ def test_tukey_normal_equations_and_truncated_losses_are_the_numpy_ones(seed, ce
     assert same_bits(got_loss, loss)
 
 
+
+def test_within_mask_is_numpys_hypot_test_on_and_near_the_circle():
+    rng = np.random.default_rng(4)
+    a = rng.uniform(-1.0, 1.0, (40, 2))
+    angle = rng.uniform(0.0, 2.0 * np.pi, 3000)
+    # Points on the circle to rounding, and a spread around it: every branch of the exact test.
+    b = a[rng.integers(0, 40, 3000)] + 0.3 * np.column_stack([np.cos(angle), np.sin(angle)]) * (
+        1.0 + np.where(rng.random(3000) < 0.5, rng.normal(0.0, 1e-15, 3000), rng.normal(0.0, 0.2, 3000)))[:, None]
+    b[:5] = a[:5]  # distance 0
+    got = np.empty((40, 3000), bool)
+    kernels.within_mask(a[:, 0].copy(), a[:, 1].copy(), b[:, 0].copy(), b[:, 1].copy(), 0.3, got)
+    ref = np.hypot(b[None, :, 0] - a[:, :1], b[None, :, 1] - a[:, 1:]) <= 0.3
+    assert np.array_equal(got, ref)
+    assert 0 < np.count_nonzero(np.abs(np.hypot(b[None, :, 0] - a[:, :1], b[None, :, 1] - a[:, 1:]) - 0.3) < 1e-15)
+
+
+def test_hypothesis_pairs_and_scores_are_the_numpy_ones(seed=5):
+    rng = np.random.default_rng(seed)
+    cells, h, n = 150, 64, 9
+    x, y = rng.uniform(-0.6, 0.6, cells), rng.uniform(-0.6, 0.6, cells)
+    x[-1], y[-1] = 5.0, 5.0  # isolated: its triples take points outside the radius
+    z = np.where(x > 0.1, 0.05, 0.0) + rng.normal(0.0, 0.01, cells)
+    known = rng.random(cells) < 0.85
+    idx = np.flatnonzero(known)
+    first = rng.choice(idx, h)
+    first[0] = idx[-1]
+    keys = rng.random((h, len(idx)))
+    near = np.hypot(x[idx][None, :] - x[first][:, None], y[idx][None, :] - y[first][:, None]) <= 0.3
+    pick = np.empty((h, 2), np.int64)
+    kernels.hypothesis_pairs(x[idx], y[idx], np.searchsorted(idx, first), 0.3, keys, pick)
+    assert np.array_equal(pick, np.argsort(keys + ~near, axis=1)[:, :2])
+
+    ga, gb, g0 = rng.normal(0.0, 0.1, h), rng.normal(0.0, 0.1, h), rng.normal(0.0, 0.03, h)
+    valid = rng.random(h) < 0.9
+    used = (rng.random((n, cells)) < 0.6) & known
+    loss = np.where(known[:, None], np.minimum((z[:, None] - (ga * x[:, None] + gb * y[:, None] + g0)) ** 2, 1e-4),
+                    0.0)
+    loss[:, ~valid] = 1e9
+    score = np.empty((n, h))
+    kernels.hypothesis_scores(x, y, z, known, ga, gb, g0, valid, 0.01, used, np.empty((cells, h)), score)
+    assert same_bits(score, np.einsum("nc,ch->nh", used.astype(float), loss))
+
+
 def site_and_planes(seed, shift_radius_m=0.2):
     """A noisy site with a step, holes and a rock, its cells, candidates and their planes (as assess_site)."""
     from sim.obstacles import vehicle_footprint
