@@ -255,8 +255,8 @@ def _planes(site: dict, centers: np.ndarray, fit_radius: float, footprint: Footp
             config: AssessConfig) -> np.ndarray:
     px, py, pknown = site["px"], site["py"], site["pknown"]
     fitted = np.empty((len(centers), len(px)), bool)
-    kernels.within_mask(np.ascontiguousarray(centers[:, 0]), np.ascontiguousarray(centers[:, 1]), px, py, fit_radius,
-                        fitted)
+    kernels.within_mask(np.ascontiguousarray(centers[:, 0]), np.ascontiguousarray(centers[:, 1]), px, py,
+                        float(fit_radius), fitted)
     fitted &= pknown[None, :]
     return _robust_planes(px, py, site["pz"], pknown, centers, fitted, footprint.radius_m, config)
 
@@ -279,14 +279,16 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
     # taller than the visible occluder: feet are checked against that drop; unknown cells never count as
     # coverage. Value margins: belly and rotor heights are judged margin_sigmas standard errors of their
     # cell's mean on the unsafe side (feet cells are not: see docs/perception.md, "Value margins").
+    # Scalars as floats and np.nonzero's strided indices made contiguous: one compiled signature.
     kernels.evaluate_cells(
         np.ascontiguousarray(centers, dtype=float), np.ascontiguousarray(plane, dtype=float), site["x"], site["y"],
         site["z"], site["known"], site["floor"] / np.sqrt(np.maximum(site["count"], 1)), site["hole_low"],
         site["peak_excess"], np.array([footprint.belly_radius_m, footprint.feet_outer_radius_m, footprint.radius_m]),
-        site["sub_reach"], config.margin_sigmas, config.peak_spread_k, NOISE_VARIANCE_SIGMAS,
-        config.min_points_per_cell, site["floor"], site["z_ref"], sub_cells, site["sub_n"], site["sub_sum"],
-        site["sub_sumsq"], site["sub_dx"], site["sub_dy"], site["distinct_cell"], site["distinct_dx"],
-        site["distinct_dy"], site["distinct_mean"], site["distinct_noise"],
+        float(site["sub_reach"]), float(config.margin_sigmas), float(config.peak_spread_k),
+        float(NOISE_VARIANCE_SIGMAS), int(config.min_points_per_cell), float(site["floor"]), float(site["z_ref"]),
+        bool(sub_cells), site["sub_n"], site["sub_sum"], site["sub_sumsq"], site["sub_dx"], site["sub_dy"],
+        np.ascontiguousarray(site["distinct_cell"]), site["distinct_dx"], site["distinct_dy"], site["distinct_mean"],
+        site["distinct_noise"],
         used, in_footprint, n_used, n_footprint, worst, roughness_sq)
     coverage = n_used / np.maximum(n_footprint, 1)
     m = {
@@ -511,7 +513,8 @@ def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarra
     # The other two points of a triple lie within one footprint radius of the first: the two of
     # lowest uniform draw among them.
     pick = np.empty((h, 2), np.int64)
-    kernels.hypothesis_pairs(x[idx], y[idx], np.searchsorted(idx, first), radius_m, rng.random((h, len(idx))), pick)
+    kernels.hypothesis_pairs(x[idx], y[idx], np.searchsorted(idx, first), float(radius_m), rng.random((h, len(idx))),
+                             pick)
     tri = np.stack([first, idx[pick[:, 0]], idx[pick[:, 1]]], axis=1)
     p = np.stack([x[tri], y[tri], z[tri]], axis=2)                      # (h, 3 points, xyz)
     normal = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
@@ -519,7 +522,7 @@ def _robust_planes(x: np.ndarray, y: np.ndarray, z: np.ndarray, known: np.ndarra
     normal[~valid, 2] = 1.0
     ga, gb = -normal[:, 0] / normal[:, 2], -normal[:, 1] / normal[:, 2]  # z = ga x + gb y + g0
     g0 = p[:, 0, 2] - ga * p[:, 0, 0] - gb * p[:, 0, 1]
-    tol = config.inlier_scale_m
+    tol = float(config.inlier_scale_m)
     score = np.empty((n, h))                                            # (candidates, h)
     kernels.hypothesis_scores(x, y, z, known, ga, gb, g0, valid, tol, used, np.empty((len(x), h)), score)
     k = min(REFINED_HYPOTHESES, h)
