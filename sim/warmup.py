@@ -40,11 +40,11 @@ def warm_up_controller() -> float:
 
 def warm_up_lidar() -> float:
     """One scan and one plain cast in a small world with every geom type the lidar's ray
-    caster handles (perception/raycast.py: `lidar_rays`, `lidar_points`, `_cast`)."""
+    caster handles (perception/raycast.py: `twist_poses`, `lidar_rays`, `lidar_points`, `_cast`)."""
     import mujoco
     import numpy as np
 
-    from perception.lidar import Lidar, LidarConfig
+    from perception.lidar import Lidar, LidarConfig, constant_twist_pose_fn
     from perception.pose import Pose, quat_from_yaw
 
     t0 = time.perf_counter()
@@ -67,14 +67,35 @@ def warm_up_lidar() -> float:
     mujoco.mj_forward(model, data)
     lidar = Lidar(model, LidarConfig(beams=181))
     pose = Pose(np.array([0.0, 0.0, 3.0]), quat_from_yaw(0.3))
-    lidar.scan(data, 0.0, lambda t: pose, lambda t: pose)
+    hover = constant_twist_pose_fn(pose, np.zeros(3), np.zeros(3), 0.0)  # what a mission scans with
+    lidar.scan(data, 0.0, hover, hover)
     lidar._caster.cast(data, pose.position_m, lidar._beams, 30.0)
+    return time.perf_counter() - t0
+
+
+def warm_up_perception() -> float:
+    """Fuse a sweep's worth of points into an elevation map and assess a site on it: the map's and the
+    assessor's kernels (perception/elevation.py, perception/assess_kernels.py)."""
+    import mujoco
+    import numpy as np
+
+    from perception.assess import assess_site
+    from perception.elevation import ElevationMap
+    from sim.obstacles import vehicle_footprint
+    from sim.vehicle import VEHICLE_XML
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-1.5, 1.5, (20000, 2))
+    emap = ElevationMap((0.0, 0.0), half_size_m=1.5)
+    emap.add_points(np.column_stack([xy, rng.normal(0.0, 0.01, len(xy))]), origin_m=(0.0, 0.0, 3.0))
+    assess_site(emap, (0.0, 0.0), vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML))))
     return time.perf_counter() - t0
 
 
 def warm_up_kernels() -> dict[str, float]:
     return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact"), "controller_s": warm_up_controller(),
-            "lidar_s": warm_up_lidar()}
+            "lidar_s": warm_up_lidar(), "perception_s": warm_up_perception()}
 
 
 def main() -> int:
