@@ -21,7 +21,9 @@ to rounding (tested against it). What stays with MuJoCo: a model with a
 visible geom type the caster does not handle (SDF) is cast with
 `mj_multiRay` itself (`Lidar._scan_multiray`, the former implementation).
 A whole scan is two compiled calls (`raycast.lidar_rays`, then
-`raycast.lidar_points` after the noise draw).
+`raycast.lidar_points` after the noise draw), and one more per pose
+function that is a constant twist (`ConstantTwist`: its poses at the scan's
+start and end, `raycast.twist_poses`).
 
 MuJoCo adds no sensor errors; this module adds them, all drawn from the
 lidar's own seeded generator: Gaussian range noise, random dropouts that
