@@ -93,9 +93,17 @@ def warm_up_perception() -> float:
     return time.perf_counter() - t0
 
 
+def warm_up_mission() -> float:
+    """The structure clearance and the rover's drive: compiled C callbacks, built (or loaded) on import."""
+    t0 = time.perf_counter()
+    import sim.clearance  # noqa: F401
+    import sim.rover  # noqa: F401
+    return time.perf_counter() - t0
+
+
 def warm_up_kernels() -> dict[str, float]:
     return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact"), "controller_s": warm_up_controller(),
-            "lidar_s": warm_up_lidar(), "perception_s": warm_up_perception()}
+            "lidar_s": warm_up_lidar(), "perception_s": warm_up_perception(), "mission_s": warm_up_mission()}
 
 
 def main() -> int:

@@ -84,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.export_rerun import world_map_arrays
     from sim.recorder import MAP_FILE, Recorder, make_output_folder
     from sim.scenario import load_scenario, parse_set_options
-    from sim.warmup import warm_up_controller, warm_up_lidar, warm_up_perception, warm_up_planner
+    from sim.warmup import warm_up_controller, warm_up_lidar, warm_up_mission, warm_up_perception, warm_up_planner
     from sim.world import build_world
 
     scenario = load_scenario(args.scenario, overrides=parse_set_options(args.set), seed=args.seed)
@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
     world = build_world(scenario)
     # Compiling (first run of a checkout) or loading the numba kernels is not planning: timed apart.
     kernel_load_s = (warm_up_planner(scenario.planner.algorithm) + warm_up_controller() + warm_up_lidar()
-                     + warm_up_perception())
+                     + warm_up_perception() + warm_up_mission())
     problem, plan, routes = plan_mission(scenario, world)
     for line in plan_warnings(scenario, problem, plan):
         print(f"landsite: warning: {line}", file=sys.stderr)
