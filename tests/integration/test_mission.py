@@ -159,15 +159,18 @@ def _fly(path, compiled: bool, out: Path):
     return summary, dict(np.load(out / "telemetry.npz")), sweeps
 
 
-@pytest.mark.parametrize("name", ["paper_blocked_first", "windy_crate"])
+@pytest.mark.parametrize("name", ["paper_blocked_first", "windy_crate", "paper_indoor"])
 def test_compiled_ticks_fly_the_mission_python_ticks_fly(name, tmp_path):
-    """Estimator noise, the rover's drive (paper_blocked_first) and gusts (windy_crate): every tick's
-    work in Python, or only the ticks that need it (the lidar scanning later from the loop's
-    snapshots), gives the same mission to the bit: summary, telemetry and every lidar return."""
+    """Estimator noise, the rover's drive (paper_blocked_first), gusts (windy_crate), walls and a
+    ceiling near the flight (paper_indoor: the structure clearance): every tick's work in Python, or
+    only the ticks that need it (the lidar scanning later from the loop's snapshots), gives the same
+    mission to the bit: summary, telemetry and every lidar return."""
     compiled, compiled_telemetry, compiled_sweeps = _fly(SUITE / f"{name}.toml", True, tmp_path / "compiled")
     python, python_telemetry, python_sweeps = _fly(SUITE / f"{name}.toml", False, tmp_path / "python")
     assert compiled == python
     assert compiled["outcome"] == "landed" and compiled["land2goal"]["outcome"] == "arrived"
+    if name == "paper_indoor":
+        assert compiled["min_clearance_m"] < 1.0  # measured geom to geom
     assert compiled_telemetry.keys() == python_telemetry.keys()
     for key, values in python_telemetry.items():
         np.testing.assert_array_equal(compiled_telemetry[key], values, err_msg=key)

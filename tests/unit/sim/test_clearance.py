@@ -36,30 +36,38 @@ def test_compiled_distance_field_is_the_prior_maps_to_the_bit(name):
 
 
 def test_clearance_is_geom_to_geom_near_a_structure():
-    """A box beside a sphere 'airframe': the minimum is mj_geomDistance's, and far away the sphere's."""
+    """A wall beside a long thin 'airframe' across it with a tip toward it: far off, the bounding-sphere
+    distance; within EXACT_CLEARANCE_WITHIN_M, the nearest geom pair's mj_geomDistance (larger than the
+    sphere's here); moving off keeps the minimum."""
     from sim.terrain import PriorMap, Structure
 
     xml = """<mujoco><worldbody>
       <geom name="wall" type="box" pos="0 0 1" size="0.5 0.5 1"/>
-      <body name="vehicle" pos="3 0 1"><freejoint/><geom name="hull" type="sphere" size="0.2"/></body>
+      <body name="vehicle" pos="4 0 1"><freejoint/>
+        <geom name="beam" type="box" size="0.05 0.4 0.05"/>
+        <geom name="tip" type="sphere" size="0.05" pos="-0.3 0 0"/>
+      </body>
     </worldbody></mujoco>"""
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     prior = PriorMap(terrain=None, structures=(Structure("wall", "box", (0.0, 0.0), (0.5, 0.5), 0.0, 0.0, 2.0),),
                      ceiling_m=None)
-    body = model.body("vehicle").id
-    clearance = StructureClearance(model, data, prior, body, [model.geom("hull").id], [model.geom("wall").id])
+    ids = [model.geom("beam").id, model.geom("tip").id]
+    clearance = StructureClearance(model, data, prior, model.body("vehicle").id, ids, [model.geom("wall").id])
+    radius = float(np.hypot(0.4, np.hypot(0.05, 0.05)))  # the beam's corners reach furthest
+    assert clearance.params[0] == pytest.approx(radius)
     clearance.update()
-    assert clearance.min_clearance_m == pytest.approx(3.0 - 0.5 - 0.2)  # bounding sphere, beyond the band
-    for x in (2.0, 1.0, 0.9):
+    assert clearance.min_clearance_m == pytest.approx(4.0 - 0.5 - radius)
+    wall = model.geom("wall").id
+    for x in (3.0, 1.2, 1.0):
         data.qpos[0] = x
         mujoco.mj_forward(model, data)
         clearance.update()
-    exact = mujoco.mj_geomDistance(model, data, model.geom("hull").id, model.geom("wall").id,
-                                   EXACT_CLEARANCE_WITHIN_M + 1.0, None)
-    assert clearance.min_clearance_m == exact == pytest.approx(0.9 - 0.5 - 0.2)
-    data.qpos[0] = 3.0  # moving away leaves the minimum
+    exact = min(mujoco.mj_geomDistance(model, data, g, wall, EXACT_CLEARANCE_WITHIN_M + 1.0, None) for g in ids)
+    assert exact == pytest.approx(1.0 - 0.3 - 0.05 - 0.5) and exact > 1.0 - 0.5 - radius + 0.05  # the tip's
+    assert clearance.min_clearance_m == exact
+    data.qpos[0] = 3.0
     mujoco.mj_forward(model, data)
     clearance.update()
     assert clearance.min_clearance_m == exact
