@@ -300,14 +300,19 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
         "max_rotor_height_m": np.where(np.isfinite(worst[2]), worst[2], 0.0),
     }
     limits = _limits(footprint, config)
-    # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
-    judged = dict(m, slope_deg=m["slope_deg"] + math.degrees(config.margin_sigmas * config.attitude_sigma_rad))
+    judged = dict(m, slope_deg=m["slope_deg"] + _allowances(config)["slope_deg"])
     usage = {k: judged[k] / v if v > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k, v in limits.items()}
     worst_usage = np.max(np.stack(list(usage.values())), axis=0)
     decidable = coverage >= config.min_coverage
     return {"plane": plane, "used": used, "in_footprint": in_footprint, "coverage": coverage, "m": m,
             "usage": usage, "worst_usage": worst_usage, "decidable": decidable,
             "landable": decidable & (worst_usage <= 1.0)}
+
+
+def _allowances(config: AssessConfig) -> dict:
+    """What is added to a measured metric before it is judged against its limit."""
+    # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
+    return {"slope_deg": math.degrees(config.margin_sigmas * config.attitude_sigma_rad)}
 
 
 def _limits(footprint: Footprint, config: AssessConfig) -> dict:
@@ -384,7 +389,8 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         best = int(np.argmin(np.where(decidable, worst_usage + 1e-3 * cost, np.inf)))
         # Name the most specific broken limit (an obstacle also makes the site rough).
         key = next((k for k in _REASONS if usage[k][best] > 1.0), None)
-        reason = _reason(key, m[key][best], limits[key]) if key else "no plane fits the footprint"
+        reason = _reason(key, m[key][best], limits[key], allowance=_allowances(config).get(key, 0.0)) if key \
+            else "no plane fits the footprint"
         margin = worst_usage[best] - 1.0
     else:
         best = int(np.argmax(coverage))
@@ -564,6 +570,8 @@ def _unit(v) -> list[float]:
     return [float(c) for c in v / np.linalg.norm(v)]
 
 
+# What a metric's unsafe-side allowance stands for, where it is added to the measured value.
+_ALLOWANCES = {"slope_deg": "attitude allowance"}
 _REASONS = {
     "slope_deg": ("slope", "deg", "max_slope_deg"),
     "max_step_m": ("step under a foot", "m", "max_foot_step_m"),
@@ -573,12 +581,15 @@ _REASONS = {
 }
 
 
-def _reason(key: str, value: float, limit: float) -> str:
+def _reason(key: str, value: float, limit: float, allowance: float = 0.0) -> str:
+    """Why `key` fails: its measured `value` (plus the `allowance` it is judged with) over `limit`."""
     what, unit, name = _REASONS[key]
     digits = 3
     while digits < 6 and f"{value:.{digits}f}" == f"{limit:.{digits}f}":  # never "0.040 m > 0.040 m"
         digits += 1
-    return f"{what} {value:.{digits}f} {unit} > {limit:.{digits}f} {unit} ({name})"
+    # Named only where the measurement alone would pass: never "9.8 deg > 10 deg".
+    judged = f" + {allowance:.{digits}f} {unit} {_ALLOWANCES[key]}" if value <= limit < value + allowance else ""
+    return f"{what} {value:.{digits}f} {unit}{judged} > {limit:.{digits}f} {unit} ({name})"
 
 
 def plot_assessment(elevation_map: ElevationMap, assessment: Assessment, path_png) -> None:

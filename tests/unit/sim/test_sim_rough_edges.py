@@ -150,3 +150,11 @@ def test_interrupted_run_counts_what_was_flown():
     unfinished = [i for i in summary["cost_items"] if i["where"].endswith("(unfinished)")]
     assert len(unfinished) == 1 and summary["actual_cost"] == pytest.approx(unfinished[0]["cost"])
     assert unfinished[0]["cost"] == pytest.approx(summary["distance_m"], rel=0.05)
+
+
+def test_limit_messages_name_the_allowance_that_makes_a_value_fail():
+    from perception.assess import _reason
+
+    assert _reason("slope_deg", 9.8, 10.0, allowance=0.6) \
+        == "slope 9.800 deg + 0.600 deg attitude allowance > 10.000 deg (max_slope_deg)"
+    assert _reason("slope_deg", 12.0, 10.0, allowance=0.6) == "slope 12.000 deg > 10.000 deg (max_slope_deg)"
