@@ -12,7 +12,9 @@ Safety monitors run at every control tick and end the run: a contact of any
 vehicle geom but the feet, any contact with a structure, tilt beyond the limit, leaving the map, a
 non-finite state (`crashed`), or the time limit (`timeout`). The per-tick work (monitors,
 odometry, telemetry) runs in Python only for the ticks that need it (`_Watch`: a
-contact, a scan or frame due, a check near its limit); the compiled loop does the rest.
+contact, a frame due, a check near its limit); the compiled loop does the rest, the
+structure clearance (`sim.clearance`) included, and snapshots the ticks that have a
+lidar scan due, which Python fires when the loop returns.
 
 Cost accounting uses the planner's cost model: the same actions priced with
 measured flight (path length or time) and the real touchdown point, beside

@@ -7,7 +7,8 @@ the cascade's loops (by C address), at velocity ticks the touchdown detector
 and the landing spool-down, the motor write on rate ticks while armed, the
 wind at velocity ticks, `mj_step2`. After each velocity tick it does what
 the caller's per-tick work would do (a `TickWatch`: a mission's monitors,
-odometry and telemetry rows) and tests the stop condition (`Reached`,
+structure clearance, odometry, telemetry rows and the snapshots of ticks
+with a lidar scan due) and tests the stop condition (`Reached`,
 `LANDED`). It returns (`RunCode`) at the end time, when the stop condition
 holds, after a tick that needs Python (the watch says so, or a callback has
 no watch), before a control step whose reference has no table, or when a
