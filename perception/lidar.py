@@ -197,7 +197,8 @@ class Lidar:
             truth[0, :3], truth[0, 3:], truth[1, :3], truth[1, 3:], mount.position_m, mount.quat_wxyz,
             self._directions, self._fraction, uniform, float(cfg.min_range_m), float(cfg.max_range_m),
             self._cos_max_incidence, float(cfg.dropout_prob), float(cfg.grazing_dropout_prob),
-            *self._caster.tables, data.geom_xpos, data.geom_xmat, self._beams, self._geomid, self._dist, self._normal.reshape(-1, 3), self._hit)
+            *self._caster.tables, data.geom_xpos, data.geom_xmat, self._beams, self._geomid, self._dist,
+            self._normal.reshape(-1, 3), self._hit)
         noise = self.rng.normal(0.0, cfg.range_noise_m, returns)
         est = _scan_ends(pose_fn, t_start_s, t_end_s, self._estimated_ends)
         ranges, points, origin = raycast.lidar_points(

@@ -137,7 +137,8 @@ def _update(state, params, xpos, geom_xpos, rbound, g_ids, s_ids, centre_xy, hal
         s = s_ids[i]
         for j in range(g_ids.shape[0]):
             g = g_ids[j]
-            ex, ey, ez = geom_xpos[s, 0] - geom_xpos[g, 0], geom_xpos[s, 1] - geom_xpos[g, 1], geom_xpos[s, 2] - geom_xpos[g, 2]
+            ex, ey = geom_xpos[s, 0] - geom_xpos[g, 0], geom_xpos[s, 1] - geom_xpos[g, 1]
+            ez = geom_xpos[s, 2] - geom_xpos[g, 2]
             if math.sqrt(ex * ex + ey * ey + ez * ez) - rbound[s] - rbound[g] < start:
                 distance = call_double(geom_distance, (model, data, np.int32(g), np.int32(s),
                                                        EXACT_CLEARANCE_WITHIN_M + 1.0, 0))
