@@ -167,6 +167,12 @@ class Mission:
         self._last_position[:] = world.data.xpos[world.vehicle_body_id]
         self._next_progress_t = 0.0
         self._sweep_state: _SweepScans | None = None  # the scans of the sweep in progress
+        # Scans are fired later from the loop's snapshots only while nothing the lidar sees can move:
+        # no body with a joint or a mocap body but the vehicle's and the (parked) rover's.
+        model = world.model
+        movable = {int(model.body_rootid[b]) for b in range(model.nbody)
+                   if model.body_jntnum[b] > 0 or model.body_mocapid[b] >= 0}
+        self._scan_from_snapshots = movable <= {world.vehicle_body_id, world.rover_body_id}
         self._video_scans: list[np.ndarray] = []  # the points of the last scans, for the video
         self.touchdown_error_m: float | None = None
         self._open_leg: tuple[float, float] | None = None  # (t, distance) at the start of the leg in flight
@@ -616,9 +622,10 @@ class Mission:
         w[W_COS_TILT] = math.cos(self.tilt_limit_rad)
         frame_due = getattr(self.recorder, "frame_due_from_s", 0.0) if self.recorder is not None else math.inf
         progress_due = self._next_progress_t if self.progress is not None else math.inf
-        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due)
         sweep = self._sweep_state
-        if sweep is None:
+        scan_due = math.inf if sweep is None or sweep.next_s >= sweep.end_s else sweep.next_s + sweep.period_s
+        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due)
+        if sweep is None or not self._scan_from_snapshots:
             w[W_SCAN_END] = -math.inf
         else:
             w[W_SCAN_NEXT], w[W_SCAN_PERIOD], w[W_SCAN_END] = sweep.next_s, sweep.period_s, sweep.end_s

@@ -140,7 +140,7 @@ def test_same_scenario_twice_same_summary():
     assert a["outcome"] == "landed" and a["sim_time_s"] > 30.0
 
 
-def _fly(path, compiled: bool, out: Path):
+def _fly(path, compiled: bool, out: Path, scans_from_snapshots: bool = True):
     from sim.recorder import Recorder
 
     scenario = load_scenario(path)
@@ -149,6 +149,7 @@ def _fly(path, compiled: bool, out: Path):
     with Recorder(out, world.model) as rec:
         mission = Mission(scenario, world, problem, plan, routes, recorder=rec)
         mission.flight.compiled_ticks = compiled
+        mission._scan_from_snapshots = scans_from_snapshots
         summary = mission.run()
         rec.finish(summary)
     for key in ("wall_time_s", "route_planning_time_s"):
@@ -157,6 +158,18 @@ def _fly(path, compiled: bool, out: Path):
         summary["plan"].pop(key)
     sweeps = {path.name: dict(np.load(path)) for path in sorted((out / "sweeps").glob("*.npz"))}
     return summary, dict(np.load(out / "telemetry.npz")), sweeps
+
+
+def test_scans_at_their_ticks_or_from_snapshots_are_the_same(tmp_path):
+    """A world where something besides the vehicle and the rover could move scans at the tick itself
+    (a Python tick); with the same world the mission is the same to the bit either way."""
+    path = SUITE / "paper_blocked_first.toml"
+    snapshot, snapshot_telemetry, snapshot_sweeps = _fly(path, True, tmp_path / "snapshots")
+    at_tick, at_tick_telemetry, at_tick_sweeps = _fly(path, True, tmp_path / "ticks", scans_from_snapshots=False)
+    assert snapshot == at_tick
+    for sweep, arrays in at_tick_sweeps.items():
+        for key, values in arrays.items():
+            np.testing.assert_array_equal(snapshot_sweeps[sweep][key], values, err_msg=f"{sweep} {key}")
 
 
 @pytest.mark.parametrize("name", ["paper_blocked_first", "windy_crate", "paper_indoor"])
