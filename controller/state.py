@@ -73,7 +73,11 @@ class Airframe:
 def tilt_rad(quaternion_wxyz) -> np.ndarray:
     """Angle between body z and world z, of one [w, x, y, z] quaternion or of each row of an (n, 4) array."""
     q = np.asarray(quaternion_wxyz, float)
-    cos_tilt = 1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2)
+    return tilt_from_cos(1.0 - 2.0 * (q[..., 1] ** 2 + q[..., 2] ** 2))
+
+
+def tilt_from_cos(cos_tilt) -> np.ndarray:
+    """The tilt (rad) whose cosine `tilt_rad` computed (a compiled loop keeps the smallest cosine)."""
     return np.arccos(np.clip(cos_tilt, -1.0, 1.0))
 
 

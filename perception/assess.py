@@ -571,7 +571,7 @@ def _unit(v) -> list[float]:
 
 
 # What a metric's unsafe-side allowance stands for, where it is added to the measured value.
-_ALLOWANCES = {"slope_deg": "attitude allowance"}
+_ALLOWANCE_NAMES = {"slope_deg": "attitude allowance"}
 _REASONS = {
     "slope_deg": ("slope", "deg", "max_slope_deg"),
     "max_step_m": ("step under a foot", "m", "max_foot_step_m"),
@@ -588,7 +588,7 @@ def _reason(key: str, value: float, limit: float, allowance: float = 0.0) -> str
     while digits < 6 and f"{value:.{digits}f}" == f"{limit:.{digits}f}":  # never "0.040 m > 0.040 m"
         digits += 1
     # Named only where the measurement alone would pass: never "9.8 deg > 10 deg".
-    judged = f" + {allowance:.{digits}f} {unit} {_ALLOWANCES[key]}" if value <= limit < value + allowance else ""
+    judged = f" + {allowance:.{digits}f} {unit} {_ALLOWANCE_NAMES[key]}" if value <= limit < value + allowance else ""
     return f"{what} {value:.{digits}f} {unit}{judged} > {limit:.{digits}f} {unit} ({name})"
 
 

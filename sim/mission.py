@@ -32,13 +32,13 @@ from typing import Any, Callable
 import mujoco
 import numpy as np
 
-from controller.state import tilt_rad
+from controller.state import tilt_from_cos, tilt_rad
+from sim.clearance import StructureClearance
 from sim.flight import AIR_DENSITY_KGPM3
 from sim.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
 from sim.scenario import Scenario
-from sim.clearance import StructureClearance
 from sim.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
-                          O_LAST_Z, O_MIN_COS_TILT, ROW_FIELDS, SNAPSHOT_FIELDS, W_AIRBORNE, W_COS_TILT,
+                          O_LAST_Z, O_MIN_COS_TILT, ROW_COLUMNS, SNAPSHOT_COLUMNS, W_AIRBORNE, W_COS_TILT,
                           W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_SCAN_END, W_SCAN_NEXT,
                           W_SCAN_PERIOD, W_TIME_LIMIT, Reached, TickWatch)
 from sim.world import World
@@ -55,11 +55,6 @@ MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
 VIDEO_SCAN_STRIDE = 8
 VIDEO_SCANS_SHOWN = 40
-
-
-def tilt_from_cos(cos_tilt: float) -> float:
-    """`controller.state.tilt_rad` from the cosine it computes."""
-    return float(np.arccos(np.clip(np.asarray(cos_tilt), -1.0, 1.0)))
 
 
 class MissionEnded(Exception):
@@ -214,8 +209,8 @@ class Mission:
     @property
     def max_tilt_rad(self) -> float:
         """Largest tilt over every monitored tick (arccos is monotonic: the loop keeps the smallest cosine)."""
-        looped = float(tilt_from_cos(self._odometry[O_MIN_COS_TILT])) if math.isfinite(self._odometry[O_MIN_COS_TILT]) else 0.0
-        return max(self._max_tilt_python_rad, looped)
+        min_cos = self._odometry[O_MIN_COS_TILT]
+        return max(self._max_tilt_python_rad, float(tilt_from_cos(min_cos)) if math.isfinite(min_cos) else 0.0)
 
     # ------------------------------------------------------------------ run
     def run(self) -> dict[str, Any]:
@@ -435,18 +430,16 @@ class Mission:
         from perception.lidar import constant_twist_pose_fn
         from perception.pose import Pose
 
-        columns, at = [], 0
-        for _, width in SNAPSHOT_FIELDS:
-            columns.append(slice(at, at + width))
-            at += width
-        time, est_time, est_p, est_q, est_v, est_w, p, q, twist = columns
+        c = SNAPSHOT_COLUMNS
         for snap in snapshots.copy():
-            t = float(snap[time][0])
+            t = float(snap[c["time_s"]])
             # as `_estimated_pose_fn` and `Lidar.true_pose_fn` build them at the tick
-            pose_fn = constant_twist_pose_fn(Pose(snap[est_p], snap[est_q]), snap[est_v], snap[est_w],
-                                             float(snap[est_time][0]))
-            v = snap[twist]
-            true_pose_fn = constant_twist_pose_fn(Pose(snap[p], snap[q]), v[3:], v[:3], t, body_rates=False)
+            pose_fn = constant_twist_pose_fn(
+                Pose(snap[c["estimate_position_m"]], snap[c["estimate_quat"]]), snap[c["estimate_velocity_mps"]],
+                snap[c["estimate_body_rates_radps"]], float(snap[c["estimate_time_s"]]))
+            twist = snap[c["twist"]]
+            true_pose_fn = constant_twist_pose_fn(Pose(snap[c["position_m"]], snap[c["quat"]]), twist[3:], twist[:3], t,
+                                                  body_rates=False)
             self._fire_scans(t, pose_fn, true_pose_fn)
 
     def _estimated_pose_fn(self):
@@ -634,10 +627,7 @@ class Mission:
 
     def _take_rows(self, rows: np.ndarray) -> None:
         """Ticks the compiled loop did: their energy and telemetry."""
-        columns, at = {}, 0
-        for name, width in ROW_FIELDS:
-            columns[name] = rows[:, at] if width == 1 else rows[:, at:at + width]
-            at += width
+        columns = {name: rows[:, at] for name, at in ROW_COLUMNS.items()}
         if self._airborne:
             # per tick as `_on_control` adds it: dt * sum(T^1.5) / sqrt(2 rho A), summed in tick order
             thrust = np.ascontiguousarray(np.maximum(columns["motor_thrust_n"], 0.0))

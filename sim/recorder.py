@@ -88,28 +88,6 @@ class _TelemetryBuffer:
         self._numeric: dict[str, np.ndarray] = {}
         self._text: dict[str, list[str]] = {}
 
-    def append(self, t_s: float, fields: dict[str, Any]) -> None:
-        sample = {"time_s": t_s, **fields}
-        if self.n == 0 and not self._numeric:
-            self._start(sample)
-        expected = set(self._numeric) | set(self._text)
-        if set(sample) != expected:
-            missing, extra = sorted(expected - set(sample)), sorted(set(sample) - expected)
-            raise RecorderError(f"telemetry fields changed: missing {missing}, unexpected {extra}")
-        if self.n == len(self._numeric["time_s"]):
-            for name, arr in self._numeric.items():
-                grown = np.empty((2 * len(arr),) + arr.shape[1:], arr.dtype)
-                grown[:self.n] = arr
-                self._numeric[name] = grown
-        for name, arr in self._numeric.items():
-            value = np.asarray(sample[name], dtype=np.float64)
-            if value.shape != arr.shape[1:]:
-                raise RecorderError(f"telemetry field {name}: shape {value.shape}, first sample had {arr.shape[1:]}")
-            arr[self.n] = value
-        for name, values in self._text.items():
-            values.append(str(sample[name]))
-        self.n += 1
-
     def extend(self, t_s: np.ndarray, fields: dict[str, Any]) -> None:
         """Several samples at once: numeric fields (k, ...) arrays, text fields one string for all."""
         k = len(t_s)
@@ -272,10 +250,9 @@ class Recorder:
 
     def telemetry(self, t_s: float, **fields: Any) -> None:
         """One telemetry sample (fields and units: docs/recording.md)."""
-        self._last_t_s = max(self._last_t_s, float(t_s))
-        self._telemetry.append(float(t_s), fields)
-        if time.monotonic() - self._telemetry_written_at >= self.telemetry_flush_s:
-            self.flush_telemetry()
+        self.telemetry_rows(np.array([float(t_s)]), **{
+            name: value if isinstance(value, str) else np.asarray(value, np.float64)[None]
+            for name, value in fields.items()})
 
     def telemetry_rows(self, t_s: np.ndarray, **fields: Any) -> None:
         """Samples of several ticks at once, fields in `telemetry`'s order: each numeric field

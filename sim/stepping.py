@@ -36,7 +36,8 @@ from numba.extending import intrinsic
 
 from controller.cascade import POSITION_TICK, RATE_TICK, VELOCITY_TICK
 from controller.native import call_void, fma
-from controller.landing import DETECTOR_UPDATE_ADDRESS
+from controller.landing import DETECTOR_STAGE, DETECTOR_UPDATE_ADDRESS, LandingStage
+from controller.state import ESTIMATE_LAYOUT, ESTIMATE_SIZE
 from controller.trajectory import SAMPLE_TABLE_ADDRESS
 
 
@@ -74,6 +75,18 @@ SNAPSHOT_FIELDS = (("time_s", 1), ("estimate_time_s", 1), ("estimate_position_m"
                    ("estimate_velocity_mps", 3), ("estimate_body_rates_radps", 3), ("position_m", 3),
                    ("quat", 4), ("twist", 6))
 SNAPSHOT_SIZE = sum(n for _, n in SNAPSHOT_FIELDS)
+
+
+def field_columns(fields) -> dict[str, int | slice]:
+    """Where each of `fields` ((name, width), ...) lies in a row: its column, or its slice of columns."""
+    columns, at = {}, 0
+    for name, width in fields:
+        columns[name] = at if width == 1 else slice(at, at + width)
+        at += width
+    return columns
+
+
+ROW_COLUMNS, SNAPSHOT_COLUMNS = field_columns(ROW_FIELDS), field_columns(SNAPSHOT_FIELDS)
 # Slack on the watch's tilt test, so a tick it passes is one Python's exact test passes.
 _COS_TILT_SLACK = 1e-9
 
@@ -371,11 +384,16 @@ _MJU_MULQUAT, _MJU_AXISANGLE2QUAT = mujoco_address("mju_mulQuat"), mujoco_addres
 _MJ_OBJECT_VELOCITY = mujoco_address("mj_objectVelocity")
 _CLOCK_GETTIME = ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).value
 _CLOCK_MONOTONIC = 1
-# Offsets into StateEstimate.packed, as literals (numba's cache keys on this file only);
-# sim/vehicle.py checks them against controller.state.ESTIMATE_LAYOUT.
-_EST_RATE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, ESTIMATE_SIZE = 0, 6, 10, 13, 16
-# Detector stages (controller.landing.LandingStage) and the stage's slot in its state.
+# Offsets into StateEstimate.packed and the detector's stages and stage slot, as literals
+# (numba's cache keys on this file only), checked here against where they are defined.
+_EST_RATE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, _ESTIMATE_SIZE = 0, 6, 10, 13, 16
 _GROUND_CONTACT, _LANDED, _DETECTOR_STAGE = 1, 3, 0
+_DEFINED = (ESTIMATE_LAYOUT["body_rate_radps"][0], ESTIMATE_LAYOUT["quaternion_wxyz"][0],
+            ESTIMATE_LAYOUT["position_m"][0], ESTIMATE_LAYOUT["velocity_mps"][0], ESTIMATE_SIZE,
+            LandingStage.GROUND_CONTACT, LandingStage.LANDED, DETECTOR_STAGE)
+if _DEFINED != (_EST_RATE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, _ESTIMATE_SIZE, _GROUND_CONTACT, _LANDED,
+                _DETECTOR_STAGE):
+    raise ImportError("sim.stepping's literals disagree with controller.state / controller.landing")
 
 
 # --- compiled helpers --------------------------------------------------------------

@@ -240,12 +240,6 @@ class Vehicle:
         return data.xipos[self.body_id]
 
 
-# The compiled loop (sim/stepping.py) reads the estimate by these offsets.
-if (ESTIMATE_LAYOUT["body_rate_radps"][0], ESTIMATE_LAYOUT["quaternion_wxyz"][0], ESTIMATE_LAYOUT["position_m"][0],
-        ESTIMATE_LAYOUT["velocity_mps"][0], ESTIMATE_SIZE) != (0, 6, 10, 13, 16):
-    raise ImportError("sim.stepping estimate offsets disagree with controller.state.ESTIMATE_LAYOUT")
-
-
 def load_scene(path: Path | str = SCENE_FLAT_XML) -> tuple[mujoco.MjModel, mujoco.MjData]:
     model = mujoco.MjModel.from_xml_path(str(path))
     return model, mujoco.MjData(model)
