@@ -1,4 +1,5 @@
-"""Compiled ray casting of a model's geoms, with `mj_multiRay`'s results (MuJoCo 4.1).
+"""Compiled ray casting of a model's geoms, with `mj_multiRay`'s results (MuJoCo 4.2), and
+the exact ones where MuJoCo's height-field rays are wrong.
 
 Why not MuJoCo for the terrain: MuJoCo's ray against a height field
 (`mj_rayHfield`, engine_ray.c) tests every triangle in the bounding rectangle
@@ -10,7 +11,7 @@ by cell in order along the ray (2-D DDA, over the same rectangle of cells),
 skipping cells and 8 x 8 blocks of cells whose height range the ray passes
 over or under, and the march stops as soon as no later cell can give a
 closer hit. Each cell's two triangles are MuJoCo's own triangulation and
-winding, tested with a port of its `ray_triangle` in the same floating-point
+winding, with the distance and normal in `ray_triangle`'s floating-point
 operations, and the field's base box (size[3] under the surface) and the side
 walls of its top box under the edge profile are handled as `mj_rayHfield`
 does; the normal is the triangle's (up), the box face's or the wall's.
@@ -31,7 +32,14 @@ reported as a miss (`mj_multiRay` may report it; the lidar discards it), and
 a few sums are formed in another order, so distances and normals agree to
 rounding (measured <= 1e-13 m, most bit for bit), and on a tie between two
 geoms (a ray from inside a wall leaving through its face on the floor) the
-other geom may be named. Checked against MuJoCo 4.1 in
+other geom may be named. Two are corrections, where MuJoCo 4.1 and 4.2 miss a
+height field's surface that a ray truly meets (docs/perception.md, "The caster
+and MuJoCo"): a height-field triangle is tested watertight (the signs of its
+edge functions, so a ray on an edge two triangles share is taken by one of
+them, never rounded out of both), and the ray's segment through the field's
+top box comes from the box's slabs (a ray through the box's vertical edge
+keeps the cells beyond it). Checked against MuJoCo 4.2, and where they differ
+against the exact intersection in rational arithmetic, in
 tests/unit/perception/test_lidar_raycast.py.
 
 The hot functions are compiled with `_nrt=False`: they allocate nothing, and
@@ -171,6 +179,42 @@ def _triangle(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l
     t1 = u1 / det
     if t0 < 0 or t1 < 0 or t0 + t1 > 1:
         return -1.0, 0.0, 0.0, 0.0
+    e00, e01, e02 = v00 - v20, v01 - v21, v02 - v22
+    e10, e11, e12 = v10 - v20, v11 - v21, v12 - v22
+    n0 = e01 * e12 - e02 * e11
+    n1 = e02 * e10 - e00 * e12
+    n2 = e00 * e11 - e01 * e10
+    denom = l0 * n0 + l1 * n1 + l2 * n2
+    if abs(denom) < MINVAL:
+        return -1.0, 0.0, 0.0, 0.0
+    num = -((p0 - v20) * n0 + (p1 - v21) * n1 + (p2 - v22) * n2)
+    if num != 0 and (num < 0) != (denom < 0):
+        return -1.0, 0.0, 0.0, 0.0  # behind the ray's point
+    return num / denom, n0, n1, n2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _hfield_triangle(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l2,
+                     b00, b01, b02, b10, b11, b12):
+    """A height-field triangle: like `_triangle`, but watertight. Inside is decided by the
+    signs of the three edge functions of the vertices projected on the plane normal to
+    the ray, and an edge two triangles share gives the same product difference in both,
+    negated, so a ray on a shared edge is taken by one triangle (by both when exactly
+    on it) and never slips between them, as MuJoCo 4.2's `mj_rayHfield` does. The
+    barycentric test `_triangle` ports (MuJoCo 4.1) rounds both away on such a ray."""
+    q00 = b00 * (v00 - p0) + b01 * (v01 - p1) + b02 * (v02 - p2)
+    q01 = b10 * (v00 - p0) + b11 * (v01 - p1) + b12 * (v02 - p2)
+    q10 = b00 * (v10 - p0) + b01 * (v11 - p1) + b02 * (v12 - p2)
+    q11 = b10 * (v10 - p0) + b11 * (v11 - p1) + b12 * (v12 - p2)
+    q20 = b00 * (v20 - p0) + b01 * (v21 - p1) + b02 * (v22 - p2)
+    q21 = b10 * (v20 - p0) + b11 * (v21 - p1) + b12 * (v22 - p2)
+    e0 = q10 * q21 - q11 * q20
+    e1 = q20 * q01 - q21 * q00
+    e2 = q00 * q11 - q01 * q10
+    if (e0 < 0 or e1 < 0 or e2 < 0) and (e0 > 0 or e1 > 0 or e2 > 0):
+        return -1.0, 0.0, 0.0, 0.0
+    if e0 == 0 and e1 == 0 and e2 == 0:
+        return -1.0, 0.0, 0.0, 0.0   # the triangle seen edge-on
     e00, e01, e02 = v00 - v20, v01 - v21, v02 - v22
     e10, e11, e12 = v10 - v20, v11 - v21, v12 - v22
     n0 = e01 * e12 - e02 * e11
@@ -400,12 +444,12 @@ def _cell_hit(r, c, ncol, dx, dy, s0, s1, z00, z01, z10, z11, p0, p1, p2, l0, l1
     ya, yb = dy * r - s1, dy * (r + 1) - s1
     k = 2 * (r * ncol + c)
     # first triangle: (c, r), (c + 1, r), (c + 1, r + 1)
-    sol, n0, n1, n2 = _triangle(xa, ya, z00, xb, ya, z01, xb, yb, z11, p0, p1, p2, l0, l1, l2,
+    sol, n0, n1, n2 = _hfield_triangle(xa, ya, z00, xb, ya, z01, xb, yb, z11, p0, p1, p2, l0, l1, l2,
                                 b00, b01, b02, b10, b11, b12)
     if sol >= 0 and (best < 0 or sol < best or (sol == best and k < key)):
         best, key, bn0, bn1, bn2 = sol, k, n0, n1, n2
     # second triangle: (c, r), (c + 1, r + 1), (c, r + 1)
-    sol, n0, n1, n2 = _triangle(xa, ya, z00, xb, yb, z11, xa, yb, z10, p0, p1, p2, l0, l1, l2,
+    sol, n0, n1, n2 = _hfield_triangle(xa, ya, z00, xb, yb, z11, xa, yb, z10, p0, p1, p2, l0, l1, l2,
                                 b00, b01, b02, b10, b11, b12)
     if sol >= 0 and (best < 0 or sol < best or (sol == best and k + 1 < key)):
         best, key, bn0, bn1, bn2 = sol, k + 1, n0, n1, n2
@@ -592,18 +636,19 @@ def _ray_hfield(mat, size, nrow, ncol, data, adr, blocks, badr, hf, j, l0, l1, l
     """
     s0, s1, s2, s3 = size[0], size[1], size[2], size[3]
     hp0, hp1, hp2 = hf[j, _HF_P], hf[j, _HF_P + 1], hf[j, _HF_P + 2]
-    top, _, f0, f1, f2, f3, f4, f5 = _box_faces(hf[j, _HF_TOP], hf[j, _HF_TOP + 1], hf[j, _HF_TOP + 2],
-                                                l0, l1, l2, s0, s1, 0.5 * s2)
-    if top < 0:
+    _, _, f0, f1, f2, f3, _, _ = _box_faces(hf[j, _HF_TOP], hf[j, _HF_TOP + 1], hf[j, _HF_TOP + 2],
+                                            l0, l1, l2, s0, s1, 0.5 * s2)
+    # The ray's segment through the top box, from its slabs padded by the slack. MuJoCo
+    # takes it from the faces' rectangles, where a ray through the box's edge can round
+    # out of both faces there and lose the cells beyond (a true hit missed).
+    seg0, seg1 = _box_segment(hf[j, _HF_TOP], hf[j, _HF_TOP + 1], hf[j, _HF_TOP + 2], l0, l1, l2,
+                              s0 + SLACK_M, s1 + SLACK_M, 0.5 * s2 + SLACK_M)
+    if seg0 > seg1:
         x, k = _box(hf[j, _HF_BASE], hf[j, _HF_BASE + 1], hf[j, _HF_BASE + 2], l0, l1, l2, s0, s1, 0.5 * s3)
         if x < 0:
             return -1.0, 0.0, 0.0, 0.0
         axis, side = k // 2, -1.0 if k % 2 == 0 else 1.0
         return x, side * mat[axis], side * mat[3 + axis], side * mat[6 + axis]
-    seg0, seg1 = 0.0, top
-    for f in (f0, f1, f2, f3, f4, f5):
-        if f > seg1:
-            seg0, seg1 = top, f
     x, n0, n1, n2 = -1.0, 0.0, 0.0, 0.0
     if seg0 <= limit:
         x, n0, n1, n2 = _march(seg0, seg1, limit, nrow, ncol, s2, data, adr, blocks, badr, hf, j, hp0, hp1, hp2,
@@ -675,6 +720,15 @@ def _slab(lo, hi, p, l, il, t0, t1):
     if a > b:
         a, b = b, a
     return max(t0, a), min(t1, b)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _box_segment(p0, p1, p2, l0, l1, l2, s0, s1, s2):
+    """The part of the ray p + t l, t >= 0, inside the box |x| <= s0, |y| <= s1, |z| <= s2
+    (empty: first > second)."""
+    t0, t1 = _slab(-s2, s2, p2, l2, 1.0 / l2 if l2 != 0 else 0.0, 0.0, math.inf)
+    t0, t1 = _slab(-s0, s0, p0, l0, 1.0 / l0 if l0 != 0 else 0.0, t0, t1)
+    return _slab(-s1, s1, p1, l1, 1.0 / l1 if l1 != 0 else 0.0, t0, t1)
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -15,6 +15,8 @@ from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply
 from sim.scenario import load_scenario
 from sim.world import build_world
 
+from exact_hfield import exact_hfield_hits
+
 REGRESSION = Path(__file__).resolve().parents[3] / "scenarios" / "regression"
 CUTOFF = 30.0
 TOL = 1e-9
@@ -45,21 +47,54 @@ def _multiray(model, data, origin, vec, cutoff=CUTOFF):
 
 
 def _assert_same(model, data, caster, origin, vec, what):
-    """The caster's hits, distances, normals (up to sign) and geoms are mj_multiRay's; returns
-    (rays hit, largest distance and normal deviation)."""
+    """The caster's hits, distances, normals (up to sign) and geoms are mj_multiRay's, or
+    where they differ the exact ones (`_assert_caster_is_exact`); returns (rays hit, largest
+    distance and normal deviation where they agree, rays where they differ)."""
     g0, d0, n0 = _multiray(model, data, origin, vec)
     g1, d1, n1 = caster.cast(data, origin, vec, CUTOFF)
-    miss = np.flatnonzero((g0 >= 0) != (g1 >= 0))
-    assert miss.size == 0, (f"{what}: hit/miss differs at {origin} along {vec[miss[:3]]}: "
-                            f"{d0[miss[:3]]} vs {d1[miss[:3]]}")
-    hit = g0 >= 0
-    dd = np.abs(d0[hit] - d1[hit]).max(initial=0.0)
-    dn = np.minimum(np.abs(n0[hit] - n1[hit]).max(axis=1), np.abs(n0[hit] + n1[hit]).max(axis=1)).max(initial=0.0)
-    assert dd <= TOL, f"{what}: distance off by {dd}"
-    assert dn <= TOL, f"{what}: normal off by {dn}"
+    hit = (g0 >= 0) & (g1 >= 0)
+    normal_off = np.minimum(np.abs(n0 - n1).max(axis=1), np.abs(n0 + n1).max(axis=1))
+    differ = ((g0 >= 0) != (g1 >= 0)) | (hit & ((np.abs(d0 - d1) > TOL) | (normal_off > TOL)))
+    for i in np.flatnonzero(differ):
+        _assert_caster_is_exact(model, data, origin, vec[i], (g0[i], d0[i], n0[i]),
+                                            (g1[i], d1[i], n1[i]), what)
+    same = hit & ~differ
+    dd = np.abs(d0[same] - d1[same]).max(initial=0.0)
+    dn = normal_off[same].max(initial=0.0)
     # another geom only on a tie (a ray from inside a wall leaving through its face on the floor)
-    assert np.all(np.abs(d0[hit & (g0 != g1)] - d1[hit & (g0 != g1)]) <= TOL), what
-    return int(hit.sum()), dd, dn
+    assert np.all(np.abs(d0[same & (g0 != g1)] - d1[same & (g0 != g1)]) <= TOL), what
+    return int(hit.sum()), dd, dn, int(differ.sum())
+
+
+def _assert_caster_is_exact(model, data, origin, direction, mujoco_hit, caster_hit, what):
+    """Where the caster and mj_multiRay differ, the caster must give the exact answer,
+    computed in rational arithmetic from the height fields' triangles: the nearest hit,
+    with that triangle's normal (either one's, where two touch there). MuJoCo's answer is
+    then wrong or equivalent: a miss, a farther hit, a nearer one on a field that ray does
+    not reach (a tile's edge triangle it rounds in), or the same hit with another touching
+    triangle's normal or on the next tile. The ways MuJoCo 4.1 and 4.2 get such rays wrong
+    are stated case by case in `test_known_mujoco_height_field_misses` and
+    docs/perception.md."""
+    (g0, d0, n0), (g1, d1, n1) = mujoco_hit, caster_hit
+    case = f"{what}: caster and mj_multiRay differ at {origin.tolist()} along {direction.tolist()}: {d1} vs {d0}"
+    assert g1 >= 0 and model.geom_type[g1] == raycast.HFIELD, case
+    fields = np.flatnonzero(model.geom_type == raycast.HFIELD)
+    exact = {int(g): exact_hfield_hits(model, data, int(g), origin, direction, CUTOFF) for g in fields}
+    first = min((h.distance_m for hits in exact.values() for h in hits), default=None)
+    assert first is not None, f"{case}; exactly, no triangle is hit"
+    nearest = [h for hits in exact.values() for h in hits if h.distance_m == first]
+    assert abs(d1 - first) <= TOL, f"{case}; exactly {first}"
+
+    def a_touching_triangles(n):
+        return any(abs(abs(n @ h.normal) - 1.0) <= TOL for h in nearest)
+    assert a_touching_triangles(n1), case
+    if g0 < 0 or d0 > d1 + TOL:
+        return
+    if abs(d0 - d1) <= TOL:
+        assert g0 != g1 or a_touching_triangles(n0), case
+        return
+    assert int(g0) in exact and not any(abs(h.distance_m - d0) <= TOL for h in exact[int(g0)]), (
+        f"{case}; MuJoCo's nearer hit is a true one")
 
 
 def _rotation(yaw, tilt, roll=0.0):
@@ -200,10 +235,8 @@ def test_every_geom_type_also_turned_and_on_moving_bodies():
         assert hit_types == set(raycast.SUPPORTED_TYPES), hit_types
 
 
-def test_rays_along_grid_lines_and_cell_corners():
-    """Fans in the plane of a grid line (the ray on the edge two cells share), from a grid
-    vertex and from a cell corner diagonal, where rounding decides which cell's triangle
-    takes the hit."""
+def _synthetic_field():
+    """A 9 x 9 random height field, 4 x 4 m, at (10, 0, 0): grid lines every 0.5 m from 8 m."""
     n = 9
     rng = np.random.default_rng(5)
     spec = mujoco.MjSpec()
@@ -212,6 +245,14 @@ def test_rays_along_grid_lines_and_cell_corners():
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
+    return model, data
+
+
+def test_rays_along_grid_lines_and_cell_corners():
+    """Fans in the plane of a grid line (the ray on the edge two cells share), from a grid
+    vertex and from a cell corner diagonal, where rounding decides which cell's triangle
+    takes the hit."""
+    model, data = _synthetic_field()
     caster = raycast.RayCaster(model, RAY_GEOMGROUPS)
     a = np.linspace(-0.75 * math.pi, 0.75 * math.pi, 721)
     for x in (8.5, 9.0, 10.5, 11.5):   # grid lines (0.5 m apart from 8 m)
@@ -286,3 +327,47 @@ def test_a_geom_type_the_caster_does_not_handle_keeps_mj_multiray(monkeypatch):
     site = world.site_ground_m[0] + [0.0, 0.0, 5.0]
     truth = lambda t: Pose(site, quat_from_yaw(1.5 * t))  # noqa: E731
     _assert_scans_equal(_scans(fast, world.data, 0.0, truth, truth, 4), _scans(slow, world.data, 0.0, truth, truth, 4))
+
+
+PYRAMID = """<mujoco><asset><hfield name="f" nrow="3" ncol="3" size="1 1 1 0.1" elevation="0 0 0  0 1 0  0 0 0"/>
+</asset><worldbody><geom type="hfield" hfield="f"/></worldbody></mujoco>"""
+
+
+def test_known_mujoco_height_field_misses():
+    """The cases to report upstream (docs/perception.md, "The caster and MuJoCo"), each
+    judged by the exact intersection.
+
+    1. A ray on an edge two triangles share: a 3 x 3 height field with one raised centre
+       vertex (a pyramid), rays from (-1, 0, 2) in the plane y = 0, the grid line under the
+       ridge. MuJoCo 4.1 and 4.2 round some of them out of both faces of the ridge and
+       report the ground beyond it; the caster's watertight triangle test hits the ridge.
+    2. A ray leaving the field's top box through its vertical edge (the issue's case:
+       `test_rays_along_grid_lines_and_cell_corners`' diagonal from (8.5, -1.5, 2)). MuJoCo
+       4.1 rounded it out of both faces, lost the cells beyond and missed the field;
+       MuJoCo 4.2 hits, as the caster does.
+    """
+    model = mujoco.MjModel.from_xml_string(PYRAMID)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    caster = raycast.RayCaster(model, RAY_GEOMGROUPS)
+    a = np.linspace(0.05, 0.78, 2000)   # all reach the field
+    origin = np.array([-1.0, 0.0, 2.0])
+    vec = np.stack([np.sin(a), np.zeros_like(a), -np.cos(a)], axis=1)
+    g0, d0, _ = _multiray(model, data, origin, vec)
+    g1, d1, _ = caster.cast(data, origin, vec, CUTOFF)
+    exact = np.array([exact_hfield_hits(model, data, 0, origin, v, CUTOFF)[0].distance_m for v in vec])
+    np.testing.assert_allclose(d1, exact, rtol=0, atol=TOL)
+    through = np.flatnonzero(np.abs(d0 - exact) > TOL)
+    ground_z = origin[2] + d0[through] * vec[through, 2]
+    assert np.all(d0[through] > exact[through]) and np.all(np.abs(ground_z) < 1e-9), "MuJoCo's others: the ground beyond"
+    assert through.size > 0, (f"MuJoCo {mujoco.__version__} now hits the ridge on every ray: the known "
+                              "difference is fixed upstream, so drop it from _assert_caster_is_exact and the docs")
+
+    model, data = _synthetic_field()
+    caster = raycast.RayCaster(model, RAY_GEOMGROUPS)
+    origin = np.array([8.5, -1.5, 2.0])
+    vec = np.array([[0.6680787623627816, 0.6680787623627816, -0.32763017956169366]])
+    exact = exact_hfield_hits(model, data, 0, origin, vec[0], CUTOFF)[0]
+    assert exact.distance_m == pytest.approx(4.673193328248284, abs=1e-12)
+    assert caster.cast(data, origin, vec, CUTOFF)[1][0] == pytest.approx(exact.distance_m, abs=TOL)
+    assert _multiray(model, data, origin, vec)[1][0] == pytest.approx(exact.distance_m, abs=TOL)
