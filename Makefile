@@ -61,7 +61,7 @@ lock:
 	rm -rf .lock-venv
 	$(PYTHON) -m venv .lock-venv
 	.lock-venv/bin/pip install -q '$(PIP_TOOLS)'
-	.lock-venv/bin/pip-compile -q --generate-hashes --allow-unsafe --extra test --strip-extras \
+	.lock-venv/bin/pip-compile -q --generate-hashes --allow-unsafe --extra test --build-deps-for editable --strip-extras \
 	    --no-emit-index-url --no-emit-find-links $(LOCK_FLAGS) -o $(LOCK) pyproject.toml
 	rm -rf .lock-venv
 
