@@ -41,8 +41,9 @@ test: setup
 
 # The tests in a throw-away environment with the newest releases pyproject.toml's ranges
 # allow, so that a release that breaks the project is seen on purpose (not in CI).
-# It prints every version that differs from the lock, then runs the whole suite; the
-# environment (.latest-venv, with its own numba cache) is kept for a look after a failure.
+# It prints every version, with the locked one where it differs, compiles the kernels (as
+# setup does: the tests time subprocess runs that would otherwise compile them) and runs the
+# whole suite; the environment (.latest-venv, with its own numba cache) is kept after a failure.
 test-latest:
 	rm -rf .latest-venv
 	$(PYTHON) -m venv .latest-venv
@@ -50,6 +51,7 @@ test-latest:
 	.latest-venv/bin/pip install -q --upgrade --upgrade-strategy eager -e '.[test]'
 	.latest-venv/bin/pip check
 	@.latest-venv/bin/pip list --format=freeze --exclude-editable | $(PYTHON) -c "$$LATEST_VS_LOCK"
+	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m sim.warmup
 	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m pytest -q
 	rm -rf .latest-venv
 
