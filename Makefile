@@ -9,7 +9,7 @@ $(BIN)/landsite: pyproject.toml
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test]'
 	# Compile the numba kernels now (20-30 s once, cached beside the sources), not inside the first run.
-	$(BIN)/python -m sim.warmup
+	$(BIN)/python -m sim.mission.warmup
 	touch $@
 
 .PHONY: setup demo test clean

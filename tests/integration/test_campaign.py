@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from sim.campaign import RUNS_FILE, load_spec, read_runs, run_campaign
+from sim.experiments.campaign import RUNS_FILE, load_spec, read_runs, run_campaign
 
 pytestmark = pytest.mark.slow
 
@@ -56,7 +56,7 @@ def pool_lines(spec_file, tmp_path_factory):
 
 def test_sigkill_part_way_then_resume_runs_each_run_once(spec_file, pool_lines, tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "sim.cli", "campaign", str(spec_file), "--out", str(out), "--workers", "1",
+    cmd = [sys.executable, "-m", "sim.cli.main", "campaign", str(spec_file), "--out", str(out), "--workers", "1",
            "--runs-per-task", "1", "--no-plots"]
     proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             start_new_session=True)
@@ -136,7 +136,7 @@ def test_dask_scheduler_and_two_workers_give_the_pool_s_runs(spec_file, pool_lin
 def test_regress_on_a_pool_writes_junit(tmp_path, capsys):
     import xml.etree.ElementTree as ET
 
-    from sim.cli import main
+    from sim.cli.main import main
 
     good = REPO / "scenarios" / "regression" / "high_probability_clear.toml"
     wrong = tmp_path / "wrong.toml"

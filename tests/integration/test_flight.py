@@ -9,10 +9,10 @@ import pytest
 from controller.gains import load_gains, load_specs
 from controller.landing import LandingStage
 from controller.trajectory import Hold
-from sim.cli import main
-from sim.commands.tune import step_response, track
-from sim.flight import Flight, WindConfig
-from sim.vehicle import VEHICLE_XML, SensorNoise, VehicleError, load_scene
+from sim.cli.main import main
+from sim.cli.tune import step_response, track
+from sim.physics.flight import Flight, WindConfig
+from sim.physics.vehicle import VEHICLE_XML, SensorNoise, VehicleError, load_scene
 
 pytestmark = pytest.mark.slow
 

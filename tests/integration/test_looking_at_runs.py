@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.cli import main
+from sim.cli.main import main
 
 ROOT = Path(__file__).resolve().parents[2]
 SCENARIO = ROOT / "scenarios" / "regression" / "high_probability_clear.toml"
@@ -96,7 +96,7 @@ def _chromium_screenshot(url: str, profile: Path, shot: Path) -> None:
 def test_html_report_in_headless_chromium(run_dir, tmp_path):
     import cv2
 
-    from sim.report_html import CSP, page_summary
+    from sim.record.html import CSP, page_summary
 
     assert main(["report", str(run_dir), "--html"]) == 0
     page = (run_dir / "report.html").read_text()

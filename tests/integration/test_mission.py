@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from planner import solve
-from sim.cli import main
-from sim.mission import Mission, MissionEnded, plan_mission, run_scenario
-from sim.routes import landing_problem
-from sim.scenario import load_scenario
-from sim.world import build_world
+from sim.cli.main import main
+from sim.mission.executive import Mission, MissionEnded, plan_mission, run_scenario
+from sim.mission.routes import landing_problem
+from sim.world.scenario import load_scenario
+from sim.world.build import build_world
 
 pytestmark = pytest.mark.slow
 
@@ -72,7 +72,7 @@ def test_an_output_folder_that_cannot_be_made_exits_2_before_the_world_is_built(
     def no_world(scenario):
         raise AssertionError("the world was built before the output folder was checked")
 
-    monkeypatch.setattr("sim.world.build_world", no_world)
+    monkeypatch.setattr("sim.world.build.build_world", no_world)
     assert main(["run", str(PAPER), "--out", str(in_the_way / "run")]) == 2
     assert f"output folder {in_the_way / 'run'}: cannot be created" in capsys.readouterr().err
 
@@ -141,7 +141,7 @@ def test_same_scenario_twice_same_summary():
 
 
 def _fly(path, compiled: bool, out: Path, scans_from_snapshots: bool = True):
-    from sim.recorder import Recorder
+    from sim.record.recorder import Recorder
 
     scenario = load_scenario(path)
     world = build_world(scenario)

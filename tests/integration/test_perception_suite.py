@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from perception import AssessConfig
-from sim.obstacles import ground_truth_label, vehicle_footprint
-from sim.perception_suite import (CATEGORIES, CRITICAL_OBSTACLE_M, CRITICAL_SLOPE_DEG, INDETERMINATE_SHIFT_M,
+from sim.world.contents import ground_truth_label, vehicle_footprint
+from sim.experiments.perception_suite import (CATEGORIES, CRITICAL_OBSTACLE_M, CRITICAL_SLOPE_DEG, INDETERMINATE_SHIFT_M,
                                   INDETERMINATE_USAGE, MIN_CORRECT_FRACTION, MODEL_PATH, SuiteCase, build_world,
                                   generate_suite, land_vehicle, run_suite)
 
@@ -125,7 +125,7 @@ def test_the_touchdown_check_lands_the_real_vehicle(category, params, safe, reas
 
 
 def test_bench_perception_json_has_the_contract_keys(capsys):
-    from sim.cli import main
+    from sim.cli.main import main
 
     status = main(["bench", "perception", "--cases", "9", "--json"])
     s = json.loads(capsys.readouterr().out)
@@ -144,7 +144,7 @@ def test_bench_perception_json_has_the_contract_keys(capsys):
 
 
 def test_bench_perception_runs_a_range_of_seeds(capsys):
-    from sim.cli import main
+    from sim.cli.main import main
 
     status = main(["bench", "perception", "--cases", "9", "--seeds", "1-2", "--json"])
     out = json.loads(capsys.readouterr().out)
@@ -157,7 +157,7 @@ def test_bench_perception_runs_a_range_of_seeds(capsys):
 @pytest.mark.parametrize("argv", [["--seeds", "9-5"], ["--seeds", "a-b"], ["--seed", "1", "--seeds", "1-2"],
                                   ["--cases", "0"]])
 def test_bench_perception_bad_input_is_one_line_and_exit_2(argv, capsys):
-    from sim.cli import main
+    from sim.cli.main import main
 
     assert main(["bench", "perception", *argv]) == 2
     err = capsys.readouterr().err.strip()
@@ -165,7 +165,7 @@ def test_bench_perception_bad_input_is_one_line_and_exit_2(argv, capsys):
 
 
 def test_bench_perception_prints_its_tables(capsys):
-    from sim.cli import main
+    from sim.cli.main import main
 
     status = main(["bench", "perception", "--cases", "9"])
     out = capsys.readouterr().out

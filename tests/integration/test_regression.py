@@ -3,8 +3,8 @@ from pathlib import Path
 
 import pytest
 
-from sim.cli import main
-from sim.commands.regress import DEFAULT_SUITE
+from sim.cli.main import main
+from sim.cli.regress import DEFAULT_SUITE
 
 pytestmark = pytest.mark.slow
 

@@ -4,8 +4,8 @@ from pathlib import Path
 import pytest
 
 from planner import solve
-from sim.routes import landing_problem, plan_routes
-from sim.scenario import ScenarioError, load_scenario
+from sim.mission.routes import landing_problem, plan_routes
+from sim.world.scenario import ScenarioError, load_scenario
 
 SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "regression"
 

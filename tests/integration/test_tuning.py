@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from controller.gains import load_gains
-from sim.cli import main
-from sim.tuning import step_response, sweep
+from sim.cli.main import main
+from sim.experiments.tuning import step_response, sweep
 
 pytestmark = pytest.mark.slow
 

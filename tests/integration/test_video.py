@@ -24,8 +24,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.recorder import HudState, Recorder, SiteHud
-from sim.video import VideoConfig
+from sim.record.recorder import HudState, Recorder, SiteHud
+from sim.record.video import VideoConfig
 
 CAMERAS = """
     <camera name="overview" pos="0 -45 40" xyaxes="1 0 0 0 0.67 0.74"/>
@@ -254,7 +254,7 @@ if __name__ == "__main__":
 
 @pytest.mark.render
 def test_offscreen_terrain_tiles_are_culled_without_changing_the_picture(monkeypatch):
-    import sim.video as video
+    import sim.record.video as video
 
     tiles = "".join(f'<geom type="hfield" hfield="tile" pos="{x} {y} 0" material="ground"/>'
                     for x in (-30, -10, 10, 30) for y in (-30, -10, 10, 30))
@@ -293,7 +293,7 @@ def test_offscreen_terrain_tiles_are_culled_without_changing_the_picture(monkeyp
 
 @pytest.mark.render
 def test_scan_points_are_drawn_into_the_scene():
-    from sim.video import SceneRenderer
+    from sim.record.video import SceneRenderer
 
     model = toy_model()
     data = mujoco.MjData(model)
@@ -319,7 +319,7 @@ def test_scan_points_are_drawn_into_the_scene():
 
 @pytest.mark.render
 def test_overview_inset_is_a_map_with_the_vehicle_and_its_track():
-    from sim.video import VEHICLE_MARK_RGB, SceneRenderer
+    from sim.record.video import VEHICLE_MARK_RGB, SceneRenderer
 
     model = toy_model()
     data = mujoco.MjData(model)
@@ -344,7 +344,7 @@ def test_overview_inset_is_a_map_with_the_vehicle_and_its_track():
 
 @pytest.mark.render
 def test_sites_with_positions_are_marked_on_the_map_in_outcome_colours(tmp_path):
-    from sim.video import OUTCOME_COLORS_RGB
+    from sim.record.video import OUTCOME_COLORS_RGB
 
     model = toy_model()
     data = mujoco.MjData(model)

@@ -3,7 +3,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.vehicle import FEET, ROTORS, SCENE_FLAT_XML, SENSORS, VEHICLE_XML, Vehicle
+from sim.physics.vehicle import FEET, ROTORS, SCENE_FLAT_XML, SENSORS, VEHICLE_XML, Vehicle
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,9 @@
-"""sim.vehicle.Vehicle: found by name in any model (MjSpec attach), airframe derived, sensors read."""
+"""sim.physics.vehicle.Vehicle: found by name in any model (MjSpec attach), airframe derived, sensors read."""
 import mujoco
 import numpy as np
 import pytest
 
-from sim.vehicle import SCENE_FLAT_XML, VEHICLE_XML, SensorNoise, Vehicle, VehicleError
+from sim.physics.vehicle import SCENE_FLAT_XML, VEHICLE_XML, SensorNoise, Vehicle, VehicleError
 
 
 def _attached_world():

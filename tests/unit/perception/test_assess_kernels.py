@@ -114,7 +114,7 @@ def test_hypothesis_pairs_and_scores_are_the_numpy_ones(seed=5):
 
 def site_and_planes(seed, shift_radius_m=0.2):
     """A noisy site with a step, holes and a rock, its cells, candidates and their planes (as assess_site)."""
-    from sim.obstacles import vehicle_footprint
+    from sim.world.contents import vehicle_footprint
     from tests.unit.perception.worlds import MODELS
     import mujoco
 

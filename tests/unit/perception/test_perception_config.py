@@ -72,7 +72,7 @@ def test_config_from_mapping_rejects_unknown_keys_and_names_the_source():
 
 
 def test_cli_bad_input_exits_2(capsys):
-    from sim.cli import main
+    from sim.cli.main import main
 
     assert main(["bench", "perception", "--cases", "0"]) == 2
     assert "--cases" in capsys.readouterr().err

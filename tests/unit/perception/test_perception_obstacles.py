@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from perception import AssessConfig
-from sim import obstacles
+from sim.world import contents
 from tests.unit.perception.worlds import plane_world
 
 CENTER, GROUND = (4.0, -3.0), 1.25
@@ -34,13 +34,13 @@ def _ray_down(model, data, x, y, z_from=10.0):
 
 
 BUILDERS = {
-    "crate": lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(0.4, 0.25), height_m=0.3),
-    "rocks": lambda s, r: obstacles.add_rocks(s, CENTER, GROUND, r, count=3, height_m=0.2, spread_m=0.3),
-    "parked_quadrotor": lambda s, r: obstacles.add_parked_quadrotor(s, CENTER, GROUND, r),
-    "slope": lambda s, r: obstacles.add_slope_patch(s, CENTER, GROUND, r, slope_deg=20.0),
-    "rubble": lambda s, r: obstacles.add_rubble(s, CENTER, GROUND, r, height_m=0.15),
-    "ledge": lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=0.1),
-    "wall": lambda s, r: obstacles.add_wall(s, CENTER, GROUND, r, distance_m=0.5, height_m=1.5),
+    "crate": lambda s, r: contents.add_crate(s, CENTER, GROUND, r, size_m=(0.4, 0.25), height_m=0.3),
+    "rocks": lambda s, r: contents.add_rocks(s, CENTER, GROUND, r, count=3, height_m=0.2, spread_m=0.3),
+    "parked_quadrotor": lambda s, r: contents.add_parked_quadrotor(s, CENTER, GROUND, r),
+    "slope": lambda s, r: contents.add_slope_patch(s, CENTER, GROUND, r, slope_deg=20.0),
+    "rubble": lambda s, r: contents.add_rubble(s, CENTER, GROUND, r, height_m=0.15),
+    "ledge": lambda s, r: contents.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=0.1),
+    "wall": lambda s, r: contents.add_wall(s, CENTER, GROUND, r, distance_m=0.5, height_m=1.5),
 }
 
 
@@ -55,7 +55,7 @@ def test_feature_geometry_matches_the_built_world(kind):
     np.testing.assert_allclose(seen.ravel(), expected.ravel(), atol=2e-3)
     assert np.max(expected) > GROUND + 0.1  # something was built
     if kind != "slope":
-        assert all(model.geom_group[g] == obstacles.OBSTACLE_GROUP for g in range(1, model.ngeom))
+        assert all(model.geom_group[g] == contents.OBSTACLE_GROUP for g in range(1, model.ngeom))
 
 
 def test_rocks_are_meshes_in_bodies_of_their_own():
@@ -85,32 +85,32 @@ def test_vehicle_footprint_is_read_from_the_model(footprint):
 def _label(build, footprint, **cfg):
     spec = mujoco.MjSpec()
     feature = build(spec, np.random.default_rng(0))
-    return obstacles.ground_truth_label([feature], CENTER, GROUND, footprint, AssessConfig(**cfg))
+    return contents.ground_truth_label([feature], CENTER, GROUND, footprint, AssessConfig(**cfg))
 
 
 def test_labels_from_geometry_and_vehicle_limits(footprint):
-    assert obstacles.ground_truth_label([], CENTER, GROUND, footprint).landable
+    assert contents.ground_truth_label([], CENTER, GROUND, footprint).landable
     assert not _label(BUILDERS["crate"], footprint).landable
     assert not _label(BUILDERS["parked_quadrotor"], footprint).landable
     assert not _label(BUILDERS["slope"], footprint).landable
-    gentle = _label(lambda s, r: obstacles.add_slope_patch(s, CENTER, GROUND, r, slope_deg=6.0), footprint)
+    gentle = _label(lambda s, r: contents.add_slope_patch(s, CENTER, GROUND, r, slope_deg=6.0), footprint)
     assert gentle.landable and gentle.slope_deg == pytest.approx(6.0)
-    pebble = _label(lambda s, r: obstacles.add_rocks(s, CENTER, GROUND, r, height_m=0.05, max_width_m=0.12),
+    pebble = _label(lambda s, r: contents.add_rocks(s, CENTER, GROUND, r, height_m=0.05, max_width_m=0.12),
                     footprint)
     assert pebble.landable  # 5 cm under the belly (clearance 0.11 m - 0.03 m margin)
     # A tall block 0.4 m off centre: landable only because the touchdown may shift.
-    aside = lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(0.1, 0.1), height_m=0.4,  # noqa: E731
+    aside = lambda s, r: contents.add_crate(s, CENTER, GROUND, r, size_m=(0.1, 0.1), height_m=0.4,  # noqa: E731
                                              offset_xy=(0.4, 0.0))
     assert _label(aside, footprint).landable
     assert not _label(aside, footprint, shift_radius_m=0.0).landable
     # A flat platform wide enough to stand on is landable on top.
-    assert _label(lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=-0.9),
+    assert _label(lambda s, r: contents.add_ledge(s, CENTER, GROUND, r, height_m=0.3, edge_offset_m=-0.9),
                   footprint).landable
 
 
 @pytest.mark.parametrize("slope_deg", [2.0, 6.0, 9.5, 10.5, 14.0])
 def test_limit_usage_is_the_fraction_of_the_nearest_limit(footprint, slope_deg):
-    label = _label(lambda s, r: obstacles.add_slope_patch(s, CENTER, GROUND, r, slope_deg=slope_deg), footprint)
+    label = _label(lambda s, r: contents.add_slope_patch(s, CENTER, GROUND, r, slope_deg=slope_deg), footprint)
     assert label.limit_usage == pytest.approx(slope_deg / AssessConfig().max_slope_deg)
     assert label.landable == (label.limit_usage <= 1.0)
 
@@ -118,7 +118,7 @@ def test_limit_usage_is_the_fraction_of_the_nearest_limit(footprint, slope_deg):
 def test_limit_usage_of_steps_under_a_foot(footprint):
     r_foot = footprint.feet_radius_m
     for height_m in (0.03, 0.05):
-        step = _label(lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(0.05, 0.05), height_m=height_m,
+        step = _label(lambda s, r: contents.add_crate(s, CENTER, GROUND, r, size_m=(0.05, 0.05), height_m=height_m,
                                                        offset_xy=(r_foot, 0.0), yaw_rad=0.0),
                       footprint, shift_radius_m=0.0)
         assert step.limit_usage == pytest.approx(height_m / AssessConfig().max_foot_step_m, rel=0.02)
@@ -143,6 +143,6 @@ def test_ledge_labels_agree_with_the_exact_ledge_geometry(footprint, margin_m):
         cases.append((0.3, fp.radius_m - config.shift_radius_m - miss, miss <= 0))    # below a tall ledge
     for k, (height, edge, landable) in enumerate(cases):
         assert (height < rotor_limit) == (height == 0.1)
-        label = _label(lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=height, edge_offset_m=edge,
+        label = _label(lambda s, r: contents.add_ledge(s, CENTER, GROUND, r, height_m=height, edge_offset_m=edge,
                                                         direction_rad=0.3 + 0.7 * k), fp)
         assert label.landable == landable, (height, edge, label.reason)

@@ -2,7 +2,7 @@ import json
 
 import pytest
 
-from sim.cli import main
+from sim.cli.main import main
 
 PROBLEM = {
     "base": {"xy": [0, 0]}, "goal": {"xy": [1000, 1000]}, "land2goal_factor": 5.0,

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.recorder import Recorder
-from sim.scenario import load_scenario
-from sim.terrain import build_prior_map
+from sim.record.recorder import Recorder
+from sim.world.scenario import load_scenario
+from sim.world.geometry import build_prior_map
 
 DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 

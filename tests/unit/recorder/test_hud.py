@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.video import HudState, SiteHud, VideoConfig, VideoError, draw_hud, OUTCOME_COLORS_RGB
+from sim.record.video import HudState, SiteHud, VideoConfig, VideoError, draw_hud, OUTCOME_COLORS_RGB
 
 
 def scene_image(h=360, w=640):
@@ -63,7 +63,7 @@ def test_video_config_from_command_line_text():
 
 
 def test_planned_paths_are_subsampled_to_the_segment_budget():
-    from sim.video import _path_segments
+    from sim.record.video import _path_segments
 
     current = np.column_stack([np.linspace(0, 50, 500), np.zeros(500), np.full(500, 5.0)])
     older = np.array([[0.0, 0.0, 5.0], [0.0, 10.0, 5.0], [np.nan, 0.0, 0.0], [5.0, 10.0, 5.0]])

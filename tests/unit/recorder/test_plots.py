@@ -6,7 +6,7 @@ import json
 import cv2
 import numpy as np
 
-from sim.plots import phase_spans, plot_run, tilt_deg
+from sim.record.plots import phase_spans, plot_run, tilt_deg
 
 
 def read_png(path):
@@ -71,7 +71,7 @@ def test_assessment_maps_are_plotted_per_site(tmp_path, demo_scenario):
 def _structures_and_legs(prior):
     """The demo's prior map with a box and a taller cylinder added, and two flown legs that
     go around the box (paths the straight policy arrows do not follow)."""
-    from sim.terrain import PriorMap, Structure
+    from sim.world.geometry import PriorMap, Structure
 
     hangar = Structure("hangar", "box", (4.0, 2.0), (6.0, 2.0), 0.4, 0.5, 6.5)
     silo = Structure("silo", "cylinder", (-30.0, 30.0), (3.0, 3.0), 0.0, 0.2, 12.2)
@@ -84,7 +84,7 @@ def test_top_view_shows_structures_shaded_by_height_and_dashed_planned_paths(tmp
                                                                               demo_scenario):
     from matplotlib.patches import Circle, Polygon
 
-    from sim.plots import PLANNED_PATH_COLOR, top_view_figure
+    from sim.record.plots import PLANNED_PATH_COLOR, top_view_figure
 
     scenario, prior = demo_scenario
     prior, legs = _structures_and_legs(prior)

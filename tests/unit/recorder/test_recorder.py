@@ -9,7 +9,7 @@ import signal
 import numpy as np
 import pytest
 
-from sim.recorder import OutputFolderError, Recorder, RecorderError, Terminated, to_jsonable
+from sim.record.recorder import OutputFolderError, Recorder, RecorderError, Terminated, to_jsonable
 
 
 def read_events(out_dir):

@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.scenario import load_scenario
-from sim.video import PLANNED_PATH_RGB, HudState, SceneRenderer, SiteHud, VideoConfig
-from sim.world import build_world
+from sim.world.scenario import load_scenario
+from sim.record.video import PLANNED_PATH_RGB, HudState, SceneRenderer, SiteHud, VideoConfig
+from sim.world.build import build_world
 
 pytestmark = pytest.mark.render
 

@@ -10,10 +10,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.recorder import Recorder
-from sim.scenario import load_scenario
-from sim.video import HudState, SceneRenderer, SiteHud, VideoConfig
-from sim.world import build_world
+from sim.record.recorder import Recorder
+from sim.world.scenario import load_scenario
+from sim.record.video import HudState, SceneRenderer, SiteHud, VideoConfig
+from sim.world.build import build_world
 
 pytestmark = pytest.mark.render
 

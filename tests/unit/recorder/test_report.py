@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import json
 
-from sim.cli import main
-from sim.recorder import Recorder
+from sim.cli.main import main
+from sim.record.recorder import Recorder
 
 
 def test_report_of_finished_run(finished_run, capsys):

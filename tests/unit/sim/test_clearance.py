@@ -8,9 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.clearance import EXACT_CLEARANCE_WITHIN_M, StructureClearance, structure_clearance_m
-from sim.scenario import load_scenario
-from sim.terrain import build_prior_map
+from sim.mission.clearance import EXACT_CLEARANCE_WITHIN_M, StructureClearance, structure_clearance_m
+from sim.world.scenario import load_scenario
+from sim.world.geometry import build_prior_map
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -39,7 +39,7 @@ def test_clearance_is_geom_to_geom_near_a_structure():
     """A wall beside a long thin 'airframe' across it with a tip toward it: far off, the bounding-sphere
     distance; within EXACT_CLEARANCE_WITHIN_M, the nearest geom pair's mj_geomDistance (larger than the
     sphere's here); moving off keeps the minimum."""
-    from sim.terrain import PriorMap, Structure
+    from sim.world.geometry import PriorMap, Structure
 
     xml = """<mujoco><worldbody>
       <geom name="wall" type="box" pos="0 0 1" size="0.5 0.5 1"/>

@@ -7,11 +7,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.campaign import (CampaignError, RunsWriter, build_scenario, expand_runs, load_spec, mean_ci95, read_runs,
+from sim.experiments.campaign import (CampaignError, RunsWriter, build_scenario, expand_runs, load_spec, mean_ci95, read_runs,
                           summarize)
-from sim.cli import main
-from sim.generate import GenerateConfig, paper_instance, redraw_truths, truth_seed
-from sim.scenario import parse_scenario
+from sim.cli.main import main
+from sim.world.generate import GenerateConfig, paper_instance, redraw_truths, truth_seed
+from sim.world.scenario import parse_scenario
 
 REPO = Path(__file__).resolve().parents[3]
 HPC = REPO / "scenarios" / "regression" / "high_probability_clear.toml"

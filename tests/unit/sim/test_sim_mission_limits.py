@@ -1,7 +1,7 @@
 """Scenario route speeds against the controller's limits (issue 12)."""
 import pytest
 
-from sim.scenario import MissionConfig, ScenarioError, parse_scenario
+from sim.world.scenario import MissionConfig, ScenarioError, parse_scenario
 from controller.gains import load_gains
 
 

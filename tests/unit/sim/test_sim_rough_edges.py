@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.cli import main
-from sim.scenario import ScenarioError, load_scenario
+from sim.cli.main import main
+from sim.world.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 DEMO = ROOT / "scenarios" / "demo.toml"
@@ -64,7 +64,7 @@ def test_set_errors_name_the_option_not_the_file():
 def _bad_file(path: Path):
     import tomllib
 
-    from sim.scenario import parse_scenario
+    from sim.world.scenario import parse_scenario
 
     raw = tomllib.loads(path.read_text())
     raw["sites"][0]["p_good"] = 2.0
@@ -98,8 +98,8 @@ def test_limit_messages_never_print_equal_numbers():
 
 
 def test_coverage_predicted_at_load_time():
-    from sim.commands.run import preflight_warnings
-    from sim.coverage import predict_coverage
+    from sim.cli.run import preflight_warnings
+    from sim.mission.coverage import predict_coverage
 
     assert predict_coverage(load_scenario(DEMO)).decidable and preflight_warnings(load_scenario(DEMO)) == []
     for key, value in (("mission.sweep_deg", "30"), ("mission.sweep_time_s", "0.5"), ("mission.scan_height_m", "25")):
@@ -111,9 +111,9 @@ def test_coverage_predicted_at_load_time():
 
 def test_demo_and_regression_scenarios_hold_clear_preferences():
     from planner import solve
-    from sim.commands.run import plan_warnings
-    from sim.routes import landing_problem, plan_routes
-    from sim.terrain import build_prior_map
+    from sim.cli.run import plan_warnings
+    from sim.mission.routes import landing_problem, plan_routes
+    from sim.world.geometry import build_prior_map
 
     for path in [DEMO, *sorted(glob.glob(str(ROOT / "scenarios" / "regression" / "*.toml")))]:
         scenario = load_scenario(path)
@@ -127,7 +127,7 @@ def test_demo_and_regression_scenarios_hold_clear_preferences():
 
 
 def test_hud_shows_whole_site_names():
-    from sim.video import HudState, SiteHud, draw_hud
+    from sim.record.video import HudState, SiteHud, draw_hud
 
     def frame(name: str) -> np.ndarray:
         image = np.full((360, 640, 3), 90, np.uint8)
@@ -139,7 +139,7 @@ def test_hud_shows_whole_site_names():
 
 
 def test_interrupted_run_counts_what_was_flown():
-    from sim.mission import run_scenario
+    from sim.mission.executive import run_scenario
 
     def interrupt(phase: str, t_s: float) -> None:
         if t_s >= 8.0:

@@ -1,7 +1,7 @@
 import pytest
 
-from sim.scenario import ScenarioError, load_scenario, parse_scenario, parse_set_options
-from sim.terrain import build_terrain
+from sim.world.scenario import ScenarioError, load_scenario, parse_scenario, parse_set_options
+from sim.world.geometry import build_terrain
 
 SCENARIO_TOML = """
 name = "blocked_first"
@@ -220,7 +220,7 @@ def test_every_scenario_key_is_documented():
     import dataclasses
     from pathlib import Path
 
-    from sim import scenario as s
+    from sim.world import scenario as s
 
     doc = (Path(__file__).resolve().parents[3] / "docs" / "scenarios.md").read_text()
     keys = {"name", "description", "seed", "base.xy", "goal.xy"}

@@ -5,13 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.cli import main
-from sim.prior_map import (Degradation, PriorError, PriorRaster, plane_fit_moments, prior_from_file,
+from sim.cli.main import main
+from sim.sites.survey import (Degradation, PriorError, PriorRaster, plane_fit_moments, prior_from_file,
                            prior_from_scenario)
-from sim.scenario import WorldConfig, load_scenario, parse_scenario
-from sim.site_calibration import expected_calibration_error, fit_logistic
-from sim.site_proposal import ProposalConfig, load_model, model_features, propose_sites
-from sim.site_truth import TrueWorld, draw_truths
+from sim.world.scenario import WorldConfig, load_scenario, parse_scenario
+from sim.sites.calibration import expected_calibration_error, fit_logistic
+from sim.sites.proposal import ProposalConfig, load_model, model_features, propose_sites
+from sim.sites.truth import TrueWorld, draw_truths
 
 ROOT = Path(__file__).resolve().parents[3]
 FIG2 = ROOT / "scenarios" / "fig2_village.toml"

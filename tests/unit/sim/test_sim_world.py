@@ -2,9 +2,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.scenario import ScenarioError, parse_scenario
-from sim.vehicle import FEET
-from sim.world import MARKER_GROUP, build_world
+from sim.world.scenario import ScenarioError, parse_scenario
+from sim.physics.vehicle import FEET
+from sim.world.build import MARKER_GROUP, build_world
 
 
 @pytest.fixture
@@ -109,10 +109,10 @@ def test_declared_rough_site_is_decisively_rough(raw):
     import dataclasses
 
     from perception.assess import AssessConfig
-    from sim import obstacles
-    from sim.terrain import build_prior_map
-    from sim.vehicle import VEHICLE_XML
-    from sim.world import _decisive_draw
+    from sim.world import contents
+    from sim.world.geometry import build_prior_map
+    from sim.physics.vehicle import VEHICLE_XML
+    from sim.world.build import _decisive_draw
 
     def terrain_ground(sc, i):
         xy = sc.sites[i].xy
@@ -124,12 +124,12 @@ def test_declared_rough_site_is_decisively_rough(raw):
     smallest = float(str(err.value).rsplit(" ", 1)[1])
     assert 0.05 < smallest <= 0.1
     # The named value works: its first decisive draw in the fixed sequence is outside the band.
-    footprint = obstacles.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    footprint = contents.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
     sc = parse_scenario(raw)
     xy, z = terrain_ground(sc, 0)
-    seed = _decisive_draw(obstacles.add_rubble, {"height_m": smallest}, [sc.seed, 0x517E, 0], xy, z, footprint,
+    seed = _decisive_draw(contents.add_rubble, {"height_m": smallest}, [sc.seed, 0x517E, 0], xy, z, footprint,
                           AssessConfig())
     assert seed is not None
-    feature = obstacles.add_rubble(mujoco.MjSpec(), xy, z, np.random.default_rng(seed), height_m=smallest)
-    label = obstacles.ground_truth_label([feature], xy, z, dataclasses.replace(footprint, margin_m=0.0))
+    feature = contents.add_rubble(mujoco.MjSpec(), xy, z, np.random.default_rng(seed), height_m=smallest)
+    label = contents.ground_truth_label([feature], xy, z, dataclasses.replace(footprint, margin_m=0.0))
     assert not label.landable and label.limit_usage >= 1.1

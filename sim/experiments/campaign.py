@@ -1,0 +1,873 @@
+"""Campaigns: many missions in parallel, stored as they finish, summarised.
+
+A campaign spec (TOML, docs/campaigns.md, CONTRACTS section 7) names
+scenarios (files, folders, globs, and/or a `[generate]` table), seeds, truth
+draws, algorithms and memory slots; one run is one element of their product.
+Each run is built exactly as `landsite run SCENARIO --seed S --set
+planner.algorithm=A --set planner.memory_slots=K --set ...` builds it (a
+truth draw > 0 also redraws every site's truth from its p_good,
+`sim.world.generate.redraw_truths`), so its summary equals that command's.
+
+Runs go to a process pool (BLAS and numba threads pinned to 1 in every
+worker) or a Dask cluster, several per task. The parent alone writes
+`DIR/runs.jsonl`, one line per finished run in a single `write` on an
+O_APPEND descriptor, so a kill (Ctrl-C, SIGTERM, SIGKILL, a lost worker)
+loses at most the runs in flight and a torn last line is dropped on resume.
+Running the same campaign on the same DIR again runs only the missing runs.
+"""
+from __future__ import annotations
+
+import glob as globlib
+import json
+import math
+import os
+import signal
+import sys
+import time
+import tomllib
+from concurrent.futures import FIRST_COMPLETED, Future, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+from sim.world.scenario import ScenarioError
+
+RUNS_FILE = "runs.jsonl"
+RUNS_FOLDER = "runs"
+PLOT_FILES = ("flown_vs_expected.png", "cost_distributions.png", "outcome_counts.png")
+# Outcomes whose actual cost is the whole mission's: crashed and timed-out runs stop part way.
+COMPLETE_OUTCOMES = ("landed", "returned_to_base")
+COUNTED_OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout")
+BASELINE = "ppcp"
+# Line keys besides the contract's: all deterministic, so a resumed campaign's lines equal an
+# uninterrupted one's apart from wall_time_s.
+EXTRA_SUMMARY_KEYS = ("reason", "landed_site", "visited", "sensed", "truth", "model_cost",
+                      "touchdown_error_m", "max_tilt_deg", "min_clearance_m")
+SPEC_KEYS = ("name", "description", "scenarios", "seeds", "truth_draws", "algorithms", "memory_slots", "set",
+             "generate")
+# Threads each worker may use: one run per core is the parallelism.
+PINNED_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+                      "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
+MAX_POOL_RESTARTS = 3
+
+
+class CampaignError(ValueError):
+    """A campaign spec or option that cannot be used (the CLI exits 2)."""
+
+    input_error = True
+
+
+# --------------------------------------------------------------------------
+# The spec
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ScenarioEntry:
+    """One scenario of the campaign: its raw TOML dict (from a file or the generator)."""
+
+    name: str
+    source: str
+    base_dir: str
+    raw: dict = field(compare=False, hash=False)
+
+
+@dataclass(frozen=True)
+class CampaignSpec:
+    name: str
+    source: str
+    scenarios: tuple[ScenarioEntry, ...]
+    seeds: tuple[int, ...] | None  # None: every scenario's own seed
+    truth_draws: int
+    algorithms: tuple[str, ...]
+    memory_slots: tuple[int, ...]
+    overrides: tuple[tuple[str, str], ...]  # [set]: dotted key -> TOML value text, as --set takes them
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything a worker needs to fly one run (picklable, no open handles)."""
+
+    run_id: str
+    entry: ScenarioEntry
+    seed: int
+    truth_draw: int
+    algorithm: str
+    memory_slots: int
+    overrides: tuple[tuple[str, str], ...]
+    keep_dir: str | None = None
+
+
+def load_spec(path: str | Path) -> CampaignSpec:
+    """Read and validate a campaign spec; a CampaignError naming the file and key if it cannot be used."""
+    from planner import ALGORITHMS
+
+    path = Path(path)
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise CampaignError(f"{path}: no such campaign spec") from None
+    except OSError as exc:
+        raise CampaignError(f"{path}: cannot read campaign spec ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise CampaignError(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CampaignError(f"{path}: not valid TOML: {exc}") from None
+    src = str(path)
+    for key in raw:
+        if key not in SPEC_KEYS:
+            raise CampaignError(f"{src}: {key}: unknown key (known: {', '.join(SPEC_KEYS)})")
+    name = raw.get("name", path.stem)
+    if not isinstance(name, str) or not name:
+        raise CampaignError(f"{src}: name: expected a non-empty string, got {name!r}")
+    description = raw.get("description", "")
+    if not isinstance(description, str):
+        raise CampaignError(f"{src}: description: expected a string, got {description!r}")
+
+    entries: list[ScenarioEntry] = []
+    patterns = raw.get("scenarios", [])
+    if isinstance(patterns, str):
+        patterns = [patterns]
+    if not isinstance(patterns, list) or not all(isinstance(p, str) and p for p in patterns):
+        raise CampaignError(f"{src}: scenarios: expected a list of files, folders or globs, got {patterns!r}")
+    for i, pattern in enumerate(patterns):
+        files = _resolve_pattern(pattern, path.parent)
+        if not files:
+            raise CampaignError(f"{src}: scenarios[{i}]: {pattern!r} matches no scenario file "
+                                f"(relative to {path.parent} or the current folder)")
+        entries.extend(_file_entry(f) for f in files)
+    if "generate" in raw:
+        from sim.world.generate import paper_instance, parse_generate
+
+        table = raw["generate"]
+        if not isinstance(table, dict):
+            raise CampaignError(f"{src}: generate: expected a table [generate]")
+        try:
+            cfg = parse_generate(table, src)
+        except ScenarioError as exc:
+            raise CampaignError(str(exc)) from None
+        entries.extend(ScenarioEntry(name=r["name"], source=f"{src} [generate] #{i}", base_dir=str(path.parent),
+                                     raw=r)
+                       for i, r in ((i, paper_instance(cfg, i)) for i in range(cfg.count)))
+    if not entries:
+        raise CampaignError(f"{src}: scenarios: no scenario given (list files, folders or globs, or add [generate])")
+    seen: dict[str, str] = {}
+    for e in entries:
+        if e.name in seen and seen[e.name] != e.source:
+            raise CampaignError(f"{src}: scenarios: two scenarios are named {e.name!r} ({seen[e.name]} and "
+                                f"{e.source}); run ids need unique names")
+        seen[e.name] = e.source
+    entries = list({e.name: e for e in entries}.values())  # one file matched by two patterns runs once
+
+    seeds = _seeds(raw.get("seeds"), src)
+    truth_draws = raw.get("truth_draws", 0)
+    if isinstance(truth_draws, bool) or not isinstance(truth_draws, int) or not 0 <= truth_draws <= 100_000:
+        raise CampaignError(f"{src}: truth_draws: expected an integer in [0, 100000], got {truth_draws!r}")
+    algorithms = raw.get("algorithms", ["ppcp"])
+    if not isinstance(algorithms, list) or not algorithms or not all(isinstance(a, str) for a in algorithms):
+        raise CampaignError(f"{src}: algorithms: expected a non-empty list of names, got {algorithms!r}")
+    for i, a in enumerate(algorithms):
+        if a not in ALGORITHMS:
+            raise CampaignError(f"{src}: algorithms[{i}]: {a!r} is not one of {', '.join(ALGORITHMS)}")
+    slots = raw.get("memory_slots", [0])
+    if (not isinstance(slots, list) or not slots
+            or not all(isinstance(k, int) and not isinstance(k, bool) and 0 <= k <= 4 for k in slots)):
+        raise CampaignError(f"{src}: memory_slots: expected a non-empty list of integers 0-4, got {slots!r}")
+    sets = raw.get("set", {})
+    if not isinstance(sets, dict):
+        raise CampaignError(f"{src}: set: expected a table [set] of \"dotted.key\" = value")
+    overrides = tuple((str(k), _toml_text(v, f"{src}: set.{k}")) for k, v in _flatten(sets))
+    spec = CampaignSpec(name=name, source=src, scenarios=tuple(entries), seeds=seeds, truth_draws=truth_draws,
+                        algorithms=tuple(dict.fromkeys(algorithms)), memory_slots=tuple(dict.fromkeys(slots)),
+                        overrides=overrides, description=description)
+    # Every scenario, with the [set] overrides and each algorithm and slot count, is checked now:
+    # a typo should fail in a second with exit 2, not as a thousand failed runs.
+    for e in spec.scenarios:
+        for a in spec.algorithms:
+            for k in spec.memory_slots:
+                try:
+                    build_scenario(RunSpec("check", e, 0 if seeds is None else seeds[0], 0, a, k, overrides))
+                except CampaignError as exc:  # the scenario's own message names its file and key
+                    raise CampaignError(f"{src}: {exc}") from None
+    return spec
+
+
+def _resolve_pattern(pattern: str, spec_dir: Path) -> list[Path]:
+    """Files of a pattern, tried relative to the spec's folder first, then the current folder."""
+    for base in ([Path()] if Path(pattern).is_absolute() else [spec_dir, Path.cwd()]):
+        full = base / pattern
+        if full.is_dir():
+            files = sorted(full.glob("*.toml"))
+        elif any(ch in pattern for ch in "*?["):
+            files = sorted(Path(p) for p in globlib.glob(str(full), recursive=True))
+        else:
+            files = [full] if full.is_file() else []
+        # Absolute: a Dask worker may run in another folder (heightmaps are relative to the scenario).
+        files = [f.resolve() for f in files if f.is_file()]
+        if files:
+            return files
+    return []
+
+
+def _file_entry(path: Path) -> ScenarioEntry:
+    try:
+        raw = tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise CampaignError(f"{path}: cannot read scenario ({exc})") from None
+    name = raw.get("name", path.stem)
+    return ScenarioEntry(name=str(name), source=str(path), base_dir=str(path.parent), raw=raw)
+
+
+def _seeds(value: Any, src: str) -> tuple[int, ...] | None:
+    if value is None:
+        return None
+    if isinstance(value, dict):
+        unknown = set(value) - {"from", "count"}
+        if unknown:
+            raise CampaignError(f"{src}: seeds.{sorted(unknown)[0]}: unknown key (known: from, count)")
+        start, count = value.get("from", 0), value.get("count")
+        for key, v in (("from", start), ("count", count)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if key == "from" else 1):
+                raise CampaignError(f"{src}: seeds.{key}: expected an integer >= {0 if key == 'from' else 1}, "
+                                    f"got {v!r}")
+        return tuple(range(start, start + count))
+    if (not isinstance(value, list) or not value
+            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)):
+        raise CampaignError(f"{src}: seeds: expected a list of integers >= 0 or {{from = 0, count = N}}, "
+                            f"got {value!r}")
+    return tuple(dict.fromkeys(value))
+
+
+def _flatten(table: dict, prefix: str = "") -> Iterator[tuple[str, Any]]:
+    for k, v in table.items():
+        if isinstance(v, dict):
+            yield from _flatten(v, f"{prefix}{k}.")
+        else:
+            yield f"{prefix}{k}", v
+
+
+def _toml_text(value: Any, where: str) -> str:
+    """A TOML value as the text `--set` takes (round trip through sim.world.scenario's parser)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value) if math.isfinite(value) else ("nan" if value != value else ("inf" if value > 0 else "-inf"))
+    if isinstance(value, str):
+        return json.dumps(value)
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_text(v, where) for v in value) + "]"
+    raise CampaignError(f"{where}: cannot use a {type(value).__name__} as a --set value")
+
+
+def expand_runs(spec: CampaignSpec) -> list[RunSpec]:
+    """The campaign's runs in a fixed order (scenario, seed, truth draw, memory slots, algorithm),
+    so the runs paired against ppcp sit next to each other."""
+    runs = []
+    for e in spec.scenarios:
+        seeds = spec.seeds if spec.seeds is not None else (int(e.raw.get("seed", 0)),)
+        for seed in seeds:
+            for draw in range(spec.truth_draws + 1):
+                for k in spec.memory_slots:
+                    for a in spec.algorithms:
+                        runs.append(RunSpec(run_id=run_id(e.name, seed, draw, a, k), entry=e, seed=seed,
+                                            truth_draw=draw, algorithm=a, memory_slots=k, overrides=spec.overrides))
+    return runs
+
+
+def run_id(scenario: str, seed: int, truth_draw: int, algorithm: str, memory_slots: int) -> str:
+    return f"{scenario}/seed{seed}/truth{truth_draw}/{algorithm}/m{memory_slots}"
+
+
+def algorithm_label(algorithm: str, memory_slots: int) -> str:
+    """The results' name of an (algorithm, slots) pair: `ppcp`, `ppcp_m1`, `assumptive`."""
+    return algorithm if memory_slots == 0 else f"{algorithm}_m{memory_slots}"
+
+
+# --------------------------------------------------------------------------
+# One run (in a worker)
+# --------------------------------------------------------------------------
+
+
+def build_scenario(run: RunSpec):
+    """The run's Scenario: the raw scenario, its [set] overrides, the planner's algorithm and slots,
+    the seed, then (truth draw > 0) every site's truth redrawn; exactly `landsite run`'s order."""
+    import copy
+
+    from sim.world.generate import redraw_truths, truth_seed
+    from sim.world.scenario import _apply_override, parse_scenario
+
+    e = run.entry
+    raw = copy.deepcopy(e.raw)
+    overrides = (*run.overrides, ("planner.algorithm", json.dumps(run.algorithm)),
+                 ("planner.memory_slots", str(run.memory_slots)))
+    for key, text in overrides:
+        _apply_override(raw, key, text, e.source)
+    raw["seed"] = run.seed
+    if run.truth_draw > 0:
+        raw = redraw_truths(raw, truth_seed(e.name, run.seed, run.truth_draw))
+    try:
+        return parse_scenario(raw, source=e.source, base_dir=Path(e.base_dir))
+    except ScenarioError as exc:
+        raise CampaignError(str(exc)) from None
+
+
+def run_one(run: RunSpec) -> dict[str, Any] | None:
+    """Fly one run; its runs.jsonl line. A run that raises becomes a line with `error`;
+    an interrupted one (outcome aborted) gives None: it is missing, not finished."""
+    from sim.mission.executive import run_scenario
+
+    wall_start = time.perf_counter()
+    line: dict[str, Any] = {"run_id": run.run_id, "scenario": run.entry.name, "source": run.entry.source,
+                            "seed": run.seed, "truth_draw": run.truth_draw, "algorithm": run.algorithm,
+                            "memory_slots": run.memory_slots}
+    try:
+        scenario = build_scenario(run)
+        line["scenario"] = scenario.name
+        if run.keep_dir is not None:
+            summary = _run_recorded(scenario, Path(run.keep_dir))
+        else:
+            summary = run_scenario(scenario)
+    except KeyboardInterrupt:
+        return None
+    except Exception as exc:  # noqa: BLE001 - recorded per run; the campaign goes on
+        return line | {"outcome": None, "expected_cost": None, "actual_cost": None, "sim_time_s": None,
+                       "wall_time_s": time.perf_counter() - wall_start,
+                       "error": f"{type(exc).__name__}: {exc}"}
+    if summary["outcome"] == "aborted":
+        return None
+    from sim.record.recorder import to_jsonable
+
+    return to_jsonable(line | {
+        "outcome": summary["outcome"], "expected_cost": summary["expected_cost"],
+        "actual_cost": summary["actual_cost"], "sim_time_s": summary["sim_time_s"],
+        "wall_time_s": time.perf_counter() - wall_start, "error": summary.get("error"),
+        **{k: summary.get(k) for k in EXTRA_SUMMARY_KEYS}})
+
+
+def _run_recorded(scenario, out: Path) -> dict[str, Any]:
+    """As `landsite run --no-video --no-plots --out DIR` does it."""
+    from sim.mission.executive import Mission, plan_mission
+    from sim.record.recorder import Recorder
+    from sim.world.build import build_world
+
+    world = build_world(scenario)
+    problem, plan, routes = plan_mission(scenario, world)
+    with Recorder(out, world.model, run_info={"scenario": scenario.name, "seed": scenario.seed,
+                                              "source": scenario.source}) as rec:
+        summary = Mission(scenario, world, problem, plan, routes, recorder=rec).run()
+        rec.finish(summary)
+    return summary
+
+
+def run_chunk(runs: list[RunSpec]) -> list[dict[str, Any]]:
+    """Several runs in one task (runs of 1-5 s: fewer round trips); the finished lines."""
+    _pin_threads()
+    out = []
+    for run in runs:
+        line = run_one(run)
+        if line is None:
+            break  # interrupted: the rest of the chunk is missing too
+        out.append(line)
+    return out
+
+
+def fly_scenarios(items: list[tuple[int, str, int]]) -> list[tuple[int, dict | None, str | None]]:
+    """`landsite regress` on a pool: (index, scenario file, seed) -> (index, summary, error)."""
+    from sim.mission.executive import run_scenario
+    from sim.world.scenario import load_scenario
+
+    _pin_threads()
+    out = []
+    for index, source, seed in items:
+        try:
+            out.append((index, run_scenario(load_scenario(source, seed=seed)), None))
+        except Exception as exc:  # noqa: BLE001 - reported as that scenario's failure
+            out.append((index, None, f"{type(exc).__name__}: {exc}"))
+    return out
+
+
+def _pin_threads() -> None:
+    # The environment variables reach only libraries loaded after them (the pool sets them
+    # before spawning); threadpoolctl, when present, also reins in an already loaded BLAS.
+    for var in PINNED_THREAD_VARS:
+        os.environ.setdefault(var, "1")
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return
+    threadpool_limits(1)
+
+
+def _worker_init() -> None:
+    # Ctrl-C reaches the whole process group: the parent decides what an interrupt means,
+    # and a worker's mission must not turn it into an "aborted" result.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _pin_threads()
+    # Load the numba kernels before the first task, so the pool's start-up is measured as
+    # such and the first run's wall time is a run's.
+    try:
+        from sim.mission.warmup import warm_up_kernels
+    except ImportError:
+        return
+    warm_up_kernels()
+
+
+# --------------------------------------------------------------------------
+# Executors: a process pool or Dask, the same concurrent.futures interface
+# --------------------------------------------------------------------------
+
+
+class LocalPool:
+    """A process pool of `workers` spawned processes with threads pinned to 1."""
+
+    def __init__(self, workers: int):
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.workers = workers
+        saved = {v: os.environ.get(v) for v in PINNED_THREAD_VARS}
+        os.environ.update({v: "1" for v in PINNED_THREAD_VARS})
+        try:
+            # spawn, not fork: MuJoCo, EGL and numba's threads do not survive a fork reliably.
+            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                             initializer=_worker_init)
+            # Start every worker now, with the pinned environment (they start lazily otherwise).
+            for f in [self._pool.submit(os.getpid) for _ in range(workers)]:
+                f.result()
+        finally:
+            for v, old in saved.items():
+                if old is None:
+                    os.environ.pop(v, None)
+                else:
+                    os.environ[v] = old
+        self.description = f"process pool of {workers} workers"
+
+    def submit(self, fn, *args) -> Future:
+        return self._pool.submit(fn, *args)
+
+    def close(self, kill: bool = False) -> None:
+        if kill:
+            # Runs in flight are lost anyway: do not wait minutes for them.
+            for p in list(getattr(self._pool, "_processes", {}).values()):
+                p.terminate()
+        self._pool.shutdown(wait=not kill, cancel_futures=True)
+
+
+class DaskPool:
+    """`Client.get_executor()` on an existing scheduler (tcp://HOST:PORT) or a LocalCluster (`local`)."""
+
+    def __init__(self, address: str, workers: int):
+        try:
+            from distributed import Client, LocalCluster
+        except ImportError:
+            raise CampaignError("--dask: the distributed package is not installed (pip install 'dask[distributed]')") \
+                from None
+        self._cluster = None
+        if address == "local":
+            self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                                         dashboard_address=None, silence_logs=40)
+            self._client = Client(self._cluster)
+        else:
+            try:
+                self._client = Client(address, timeout=20)
+            except (OSError, TimeoutError, ValueError) as exc:
+                raise CampaignError(f"--dask {address}: cannot connect to the scheduler ({exc})") from None
+        self._executor = self._client.get_executor(pure=False)
+        self.workers = max(1, sum(self._client.nthreads().values()))
+        self.description = (f"Dask {'LocalCluster' if self._cluster else address}, "
+                            f"{len(self._client.nthreads())} workers, {self.workers} threads")
+
+    def submit(self, fn, *args) -> Future:
+        return self._executor.submit(fn, *args)
+
+    def close(self, kill: bool = False) -> None:
+        try:
+            self._executor.shutdown(wait=False)
+        finally:
+            self._client.close()
+            if self._cluster is not None:
+                self._cluster.close()
+
+
+def make_pool(workers: int | None, dask: str | None):
+    if workers is not None and workers < 1:
+        raise CampaignError(f"--workers: must be at least 1, got {workers}")
+    n = workers or os.cpu_count() or 1
+    return DaskPool(dask, n) if dask else LocalPool(n)
+
+
+def map_chunks(fn: Callable[[list], list], chunks: list[list], pool, window: int | None = None) -> Iterator[list]:
+    """fn(chunk) for every chunk on `pool`, yielded as each finishes; at most `window`
+    tasks in flight (never 100k futures at once). A process pool that breaks (a worker
+    killed) is started again and the chunks it held are resubmitted."""
+    window = window or 2 * pool.workers
+    todo = list(reversed(chunks))
+    restarts = 0
+    while todo:
+        in_flight: dict[Future, list] = {}
+        try:
+            while todo or in_flight:
+                while todo and len(in_flight) < window:
+                    chunk = todo.pop()
+                    in_flight[pool.submit(fn, chunk)] = chunk
+                done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
+                for f in done:
+                    chunk = in_flight.pop(f)
+                    try:
+                        result = f.result()
+                    except BrokenProcessPool:
+                        todo.append(chunk)
+                        raise
+                    yield result
+        except BrokenProcessPool:
+            todo.extend(in_flight.values())
+            restarts += 1
+            if restarts > MAX_POOL_RESTARTS or not isinstance(pool, LocalPool):
+                raise
+            pool.close(kill=True)
+            pool.__init__(pool.workers)
+
+
+# --------------------------------------------------------------------------
+# runs.jsonl
+# --------------------------------------------------------------------------
+
+
+def read_runs(path: Path) -> dict[str, dict]:
+    """The finished runs by run_id; a torn last line (a kill mid-write) is cut off the file."""
+    if not path.exists():
+        return {}
+    data = path.read_bytes()
+    keep = data if data.endswith(b"\n") or not data else data[: data.rfind(b"\n") + 1]
+    if len(keep) != len(data):
+        with open(path, "r+b") as f:
+            f.truncate(len(keep))
+    lines: dict[str, dict] = {}
+    for n, text in enumerate(keep.decode("utf-8", errors="replace").splitlines(), 1):
+        if not text.strip():
+            continue
+        try:
+            obj = json.loads(text)
+        except json.JSONDecodeError:
+            raise CampaignError(f"{path}: line {n}: not JSON (not written by landsite campaign?)") from None
+        if not isinstance(obj, dict) or "run_id" not in obj:
+            raise CampaignError(f"{path}: line {n}: no run_id")
+        lines.setdefault(obj["run_id"], obj)
+    return lines
+
+
+class RunsWriter:
+    """Appends one line per run with a single write on an O_APPEND descriptor."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+
+    def append(self, line: dict) -> None:
+        data = (json.dumps(line, allow_nan=False) + "\n").encode("utf-8")
+        written = os.write(self._fd, data)
+        if written != len(data):  # a full disk: do not leave half a line for the next append to glue onto
+            raise OSError(f"{self.path}: short write ({written} of {len(data)} bytes)")
+
+    def close(self) -> None:
+        os.fsync(self._fd)
+        os.close(self._fd)
+
+
+# --------------------------------------------------------------------------
+# Running a campaign
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CampaignResult:
+    report: dict[str, Any]
+    lines: tuple[dict, ...]
+    plots: tuple[str, ...]
+
+
+class Progress:
+    """`done/total runs, failures, runs per minute, time left` on one stderr line (a new line
+    every few seconds when stderr is not a terminal)."""
+
+    def __init__(self, name: str, total: int, already: int, stream=None, every_s: float = 5.0):
+        self.name, self.total, self.done, self.failed = name, total, already, 0
+        self.already = already
+        self.stream = stream or sys.stderr
+        self.tty = self.stream.isatty()
+        self.every_s = every_s
+        self.start = time.monotonic()
+        self._shown = -math.inf
+
+    def update(self, lines: list[dict]) -> None:
+        self.done += len(lines)
+        self.failed += sum(1 for line in lines if line.get("error"))
+        self.show()
+
+    def show(self, final: bool = False) -> None:
+        now = time.monotonic()
+        if not (final or self.tty or now - self._shown >= self.every_s):
+            return
+        self._shown = now
+        ran = self.done - self.already
+        elapsed = now - self.start
+        rate = ran / elapsed * 60.0 if elapsed > 0 else 0.0
+        left = (self.total - self.done) / (rate / 60.0) if rate > 0 else math.inf
+        width = 24
+        filled = int(width * self.done / max(self.total, 1))
+        text = (f"{self.name} [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} runs, "
+                f"{self.failed} failed, {rate:.1f} runs/min, {format_duration(left)} left")
+        self.stream.write(("\r" + text + " " if self.tty else text + "\n"))
+        if final and self.tty:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+def format_duration(seconds: float) -> str:
+    if not math.isfinite(seconds):
+        return "?"
+    seconds = int(round(seconds))
+    h, rest = divmod(seconds, 3600)
+    m, s = divmod(rest, 60)
+    return f"{h}h{m:02d}m" if h else (f"{m}m{s:02d}s" if m else f"{s}s")
+
+
+def default_runs_per_task(pending: int, workers: int) -> int:
+    # Enough tasks to keep every worker busy to the end (4 per worker), at most 4 runs each
+    # so a kill loses little.
+    return max(1, min(4, pending // max(1, 4 * workers)))
+
+
+def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = None, dask: str | None = None,
+                 keep_runs: bool = False, runs_per_task: int | None = None, plots: bool = True,
+                 progress_stream=None) -> CampaignResult:
+    """Run every missing run of `spec` into `out_dir`; the report over all of the spec's runs."""
+    from sim.record.recorder import make_output_folder
+
+    try:
+        out = make_output_folder(out_dir)
+    except ValueError as exc:
+        raise CampaignError(str(exc)) from None
+    runs_path = out / RUNS_FILE
+    finished = read_runs(runs_path)
+    planned = expand_runs(spec)
+    missing = [r for r in planned if r.run_id not in finished]
+    if keep_runs:
+        missing = [replace(r, keep_dir=str(out / RUNS_FOLDER / r.run_id.replace("/", "__")))
+                   for r in missing]
+    wall_start = time.monotonic()
+    executor, startup_s = None, 0.0
+    if missing:
+        writer = RunsWriter(runs_path)
+        executor = make_pool(workers, dask)
+        startup_s = time.monotonic() - wall_start
+    progress = Progress(spec.name, len(planned), len(planned) - len(missing), progress_stream)
+    if missing:
+        size = runs_per_task or default_runs_per_task(len(missing), executor.workers)
+        chunks = [missing[i:i + size] for i in range(0, len(missing), size)]
+        previous_term = _terminate_as_interrupt()
+        killed = False
+        try:
+            progress.show(final=True)
+            for lines in map_chunks(run_chunk, chunks, executor):
+                for line in lines:
+                    writer.append(line)
+                    finished[line["run_id"]] = line
+                progress.update(lines)
+        except BaseException:
+            killed = True
+            raise
+        finally:
+            signal.signal(signal.SIGTERM, previous_term)
+            writer.close()
+            executor.close(kill=killed)
+        progress.show(final=True)
+    wall_s = time.monotonic() - wall_start
+    lines = tuple(finished[r.run_id] for r in planned if r.run_id in finished)
+    report = summarize(lines, len(planned), spec.name)
+    report["wall_time_s"] = wall_s
+    report["ran_now"] = len(missing)
+    # Throughput once the workers are up (the pool's start-up, spawning and loading kernels, apart).
+    report["startup_s"] = startup_s
+    report["runs_per_minute"] = len(missing) / (wall_s - startup_s) * 60.0 if missing and wall_s > startup_s else None
+    report["executor"] = executor.description if executor else None
+    report["out"] = str(out)
+    plot_paths = tuple(plot_campaign(lines, out)) if plots and lines else ()
+    return CampaignResult(report=report, lines=lines, plots=plot_paths)
+
+
+def _terminate_as_interrupt():
+    def handler(signum, frame):
+        raise KeyboardInterrupt("SIGTERM")
+
+    if sys.platform == "win32" or not _in_main_thread():
+        return signal.getsignal(signal.SIGTERM)
+    return signal.signal(signal.SIGTERM, handler)
+
+
+def _in_main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+# --------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------
+
+
+def mean_ci95(values: list[float]) -> tuple[float | None, list[float] | None]:
+    """Mean and its two-sided 95 % Student-t confidence interval (None for fewer than 2 values)."""
+    import numpy as np
+
+    if not values:
+        return None, None
+    x = np.asarray(values, dtype=float)
+    mean = float(x.mean())
+    if len(x) < 2:
+        return mean, None
+    from scipy.stats import t
+
+    half = float(t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+    return mean, [mean - half, mean + half]
+
+
+def summarize(lines: Iterable[dict], planned: int, name: str = "") -> dict[str, Any]:
+    """The `--json` report: per algorithm outcome counts and costs, paired differences vs ppcp."""
+    lines = list(lines)
+    by_label: dict[str, list[dict]] = {}
+    for line in lines:
+        by_label.setdefault(algorithm_label(line["algorithm"], line["memory_slots"]), []).append(line)
+    by_algorithm = {}
+    for label, group in by_label.items():
+        ok = [g for g in group if not g.get("error")]
+        complete = [g for g in ok if g["outcome"] in COMPLETE_OUTCOMES]
+        actual, ci_actual = mean_ci95([g["actual_cost"] for g in complete])
+        expected, ci_expected = mean_ci95([g["expected_cost"] for g in ok if g["expected_cost"] is not None])
+        entry = {"runs": len(group), "failed": len(group) - len(ok)}
+        entry.update({o: sum(1 for g in ok if g["outcome"] == o) for o in COUNTED_OUTCOMES})
+        # Outcomes outside the contract's four (a newer mission may add some) are counted, not dropped.
+        other: dict[str, int] = {}
+        for g in ok:
+            if g["outcome"] not in COUNTED_OUTCOMES:
+                other[g["outcome"]] = other.get(g["outcome"], 0) + 1
+        entry["other_outcomes"] = other
+        entry.update({"mean_actual_cost": actual, "ci95_actual_cost": ci_actual, "cost_runs": len(complete),
+                      "mean_expected_cost": expected, "ci95_expected_cost": ci_expected,
+                      "mean_sim_time_s": mean_ci95([g["sim_time_s"] for g in ok])[0],
+                      "mean_wall_time_s": mean_ci95([g["wall_time_s"] for g in group])[0]})
+        by_algorithm[label] = entry
+    paired = {}
+    # Pairs: the same (scenario, seed, truth draw) flown by ppcp, both missions complete.
+    key = lambda g: (g["scenario"], g["seed"], g["truth_draw"])  # noqa: E731
+    base = {key(g): g for g in by_label.get(BASELINE, []) if not g.get("error") and g["outcome"] in COMPLETE_OUTCOMES}
+    for label, group in by_label.items():
+        if label == BASELINE or not base:
+            continue
+        diffs = [g["actual_cost"] - base[key(g)]["actual_cost"] for g in group
+                 if not g.get("error") and g["outcome"] in COMPLETE_OUTCOMES and key(g) in base]
+        mean, ci = mean_ci95(diffs)
+        exp_diffs = [g["expected_cost"] - base[key(g)]["expected_cost"] for g in group
+                     if not g.get("error") and g["expected_cost"] is not None and key(g) in base]
+        paired[label] = {"mean_difference": mean, "ci95": ci, "pairs": len(diffs),
+                         "mean_expected_difference": mean_ci95(exp_diffs)[0]}
+    return {"name": name, "runs": planned, "finished": len(lines),
+            "failed": sum(1 for g in lines if g.get("error")), "by_algorithm": by_algorithm, "paired": paired}
+
+
+def format_report(report: dict[str, Any]) -> str:
+    """The readable table of a campaign report."""
+    def num(v, fmt=".1f"):
+        return "-" if v is None else format(v, fmt)
+
+    def ci(v):
+        return "-" if v is None else f"[{v[0]:.1f}, {v[1]:.1f}]"
+
+    head = ("algorithm", "runs", "landed", "returned", "crashed", "timeout", "other", "failed",
+            "flown cost (95% CI)", "expected cost (95% CI)")
+    rows = [head]
+    for label, a in report["by_algorithm"].items():
+        other = ",".join(f"{k} {v}" for k, v in a.get("other_outcomes", {}).items()) or "0"
+        rows.append((label, str(a["runs"]), str(a["landed"]), str(a["returned_to_base"]), str(a["crashed"]),
+                     str(a["timeout"]), other, str(a["failed"]),
+                     f"{num(a['mean_actual_cost'])} {ci(a['ci95_actual_cost'])}",
+                     f"{num(a['mean_expected_cost'])} {ci(a['ci95_expected_cost'])}"))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    out = [f"campaign {report['name']}: {report['finished']}/{report['runs']} runs finished, "
+           f"{report['failed']} failed"]
+    out += ["  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows]
+    for label, p in report["paired"].items():
+        out.append(f"{label} - {BASELINE} flown cost, paired on (scenario, seed, truth): mean "
+                   f"{num(p['mean_difference'], '+.1f')} {ci(p['ci95'])} over {p['pairs']} pairs")
+    if report.get("runs_per_minute"):
+        out.append(f"{report['ran_now']} runs in {report['wall_time_s']:.1f} s wall on {report['executor']}: "
+                   f"{report['runs_per_minute']:.1f} runs/min after {report['startup_s']:.1f} s of start-up")
+    return "\n".join(out)
+
+
+def plot_campaign(lines: Iterable[dict], out: Path) -> list[str]:
+    """flown_vs_expected.png, cost_distributions.png, outcome_counts.png in `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lines = [g for g in lines if not g.get("error")]
+    groups: dict[str, list[dict]] = {}
+    for g in lines:
+        groups.setdefault(algorithm_label(g["algorithm"], g["memory_slots"]), []).append(g)
+    paths = []
+
+    fig, ax = plt.subplots(figsize=(6, 5))
+    costs: list[float] = []
+    for label, gs in groups.items():
+        c = [g for g in gs if g["outcome"] in COMPLETE_OUTCOMES]
+        ax.scatter([g["expected_cost"] for g in c], [g["actual_cost"] for g in c], s=12, alpha=0.6, label=label)
+        costs += [g["expected_cost"] for g in c] + [g["actual_cost"] for g in c]
+    if costs:
+        # Equal axes around the data: the spread about the diagonal is what matters, not the origin.
+        lo, hi = min(costs), max(costs)
+        pad = 0.05 * (hi - lo) or 1.0
+        ax.plot([lo - pad, hi + pad], [lo - pad, hi + pad], color="grey", lw=0.8, ls="--", label="flown = expected")
+        ax.set_xlim(lo - pad, hi + pad)
+        ax.set_ylim(lo - pad, hi + pad)
+    ax.set_xlabel("planner's expected cost")
+    ax.set_ylabel("flown cost")
+    ax.set_title("flown vs expected cost per run (landed or returned)")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(_save(fig, out / PLOT_FILES[0]))
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    data = [[g["actual_cost"] for g in gs if g["outcome"] in COMPLETE_OUTCOMES] for gs in groups.values()]
+    if any(data):
+        ax.boxplot([d if d else [math.nan] for d in data], showmeans=True)
+        ax.set_xticks(range(1, len(groups) + 1), list(groups))
+    ax.set_ylabel("flown cost")
+    ax.set_title("flown cost per algorithm (box: quartiles, triangle: mean)")
+    fig.tight_layout()
+    paths.append(_save(fig, out / PLOT_FILES[1]))
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    width = 0.8 / max(len(groups), 1)
+    outcomes = list(dict.fromkeys([*COUNTED_OUTCOMES, *(g["outcome"] for g in lines)]))
+    for j, (label, gs) in enumerate(groups.items()):
+        counts = [sum(1 for g in gs if g["outcome"] == o) for o in outcomes]
+        ax.bar([i + j * width for i in range(len(outcomes))], counts, width, label=label)
+    ax.set_xticks([i + 0.4 - width / 2 for i in range(len(outcomes))], outcomes, fontsize=8)
+    ax.set_ylabel("runs")
+    ax.set_title("outcomes per algorithm")
+    ax.legend()
+    fig.tight_layout()
+    paths.append(_save(fig, out / PLOT_FILES[2]))
+    plt.close("all")
+    return paths
+
+
+def _save(fig, path: Path) -> str:
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+    return str(path)

@@ -1,0 +1,803 @@
+"""The mission executive: fly the planner's policy tree with live outcomes.
+
+`FlyTo(i)`: fly the planned route (`sim/routes.py`: up to the cruise floor,
+around or over structures, down to the hover point) to site i as one smooth
+trajectory, settle, sweep the lidar by yawing the vehicle (a scan every scan period),
+assess; an undecidable site is swept once more and then counts as bad.
+Branch on the perceived outcome. `Land(i)`: if i is not the current site,
+fly back and quick-sense it (a shorter sweep), then descend until the
+touchdown detector fires. `ReturnToBase`: fly home and land on the pad.
+
+Safety monitors run at every control tick and end the run: a contact of any
+vehicle geom but the feet, any contact with a structure, tilt beyond the limit, leaving the map, a
+non-finite state (`crashed`), or the time limit (`timeout`). The per-tick work (monitors,
+odometry, telemetry) runs in Python only for the ticks that need it (`_Watch`: a
+contact, a frame due, a check near its limit); the compiled loop does the rest, the
+structure clearance (`sim.mission.clearance`) included, and snapshots the ticks that have a
+lidar scan due, which Python fires when the loop returns.
+
+Cost accounting uses the planner's cost model: the same actions priced with
+measured flight (path length or time) and the real touchdown point, beside
+the planner's expected cost and the model cost of the branch taken. Each
+flown leg is logged beside its plan (`legs`), and the closest approach of the
+airframe to any structure over the whole flight (`min_clearance_m`).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import mujoco
+import numpy as np
+
+from controller.state import tilt_from_cos, tilt_rad
+from sim.mission.clearance import StructureClearance
+from sim.physics.flight import AIR_DENSITY_KGPM3
+from sim.mission.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
+from sim.world.scenario import Scenario
+from sim.physics.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
+                          O_LAST_Z, O_MIN_COS_TILT, ROW_COLUMNS, SNAPSHOT_COLUMNS, W_AIRBORNE, W_COS_TILT,
+                          W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_SCAN_END, W_SCAN_NEXT,
+                          W_SCAN_PERIOD, W_TIME_LIMIT, Reached, TickWatch)
+from sim.world.build import World
+
+TOUCHDOWN_SETTLE_S = 0.5
+# A leg is flown when the estimate is within this of the hover point after the settle time.
+ARRIVAL_TOLERANCE_M = 0.5
+# Slack beyond a manoeuvre's planned duration before it counts as a timeout.
+LEG_TIMEOUT_MARGIN_S = 20.0
+SWEEP_TIMEOUT_MARGIN_S = 5.0
+LANDING_TIMEOUT_S = 60.0
+# Shorter hops keep the current heading: the bearing of a metre is mostly position error.
+MIN_TURN_DISTANCE_M = 1.0
+# Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
+VIDEO_SCAN_STRIDE = 8
+VIDEO_SCANS_SHOWN = 40
+
+
+class MissionEnded(Exception):
+    """Raised inside the control loop by a safety monitor."""
+
+    def __init__(self, outcome: str, reason: str):
+        super().__init__(reason)
+        self.outcome = outcome
+        self.reason = reason
+
+
+@dataclass
+class SiteRecord:
+    """What the mission learned about one sensed site."""
+
+    name: str
+    outcome: str  # "good" | "bad"
+    reason: str
+    truth: str
+
+    @property
+    def perceived_equals_truth(self) -> bool:
+        return (self.outcome == "good") == (self.truth == "clear")
+
+
+@dataclass
+class Costs:
+    """The running total in the planner's cost model, item by item."""
+
+    actual: float = 0.0
+    items: list[tuple[str, str, float]] = field(default_factory=list)
+
+    def add(self, kind: str, where: str, cost: float) -> None:
+        self.actual += float(cost)
+        self.items.append((kind, where, float(cost)))
+
+
+class Mission:
+    """One run of a scenario in a built world, following `plan`.
+
+    `recorder` follows the `sim.record.recorder.Recorder` interface (or is None);
+    `progress(phase, t_s)` is called about once per sim second for the CLI.
+    """
+
+    def __init__(self, scenario: Scenario, world: World, problem, plan, routes: RouteTable, recorder=None,
+                 progress: Callable[[str, float], None] | None = None):
+        from controller.gains import load_gains
+        from perception.assess import AssessConfig
+        from perception.lidar import Lidar, LidarConfig
+        from sim.physics.flight import Flight, WindConfig
+        from sim.physics.vehicle import SensorNoise
+
+        self.scenario = scenario
+        self.world = world
+        self.problem = problem
+        self.plan = plan
+        self.routes = routes
+        self.recorder = recorder
+        self.progress = progress
+        m = scenario.mission
+        w = scenario.wind
+        self.flight = Flight.build(
+            world.model, world.data, gains=load_gains(overrides=dict(scenario.controller_overrides)),
+            wind=WindConfig(mean_mps=w.mean_mps, gust_mps=w.gust_mps, gust_time_constant_s=w.gust_time_s,
+                            seed=scenario.seed),
+            noise=SensorNoise(**dict(scenario.estimator_noise)), seed=scenario.seed)
+        lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
+        self.lidar = Lidar(world.model, lidar_cfg)
+        if self.lidar.body_id != world.vehicle_body_id:
+            raise ValueError("the lidar is not on the vehicle's body (the compiled loop snapshots that body for scans)")
+        self.footprint = world.footprint()
+        self.assess_config = AssessConfig(**dict(scenario.assess_overrides))
+        self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
+        self._vehicle_geom = np.zeros(world.model.ngeom, bool)
+        self._vehicle_geom[list(world.vehicle_geom_ids)] = True
+        self._body_geom = self._vehicle_geom.copy()  # vehicle geoms that must never touch anything
+        self._body_geom[list(world.foot_geom_ids)] = False
+        self._structure_geom = np.zeros(world.model.ngeom, bool)
+        self._structure_geom[list(world.structure_geom_ids)] = True
+        self._clearance = StructureClearance(world.model, world.data, world.prior, world.vehicle_body_id,
+                                             world.vehicle_geom_ids, world.structure_geom_ids) \
+            if world.structure_geom_ids else None
+        # Views of MjData built once (the bindings build a new array object per access);
+        # qpos and qvel are finite iff their dot product with zeros is 0.
+        d = world.data
+        self._qpos, self._qvel = d.qpos, d.qvel
+        self._qpos_zeros, self._qvel_zeros = np.zeros(world.model.nq), np.zeros(world.model.nv)
+        self._vehicle_xpos = d.xpos[world.vehicle_body_id]
+        self._vehicle_xquat = d.xquat[world.vehicle_body_id]
+        self.legs: list[dict[str, Any]] = []
+        self.flown_paths: list[np.ndarray] = []  # waypoints of every leg flown or in flight, for the video
+        self.phase = "idle"
+        self.target: str | None = None
+        self.message = ""
+        self.costs = Costs()
+        self.sensed: dict[str, SiteRecord] = {}
+        self.assessments: dict[str, tuple[Any, Any]] = {}  # site -> (ElevationMap, Assessment), for the plots
+        self.visited: list[str] = []
+        self._tap = _ControlTap(self)
+        self._odometry = self._tap.watch.odometry
+        self._odometry[O_MIN_COS_TILT] = math.inf
+        self._max_tilt_python_rad = 0.0  # of the ticks Python monitored; the loop keeps the others'
+        self.energy_j = 0.0
+        self._last_position = self._odometry[O_LAST_X:O_LAST_Z + 1]
+        self._last_position[:] = world.data.xpos[world.vehicle_body_id]
+        self._next_progress_t = 0.0
+        self._sweep_state: _SweepScans | None = None  # the scans of the sweep in progress
+        # Scans are fired later from the loop's snapshots only while nothing the lidar sees can move:
+        # no body with a joint or a mocap body but the vehicle's and the (parked) rover's.
+        model = world.model
+        movable = {int(model.body_rootid[b]) for b in range(model.nbody)
+                   if model.body_jntnum[b] > 0 or model.body_mocapid[b] >= 0}
+        self._scan_from_snapshots = movable <= {world.vehicle_body_id, world.rover_body_id}
+        self._video_scans: list[np.ndarray] = []  # the points of the last scans, for the video
+        self.touchdown_error_m: float | None = None
+        self._open_leg: tuple[float, float] | None = None  # (t, distance) at the start of the leg in flight
+        self._cruise_from_z: float | None = None
+        self.touchdown_xyz: np.ndarray | None = None
+        self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
+        self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
+
+    @property
+    def min_clearance_m(self) -> float:
+        """Closest approach of the airframe to a structure or the ceiling so far (inf without either)."""
+        return math.inf if self._clearance is None else self._clearance.min_clearance_m
+
+    # ------------------------------------------------ odometry (shared with the compiled loop)
+    @property
+    def distance_m(self) -> float:
+        return float(self._odometry[O_DISTANCE])
+
+    @distance_m.setter
+    def distance_m(self, value: float) -> None:
+        self._odometry[O_DISTANCE] = value
+
+    @property
+    def airborne_s(self) -> float:
+        return float(self._odometry[O_AIRBORNE_S])
+
+    @airborne_s.setter
+    def airborne_s(self, value: float) -> None:
+        self._odometry[O_AIRBORNE_S] = value
+
+    @property
+    def _last_t(self) -> float:
+        return float(self._odometry[O_LAST_T])
+
+    @_last_t.setter
+    def _last_t(self, value: float) -> None:
+        self._odometry[O_LAST_T] = value
+
+    @property
+    def max_tilt_rad(self) -> float:
+        """Largest tilt over every monitored tick (arccos is monotonic: the loop keeps the smallest cosine)."""
+        min_cos = self._odometry[O_MIN_COS_TILT]
+        return max(self._max_tilt_python_rad, float(tilt_from_cos(min_cos)) if math.isfinite(min_cos) else 0.0)
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> dict[str, Any]:
+        from planner.policy import FlyTo, Land, ReturnToBase
+
+        wall_start = time.perf_counter()
+        sc = self.scenario
+        self._event("mission_start", sites=[s.name for s in sc.sites], base_xy=list(sc.base_xy),
+                    goal_xy=list(sc.goal_xy), seed=sc.seed,
+                    site_ground_m={s.name: list(self.world.site_ground_m[i]) for i, s in enumerate(sc.sites)})
+        self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
+        outcome, landed_site, reason, error = "aborted", None, "", None
+        node, location = self.plan.policy, None  # None = base
+        try:
+            while True:
+                if isinstance(node, FlyTo):
+                    self._fly_to_site(node.site, location)
+                    location = node.site
+                    good = self._sense(node.site, quick=False)
+                    node = node.if_good if good else node.if_bad
+                elif isinstance(node, Land):
+                    site = sc.sites[node.site]
+                    if location != node.site:
+                        self._fly_to_site(node.site, location)
+                        location = node.site
+                        if not self._sense(node.site, quick=True):
+                            # The policy assumed the remembered site is still good;
+                            # with no branch left for this, go home.
+                            self._return_to_base(location)
+                            outcome, reason = "returned_to_base", f"{site.name} failed its quick check"
+                            break
+                    self._land_at_site(node.site)
+                    outcome, landed_site, reason = "landed", site.name, "policy: land"
+                    break
+                elif isinstance(node, ReturnToBase):
+                    self._return_to_base(location)
+                    outcome, reason = "returned_to_base", "every site sensed bad"
+                    break
+                else:
+                    raise TypeError(f"unknown policy node {node!r}")
+            # Motors off: the monitors keep watching that it stays on its feet.
+            self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._tap)
+            if landed_site is not None:
+                rover = self._drive_rover(sc.site_names.index(landed_site))
+                if rover in ("timeout", "stuck"):
+                    outcome, reason = f"rover_{rover}", self.land2goal["reason"]
+        except MissionEnded as end:
+            outcome, reason = end.outcome, end.reason
+            self._event("safety_stop", outcome=end.outcome, reason=end.reason)
+        except KeyboardInterrupt as stop:
+            # Ctrl-C, or SIGTERM turned into KeyboardInterrupt by the recorder: end
+            # with the whole summary so far rather than a bare "aborted".
+            outcome, reason = "aborted", "interrupted"
+            error = f"{type(stop).__name__}: {stop}" if str(stop) else type(stop).__name__
+        self._charge_open_leg()
+        self._set_phase("done", None)
+        self._event("mission_end", outcome=outcome, landed_site=landed_site, reason=reason)
+        summary = self._summary(outcome, landed_site, reason, time.perf_counter() - wall_start)
+        return summary if error is None else summary | {"error": error}
+
+    # ------------------------------------------------------------ legs
+    def _fly_to_site(self, site_index: int, location: int | None) -> None:
+        site = self.scenario.sites[site_index]
+        target = hover_point(self.scenario, self.world.terrain, site.xy)
+        self._set_phase("takeoff" if location is None else "cruise", site.name)
+        route = self.routes.route(self._route_index(location), site_index + 1)
+        self._fly_leg(route, target, cost_kind="fly", where=f"{self._loc_name(location)}->{site.name}")
+
+    def _return_to_base(self, location: int | None) -> None:
+        base_xy = self.scenario.base_xy
+        self._set_phase("return", "base")
+        target = hover_point(self.scenario, self.world.terrain, base_xy)
+        where = f"{self._loc_name(location)}->base"
+        self._open_leg = self._measure_start()
+        self._fly_leg(self.routes.route(self._route_index(location), 0), target, cost_kind=None, where=where)
+        self._descend(np.array([*base_xy, self.world.base_ground_m[2]]), "base")
+        flown = self._measured_since(self._open_leg)
+        self.legs[-1]["flown_length_m"] = self.distance_m - self._open_leg[1]
+        self.costs.add("return2base", where, flown + self.scenario.planner.return2base_penalty)
+        self._open_leg = None
+
+    def _fly_leg(self, route: Route, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
+        """Fly `route`'s trajectory from where the vehicle is to `target_m` (the route's end, or
+        the hover point above it when the route ends on the ground)."""
+        from controller.trajectory import CornerPath, unwrap_yaw
+
+        start = self.flight.estimate.position_m.copy()
+        yaw0 = self.flight.estimate.yaw_rad
+        d = target_m[:2] - start[:2]
+        heading = unwrap_yaw(yaw0, math.atan2(d[1], d[0])) if np.hypot(*d) > MIN_TURN_DISTANCE_M else yaw0
+        # The planned waypoints (with any the clearance check inserted) are kept;
+        # only the ends move to where the vehicle is and where it must stop.
+        waypoints = route.trajectory.waypoints_m.copy()
+        waypoints[0], waypoints[-1] = start, target_m
+        t0 = self.flight.t
+        ref = CornerPath(waypoints, yaw0, heading, start_time_s=t0, limits=path_limits(self.scenario))
+        self.flown_paths.append(waypoints)
+        leg_start = self._measure_start()
+        if cost_kind is not None:
+            self._open_leg = leg_start
+        self.flight.set_reference(ref)
+        if self.phase == "takeoff":
+            self._cruise_from_z = float(waypoints[1, 2]) - ARRIVAL_TOLERANCE_M  # the climb ends at the first corner
+        settle = self.scenario.mission.settle_time_s
+        self._run_until(Reached(ref.end_time_s + settle, tuple(target_m), ARRIVAL_TOLERANCE_M),
+                        ref.end_time_s - t0 + settle + LEG_TIMEOUT_MARGIN_S, f"reach {where.split('->')[-1]}")
+        names = where.split("->")
+        self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
+                          "flown_length_m": self.distance_m - leg_start[1],
+                          "planned_cost": route.cost(self.scenario.planner.cost_model),
+                          "straight_length_m": route.straight_length_m,
+                          "planned_duration_s": route.duration_s, "flown_duration_s": self.flight.t - t0,
+                          "waypoints_m": route.waypoints_m.round(3).tolist()})
+        if cost_kind is not None:
+            self.costs.add(cost_kind, where, self._measured_since(self._open_leg))
+            self._open_leg = None
+
+    def _charge_open_leg(self) -> None:
+        """A leg cut short (Ctrl-C, a safety stop) still cost what was flown of it."""
+        if self._open_leg is not None:
+            self.costs.add("fly", f"{self.target or '?'} (unfinished)", self._measured_since(self._open_leg))
+            self._open_leg = None
+
+    def _route_index(self, location: int | None) -> int:
+        return 0 if location is None else location + 1
+
+    def _measure_start(self) -> tuple[float, float]:
+        return self.flight.t, self.distance_m
+
+    def _measured_since(self, start: tuple[float, float]) -> float:
+        """Flight since `start` in the planner's cost model: metres flown or seconds."""
+        t0, d0 = start
+        return self.distance_m - d0 if self.scenario.planner.cost_model == "length" else self.flight.t - t0
+
+    # ------------------------------------------------------------ sensing
+    def _sense(self, site_index: int, quick: bool) -> bool:
+        from perception.assess import assess_site
+        from perception.elevation import ElevationMap
+
+        sc = self.scenario
+        site = sc.sites[site_index]
+        m = sc.mission
+        self._set_phase("quicksense" if quick else "sense", site.name)
+        if not quick:
+            self.visited.append(site.name)
+        # Returns from above half the scan height (a ceiling, an overhang) are not the site's ground.
+        ground_z = float(self.world.site_ground_m[site_index][2])
+        emap = ElevationMap(site.xy, half_size_m=sc.world.pad_radius_m, max_z_m=ground_z + 0.5 * m.scan_height_m)
+        self._event("sense_start", site=site.name, quick=quick)
+        # A quick check is one sweep, never repeated; a full sense may re-scan
+        # (sweeping back) while the site is undecidable.
+        sweeps, direction, scans = 0, 1.0, 0
+        rescans = 0 if quick else m.max_rescans
+        while True:
+            scans += self._sweep(emap, direction * math.radians(m.sweep_deg), m.sweep_time_s)
+            sweeps += 1
+            assessment = assess_site(emap, site.xy, self.footprint, self.assess_config)
+            if not assessment.undecidable or sweeps > rescans:
+                break
+            self._event("rescan", site=site.name, reason=assessment.reason)
+            direction = -direction
+        good = bool(assessment.landable) and not assessment.undecidable
+        reason = assessment.reason or "landable"
+        if assessment.undecidable:
+            reason = f"undecidable after {sweeps - 1} re-scan(s): {assessment.reason}"
+        kind, cost = ("quicksense", site.quicksense_cost) if quick else ("sense", site.sense_cost * sweeps)
+        self.costs.add(kind, site.name, cost)
+        record = SiteRecord(site.name, "good" if good else "bad", reason, site.truth)
+        self._touchdown_target = np.asarray(assessment.touchdown_xyz, float) if good else None
+        if not quick:
+            self.sensed[site.name] = record
+            self.assessments[site.name] = (emap, assessment)
+        self.message = f"{site.name}: {'good' if good else 'bad'} ({reason})"
+        self._event("site_assessed", site=site.name, quick=quick, landable=good, reason=reason,
+                    undecidable=bool(assessment.undecidable), sweeps=sweeps, scans=scans,
+                    metrics=dict(assessment.metrics), truth=site.truth,
+                    perceived_equals_truth=record.perceived_equals_truth)
+        self._event("decision", site=site.name, outcome=record.outcome)
+        return good
+
+    def _sweep(self, emap, span_rad: float, duration_s: float) -> int:
+        """Yaw through `span_rad` over the hover point, scanning every scan period."""
+        from controller.trajectory import MinJerkPath
+
+        f = self.flight
+        here = f.setpoint.position_m.copy()
+        yaw0 = f.estimate.yaw_rad
+        t0 = f.t
+        ref = MinJerkPath([here, here], [yaw0, yaw0 + span_rad], start_time_s=t0, durations_s=[duration_s])
+        f.set_reference(ref)
+        sweep = _SweepScans(emap, t0, self.lidar.config.scan_period_s, ref.end_time_s)
+        self._sweep_state = sweep
+        self._video_scans = []
+        try:
+            self._run_until(Reached(ref.end_time_s), duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
+        finally:
+            self._sweep_state = None
+            if self.recorder is not None and sweep.saved and hasattr(self.recorder, "sweep"):
+                self.recorder.sweep(f.t, self.target, sweep.saved)
+        return sweep.scans
+
+    def _fire_scans(self, t_s: float, pose_fn, true_pose_fn=None) -> None:
+        """The sweep's scans due at tick `t_s`: `pose_fn` the tick's state estimate, `true_pose_fn`
+        the vehicle's true motion from that tick (None: from the world now, the tick itself)."""
+        sweep = self._sweep_state
+        while sweep.next_s + sweep.period_s <= t_s and sweep.next_s < sweep.end_s:
+            scan = self.lidar.scan(self.world.data, sweep.next_s, pose_fn, true_pose_fn)
+            sweep.emap.add_scan(scan)
+            self._video_scans.append(scan.points_m[::VIDEO_SCAN_STRIDE])
+            del self._video_scans[:-VIDEO_SCANS_SHOWN]
+            sweep.saved.append((sweep.next_s, scan.points_m, scan.origin_m))
+            sweep.next_s += sweep.period_s
+            sweep.scans += 1
+
+    def _take_snapshots(self, snapshots: np.ndarray) -> None:
+        """Ticks of the compiled loop that had scans due: fire them from each tick's snapshot."""
+        from perception.lidar import constant_twist_pose_fn
+        from perception.pose import Pose
+
+        c = SNAPSHOT_COLUMNS
+        for snap in snapshots.copy():
+            t = float(snap[c["time_s"]])
+            # as `_estimated_pose_fn` and `Lidar.true_pose_fn` build them at the tick
+            pose_fn = constant_twist_pose_fn(
+                Pose(snap[c["estimate_position_m"]], snap[c["estimate_quat"]]), snap[c["estimate_velocity_mps"]],
+                snap[c["estimate_body_rates_radps"]], float(snap[c["estimate_time_s"]]))
+            twist = snap[c["twist"]]
+            true_pose_fn = constant_twist_pose_fn(Pose(snap[c["position_m"]], snap[c["quat"]]), twist[3:], twist[:3], t,
+                                                  body_rates=False)
+            self._fire_scans(t, pose_fn, true_pose_fn)
+
+    def _estimated_pose_fn(self):
+        """The body pose the state estimate gives, moved on with its velocity and body rates."""
+        from perception.lidar import constant_twist_pose_fn
+        from perception.pose import Pose
+
+        est = self.flight.estimate
+        return constant_twist_pose_fn(Pose(est.position_m.copy(), est.quaternion_wxyz.copy()),
+                                      est.velocity_mps.copy(), est.body_rate_radps.copy(), est.time_s)
+
+    # ------------------------------------------------------------ landing
+    def _land_at_site(self, site_index: int) -> None:
+        site = self.scenario.sites[site_index]
+        target = self._touchdown_target if self._touchdown_target is not None else \
+            self.world.site_ground_m[site_index]
+        self._descend(target, site.name)
+        self.costs.add("land", site.name, site.land_cost)
+        # land2goal is charged by `_drive_rover`, with what the rover drove.
+
+    def _descend(self, ground_xyz: np.ndarray, where: str) -> None:
+        self._set_phase("land", where)
+        self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
+        landed = self.flight.land(np.asarray(ground_xyz, float), on_control=self._tap,
+                                  max_time_s=LANDING_TIMEOUT_S)
+        if not landed:
+            raise MissionEnded("timeout", f"no touchdown detected at {where}")
+        self.touchdown_xyz = self.world.data.xpos[self.world.vehicle_body_id].copy()
+        self.touchdown_xyz[2] -= self.world.rest_height_m
+        self.touchdown_error_m = float(np.linalg.norm(self.touchdown_xyz[:2] - ground_xyz[:2]))
+        self._event("touchdown", where=where, position_m=list(self.touchdown_xyz),
+                    error_m=self.touchdown_error_m)
+        self._set_phase("landed", where)
+
+    # ------------------------------------------------------------ the rover
+    def _drive_rover(self, site_index: int) -> str:
+        """The rover drives from the goal to the touchdown point (planned again to the measured point) and
+        stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
+        time). Returns its outcome: arrived | timeout | stuck | disabled."""
+        from controller.pursuit import PursuitConfig
+        from sim.mission.rover import ROVER_ACTUATORS, ROVER_PREFIX, Drive, blocked_pads, drive_cost, drive_length_m, \
+            drive_paths, ground_index
+
+        sc, w = self.scenario, self.world
+        site = sc.sites[site_index]
+        touchdown = self.touchdown_xyz[:2].copy()
+        ground = self.routes.ground
+        if ground is None or w.rover_body_id < 0:
+            self.land2goal = {"planned_m": math.dist(tuple(touchdown), sc.goal_xy), "driven_m": None,
+                              "drive_time_s": None, "outcome": "disabled", "reason": ""}
+            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown))
+            return "disabled"
+        # From where the rover stands, around the pads of every other site not sensed good: what made
+        # a site bad, or the unknown contents of one never sensed, may stop the rover too. A pad next to
+        # where the rover stands (or must reach) is closed only as far as leaves it room there.
+        start = w.data.xpos[w.rover_body_id][:2].copy()
+        grid = ground.grid
+        for i, s in enumerate(sc.sites):
+            if i == site_index or (s.name in self.sensed and self.sensed[s.name].outcome == "good"):
+                continue
+            centre = w.site_ground_m[i][:2]
+            room_m = min(math.dist(centre, start), math.dist(centre, touchdown)) - ground.inflation_m \
+                - 2.0 * grid.cell_m
+            if min(sc.world.pad_radius_m, room_m) > 0.0:
+                grid = blocked_pads(grid, [centre], min(sc.world.pad_radius_m, room_m))
+        index = ground.index if grid is ground.grid else ground_index(grid, ground.inflation_m)
+        found = drive_paths(index, start, [touchdown], ("rover", site.name))
+        if found.paths_m[0] is None and grid is not ground.grid:  # the pads close the way: drive across them
+            found = drive_paths(ground.index, start, [touchdown], ("rover", site.name))
+        path = found.paths_m[0]
+        if path is None:
+            # planned unreachable (its penalty stood in for the drive), or the touchdown point is not
+            self.land2goal = {"planned_m": None, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "stuck",
+                              "reason": f"rover: {found.reasons[0]}"}
+            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
+            return "stuck"
+        route_xy, planned_m = drive_length_m(path, w.prior, sc.rover.stop_distance_m)
+        ground_z = w.terrain.heights_at(route_xy) + 0.05
+        self.flown_paths.append(np.column_stack([route_xy, ground_z]))
+        ctrl = [mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
+        d, body = w.data, w.rover_body_id
+        t0 = self.flight.t
+        drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps), t0,
+                      self.flight.control_period_s)
+        self.land2goal = {"planned_m": planned_m, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "timeout",
+                          "reason": ""}
+        self._set_phase("drive", site.name)
+        w.rover_parked(False)
+        self._event("rover_start", site=site.name, planned_m=planned_m, path_m=route_xy.round(3).tolist())
+        budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
+        self._tap.watch.hook = drive  # each control tick drives, after the mission's own work
+        try:
+            self.flight.run_until(drive, budget, on_control=self._tap)
+        finally:
+            self._tap.watch.hook = None
+            d.ctrl[ctrl] = 0.0  # brake
+            elapsed = self.flight.t - t0
+            outcome = "arrived" if drive.arrived else ("timeout" if elapsed >= budget - 1e-6 else "stuck")
+            if outcome == "timeout":
+                reason = f"rover: not at {site.name} within {budget:.0f} s"
+            elif outcome == "stuck":
+                reason = (f"rover: stuck {math.dist(tuple(d.xpos[body][:2]), tuple(route_xy[-1])):.1f} m short "
+                          f"of {site.name}")
+            else:
+                reason = ""
+            self.land2goal.update(driven_m=drive.driven_m, drive_time_s=elapsed, outcome=outcome, reason=reason)
+        self.costs.add("land2goal", site.name, drive_cost(sc, drive.driven_m, elapsed))
+        self._event("rover_end", site=site.name, **{k: v for k, v in self.land2goal.items()})
+        self._set_phase("landed", site.name)
+        return outcome
+
+    # ------------------------------------------------------------ loop taps
+    def _run_until(self, predicate, max_time_s: float, what: str) -> None:
+        if not self.flight.run_until(predicate, max_time_s, on_control=self._tap):
+            raise MissionEnded("timeout", f"{what}: not done within {max_time_s:.1f} s")
+
+    def _on_control(self, flight) -> None:
+        d, w = self.world.data, self.world
+        t = flight.t
+        self._monitor(t)
+        if self._cruise_from_z is not None and flight.estimate.position_m[2] >= self._cruise_from_z:
+            self._cruise_from_z = None
+            self._set_phase("cruise", self.target)
+        if self._sweep_state is not None:
+            self._fire_scans(t, self._estimated_pose_fn())
+        pos = self._vehicle_xpos
+        step = float(np.linalg.norm(pos - self._last_position))
+        dt = t - self._last_t
+        thrust = np.asarray(flight.motor_thrusts_n, float)
+        if self._airborne:
+            self.distance_m += step
+            self.airborne_s += dt
+            # ideal induced power of each rotor (momentum theory): T^1.5 / sqrt(2 rho A)
+            self.energy_j += dt * float(np.sum(np.maximum(thrust, 0.0) ** 1.5)) / math.sqrt(
+                2.0 * AIR_DENSITY_KGPM3 * w.rotor_disc_area_m2)
+        self._last_position[:] = pos
+        self._last_t = t
+        if self.recorder is not None:
+            self._record(flight, t, thrust)
+        if self.progress is not None and t >= self._next_progress_t:
+            self.progress(self.phase, t)
+            self._next_progress_t = t + 1.0
+
+    def _monitor(self, t: float) -> None:
+        m, d = self.world.model, self.world.data
+        if self._qpos @ self._qpos_zeros != 0.0 or self._qvel @ self._qvel_zeros != 0.0:
+            raise MissionEnded("crashed", "non-finite simulation state")
+        if d.ncon:
+            self._tap.watch.learn_contacts(d)
+            pairs = d.contact.geom[:d.ncon]
+            hit = ((self._body_geom[pairs] & ~self._vehicle_geom[pairs[:, ::-1]])
+                   | (self._vehicle_geom[pairs] & self._structure_geom[pairs[:, ::-1]]))
+            if hit.any():
+                k, side = np.argwhere(hit)[0]
+                g, other = pairs[k, side], pairs[k, 1 - side]
+                raise MissionEnded("crashed", f"body contact: {m.geom(g).name} hit {m.geom(other).name or other}")
+        if self._clearance is not None:
+            self._clearance.update()
+        tilt = float(tilt_rad(self._vehicle_xquat))
+        self._max_tilt_python_rad = max(self._max_tilt_python_rad, tilt)
+        if tilt > self.tilt_limit_rad:
+            raise MissionEnded("crashed", f"tilt {math.degrees(tilt):.0f} deg beyond the limit")
+        if not self.scenario.world.contains((self._vehicle_xpos[0], self._vehicle_xpos[1])):
+            raise MissionEnded("crashed", "left the map")
+        if t > self.scenario.mission.time_limit_s:
+            raise MissionEnded("timeout", f"time limit {self.scenario.mission.time_limit_s:.0f} s")
+
+    def _refresh_watch(self, w: np.ndarray) -> None:
+        """The compiled loop's copy of `_on_control`'s tests: a tick passing all of them needs no Python."""
+        sc = self.scenario
+        w[W_TIME_LIMIT] = sc.mission.time_limit_s
+        w[W_HALF_X], w[W_HALF_Y] = sc.world.half_extent_m
+        w[W_COS_TILT] = math.cos(self.tilt_limit_rad)
+        frame_due = getattr(self.recorder, "frame_due_from_s", 0.0) if self.recorder is not None else math.inf
+        progress_due = self._next_progress_t if self.progress is not None else math.inf
+        sweep = self._sweep_state
+        scan_due = math.inf if sweep is None or sweep.next_s >= sweep.end_s else sweep.next_s + sweep.period_s
+        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due)
+        if sweep is None or not self._scan_from_snapshots:
+            w[W_SCAN_END] = -math.inf
+        else:
+            w[W_SCAN_NEXT], w[W_SCAN_PERIOD], w[W_SCAN_END] = sweep.next_s, sweep.period_s, sweep.end_s
+        w[W_CRUISE_FROM_Z] = self._cruise_from_z if self._cruise_from_z is not None else math.inf
+        w[W_AIRBORNE] = self._airborne
+
+    def _take_rows(self, rows: np.ndarray) -> None:
+        """Ticks the compiled loop did: their energy and telemetry."""
+        columns = {name: rows[:, at] for name, at in ROW_COLUMNS.items()}
+        if self._airborne:
+            # per tick as `_on_control` adds it: dt * sum(T^1.5) / sqrt(2 rho A), summed in tick order
+            thrust = np.ascontiguousarray(np.maximum(columns["motor_thrust_n"], 0.0))
+            increments = columns["dt_s"] * np.sum(thrust ** 1.5, axis=1) / math.sqrt(
+                2.0 * AIR_DENSITY_KGPM3 * self.world.rotor_disc_area_m2)
+            for increment in increments.tolist():
+                self.energy_j += increment
+        if self.recorder is not None:
+            c = columns  # the fields and order of `_record`
+            self.recorder.telemetry_rows(
+                c["time_s"], position_m=c["position_m"], velocity_mps=c["velocity_mps"],
+                attitude_quat=c["attitude_quat"], body_rates_radps=c["body_rates_radps"],
+                setpoint_position_m=c["setpoint_position_m"], setpoint_velocity_mps=c["setpoint_velocity_mps"],
+                setpoint_yaw_rad=c["setpoint_yaw_rad"], motor_thrust_n=c["motor_thrust_n"], phase=self.phase,
+                estimate_position_m=c["estimate_position_m"], wind_mps=c["wind_mps"])
+
+    @property
+    def _airborne(self) -> bool:
+        return self.phase not in ("idle", "landed", "drive", "done")
+
+    def _record(self, flight, t: float, thrust: np.ndarray) -> None:
+        d = self.world.data
+        sp = flight.setpoint
+        qvel_adr = flight.vehicle.qvel_adr
+        self.recorder.telemetry(
+            t,
+            # views: the recorder copies each sample into its own arrays
+            position_m=self._vehicle_xpos,
+            velocity_mps=self._qvel[qvel_adr:qvel_adr + 3],
+            attitude_quat=self._vehicle_xquat,
+            body_rates_radps=self._qvel[qvel_adr + 3:qvel_adr + 6],
+            setpoint_position_m=sp.position_m, setpoint_velocity_mps=sp.velocity_mps,
+            setpoint_yaw_rad=sp.yaw_rad, motor_thrust_n=thrust, phase=self.phase,
+            estimate_position_m=flight.estimate.position_m,
+            wind_mps=flight.wind_mps,
+        )
+        if self.recorder.frame_due(t):
+            self.recorder.frame(d, self._hud(),
+                                scan_points=np.concatenate(self._video_scans) if self._video_scans else None)
+
+    def _hud(self):
+        from sim.record.recorder import HudState, SiteHud
+
+        sites = tuple(SiteHud(s.name, s.p_good, self.sensed[s.name].outcome if s.name in self.sensed else "unknown",
+                              position_m=tuple(self.world.site_ground_m[i]))
+                      for i, s in enumerate(self.scenario.sites))
+        return HudState(phase=self.phase, target_site=self.target, sites=sites,
+                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual + (
+                            0.0 if self._open_leg is None else self._measured_since(self._open_leg)),
+                        message=self.message, title=self.scenario.name,
+                        planned_paths_m=tuple(self.flown_paths))
+
+    # ------------------------------------------------------------ bookkeeping
+    def _set_phase(self, phase: str, target: str | None) -> None:
+        self.phase, self.target = phase, target
+        self._event("phase", phase=phase, target_site=target)
+
+    def _event(self, kind: str, **fields) -> None:
+        if self.recorder is not None:
+            self.recorder.event(self.flight.t, kind, **fields)
+
+    def _loc_name(self, location: int | None) -> str:
+        return "base" if location is None else self.scenario.sites[location].name
+
+    def _summary(self, outcome: str, landed_site: str | None, reason: str, wall_s: float) -> dict[str, Any]:
+        from planner.policy import rollout
+
+        sc = self.scenario
+        perceived = [self.sensed[s.name].outcome == "good" if s.name in self.sensed else s.p_good >= 0.5
+                     for s in sc.sites]
+        model_cost = None
+        if outcome in ("landed", "returned_to_base"):
+            model_cost = rollout(self.problem, self.plan.policy, perceived).cost
+        return {
+            "scenario": sc.name,
+            "seed": sc.seed,
+            "outcome": outcome,
+            "reason": reason,
+            "landed_site": landed_site,
+            "visited": list(self.visited),
+            "sensed": {k: v.outcome for k, v in self.sensed.items()},
+            "sense_reasons": {k: v.reason for k, v in self.sensed.items()},
+            "truth": {s.name: s.truth for s in sc.sites},
+            "perceived_equals_truth": {k: v.perceived_equals_truth for k, v in self.sensed.items()},
+            "expected_cost": float(self.plan.expected_cost),  # the planner's own estimate (PPCP: v(start))
+            # the exact expected cost of the plan's tree over the priors; differs from the estimate
+            # only where clear preferences fail (or PPCP did not converge)
+            "evaluated_cost": None if self.plan.evaluated_cost is None else float(self.plan.evaluated_cost),
+            "model_cost": model_cost,
+            "actual_cost": self.costs.actual,
+            "cost_items": [{"kind": k, "where": w, "cost": c} for k, w, c in self.costs.items],
+            "cost_model": sc.planner.cost_model,
+            "sim_time_s": float(self.flight.t),
+            "wall_time_s": wall_s,
+            "flight_time_s": self.airborne_s,
+            "distance_m": self.distance_m,
+            "energy_proxy_j": self.energy_j,
+            "touchdown_error_m": self.touchdown_error_m,
+            "touchdown_m": None if self.touchdown_xyz is None else [float(x) for x in self.touchdown_xyz],
+            "max_tilt_deg": math.degrees(self.max_tilt_rad),
+            "min_clearance_m": None if math.isinf(self.min_clearance_m) else self.min_clearance_m,
+            "legs": [dict(leg) for leg in self.legs],
+            "land2goal": None if self.land2goal is None else {k: v for k, v in self.land2goal.items() if k != "reason"},
+            "route_planning_time_s": self.routes.planning_time_s,
+            "plan": self.plan.to_dict(),
+        }
+
+
+@dataclass
+class _SweepScans:
+    """The scans of one sweep: every `period_s` from `next_s` until `end_s`, into `emap`."""
+
+    emap: Any
+    next_s: float
+    period_s: float
+    end_s: float
+    scans: int = 0
+    saved: list = field(default_factory=list)  # (t_s, points, origin) of every scan, for the recorder
+
+
+class _Watch(TickWatch):
+    def __init__(self, mission: "Mission") -> None:
+        super().__init__(ngeom=mission.world.model.ngeom)
+        self.mission = mission
+        self.geom_flags[mission._body_geom] |= GEOM_BODY
+        self.geom_flags[mission._vehicle_geom] |= GEOM_VEHICLE
+        self.geom_flags[mission._structure_geom] |= GEOM_STRUCTURE
+        if mission._clearance is not None:
+            self.clearance[:] = (mission._clearance.address, mission._clearance.descriptor.ctypes.data)
+
+    def refresh(self) -> None:
+        self.mission._refresh_watch(self.params)
+
+    def flush(self, rows: np.ndarray) -> None:
+        self.mission._take_rows(rows)
+
+    def scan(self, snapshots: np.ndarray) -> None:
+        self.mission._take_snapshots(snapshots)
+
+
+class _ControlTap:
+    """The mission's per-tick work: called in Python for the ticks its `watch` hands over."""
+
+    def __init__(self, mission: "Mission") -> None:
+        self.mission = mission
+        self.watch = _Watch(mission)
+
+    def __call__(self, flight) -> None:
+        self.mission._on_control(flight)
+        if self.watch.hook is not None:
+            self.watch.hook.tick(flight.t)
+
+
+def plan_mission(scenario: Scenario, world: World):
+    """The routes between every pair of locations on the prior map, the planner's
+    problem priced with them (priors + geometry) and its plan."""
+    from planner import solve
+    from sim.mission.routes import landing_problem, plan_routes
+
+    routes = plan_routes(scenario, world.prior)
+    problem = landing_problem(scenario, routes)
+    p = scenario.planner
+    plan = solve(problem, algorithm=p.algorithm, memory_slots=p.memory_slots, time_limit_s=p.time_limit_s)
+    return problem, plan, routes
+
+
+def run_scenario(scenario: Scenario, recorder=None, progress=None) -> dict[str, Any]:
+    """Build the world, plan on the priors, fly the mission without recording; the summary."""
+    from sim.world.build import build_world
+
+    world = build_world(scenario)
+    problem, plan, routes = plan_mission(scenario, world)
+    return Mission(scenario, world, problem, plan, routes, recorder=recorder, progress=progress).run()

@@ -1,0 +1,116 @@
+"""Compile (or load from the cache) every numba kernel a mission uses, once.
+
+`make setup` runs `python -m sim.mission.warmup`, so a newcomer's first `landsite run`
+does not spend 20-30 s compiling inside what it reports as planning time. In a
+process, `warm_up_kernels()` returns the seconds spent per part; the run
+reports them apart from planning (`kernel_load_s` in summary.json).
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+
+def warm_up_planner(algorithm: str = "ppcp") -> float:
+    """Load the planner's kernels for `algorithm` and the route planner's; seconds spent."""
+    from planner import warm_up
+    from planner.paths import warm_up as warm_paths
+
+    t0 = time.perf_counter()
+    warm_up(algorithm)
+    warm_paths()
+    return time.perf_counter() - t0
+
+
+def warm_up_controller() -> float:
+    """Fly the bare quadrotor for a few control ticks: the cascade, mixer and trajectory kernels."""
+    import mujoco
+    import numpy as np
+
+    from sim.physics.flight import Flight
+    from sim.physics.vehicle import VEHICLE_XML, Vehicle
+
+    t0 = time.perf_counter()
+    model = mujoco.MjModel.from_xml_path(str(VEHICLE_XML))
+    data = mujoco.MjData(model)
+    Vehicle(model, data).place(data, [0.0, 0.0, 2.0])
+    Flight.build(model, data).hover(np.array([0.0, 0.0, 2.0]), 0.05, yaw_rad=0.0, yaw_to_rad=0.1)
+    return time.perf_counter() - t0
+
+
+def warm_up_lidar() -> float:
+    """One scan and one plain cast in a small world with every geom type the lidar's ray
+    caster handles (perception/raycast.py: `twist_poses`, `lidar_rays`, `lidar_points`, `_cast`)."""
+    import mujoco
+    import numpy as np
+
+    from perception.lidar import Lidar, LidarConfig, constant_twist_pose_fn
+    from perception.pose import Pose, quat_from_yaw
+
+    t0 = time.perf_counter()
+    spec = mujoco.MjSpec()
+    x = np.linspace(-4.0, 4.0, 9)
+    spec.add_hfield(name="ground", size=[4.0, 4.0, 1.0, 0.5], nrow=9, ncol=9,
+                    userdata=(0.5 + 0.5 * np.sin(x)[:, None] * np.cos(x)[None, :]).ravel().tolist())
+    spec.add_mesh(name="rock", uservert=[0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 1])
+    world = spec.worldbody
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname="ground")
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 1], pos=[0, 0, -1])
+    for kind, pos in ((mujoco.mjtGeom.mjGEOM_BOX, [1, 0, 1.5]), (mujoco.mjtGeom.mjGEOM_SPHERE, [-1, 0, 1.5]),
+                      (mujoco.mjtGeom.mjGEOM_CAPSULE, [0, 1, 1.5]), (mujoco.mjtGeom.mjGEOM_CYLINDER, [0, -1, 1.5]),
+                      (mujoco.mjtGeom.mjGEOM_ELLIPSOID, [2, 2, 1.5])):
+        world.add_body(pos=pos).add_geom(type=kind, size=[0.2, 0.3, 0.25])
+    world.add_body(pos=[-2, -2, 1.2]).add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname="rock")
+    world.add_body(name="sensor", mocap=True).add_site(name="lidar")
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    lidar = Lidar(model, LidarConfig(beams=181))
+    pose = Pose(np.array([0.0, 0.0, 3.0]), quat_from_yaw(0.3))
+    hover = constant_twist_pose_fn(pose, np.zeros(3), np.zeros(3), 0.0)  # what a mission scans with
+    lidar.scan(data, 0.0, hover, hover)
+    lidar._caster.cast(data, pose.position_m, lidar._beams, 30.0)
+    return time.perf_counter() - t0
+
+
+def warm_up_perception() -> float:
+    """Fuse a sweep's worth of points into an elevation map and assess a site on it: the map's and the
+    assessor's kernels (perception/elevation.py, perception/assess_kernels.py)."""
+    import mujoco
+    import numpy as np
+
+    from perception.assess import assess_site
+    from perception.elevation import ElevationMap
+    from sim.world.contents import vehicle_footprint
+    from sim.physics.vehicle import VEHICLE_XML
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(0)
+    xy = rng.uniform(-1.5, 1.5, (20000, 2))
+    emap = ElevationMap((0.0, 0.0), half_size_m=1.5)
+    emap.add_points(np.column_stack([xy, rng.normal(0.0, 0.01, len(xy))]), origin_m=(0.0, 0.0, 3.0))
+    assess_site(emap, (0.0, 0.0), vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML))))
+    return time.perf_counter() - t0
+
+
+def warm_up_mission() -> float:
+    """The structure clearance and the rover's drive: compiled C callbacks, built (or loaded) on import."""
+    t0 = time.perf_counter()
+    import sim.mission.clearance  # noqa: F401
+    import sim.mission.rover  # noqa: F401
+    return time.perf_counter() - t0
+
+
+def warm_up_kernels() -> dict[str, float]:
+    return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact"), "controller_s": warm_up_controller(),
+            "lidar_s": warm_up_lidar(), "perception_s": warm_up_perception(), "mission_s": warm_up_mission()}
+
+
+def main() -> int:
+    times = warm_up_kernels()
+    print("numba kernels ready: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in times.items()), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

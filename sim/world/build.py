@@ -1,0 +1,434 @@
+"""The mission world, composed with `mujoco.MjSpec` from a scenario.
+
+Terrain: the scenario's prior height grid as height-field tiles (a tile's ray
+cost grows with its own z range, so the map is cut into tiles), level pads
+at the base and the sites (`sim/terrain.py`); on hills and heightmap worlds
+each tile wears its piece of a texture baked from the heights
+(`sim/terrain_texture.py`: hillshade, height tint, contours), flat worlds a
+checker. Structures of the prior map:
+boxes and cylinders in geomgroup `STRUCTURE_GROUP`, named `structure_<name>`;
+an indoor ceiling is a slab in `CEILING_GROUP`, which collides and reflects
+the lidar but which the video's cameras do not draw (it would hide the
+vehicle). The vehicle: `models/quadrotor.xml`
+as the root of the spec (names unprefixed). Site contents per the scenario's truth:
+`sim/obstacles.py`. Markers (site rings, base pad, goal flag) are visual
+only: geomgroup 4, contype = conaffinity = 0, so they neither collide nor
+return lidar hits. Cameras: `chase` (tracks the vehicle) and `overview`.
+
+Everything is a pure function of the scenario and its seed, so the same
+scenario compiles to the same model, byte for byte.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from sim.world.scenario import Scenario, ScenarioError
+from sim.world.geometry import CEILING_THICKNESS_M, PriorMap, Structure, Terrain, build_prior_map
+from sim.world.texture import TerrainTexture, bake_terrain_texture
+from sim.physics.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
+
+MARKER_GROUP = 4
+STRUCTURE_GROUP = 1
+# The lidar sees geomgroup 5 (its ray-only group); renderers leave it off.
+CEILING_GROUP = 5
+STRUCTURE_PREFIX = "structure_"
+CEILING_NAME = "ceiling"
+
+_SITE_COLOURS = ((0.95, 0.75, 0.1), (0.2, 0.6, 0.95), (0.85, 0.3, 0.85),
+                 (0.3, 0.85, 0.5), (0.95, 0.45, 0.2), (0.6, 0.6, 0.95))
+
+
+@dataclass
+class World:
+    """A compiled mission world. `site_ground_m[i]` is the centre of site i's pad on the ground."""
+
+    scenario: Scenario
+    prior: PriorMap
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    base_ground_m: np.ndarray
+    site_ground_m: np.ndarray
+    foot_geom_ids: frozenset[int]
+    vehicle_geom_ids: frozenset[int]
+    vehicle_body_id: int
+    rest_height_m: float  # CoM height above flat ground when standing on the feet
+    rotor_disc_area_m2: float  # one propeller disc (geom prop0)
+    structure_geom_ids: frozenset[int]  # structures and the ceiling
+    rover_body_id: int = -1  # the ground robot waiting at the goal (-1: rover off)
+    _rover_collision: tuple[np.ndarray, np.ndarray] | None = None  # its geoms' contype, conaffinity
+
+    @property
+    def terrain(self) -> Terrain:
+        return self.prior.terrain
+
+    def height_at(self, xy) -> float:
+        return self.terrain.height_at(xy)
+
+    def rover_parked(self, parked: bool) -> None:
+        """Park the rover (no contacts, its weight carried) or release it onto the terrain.
+
+        A rover standing on a height field costs as much collision work per
+        physics step as the flight itself; parked until its drive begins, it
+        costs nothing and stays exactly where it stands (no force, no motion).
+        """
+        if self.rover_body_id < 0:
+            return
+        m = self.model
+        bodies = np.flatnonzero(m.body_rootid == self.rover_body_id)
+        geoms = np.flatnonzero(np.isin(m.geom_bodyid, bodies))
+        if self._rover_collision is None:
+            self._rover_collision = (m.geom_contype[geoms].copy(), m.geom_conaffinity[geoms].copy())
+        contype, conaffinity = self._rover_collision
+        m.geom_contype[geoms] = 0 if parked else contype
+        m.geom_conaffinity[geoms] = 0 if parked else conaffinity
+        m.body_gravcomp[bodies] = 1.0 if parked else 0.0
+
+    def reset(self) -> None:
+        """Vehicle standing on the base pad, motors off, facing the goal; the rover parked at its start."""
+        self.rover_parked(True)
+        mujoco.mj_resetData(self.model, self.data)
+        goal = np.asarray(self.scenario.goal_xy) - self.base_ground_m[:2]
+        # 2 mm above the pad: the feet settle onto it instead of starting in penetration.
+        standing = self.base_ground_m + [0.0, 0.0, self.rest_height_m + 0.002]
+        Vehicle(self.model, self.data).place(self.data, standing, yaw_rad=math.atan2(goal[1], goal[0]),
+                                             motors_hover=False)
+
+    def footprint(self, margin_m: float = 0.05):
+        """The vehicle's landing geometry for the assessor."""
+        from sim.world.contents import vehicle_footprint
+
+        return vehicle_footprint(self.model, margin_m=margin_m)
+
+    def model_bytes(self) -> bytes:
+        buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
+        mujoco.mj_saveModel(self.model, None, buf)
+        return buf.tobytes()
+
+
+def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
+    prior = prior or build_prior_map(scenario)
+    terrain = prior.terrain
+    # The vehicle file is the root of the spec, so every vehicle name, default
+    # class, option and keyframe stays exactly as authored (what attaching
+    # with an empty prefix would give, without its save-ambiguity warning).
+    if not VEHICLE_XML.is_file():
+        raise FileNotFoundError(f"vehicle model {VEHICLE_XML} is missing")
+    spec = mujoco.MjSpec.from_file(str(VEHICLE_XML))
+    spec.modelname = f"landsite_{scenario.name}"
+    _set_options(spec, scenario)
+    _add_visual_assets(spec)
+    _add_atmosphere(spec, scenario)
+    _add_terrain(spec, terrain, scenario)
+    _add_structures(spec, prior, scenario)
+
+    base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
+    site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
+    _add_site_contents(spec, scenario, site_ground)
+    _add_markers(spec, scenario, terrain, base_ground, site_ground)
+    _add_rover(spec, scenario, prior)
+    _add_cameras(spec, scenario, prior)
+
+    model = spec.compile()
+    data = mujoco.MjData(model)
+    body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
+    vehicle_geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == body_id))
+    feet = frozenset(mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, n) for n in FEET)
+    prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
+    structure_geoms = frozenset(g for g in range(model.ngeom) if model.geom(g).name.startswith(STRUCTURE_PREFIX)
+                                or model.geom(g).name == CEILING_NAME)
+    world = World(scenario, prior, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
+                  Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2), structure_geoms)
+    world.rover_body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "rover/rover")
+    world.reset()
+    return world
+
+
+def _set_options(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    # Wind is a drag force applied by sim/flight.py, so the model has no air of its own.
+    extent = float(max(scenario.world.size_m))
+    spec.stat.extent = extent
+    spec.stat.center = [0.0, 0.0, 0.0]
+    spec.visual.map.znear = 0.01
+    spec.visual.map.zfar = 4.0
+    spec.visual.global_.offwidth = 1920
+    spec.visual.global_.offheight = 1080
+    spec.visual.quality.shadowsize = 0
+
+
+def _add_visual_assets(spec: mujoco.MjSpec) -> None:
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
+                     rgb1=[0.55, 0.7, 0.9], rgb2=[0.95, 0.97, 1.0], width=256, height=256)
+    spec.add_texture(name="ground", type=mujoco.mjtTexture.mjTEXTURE_2D,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+                     rgb1=[0.42, 0.5, 0.32], rgb2=[0.38, 0.46, 0.29], width=256, height=256)
+    spec.add_material(name="ground", textures=["", "ground"], texrepeat=[8, 8], reflectance=0.0)
+    spec.add_material(name="pad", rgba=[0.55, 0.55, 0.58, 1.0])
+    spec.add_material(name="structure_box", rgba=[0.72, 0.68, 0.62, 1.0], specular=0.1)
+    spec.add_material(name="structure_cylinder", rgba=[0.45, 0.33, 0.22, 1.0], specular=0.05)
+    spec.add_material(name="ceiling", rgba=[0.8, 0.8, 0.8, 0.3])
+    spec.add_material(name="marker_base", rgba=[0.95, 0.95, 0.95, 0.9])
+    spec.add_material(name="marker_goal", rgba=[0.9, 0.1, 0.1, 1.0])
+    for i, rgb in enumerate(_SITE_COLOURS):
+        spec.add_material(name=f"marker_site{i}", rgba=[*rgb, 0.9])
+    # From the baked hillshade's sun (sim/terrain_texture.py), so structures and terrain agree.
+    spec.worldbody.add_light(name="sun", pos=[0, 0, 200], dir=[0.5, -0.5, -0.7071],
+                             type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
+                             diffuse=[0.7, 0.7, 0.7], ambient=[0.25, 0.25, 0.25], specular=[0.1, 0.1, 0.1],
+                             castshadow=False)
+
+
+def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> None:
+    """Height-field tiles sharing their edge rows, so the surface is continuous."""
+    z = terrain.heights_m
+    ny, nx = z.shape
+    res = terrain.resolution_m
+    step = max(2, int(round(scenario.world.tile_m / res)))
+    x0, y0 = terrain.origin_xy_m
+    texture = bake_terrain_texture(terrain, scenario) if scenario.world.terrain != "flat" else None
+    for ty, iy0 in enumerate(range(0, ny - 1, step)):
+        for tx, ix0 in enumerate(range(0, nx - 1, step)):
+            iy1, ix1 = min(iy0 + step, ny - 1), min(ix0 + step, nx - 1)
+            tile = z[iy0:iy1 + 1, ix0:ix1 + 1]
+            lo, hi = float(tile.min()), float(tile.max())
+            span = max(hi - lo, 1e-3)
+            name = f"terrain_{tx}_{ty}"
+            spec.add_hfield(name=name,
+                            size=[0.5 * (ix1 - ix0) * res, 0.5 * (iy1 - iy0) * res, span, 1.0],
+                            nrow=tile.shape[0], ncol=tile.shape[1],
+                            userdata=((tile - lo) / span).ravel().tolist())
+            spec.worldbody.add_geom(
+                name=name, type=mujoco.mjtGeom.mjGEOM_HFIELD, hfieldname=name,
+                pos=[x0 + 0.5 * (ix0 + ix1) * res, y0 + 0.5 * (iy0 + iy1) * res, lo],
+                material=_add_tile_material(spec, name, texture, ix0, ix1, iy0, iy1), group=0,
+                friction=[1.0, 0.01, 0.001])
+
+
+def _add_tile_material(spec: mujoco.MjSpec, name: str, texture: TerrainTexture | None,
+                       ix0: int, ix1: int, iy0: int, iy1: int) -> str:
+    """The baked terrain texture over one tile (`sim/terrain_texture.py`); the
+    checker without one (flat worlds). A 2-D texture spans its height-field
+    geom once, so each tile gets its own piece of the map's texture."""
+    if texture is None:
+        return "ground"
+    texels = texture.tile(ix0, ix1, iy0, iy1)
+    tex = spec.add_texture(name=name, type=mujoco.mjtTexture.mjTEXTURE_2D, width=texels.shape[1],
+                           height=texels.shape[0], nchannel=3)
+    tex.data = texels.tobytes()
+    # No specular: a shine on the ground would wash out the baked shading.
+    spec.add_material(name=name, textures=["", name], texrepeat=[1, 1], specular=0.0, shininess=0.0,
+                      reflectance=0.0)
+    return name
+
+
+def _add_atmosphere(spec: mujoco.MjSpec, scenario: Scenario) -> None:
+    """Fog towards the horizon colour for depth (drawn by the video's 3D views,
+    not by the overview map), starting 25 m out and complete at the map's far
+    side; the skybox's horizon band (haze) is the same colour, so the far
+    terrain fades into the sky instead of ending at an edge. Indoors (a
+    ceiling) a hall's few tens of metres show no haze, and a grey-blue wash
+    would only dim it: the fog starts beyond the far clip plane."""
+    extent = float(max(scenario.world.size_m))
+    horizon = [0.80, 0.86, 0.92, 1.0]
+    spec.visual.rgba.fog = horizon
+    spec.visual.rgba.haze = horizon
+    spec.visual.map.haze = 0.3
+    if scenario.world.ceiling_m is not None:
+        spec.visual.map.fogstart, spec.visual.map.fogend = 2.0 * spec.visual.map.zfar, 3.0 * spec.visual.map.zfar
+    else:
+        spec.visual.map.fogstart, spec.visual.map.fogend = min(25.0 / extent, 0.5), 1.5
+
+
+def _add_structures(spec: mujoco.MjSpec, prior: PriorMap, scenario: Scenario) -> None:
+    for s in prior.structures:
+        _structure_geom(spec.worldbody, s)
+    if prior.ceiling_m is not None:
+        hx, hy = scenario.world.half_extent_m
+        spec.worldbody.add_geom(name=CEILING_NAME, type=mujoco.mjtGeom.mjGEOM_BOX,
+                                pos=[0.0, 0.0, prior.ceiling_m + 0.5 * CEILING_THICKNESS_M],
+                                size=[hx, hy, 0.5 * CEILING_THICKNESS_M], material="ceiling", group=CEILING_GROUP)
+
+
+def _structure_geom(body, s: Structure):
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), s.yaw_rad)
+    if s.shape == "box":
+        kind, size = mujoco.mjtGeom.mjGEOM_BOX, [*s.half_xy_m, s.half_height_m]
+    else:
+        kind, size = mujoco.mjtGeom.mjGEOM_CYLINDER, [s.half_xy_m[0], s.half_height_m, 0.0]
+    return body.add_geom(name=f"{STRUCTURE_PREFIX}{s.name}", type=kind, pos=s.center_m.tolist(), quat=quat.tolist(),
+                         size=size, material=f"structure_{s.shape}", group=STRUCTURE_GROUP,
+                         friction=[1.0, 0.01, 0.001])
+
+
+# What a blocked site holds: obstacles clearly too big to land on or beside.
+_BLOCKED_PARAMS = {
+    "parked_quadrotor": {},
+    "crate": {"size_m": (0.6, 0.4), "height_m": 0.4},
+    "rocks": {"count": 4, "height_m": 0.25, "spread_m": 0.6},
+}
+MAX_TRUTH_DRAWS = 20
+
+
+def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
+    """Obstacles per each site's truth, each site with its own seeded generator.
+
+    A declared bad site must be decisively bad (`obstacles.decisively_unlandable`): random placement
+    can leave a landable spot (a gap in the rubble), and rubble or a slope just over a limit is
+    decided by a few mm of noise, so the vehicle would land on a "rough" site about as often as not.
+    Each draw is checked with the geometric truth label of `sim/obstacles.py` and redrawn (next seed
+    in a fixed sequence) until it is bad by more than that; if no draw is, the scenario is an input
+    error naming the smallest value of its key that works.
+    """
+    if all(site.truth == "clear" for site in scenario.sites):
+        return
+    from perception.assess import AssessConfig
+    from sim.world import contents
+
+    footprint = contents.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    assess = AssessConfig(**dict(scenario.assess_overrides))
+    for i, (site, ground) in enumerate(zip(scenario.sites, site_ground)):
+        if site.truth == "clear":
+            continue
+        xy, ground_z = (float(ground[0]), float(ground[1])), float(ground[2])
+        builder, params, key = _site_builder(site)
+        prefix = [scenario.seed, 0x517E, i]
+        seed = _decisive_draw(builder, params, prefix, xy, ground_z, footprint, assess)
+        if seed is None:
+            why = _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, prefix)
+            raise ScenarioError(f"{scenario.source}: sites[{i}].{why}")
+        builder(spec, xy, ground_z, np.random.default_rng(seed), **params)
+
+
+def _site_builder(site):
+    """The builder, its parameters and the scenario key that sets its severity (None for blocked)."""
+    from sim.world import contents
+
+    if site.truth == "blocked":
+        return ({"parked_quadrotor": contents.add_parked_quadrotor, "crate": contents.add_crate,
+                 "rocks": contents.add_rocks}[site.obstacle], _BLOCKED_PARAMS[site.obstacle], None)
+    if site.truth == "slope":
+        return contents.add_slope_patch, {"slope_deg": site.slope_deg}, "slope_deg"
+    return contents.add_rubble, {"height_m": site.rubble_m}, "rubble_m"
+
+
+def _decisive_draw(builder, params, seed_prefix, xy, ground_z, footprint, assess):
+    """The first seed of the fixed sequence whose draw is decisively unlandable, or None."""
+    from sim.world import contents
+
+    for draw in range(MAX_TRUTH_DRAWS):
+        seed = [*seed_prefix, draw]
+        feature = builder(mujoco.MjSpec(), xy, ground_z, np.random.default_rng(seed), **params)
+        if contents.decisively_unlandable([feature], xy, ground_z, footprint, assess):
+            return seed
+    return None
+
+
+# The severity keys are searched upward in these steps for the smallest value that works (error text only).
+_SEVERITY_STEP = {"rubble_m": 0.01, "slope_deg": 0.5}
+_SEVERITY_MAX = {"rubble_m": 1.0, "slope_deg": 60.0}
+
+
+def _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, seed_prefix) -> str:
+    what = f"{MAX_TRUTH_DRAWS} draws of {site.truth!r} contents are all landable or within 10 % of a limit"
+    if key is None:
+        return f"truth: {what}"
+    name = "height_m" if key == "rubble_m" else key
+    value = params[name]
+    if key == "slope_deg":
+        # A ramp's usage is its slope over the limit whatever the draw: start the search where it can work.
+        from sim.world.contents import INDETERMINATE_USAGE
+
+        step = _SEVERITY_STEP[key]
+        value = max(value, math.floor(assess.max_slope_deg * (1.0 + INDETERMINATE_USAGE) / step) * step - step)
+    while value < _SEVERITY_MAX[key]:
+        value = round(value + _SEVERITY_STEP[key], 6)
+        if _decisive_draw(builder, {**params, name: value}, seed_prefix, xy, ground_z, footprint, assess):
+            return f"{key}: {params[name]:g} is not decisively bad ({what}); the smallest that works is {value:g}"
+    return f"{key}: {what}"
+
+
+def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None:
+    """models/rover.xml, standing at the goal (or the free point nearest it) facing the map centre,
+    names prefixed `rover/`. Its geoms are in the vehicle group 3: the lidar does not see it, the
+    video draws it."""
+    if not scenario.rover.enabled:
+        return
+    from sim.mission.rover import ROVER_BODY, ROVER_PREFIX, ROVER_XML, WHEEL_RADIUS_M, rover_start_xy
+
+    rover = mujoco.MjSpec.from_file(str(ROVER_XML))
+    terrain = prior.terrain
+    goal = rover_start_xy(scenario, prior)
+    yaw = math.atan2(-goal[1], -goal[0]) if np.linalg.norm(goal) > 1e-6 else 0.0
+    quat = np.zeros(4)
+    mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), yaw)
+    # 2 mm up: the wheels settle onto the terrain instead of starting in it.
+    frame = spec.worldbody.add_frame(pos=[*goal, terrain.height_at(goal) + WHEEL_RADIUS_M + 0.002],
+                                     quat=quat.tolist())
+    # Gravity compensation exists in the model only if some body has it at compile
+    # time: World.rover_parked switches it on and off.
+    for body in rover.bodies[1:]:  # all but the rover file's own world body
+        body.gravcomp = 1.0
+    frame.attach_body(rover.body(ROVER_BODY), ROVER_PREFIX, "")
+
+
+def _marker_geom(body, **kw):
+    return body.add_geom(group=MARKER_GROUP, contype=0, conaffinity=0, density=0.0, **kw)
+
+
+def _add_markers(spec: mujoco.MjSpec, scenario: Scenario, terrain: Terrain, base_ground, site_ground) -> None:
+    wb = spec.worldbody
+    r = scenario.world.pad_radius_m
+    for i, ground in enumerate(site_ground):
+        material = f"marker_site{i % len(_SITE_COLOURS)}"
+        segments = 24
+        for k in range(segments):
+            a0, a1 = 2 * math.pi * k / segments, 2 * math.pi * (k + 1) / segments
+            p0 = ground + [r * math.cos(a0), r * math.sin(a0), 0.03]
+            p1 = ground + [r * math.cos(a1), r * math.sin(a1), 0.03]
+            _marker_geom(wb, name=f"marker_{scenario.sites[i].name}_{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                         fromto=[*p0, *p1], size=[0.1, 0, 0], material=material)
+    _marker_geom(wb, name="marker_base", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                 pos=base_ground + [0, 0, 0.005], size=[0.8 * r, 0.005, 0], material="marker_base")
+    for k, (dx0, dy0, dx1, dy1) in enumerate(((-0.6, -0.8, -0.6, 0.8), (0.6, -0.8, 0.6, 0.8), (-0.6, 0, 0.6, 0))):
+        s = 0.5 * r
+        _marker_geom(wb, name=f"marker_base_h{k}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                     fromto=[*(base_ground + [dx0 * s, dy0 * s, 0.015]), *(base_ground + [dx1 * s, dy1 * s, 0.015])],
+                     size=[0.08, 0, 0], material="marker_goal")
+    goal = np.array([*scenario.goal_xy, terrain.height_at(scenario.goal_xy)])
+    _marker_geom(wb, name="marker_goal_pole", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                 pos=goal + [0, 0, 1.5], size=[0.05, 1.5, 0], material="marker_base")
+    _marker_geom(wb, name="marker_goal_flag", type=mujoco.mjtGeom.mjGEOM_BOX,
+                 pos=goal + [0.45, 0, 2.7], size=[0.4, 0.02, 0.25], material="marker_goal")
+
+
+def _look_at_quat(eye, target) -> list[float]:
+    """Camera orientation (MuJoCo cameras look along their -z, y up)."""
+    forward = np.asarray(target, float) - np.asarray(eye, float)
+    z_cam = -forward / np.linalg.norm(forward)
+    x_cam = np.cross([0.0, 0.0, 1.0], z_cam)
+    if np.linalg.norm(x_cam) < 1e-9:
+        x_cam = np.array([1.0, 0.0, 0.0])
+    x_cam /= np.linalg.norm(x_cam)
+    y_cam = np.cross(z_cam, x_cam)
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.column_stack([x_cam, y_cam, z_cam]).ravel())
+    return quat.tolist()
+
+
+def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None:
+    heading = np.asarray(scenario.goal_xy, float) - np.asarray(scenario.base_xy, float)
+    heading = heading / (np.linalg.norm(heading) or 1.0)
+    chase_offset = np.array([-3.5 * heading[0], -3.5 * heading[1], 1.8])
+    spec.body(ROOT_BODY).add_camera(name="chase", mode=mujoco.mjtCamLight.mjCAMLIGHT_TRACKCOM,
+                                       pos=chase_offset.tolist(), quat=_look_at_quat(chase_offset, [0, 0, 0]),
+                                       fovy=60.0)
+    hx, hy = scenario.world.half_extent_m
+    top = max([float(prior.terrain.heights_m.max())] + [s.top_z_m for s in prior.structures])
+    eye = np.array([0.0, -1.25 * hy, top + 1.1 * max(hx, hy)])
+    spec.worldbody.add_camera(name="overview", mode=mujoco.mjtCamLight.mjCAMLIGHT_FIXED,
+                              pos=eye.tolist(), quat=_look_at_quat(eye, [0.0, -0.1 * hy, 0.0]), fovy=55.0)

@@ -1,0 +1,340 @@
+"""The prior map: terrain heights and the structures standing on them.
+
+Both the world builder (what MuJoCo simulates) and the flight-path planner
+(what the vehicle knows beforehand) are made from this one description, so
+the map the planner plans on is the map the vehicle flies in. Everything is a
+pure function of the scenario and its seed.
+
+- `Terrain`: a height grid, with level pads at the base and the sites where
+  the ground is not already level there (overlapping pads levelled together).
+- `Structure`: a box (buildings, walls, with yaw) or a vertical cylinder
+  (trees, masts, silos) from its lowest ground point to its top, with its
+  signed distance for clearance checks.
+- `PriorMap`: terrain + structures + the ceiling of an indoor world, and its
+  rasterisation into `planner.paths.FlightSpace`.
+"""
+from __future__ import annotations
+
+import functools
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from planner.paths import FlightSpace
+from sim.world.scenario import Scenario, ScenarioError, StructureConfig, WorldConfig
+
+# A pad is levelled when the terrain under it varies by more than this.
+PAD_LEVEL_TOLERANCE_M = 1e-3
+# Thickness of the indoor ceiling slab (collides and reflects lidar beams).
+CEILING_THICKNESS_M = 0.2
+# Above the highest thing to fly over, the flight space ends this much higher.
+SKY_MARGIN_M = 4.0
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """Height grid z[iy, ix] at x = x0 + ix * res, y = y0 + iy * res."""
+
+    heights_m: np.ndarray
+    origin_xy_m: tuple[float, float]
+    resolution_m: float
+
+    def heights_at(self, xy: np.ndarray) -> np.ndarray:
+        """Bilinear heights at points (k, 2) (the grid is what the world's height field holds)."""
+        xy = np.asarray(xy, float).reshape(-1, 2)
+        ny, nx = self.heights_m.shape
+        f = (xy - self.origin_xy_m) / self.resolution_m
+        i = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
+        a = np.clip(f - i, 0.0, 1.0)
+        h = self.heights_m
+        ix, iy, ax, ay = i[:, 0], i[:, 1], a[:, 0], a[:, 1]
+        return ((1 - ay) * ((1 - ax) * h[iy, ix] + ax * h[iy, ix + 1])
+                + ay * ((1 - ax) * h[iy + 1, ix] + ax * h[iy + 1, ix + 1]))
+
+    def height_at(self, xy) -> float:
+        return float(self.heights_at(np.asarray(xy[:2], float))[0])
+
+    def grid_xy_m(self) -> tuple[np.ndarray, np.ndarray]:
+        ny, nx = self.heights_m.shape
+        x0, y0 = self.origin_xy_m
+        return x0 + self.resolution_m * np.arange(nx), y0 + self.resolution_m * np.arange(ny)
+
+    def resampled(self, cell_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cell-centre coordinates X, Y and heights (ny, nx) on a `cell_m` grid over the same map."""
+        xs, ys = self.grid_xy_m()
+        X, Y = np.meshgrid(np.arange(xs[0], xs[-1] + 1e-9, cell_m), np.arange(ys[0], ys[-1] + 1e-9, cell_m))
+        return X, Y, self.heights_at(np.column_stack([X.ravel(), Y.ravel()])).reshape(X.shape)
+
+
+def build_terrain(scenario: Scenario) -> Terrain:
+    w = scenario.world
+    hx, hy = w.half_extent_m
+    nx = int(round(w.size_m[0] / w.resolution_m)) + 1
+    ny = int(round(w.size_m[1] / w.resolution_m)) + 1
+    xs = np.linspace(-hx, hx, nx)
+    ys = np.linspace(-hy, hy, ny)
+    X, Y = np.meshgrid(xs, ys)
+    if w.terrain == "flat":
+        z = np.zeros_like(X)
+    elif w.terrain == "hills":
+        z = _hills(X, Y, w.relief_m, w.hill_wavelength_m, np.random.default_rng([scenario.seed, 0x7E44]))
+    else:
+        z = _heightmap(w.heightmap, X, Y, w, scenario.source)
+    res = (xs[1] - xs[0]) if nx > 1 else w.resolution_m
+    raw = Terrain(z, (float(xs[0]), float(ys[0])), float(res))
+    z = _level_pads(raw, X, Y, [scenario.base_xy] + [s.xy for s in scenario.sites], w)
+    z -= z.min()
+    return Terrain(np.ascontiguousarray(z), (float(xs[0]), float(ys[0])), float(res))
+
+
+def _level_pads(raw: Terrain, X, Y, pads_xy, w: WorldConfig) -> np.ndarray:
+    """Level the ground under each pad that is not level already, blending
+    smoothly into the terrain; pads whose blends overlap are one cluster levelled
+    to one height, so two close sites on a hill share a terrace."""
+    reach = w.pad_radius_m + w.pad_blend_m
+    needs = []
+    for xy in pads_xy:
+        under = np.hypot(X - xy[0], Y - xy[1]) <= w.pad_radius_m + raw.resolution_m
+        needs.append(bool(np.ptp(raw.heights_m[under]) > PAD_LEVEL_TOLERANCE_M) if under.any() else False)
+    # Union-find over overlapping pads that need levelling (or touch one that does).
+    parent = list(range(len(pads_xy)))
+
+    def root(i: int) -> int:
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    for i in range(len(pads_xy)):
+        for j in range(i + 1, len(pads_xy)):
+            if (needs[i] or needs[j]) and math.dist(pads_xy[i], pads_xy[j]) < 2.0 * reach:
+                parent[root(i)] = root(j)
+    clusters: dict[int, list[int]] = {}
+    for i in range(len(pads_xy)):
+        clusters.setdefault(root(i), []).append(i)
+    z = raw.heights_m.copy()
+    for members in clusters.values():
+        if not any(needs[i] for i in members):
+            continue
+        level_z = float(np.mean([raw.height_at(pads_xy[i]) for i in members]))
+        weight = np.zeros_like(X)
+        for i in members:
+            d = np.hypot(X - pads_xy[i][0], Y - pads_xy[i][1])
+            # smoothstep from the pad (weight 1) to the untouched terrain (weight 0)
+            s = np.clip((d - w.pad_radius_m) / w.pad_blend_m, 0.0, 1.0)
+            np.maximum(weight, 1.0 - s * s * (3.0 - 2.0 * s), out=weight)
+        z = weight * level_z + (1.0 - weight) * z
+    return z
+
+
+def _hills(X, Y, relief_m, wavelength_m, rng) -> np.ndarray:
+    """A sum of seeded Gaussian bumps of about `wavelength_m` size, scaled to
+    `relief_m` peak to peak."""
+    area = (X.max() - X.min() + wavelength_m) * (Y.max() - Y.min() + wavelength_m)
+    n = max(3, int(2.0 * area / wavelength_m ** 2))
+    cx = rng.uniform(X.min() - wavelength_m / 2, X.max() + wavelength_m / 2, n)
+    cy = rng.uniform(Y.min() - wavelength_m / 2, Y.max() + wavelength_m / 2, n)
+    sigma = rng.uniform(0.25, 0.5, n) * wavelength_m
+    amp = rng.uniform(-1.0, 1.0, n)
+    z = np.zeros_like(X)
+    for i in range(n):
+        z += amp[i] * np.exp(-((X - cx[i]) ** 2 + (Y - cy[i]) ** 2) / (2 * sigma[i] ** 2))
+    span = z.max() - z.min()
+    return (z - z.min()) * (relief_m / span) if span > 0 else z
+
+
+def _heightmap(path: Path, X, Y, w: WorldConfig, source: str) -> np.ndarray:
+    """A grey image or .npy array stretched over the map; 0..max -> 0..relief_m."""
+    if path.suffix == ".npy":
+        try:
+            grid = np.load(path, allow_pickle=False).astype(float)
+        except (OSError, ValueError) as exc:
+            raise ScenarioError(f"{source}: world.heightmap: cannot read {path} as a numpy array ({exc})") from None
+    else:
+        import cv2
+
+        grid = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
+        if grid is None:
+            raise ScenarioError(f"{source}: world.heightmap: cannot read image {path}")
+        grid = grid.astype(float)
+    if grid.ndim != 2 or min(grid.shape) < 2 or not np.all(np.isfinite(grid)):
+        raise ScenarioError(f"{source}: world.heightmap: {path} must be a finite 2-D grid of at least 2x2")
+    grid = grid - grid.min()
+    if grid.max() > 0:
+        grid *= w.relief_m / grid.max()
+    from scipy.ndimage import map_coordinates
+
+    hx, hy = w.half_extent_m
+    # row 0 of the image is the map's north (+y) edge
+    rows = (hy - Y) / (2 * hy) * (grid.shape[0] - 1)
+    cols = (X + hx) / (2 * hx) * (grid.shape[1] - 1)
+    return map_coordinates(grid, [rows, cols], order=1, mode="nearest")
+
+
+# --------------------------------------------------------------------------
+# Structures
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Structure:
+    """A box or vertical cylinder standing on the terrain: from the lowest ground
+    point under its footprint (so no gap opens on a slope) to `top_z_m`.
+
+    Box: `half_xy_m` = half length along its own x, half width along its own y,
+    rotated by `yaw_rad`. Cylinder: `half_xy_m` = (radius, radius).
+    """
+
+    name: str
+    shape: str
+    center_xy_m: tuple[float, float]
+    half_xy_m: tuple[float, float]
+    yaw_rad: float
+    bottom_z_m: float
+    top_z_m: float
+
+    @property
+    def center_m(self) -> np.ndarray:
+        return np.array([*self.center_xy_m, 0.5 * (self.bottom_z_m + self.top_z_m)])
+
+    @property
+    def half_height_m(self) -> float:
+        return 0.5 * (self.top_z_m - self.bottom_z_m)
+
+    def _local_xy(self, xy: np.ndarray) -> np.ndarray:
+        d = np.asarray(xy, float)[..., :2] - self.center_xy_m
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
+
+    def footprint_distance_m(self, xy) -> np.ndarray:
+        """Signed 2-D distance from points (..., 2) to the footprint (negative inside)."""
+        local = self._local_xy(xy)
+        if self.shape == "cylinder":
+            return np.linalg.norm(local, axis=-1) - self.half_xy_m[0]
+        q = np.abs(local) - self.half_xy_m
+        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+
+    def signed_distance_m(self, points) -> np.ndarray:
+        """Signed 3-D distance from points (..., 3) to the solid (negative inside)."""
+        p = np.asarray(points, float)
+        horizontal = self.footprint_distance_m(p)
+        vertical = np.abs(p[..., 2] - self.center_m[2]) - self.half_height_m
+        outside = np.hypot(np.maximum(horizontal, 0.0), np.maximum(vertical, 0.0))
+        return outside + np.minimum(np.maximum(horizontal, vertical), 0.0)
+
+    def footprint_outline_xy(self, segments: int = 32) -> np.ndarray:
+        """Closed outline (m, 2) of the footprint, for plots and the video overview."""
+        if self.shape == "cylinder":
+            a = np.linspace(0.0, 2 * math.pi, segments + 1)
+            r = self.half_xy_m[0]
+            return np.column_stack([self.center_xy_m[0] + r * np.cos(a), self.center_xy_m[1] + r * np.sin(a)])
+        hx, hy = self.half_xy_m
+        local = np.array([(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)])
+        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
+        return local @ np.array([[c, s], [-s, c]]) + self.center_xy_m
+
+
+def build_structures(scenario: Scenario, terrain: Terrain) -> tuple[Structure, ...]:
+    return tuple(_structure(cfg, terrain) for cfg in scenario.structures)
+
+
+def _structure(cfg: StructureConfig, terrain: Terrain) -> Structure:
+    if cfg.shape == "box":
+        half = (0.5 * cfg.size_m[0], 0.5 * cfg.size_m[1])
+        height = cfg.size_m[2]
+    else:
+        half = (cfg.radius_m, cfg.radius_m)
+        height = cfg.height_m
+    probe = Structure(cfg.name, cfg.shape, cfg.xy, half, math.radians(cfg.yaw_deg), 0.0, height)
+    outline = probe.footprint_outline_xy()
+    xs, ys = terrain.grid_xy_m()
+    X, Y = np.meshgrid(xs, ys)
+    under = probe.footprint_distance_m(np.stack([X, Y], axis=-1)) <= terrain.resolution_m
+    ground = np.concatenate([terrain.heights_m[under], terrain.heights_at(outline)])
+    bottom = float(ground.min())
+    return Structure(cfg.name, cfg.shape, cfg.xy, half, probe.yaw_rad, bottom, bottom + height)
+
+
+# --------------------------------------------------------------------------
+# The prior map as the planner sees it
+# --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class PriorMap:
+    terrain: Terrain
+    structures: tuple[Structure, ...]
+    ceiling_m: float | None
+
+    @functools.cached_property
+    def _solids(self) -> dict[str, np.ndarray]:
+        """Every structure's parameters as arrays, for distances to all of them at once."""
+        s = self.structures
+        return {
+            "centre_xy": np.array([x.center_xy_m for x in s], float).reshape(-1, 2),
+            "half_xy": np.array([x.half_xy_m for x in s], float).reshape(-1, 2),
+            "cos": np.cos([x.yaw_rad for x in s]), "sin": np.sin([x.yaw_rad for x in s]),
+            "centre_z": np.array([x.center_m[2] for x in s], float),
+            "half_z": np.array([x.half_height_m for x in s], float),
+            "cylinder": np.array([x.shape == "cylinder" for x in s], bool),
+        }
+
+    def structure_distances_m(self, points) -> np.ndarray:
+        """Signed distance (k, n_structures) from points (k, 3) to each structure (negative inside)."""
+        p = np.asarray(points, float).reshape(-1, 3)
+        a = self._solids
+        d = p[:, None, :2] - a["centre_xy"][None]
+        local = np.stack([a["cos"] * d[..., 0] + a["sin"] * d[..., 1],
+                          -a["sin"] * d[..., 0] + a["cos"] * d[..., 1]], axis=-1)
+        q = np.abs(local) - a["half_xy"]
+        box = np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+        horizontal = np.where(a["cylinder"], np.linalg.norm(local, axis=-1) - a["half_xy"][:, 0], box)
+        vertical = np.abs(p[:, 2:3] - a["centre_z"]) - a["half_z"]
+        outside = np.hypot(np.maximum(horizontal, 0.0), np.maximum(vertical, 0.0))
+        return outside + np.minimum(np.maximum(horizontal, vertical), 0.0)
+
+    def structure_clearance_m(self, points) -> np.ndarray:
+        """Distance (m) from points (k, 3) to the nearest structure or the ceiling (inf without either)."""
+        p = np.asarray(points, float).reshape(-1, 3)
+        d = np.full(len(p), np.inf)
+        if self.structures:
+            d = self.structure_distances_m(p).min(axis=1)
+        if self.ceiling_m is not None:
+            np.minimum(d, self.ceiling_m - p[:, 2], out=d)
+        return d
+
+
+def build_prior_map(scenario: Scenario, terrain: Terrain | None = None) -> PriorMap:
+    terrain = terrain or build_terrain(scenario)
+    return PriorMap(terrain, build_structures(scenario, terrain), scenario.world.ceiling_m)
+
+
+def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflation_m: float) -> FlightSpace:
+    """The prior map on a voxel grid over the whole map: terrain and structures
+    occupied, the cruise floor `floor_height_m` above the terrain, the top at the
+    ceiling (less the inflation) or above the tallest structure."""
+    X, Y, ground = prior.terrain.resampled(cell_m)
+    floor = ground + floor_height_m
+    if prior.ceiling_m is not None:
+        top = prior.ceiling_m - inflation_m
+        z_max = prior.ceiling_m
+    else:
+        tallest = max((s.top_z_m for s in prior.structures), default=0.0)
+        top = max(float(floor.max()), tallest + inflation_m) + SKY_MARGIN_M
+        z_max = top + inflation_m
+    z = np.arange(0.0, z_max + cell_m, cell_m)
+    occupied = z[:, None, None] < ground[None]
+    points = np.stack(np.broadcast_arrays(X[None], Y[None], z[:, None, None]), axis=-1)
+    # A cell is occupied when the solid comes within half a cell of its centre, so a
+    # wall thinner than a cell still closes the cells it passes through.
+    reach = 0.5 * cell_m
+    for s in prior.structures:
+        near = s.footprint_distance_m(np.stack([X, Y], axis=-1)) <= reach
+        if not near.any():
+            continue
+        iy, ix = np.nonzero(near)
+        occupied[:, iy, ix] |= s.signed_distance_m(points[:, iy, ix]) <= reach
+    return FlightSpace(occupied=occupied, origin_m=(float(X[0, 0]), float(Y[0, 0]), 0.0), cell_m=float(cell_m),
+                       floor_m=floor, top_m=float(top), inflation_m=float(inflation_m))
