@@ -24,6 +24,7 @@ import numpy as np
 
 from planner.paths import FlightSpace
 from sim.world.scenario import Scenario, ScenarioError, StructureConfig, WorldConfig
+from sim.world.shapes import footprint_distance_m, footprint_outline_xy
 
 # A pad is levelled when the terrain under it varies by more than this.
 PAD_LEVEL_TOLERANCE_M = 1e-3
@@ -203,18 +204,9 @@ class Structure:
     def half_height_m(self) -> float:
         return 0.5 * (self.top_z_m - self.bottom_z_m)
 
-    def _local_xy(self, xy: np.ndarray) -> np.ndarray:
-        d = np.asarray(xy, float)[..., :2] - self.center_xy_m
-        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        return np.stack([c * d[..., 0] + s * d[..., 1], -s * d[..., 0] + c * d[..., 1]], axis=-1)
-
     def footprint_distance_m(self, xy) -> np.ndarray:
         """Signed 2-D distance from points (..., 2) to the footprint (negative inside)."""
-        local = self._local_xy(xy)
-        if self.shape == "cylinder":
-            return np.linalg.norm(local, axis=-1) - self.half_xy_m[0]
-        q = np.abs(local) - self.half_xy_m
-        return np.linalg.norm(np.maximum(q, 0.0), axis=-1) + np.minimum(q.max(axis=-1), 0.0)
+        return footprint_distance_m(self.shape, self.center_xy_m, self.half_xy_m, self.yaw_rad, xy)
 
     def signed_distance_m(self, points) -> np.ndarray:
         """Signed 3-D distance from points (..., 3) to the solid (negative inside)."""
@@ -226,14 +218,7 @@ class Structure:
 
     def footprint_outline_xy(self, segments: int = 32) -> np.ndarray:
         """Closed outline (m, 2) of the footprint, for plots and the video overview."""
-        if self.shape == "cylinder":
-            a = np.linspace(0.0, 2 * math.pi, segments + 1)
-            r = self.half_xy_m[0]
-            return np.column_stack([self.center_xy_m[0] + r * np.cos(a), self.center_xy_m[1] + r * np.sin(a)])
-        hx, hy = self.half_xy_m
-        local = np.array([(-hx, -hy), (hx, -hy), (hx, hy), (-hx, hy), (-hx, -hy)])
-        c, s = math.cos(self.yaw_rad), math.sin(self.yaw_rad)
-        return local @ np.array([[c, s], [-s, c]]) + self.center_xy_m
+        return footprint_outline_xy(self.shape, self.center_xy_m, self.half_xy_m, self.yaw_rad, segments)
 
 
 def build_structures(scenario: Scenario, terrain: Terrain) -> tuple[Structure, ...]:

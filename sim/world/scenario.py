@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from planner import ALGORITHMS
+from sim.world.shapes import footprint_distance_m, footprint_outline_xy
 
 TERRAINS = ("flat", "hills", "heightmap")
 SHAPES = ("box", "cylinder")
@@ -565,8 +566,6 @@ def _check_mission_limits(source: str, mission: MissionConfig, controller: tuple
 
 def _check_structures(source, world, base_xy, sites, structures) -> None:
     """Structures stay on the map and off the base and every site's landing area."""
-    from sim.world.geometry import Structure  # sim.world.geometry builds on these dataclasses: import it late
-
     hx, hy = world.half_extent_m
     areas = [("base", base_xy)] + [(f"site {s.name!r}", s.xy) for s in sites]
     seen: set[str] = set()
@@ -576,13 +575,13 @@ def _check_structures(source, world, base_xy, sites, structures) -> None:
             raise ScenarioError(f"{source}: {key}.name: duplicate structure name {cfg.name!r}")
         seen.add(cfg.name)
         half = (0.5 * cfg.size_m[0], 0.5 * cfg.size_m[1]) if cfg.shape == "box" else (cfg.radius_m, cfg.radius_m)
-        solid = Structure(cfg.name, cfg.shape, cfg.xy, half, math.radians(cfg.yaw_deg), 0.0, 1.0)
-        outline = solid.footprint_outline_xy()
+        yaw = math.radians(cfg.yaw_deg)
+        outline = footprint_outline_xy(cfg.shape, cfg.xy, half, yaw)
         if (abs(outline[:, 0]) > hx).any() or (abs(outline[:, 1]) > hy).any():
             raise ScenarioError(f"{source}: {key}: structure {cfg.name!r} reaches off the map "
                                 f"(size_m {list(world.size_m)}, centred at 0)")
         for what, xy in areas:
-            gap = float(solid.footprint_distance_m(xy))
+            gap = float(footprint_distance_m(cfg.shape, cfg.xy, half, yaw, xy))
             if gap < world.pad_radius_m:
                 raise ScenarioError(f"{source}: {key}: structure {cfg.name!r} covers the landing area of {what} "
                                     f"(its footprint is {max(gap, 0.0):.1f} m from the centre, "
