@@ -37,7 +37,8 @@ def register(subparsers) -> None:
 
 
 def bench(args: argparse.Namespace) -> int:
-    from sim.experiments.campaign import load_spec, read_runs, run_campaign, RUNS_FILE
+    from sim.experiments.campaign import load_spec, run_campaign
+    from sim.record.runfolder import RUNS_FILE, read_runs
 
     with tempfile.TemporaryDirectory(prefix="landsite-bench-campaign-") as tmp:
         spec_path = args.spec

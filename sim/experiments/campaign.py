@@ -31,10 +31,9 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
+from sim.record.runfolder import RUNS_FILE, RUNS_FOLDER, read_runs
 from sim.world.scenario import ScenarioError
 
-RUNS_FILE = "runs.jsonl"
-RUNS_FOLDER = "runs"
 PLOT_FILES = ("flown_vs_expected.png", "cost_distributions.png", "outcome_counts.png")
 # Outcomes whose actual cost is the whole mission's: crashed and timed-out runs stop part way.
 COMPLETE_OUTCOMES = ("landed", "returned_to_base")
@@ -531,31 +530,8 @@ def map_chunks(fn: Callable[[list], list], chunks: list[list], pool, window: int
 
 
 # --------------------------------------------------------------------------
-# runs.jsonl
+# runs.jsonl (read by `sim.record.runfolder.read_runs`, which the HTML pages share)
 # --------------------------------------------------------------------------
-
-
-def read_runs(path: Path) -> dict[str, dict]:
-    """The finished runs by run_id; a torn last line (a kill mid-write) is cut off the file."""
-    if not path.exists():
-        return {}
-    data = path.read_bytes()
-    keep = data if data.endswith(b"\n") or not data else data[: data.rfind(b"\n") + 1]
-    if len(keep) != len(data):
-        with open(path, "r+b") as f:
-            f.truncate(len(keep))
-    lines: dict[str, dict] = {}
-    for n, text in enumerate(keep.decode("utf-8", errors="replace").splitlines(), 1):
-        if not text.strip():
-            continue
-        try:
-            obj = json.loads(text)
-        except json.JSONDecodeError:
-            raise CampaignError(f"{path}: line {n}: not JSON (not written by landsite campaign?)") from None
-        if not isinstance(obj, dict) or "run_id" not in obj:
-            raise CampaignError(f"{path}: line {n}: no run_id")
-        lines.setdefault(obj["run_id"], obj)
-    return lines
 
 
 class RunsWriter:

@@ -18,6 +18,9 @@ import html
 from pathlib import Path
 from typing import Any
 
+from sim.record.recorder import EVENTS_FILE, SUMMARY_FILE
+from sim.record.runfolder import RUNS_FILE, RUNS_FOLDER, RunFolderError, is_run, read_events, read_runs, read_summary
+
 REPORT_FILE = "report.html"
 # Local media only; no scripts, no fetches, no frames, no forms.
 CSP = ("default-src 'none'; img-src data:; media-src 'self'; style-src 'unsafe-inline'; "
@@ -39,12 +42,6 @@ img{max-width:100%} .plots img{max-width:49%} video{max-width:100%}
 ul.tree{list-style:none;padding-left:18px;margin:2px 0} .taken{font-weight:bold;color:#1a5fb4}
 .good{color:#1b7f3b} .bad{color:#b3261e} .muted{color:#777}
 """
-
-
-class HtmlReportError(ValueError):
-    """DIR is not a run folder nor a folder of runs, or a file in it is malformed."""
-
-    input_error = True
 
 
 def _e(value: Any) -> str:
@@ -109,13 +106,10 @@ def _event_text(event: dict) -> str:
 
 def run_page(run_dir: Path) -> str:
     """The HTML of one run's page (relative links resolve inside `run_dir`)."""
-    from sim.cli.report import _read_events, _read_summary
-    from sim.record.recorder import EVENTS_FILE, SUMMARY_FILE
-
-    summary = _read_summary(run_dir / SUMMARY_FILE)
-    events = _read_events(run_dir / EVENTS_FILE)
+    summary = read_summary(run_dir / SUMMARY_FILE)
+    events = read_events(run_dir / EVENTS_FILE)
     if summary is None and not events:
-        raise HtmlReportError(f"{run_dir}: not a run folder (no {SUMMARY_FILE} or {EVENTS_FILE})")
+        raise RunFolderError(f"{run_dir}: not a run folder (no {SUMMARY_FILE} or {EVENTS_FILE})")
     summary = summary or {}
     start = next((e for e in events if e.get("kind") == "mission_start"), {})
     names = start.get("sites") or list(summary.get("truth") or {})
@@ -207,25 +201,17 @@ def run_page(run_dir: Path) -> str:
 # ------------------------------------------------------------------ many runs
 
 
-def _is_run(path: Path) -> bool:
-    return (path / "summary.json").exists() or (path / "events.jsonl").exists()
-
-
 def folder_page(folder: Path) -> tuple[str, list[Path]]:
     """The table page of a campaign or a folder of runs, and the run folders it links to."""
-    from sim.cli.report import _read_summary
-
-    runs_file = folder / "runs.jsonl"
+    runs_file = folder / RUNS_FILE
     rows, linked = [], []
     if runs_file.exists():
-        from sim.experiments.campaign import read_runs  # the campaign's own reader (CONTRACTS.md section 7)
-
         lines = list(read_runs(runs_file).values())
         title = f"campaign {folder.name}: {len(lines)} runs"
         for line in lines:
-            run_dir = folder / "runs" / str(line["run_id"]).replace("/", "__")
+            run_dir = folder / RUNS_FOLDER / str(line["run_id"]).replace("/", "__")
             link = _e(line["run_id"])
-            if _is_run(run_dir):
+            if is_run(run_dir):
                 linked.append(run_dir)
                 link = f'<a href="{_e(run_dir.relative_to(folder).as_posix())}/{REPORT_FILE}">{link}</a>'
             rows.append((link, _e(line.get("scenario")), _e(line.get("seed")), _e(line.get("truth_draw")),
@@ -236,12 +222,12 @@ def folder_page(folder: Path) -> tuple[str, list[Path]]:
                   "sim s", "error")
         numeric = (7, 8, 9)
     else:
-        run_dirs = sorted(p for p in folder.iterdir() if p.is_dir() and _is_run(p))
+        run_dirs = sorted(p for p in folder.iterdir() if p.is_dir() and is_run(p))
         if not run_dirs:
-            raise HtmlReportError(f"{folder}: not a run folder, a campaign (runs.jsonl) or a folder of runs")
+            raise RunFolderError(f"{folder}: not a run folder, a campaign (runs.jsonl) or a folder of runs")
         title = f"{folder.name}: {len(run_dirs)} runs"
         for run_dir in run_dirs:
-            s = _read_summary(run_dir / "summary.json") or {}
+            s = read_summary(run_dir / SUMMARY_FILE) or {}
             linked.append(run_dir)
             rows.append((f'<a href="{_e(run_dir.name)}/{REPORT_FILE}">{_e(run_dir.name)}</a>', _e(s.get("scenario")),
                          _e(s.get("seed")), _outcome_cell(s.get("outcome", "incomplete")), _e(s.get("landed_site") or "-"),
@@ -268,9 +254,9 @@ def write_html_report(folder: str | Path) -> list[Path]:
     """Write `report.html` for a run folder, or for a folder of runs and each run in it; the pages written."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise HtmlReportError(f"{folder}: no such folder")
+        raise RunFolderError(f"{folder}: no such folder")
     written = []
-    if _is_run(folder):
+    if is_run(folder):
         pages = [(folder, run_page(folder))]
     else:
         text, runs = folder_page(folder)

@@ -14,7 +14,6 @@ pyplot state), so plotting is safe from any thread.
 """
 from __future__ import annotations
 
-import json
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -22,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from controller.state import tilt_rad
-from sim.record.recorder import SUMMARY_FILE, TELEMETRY_FILE
+from sim.record.recorder import SUMMARY_FILE
+from sim.record.runfolder import load_telemetry, read_summary
 
 OUTCOME_COLORS = {"good": "#2ca02c", "bad": "#d62728", "unknown": "#9e9e9e"}
 PLANNED_PATH_COLOR = "#e03ce6"   # the video's planned-path magenta; the flown path is blue
@@ -37,14 +37,6 @@ def _figure(width_in: float, height_in: float):
     from matplotlib.figure import Figure
 
     return Figure(figsize=(width_in, height_in), dpi=100, layout="constrained")
-
-
-def load_telemetry(out_dir: Path) -> dict[str, np.ndarray] | None:
-    path = Path(out_dir) / TELEMETRY_FILE
-    if not path.exists():
-        return None
-    with np.load(path) as npz:
-        return {name: npz[name] for name in npz.files}
 
 
 def tilt_deg(attitude_quat: np.ndarray) -> np.ndarray:
@@ -246,8 +238,7 @@ def plot_run(out_dir: str | Path, scenario, prior, summary: Mapping[str, Any] | 
     `prior` is the run's `sim.world.geometry.PriorMap` (terrain and structures)."""
     out_dir = Path(out_dir)
     if summary is None:
-        summary_path = out_dir / SUMMARY_FILE
-        summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+        summary = read_summary(out_dir / SUMMARY_FILE) or {}
     telemetry = load_telemetry(out_dir)
     paths = [plot_top_view(out_dir / "top_view.png", scenario, prior, summary, telemetry)]
     if telemetry is not None and len(telemetry["time_s"]):

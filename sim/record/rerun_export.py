@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from sim.record.recorder import EVENTS_FILE, MAP_FILE, SUMMARY_FILE, SWEEPS_DIR, TELEMETRY_FILE
+from sim.record.runfolder import RunFolderError, load_npz, read_events, read_summary
 
 # The flown track is re-logged at this many sim seconds apart (a growing strip per row).
 TRACK_STEP_S = 1.0
@@ -34,10 +35,8 @@ TRACK_STEP_S = 1.0
 ELEVATION_CELL_M = 0.05
 
 
-class ExportError(ValueError):
-    """The folder is not a run folder, or a file in it is malformed."""
-
-    input_error = True
+class ExportError(RunFolderError):
+    """The folder cannot be exported (not a run folder), or no format was asked for."""
 
 
 def world_map_arrays(scenario, world) -> dict[str, np.ndarray]:
@@ -58,31 +57,6 @@ def world_map_arrays(scenario, world) -> dict[str, np.ndarray]:
         "base_m": np.asarray(world.base_ground_m, float),
         "goal_xy_m": np.asarray(scenario.goal_xy, float),
     }
-
-
-def _load_npz(path: Path) -> dict[str, np.ndarray] | None:
-    if not path.exists():
-        return None
-    try:
-        with np.load(path) as z:
-            return {k: z[k] for k in z.files}
-    except (OSError, ValueError) as exc:
-        raise ExportError(f"{path}: unreadable ({exc})") from None
-
-
-def _read_events(path: Path) -> list[dict]:
-    if not path.exists():
-        return []
-    events = []
-    lines = path.read_text(encoding="utf-8").splitlines()
-    for number, line in enumerate(lines, 1):
-        try:
-            events.append(json.loads(line))
-        except json.JSONDecodeError as exc:
-            if number == len(lines):  # a killed run may end mid-line
-                break
-            raise ExportError(f"{path}: line {number}: not JSON ({exc.msg})") from None
-    return events
 
 
 def _height_colors(z: np.ndarray) -> np.ndarray:
@@ -135,16 +109,12 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise ExportError(f"{run_dir}: no such folder")
-    telemetry = _load_npz(run_dir / TELEMETRY_FILE)
-    events = _read_events(run_dir / EVENTS_FILE)
+    telemetry = load_npz(run_dir / TELEMETRY_FILE)
+    events = read_events(run_dir / EVENTS_FILE)
     if telemetry is None and not events:
         raise ExportError(f"{run_dir}: not a run folder (no {TELEMETRY_FILE} or {EVENTS_FILE})")
-    summary_path = run_dir / SUMMARY_FILE
-    try:
-        summary = json.loads(summary_path.read_text(encoding="utf-8")) if summary_path.exists() else {}
-    except json.JSONDecodeError as exc:
-        raise ExportError(f"{summary_path}: not JSON ({exc.msg})") from None
-    world_map = _load_npz(run_dir / MAP_FILE)
+    summary = read_summary(run_dir / SUMMARY_FILE) or {}
+    world_map = load_npz(run_dir / MAP_FILE)
     out_path = Path(out_path) if out_path else run_dir / "run.rrd"
     out_path.parent.mkdir(parents=True, exist_ok=True)
     counts: dict[str, int] = {}
@@ -223,7 +193,7 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
 
     # ---------------------------------------------------------------- sweeps
     for path in sorted((run_dir / SWEEPS_DIR).glob("sweep_*.npz")):
-        sweep = _load_npz(path)
+        sweep = load_npz(path)
         points, sizes = sweep["points_m"].astype(float), sweep["scan_sizes"]
         offsets = np.concatenate([[0], np.cumsum(sizes)])
         for k, t_scan in enumerate(sweep["scan_t_s"]):
@@ -262,7 +232,7 @@ def _site_elevation(run_dir: Path, site: str, ground: np.ndarray | None, pad_rad
         return None
     emap = ElevationMap(tuple(ground[:2]), half_size_m=pad_radius_m, cell_m=ELEVATION_CELL_M)
     for path in paths:
-        sweep = _load_npz(path)
+        sweep = load_npz(path)
         if str(sweep["site"]) == site:
             pts = sweep["points_m"].astype(float)
             emap.add_points(pts[pts[:, 2] < ground[2] + 3.0])  # not the ceiling or an overhang

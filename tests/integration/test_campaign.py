@@ -10,7 +10,8 @@ from pathlib import Path
 
 import pytest
 
-from sim.experiments.campaign import RUNS_FILE, load_spec, read_runs, run_campaign
+from sim.experiments.campaign import load_spec, run_campaign
+from sim.record.runfolder import RUNS_FILE, read_runs
 
 pytestmark = pytest.mark.slow
 

@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.experiments.campaign import (CampaignError, RunsWriter, build_scenario, expand_runs, load_spec, mean_ci95, read_runs,
-                          summarize)
 from sim.cli.main import main
+from sim.experiments.campaign import (CampaignError, RunsWriter, build_scenario, expand_runs, load_spec, mean_ci95,
+                                      summarize)
+from sim.record.runfolder import read_runs
 from sim.world.generate import GenerateConfig, paper_instance, redraw_truths, truth_seed
 from sim.world.scenario import parse_scenario
 
