@@ -480,8 +480,10 @@ class Mission:
         stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
         time). Returns its outcome: arrived | timeout | stuck | disabled."""
         from controller.pursuit import PursuitConfig
-        from sim.mission.rover import ROVER_ACTUATORS, ROVER_PREFIX, Drive, blocked_pads, drive_cost, drive_length_m, \
-            drive_paths, ground_index
+        from planner.ground import drive_paths, ground_index
+        from sim.mission.rover import drive_cost, drive_length_m
+        from sim.physics.rover import ROVER_ACTUATORS, ROVER_PREFIX, Drive
+        from sim.world.geometry import blocked_pads
 
         sc, w = self.scenario, self.world
         site = sc.sites[site_index]

@@ -97,7 +97,7 @@ def warm_up_mission() -> float:
     """The structure clearance and the rover's drive: compiled C callbacks, built (or loaded) on import."""
     t0 = time.perf_counter()
     import sim.mission.clearance  # noqa: F401
-    import sim.mission.rover  # noqa: F401
+    import sim.physics.rover  # noqa: F401
     return time.perf_counter() - t0
 
 

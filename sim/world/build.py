@@ -27,7 +27,9 @@ import mujoco
 import numpy as np
 
 from sim.world.scenario import Scenario, ScenarioError
-from sim.world.geometry import CEILING_THICKNESS_M, PriorMap, Structure, Terrain, build_prior_map
+from planner.ground import GroundGrid
+from sim.world.geometry import (CEILING_THICKNESS_M, PriorMap, Structure, Terrain, blocked_pads, build_prior_map,
+                                ground_grid)
 from sim.world.texture import TerrainTexture, bake_terrain_texture
 from sim.physics.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 
@@ -358,7 +360,7 @@ def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None
     video draws it."""
     if not scenario.rover.enabled:
         return
-    from sim.mission.rover import ROVER_BODY, ROVER_PREFIX, ROVER_XML, WHEEL_RADIUS_M, rover_start_xy
+    from sim.physics.rover import ROVER_BODY, ROVER_PREFIX, ROVER_XML, WHEEL_RADIUS_M  # loads its drive's kernel
 
     rover = mujoco.MjSpec.from_file(str(ROVER_XML))
     terrain = prior.terrain
@@ -374,6 +376,51 @@ def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None
     for body in rover.bodies[1:]:  # all but the rover file's own world body
         body.gravcomp = 1.0
     frame.attach_body(rover.body(ROVER_BODY), ROVER_PREFIX, "")
+
+
+# A goal at a building's door or on a wall: the rover waits at the nearest free point, at most this far.
+MAX_START_OFFSET_M = 10.0
+# Kept beyond the inflation when picking that point (the grid's clearance is approximate there).
+START_MARGIN_M = 0.1
+# The rover waits this much further from every landing area than its pad radius, so its
+# drive can keep clear of the contents of every pad near it (they may spill past the pad).
+START_PAD_MARGIN_M = 1.0
+
+
+def start_xy(scenario: Scenario, grid: GroundGrid, inflation_m: float) -> np.ndarray:
+    """The goal where the rover fits there, else the nearest grid cell where it does (a goal at a door).
+    It waits off every landing area: a site's contents are not on the prior map, and it must not start
+    inside them."""
+    from scipy import ndimage
+
+    from sim.physics.rover import rover_radius_m
+
+    grid = blocked_pads(grid, [s.xy for s in scenario.sites], scenario.world.pad_radius_m + START_PAD_MARGIN_M)
+    goal = np.asarray(scenario.goal_xy, float)
+    clearance = (ndimage.distance_transform_edt(~grid.blocked) - 0.5) * grid.cell_m if grid.blocked.any() \
+        else np.full(grid.blocked.shape, np.inf)
+    ij = np.round((goal - grid.origin_xy_m) / grid.cell_m).astype(int)[::-1]
+    ij = np.clip(ij, 0, np.array(grid.blocked.shape) - 1)
+    fits = clearance >= inflation_m + START_MARGIN_M
+    if fits[tuple(ij)]:
+        return goal
+    iy, ix = np.nonzero(fits)
+    if len(iy) == 0:
+        raise ScenarioError(f"{scenario.source}: goal.xy: the rover fits nowhere on the map")
+    xy = np.column_stack([ix, iy]) * grid.cell_m + grid.origin_xy_m
+    k = int(np.argmin(np.linalg.norm(xy - goal, axis=1)))
+    if np.linalg.norm(xy[k] - goal) > MAX_START_OFFSET_M:
+        raise ScenarioError(f"{scenario.source}: goal.xy: the rover (radius {rover_radius_m():.2f} m + "
+                            f"rover.clearance_m) has no room within {MAX_START_OFFSET_M:g} m of the goal")
+    return xy[k]
+
+
+def rover_start_xy(scenario: Scenario, prior: PriorMap) -> np.ndarray:
+    """Where the world places the rover (`start_xy` on the scenario's own grid)."""
+    from sim.physics.rover import rover_radius_m
+
+    rc = scenario.rover
+    return start_xy(scenario, ground_grid(prior, rc.path_cell_m, rc.max_slope_deg), rover_radius_m() + rc.clearance_m)
 
 
 def _marker_geom(body, **kw):

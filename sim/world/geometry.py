@@ -22,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from planner.ground import GroundGrid, steep_cells
 from planner.paths import FlightSpace
 from sim.world.scenario import Scenario, ScenarioError, StructureConfig, WorldConfig
 from sim.world.shapes import footprint_distance_m, footprint_outline_xy
@@ -323,3 +324,24 @@ def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflatio
         occupied[:, iy, ix] |= s.signed_distance_m(points[:, iy, ix]) <= reach
     return FlightSpace(occupied=occupied, origin_m=(float(X[0, 0]), float(Y[0, 0]), 0.0), cell_m=float(cell_m),
                        floor_m=floor, top_m=float(top), inflation_m=float(inflation_m))
+
+
+def ground_grid(prior: PriorMap, cell_m: float, max_slope_deg: float) -> GroundGrid:
+    """The prior map as the rover sees it: structures (cells within half a cell of a footprint, so a thin
+    wall closes its cells) and terrain too steep to climb."""
+    X, Y, heights = prior.terrain.resampled(cell_m)
+    blocked = steep_cells(heights, cell_m, max_slope_deg)
+    xy = np.stack([X, Y], axis=-1)
+    for s in prior.structures:
+        blocked |= s.footprint_distance_m(xy) <= 0.5 * cell_m
+    return GroundGrid(blocked, heights, (float(X[0, 0]), float(Y[0, 0])), float(cell_m))
+
+
+def blocked_pads(grid: GroundGrid, centres_xy, radius_m: float) -> GroundGrid:
+    """The grid with these landing pads blocked (sites the vehicle sensed bad)."""
+    ny, nx = grid.blocked.shape
+    X, Y = np.meshgrid(grid.origin_xy_m[0] + grid.cell_m * np.arange(nx), grid.origin_xy_m[1] + grid.cell_m * np.arange(ny))
+    blocked = grid.blocked.copy()
+    for c in centres_xy:
+        blocked |= np.hypot(X - c[0], Y - c[1]) <= radius_m
+    return GroundGrid(blocked, grid.heights_m, grid.origin_xy_m, grid.cell_m)
