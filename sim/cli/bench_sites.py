@@ -54,7 +54,7 @@ def surface_model(seed: int, size_m: float = 500.0, cell_m: float = 1.0):
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from sim.sites.survey import prior_from_file
+    from sim.sites.survey import survey_from_file
     from sim.world.scenario import WorldConfig
     from sim.sites.proposal import ProposalConfig, load_model, propose_sites
 
@@ -63,27 +63,27 @@ def run(args: argparse.Namespace) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "dsm.npy"
         np.save(path, surface_model(args.seed))
-        prior_from_file(path, world, 2.0, 0.1)  # warm: imports and page cache, not measured
+        survey_from_file(path, world, 2.0, 0.1)  # warm: imports and page cache, not measured
         reads, proposals, found = [], [], 0
         for _ in range(args.repeat):
             t0 = time.perf_counter()
-            prior = prior_from_file(path, world, 2.0, 0.1)
+            survey = survey_from_file(path, world, 2.0, 0.1)
             t1 = time.perf_counter()
-            sites = propose_sites(prior, (-230.0, -230.0), (60.0, 40.0), args.count, ProposalConfig(), model)
+            sites = propose_sites(survey, (-230.0, -230.0), (60.0, 40.0), args.count, ProposalConfig(), model)
             t2 = time.perf_counter()
             reads.append(t1 - t0)
             proposals.append(t2 - t1)
             found = len(sites)
     read_s, propose_s = float(np.median(reads)), float(np.median(proposals))
     total = float(np.median(np.add(reads, proposals)))
-    result = {"grid": list(prior.heights_m.shape), "cell_m": prior.cell_m, "sites": found,
+    result = {"grid": list(survey.heights_m.shape), "cell_m": survey.cell_m, "sites": found,
               "read_prior_s": round(read_s, 4), "propose_s": round(propose_s, 4), "total_s": round(total, 4),
               "target_s": TARGET_S, "target_met": total < TARGET_S and found == args.count,
               "load_average_1min": round(os.getloadavg()[0], 2), "cpus": os.cpu_count()}
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"prior map {result['grid'][1]} x {result['grid'][0]} cells of {prior.cell_m:g} m, {found} sites "
+        print(f"prior map {result['grid'][1]} x {result['grid'][0]} cells of {survey.cell_m:g} m, {found} sites "
               f"(median of {args.repeat}; load average {result['load_average_1min']} on {result['cpus']} cpus)")
         print(f"  read the surface model (ground, built cells) {read_s:.3f} s")
         print(f"  propose {args.count} sites (analysis, p_good, spacing) {propose_s:.3f} s")

@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
     if args.plots:
         from sim.record.plots import plot_run
 
-        plot_run(out, scenario, world.prior, summary, assessments=mission.assessments)
+        plot_run(out, scenario, world.geometry, summary, assessments=mission.assessments)
     print(f"{scenario.name}: {summary['outcome']}"
           + (f" at {summary['landed_site']}" if summary["landed_site"] else "")
           + f"; visited {' -> '.join(summary['visited']) or 'none'}; cost {summary['actual_cost']:.1f} "

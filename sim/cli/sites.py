@@ -57,13 +57,13 @@ def register(subparsers) -> None:
 def run_propose(args: argparse.Namespace) -> int:
     from sim.world.scenario import load_scenario
     from sim.sites.proposal import MODEL_PATH, ProposalConfig, load_model
-    from sim.sites.scenario import make_prior, plot_proposal, propose_scenario
+    from sim.sites.scenario import make_survey, plot_proposal, propose_scenario
 
     scenario = load_scenario(args.scenario)
-    prior = make_prior(scenario, args.prior, scenario.seed if args.prior_seed is None else args.prior_seed,
-                       args.prior_cell_m, args.prior_age_years, args.prior_sigma_m, args.prior_relief_m)
+    survey = make_survey(scenario, args.prior, scenario.seed if args.prior_seed is None else args.prior_seed,
+                         args.prior_cell_m, args.prior_age_years, args.prior_sigma_m, args.prior_relief_m)
     config = ProposalConfig(spacing_m=args.spacing_m, reach_m=args.reach_m, sense_cost=args.sense_cost)
-    proposal = propose_scenario(args.scenario, args.count, prior, truth_seed=args.truth_seed, config=config,
+    proposal = propose_scenario(args.scenario, args.count, survey, truth_seed=args.truth_seed, config=config,
                                 model=load_model(args.model or MODEL_PATH), out_path=args.out)
     if args.out is not None:
         args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -77,13 +77,13 @@ def run_propose(args: argparse.Namespace) -> int:
              "goal_distance_m": round(s.goal_distance_m, 1), "truth": t.truth}
             for s, t in zip(proposal.sites, proposal.truths)]
     if args.json:
-        print(json.dumps({"scenario": args.scenario, "prior": proposal.prior.source, "truth_seed": proposal.truth_seed,
+        print(json.dumps({"scenario": args.scenario, "prior": proposal.survey.source, "truth_seed": proposal.truth_seed,
                           "sites": rows, "replaced": [{"xy": list(c.xy), "covered_by": t.covered_by}
                                                       for c, t in proposal.replaced]}))
     elif args.out is None:
         sys.stdout.write(proposal.text)
     else:
-        print(f"{args.out}: {len(rows)} sites from {proposal.prior.source}; truth seed {proposal.truth_seed}")
+        print(f"{args.out}: {len(rows)} sites from {proposal.survey.source}; truth seed {proposal.truth_seed}")
         print(f"{'site':<8}{'xy':>18}{'p_good':>8}{'land':>7}{'slope':>7}{'rough':>7}{'clear_m':>9}"
               f"{'goal_m':>8}  truth")
         for r in rows:

@@ -1,7 +1,7 @@
 """The airframe's closest approach to any structure or the ceiling over a flight (`min_clearance_m`).
 
-Per control tick: the distance from the vehicle's centre to the prior map's
-solids (`sim.world.geometry.PriorMap.structure_clearance_m`, here compiled to the
+Per control tick: the distance from the vehicle's centre to the world
+geometry's solids (`sim.world.geometry.MapGeometry.structure_clearance_m`, here compiled to the
 bit) less the airframe's bounding radius; within `EXACT_CLEARANCE_WITHIN_M`
 of a structure, geom to geom with `mj_geomDistance` for every pair whose
 bounding spheres come closer than the minimum so far. The distance field
@@ -23,7 +23,7 @@ from numba import carray, cfunc, njit, types
 
 from controller.native import call_double, voidptr
 from sim.physics.stepping import mujoco_address
-from sim.world.geometry import PriorMap
+from sim.world.geometry import MapGeometry
 
 # Within this of a structure (by the airframe's bounding sphere), the clearance is
 # measured geom to geom; further out the bounding-sphere distance is exact enough.
@@ -37,18 +37,18 @@ _DESCRIPTOR_SIZE = 21
 
 
 class StructureClearance:
-    """`min_clearance_m` of the vehicle body `body_id` (geoms `vehicle_geom_ids`) to `prior`'s
+    """`min_clearance_m` of the vehicle body `body_id` (geoms `vehicle_geom_ids`) to `geometry`'s
     structures and ceiling, whose geoms in the world are `structure_geom_ids`."""
 
-    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, prior: PriorMap, body_id: int,
+    def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, geometry: MapGeometry, body_id: int,
                  vehicle_geom_ids, structure_geom_ids) -> None:
         self.vehicle_geom_ids = np.array(sorted(vehicle_geom_ids), dtype=np.int64)
         self.structure_geom_ids = np.array(sorted(structure_geom_ids), dtype=np.int64)
         self.state = np.array([math.inf, math.nan, math.nan, math.nan, -math.inf])
         self.params = np.array([_bounding_radius_m(model, data, body_id, self.vehicle_geom_ids),
-                                math.nan if prior.ceiling_m is None else prior.ceiling_m,
-                                prior.ceiling_m is not None])
-        s = prior.structures
+                                math.nan if geometry.ceiling_m is None else geometry.ceiling_m,
+                                geometry.ceiling_m is not None])
+        s = geometry.structures
         self._solids = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in (
             np.array([x.center_xy_m for x in s], float).reshape(-1, 2),
             np.array([x.half_xy_m for x in s], float).reshape(-1, 2),
@@ -95,7 +95,7 @@ def _max(a, b):
 
 @njit(cache=True)
 def structure_clearance_m(x, y, z, centre_xy, half_xy, cos, sin, centre_z, half_z, cylinder, ceiling, has_ceiling):
-    """`PriorMap.structure_clearance_m` of one point, to the bit (tests/unit/sim/test_clearance.py)."""
+    """`MapGeometry.structure_clearance_m` of one point, to the bit (tests/unit/sim/test_clearance.py)."""
     d = math.inf
     for k in range(centre_xy.shape[0]):
         dx, dy = x - centre_xy[k, 0], y - centre_xy[k, 1]

@@ -134,7 +134,7 @@ class Mission:
         self._body_geom[list(world.foot_geom_ids)] = False
         self._structure_geom = np.zeros(world.model.ngeom, bool)
         self._structure_geom[list(world.structure_geom_ids)] = True
-        self._clearance = StructureClearance(world.model, world.data, world.prior, world.vehicle_body_id,
+        self._clearance = StructureClearance(world.model, world.data, world.geometry, world.vehicle_body_id,
                                              world.vehicle_geom_ids, world.structure_geom_ids) \
             if world.structure_geom_ids else None
         # Views of MjData built once (the bindings build a new array object per access);
@@ -518,7 +518,7 @@ class Mission:
                               "reason": f"rover: {found.reasons[0]}"}
             self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
             return "stuck"
-        route_xy, planned_m = drive_length_m(path, w.prior, sc.rover.stop_distance_m)
+        route_xy, planned_m = drive_length_m(path, self.routes.prior_map, sc.rover.stop_distance_m)  # as planned
         ground_z = w.terrain.heights_at(route_xy) + 0.05
         self.flown_paths.append(np.column_stack([route_xy, ground_z]))
         ctrl = [mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
@@ -784,12 +784,14 @@ class _ControlTap:
 
 
 def plan_mission(scenario: Scenario, world: World):
-    """The routes between every pair of locations on the prior map, the planner's
-    problem priced with them (priors + geometry) and its plan."""
+    """The routes between every pair of locations on the prior map (what the vehicle and the planner
+    know of the world beforehand: `sim.world.geometry.build_prior_map`), the planner's problem priced
+    with them (priors + geometry) and its plan."""
     from planner import solve
     from sim.mission.routes import landing_problem, plan_routes
+    from sim.world.geometry import build_prior_map
 
-    routes = plan_routes(scenario, world.prior)
+    routes = plan_routes(scenario, build_prior_map(scenario, world.geometry))
     problem = landing_problem(scenario, routes)
     p = scenario.planner
     plan = solve(problem, algorithm=p.algorithm, memory_slots=p.memory_slots, time_limit_s=p.time_limit_s)

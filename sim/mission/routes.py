@@ -3,7 +3,8 @@
 Locations: the base (on the ground) and the hover point over every site. A
 route from a to b climbs vertically from a to the cruise floor
 (`mission.cruise_height_m` above the terrain), follows the collision-free
-shortest path through the prior map (`planner.paths`: around or over
+shortest path through the prior map (`sim.world.geometry.build_prior_map`,
+on `planner.paths`' voxel grid: around or over
 structures, under a ceiling, kept `mission.clearance_m` plus the vehicle's
 radius from every structure), and descends vertically onto b. It is flown as
 one smooth trajectory (`controller.trajectory.CornerPath`), checked against
@@ -25,7 +26,7 @@ from planner import LandingProblem
 from planner.paths import PathError, plan_all_pairs
 from sim.world.scenario import Scenario, ScenarioError, SiteConfig
 from sim.mission.rover import GroundRoutes, drive_cost, plan_ground_routes
-from sim.world.geometry import PriorMap, Terrain, build_prior_map, flight_space
+from sim.world.geometry import MapGeometry, Terrain, build_prior_map, flight_space
 from sim.physics.vehicle import ROOT_BODY, VEHICLE_XML
 
 # Paths are planned this much further from structures than the trajectory must
@@ -96,7 +97,7 @@ class RouteTable:
     names: tuple[str, ...]
     points_m: np.ndarray  # (n + 1, 3): base on the ground, then each site's hover point
     routes: dict[tuple[int, int], Route]
-    prior: PriorMap
+    prior_map: MapGeometry
     planning_time_s: float
     ground: GroundRoutes | None = None  # the rover's drives from the goal (None with the rover off)
 
@@ -111,18 +112,18 @@ class RouteTable:
         return fly
 
 
-def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable:
+def plan_routes(scenario: Scenario, prior_map: MapGeometry | None = None) -> RouteTable:
     """All-pairs routes of a scenario, deterministic in the scenario and its seed."""
     t0 = time.perf_counter()
-    prior = prior or build_prior_map(scenario)
+    prior_map = prior_map or build_prior_map(scenario)
     m, w = scenario.mission, scenario.world
-    terrain = prior.terrain
+    terrain = prior_map.terrain
     names = ("base",) + scenario.site_names
     base = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     points = np.array([base] + [hover_point(scenario, terrain, s.xy) for s in scenario.sites])
     keep_m = trajectory_clearance_m(scenario)
     cell_m = w.path_cell_m or (INDOOR_CELL_M if w.ceiling_m is not None else OUTDOOR_CELL_M)
-    space = flight_space(prior, cell_m, m.cruise_height_m, keep_m + PATH_MARGIN_M)
+    space = flight_space(prior_map, cell_m, m.cruise_height_m, keep_m + PATH_MARGIN_M)
     _check_heights(scenario, terrain, points, space.top_m)
     # The cruise floor over each location, a little above the grid's own floor
     # (interpolated between cell centres on hills).
@@ -130,7 +131,7 @@ def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable
     entries = points.copy()
     entries[:, 2] = np.minimum(np.maximum(floor, points[:, 2]), space.top_m)
     for name, p, e in zip(names, points, entries):
-        _check_column(scenario, prior, name, p, e, keep_m)
+        _check_column(scenario, prior_map, name, p, e, keep_m)
     while True:
         try:
             paths = plan_all_pairs(space, entries, names=names)
@@ -140,7 +141,7 @@ def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable
             # wide may close on a coarse grid: look again on a finer one.
             if space.cell_m <= FINEST_CELL_M:
                 raise ScenarioError(f"{scenario.source}: structures: {exc} (on {space.cell_m:g} m cells)") from None
-            space = flight_space(prior, max(FINEST_CELL_M, 0.5 * space.cell_m), m.cruise_height_m,
+            space = flight_space(prior_map, max(FINEST_CELL_M, 0.5 * space.cell_m), m.cruise_height_m,
                                  keep_m + PATH_MARGIN_M)
     limits = path_limits(scenario)
     routes = {}
@@ -151,14 +152,14 @@ def plan_routes(scenario: Scenario, prior: PriorMap | None = None) -> RouteTable
             waypoints = _dedupe(np.vstack([points[a], paths.path(a, b), points[b]]))
             try:
                 trajectory = CornerPath(waypoints, 0.0, 0.0, limits=limits,
-                                        clearance_fn=prior.structure_clearance_m, min_clearance_m=keep_m)
+                                        clearance_fn=prior_map.structure_clearance_m, min_clearance_m=keep_m)
             except TrajectoryError as exc:
                 raise ScenarioError(f"{scenario.source}: route {names[a]} -> {names[b]}: {exc}") from None
             straight = (abs(entries[a, 2] - points[a, 2]) + math.dist(entries[a], entries[b])
                         + abs(entries[b, 2] - points[b, 2]))
             routes[(a, b)] = Route(waypoints, trajectory, straight)
-    ground = plan_ground_routes(scenario, prior)
-    return RouteTable(names, points, routes, prior, time.perf_counter() - t0, ground)
+    ground = plan_ground_routes(scenario, prior_map)
+    return RouteTable(names, points, routes, prior_map, time.perf_counter() - t0, ground)
 
 
 def _dedupe(waypoints: np.ndarray) -> np.ndarray:
@@ -180,18 +181,18 @@ def _check_heights(scenario: Scenario, terrain: Terrain, points: np.ndarray, top
                             f"above {limit}")
 
 
-def _check_column(scenario: Scenario, prior: PriorMap, name: str, point: np.ndarray, entry: np.ndarray,
+def _check_column(scenario: Scenario, prior_map: MapGeometry, name: str, point: np.ndarray, entry: np.ndarray,
                   keep_m: float) -> None:
     """The vertical climb from a location to the cruise floor must be clear of structures."""
     n = max(2, int(math.ceil(abs(entry[2] - point[2]) / COLUMN_STEP_M)) + 1)
     column = point + np.linspace(0.0, 1.0, n)[:, None] * (entry - point)
-    clearance = prior.structure_clearance_m(column)
+    clearance = prior_map.structure_clearance_m(column)
     worst = int(np.argmin(clearance))
     if clearance[worst] >= keep_m:
         return
-    distances = {f"structure {s.name!r}": float(s.signed_distance_m(column[worst])) for s in prior.structures}
-    if prior.ceiling_m is not None:
-        distances["the ceiling"] = prior.ceiling_m - float(column[worst, 2])
+    distances = {f"structure {s.name!r}": float(s.signed_distance_m(column[worst])) for s in prior_map.structures}
+    if prior_map.ceiling_m is not None:
+        distances["the ceiling"] = prior_map.ceiling_m - float(column[worst, 2])
     what = min(distances, key=distances.get)
     raise ScenarioError(f"{scenario.source}: structures: the climb over {name} passes {clearance[worst]:.2f} m "
                         f"from {what} at {column[worst, 2]:.1f} m (needs {keep_m:.2f} m: vehicle radius "

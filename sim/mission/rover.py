@@ -26,7 +26,7 @@ from planner.ground import GroundGrid, drive_paths, ground_index, surface_length
 from planner.paths import PathError, SpaceIndex
 from sim.physics.rover import rover_radius_m
 from sim.world.build import start_xy
-from sim.world.geometry import PriorMap, ground_grid
+from sim.world.geometry import MapGeometry, ground_grid
 from sim.world.scenario import Scenario, ScenarioError
 
 
@@ -47,22 +47,22 @@ class GroundRoutes:
         return self.paths_xy[i] is not None
 
 
-def drive_length_m(path_xy: np.ndarray, prior: PriorMap, stop_distance_m: float) -> tuple[np.ndarray, float]:
+def drive_length_m(path_xy: np.ndarray, prior_map: MapGeometry, stop_distance_m: float) -> tuple[np.ndarray, float]:
     """The part of a path the rover drives (it stops `stop_distance_m` before the end) and its length over
     the terrain."""
     flat = float(np.sum(np.linalg.norm(np.diff(path_xy[:, :2], axis=0), axis=1)))
     driven = truncate_path(path_xy[:, :2], max(flat - stop_distance_m, 0.0))
-    return driven, surface_length_m(driven, prior.terrain.heights_at)
+    return driven, surface_length_m(driven, prior_map.terrain.heights_at)
 
 
-def plan_ground_routes(scenario: Scenario, prior: PriorMap) -> GroundRoutes | None:
+def plan_ground_routes(scenario: Scenario, prior_map: MapGeometry) -> GroundRoutes | None:
     """The rover's drives to every site, or None with the rover off. A site it cannot reach is an input
     error unless `rover.unreachable_penalty` is given."""
     rc = scenario.rover
     if not rc.enabled:
         return None
     t0 = time.perf_counter()
-    grid = ground_grid(prior, rc.path_cell_m, rc.max_slope_deg)
+    grid = ground_grid(prior_map, rc.path_cell_m, rc.max_slope_deg)
     inflation = rover_radius_m() + rc.clearance_m
     index = ground_index(grid, inflation)
     start = start_xy(scenario, grid, inflation)
@@ -74,7 +74,7 @@ def plan_ground_routes(scenario: Scenario, prior: PriorMap) -> GroundRoutes | No
     drive = np.full(len(scenario.sites), np.inf)
     for i, path in enumerate(found.paths_m):
         if path is not None:
-            drive[i] = drive_length_m(path, prior, rc.stop_distance_m)[1]
+            drive[i] = drive_length_m(path, prior_map, rc.stop_distance_m)[1]
         elif rc.unreachable_penalty is None and scenario.sites[i].land2goal_cost is None:
             raise ScenarioError(f"{scenario.source}: sites[{i}]: the rover cannot drive from the goal to "
                                 f"{scenario.sites[i].name!r} ({found.reasons[i]}); give rover.unreachable_penalty "

@@ -9,7 +9,7 @@
   `perception.assess.plot_assessment`.
 
 Inputs are the run's own files (`summary.json`, `telemetry.npz`) plus the
-scenario and its prior map (`sim.world.geometry.PriorMap`: terrain and structures). Matplotlib runs headless (Agg figures, no
+scenario and its world geometry (`sim.world.geometry.MapGeometry`: terrain and structures). Matplotlib runs headless (Agg figures, no
 pyplot state), so plotting is safe from any thread.
 """
 from __future__ import annotations
@@ -122,11 +122,11 @@ def _draw_planned_paths(ax, legs) -> None:
             label = None
 
 
-def top_view_figure(scenario, prior, summary: Mapping[str, Any], telemetry: Mapping[str, np.ndarray] | None):
+def top_view_figure(scenario, geometry, summary: Mapping[str, Any], telemetry: Mapping[str, np.ndarray] | None):
     """The top view as a matplotlib Figure (what `plot_top_view` saves)."""
     fig = _figure(7.5, 6.5)
     ax = fig.add_subplot()
-    terrain = prior.terrain
+    terrain = geometry.terrain
     h = terrain.heights_m
     ny, nx = h.shape
     x0, y0 = terrain.origin_xy_m
@@ -143,8 +143,8 @@ def top_view_figure(scenario, prior, summary: Mapping[str, Any], telemetry: Mapp
     policy = _policy_dict((summary.get("plan") or {}).get("policy"))
     if policy:
         _draw_policy(ax, policy, points)
-    if prior.structures:
-        _draw_structures(fig, ax, prior.structures)
+    if geometry.structures:
+        _draw_structures(fig, ax, geometry.structures)
     _draw_planned_paths(ax, summary.get("legs") or ())
     if telemetry is not None and len(telemetry.get("position_m", ())):
         path = telemetry["position_m"]
@@ -170,9 +170,9 @@ def top_view_figure(scenario, prior, summary: Mapping[str, Any], telemetry: Mapp
     return fig
 
 
-def plot_top_view(path_png: Path, scenario, prior, summary: Mapping[str, Any],
+def plot_top_view(path_png: Path, scenario, geometry, summary: Mapping[str, Any],
                   telemetry: Mapping[str, np.ndarray] | None) -> Path:
-    top_view_figure(scenario, prior, summary, telemetry).savefig(path_png)
+    top_view_figure(scenario, geometry, summary, telemetry).savefig(path_png)
     return path_png
 
 
@@ -232,15 +232,15 @@ def plot_assessments(out_dir: Path, assessments: Mapping[str, tuple[Any, Any]]) 
     return paths
 
 
-def plot_run(out_dir: str | Path, scenario, prior, summary: Mapping[str, Any] | None = None,
+def plot_run(out_dir: str | Path, scenario, geometry, summary: Mapping[str, Any] | None = None,
              assessments: Mapping[str, tuple[Any, Any]] | None = None) -> list[Path]:
     """All plots of one run; reads summary.json (unless given) and telemetry.npz from out_dir.
-    `prior` is the run's `sim.world.geometry.PriorMap` (terrain and structures)."""
+    `geometry` is the run's world geometry (`sim.world.geometry.MapGeometry`: terrain and structures)."""
     out_dir = Path(out_dir)
     if summary is None:
         summary = read_summary(out_dir / SUMMARY_FILE) or {}
     telemetry = load_telemetry(out_dir)
-    paths = [plot_top_view(out_dir / "top_view.png", scenario, prior, summary, telemetry)]
+    paths = [plot_top_view(out_dir / "top_view.png", scenario, geometry, summary, telemetry)]
     if telemetry is not None and len(telemetry["time_s"]):
         paths.append(plot_timeseries(out_dir / "timeseries.png", telemetry, title=scenario.name))
     else:

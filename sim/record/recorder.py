@@ -34,7 +34,7 @@ EVENTS_FILE = "events.jsonl"
 TELEMETRY_FILE = "telemetry.npz"
 SUMMARY_FILE = "summary.json"
 SWEEPS_DIR = "sweeps"          # sweep_<NNN>_<site>.npz, one per lidar sweep, written as each ends
-MAP_FILE = "map.npz"           # the prior map and the site geometry, written at the start
+MAP_FILE = "map.npz"           # the world geometry and the sites, written at the start
 
 
 class RecorderError(ValueError):

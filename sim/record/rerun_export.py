@@ -41,14 +41,14 @@ class ExportError(RunFolderError):
 
 def world_map_arrays(scenario, world) -> dict[str, np.ndarray]:
     """What `map.npz` holds: terrain heights, structure outlines, base, goal and site geometry."""
-    terrain = world.prior.terrain
-    outlines = [s.footprint_outline_xy() for s in world.prior.structures]
+    terrain = world.geometry.terrain
+    outlines = [s.footprint_outline_xy() for s in world.geometry.structures]
     return {
         "terrain_heights_m": np.asarray(terrain.heights_m, np.float32),
         "terrain_origin_xy_m": np.asarray(terrain.origin_xy_m, float),
         "terrain_resolution_m": np.float64(terrain.resolution_m),
-        "structure_names": np.array([s.name for s in world.prior.structures], dtype=str),
-        "structure_z_m": np.array([[s.bottom_z_m, s.top_z_m] for s in world.prior.structures], float).reshape(-1, 2),
+        "structure_names": np.array([s.name for s in world.geometry.structures], dtype=str),
+        "structure_z_m": np.array([[s.bottom_z_m, s.top_z_m] for s in world.geometry.structures], float).reshape(-1, 2),
         "structure_outline_sizes": np.array([len(o) for o in outlines], np.int32),
         "structure_outlines_xy_m": (np.concatenate(outlines) if outlines else np.zeros((0, 2))).astype(float),
         "site_names": np.array([s.name for s in scenario.sites], dtype=str),

@@ -2,11 +2,11 @@
 
 Each world seed gives a random world (hills, a town near the goal, trees and
 sheds scattered), a random survey of it (2-5 m cells, 0.05-0.5 m height
-noise, 0-10 years old: `sim/prior_map.py`), the proposer's sites on that
-survey alone, and the truth generator's verdict on each (`sim/site_truth.py`).
+noise, 0-10 years old: `sim/sites/survey.py`), the proposer's sites on that
+survey alone, and the truth generator's verdict on each (`sim/sites/truth.py`).
 
 "Found clear" is the truth label: the geometric truth of the built site,
-which `sim/world.py` enforces when it builds the contents (a bad site is
+which `sim/world/build.py` enforces when it builds the contents (a bad site is
 redrawn until no landable spot is left), with a `covered` site (a structure
 the survey missed on the landing area) bad. Perception is measured against
 that same label elsewhere (`landsite bench perception`); folding its errors
@@ -26,7 +26,7 @@ from typing import Callable
 
 import numpy as np
 
-from sim.sites.survey import Degradation, PriorRaster, prior_from_scenario
+from sim.sites.survey import Degradation, SurveyMap, survey_from_scenario
 from sim.world.scenario import PlannerConfig, Scenario, StructureConfig, WorldConfig
 from sim.sites.proposal import FEATURES, PGoodModel, ProposalConfig, propose_sites
 from sim.sites.truth import TrueWorld, draw_truths
@@ -41,7 +41,7 @@ BINS = 10
 class GeneratedWorld:
     scenario: Scenario
     truth: TrueWorld
-    prior: PriorRaster
+    survey: SurveyMap
     truth_seed: int
 
 
@@ -86,9 +86,9 @@ def generate_world(seed: int) -> GeneratedWorld:
     truth = TrueWorld.of(scenario)
     degradation = Degradation(cell_m=float(rng.choice([2.0, 3.0, 4.0, 5.0])),
                               height_sigma_m=float(rng.uniform(0.05, 0.5)), age_years=float(rng.uniform(0, 10)))
-    prior = prior_from_scenario(scenario, seed=int(rng.integers(2 ** 31)), degradation=degradation,
+    survey = survey_from_scenario(scenario, seed=int(rng.integers(2 ** 31)), degradation=degradation,
                                 terrain=truth.terrain)
-    return GeneratedWorld(scenario, truth, prior, truth_seed=int(rng.integers(2 ** 31)))
+    return GeneratedWorld(scenario, truth, survey, truth_seed=int(rng.integers(2 ** 31)))
 
 
 @dataclass(frozen=True)
@@ -111,8 +111,8 @@ def collect(seeds, model: PGoodModel, config: ProposalConfig = ProposalConfig(),
             w = generate_world(seed)
             if cache is not None:
                 cache[seed] = w
-        sites = propose_sites(w.prior, w.scenario.base_xy, w.scenario.goal_xy, sites_per_world, config, model)
-        truths = draw_truths(w.truth, [s.xy for s in sites], w.prior.age_years, w.truth_seed)
+        sites = propose_sites(w.survey, w.scenario.base_xy, w.scenario.goal_xy, sites_per_world, config, model)
+        truths = draw_truths(w.truth, [s.xy for s in sites], w.survey.age_years, w.truth_seed)
         records += [SiteRecord(seed, s.p_good, t.clear, t.truth, s.features) for s, t in zip(sites, truths)]
         if progress and (n + 1) % 20 == 0:
             progress(f"{n + 1} worlds, {len(records)} sites")
@@ -146,7 +146,7 @@ def fit_model(seeds=DEV_SEEDS, rounds: int = 3, progress=None) -> tuple[PGoodMod
         beta = fit_logistic(np.array([rec.features for rec in records]), np.array([rec.clear for rec in records]))
         model = PGoodModel(tuple(float(b) for b in beta),
                            f"development world seeds {seeds[0]}-{seeds[-1]} ({len(records)} sites, "
-                           f"{rounds} propose-fit rounds, sim/site_calibration.py)")
+                           f"{rounds} propose-fit rounds, sim/sites/calibration.py)")
         if progress:
             progress(f"round {r + 1}: {len(records)} sites, clear {np.mean([x.clear for x in records]):.3f}")
     return model, records

@@ -1,11 +1,13 @@
-"""`landsite sites propose`: a scenario whose sites come from its prior map.
+"""`landsite sites propose`: a scenario whose sites come from a survey of its world.
 
 The input scenario is the world as it is. The proposer gets only a survey of
-it (`sim/prior_map.py`, or a surface-model file) and picks the sites
-(`sim/site_proposal.py`); the truth generator (`sim/site_truth.py`) then
-says what each holds. The output is the input file, text and comments kept,
-with its `[[sites]]` (and its `[expect]`, which named them) replaced by the
-proposed ones, a comment stating the prior and the truth seed.
+it (`sim/sites/survey.py`, or a surface-model file given with `--prior`) and
+picks the sites (`sim/sites/proposal.py`); the truth generator
+(`sim/sites/truth.py`) then says what each holds. The output is the input
+file, text and comments kept, with its `[[sites]]` (and its `[expect]`, which
+named them) replaced by the proposed ones, a comment stating the survey and
+the truth seed. (The output's comments and the CLI call the survey "the prior
+map", the word of the `--prior` options.)
 
 A proposed site whose landing area a true structure covers (one the survey
 did not show) cannot be written: a scenario refuses it. It is replaced by the
@@ -20,7 +22,7 @@ import textwrap
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from sim.sites.survey import Degradation, PriorError, PriorRaster, prior_from_file, prior_from_scenario
+from sim.sites.survey import Degradation, SurveyError, SurveyMap, survey_from_file, survey_from_scenario
 from sim.world.scenario import Scenario, load_scenario
 from sim.sites.proposal import PGoodModel, ProposalConfig, ProposedSite, load_model, propose_sites
 from sim.sites.truth import SiteTruth, TrueWorld, TruthParams, draw_truths
@@ -34,7 +36,7 @@ _MARK = "# Sites proposed by `landsite sites propose"
 @dataclass(frozen=True)
 class Proposal:
     scenario: Scenario
-    prior: PriorRaster
+    survey: SurveyMap
     sites: tuple[ProposedSite, ...]
     truths: tuple[SiteTruth, ...]
     replaced: tuple[tuple[ProposedSite, SiteTruth], ...]
@@ -42,29 +44,29 @@ class Proposal:
     text: str
 
 
-def make_prior(scenario: Scenario, prior_file: str | None, prior_seed: int, cell_m: float, age_years: float,
-               height_sigma_m: float, relief_m: float | None = None) -> PriorRaster:
-    if prior_file is not None:
-        return prior_from_file(prior_file, scenario.world, age_years, height_sigma_m, relief_m)
-    return prior_from_scenario(scenario, prior_seed,
+def make_survey(scenario: Scenario, survey_file: str | None, survey_seed: int, cell_m: float, age_years: float,
+               height_sigma_m: float, relief_m: float | None = None) -> SurveyMap:
+    if survey_file is not None:
+        return survey_from_file(survey_file, scenario.world, age_years, height_sigma_m, relief_m)
+    return survey_from_scenario(scenario, survey_seed,
                                Degradation(cell_m=cell_m, height_sigma_m=height_sigma_m, age_years=age_years))
 
 
-def propose_scenario(path: str | Path, count: int, prior: PriorRaster | None = None, *, prior_seed: int | None = None,
+def propose_scenario(path: str | Path, count: int, survey: SurveyMap | None = None, *, survey_seed: int | None = None,
                      truth_seed: int | None = None, config: ProposalConfig | None = None,
                      model: PGoodModel | None = None, out_path: str | Path | None = None,
                      degradation: Degradation = Degradation()) -> Proposal:
     """Propose `count` sites for the scenario file at `path`; the text of the new scenario is validated."""
     path = Path(path)
     scenario = load_scenario(path)
-    prior_seed = scenario.seed if prior_seed is None else prior_seed
+    survey_seed = scenario.seed if survey_seed is None else survey_seed
     truth_seed = scenario.seed if truth_seed is None else truth_seed
-    if prior is None:
-        prior = prior_from_scenario(scenario, prior_seed, degradation)
+    if survey is None:
+        survey = survey_from_scenario(scenario, survey_seed, degradation)
     config = replace(config or ProposalConfig(), pad_radius_m=scenario.world.pad_radius_m)
-    candidates = propose_sites(prior, scenario.base_xy, scenario.goal_xy, count + RESERVE, config,
+    candidates = propose_sites(survey, scenario.base_xy, scenario.goal_xy, count + RESERVE, config,
                                model or load_model())
-    truths = draw_truths(TrueWorld.of(scenario), [c.xy for c in candidates], prior.age_years, truth_seed)
+    truths = draw_truths(TrueWorld.of(scenario), [c.xy for c in candidates], survey.age_years, truth_seed)
     kept, replaced = [], []
     for c, t in zip(candidates, truths):
         if t.truth == "covered":
@@ -74,23 +76,24 @@ def propose_scenario(path: str | Path, count: int, prior: PriorRaster | None = N
         if len(kept) < count:
             kept.append((replace(c, name=f"site{len(kept) + 1}"), t))
     if not kept:
-        raise PriorError(f"{path}: the prior map has no room for a site (pad_radius_m "
+        raise SurveyError(f"{path}: the prior map has no room for a site (pad_radius_m "
                           f"{scenario.world.pad_radius_m}, slope <= {config.max_slope_deg} deg)")
-    text = scenario_text(path, out_path, prior, kept, replaced, truth_seed, count)
-    proposal = Proposal(scenario, prior, tuple(s for s, _ in kept), tuple(t for _, t in kept), tuple(replaced),
+    text = scenario_text(path, out_path, survey, kept, replaced, truth_seed, count)
+    proposal = Proposal(scenario, survey, tuple(s for s, _ in kept), tuple(t for _, t in kept), tuple(replaced),
                         truth_seed, text)
     _validate(proposal, path, out_path)
     return proposal
 
 
-def scenario_text(path: Path, out_path, prior: PriorRaster, kept, replaced, truth_seed: int, count: int) -> str:
+def scenario_text(path: Path, out_path, survey: SurveyMap, kept, replaced, truth_seed: int, count: int) -> str:
     lines = strip_tables(path.read_text(encoding="utf-8"), ("sites", "expect"))
     lines = _rebase_heightmap(lines, path, out_path)
     out = "\n".join(lines).rstrip() + "\n\n"
     header = [f"{_MARK} {path.name} --count {count}`",
-              *textwrap.wrap(f"from the prior map alone: {prior.source}.", 98),
-              "p_good: sim/site_proposal.py with sim/site_model.toml; land2goal: planner.land2goal_factor x distance.",
-              f"truth: drawn by sim/site_truth.py (TruthParams defaults), truth seed {truth_seed}.",
+              *textwrap.wrap(f"from the prior map alone: {survey.source}.", 98),
+              "p_good: sim/sites/proposal.py with sim/sites/site_model.toml; land2goal: planner.land2goal_factor x "
+              "distance.",
+              f"truth: drawn by sim/sites/truth.py (TruthParams defaults), truth seed {truth_seed}.",
               "The input's [[sites]] and [expect] were replaced (the expectation named the old sites)."]
     out += "".join((line if line.startswith("#") else f"# {line}") + "\n" for line in header)
     for c, t in replaced:
@@ -164,7 +167,7 @@ def _validate(proposal: Proposal, path: Path, out_path) -> None:
 
 
 def plot_proposal(proposal: Proposal, path: str | Path) -> None:
-    """The prior map (its heights, its built cells), the true structures (so what it
+    """The survey (its heights, its built cells), the true structures (so what it
     missed or moved shows), the base, the goal and the proposed sites with p_good:
     the whole map, and a close-up of the sites and the goal."""
     import matplotlib
@@ -177,14 +180,14 @@ def plot_proposal(proposal: Proposal, path: str | Path) -> None:
     from sim.sites.survey import world_only
     from sim.world.geometry import build_structures, build_terrain
 
-    prior, sc = proposal.prior, proposal.scenario
-    xs, ys = prior.grid_xy_m()
-    half = prior.cell_m / 2
+    survey, sc = proposal.survey, proposal.scenario
+    xs, ys = survey.grid_xy_m()
+    half = survey.cell_m / 2
     extent = (xs[0] - half, xs[-1] + half, ys[0] - half, ys[-1] + half)
     # Heights as colour, lightly shaded: the survey's noise would dominate a plain hillshade.
-    rgb = LightSource(azdeg=315, altdeg=45).shade(prior.heights_m, cmap=plt.get_cmap("summer"), blend_mode="soft",
-                                                 vert_exag=0.3, dx=prior.cell_m, dy=prior.cell_m)
-    built = np.ma.masked_where(~prior.built, np.ones_like(prior.heights_m))
+    rgb = LightSource(azdeg=315, altdeg=45).shade(survey.heights_m, cmap=plt.get_cmap("summer"), blend_mode="soft",
+                                                 vert_exag=0.3, dx=survey.cell_m, dy=survey.cell_m)
+    built = np.ma.masked_where(~survey.built, np.ones_like(survey.heights_m))
     world = world_only(sc)
     outlines = [s.footprint_outline_xy() for s in build_structures(world, build_terrain(world))]
     pts = np.array([s.xy for s in proposal.sites] + [sc.goal_xy])
@@ -216,7 +219,7 @@ def plot_proposal(proposal: Proposal, path: str | Path) -> None:
     axes[0].plot([], [], "o", mfc="none", color="lime", label="proposed site, truth clear")
     axes[0].plot([], [], "o", mfc="none", color="magenta", label="proposed site, truth bad")
     axes[0].legend(loc="lower right", fontsize=7, framealpha=0.85)
-    fig.suptitle(f"{sc.name}: {len(proposal.sites)} sites from the prior map\n{prior.source}", fontsize=10)
+    fig.suptitle(f"{sc.name}: {len(proposal.sites)} sites from the prior map\n{survey.source}", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)

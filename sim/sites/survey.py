@@ -1,8 +1,13 @@
-"""The prior map the site proposer works on: coarse, noisy and outdated.
+"""The surveyed map the site proposer works on: coarse, noisy and outdated.
+
+Not the prior map the vehicle and the planner fly with (that is
+`sim.world.geometry.build_prior_map`): this is the coarse survey a site
+proposer gets before any candidate site exists. (The `sites propose` options
+that set it are `--prior-*`, the CLI's word for it.)
 
 The scenario describes the world as it is (terrain, every structure). A real
 vehicle does not get that: it gets a survey made some years ago at a few
-metres per cell. `prior_from_scenario` makes such a survey from a scenario
+metres per cell. `survey_from_scenario` makes such a survey from a scenario
 and a seed, with the world's defects a survey has:
 
 - ground heights as block means over 2-5 m cells, plus Gaussian height noise;
@@ -10,11 +15,11 @@ and a seed, with the world's defects a survey has:
 - structures built since the survey missing, some moved (rebuilt, badly
   registered), and some shown that have been demolished since (ghosts).
 
-`prior_from_file` reads a digital surface model instead (.npy in metres, or a
+`survey_from_file` reads a digital surface model instead (.npy in metres, or a
 grey .png scaled to a stated relief) covering the scenario's map, and finds
 the built cells as the ones standing well above the local ground.
 
-The proposer (`sim/site_proposal.py`) reads only a `PriorRaster`. How the
+The proposer (`sim/sites/proposal.py`) reads only a `SurveyMap`. How the
 survey was degraded (`Degradation`) is a fact of the world, never shown to it;
 only the survey's metadata (cell size, age, stated height accuracy) are, as a
 map product states them.
@@ -29,7 +34,7 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from sim.world.scenario import Scenario, ScenarioError, WorldConfig
+from sim.world.scenario import Scenario, WorldConfig
 from sim.world.geometry import Structure, Terrain, build_structures, build_terrain
 
 # A structure whose footprint is smaller than this is "small": trees, masts, sheds.
@@ -43,18 +48,18 @@ GROUND_WINDOW_M = 30.0
 BLOCK_SAMPLES = 3
 
 
-class PriorError(ValueError):
-    """A prior map file or setting that cannot be used (an input error: exit 2)."""
+class SurveyError(ValueError):
+    """A survey file or setting that cannot be used (an input error: exit 2)."""
 
     input_error = True
 
 
 @dataclass(frozen=True)
-class PriorRaster:
+class SurveyMap:
     """What the proposer knows: ground heights and built cells on a coarse grid.
 
     Cell (iy, ix) is centred at origin + (ix, iy) * cell_m; the grid covers the
-    scenario's map. `structures` are the prior's own (possibly moved or ghost)
+    scenario's map. `structures` are the survey's own (possibly moved or ghost)
     structures when it has vectors (none from a surface-model file); the
     proposer uses `built`, the pictures draw `structures`.
     """
@@ -94,7 +99,7 @@ class Degradation:
                              ("moved_per_year", 0.0, 10.0), ("ghosts_per_hectare_year", 0.0, 10.0)):
             v = getattr(self, name)
             if not (math.isfinite(v) and lo <= v <= hi):
-                raise PriorError(f"prior.{name}: {v} is outside [{lo}, {hi}]")
+                raise SurveyError(f"prior.{name}: {v} is outside [{lo}, {hi}]")
 
 
 def world_only(scenario: Scenario) -> Scenario:
@@ -102,7 +107,7 @@ def world_only(scenario: Scenario) -> Scenario:
     return dataclasses.replace(scenario, sites=(), expect=None)
 
 
-def prior_grid(world: WorldConfig, cell_m: float) -> tuple[tuple[float, float], float, tuple[int, int]]:
+def survey_grid(world: WorldConfig, cell_m: float) -> tuple[tuple[float, float], float, tuple[int, int]]:
     """Origin (centre of cell 0, 0), cell size and (ny, nx) of a grid of about `cell_m` covering the map."""
     nx = max(2, int(round(world.size_m[0] / cell_m)))
     ny = max(2, int(round(world.size_m[1] / cell_m)))
@@ -112,7 +117,7 @@ def prior_grid(world: WorldConfig, cell_m: float) -> tuple[tuple[float, float], 
 
 
 def block_mean_heights(terrain: Terrain, origin, cell_m: float, shape) -> np.ndarray:
-    """Mean true height over each prior cell (BLOCK_SAMPLES^2 bilinear samples): what a survey averages."""
+    """Mean true height over each survey cell (BLOCK_SAMPLES^2 bilinear samples): what a survey averages."""
     ny, nx = shape
     k = BLOCK_SAMPLES
     sub = (np.arange(k) + 0.5) / k - 0.5
@@ -170,26 +175,26 @@ def rasterise_built(structures, origin, cell_m: float, shape) -> np.ndarray:
     return built
 
 
-def prior_from_scenario(scenario: Scenario, seed: int, degradation: Degradation = Degradation(),
-                        terrain: Terrain | None = None) -> PriorRaster:
+def survey_from_scenario(scenario: Scenario, seed: int, degradation: Degradation = Degradation(),
+                        terrain: Terrain | None = None) -> SurveyMap:
     """A survey of the scenario's world, degraded per `degradation`, seeded by `seed` alone."""
     world = world_only(scenario)
     terrain = terrain or build_terrain(world)
     rng = np.random.default_rng([seed, 0x9A1])
-    origin, cell, shape = prior_grid(scenario.world, degradation.cell_m)
+    origin, cell, shape = survey_grid(scenario.world, degradation.cell_m)
     heights = block_mean_heights(terrain, origin, cell, shape)
     if degradation.height_sigma_m > 0:
         heights = heights + rng.normal(0.0, degradation.height_sigma_m, shape)
     structures = degrade_structures(build_structures(world, terrain), scenario.world, degradation, rng)
     built = rasterise_built(structures, origin, cell, shape)
-    return PriorRaster(heights, built, origin, cell, scenario.world.size_m, degradation.age_years,
+    return SurveyMap(heights, built, origin, cell, scenario.world.size_m, degradation.age_years,
                        degradation.height_sigma_m, structures,
                        source=f"a survey of {scenario.source} (seed {seed}, {cell:.2f} m cells, "
                               f"{degradation.height_sigma_m:g} m height noise, {degradation.age_years:g} years old)")
 
 
-def prior_from_file(path: str | Path, world: WorldConfig, age_years: float, height_sigma_m: float,
-                    relief_m: float | None = None) -> PriorRaster:
+def survey_from_file(path: str | Path, world: WorldConfig, age_years: float, height_sigma_m: float,
+                    relief_m: float | None = None) -> SurveyMap:
     """A surface model covering the map: .npy in metres, or a grey .png scaled 0..max -> 0..relief_m.
 
     Row 0 is the map's north edge (as `world.heightmap`); cells are square, the
@@ -201,28 +206,28 @@ def prior_from_file(path: str | Path, world: WorldConfig, age_years: float, heig
         try:
             dsm = np.load(path, allow_pickle=False).astype(float)
         except (OSError, ValueError) as exc:
-            raise PriorError(f"{path}: cannot read as a numpy array ({exc})") from None
+            raise SurveyError(f"{path}: cannot read as a numpy array ({exc})") from None
     elif path.suffix == ".png":
         if relief_m is None:
-            raise PriorError(f"{path}: a .png prior needs --prior-relief-m (metres of its largest grey level)")
+            raise SurveyError(f"{path}: a .png prior needs --prior-relief-m (metres of its largest grey level)")
         import cv2
 
         dsm = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
         if dsm is None:
-            raise PriorError(f"{path}: cannot read image")
+            raise SurveyError(f"{path}: cannot read image")
         dsm = dsm.astype(float)
         dsm = (dsm - dsm.min()) * (relief_m / dsm.max() if dsm.max() > dsm.min() else 0.0)
     else:
-        raise PriorError(f"{path}: expected a .npy or .png surface model")
+        raise SurveyError(f"{path}: expected a .npy or .png surface model")
     if dsm.ndim != 2 or min(dsm.shape) < 4 or not np.all(np.isfinite(dsm)):
-        raise PriorError(f"{path}: must be a finite 2-D grid of at least 4 x 4")
+        raise SurveyError(f"{path}: must be a finite 2-D grid of at least 4 x 4")
     for name, v in (("age_years", age_years), ("height_sigma_m", height_sigma_m)):
         if not (math.isfinite(v) and v >= 0):
-            raise PriorError(f"{path}: prior {name} must be a finite number >= 0, got {v}")
+            raise SurveyError(f"{path}: prior {name} must be a finite number >= 0, got {v}")
     ny, nx = dsm.shape
     cell_x, cell_y = world.size_m[0] / nx, world.size_m[1] / ny
     if abs(cell_x - cell_y) > 0.02 * cell_x:
-        raise PriorError(f"{path}: {nx} x {ny} cells over a {world.size_m[0]:g} x {world.size_m[1]:g} m map "
+        raise SurveyError(f"{path}: {nx} x {ny} cells over a {world.size_m[0]:g} x {world.size_m[1]:g} m map "
                          f"are not square ({cell_x:.3f} x {cell_y:.3f} m)")
     dsm = dsm[::-1]  # row 0 north -> iy grows northwards, as the proposer's grid
     window = max(3, int(round(GROUND_WINDOW_M / cell_x)) | 1)
@@ -230,7 +235,7 @@ def prior_from_file(path: str | Path, world: WorldConfig, age_years: float, heig
     built = dsm - ground > BUILT_HEIGHT_M
     heights = np.where(built, ground, dsm)
     hx, hy = world.half_extent_m
-    return PriorRaster(heights, built, (-hx + 0.5 * cell_x, -hy + 0.5 * cell_y), float(cell_x), world.size_m,
+    return SurveyMap(heights, built, (-hx + 0.5 * cell_x, -hy + 0.5 * cell_y), float(cell_x), world.size_m,
                        float(age_years), float(height_sigma_m), (),
                        source=f"{path} ({nx} x {ny} cells of {cell_x:.2f} m, {age_years:g} years old)")
 

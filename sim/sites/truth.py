@@ -1,6 +1,6 @@
 """What is really at a proposed site: the truth generator.
 
-The proposer guesses `p_good` from the prior map; this module decides, from
+The proposer guesses `p_good` from the survey; this module decides, from
 the world itself, what a site holds. It depends on the same kind of features
 as the proposer but measured on the truth (the true terrain at the world's
 resolution, every true structure including the trees and new buildings the
@@ -16,8 +16,8 @@ A site is clear with probability exp(-H), H the sum of hazards:
 - rough: grows with the true terrain roughness over the landing area.
 
 A bad site's kind is drawn in proportion to its hazards, its parameters
-harsh enough that `sim/world.py` can build it unlandable. A site whose
-landing area a true structure covers (one the prior did not show, or showed
+harsh enough that `sim/world/build.py` can build it unlandable. A site whose
+landing area a true structure covers (one the survey did not show, or showed
 elsewhere) cannot exist in a scenario file: it is `covered`, always bad.
 """
 from __future__ import annotations

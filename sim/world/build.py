@@ -1,17 +1,17 @@
 """The mission world, composed with `mujoco.MjSpec` from a scenario.
 
-Terrain: the scenario's prior height grid as height-field tiles (a tile's ray
-cost grows with its own z range, so the map is cut into tiles), level pads
-at the base and the sites (`sim/terrain.py`); on hills and heightmap worlds
-each tile wears its piece of a texture baked from the heights
-(`sim/terrain_texture.py`: hillshade, height tint, contours), flat worlds a
-checker. Structures of the prior map:
-boxes and cylinders in geomgroup `STRUCTURE_GROUP`, named `structure_<name>`;
+Terrain: the world geometry's height grid (`sim/world/geometry.py`) as
+height-field tiles (a tile's ray cost grows with its own z range, so the map
+is cut into tiles), level pads at the base and the sites; on hills and
+heightmap worlds each tile wears its piece of a texture baked from the
+heights (`sim/world/texture.py`: hillshade, height tint, contours), flat
+worlds a checker. Structures of the world geometry: boxes and cylinders in geomgroup `STRUCTURE_GROUP`, named `structure_<name>`;
 an indoor ceiling is a slab in `CEILING_GROUP`, which collides and reflects
 the lidar but which the video's cameras do not draw (it would hide the
 vehicle). The vehicle: `models/quadrotor.xml`
 as the root of the spec (names unprefixed). Site contents per the scenario's truth:
-`sim/obstacles.py`. Markers (site rings, base pad, goal flag) are visual
+`sim/world/contents.py`. The ground robot (`sim/physics/rover.py`) waits at
+the goal, or the free point nearest it (`start_xy`). Markers (site rings, base pad, goal flag) are visual
 only: geomgroup 4, contype = conaffinity = 0, so they neither collide nor
 return lidar hits. Cameras: `chase` (tracks the vehicle) and `overview`.
 
@@ -28,8 +28,8 @@ import numpy as np
 
 from sim.world.scenario import Scenario, ScenarioError
 from planner.ground import GroundGrid
-from sim.world.geometry import (CEILING_THICKNESS_M, PriorMap, Structure, Terrain, blocked_pads, build_prior_map,
-                                ground_grid)
+from sim.world.geometry import (CEILING_THICKNESS_M, MapGeometry, Structure, Terrain, blocked_pads,
+                                build_world_geometry, ground_grid)
 from sim.world.texture import TerrainTexture, bake_terrain_texture
 from sim.physics.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 
@@ -46,10 +46,11 @@ _SITE_COLOURS = ((0.95, 0.75, 0.1), (0.2, 0.6, 0.95), (0.85, 0.3, 0.85),
 
 @dataclass
 class World:
-    """A compiled mission world. `site_ground_m[i]` is the centre of site i's pad on the ground."""
+    """A compiled mission world: `geometry` is what it was built from (the world geometry).
+    `site_ground_m[i]` is the centre of site i's pad on the ground."""
 
     scenario: Scenario
-    prior: PriorMap
+    geometry: MapGeometry
     model: mujoco.MjModel
     data: mujoco.MjData
     base_ground_m: np.ndarray
@@ -65,7 +66,7 @@ class World:
 
     @property
     def terrain(self) -> Terrain:
-        return self.prior.terrain
+        return self.geometry.terrain
 
     def height_at(self, xy) -> float:
         return self.terrain.height_at(xy)
@@ -111,9 +112,9 @@ class World:
         return buf.tobytes()
 
 
-def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
-    prior = prior or build_prior_map(scenario)
-    terrain = prior.terrain
+def build_world(scenario: Scenario, geometry: MapGeometry | None = None) -> World:
+    geometry = geometry or build_world_geometry(scenario)
+    terrain = geometry.terrain
     # The vehicle file is the root of the spec, so every vehicle name, default
     # class, option and keyframe stays exactly as authored (what attaching
     # with an empty prefix would give, without its save-ambiguity warning).
@@ -125,14 +126,14 @@ def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
     _add_visual_assets(spec)
     _add_atmosphere(spec, scenario)
     _add_terrain(spec, terrain, scenario)
-    _add_structures(spec, prior, scenario)
+    _add_structures(spec, geometry, scenario)
 
     base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
     _add_site_contents(spec, scenario, site_ground)
     _add_markers(spec, scenario, terrain, base_ground, site_ground)
-    _add_rover(spec, scenario, prior)
-    _add_cameras(spec, scenario, prior)
+    _add_rover(spec, scenario, geometry)
+    _add_cameras(spec, scenario, geometry)
 
     model = spec.compile()
     data = mujoco.MjData(model)
@@ -142,7 +143,7 @@ def build_world(scenario: Scenario, prior: PriorMap | None = None) -> World:
     prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
     structure_geoms = frozenset(g for g in range(model.ngeom) if model.geom(g).name.startswith(STRUCTURE_PREFIX)
                                 or model.geom(g).name == CEILING_NAME)
-    world = World(scenario, prior, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
+    world = World(scenario, geometry, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
                   Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2), structure_geoms)
     world.rover_body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "rover/rover")
     world.reset()
@@ -245,13 +246,13 @@ def _add_atmosphere(spec: mujoco.MjSpec, scenario: Scenario) -> None:
         spec.visual.map.fogstart, spec.visual.map.fogend = min(25.0 / extent, 0.5), 1.5
 
 
-def _add_structures(spec: mujoco.MjSpec, prior: PriorMap, scenario: Scenario) -> None:
-    for s in prior.structures:
+def _add_structures(spec: mujoco.MjSpec, geometry: MapGeometry, scenario: Scenario) -> None:
+    for s in geometry.structures:
         _structure_geom(spec.worldbody, s)
-    if prior.ceiling_m is not None:
+    if geometry.ceiling_m is not None:
         hx, hy = scenario.world.half_extent_m
         spec.worldbody.add_geom(name=CEILING_NAME, type=mujoco.mjtGeom.mjGEOM_BOX,
-                                pos=[0.0, 0.0, prior.ceiling_m + 0.5 * CEILING_THICKNESS_M],
+                                pos=[0.0, 0.0, geometry.ceiling_m + 0.5 * CEILING_THICKNESS_M],
                                 size=[hx, hy, 0.5 * CEILING_THICKNESS_M], material="ceiling", group=CEILING_GROUP)
 
 
@@ -354,7 +355,7 @@ def _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, seed_
     return f"{key}: {what}"
 
 
-def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None:
+def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, geometry: MapGeometry) -> None:
     """models/rover.xml, standing at the goal (or the free point nearest it) facing the map centre,
     names prefixed `rover/`. Its geoms are in the vehicle group 3: the lidar does not see it, the
     video draws it."""
@@ -363,8 +364,8 @@ def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None
     from sim.physics.rover import ROVER_BODY, ROVER_PREFIX, ROVER_XML, WHEEL_RADIUS_M  # loads its drive's kernel
 
     rover = mujoco.MjSpec.from_file(str(ROVER_XML))
-    terrain = prior.terrain
-    goal = rover_start_xy(scenario, prior)
+    terrain = geometry.terrain
+    goal = rover_start_xy(scenario, geometry)
     yaw = math.atan2(-goal[1], -goal[0]) if np.linalg.norm(goal) > 1e-6 else 0.0
     quat = np.zeros(4)
     mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), yaw)
@@ -389,8 +390,8 @@ START_PAD_MARGIN_M = 1.0
 
 def start_xy(scenario: Scenario, grid: GroundGrid, inflation_m: float) -> np.ndarray:
     """The goal where the rover fits there, else the nearest grid cell where it does (a goal at a door).
-    It waits off every landing area: a site's contents are not on the prior map, and it must not start
-    inside them."""
+    It waits off every landing area: a site's contents are on no map of the geometry, and it must not
+    start inside them."""
     from scipy import ndimage
 
     from sim.physics.rover import rover_radius_m
@@ -415,12 +416,12 @@ def start_xy(scenario: Scenario, grid: GroundGrid, inflation_m: float) -> np.nda
     return xy[k]
 
 
-def rover_start_xy(scenario: Scenario, prior: PriorMap) -> np.ndarray:
-    """Where the world places the rover (`start_xy` on the scenario's own grid)."""
+def rover_start_xy(scenario: Scenario, geometry: MapGeometry) -> np.ndarray:
+    """Where the world places the rover (`start_xy` on the world geometry's grid)."""
     from sim.physics.rover import rover_radius_m
 
     rc = scenario.rover
-    return start_xy(scenario, ground_grid(prior, rc.path_cell_m, rc.max_slope_deg), rover_radius_m() + rc.clearance_m)
+    return start_xy(scenario, ground_grid(geometry, rc.path_cell_m, rc.max_slope_deg), rover_radius_m() + rc.clearance_m)
 
 
 def _marker_geom(body, **kw):
@@ -467,7 +468,7 @@ def _look_at_quat(eye, target) -> list[float]:
     return quat.tolist()
 
 
-def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> None:
+def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, geometry: MapGeometry) -> None:
     heading = np.asarray(scenario.goal_xy, float) - np.asarray(scenario.base_xy, float)
     heading = heading / (np.linalg.norm(heading) or 1.0)
     chase_offset = np.array([-3.5 * heading[0], -3.5 * heading[1], 1.8])
@@ -475,7 +476,7 @@ def _add_cameras(spec: mujoco.MjSpec, scenario: Scenario, prior: PriorMap) -> No
                                        pos=chase_offset.tolist(), quat=_look_at_quat(chase_offset, [0, 0, 0]),
                                        fovy=60.0)
     hx, hy = scenario.world.half_extent_m
-    top = max([float(prior.terrain.heights_m.max())] + [s.top_z_m for s in prior.structures])
+    top = max([float(geometry.terrain.heights_m.max())] + [s.top_z_m for s in geometry.structures])
     eye = np.array([0.0, -1.25 * hy, top + 1.1 * max(hx, hy)])
     spec.worldbody.add_camera(name="overview", mode=mujoco.mjtCamLight.mjCAMLIGHT_FIXED,
                               pos=eye.tolist(), quat=_look_at_quat(eye, [0.0, -0.1 * hy, 0.0]), fovy=55.0)

@@ -1,17 +1,27 @@
-"""The prior map: terrain heights and the structures standing on them.
+"""Map geometry: terrain heights, the structures standing on them, an indoor world's ceiling.
 
-Both the world builder (what MuJoCo simulates) and the flight-path planner
-(what the vehicle knows beforehand) are made from this one description, so
-the map the planner plans on is the map the vehicle flies in. Everything is a
-pure function of the scenario and its seed.
+Two maps are made of it, and each has its own name:
+
+- the world geometry (`build_world_geometry`, `World.geometry`): exactly what
+  the world builder composes and MuJoCo simulates;
+- the prior map (`build_prior_map`): what the vehicle and the planner know
+  beforehand; flight routes and the rover's drives are planned on it. Every
+  structure of a scenario is on it today, so it is the world geometry itself;
+  a prior map that lacks structures or still shows torn-down ones is where
+  they will part (CONTRACTS.md section 11).
+
+The site proposer's coarse, outdated survey is another thing again
+(`sim/sites/survey.py`). Everything here is a pure function of the scenario
+and its seed.
 
 - `Terrain`: a height grid, with level pads at the base and the sites where
   the ground is not already level there (overlapping pads levelled together).
 - `Structure`: a box (buildings, walls, with yaw) or a vertical cylinder
   (trees, masts, silos) from its lowest ground point to its top, with its
-  signed distance for clearance checks.
-- `PriorMap`: terrain + structures + the ceiling of an indoor world, and its
-  rasterisation into `planner.paths.FlightSpace`.
+  signed distance for clearance checks (footprints: `sim/world/shapes.py`).
+- `MapGeometry`: terrain + structures + the ceiling, with distances to the
+  solids; `flight_space` and `ground_grid` rasterise a map for
+  `planner.paths` (flight in 3D) and `planner.ground` (the rover in 2D).
 """
 from __future__ import annotations
 
@@ -244,12 +254,14 @@ def _structure(cfg: StructureConfig, terrain: Terrain) -> Structure:
 
 
 # --------------------------------------------------------------------------
-# The prior map as the planner sees it
+# A map's geometry: the world's, and the prior map
 # --------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
-class PriorMap:
+class MapGeometry:
+    """Terrain, structures and ceiling of one map (the world geometry or the prior map)."""
+
     terrain: Terrain
     structures: tuple[Structure, ...]
     ceiling_m: float | None
@@ -292,22 +304,30 @@ class PriorMap:
         return d
 
 
-def build_prior_map(scenario: Scenario, terrain: Terrain | None = None) -> PriorMap:
+def build_world_geometry(scenario: Scenario, terrain: Terrain | None = None) -> MapGeometry:
+    """The world geometry: exactly what the world builder composes and MuJoCo simulates."""
     terrain = terrain or build_terrain(scenario)
-    return PriorMap(terrain, build_structures(scenario, terrain), scenario.world.ceiling_m)
+    return MapGeometry(terrain, build_structures(scenario, terrain), scenario.world.ceiling_m)
 
 
-def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflation_m: float) -> FlightSpace:
-    """The prior map on a voxel grid over the whole map: terrain and structures
+def build_prior_map(scenario: Scenario, world_geometry: MapGeometry | None = None) -> MapGeometry:
+    """The prior map the vehicle and the planner start from (routes, the rover's drives). Every
+    structure of the scenario is on it, so today it is the world geometry itself (`world_geometry`
+    when given, else built); where it may lack a structure or show a torn-down one, it is made here."""
+    return world_geometry or build_world_geometry(scenario)
+
+
+def flight_space(geometry: MapGeometry, cell_m: float, floor_height_m: float, inflation_m: float) -> FlightSpace:
+    """A map on a voxel grid over the whole map (the planner's flight space): terrain and structures
     occupied, the cruise floor `floor_height_m` above the terrain, the top at the
     ceiling (less the inflation) or above the tallest structure."""
-    X, Y, ground = prior.terrain.resampled(cell_m)
+    X, Y, ground = geometry.terrain.resampled(cell_m)
     floor = ground + floor_height_m
-    if prior.ceiling_m is not None:
-        top = prior.ceiling_m - inflation_m
-        z_max = prior.ceiling_m
+    if geometry.ceiling_m is not None:
+        top = geometry.ceiling_m - inflation_m
+        z_max = geometry.ceiling_m
     else:
-        tallest = max((s.top_z_m for s in prior.structures), default=0.0)
+        tallest = max((s.top_z_m for s in geometry.structures), default=0.0)
         top = max(float(floor.max()), tallest + inflation_m) + SKY_MARGIN_M
         z_max = top + inflation_m
     z = np.arange(0.0, z_max + cell_m, cell_m)
@@ -316,7 +336,7 @@ def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflatio
     # A cell is occupied when the solid comes within half a cell of its centre, so a
     # wall thinner than a cell still closes the cells it passes through.
     reach = 0.5 * cell_m
-    for s in prior.structures:
+    for s in geometry.structures:
         near = s.footprint_distance_m(np.stack([X, Y], axis=-1)) <= reach
         if not near.any():
             continue
@@ -326,13 +346,13 @@ def flight_space(prior: PriorMap, cell_m: float, floor_height_m: float, inflatio
                        floor_m=floor, top_m=float(top), inflation_m=float(inflation_m))
 
 
-def ground_grid(prior: PriorMap, cell_m: float, max_slope_deg: float) -> GroundGrid:
-    """The prior map as the rover sees it: structures (cells within half a cell of a footprint, so a thin
+def ground_grid(geometry: MapGeometry, cell_m: float, max_slope_deg: float) -> GroundGrid:
+    """A map as the rover sees it (its 2-D grid): structures (cells within half a cell of a footprint, so a thin
     wall closes its cells) and terrain too steep to climb."""
-    X, Y, heights = prior.terrain.resampled(cell_m)
+    X, Y, heights = geometry.terrain.resampled(cell_m)
     blocked = steep_cells(heights, cell_m, max_slope_deg)
     xy = np.stack([X, Y], axis=-1)
-    for s in prior.structures:
+    for s in geometry.structures:
         blocked |= s.footprint_distance_m(xy) <= 0.5 * cell_m
     return GroundGrid(blocked, heights, (float(X[0, 0]), float(Y[0, 0])), float(cell_m))
 

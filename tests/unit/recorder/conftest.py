@@ -8,7 +8,7 @@ import pytest
 
 from sim.record.recorder import Recorder
 from sim.world.scenario import load_scenario
-from sim.world.geometry import build_prior_map
+from sim.world.geometry import build_world_geometry
 
 DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 
@@ -17,7 +17,7 @@ DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 def demo_scenario():
     """The demo scenario and its prior map."""
     scenario = load_scenario(DEMO)
-    return scenario, build_prior_map(scenario)
+    return scenario, build_world_geometry(scenario)
 
 
 def scripted_flight(rec: Recorder, scenario, terrain, until_s: float = 40.0) -> None:

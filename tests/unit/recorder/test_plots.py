@@ -71,13 +71,13 @@ def test_assessment_maps_are_plotted_per_site(tmp_path, demo_scenario):
 def _structures_and_legs(prior):
     """The demo's prior map with a box and a taller cylinder added, and two flown legs that
     go around the box (paths the straight policy arrows do not follow)."""
-    from sim.world.geometry import PriorMap, Structure
+    from sim.world.geometry import MapGeometry, Structure
 
     hangar = Structure("hangar", "box", (4.0, 2.0), (6.0, 2.0), 0.4, 0.5, 6.5)
     silo = Structure("silo", "cylinder", (-30.0, 30.0), (3.0, 3.0), 0.0, 0.2, 12.2)
     legs = [{"from": "base", "to": "site1", "waypoints_m": [[-12, -8, 6], [-6, 8, 6], [10, 12, 6], [24, 22, 6]]},
             {"from": "site1", "to": "site2", "waypoints_m": [[24, 22, 6], [30, 30, 6], [18, 36, 6]]}]
-    return PriorMap(prior.terrain, (hangar, silo), None), legs
+    return MapGeometry(prior.terrain, (hangar, silo), None), legs
 
 
 def test_top_view_shows_structures_shaded_by_height_and_dashed_planned_paths(tmp_path, finished_run,

@@ -10,14 +10,14 @@ import pytest
 
 from sim.mission.clearance import EXACT_CLEARANCE_WITHIN_M, StructureClearance, structure_clearance_m
 from sim.world.scenario import load_scenario
-from sim.world.geometry import build_prior_map
+from sim.world.geometry import build_world_geometry
 
 ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.mark.parametrize("name", ["paper_indoor", "town_block", "trees_over_hills", "long_wall"])
 def test_compiled_distance_field_is_the_prior_maps_to_the_bit(name):
-    prior = build_prior_map(load_scenario(ROOT / "scenarios" / "regression" / f"{name}.toml"))
+    prior = build_world_geometry(load_scenario(ROOT / "scenarios" / "regression" / f"{name}.toml"))
     s = prior.structures
     args = (np.array([x.center_xy_m for x in s], float).reshape(-1, 2),
             np.array([x.half_xy_m for x in s], float).reshape(-1, 2),
@@ -39,7 +39,7 @@ def test_clearance_is_geom_to_geom_near_a_structure():
     """A wall beside a long thin 'airframe' across it with a tip toward it: far off, the bounding-sphere
     distance; within EXACT_CLEARANCE_WITHIN_M, the nearest geom pair's mj_geomDistance (larger than the
     sphere's here); moving off keeps the minimum."""
-    from sim.world.geometry import PriorMap, Structure
+    from sim.world.geometry import MapGeometry, Structure
 
     xml = """<mujoco><worldbody>
       <geom name="wall" type="box" pos="0 0 1" size="0.5 0.5 1"/>
@@ -51,7 +51,7 @@ def test_clearance_is_geom_to_geom_near_a_structure():
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    prior = PriorMap(terrain=None, structures=(Structure("wall", "box", (0.0, 0.0), (0.5, 0.5), 0.0, 0.0, 2.0),),
+    prior = MapGeometry(terrain=None, structures=(Structure("wall", "box", (0.0, 0.0), (0.5, 0.5), 0.0, 0.0, 2.0),),
                      ceiling_m=None)
     ids = [model.geom("beam").id, model.geom("tip").id]
     clearance = StructureClearance(model, data, prior, model.body("vehicle").id, ids, [model.geom("wall").id])

@@ -79,7 +79,7 @@ def test_a_wall_between_is_gone_around_or_over_and_kept_clear_of(raw):
     assert route.length_m > around > straight
     samples = np.array([route.trajectory.sample(t).position_m
                         for t in np.linspace(route.trajectory.start_time_s, route.trajectory.end_time_s, 2000)])
-    assert routes.prior.structure_clearance_m(samples).min() >= trajectory_clearance_m(sc) - 0.02
+    assert routes.prior_map.structure_clearance_m(samples).min() >= trajectory_clearance_m(sc) - 0.02
     # a low wall is overflown instead
     raw["structures"][0]["size_m"] = [0.4, 60, 3]
     low = plan_routes(parse_scenario(raw)).route(0, 1)
@@ -125,7 +125,7 @@ def test_an_enclosed_site_has_no_route(raw):
 def test_hover_point(raw):
     sc = parse_scenario(raw)
     routes = plan_routes(sc)
-    assert np.allclose(routes.points_m[1], hover_point(sc, routes.prior.terrain, sc.sites[0].xy))
+    assert np.allclose(routes.points_m[1], hover_point(sc, routes.prior_map.terrain, sc.sites[0].xy))
 
 
 def test_a_doorway_too_narrow_for_coarse_cells_is_found_on_finer_ones(raw):
@@ -138,7 +138,7 @@ def test_a_doorway_too_narrow_for_coarse_cells_is_found_on_finer_ones(raw):
                          {"name": "north", "shape": "box", "xy": [0, 13.25], "size_m": [0.3, 23.5, 4]}]
     sc = parse_scenario(raw)
     routes = plan_routes(sc)
-    coarse = flight_space(routes.prior, 1.0, 2.0, trajectory_clearance_m(sc) + PATH_MARGIN_M)
+    coarse = flight_space(routes.prior_map, 1.0, 2.0, trajectory_clearance_m(sc) + PATH_MARGIN_M)
     with pytest.raises(PathError, match="no free path"):  # the doorway is closed on 1 m cells
         plan_all_pairs(coarse, np.column_stack([routes.points_m[:, :2], np.full(3, 2.0 + FLOOR_MARGIN_M)]))
     route = routes.route(0, 1)
@@ -146,4 +146,4 @@ def test_a_doorway_too_narrow_for_coarse_cells_is_found_on_finer_ones(raw):
     assert abs(crossing[1]) < 1.5 - trajectory_clearance_m(sc) + 0.05
     samples = np.array([route.trajectory.sample(t).position_m
                         for t in np.linspace(route.trajectory.start_time_s, route.trajectory.end_time_s, 3000)])
-    assert routes.prior.structure_clearance_m(samples).min() >= trajectory_clearance_m(sc) - 0.02
+    assert routes.prior_map.structure_clearance_m(samples).min() >= trajectory_clearance_m(sc) - 0.02

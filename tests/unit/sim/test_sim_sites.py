@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from sim.cli.main import main
-from sim.sites.survey import (Degradation, PriorError, PriorRaster, plane_fit_moments, prior_from_file,
-                           prior_from_scenario)
+from sim.sites.survey import (Degradation, SurveyError, SurveyMap, plane_fit_moments, survey_from_file,
+                           survey_from_scenario)
 from sim.world.scenario import WorldConfig, load_scenario, parse_scenario
 from sim.sites.calibration import expected_calibration_error, fit_logistic
 from sim.sites.proposal import ProposalConfig, load_model, model_features, propose_sites
@@ -28,49 +28,49 @@ def test_prior_is_coarse_noisy_and_misses_small_structures(raw):
     raw["world"].update(terrain="hills", relief_m=4.0)
     sc = trees_and_hall(raw)
     d = Degradation(cell_m=3.0, height_sigma_m=0.3, age_years=0.0)
-    prior = prior_from_scenario(sc, seed=5, degradation=d)
-    assert prior.cell_m == pytest.approx(3.0) and prior.heights_m.shape == (40, 40)
-    exact = prior_from_scenario(sc, seed=5, degradation=Degradation(cell_m=3.0, height_sigma_m=0.0, age_years=0.0))
-    noise = prior.heights_m - exact.heights_m
+    survey = survey_from_scenario(sc, seed=5, degradation=d)
+    assert survey.cell_m == pytest.approx(3.0) and survey.heights_m.shape == (40, 40)
+    exact = survey_from_scenario(sc, seed=5, degradation=Degradation(cell_m=3.0, height_sigma_m=0.0, age_years=0.0))
+    noise = survey.heights_m - exact.heights_m
     assert 0.25 < noise.std() < 0.35
-    names = [s.name for s in prior.structures]
+    names = [s.name for s in survey.structures]
     assert "hall" in names  # not small, not old: kept where it is
     assert sum(n.startswith("tree") for n in names) <= 6  # 70 % of the trees missing, 10 of them
-    hall = next(s for s in prior.structures if s.name == "hall")
+    hall = next(s for s in survey.structures if s.name == "hall")
     assert hall.center_xy_m == (0.0, 0.0)
-    assert prior.built[20, 20] and not prior.built[2, 2]
-    again = prior_from_scenario(sc, seed=5, degradation=d)
-    other = prior_from_scenario(sc, seed=6, degradation=d)
-    assert np.array_equal(prior.heights_m, again.heights_m) and not np.allclose(prior.heights_m, other.heights_m)
+    assert survey.built[20, 20] and not survey.built[2, 2]
+    again = survey_from_scenario(sc, seed=5, degradation=d)
+    other = survey_from_scenario(sc, seed=6, degradation=d)
+    assert np.array_equal(survey.heights_m, again.heights_m) and not np.allclose(survey.heights_m, other.heights_m)
 
 
 def test_an_old_prior_moves_and_invents_structures(raw):
     sc = trees_and_hall(raw)
     old = Degradation(age_years=40.0, moved_per_year=0.5, ghosts_per_hectare_year=0.05, small_missing_prob=0.0,
                       new_per_year=0.0)
-    prior = prior_from_scenario(sc, seed=1, degradation=old)
+    survey = survey_from_scenario(sc, seed=1, degradation=old)
     true_xy = {c.name: c.xy for c in sc.structures}
-    moved = [s for s in prior.structures if s.name in true_xy and math.dist(s.center_xy_m, true_xy[s.name]) >= 1.0]
+    moved = [s for s in survey.structures if s.name in true_xy and math.dist(s.center_xy_m, true_xy[s.name]) >= 1.0]
     assert len(moved) >= 9
-    assert any(s.name.startswith("ghost") for s in prior.structures)
+    assert any(s.name.startswith("ghost") for s in survey.structures)
 
 
 def test_surface_model_file_gives_ground_and_built_cells(tmp_path):
     dsm = np.zeros((100, 100))
     dsm[10:20, 60:80] = 12.0  # a building in the north-east (row 0 is north)
     np.save(tmp_path / "dsm.npy", dsm)
-    prior = prior_from_file(tmp_path / "dsm.npy", WorldConfig(size_m=(200.0, 200.0)), 3.0, 0.1)
-    assert prior.cell_m == pytest.approx(2.0)
-    xs, ys = prior.grid_xy_m()
-    iy, ix = np.nonzero(prior.built)
+    survey = survey_from_file(tmp_path / "dsm.npy", WorldConfig(size_m=(200.0, 200.0)), 3.0, 0.1)
+    assert survey.cell_m == pytest.approx(2.0)
+    xs, ys = survey.grid_xy_m()
+    iy, ix = np.nonzero(survey.built)
     assert set(np.round(ys[iy])) <= set(np.round(ys[(ys > 58) & (ys < 82)]))
     assert xs[ix].min() > 18 and xs[ix].max() < 62 and len(iy) == 200
-    assert np.all(prior.heights_m == 0.0)  # built cells carry the ground, not the roof
-    with pytest.raises(PriorError, match="not square"):
-        prior_from_file(tmp_path / "dsm.npy", WorldConfig(size_m=(200.0, 100.0)), 3.0, 0.1)
+    assert np.all(survey.heights_m == 0.0)  # built cells carry the ground, not the roof
+    with pytest.raises(SurveyError, match="not square"):
+        survey_from_file(tmp_path / "dsm.npy", WorldConfig(size_m=(200.0, 100.0)), 3.0, 0.1)
     (tmp_path / "dsm.png").write_bytes(b"")
-    with pytest.raises(PriorError, match="prior-relief-m"):
-        prior_from_file(tmp_path / "dsm.png", WorldConfig(size_m=(200.0, 200.0)), 3.0, 0.1)
+    with pytest.raises(SurveyError, match="prior-relief-m"):
+        survey_from_file(tmp_path / "dsm.png", WorldConfig(size_m=(200.0, 200.0)), 3.0, 0.1)
 
 
 def test_plane_fit_slope_and_roughness():
@@ -87,7 +87,7 @@ def test_plane_fit_slope_and_roughness():
 def flat_prior(size=200.0, cell=2.0, built=None, heights=None, age=2.0, sigma=0.1):
     n = int(size / cell)
     h = np.zeros((n, n)) if heights is None else heights
-    return PriorRaster(h, np.zeros((n, n), bool) if built is None else built, (-size / 2 + cell / 2,) * 2, cell,
+    return SurveyMap(h, np.zeros((n, n), bool) if built is None else built, (-size / 2 + cell / 2,) * 2, cell,
                        (size, size), age, sigma)
 
 
@@ -97,9 +97,9 @@ def test_proposed_sites_keep_the_limits():
     built[45:55, 45:55] = True  # a 20 m block at the centre
     heights = np.zeros((n, n))
     heights[:, :30] = np.arange(30)[::-1] * 2.0 * math.tan(math.radians(20))  # a steep slope on the west
-    prior = flat_prior(built=built, heights=heights)
+    survey = flat_prior(built=built, heights=heights)
     cfg = ProposalConfig()
-    sites = propose_sites(prior, (-80.0, -80.0), (0.0, 25.0), 15, cfg)
+    sites = propose_sites(survey, (-80.0, -80.0), (0.0, 25.0), 15, cfg)
     assert len(sites) == 15
     xy = np.array([s.xy for s in sites])
     d = np.hypot(*(xy[:, None] - xy[None]).transpose(2, 0, 1))

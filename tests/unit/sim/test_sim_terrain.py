@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from sim.world.scenario import parse_scenario
-from sim.world.geometry import build_prior_map, build_terrain, flight_space
+from sim.world.geometry import build_world_geometry, build_terrain, flight_space
 
 
 def pad_ring(terrain, xy, radius_m):
@@ -72,7 +72,7 @@ def test_structures_stand_on_the_lowest_ground_under_them(raw):
     raw["world"].update(terrain="hills", relief_m=6.0)
     raw["structures"] = [{"name": "hall", "shape": "box", "xy": [0, 0], "size_m": [20, 6, 5], "yaw_deg": 90},
                          {"name": "mast", "shape": "cylinder", "xy": [-20, 20], "radius_m": 0.5, "height_m": 15}]
-    prior = build_prior_map(parse_scenario(raw))
+    prior = build_world_geometry(parse_scenario(raw))
     hall, mast = prior.structures
     outline = hall.footprint_outline_xy()
     # yawed 90 deg: 20 m along y, 6 m along x
@@ -85,7 +85,7 @@ def test_structures_stand_on_the_lowest_ground_under_them(raw):
 def test_signed_distance_of_box_and_cylinder(raw):
     raw["structures"] = [{"name": "b", "shape": "box", "xy": [0, 0], "size_m": [4, 2, 3], "yaw_deg": 90},
                          {"name": "c", "shape": "cylinder", "xy": [20, 0], "radius_m": 1.0, "height_m": 4}]
-    prior = build_prior_map(parse_scenario(raw))
+    prior = build_world_geometry(parse_scenario(raw))
     box, cyl = prior.structures
     points = np.array([[0.0, 0.0, 1.5], [3.0, 0.0, 1.0], [0.0, 5.0, 1.0], [0.0, 0.0, 7.0], [4.0, 6.0, 1.0],
                        [22.0, 0.0, 2.0], [20.0, 0.0, 6.0]])
@@ -100,7 +100,7 @@ def test_signed_distance_of_box_and_cylinder(raw):
 def test_flight_space_closes_a_wall_thinner_than_a_cell(raw):
     raw["structures"] = [{"name": "wall", "shape": "box", "xy": [0.3, 0], "size_m": [0.2, 40, 6]}]
     raw["world"]["path_cell_m"] = 1.0
-    prior = build_prior_map(parse_scenario(raw))
+    prior = build_world_geometry(parse_scenario(raw))
     space = flight_space(prior, cell_m=1.0, floor_height_m=8.0, inflation_m=0.9)
     x0, y0, _ = space.origin_m
     iy = int(round((0.0 - y0) / space.cell_m))

@@ -110,13 +110,13 @@ def test_declared_rough_site_is_decisively_rough(raw):
 
     from perception.assess import AssessConfig
     from sim.world import contents
-    from sim.world.geometry import build_prior_map
+    from sim.world.geometry import build_world_geometry
     from sim.physics.vehicle import VEHICLE_XML
     from sim.world.build import _decisive_draw
 
     def terrain_ground(sc, i):
         xy = sc.sites[i].xy
-        return (float(xy[0]), float(xy[1])), float(build_prior_map(sc).terrain.height_at(xy))
+        return (float(xy[0]), float(xy[1])), float(build_world_geometry(sc).terrain.height_at(xy))
 
     raw["sites"][0].update(truth="rough", rubble_m=0.05)
     with pytest.raises(ScenarioError, match=r"sites\[0\]\.rubble_m: 0\.05 is not decisively bad") as err:
