@@ -1,8 +1,8 @@
 """`landsite bench perception`: the generated perception suite, measured and scored.
 
 The suite itself (site generator, sweeps, labels, the physical touchdown
-check and the scoring) is `sim/perception_suite.py`; this module parses
-the command line and prints. Exit 1 when a seed misses a target: decided
+check and the scoring) is `sim/experiments/perception_suite.py`; this module
+parses the command line and prints. Exit 1 when a seed misses a target: decided
 sites under 98 % correct, any critical false landable, any unsafe touchdown,
 0.2 s per site or more.
 """
@@ -50,7 +50,7 @@ def parse_seeds(text: str) -> list[int]:
 
 def bench(args) -> int:
     from perception import PerceptionError
-    from sim.experiments.perception_suite import combine, run_suite
+    from sim.experiments.perception_suite import combine, run_seeds
 
     if args.cases < 1:
         raise PerceptionError(f"--cases: must be >= 1, got {args.cases}")
@@ -59,24 +59,12 @@ def bench(args) -> int:
     if args.seed is not None and args.seed < 0:
         raise PerceptionError(f"--seed: must be >= 0, got {args.seed}")
     seeds = parse_seeds(args.seeds) if args.seeds is not None else [args.seed or 0]
-    plot_dir = None
-    if args.plots:
-        plot_dir = Path(args.plots)
-        try:
-            plot_dir.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise PerceptionError(f"--plots: cannot make {plot_dir}: {exc.strerror}") from None
 
-    summaries = {}
-    for seed in seeds:
-        def progress(done: int, total: int, seed=seed) -> None:
-            if done % 20 == 0 or done == total:
-                print(f"  perception suite seed {seed}: {done}/{total} sites", file=sys.stderr, flush=True)
+    def progress(seed: int, done: int, total: int) -> None:
+        if done % 20 == 0 or done == total:
+            print(f"  perception suite seed {seed}: {done}/{total} sites", file=sys.stderr, flush=True)
 
-        seed_dir = plot_dir / f"seed{seed}" if plot_dir is not None and len(seeds) > 1 else plot_dir
-        if seed_dir is not None:
-            seed_dir.mkdir(parents=True, exist_ok=True)
-        summaries[seed] = run_suite(args.cases, seed, seed_dir, progress).summary()
+    summaries = run_seeds(args.cases, seeds, Path(args.plots) if args.plots else None, progress)
     if args.seeds is None:
         s = summaries[seeds[0]]
         if args.json:

@@ -1,4 +1,4 @@
-"""`landsite campaign SPEC.toml --out DIR`: many missions in parallel (the work is in sim/campaign.py)."""
+"""`landsite campaign SPEC.toml --out DIR`: many missions in parallel (the work is in sim/experiments/campaign.py)."""
 from __future__ import annotations
 
 import argparse

@@ -1,4 +1,4 @@
-"""`landsite export DIR --rerun [FILE.rrd]`: a run folder as a Rerun recording (work in sim/export_rerun.py)."""
+"""`landsite export DIR --rerun [FILE.rrd]`: a run folder as a Rerun recording (work in sim/record/rerun_export.py)."""
 from __future__ import annotations
 
 import argparse

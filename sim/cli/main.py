@@ -1,7 +1,7 @@
 """The `landsite` command line.
 
-Each subcommand lives in its own module under `sim/commands/` exposing
-`register(subparsers)`; `bench` targets live in `sim/commands/bench_<name>.py`
+Each subcommand lives in its own module under `sim/cli/` exposing
+`register(subparsers)`; `bench` targets live in `sim/cli/bench_<name>.py`
 exposing `register(bench_subparsers)`. Every handler returns an exit status.
 
 Bad input is any exception carrying `input_error = True` (each package

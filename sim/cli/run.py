@@ -1,4 +1,4 @@
-"""`landsite run SCENARIO.toml`: fly one mission and write its output folder."""
+"""`landsite run SCENARIO.toml`: fly one mission and write its output folder (work in sim/mission/run.py)."""
 from __future__ import annotations
 
 import argparse
@@ -34,33 +34,6 @@ def register(subparsers) -> None:
     p.set_defaults(handler=run)
 
 
-def preflight_warnings(scenario) -> list[str]:
-    """Settings that will make the run pointless, found before the world is built."""
-    from sim.mission.coverage import predict_coverage
-
-    prediction = predict_coverage(scenario)
-    return [] if prediction.decidable else [prediction.warning(scenario)]
-
-
-def plan_warnings(scenario, problem, plan) -> list[str]:
-    """What the plan's numbers do not promise: PPCP without clear preferences, capped memory."""
-    lines = []
-    violations = problem.clear_preference_violations()
-    if violations:
-        j, i = violations[0]
-        evaluated = plan.evaluated_cost if plan.evaluated_cost is not None else float("nan")
-        lines.append(
-            f"{scenario.source}: clear preferences do not hold ({len(violations)} pair(s), e.g. returning to base "
-            f"from {problem.names[j]} costs {problem.return2base_cost[j]:.1f}, less than landing at "
-            f"{problem.names[i]} instead): PPCP's estimate (expected_cost {plan.expected_cost:.1f}) may differ "
-            f"from its tree's exact cost (evaluated_cost {evaluated:.1f}) and its optimality guarantee is void; "
-            f"raise planner.return2base_penalty (docs/scenarios.md)")
-    if plan.algorithm == "ppcp" and scenario.planner.memory_slots > plan.memory_slots:
-        lines.append(f"{scenario.source}: planner.memory_slots {scenario.planner.memory_slots} capped at "
-                     f"{plan.memory_slots}, the number of sites")
-    return lines
-
-
 def progress_printer(stream=None):
     """A one-line progress callback when `stream` (default stderr) is a terminal, else None."""
     stream = stream or sys.stderr
@@ -80,47 +53,24 @@ def progress_printer(stream=None):
 def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from sim.mission.executive import Mission, plan_mission
-    from sim.record.rerun_export import world_map_arrays
-    from sim.record.recorder import MAP_FILE, Recorder, make_output_folder
+    from sim.mission.run import fly_to_folder, plot_flown
+    from sim.record.recorder import make_output_folder
     from sim.world.scenario import load_scenario, parse_set_options
-    from sim.mission.warmup import warm_up_controller, warm_up_lidar, warm_up_mission, warm_up_perception, warm_up_planner
-    from sim.world.build import build_world
 
     scenario = load_scenario(args.scenario, overrides=parse_set_options(args.set), seed=args.seed)
     # Before the world is built: a folder that cannot be made should fail in a second, not after it.
     out = make_output_folder(args.out if args.out else Path("runs") / scenario.name)
-    for line in preflight_warnings(scenario):
-        print(f"landsite: warning: {line}", file=sys.stderr)
-    world = build_world(scenario)
-    # Compiling (first run of a checkout) or loading the numba kernels is not planning: timed apart.
-    kernel_load_s = (warm_up_planner(scenario.planner.algorithm) + warm_up_controller() + warm_up_lidar()
-                     + warm_up_perception() + warm_up_mission())
-    problem, plan, routes = plan_mission(scenario, world)
-    for line in plan_warnings(scenario, problem, plan):
-        print(f"landsite: warning: {line}", file=sys.stderr)
-    video = None
-    if args.video:
-        from sim.record.video import VideoConfig
-
-        video = VideoConfig.from_options(args.video_size, args.fps)
-    progress = progress_printer()
-    with Recorder(out, world.model, video=video,
-                  run_info={"scenario": scenario.name, "seed": scenario.seed, "source": scenario.source,
-                            "kernel_load_s": kernel_load_s}) as rec:
-        rec.save_arrays(MAP_FILE, **world_map_arrays(scenario, world))  # for `landsite export --rerun`
-        mission = Mission(scenario, world, problem, plan, routes, recorder=rec, progress=progress)
-        summary = mission.run()
-        rec.finish(summary)
-    if progress is not None:
+    flown = fly_to_folder(scenario, out, video=args.video, video_size=args.video_size, fps=args.fps,
+                          warn=lambda line: print(f"landsite: warning: {line}", file=sys.stderr),
+                          progress=progress_printer)
+    summary, plan, kernel_load_s = flown.summary, flown.plan, flown.kernel_load_s
+    if flown.progress_shown:
         sys.stderr.write("\n")
     if summary["outcome"] == "aborted":
         print(f"landsite: interrupted; partial run in {out}", file=sys.stderr)
         return EXIT_INTERRUPTED
     if args.plots:
-        from sim.record.plots import plot_run
-
-        plot_run(out, scenario, world.geometry, summary, assessments=mission.assessments)
+        plot_flown(out, flown)
     print(f"{scenario.name}: {summary['outcome']}"
           + (f" at {summary['landed_site']}" if summary["landed_site"] else "")
           + f"; visited {' -> '.join(summary['visited']) or 'none'}; cost {summary['actual_cost']:.1f} "

@@ -35,7 +35,7 @@ def register(subparsers) -> None:
                                                                           "(default 4 x pad_radius_m)")
     p.add_argument("--reach-m", type=positive_float, default=40.0, help="goal preference length (default 40 m)")
     p.add_argument("--sense-cost", type=float, default=20.0, help="sense_cost of every site (default 20)")
-    p.add_argument("--model", type=Path, default=None, help="p_good model file (default sim/site_model.toml)")
+    p.add_argument("--model", type=Path, default=None, help="p_good model file (default sim/sites/site_model.toml)")
     p.add_argument("--plot", type=Path, default=None, metavar="PNG", help="draw the prior map and the sites")
     p.add_argument("--json", action="store_true", help="print the sites as one JSON object")
     p.set_defaults(handler=run_propose)
@@ -44,42 +44,30 @@ def register(subparsers) -> None:
                        description="Propose sites on generated worlds' surveys, draw their truths, and compare "
                                    "p_good with the fraction found clear on held-out world seeds. --fit first "
                                    "refits the p_good model on the development seeds and writes it.")
-    c.add_argument("--fit", action="store_true", help="refit sim/site_model.toml on the development seeds first")
+    c.add_argument("--fit", action="store_true", help="refit sim/sites/site_model.toml on the development seeds first")
     c.add_argument("--worlds", type=positive_int, default=200, help="held-out worlds (default 200, 15 sites each)")
     c.add_argument("--dev-worlds", type=positive_int, default=120, help="development worlds for --fit (default 120)")
     c.add_argument("--plot", type=Path, default=Path("runs/sites/reliability.png"), metavar="PNG",
                    help="reliability diagram (default runs/sites/reliability.png)")
-    c.add_argument("--model", type=Path, default=None, help="p_good model file (default sim/site_model.toml)")
+    c.add_argument("--model", type=Path, default=None, help="p_good model file (default sim/sites/site_model.toml)")
     c.add_argument("--json", action="store_true", help="print one JSON object")
     c.set_defaults(handler=run_calibrate)
 
 
 def run_propose(args: argparse.Namespace) -> int:
-    from sim.world.scenario import load_scenario
     from sim.sites.proposal import MODEL_PATH, ProposalConfig, load_model
-    from sim.sites.scenario import make_survey, plot_proposal, propose_scenario
+    from sim.sites.scenario import make_survey, proposal_json, proposal_rows, propose_to_files
+    from sim.world.scenario import load_scenario
 
     scenario = load_scenario(args.scenario)
     survey = make_survey(scenario, args.prior, scenario.seed if args.prior_seed is None else args.prior_seed,
                          args.prior_cell_m, args.prior_age_years, args.prior_sigma_m, args.prior_relief_m)
     config = ProposalConfig(spacing_m=args.spacing_m, reach_m=args.reach_m, sense_cost=args.sense_cost)
-    proposal = propose_scenario(args.scenario, args.count, survey, truth_seed=args.truth_seed, config=config,
-                                model=load_model(args.model or MODEL_PATH), out_path=args.out)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(proposal.text, encoding="utf-8")
-    if args.plot is not None:
-        args.plot.parent.mkdir(parents=True, exist_ok=True)
-        plot_proposal(proposal, args.plot)
-    rows = [{"name": s.name, "xy": list(s.xy), "p_good": s.p_good, "land_cost": s.land_cost,
-             "slope_deg": round(s.slope_deg, 2), "roughness_m": round(s.roughness_m, 3),
-             "structure_clearance_m": round(min(s.structure_clearance_m, 1e6), 1),
-             "goal_distance_m": round(s.goal_distance_m, 1), "truth": t.truth}
-            for s, t in zip(proposal.sites, proposal.truths)]
+    proposal = propose_to_files(args.scenario, args.count, survey, truth_seed=args.truth_seed, config=config,
+                                model=load_model(args.model or MODEL_PATH), out=args.out, plot=args.plot)
+    rows = proposal_rows(proposal)
     if args.json:
-        print(json.dumps({"scenario": args.scenario, "prior": proposal.survey.source, "truth_seed": proposal.truth_seed,
-                          "sites": rows, "replaced": [{"xy": list(c.xy), "covered_by": t.covered_by}
-                                                      for c, t in proposal.replaced]}))
+        print(json.dumps(proposal_json(args.scenario, proposal, rows)))
     elif args.out is None:
         sys.stdout.write(proposal.text)
     else:
@@ -99,39 +87,19 @@ def run_propose(args: argparse.Namespace) -> int:
 
 
 def run_calibrate(args: argparse.Namespace) -> int:
-    from sim.sites import calibration as cal
-    from sim.sites.proposal import MODEL_PATH, load_model, write_model
+    from sim.sites.calibration import BINS, calibrate
 
     def progress(message: str) -> None:
         print(message, file=sys.stderr, flush=True)
 
-    model_path = args.model or MODEL_PATH
-    if args.fit:
-        dev = range(cal.DEV_SEEDS.start, cal.DEV_SEEDS.start + args.dev_worlds)
-        model, dev_records = cal.fit_model(dev, progress=progress)
-        dev_rel = cal.reliability(dev_records)
-        write_model(model, model_path, note=f"Development ECE {dev_rel.ece:.4f} on {dev_rel.sites} sites.")
-        progress(f"wrote {model_path}: development ECE {dev_rel.ece:.4f} over {dev_rel.sites} sites")
-    model = load_model(model_path)
-    held = range(cal.HELD_OUT_SEEDS.start, cal.HELD_OUT_SEEDS.start + args.worlds)
-    records = cal.collect(held, model, progress=progress)
-    rel = cal.reliability(records)
-    args.plot.parent.mkdir(parents=True, exist_ok=True)
-    cal.plot_reliability(rel, args.plot, f"held-out world seeds {held.start}-{held.stop - 1}")
-    result = {"held_out_seeds": [held.start, held.stop - 1], "sites": rel.sites, "worlds": rel.worlds,
-              "ece": round(rel.ece, 4), "ece_sampling_floor": round(rel.ece_floor, 4),
-              "mean_p_good": round(rel.mean_p_good, 4), "clear_fraction": round(rel.clear_fraction, 4),
-              "truths": rel.truths, "model_fitted_on": model.fitted_on, "plot": str(args.plot),
-              "bins": [{"from": round(a, 2), "to": round(b, 2), "sites": n,
-                        "mean_p_good": None if n == 0 else round(p, 4), "clear": None if n == 0 else round(y, 4)}
-                       for a, b, n, p, y in zip(rel.bin_edges[:-1], rel.bin_edges[1:], rel.bin_count,
-                                                rel.bin_mean_p, rel.bin_clear)]}
+    result, rel, held = calibrate(args.worlds, args.plot, args.model, fit=args.fit, dev_worlds=args.dev_worlds,
+                                  progress=progress)
     if args.json:
         print(json.dumps(result))
     else:
         print(f"held-out worlds {held.start}-{held.stop - 1}: {rel.sites} proposed sites, mean p_good "
               f"{rel.mean_p_good:.3f}, found clear {rel.clear_fraction:.3f}")
-        print(f"expected calibration error {rel.ece:.4f} ({cal.BINS} bins; a perfectly calibrated model would "
+        print(f"expected calibration error {rel.ece:.4f} ({BINS} bins; a perfectly calibrated model would "
               f"show {rel.ece_floor:.4f} from sampling alone)")
         print(f"{'p_good bin':<12}{'sites':>7}{'mean p':>8}{'clear':>8}")
         for b in result["bins"]:

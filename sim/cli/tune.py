@@ -1,18 +1,15 @@
 """`landsite tune step|track|auto|sweep`: real MuJoCo step responses, path tracking, gain search, frequency response.
 
-Thin: the experiments live in `sim/tuning.py` (closed-loop MuJoCo runs), the
-metrics, checks, search and plots in `controller/tuning.py`; this module
-parses, prints and writes.
+Thin: the experiments live in `sim/experiments/tuning.py` (closed-loop MuJoCo runs), the metrics, checks,
+search and plots in `controller/tuning.py`; this module parses and prints.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 
-# Re-exported: the experiment functions and names scripts and tests import from here.
-from sim.experiments.tuning import AXES, LOOPS, TuneError, step_response, track  # noqa: F401
+from sim.experiments.tuning import LOOPS, TuneError
 
 DEFAULT_AXIS = {"position": "x", "velocity": "x", "attitude": "roll", "rate": "roll"}
 
@@ -114,17 +111,7 @@ def _axis(loop: str, axis: str | None) -> str:
     return axis if axis is not None else DEFAULT_AXIS[loop]
 
 
-def _check_window(window: float | None) -> None:
-    if window is not None and not (math.isfinite(window) and window > 0):
-        raise TuneError(f"--window must be a positive number of seconds, got {window}")
-
-
 # --- step -----------------------------------------------------------------------
-def _step_out(res) -> dict:
-    return {"loop": res.loop, "axis": res.axis, "unit": res.unit,
-            "amplitude": float(res.setpoint[-1] - res.setpoint[0]), **res.metrics.to_dict()}
-
-
 def _compare_sets(args) -> list[tuple[str, dict, str | None]]:
     """(label, overrides, gains file) for each --compare file and --compare-set group."""
     from controller.gains import parse_assignments
@@ -139,24 +126,13 @@ def _compare_sets(args) -> list[tuple[str, dict, str | None]]:
 
 
 def _cmd_step(args) -> int:
-    from controller.tuning import StepTrace, plot_steps
+    from sim.experiments.tuning import check_window, tune_step
 
-    _check_window(args.window)
+    check_window(args.window)
     axis = _axis(args.loop, args.axis)
     gains = _gains(args)
     comparisons = [(label, _gains(args, extra, path)) for label, extra, path in _compare_sets(args)]
-    res = step_response(args.loop, axis, args.amplitude, gains, args.window)
-    window = res.metrics.window_s  # every compared set is measured over the same span
-    out = _step_out(res)
-    runs = [("base", res)] + [(label, step_response(args.loop, axis, args.amplitude, g, window))
-                              for label, g in comparisons]
-    if comparisons:
-        out["compare"] = [{"label": label, **r.metrics.to_dict()} for label, r in runs[1:]]
-    if args.plot:
-        traces = [StepTrace(label, r.t_s, r.setpoint, r.response, r.altitude_m, r.metrics) for label, r in runs]
-        plot_steps(args.plot, traces, f"{res.loop} {res.axis}", res.unit,
-                   title=None if not comparisons else f"{res.loop} {res.axis} step, {len(runs)} gain sets")
-        out["plot"] = args.plot
+    out, runs = tune_step(args.loop, axis, args.amplitude, gains, args.window, comparisons, args.plot)
     text = [_step_text(out)]
     for label, r in runs[1:]:
         text.append(f"  vs {label}: " + _step_line(r.metrics, r.unit))
@@ -192,116 +168,42 @@ def _step_text(o: dict) -> str:
 
 # --- track ----------------------------------------------------------------------
 def _cmd_track(args) -> int:
-    import numpy as np
+    from sim.experiments.tuning import check_periods, check_track, tune_track
 
-    from controller.tuning import plot_track
-    from sim.experiments.tuning import make_path, path_feasibility
-
-    if not (math.isfinite(args.periods) and args.periods > 0):
-        raise TuneError(f"--periods must be positive, got {args.periods}")
+    check_periods(args.periods)
     gains = _gains(args)
-    reference = make_path(args.path, args.speed)
-    demand, findings = path_feasibility(reference, args.periods * reference.period_s(), gains)
-    infeasible = [f for f in findings if not f.feasible]
-    if infeasible and not args.allow_infeasible:
-        raise TuneError(f"--path {args.path}" + (f" --speed {args.speed:g}" if args.speed else "") + ": cannot be "
-                        "flown: " + "; ".join(f.message() for f in infeasible) + " (--allow-infeasible flies it anyway)")
+    demand, findings = check_track(args.path, args.speed, args.periods, gains, args.allow_infeasible)
     for f in findings:
         print(f"landsite: warning: --path {args.path}: {f.message()}", file=sys.stderr)
-    res = track(args.path, args.speed, gains, args.periods)
+    out, res = tune_track(args.path, args.speed, args.periods, gains, demand, findings, args.plot)
     m = res.metrics
-    speed = float(np.max(np.linalg.norm(np.diff(res.reference_m, axis=0), axis=1)) / np.diff(res.t_s).mean())
-    out = {"path": res.path, "rms_error_m": m.rms_error_m, "max_error_m": m.max_error_m, "duration_s": m.duration_s,
-           "peak_speed_mps": speed, "realtime_factor": m.duration_s / res.wall_time_s,
-           "demand": demand.to_dict(), "feasible": not infeasible, "feasibility": [f.to_dict() for f in findings]}
-    if args.plot:
-        plot_track(args.plot, res.reference_m, res.flown_m, m, res.path)
-        out["plot"] = args.plot
     _print(out, args.json, f"{res.path}: RMS error {m.rms_error_m:.4f} m, max {m.max_error_m:.4f} m over "
-                           f"{m.duration_s:.1f} s (peak speed {speed:.2f} m/s, tilt {demand.tilt_deg:.1f} deg asked, "
-                           f"{out['realtime_factor']:.0f}x real time)")
+                           f"{m.duration_s:.1f} s (peak speed {out['peak_speed_mps']:.2f} m/s, tilt "
+                           f"{demand.tilt_deg:.1f} deg asked, {out['realtime_factor']:.0f}x real time)")
     return 0
 
 
 # --- auto -----------------------------------------------------------------------
-def _check_writable(path_text: str) -> None:
-    from pathlib import Path
-
-    path = Path(path_text)
-    if path.is_dir():
-        raise TuneError(f"--out {path}: is a folder; give the gains file to write")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise TuneError(f"--out {path}: cannot create its folder ({exc.strerror})") from None
-
-
 def _cmd_auto(args) -> int:
-    from controller.gains import GainsError, load_specs, parse_assignments, write_gains
-    from controller.tuning import search_gains
-    from sim.experiments.tuning import auto_keys, default_window_s, make_objective
+    from controller.gains import parse_assignments
+    from sim.experiments.tuning import check_auto, tune_auto
 
-    _check_window(args.window)
-    if args.loop == "track":
-        if args.axis not in (None, "figure8"):
-            raise TuneError(f"--axis {args.axis}: --loop track has no axis (it flies the figure-8)")
-        axis = "figure8"
-    else:
-        axis = _axis(args.loop, args.axis)
-    keys = tuple(args.keys) if args.keys else auto_keys(args.loop, axis)
-    specs = load_specs(args.gains)
-    for k in keys:
-        if k not in specs:
-            raise GainsError(f"--keys: unknown gain {k} (known gains are listed in controller/gains.toml)")
-    if len(set(keys)) != len(keys):
-        raise TuneError(f"--keys: a gain is listed twice: {' '.join(keys)}")
-    if args.evaluations < len(keys) + 2:
-        raise TuneError(f"--evaluations must be at least {len(keys) + 2} for {len(keys)} gains (the start, one probe "
-                        f"per gain, one search step), got {args.evaluations}")
-    _check_writable(args.out)  # now, not after minutes of search
+    axis, keys, specs = check_auto(args.loop, args.axis, args.keys, args.evaluations, args.window, args.gains,
+                                   args.out, DEFAULT_AXIS.get(args.loop, ""))
     base = _gains(args)
-    start = {k: base.flat()[k] for k in keys}
-    window = None if args.loop == "track" else (args.window or default_window_s(args.loop, axis, base))
     base_overrides = parse_assignments(args.set)
-    cost = make_objective(args.loop, axis, lambda values: _gains(args, {**base_overrides, **values}), window)
-    count = [0]
 
-    def logged(values):
-        c, m = cost(values)
-        count[0] += 1
-        print(f"  eval {count[0]:3d}: cost {c:.4f}  " + " ".join(f"{k.split('controller.')[1]}={v:.4g}"
-                                                                 for k, v in values.items()), file=sys.stderr)
-        return c, m
+    def log(count: int, cost: float, values: dict) -> None:
+        print(f"  eval {count:3d}: cost {cost:.4f}  " + " ".join(f"{k.split('controller.')[1]}={v:.4g}"
+                                                               for k, v in values.items()), file=sys.stderr)
 
-    result = search_gains(logged, specs, keys, start, args.evaluations, seed=args.seed)
-    ignored = [s for s in result.sensitivity if not s.active]
+    found = tune_auto(args.loop, axis, keys, specs, base, lambda values: _gains(args, {**base_overrides, **values}),
+                      args.evaluations, args.window, args.seed, args.out, args.plot, log)
+    result, before, after, changed = found.result, found.before, found.after, found.changed
     what = args.loop if args.loop == "track" else f"{args.loop} {axis}"
-    for s in ignored:
+    for s in found.ignored:
         print(f"landsite: warning: {s.message()}: {s.key} does not act on the {what} objective; left out of the "
               f"search", file=sys.stderr)
-    before = dict(result.history[0].metrics)
-    after = dict(result.history[result.best_index].metrics)
-    tuned = _gains(args, result.best)
-    changed = {k: (result.start[k], result.best[k]) for k in keys if result.best[k] != result.start[k]}
-    write_gains(args.out, tuned, specs,
-                header=f"written by `landsite tune auto --loop {args.loop}"
-                       + ("" if args.loop == "track" else f" --axis {axis}") + f"`: cost {result.start_cost:.4f} -> "
-                       f"{result.best_cost:.4f} (evaluation {result.best_index + 1} of {result.evaluations}); "
-                       f"changed: {', '.join(changed) or 'none'}")
-    out = {"loop": args.loop, "axis": None if args.loop == "track" else axis, "keys": list(keys),
-           "searched": list(result.searched), "ignored": [s.key for s in ignored],
-           "sensitivity": [{"key": s.key, "start_value": s.start_value, "probe_value": s.probe_value,
-                            "start_cost": s.start_cost, "probe_cost": s.probe_cost, "active": s.active}
-                           for s in result.sensitivity],
-           "evaluations": result.evaluations, "best_evaluation": result.best_index + 1, "restarts": result.restarts,
-           "window_s": window, "cost_before": result.start_cost, "cost_after": result.best_cost,
-           "gains_before": result.start, "gains_after": result.best, "changed": sorted(changed),
-           "metrics_before": before, "metrics_after": after, "out": args.out,
-           "history": [{"gains": e.gains, "cost": e.cost, "metrics": e.metrics, "phase": e.phase}
-                       for e in result.history]}
-    if args.plot:
-        _plot_auto(args, axis, window, result, tuned, base)
-        out["plot"] = args.plot
     text = [f"tune auto ({what}): cost {result.start_cost:.4f} -> {result.best_cost:.4f}, best at evaluation "
             f"{result.best_index + 1} of {result.evaluations} ({result.restarts} restarts); wrote {args.out}"]
     if not changed:
@@ -314,46 +216,18 @@ def _cmd_auto(args) -> int:
             text.append(f"  {name:34s} {str(before.get(name)):>8s} -> {str(after.get(name)):>8s}")
         else:
             text.append(f"  {name:34s} {_fmt(before.get(name))} -> {_fmt(after.get(name))}")
-    _print(out, args.json, "\n".join(text))
+    _print(found.out, args.json, "\n".join(text))
     return 0
-
-
-def _plot_auto(args, axis, window, result, tuned, base) -> None:
-    from controller.tuning import StepTrace, plot_search_steps, plot_search_track
-
-    title = (f"tune auto {args.loop}" + ("" if args.loop == "track" else f" {axis}") +
-             f": cost {result.start_cost:.4g} -> {result.best_cost:.4g} (eval {result.best_index + 1})")
-    if args.loop == "track":
-        a, b = track("figure8", None, base), track("figure8", None, tuned)
-        plot_search_track(args.plot, a.reference_m, a.flown_m, b.flown_m, result.history, result.best_index, title)
-        return
-    a, b = step_response(args.loop, axis, None, base, window), step_response(args.loop, axis, None, tuned, window)
-    plot_search_steps(args.plot, StepTrace("before", a.t_s, a.setpoint, a.response, a.altitude_m, a.metrics),
-                      StepTrace("after", b.t_s, b.setpoint, b.response, b.altitude_m, b.metrics),
-                      f"{a.loop} {a.axis}", a.unit, result.history, result.best_index, title)
 
 
 # --- sweep ----------------------------------------------------------------------
 def _cmd_sweep(args) -> int:
-    from controller.tuning import plot_bode
-    from sim.experiments.tuning import sweep
+    from sim.experiments.tuning import tune_sweep
 
     axis = _axis(args.loop, args.axis)
-    res = sweep(args.loop, axis, _gains(args), args.lines, args.periods, tuple(args.band) if args.band else None)
+    out, res = tune_sweep(args.loop, axis, _gains(args), args.lines, args.periods,
+                          tuple(args.band) if args.band else None, args.plot)
     fig = res.figures.to_dict()
-    out = {"loop": res.loop, "axis": res.axis, "unit": res.unit, **fig,
-           "open_loop_break_point": res.break_point, "setpoint_amplitude": res.setpoint_amplitude,
-           "disturbance_amplitude": res.disturbance_amplitude, "sim_time_s": res.sim_time_s,
-           "wall_time_s": res.wall_time_s,
-           "frequencies_hz": res.frequencies_hz.tolist(),
-           "closed_loop_gain_db": (20 * _log10_abs(res.closed_loop)).tolist(),
-           "closed_loop_phase_deg": _phase_deg(res.closed_loop),
-           "open_loop_gain_db": (20 * _log10_abs(res.open_loop)).tolist(),
-           "open_loop_phase_deg": _open_phase(res.open_loop)}
-    if args.plot:
-        plot_bode(args.plot, res.frequencies_hz, res.closed_loop, res.open_loop, res.figures,
-                  f"{res.loop} {res.axis}: open loop broken at the {res.break_point.split(';')[0]}")
-        out["plot"] = args.plot
 
     def f(v, unit, fmt=".3g"):
         return "not within the sweep" if v is None else f"{v:{fmt}} {unit}"
@@ -370,24 +244,6 @@ def _cmd_sweep(args) -> int:
             f"  open loop broken at: {res.break_point}")
     _print(out, args.json, text)
     return 0
-
-
-def _log10_abs(z):
-    import numpy as np
-
-    return np.log10(np.abs(z))
-
-
-def _phase_deg(z) -> list[float]:
-    import numpy as np
-
-    return np.degrees(np.unwrap(np.angle(z))).tolist()
-
-
-def _open_phase(z) -> list[float]:
-    from controller.tuning import open_loop_phase_deg
-
-    return open_loop_phase_deg(z).tolist()
 
 
 def _fmt(v) -> str:

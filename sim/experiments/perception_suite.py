@@ -2,7 +2,7 @@
 
 Every case is a real MuJoCo world: ground plane at a random height, the
 landsite quadrotor (models/quadrotor.xml, attached, its geoms in group 3)
-hovering over the site, and one kind of site content from `sim/obstacles.py`.
+hovering over the site, and one kind of site content from `sim/world/contents.py`.
 The lidar sweeps 180 deg of yaw kinematically (`perception.kinematic_sweep`),
 the points are gridded and assessed, and the verdict is compared with the
 label computed from the generating geometry and the vehicle's limits
@@ -24,8 +24,8 @@ Scoring (docs/perception.md, "How the suite is scored"):
   margin is added) and the clear-cut figures of the previous scoring are
   still computed and reported.
 
-`landsite bench perception` (sim/commands/bench_perception.py) parses,
-runs this and prints.
+`landsite bench perception` (sim/cli/bench_perception.py) parses, runs this
+(`run_seeds`) and prints.
 """
 from __future__ import annotations
 
@@ -279,7 +279,7 @@ def build_world(case: SuiteCase, vehicle_xml: str):
     from sim.world import contents
 
     rng = np.random.default_rng(case.seed)
-    # The vehicle's spec is the root (names unprefixed, as in sim/world.py): the touchdown check flies
+    # The vehicle's spec is the root (names unprefixed, as in sim/world/build.py): the touchdown check flies
     # the same compiled world with `sim.physics.vehicle.Vehicle`, which finds the quadrotor by its own names.
     spec = mujoco.MjSpec.from_string(vehicle_xml)
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[0, 0, 0.05],
@@ -288,23 +288,23 @@ def build_world(case: SuiteCase, vehicle_xml: str):
     features = []
     if case.category == "slope":
         features.append(contents.add_slope_patch(spec, c, z, rng, slope_deg=p["slope_deg"],
-                                                  direction_rad=p["direction_rad"]))
+                                                 direction_rad=p["direction_rad"]))
     elif case.category in ("crate", "shifted"):
         features.append(contents.add_crate(spec, c, z, rng, size_m=p["size_m"], height_m=p["height_m"],
-                                            offset_xy=p["offset_xy"]))
+                                           offset_xy=p["offset_xy"]))
     elif case.category == "rocks":
         features.append(contents.add_rocks(spec, c, z, rng, count=p["count"], height_m=p["height_m"],
-                                            spread_m=p["spread_m"]))
+                                           spread_m=p["spread_m"]))
     elif case.category == "parked_quadrotor":
         features.append(contents.add_parked_quadrotor(spec, c, z, rng, offset_xy=p["offset_xy"]))
     elif case.category == "ledge":
         features.append(contents.add_ledge(spec, c, z, rng, height_m=p["height_m"],
-                                            edge_offset_m=p["edge_offset_m"], direction_rad=p["direction_rad"]))
+                                           edge_offset_m=p["edge_offset_m"], direction_rad=p["direction_rad"]))
     elif case.category == "rubble":
         features.append(contents.add_rubble(spec, c, z, rng, height_m=p["height_m"]))
     elif case.category == "occluded":
         features.append(contents.add_wall(spec, c, z, rng, distance_m=p["wall_distance_m"],
-                                           height_m=p["wall_height_m"], direction_rad=p["direction_rad"]))
+                                          height_m=p["wall_height_m"], direction_rad=p["direction_rad"]))
         if "rock_height_m" in p:
             features.append(contents.add_rocks(spec, c, z, rng, height_m=p["rock_height_m"], spread_m=0.1))
     spec.body(VEHICLE_ROOT).pos = [c[0] + case.sensor_offset_xy[0], c[1] + case.sensor_offset_xy[1],
@@ -630,8 +630,6 @@ def run_suite(count: int = 220, seed: int = 0, plot_dir: Path | None = None, pro
     return SuiteResult(results, footprint.margin_m, time.perf_counter() - t0)
 
 
-
-
 def combine(summaries: dict[int, dict]) -> dict:
     """The total over several seeds' summaries: what the per-seed table's last row shows."""
     rows = list(summaries.values())
@@ -655,3 +653,24 @@ def combine(summaries: dict[int, dict]) -> dict:
         "passed": all(s["passed"] for s in rows),
         "seeds_missed": [seed for seed, s in summaries.items() if not s["passed"]],
     }
+
+
+def run_seeds(cases: int, seeds: list[int], plot_dir: Path | None = None, progress=None) -> dict[int, dict]:
+    """The suite's summary per seed (`landsite bench perception`): one assessment PNG per site into
+    `plot_dir` (per seed in `seed<N>/` when there are several); `progress(seed, done, total)` per site."""
+    from perception import PerceptionError
+
+    if plot_dir is not None:
+        try:
+            plot_dir.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise PerceptionError(f"--plots: cannot make {plot_dir}: {exc.strerror}") from None
+    summaries = {}
+    for seed in seeds:
+        seed_dir = plot_dir / f"seed{seed}" if plot_dir is not None and len(seeds) > 1 else plot_dir
+        if seed_dir is not None:
+            seed_dir.mkdir(parents=True, exist_ok=True)
+        summaries[seed] = run_suite(cases, seed, seed_dir,
+                                    None if progress is None else (lambda done, total, s=seed: progress(s, done, total))
+                                    ).summary()
+    return summaries

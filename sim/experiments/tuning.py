@@ -2,7 +2,10 @@
 
 Each flies the quadrotor of `models/scene_flat.xml` under the full cascade
 (`sim.physics.flight.Flight`), hovering at 2 m. `controller/tuning.py` scores and
-draws what these record; `sim/commands/tune.py` only parses and prints. The
+draws what these record. What each `landsite tune` subcommand computes from
+them (compared gain sets, the feasibility check, the gain search and the
+gains file it writes, the sweep's figures) is at the end of this file;
+`sim/cli/tune.py` only parses and prints. The
 integration tests measure through these same functions, so the numbers in
 docs/controller.md, the CLI and the tests come from one code path.
 """
@@ -491,3 +494,212 @@ def make_objective(loop: str, axis: str, gains_for, window_s: float | None = Non
         return step_cost(res.metrics, float(res.setpoint[-1] - res.setpoint[0])), res.metrics.to_dict()
 
     return cost
+
+
+# --------------------------------------------------------------------------
+# What `landsite tune step|track|auto|sweep` asks for: the experiments above, scored, compared, plotted
+# --------------------------------------------------------------------------
+
+
+def check_window(window: float | None) -> None:
+    if window is not None and not (math.isfinite(window) and window > 0):
+        raise TuneError(f"--window must be a positive number of seconds, got {window}")
+
+
+def step_out(res: StepResult) -> dict:
+    return {"loop": res.loop, "axis": res.axis, "unit": res.unit,
+            "amplitude": float(res.setpoint[-1] - res.setpoint[0]), **res.metrics.to_dict()}
+
+
+def tune_step(loop: str, axis: str, amplitude: float | None, gains: Gains, window: float | None,
+              comparisons: list[tuple[str, Gains]] = (), plot: str | None = None) -> tuple[dict, list]:
+    """`tune step`: the step response with `gains` and with each compared gain set over the same window;
+    the `--json` object and the (label, StepResult) runs, base first."""
+    from controller.tuning import StepTrace, plot_steps
+
+    res = step_response(loop, axis, amplitude, gains, window)
+    window = res.metrics.window_s  # every compared set is measured over the same span
+    out = step_out(res)
+    runs = [("base", res)] + [(label, step_response(loop, axis, amplitude, g, window)) for label, g in comparisons]
+    if comparisons:
+        out["compare"] = [{"label": label, **r.metrics.to_dict()} for label, r in runs[1:]]
+    if plot:
+        traces = [StepTrace(label, r.t_s, r.setpoint, r.response, r.altitude_m, r.metrics) for label, r in runs]
+        plot_steps(plot, traces, f"{res.loop} {res.axis}", res.unit,
+                   title=None if not comparisons else f"{res.loop} {res.axis} step, {len(runs)} gain sets")
+        out["plot"] = plot
+    return out, runs
+
+
+def check_periods(periods: float) -> None:
+    if not (math.isfinite(periods) and periods > 0):
+        raise TuneError(f"--periods must be positive, got {periods}")
+
+
+def check_track(path: str, speed_mps: float | None, periods: float, gains: Gains, allow_infeasible: bool):
+    """`tune track`, before flying: the path's demand against the limits, and the findings (a TuneError
+    when one is infeasible, unless `allow_infeasible`)."""
+    check_periods(periods)
+    reference = make_path(path, speed_mps)
+    demand, findings = path_feasibility(reference, periods * reference.period_s(), gains)
+    infeasible = [f for f in findings if not f.feasible]
+    if infeasible and not allow_infeasible:
+        raise TuneError(f"--path {path}" + (f" --speed {speed_mps:g}" if speed_mps else "") + ": cannot be "
+                        "flown: " + "; ".join(f.message() for f in infeasible) + " (--allow-infeasible flies it anyway)")
+    return demand, findings
+
+
+def tune_track(path: str, speed_mps: float | None, periods: float, gains: Gains, demand, findings,
+               plot: str | None = None) -> tuple[dict, TrackResult]:
+    """`tune track`: fly the path (checked by `check_track`); the `--json` object and the flight."""
+    from controller.tuning import plot_track
+
+    res = track(path, speed_mps, gains, periods)
+    m = res.metrics
+    speed = float(np.max(np.linalg.norm(np.diff(res.reference_m, axis=0), axis=1)) / np.diff(res.t_s).mean())
+    out = {"path": res.path, "rms_error_m": m.rms_error_m, "max_error_m": m.max_error_m, "duration_s": m.duration_s,
+           "peak_speed_mps": speed, "realtime_factor": m.duration_s / res.wall_time_s,
+           "demand": demand.to_dict(), "feasible": all(f.feasible for f in findings),
+           "feasibility": [f.to_dict() for f in findings]}
+    if plot:
+        plot_track(plot, res.reference_m, res.flown_m, m, res.path)
+        out["plot"] = plot
+    return out, res
+
+
+def _check_writable(path_text: str) -> None:
+    from pathlib import Path
+
+    path = Path(path_text)
+    if path.is_dir():
+        raise TuneError(f"--out {path}: is a folder; give the gains file to write")
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise TuneError(f"--out {path}: cannot create its folder ({exc.strerror})") from None
+
+
+@dataclass
+class AutoTune:
+    """What `tune auto` found and wrote: `out` is the `--json` object."""
+
+    out: dict
+    result: object          # controller.tuning's search result
+    keys: tuple[str, ...]
+    ignored: list           # the sensitivity entries of gains that did not act
+    before: dict
+    after: dict
+    changed: dict
+
+
+def check_auto(loop: str, axis: str | None, keys: list[str] | None, evaluations: int, window: float | None,
+               gains_file: str | None, out_path: str, default_axis: str):
+    """`tune auto`, before searching: the objective's axis, the gains to search and their specs; any
+    problem is an input error now, not after minutes of search."""
+    from controller.gains import GainsError, load_specs
+
+    check_window(window)
+    if loop == "track":
+        if axis not in (None, "figure8"):
+            raise TuneError(f"--axis {axis}: --loop track has no axis (it flies the figure-8)")
+        axis = "figure8"
+    else:
+        axis = axis if axis is not None else default_axis
+    keys = tuple(keys) if keys else auto_keys(loop, axis)
+    specs = load_specs(gains_file)
+    for k in keys:
+        if k not in specs:
+            raise GainsError(f"--keys: unknown gain {k} (known gains are listed in controller/gains.toml)")
+    if len(set(keys)) != len(keys):
+        raise TuneError(f"--keys: a gain is listed twice: {' '.join(keys)}")
+    if evaluations < len(keys) + 2:
+        raise TuneError(f"--evaluations must be at least {len(keys) + 2} for {len(keys)} gains (the start, one probe "
+                        f"per gain, one search step), got {evaluations}")
+    _check_writable(out_path)
+    return axis, keys, specs
+
+
+def tune_auto(loop: str, axis: str, keys: tuple[str, ...], specs, base: Gains, gains_for, evaluations: int,
+              window: float | None, seed: int, out_path: str, plot: str | None = None,
+              log=None) -> AutoTune:
+    """`tune auto`: search `keys` from `base` (`gains_for(values)` gives the gains with those values), write
+    the best to `out_path` (and the before/after plot); `log(count, cost, values)` per evaluation."""
+    from controller.gains import write_gains
+    from controller.tuning import search_gains
+
+    start = {k: base.flat()[k] for k in keys}
+    window = None if loop == "track" else (window or default_window_s(loop, axis, base))
+    cost = make_objective(loop, axis, gains_for, window)
+    count = [0]
+
+    def logged(values):
+        c, m = cost(values)
+        count[0] += 1
+        if log is not None:
+            log(count[0], c, values)
+        return c, m
+
+    result = search_gains(logged, specs, keys, start, evaluations, seed=seed)
+    ignored = [s for s in result.sensitivity if not s.active]
+    before = dict(result.history[0].metrics)
+    after = dict(result.history[result.best_index].metrics)
+    tuned = gains_for(result.best)
+    changed = {k: (result.start[k], result.best[k]) for k in keys if result.best[k] != result.start[k]}
+    write_gains(out_path, tuned, specs,
+                header=f"written by `landsite tune auto --loop {loop}"
+                       + ("" if loop == "track" else f" --axis {axis}") + f"`: cost {result.start_cost:.4f} -> "
+                       f"{result.best_cost:.4f} (evaluation {result.best_index + 1} of {result.evaluations}); "
+                       f"changed: {', '.join(changed) or 'none'}")
+    out = {"loop": loop, "axis": None if loop == "track" else axis, "keys": list(keys),
+           "searched": list(result.searched), "ignored": [s.key for s in ignored],
+           "sensitivity": [{"key": s.key, "start_value": s.start_value, "probe_value": s.probe_value,
+                            "start_cost": s.start_cost, "probe_cost": s.probe_cost, "active": s.active}
+                           for s in result.sensitivity],
+           "evaluations": result.evaluations, "best_evaluation": result.best_index + 1, "restarts": result.restarts,
+           "window_s": window, "cost_before": result.start_cost, "cost_after": result.best_cost,
+           "gains_before": result.start, "gains_after": result.best, "changed": sorted(changed),
+           "metrics_before": before, "metrics_after": after, "out": out_path,
+           "history": [{"gains": e.gains, "cost": e.cost, "metrics": e.metrics, "phase": e.phase}
+                       for e in result.history]}
+    if plot:
+        _plot_auto(plot, loop, axis, window, result, tuned, base)
+        out["plot"] = plot
+    return AutoTune(out, result, keys, ignored, before, after, changed)
+
+
+def _plot_auto(plot: str, loop: str, axis: str, window, result, tuned: Gains, base: Gains) -> None:
+    from controller.tuning import StepTrace, plot_search_steps, plot_search_track
+
+    title = (f"tune auto {loop}" + ("" if loop == "track" else f" {axis}") +
+             f": cost {result.start_cost:.4g} -> {result.best_cost:.4g} (eval {result.best_index + 1})")
+    if loop == "track":
+        a, b = track("figure8", None, base), track("figure8", None, tuned)
+        plot_search_track(plot, a.reference_m, a.flown_m, b.flown_m, result.history, result.best_index, title)
+        return
+    a, b = step_response(loop, axis, None, base, window), step_response(loop, axis, None, tuned, window)
+    plot_search_steps(plot, StepTrace("before", a.t_s, a.setpoint, a.response, a.altitude_m, a.metrics),
+                      StepTrace("after", b.t_s, b.setpoint, b.response, b.altitude_m, b.metrics),
+                      f"{a.loop} {a.axis}", a.unit, result.history, result.best_index, title)
+
+
+def tune_sweep(loop: str, axis: str, gains: Gains, lines: int, periods: int, band: tuple[float, float] | None,
+               plot: str | None = None) -> tuple[dict, SweepResult]:
+    """`tune sweep`: the frequency responses; the `--json` object (gains in dB, unwrapped phases) and the sweep."""
+    from controller.tuning import open_loop_phase_deg, plot_bode
+
+    res = sweep(loop, axis, gains, lines, periods, band)
+    fig = res.figures.to_dict()
+    out = {"loop": res.loop, "axis": res.axis, "unit": res.unit, **fig,
+           "open_loop_break_point": res.break_point, "setpoint_amplitude": res.setpoint_amplitude,
+           "disturbance_amplitude": res.disturbance_amplitude, "sim_time_s": res.sim_time_s,
+           "wall_time_s": res.wall_time_s,
+           "frequencies_hz": res.frequencies_hz.tolist(),
+           "closed_loop_gain_db": (20 * np.log10(np.abs(res.closed_loop))).tolist(),
+           "closed_loop_phase_deg": np.degrees(np.unwrap(np.angle(res.closed_loop))).tolist(),
+           "open_loop_gain_db": (20 * np.log10(np.abs(res.open_loop))).tolist(),
+           "open_loop_phase_deg": open_loop_phase_deg(res.open_loop).tolist()}
+    if plot:
+        plot_bode(plot, res.frequencies_hz, res.closed_loop, res.open_loop, res.figures,
+                  f"{res.loop} {res.axis}: open loop broken at the {res.break_point.split(';')[0]}")
+        out["plot"] = plot
+    return out, res

@@ -26,10 +26,10 @@ from typing import Callable
 
 import numpy as np
 
-from sim.sites.survey import Degradation, SurveyMap, survey_from_scenario
-from sim.world.scenario import PlannerConfig, Scenario, StructureConfig, WorldConfig
 from sim.sites.proposal import FEATURES, PGoodModel, ProposalConfig, propose_sites
+from sim.sites.survey import Degradation, SurveyMap, survey_from_scenario
 from sim.sites.truth import TrueWorld, draw_truths
+from sim.world.scenario import PlannerConfig, Scenario, StructureConfig, WorldConfig
 
 DEV_SEEDS = range(0, 120)
 HELD_OUT_SEEDS = range(10_000, 10_200)
@@ -87,7 +87,7 @@ def generate_world(seed: int) -> GeneratedWorld:
     degradation = Degradation(cell_m=float(rng.choice([2.0, 3.0, 4.0, 5.0])),
                               height_sigma_m=float(rng.uniform(0.05, 0.5)), age_years=float(rng.uniform(0, 10)))
     survey = survey_from_scenario(scenario, seed=int(rng.integers(2 ** 31)), degradation=degradation,
-                                terrain=truth.terrain)
+                                  terrain=truth.terrain)
     return GeneratedWorld(scenario, truth, survey, truth_seed=int(rng.integers(2 ** 31)))
 
 
@@ -226,3 +226,35 @@ def plot_reliability(rel: Reliability, path: str | Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
+
+
+def calibrate(worlds: int, plot: str | Path, model_path: str | Path | None = None, fit: bool = False,
+              dev_worlds: int = len(DEV_SEEDS), progress=None) -> tuple[dict, Reliability, range]:
+    """`sites calibrate`: with `fit`, refit the model on `dev_worlds` development seeds and write it to
+    `model_path` (default the proposer's own); then the reliability diagram (to `plot`) on `worlds`
+    held-out seeds. The `--json` object, the reliability and the held-out seeds."""
+    from sim.sites.proposal import MODEL_PATH, load_model, write_model
+
+    model_path = model_path or MODEL_PATH
+    if fit:
+        dev = range(DEV_SEEDS.start, DEV_SEEDS.start + dev_worlds)
+        model, dev_records = fit_model(dev, progress=progress)
+        dev_rel = reliability(dev_records)
+        write_model(model, model_path, note=f"Development ECE {dev_rel.ece:.4f} on {dev_rel.sites} sites.")
+        if progress:
+            progress(f"wrote {model_path}: development ECE {dev_rel.ece:.4f} over {dev_rel.sites} sites")
+    model = load_model(model_path)
+    held = range(HELD_OUT_SEEDS.start, HELD_OUT_SEEDS.start + worlds)
+    records = collect(held, model, progress=progress)
+    rel = reliability(records)
+    Path(plot).parent.mkdir(parents=True, exist_ok=True)
+    plot_reliability(rel, plot, f"held-out world seeds {held.start}-{held.stop - 1}")
+    result = {"held_out_seeds": [held.start, held.stop - 1], "sites": rel.sites, "worlds": rel.worlds,
+              "ece": round(rel.ece, 4), "ece_sampling_floor": round(rel.ece_floor, 4),
+              "mean_p_good": round(rel.mean_p_good, 4), "clear_fraction": round(rel.clear_fraction, 4),
+              "truths": rel.truths, "model_fitted_on": model.fitted_on, "plot": str(plot),
+              "bins": [{"from": round(a, 2), "to": round(b, 2), "sites": n,
+                        "mean_p_good": None if n == 0 else round(p, 4), "clear": None if n == 0 else round(y, 4)}
+                       for a, b, n, p, y in zip(rel.bin_edges[:-1], rel.bin_edges[1:], rel.bin_count,
+                                                rel.bin_mean_p, rel.bin_clear)]}
+    return result, rel, held

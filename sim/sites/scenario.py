@@ -22,10 +22,10 @@ import textwrap
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-from sim.sites.survey import Degradation, SurveyError, SurveyMap, survey_from_file, survey_from_scenario
-from sim.world.scenario import Scenario, load_scenario
 from sim.sites.proposal import PGoodModel, ProposalConfig, ProposedSite, load_model, propose_sites
+from sim.sites.survey import Degradation, SurveyError, SurveyMap, survey_from_file, survey_from_scenario
 from sim.sites.truth import SiteTruth, TrueWorld, TruthParams, draw_truths
+from sim.world.scenario import Scenario, load_scenario
 
 # Candidates beyond --count kept in reserve for sites a true structure covers.
 RESERVE = 10
@@ -45,11 +45,11 @@ class Proposal:
 
 
 def make_survey(scenario: Scenario, survey_file: str | None, survey_seed: int, cell_m: float, age_years: float,
-               height_sigma_m: float, relief_m: float | None = None) -> SurveyMap:
+                height_sigma_m: float, relief_m: float | None = None) -> SurveyMap:
     if survey_file is not None:
         return survey_from_file(survey_file, scenario.world, age_years, height_sigma_m, relief_m)
     return survey_from_scenario(scenario, survey_seed,
-                               Degradation(cell_m=cell_m, height_sigma_m=height_sigma_m, age_years=age_years))
+                                Degradation(cell_m=cell_m, height_sigma_m=height_sigma_m, age_years=age_years))
 
 
 def propose_scenario(path: str | Path, count: int, survey: SurveyMap | None = None, *, survey_seed: int | None = None,
@@ -186,7 +186,7 @@ def plot_proposal(proposal: Proposal, path: str | Path) -> None:
     extent = (xs[0] - half, xs[-1] + half, ys[0] - half, ys[-1] + half)
     # Heights as colour, lightly shaded: the survey's noise would dominate a plain hillshade.
     rgb = LightSource(azdeg=315, altdeg=45).shade(survey.heights_m, cmap=plt.get_cmap("summer"), blend_mode="soft",
-                                                 vert_exag=0.3, dx=survey.cell_m, dy=survey.cell_m)
+                                                  vert_exag=0.3, dx=survey.cell_m, dy=survey.cell_m)
     built = np.ma.masked_where(~survey.built, np.ones_like(survey.heights_m))
     world = world_only(sc)
     outlines = [s.footprint_outline_xy() for s in build_structures(world, build_terrain(world))]
@@ -223,3 +223,33 @@ def plot_proposal(proposal: Proposal, path: str | Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def propose_to_files(path: str | Path, count: int, survey: SurveyMap, *, truth_seed: int | None,
+                     config: ProposalConfig, model: PGoodModel, out: Path | None = None,
+                     plot: Path | None = None) -> Proposal:
+    """`sites propose`: the proposal, its scenario text written to `out` and its picture to `plot` when given."""
+    proposal = propose_scenario(path, count, survey, truth_seed=truth_seed, config=config, model=model,
+                                out_path=out)
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(proposal.text, encoding="utf-8")
+    if plot is not None:
+        plot.parent.mkdir(parents=True, exist_ok=True)
+        plot_proposal(proposal, plot)
+    return proposal
+
+
+def proposal_rows(proposal: Proposal) -> list[dict]:
+    """Each proposed site's figures and drawn truth, as `sites propose --json` lists them."""
+    return [{"name": s.name, "xy": list(s.xy), "p_good": s.p_good, "land_cost": s.land_cost,
+             "slope_deg": round(s.slope_deg, 2), "roughness_m": round(s.roughness_m, 3),
+             "structure_clearance_m": round(min(s.structure_clearance_m, 1e6), 1),
+             "goal_distance_m": round(s.goal_distance_m, 1), "truth": t.truth}
+            for s, t in zip(proposal.sites, proposal.truths)]
+
+
+def proposal_json(scenario: str, proposal: Proposal, rows: list[dict]) -> dict:
+    """The object `sites propose --json` prints (its key `prior` names the survey, CONTRACTS.md section 10)."""
+    return {"scenario": scenario, "prior": proposal.survey.source, "truth_seed": proposal.truth_seed,
+            "sites": rows, "replaced": [{"xy": list(c.xy), "covered_by": t.covered_by} for c, t in proposal.replaced]}

@@ -10,7 +10,7 @@ from controller.gains import load_gains, load_specs
 from controller.landing import LandingStage
 from controller.trajectory import Hold
 from sim.cli.main import main
-from sim.cli.tune import step_response, track
+from sim.experiments.tuning import step_response, track
 from sim.physics.flight import Flight, WindConfig
 from sim.physics.vehicle import VEHICLE_XML, SensorNoise, VehicleError, load_scene
 

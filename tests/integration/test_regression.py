@@ -4,7 +4,7 @@ from pathlib import Path
 import pytest
 
 from sim.cli.main import main
-from sim.cli.regress import DEFAULT_SUITE
+from sim.experiments.regression import DEFAULT_SUITE
 
 pytestmark = pytest.mark.slow
 

@@ -98,8 +98,8 @@ def test_limit_messages_never_print_equal_numbers():
 
 
 def test_coverage_predicted_at_load_time():
-    from sim.cli.run import preflight_warnings
     from sim.mission.coverage import predict_coverage
+    from sim.mission.run import preflight_warnings
 
     assert predict_coverage(load_scenario(DEMO)).decidable and preflight_warnings(load_scenario(DEMO)) == []
     for key, value in (("mission.sweep_deg", "30"), ("mission.sweep_time_s", "0.5"), ("mission.scan_height_m", "25")):
@@ -111,8 +111,8 @@ def test_coverage_predicted_at_load_time():
 
 def test_demo_and_regression_scenarios_hold_clear_preferences():
     from planner import solve
-    from sim.cli.run import plan_warnings
     from sim.mission.routes import landing_problem, plan_routes
+    from sim.mission.run import plan_warnings
     from sim.world.geometry import build_prior_map
 
     for path in [DEMO, *sorted(glob.glob(str(ROOT / "scenarios" / "regression" / "*.toml")))]:
