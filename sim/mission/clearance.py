@@ -10,7 +10,7 @@ evaluated point cannot bring the sphere below the minimum (or into the
 exact band) is skipped.
 
 `update()` runs the compiled step from Python; the mission's compiled loop
-calls the same code by `address` with `descriptor` (sim/stepping.py), so
+calls the same code by `address` with `descriptor` (sim/physics/stepping.py), so
 either side gives the same minimum to the bit.
 """
 from __future__ import annotations
@@ -147,7 +147,7 @@ def _update(state, params, xpos, geom_xpos, rbound, g_ids, s_ids, centre_xy, hal
 
 @cfunc(types.void(types.intp), cache=True)
 def _update_c(descriptor):
-    """`_update` for the compiled loop (sim/stepping.py), by address: void(descriptor)."""
+    """`_update` for the compiled loop (sim/physics/stepping.py), by address: void(descriptor)."""
     d = carray(voidptr(descriptor), _DESCRIPTOR_SIZE, np.int64)
     n_solids, n_vehicle, n_structure, ngeom = d[14], d[15], d[16], d[17]
     f = np.float64

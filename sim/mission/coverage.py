@@ -48,8 +48,8 @@ def predict_coverage(scenario: Scenario) -> CoveragePrediction:
     from perception.elevation import ElevationMap
     from perception.lidar import Lidar, LidarConfig
     from perception.pose import Pose, quat_from_yaw
-    from sim.world.contents import vehicle_footprint
     from sim.physics.vehicle import VEHICLE_XML
+    from sim.world.contents import vehicle_footprint
 
     spec = mujoco.MjSpec.from_file(str(VEHICLE_XML))
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[50, 50, 0.1])

@@ -1,6 +1,6 @@
 """The mission executive: fly the planner's policy tree with live outcomes.
 
-`FlyTo(i)`: fly the planned route (`sim/routes.py`: up to the cruise floor,
+`FlyTo(i)`: fly the planned route (`sim/mission/routes.py`: up to the cruise floor,
 around or over structures, down to the hover point) to site i as one smooth
 trajectory, settle, sweep the lidar by yawing the vehicle (a scan every scan period),
 assess; an undecidable site is swept once more and then counts as bad.
@@ -34,14 +34,14 @@ import numpy as np
 
 from controller.state import tilt_from_cos, tilt_rad
 from sim.mission.clearance import StructureClearance
-from sim.physics.flight import AIR_DENSITY_KGPM3
 from sim.mission.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
-from sim.world.scenario import Scenario
+from sim.physics.flight import AIR_DENSITY_KGPM3
 from sim.physics.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
-                          O_LAST_Z, O_MIN_COS_TILT, ROW_COLUMNS, SNAPSHOT_COLUMNS, W_AIRBORNE, W_COS_TILT,
-                          W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_SCAN_END, W_SCAN_NEXT,
-                          W_SCAN_PERIOD, W_TIME_LIMIT, Reached, TickWatch)
+                                  O_LAST_Z, O_MIN_COS_TILT, ROW_COLUMNS, SNAPSHOT_COLUMNS, W_AIRBORNE, W_COS_TILT,
+                                  W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_SCAN_END, W_SCAN_NEXT,
+                                  W_SCAN_PERIOD, W_TIME_LIMIT, Reached, TickWatch)
 from sim.world.build import World
+from sim.world.scenario import Scenario
 
 TOUCHDOWN_SETTLE_S = 0.5
 # A leg is flown when the estimate is within this of the hover point after the settle time.

@@ -24,10 +24,10 @@ import numpy as np
 from controller.trajectory import CornerPath, PathLimits, TrajectoryError
 from planner import LandingProblem
 from planner.paths import PathError, plan_all_pairs
-from sim.world.scenario import Scenario, ScenarioError, SiteConfig
 from sim.mission.rover import GroundRoutes, drive_cost, plan_ground_routes
-from sim.world.geometry import MapGeometry, Terrain, build_prior_map, flight_space
 from sim.physics.vehicle import ROOT_BODY, VEHICLE_XML
+from sim.world.geometry import MapGeometry, Terrain, build_prior_map, flight_space
+from sim.world.scenario import Scenario, ScenarioError, SiteConfig
 
 # Paths are planned this much further from structures than the trajectory must
 # keep, so a smoothed corner has room before it is re-solved.
@@ -206,7 +206,7 @@ def _check_column(scenario: Scenario, prior_map: MapGeometry, name: str, point: 
 
 def land2goal_cost(scenario: Scenario, site: SiteConfig, touchdown_xy=None, routes: RouteTable | None = None) -> float:
     """The site's own `land2goal_cost`; else, with the rover's `routes.ground`, factor x its planned drive
-    (`sim/rover.py`: length, or duration with the time cost model; `rover.unreachable_penalty` where it
+    (`sim/mission/rover.py`: length, or duration with the time cost model; `rover.unreachable_penalty` where it
     has no path); else factor x distance(site or touchdown point, goal), the seed paper's rule."""
     if site.land2goal_cost is not None:
         return site.land2goal_cost

@@ -81,8 +81,8 @@ def warm_up_perception() -> float:
 
     from perception.assess import assess_site
     from perception.elevation import ElevationMap
-    from sim.world.contents import vehicle_footprint
     from sim.physics.vehicle import VEHICLE_XML
+    from sim.world.contents import vehicle_footprint
 
     t0 = time.perf_counter()
     rng = np.random.default_rng(0)

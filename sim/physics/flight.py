@@ -15,7 +15,7 @@ Mission-facing API (see docs/controller.md):
   flight.armed, flight.wind_mps.
 `on_control(flight)` and `predicate(flight)` are called at every
 velocity-loop tick (100 Hz with the default gains), unless they come in a
-form the compiled loop (`sim/stepping.py`) runs itself: an `on_control`
+form the compiled loop (`sim/physics/stepping.py`) runs itself: an `on_control`
 with a `watch` is called only for the ticks its watch hands to Python, and
 `Reached`, `LANDED` and a `TickHook` are tested inside the loop.
 """
@@ -34,7 +34,7 @@ from controller.landing import Descent, DescentProfile, DetectorConfig, LandingS
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
 from sim.physics.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, Loop, NormalPool, Reached, RunCode,
-                          TickHook, TickWatch)
+                                  TickHook, TickWatch)
 from sim.physics.vehicle import SensorNoise, Vehicle, VehicleError
 
 AIR_DENSITY_KGPM3 = 1.225

@@ -138,7 +138,7 @@ def _drive_tick(path, cum, seg_len, cfg, pursuit_state, state, window, xpos, xqu
 
 @cfunc(types.void(types.intp, types.float64), cache=True)
 def _drive_tick_c(descriptor, t_s):
-    """`_drive_tick` for the compiled loop (sim/stepping.py), by address: void(descriptor, t_s)."""
+    """`_drive_tick` for the compiled loop (sim/physics/stepping.py), by address: void(descriptor, t_s)."""
     d = carray(voidptr(descriptor), 16, np.int64)
     n_points, n_window, n_ctrl = d[12], d[13], d[14]
     f = np.float64

@@ -70,7 +70,7 @@ ROW_FIELDS = (("time_s", 1), ("dt_s", 1), ("position_m", 3), ("velocity_mps", 3)
               ("body_rates_radps", 3), ("setpoint_position_m", 3), ("setpoint_velocity_mps", 3),
               ("setpoint_yaw_rad", 1), ("motor_thrust_n", 4), ("estimate_position_m", 3), ("wind_mps", 3))
 ROW_SIZE = sum(n for _, n in ROW_FIELDS)
-# `TickWatch.snapshots` columns: what a lidar scan due at a tick reads of that tick (sim/mission.py).
+# `TickWatch.snapshots` columns: what a lidar scan due at a tick reads of that tick (sim/mission/executive.py).
 SNAPSHOT_FIELDS = (("time_s", 1), ("estimate_time_s", 1), ("estimate_position_m", 3), ("estimate_quat", 4),
                    ("estimate_velocity_mps", 3), ("estimate_body_rates_radps", 3), ("position_m", 3),
                    ("quat", 4), ("twist", 6))
@@ -155,7 +155,7 @@ class TickWatch:
     runs for that tick instead); on the others the loop keeps `odometry`
     (O_*) and appends a row (ROW_FIELDS) to `rows`. While scans are due
     (every W_SCAN_PERIOD from W_SCAN_NEXT until W_SCAN_END, as
-    sim/mission.py's sweep fires them) the loop appends a snapshot
+    sim/mission/executive.py's sweep fires them) the loop appends a snapshot
     (SNAPSHOT_FIELDS) of each tick that has one due, for Python to scan
     later from: the world the lidar sees does not move while the vehicle
     sweeps. `refresh()` is called before the loop runs and after every
@@ -364,7 +364,7 @@ def _time_address(data: mujoco.MjData) -> int:
     """Address of `mjData.time`: the field before `energy` (mjdata.h), checked against the bindings."""
     address = data.energy.ctypes.data - 8
     if ctypes.c_double.from_address(address).value != data.time:
-        raise RuntimeError("mjData layout: time is not where sim/stepping.py expects it (a MuJoCo upgrade?)")
+        raise RuntimeError("mjData layout: time is not where sim/physics/stepping.py expects it (a MuJoCo upgrade?)")
     return address
 
 
@@ -373,7 +373,7 @@ def _ncon_address(data: mujoco.MjData) -> int:
     timer = np.asarray(data.timer.duration)
     address = timer.ctypes.data + timer.strides[0] * int(mujoco.mjtTimer.mjNTIMER)
     if ctypes.c_int.from_address(address).value != data.ncon:
-        raise RuntimeError("mjData layout: ncon is not where sim/stepping.py expects it (a MuJoCo upgrade?)")
+        raise RuntimeError("mjData layout: ncon is not where sim/physics/stepping.py expects it (a MuJoCo upgrade?)")
     return address
 
 

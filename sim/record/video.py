@@ -448,7 +448,7 @@ class SceneRenderer:
     def _render_inset(self, data: mujoco.MjData, view: str, option: mujoco.MjvOption) -> None:
         mujoco.mjv_updateScene(self.model, data, option, self._perturb, self._view_camera(data, view),
                                mujoco.mjtCatBit.mjCAT_ALL, self._inset_scene)
-        # Fog (the model's, sim/world.py) gives the chase and bird views depth; it
+        # Fog (the model's, sim/world/build.py) gives the chase and bird views depth; it
         # would veil the far side of the overview.
         self._inset_scene.flags[mujoco.mjtRndFlag.mjRND_FOG] = int(view != "overview")
         _cull_height_fields(self._inset_scene, self._aspect)
@@ -500,7 +500,7 @@ class SceneRenderer:
             cv2.polylines(inset, [np.array(self._track_px, np.int32)], False, FLOWN_TRACK_RGB, scale, cv2.LINE_AA)
         cv2.circle(inset, (u, v), 4 * scale, (20, 20, 20), -1, cv2.LINE_AA)
         cv2.circle(inset, (u, v), 3 * scale, VEHICLE_MARK_RGB, -1, cv2.LINE_AA)
-        # The rover (sim/rover.py): a white square, its drive shows as the planned path it follows.
+        # The rover (sim/physics/rover.py): a white square, its drive shows as the planned path it follows.
         rover_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_BODY, "rover/rover")
         if rover_id >= 0:
             u, v = project(data.xpos[rover_id])

@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 from scipy import ndimage
 
-from sim.world.scenario import Scenario, WorldConfig
 from sim.world.geometry import Structure, Terrain, build_structures, build_terrain
+from sim.world.scenario import Scenario, WorldConfig
 
 # A structure whose footprint is smaller than this is "small": trees, masts, sheds.
 SMALL_FOOTPRINT_M2 = 25.0
@@ -176,7 +176,7 @@ def rasterise_built(structures, origin, cell_m: float, shape) -> np.ndarray:
 
 
 def survey_from_scenario(scenario: Scenario, seed: int, degradation: Degradation = Degradation(),
-                        terrain: Terrain | None = None) -> SurveyMap:
+                         terrain: Terrain | None = None) -> SurveyMap:
     """A survey of the scenario's world, degraded per `degradation`, seeded by `seed` alone."""
     world = world_only(scenario)
     terrain = terrain or build_terrain(world)
@@ -188,13 +188,13 @@ def survey_from_scenario(scenario: Scenario, seed: int, degradation: Degradation
     structures = degrade_structures(build_structures(world, terrain), scenario.world, degradation, rng)
     built = rasterise_built(structures, origin, cell, shape)
     return SurveyMap(heights, built, origin, cell, scenario.world.size_m, degradation.age_years,
-                       degradation.height_sigma_m, structures,
-                       source=f"a survey of {scenario.source} (seed {seed}, {cell:.2f} m cells, "
-                              f"{degradation.height_sigma_m:g} m height noise, {degradation.age_years:g} years old)")
+                     degradation.height_sigma_m, structures,
+                     source=f"a survey of {scenario.source} (seed {seed}, {cell:.2f} m cells, "
+                            f"{degradation.height_sigma_m:g} m height noise, {degradation.age_years:g} years old)")
 
 
 def survey_from_file(path: str | Path, world: WorldConfig, age_years: float, height_sigma_m: float,
-                    relief_m: float | None = None) -> SurveyMap:
+                     relief_m: float | None = None) -> SurveyMap:
     """A surface model covering the map: .npy in metres, or a grey .png scaled 0..max -> 0..relief_m.
 
     Row 0 is the map's north edge (as `world.heightmap`); cells are square, the
@@ -228,7 +228,7 @@ def survey_from_file(path: str | Path, world: WorldConfig, age_years: float, hei
     cell_x, cell_y = world.size_m[0] / nx, world.size_m[1] / ny
     if abs(cell_x - cell_y) > 0.02 * cell_x:
         raise SurveyError(f"{path}: {nx} x {ny} cells over a {world.size_m[0]:g} x {world.size_m[1]:g} m map "
-                         f"are not square ({cell_x:.3f} x {cell_y:.3f} m)")
+                          f"are not square ({cell_x:.3f} x {cell_y:.3f} m)")
     dsm = dsm[::-1]  # row 0 north -> iy grows northwards, as the proposer's grid
     window = max(3, int(round(GROUND_WINDOW_M / cell_x)) | 1)
     ground = ndimage.grey_opening(dsm, size=(window, window), mode="nearest")
@@ -236,8 +236,8 @@ def survey_from_file(path: str | Path, world: WorldConfig, age_years: float, hei
     heights = np.where(built, ground, dsm)
     hx, hy = world.half_extent_m
     return SurveyMap(heights, built, (-hx + 0.5 * cell_x, -hy + 0.5 * cell_y), float(cell_x), world.size_m,
-                       float(age_years), float(height_sigma_m), (),
-                       source=f"{path} ({nx} x {ny} cells of {cell_x:.2f} m, {age_years:g} years old)")
+                     float(age_years), float(height_sigma_m), (),
+                     source=f"{path} ({nx} x {ny} cells of {cell_x:.2f} m, {age_years:g} years old)")
 
 
 def plane_fit_moments(heights_m: np.ndarray, cell_m: float, radius_m: float) -> tuple[np.ndarray, np.ndarray]:

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim.sites.survey import plane_fit_moments, world_only
-from sim.world.scenario import OBSTACLES, Scenario
 from sim.world.geometry import Terrain, build_structures, build_terrain
+from sim.world.scenario import OBSTACLES, Scenario
 
 
 @dataclass(frozen=True)

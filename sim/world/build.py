@@ -26,12 +26,12 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from sim.world.scenario import Scenario, ScenarioError
 from planner.ground import GroundGrid
+from sim.physics.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 from sim.world.geometry import (CEILING_THICKNESS_M, MapGeometry, Structure, Terrain, blocked_pads,
                                 build_world_geometry, ground_grid)
+from sim.world.scenario import Scenario, ScenarioError
 from sim.world.texture import TerrainTexture, bake_terrain_texture
-from sim.physics.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 
 MARKER_GROUP = 4
 STRUCTURE_GROUP = 1
@@ -151,7 +151,7 @@ def build_world(scenario: Scenario, geometry: MapGeometry | None = None) -> Worl
 
 
 def _set_options(spec: mujoco.MjSpec, scenario: Scenario) -> None:
-    # Wind is a drag force applied by sim/flight.py, so the model has no air of its own.
+    # Wind is a drag force applied by sim/physics/flight.py, so the model has no air of its own.
     extent = float(max(scenario.world.size_m))
     spec.stat.extent = extent
     spec.stat.center = [0.0, 0.0, 0.0]
@@ -178,7 +178,7 @@ def _add_visual_assets(spec: mujoco.MjSpec) -> None:
     spec.add_material(name="marker_goal", rgba=[0.9, 0.1, 0.1, 1.0])
     for i, rgb in enumerate(_SITE_COLOURS):
         spec.add_material(name=f"marker_site{i}", rgba=[*rgb, 0.9])
-    # From the baked hillshade's sun (sim/terrain_texture.py), so structures and terrain agree.
+    # From the baked hillshade's sun (sim/world/texture.py), so structures and terrain agree.
     spec.worldbody.add_light(name="sun", pos=[0, 0, 200], dir=[0.5, -0.5, -0.7071],
                              type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL,
                              diffuse=[0.7, 0.7, 0.7], ambient=[0.25, 0.25, 0.25], specular=[0.1, 0.1, 0.1],
@@ -213,7 +213,7 @@ def _add_terrain(spec: mujoco.MjSpec, terrain: Terrain, scenario: Scenario) -> N
 
 def _add_tile_material(spec: mujoco.MjSpec, name: str, texture: TerrainTexture | None,
                        ix0: int, ix1: int, iy0: int, iy1: int) -> str:
-    """The baked terrain texture over one tile (`sim/terrain_texture.py`); the
+    """The baked terrain texture over one tile (`sim/world/texture.py`); the
     checker without one (flat worlds). A 2-D texture spans its height-field
     geom once, so each tile gets its own piece of the map's texture."""
     if texture is None:
@@ -283,7 +283,7 @@ def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.
     A declared bad site must be decisively bad (`obstacles.decisively_unlandable`): random placement
     can leave a landable spot (a gap in the rubble), and rubble or a slope just over a limit is
     decided by a few mm of noise, so the vehicle would land on a "rough" site about as often as not.
-    Each draw is checked with the geometric truth label of `sim/obstacles.py` and redrawn (next seed
+    Each draw is checked with the geometric truth label of `sim/world/contents.py` and redrawn (next seed
     in a fixed sequence) until it is bad by more than that; if no draw is, the scenario is an input
     error naming the smallest value of its key that works.
     """

@@ -5,8 +5,8 @@ the prior knowledge the planner gets (site positions, `p_good`, costs, the
 prior terrain map), the ground truth the world is built from (`truth`,
 `obstacle`, `slope_deg`, `rubble_m`), and settings of the run (wind,
 controller and lidar overrides, mission limits, `[expect]`). Only
-`sim/world.py` reads the truth; `sim.mission.routes.landing_problem` uses priors and
-geometry only. Terrain and structure geometry live in `sim/terrain.py`.
+`sim/world/build.py` reads the truth; `sim.mission.routes.landing_problem` uses priors and
+geometry only. Terrain and structure geometry live in `sim/world/geometry.py`.
 
 Every key is documented in `docs/scenarios.md`. Every error names the file
 and the key (`ScenarioError`, an input error: the CLI exits 2).
@@ -29,7 +29,7 @@ TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
 OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted")
-# Landed, but the rover did not bring the payload to the goal (sim/rover.py).
+# Landed, but the rover did not bring the payload to the goal (sim/physics/rover.py).
 ROVER_OUTCOMES = ("rover_timeout", "rover_stuck")
 
 

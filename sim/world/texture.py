@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.world.scenario import Scenario
 from sim.world.geometry import Terrain
+from sim.world.scenario import Scenario
 
 SUN_AZIMUTH_DEG = 315.0        # compass bearing the sun shines from (north-west)
 SUN_ELEVATION_DEG = 45.0

@@ -10,8 +10,8 @@ from planner import solve
 from sim.cli.main import main
 from sim.mission.executive import Mission, MissionEnded, plan_mission, run_scenario
 from sim.mission.routes import landing_problem
-from sim.world.scenario import load_scenario
 from sim.world.build import build_world
+from sim.world.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from perception import AssessConfig
-from sim.world.contents import ground_truth_label, vehicle_footprint
 from sim.experiments.perception_suite import (CATEGORIES, CRITICAL_OBSTACLE_M, CRITICAL_SLOPE_DEG, INDETERMINATE_SHIFT_M,
-                                  INDETERMINATE_USAGE, MIN_CORRECT_FRACTION, MODEL_PATH, SuiteCase, build_world,
-                                  generate_suite, land_vehicle, run_suite)
+                                              INDETERMINATE_USAGE, MIN_CORRECT_FRACTION, MODEL_PATH, SuiteCase, build_world,
+                                              generate_suite, land_vehicle, run_suite)
+from sim.world.contents import ground_truth_label, vehicle_footprint
 
 
 @pytest.mark.slow

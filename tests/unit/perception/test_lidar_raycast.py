@@ -12,8 +12,8 @@ from perception import Lidar, LidarConfig, Pose, PoseError, SweepPlan, constant_
 from perception import raycast
 from perception.lidar import RAY_GEOMGROUPS
 from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply
-from sim.world.scenario import load_scenario
 from sim.world.build import build_world
+from sim.world.scenario import load_scenario
 
 REGRESSION = Path(__file__).resolve().parents[3] / "scenarios" / "regression"
 CUTOFF = 30.0

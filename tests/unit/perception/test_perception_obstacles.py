@@ -1,4 +1,4 @@
-"""sim/obstacles.py: the builders' exact geometry agrees with what MuJoCo built, and the labels."""
+"""sim/world/contents.py: the builders' exact geometry agrees with what MuJoCo built, and the labels."""
 import dataclasses
 import math
 
@@ -100,7 +100,7 @@ def test_labels_from_geometry_and_vehicle_limits(footprint):
     assert pebble.landable  # 5 cm under the belly (clearance 0.11 m - 0.03 m margin)
     # A tall block 0.4 m off centre: landable only because the touchdown may shift.
     aside = lambda s, r: contents.add_crate(s, CENTER, GROUND, r, size_m=(0.1, 0.1), height_m=0.4,  # noqa: E731
-                                             offset_xy=(0.4, 0.0))
+                                            offset_xy=(0.4, 0.0))
     assert _label(aside, footprint).landable
     assert not _label(aside, footprint, shift_radius_m=0.0).landable
     # A flat platform wide enough to stand on is landable on top.
@@ -119,7 +119,7 @@ def test_limit_usage_of_steps_under_a_foot(footprint):
     r_foot = footprint.feet_radius_m
     for height_m in (0.03, 0.05):
         step = _label(lambda s, r: contents.add_crate(s, CENTER, GROUND, r, size_m=(0.05, 0.05), height_m=height_m,
-                                                       offset_xy=(r_foot, 0.0), yaw_rad=0.0),
+                                                      offset_xy=(r_foot, 0.0), yaw_rad=0.0),
                       footprint, shift_radius_m=0.0)
         assert step.limit_usage == pytest.approx(height_m / AssessConfig().max_foot_step_m, rel=0.02)
         assert step.landable == (height_m < AssessConfig().max_foot_step_m)
@@ -144,5 +144,5 @@ def test_ledge_labels_agree_with_the_exact_ledge_geometry(footprint, margin_m):
     for k, (height, edge, landable) in enumerate(cases):
         assert (height < rotor_limit) == (height == 0.1)
         label = _label(lambda s, r: contents.add_ledge(s, CENTER, GROUND, r, height_m=height, edge_offset_m=edge,
-                                                        direction_rad=0.3 + 0.7 * k), fp)
+                                                       direction_rad=0.3 + 0.7 * k), fp)
         assert label.landable == landable, (height, edge, label.reason)

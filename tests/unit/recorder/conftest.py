@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from sim.record.recorder import Recorder
-from sim.world.scenario import load_scenario
 from sim.world.geometry import build_world_geometry
+from sim.world.scenario import load_scenario
 
 DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 

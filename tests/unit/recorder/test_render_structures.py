@@ -7,9 +7,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.world.scenario import load_scenario
 from sim.record.video import PLANNED_PATH_RGB, HudState, SceneRenderer, SiteHud, VideoConfig
 from sim.world.build import build_world
+from sim.world.scenario import load_scenario
 
 pytestmark = pytest.mark.render
 

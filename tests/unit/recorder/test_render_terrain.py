@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 
 from sim.record.recorder import Recorder
-from sim.world.scenario import load_scenario
 from sim.record.video import HudState, SceneRenderer, SiteHud, VideoConfig
 from sim.world.build import build_world
+from sim.world.scenario import load_scenario
 
 pytestmark = pytest.mark.render
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sim.mission.clearance import EXACT_CLEARANCE_WITHIN_M, StructureClearance, structure_clearance_m
-from sim.world.scenario import load_scenario
 from sim.world.geometry import build_world_geometry
+from sim.world.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -52,7 +52,7 @@ def test_clearance_is_geom_to_geom_near_a_structure():
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     prior = MapGeometry(terrain=None, structures=(Structure("wall", "box", (0.0, 0.0), (0.5, 0.5), 0.0, 0.0, 2.0),),
-                     ceiling_m=None)
+                        ceiling_m=None)
     ids = [model.geom("beam").id, model.geom("tip").id]
     clearance = StructureClearance(model, data, prior, model.body("vehicle").id, ids, [model.geom("wall").id])
     radius = float(np.hypot(0.4, np.hypot(0.05, 0.05)))  # the beam's corners reach furthest

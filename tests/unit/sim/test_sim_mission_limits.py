@@ -1,8 +1,8 @@
 """Scenario route speeds against the controller's limits (issue 12)."""
 import pytest
 
-from sim.world.scenario import MissionConfig, ScenarioError, parse_scenario
 from controller.gains import load_gains
+from sim.world.scenario import MissionConfig, ScenarioError, parse_scenario
 
 
 def raw(mission=None, controller=None):

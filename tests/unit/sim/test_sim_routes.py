@@ -5,8 +5,8 @@ import pytest
 
 from planner.paths import PathError, plan_all_pairs
 from sim.mission.routes import FLOOR_MARGIN_M, PATH_MARGIN_M, hover_point, landing_problem, plan_routes, trajectory_clearance_m, vehicle_radius_m
-from sim.world.scenario import ScenarioError, parse_scenario
 from sim.world.geometry import flight_space
+from sim.world.scenario import ScenarioError, parse_scenario
 
 
 def test_vehicle_radius_is_the_propeller_tips():

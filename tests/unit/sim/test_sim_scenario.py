@@ -1,7 +1,7 @@
 import pytest
 
-from sim.world.scenario import ScenarioError, load_scenario, parse_scenario, parse_set_options
 from sim.world.geometry import build_terrain
+from sim.world.scenario import ScenarioError, load_scenario, parse_scenario, parse_set_options
 
 SCENARIO_TOML = """
 name = "blocked_first"

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from sim.cli.main import main
-from sim.sites.survey import (Degradation, SurveyError, SurveyMap, plane_fit_moments, survey_from_file,
-                           survey_from_scenario)
-from sim.world.scenario import WorldConfig, load_scenario, parse_scenario
 from sim.sites.calibration import expected_calibration_error, fit_logistic
 from sim.sites.proposal import ProposalConfig, load_model, model_features, propose_sites
+from sim.sites.survey import (Degradation, SurveyError, SurveyMap, plane_fit_moments, survey_from_file,
+                              survey_from_scenario)
 from sim.sites.truth import TrueWorld, draw_truths
+from sim.world.scenario import WorldConfig, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[3]
 FIG2 = ROOT / "scenarios" / "fig2_village.toml"
@@ -88,7 +88,7 @@ def flat_prior(size=200.0, cell=2.0, built=None, heights=None, age=2.0, sigma=0.
     n = int(size / cell)
     h = np.zeros((n, n)) if heights is None else heights
     return SurveyMap(h, np.zeros((n, n), bool) if built is None else built, (-size / 2 + cell / 2,) * 2, cell,
-                       (size, size), age, sigma)
+                     (size, size), age, sigma)
 
 
 def test_proposed_sites_keep_the_limits():

@@ -3,8 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.world.scenario import parse_scenario
 from sim.world.geometry import build_world_geometry, build_terrain, flight_space
+from sim.world.scenario import parse_scenario
 
 
 def pad_ring(terrain, xy, radius_m):

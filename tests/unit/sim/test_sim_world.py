@@ -2,9 +2,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from sim.world.scenario import ScenarioError, parse_scenario
 from sim.physics.vehicle import FEET
 from sim.world.build import MARKER_GROUP, build_world
+from sim.world.scenario import ScenarioError, parse_scenario
 
 
 @pytest.fixture
@@ -109,10 +109,10 @@ def test_declared_rough_site_is_decisively_rough(raw):
     import dataclasses
 
     from perception.assess import AssessConfig
-    from sim.world import contents
-    from sim.world.geometry import build_world_geometry
     from sim.physics.vehicle import VEHICLE_XML
+    from sim.world import contents
     from sim.world.build import _decisive_draw
+    from sim.world.geometry import build_world_geometry
 
     def terrain_ground(sc, i):
         xy = sc.sites[i].xy

@@ -10,9 +10,9 @@ from controller.landing import Descent, DescentProfile
 from controller.pursuit import py_hypot
 from controller.trajectory import CornerPath, Hold, MinJerkPath, sample_table
 from sim.mission.executive import Mission, plan_mission
-from sim.world.scenario import load_scenario
 from sim.physics.stepping import NormalPool, _contact_needs_python
 from sim.world.build import build_world
+from sim.world.scenario import load_scenario
 
 SUITE = Path(__file__).resolve().parents[3] / "scenarios" / "regression"
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sim.world.scenario import parse_scenario
 from sim.world.geometry import Terrain
+from sim.world.scenario import parse_scenario
 from sim.world.texture import bake_terrain_texture, nice_step
 
 RAW = {"name": "tex", "seed": 1, "world": {"size_m": [40, 40], "terrain": "hills", "resolution_m": 1.0},
@@ -83,8 +83,8 @@ def test_jacksboro_heightmap_is_what_its_script_makes():
     import importlib.util
     from pathlib import Path
 
-    from sim.world.scenario import load_scenario
     from sim.world.geometry import build_terrain
+    from sim.world.scenario import load_scenario
 
     root = Path(__file__).resolve().parents[3] / "scenarios"
     spec = importlib.util.spec_from_file_location("make_jacksboro", root / "heightmaps" / "make_jacksboro.py")
