@@ -5,7 +5,7 @@ reference) -> thrust vector with tilt limit and vertical priority ->
 attitude setpoint -> quaternion attitude P with reduced yaw weight -> body
 rate PID with feed-forward and anti-windup -> mixer with saturation handling.
 
-The caller (`sim/flight.py`) schedules the loops: `divisors` says every how
+The caller (`sim/physics/flight.py`) schedules the loops: `divisors` says every how
 many physics steps each loop runs, and `step(...)` runs the loops due at one
 physics step in a single compiled call. The control laws are numba kernels
 over two records, the loop state (`STATE_FIELDS`) and the constants derived
@@ -179,7 +179,7 @@ class Cascade:
 
     @property
     def step_address(self) -> int:
-        """C address of `step` for a compiled caller (`sim/vehicle.py` runs the inner
+        """C address of `step` for a compiled caller (`sim/physics/vehicle.py` runs the inner
         physics steps in one call): `void(state, params, mixer, n_rotors, ticks, estimate,
         reference, thrusts)`, every array by address; `kernel_addresses` gives them."""
         return _step_c.address

@@ -211,7 +211,7 @@ def detector_update(state, config, t_s, thrust_ratio, vx, vy, vz, velocity_setpo
     return stage
 
 
-# `detector_update` for a compiled caller in another file (sim/stepping.py), by address:
+# `detector_update` for a compiled caller in another file (sim/physics/stepping.py), by address:
 # void(state, config, t_s, thrust_ratio, vx, vy, vz, velocity_setpoint_z, wx, wy, wz).
 @cfunc(types.void(types.intp, types.intp, *([types.float64] * 9)), cache=True)
 def _detector_update_c(state, config, t_s, thrust_ratio, vx, vy, vz, velocity_setpoint_z_mps, wx, wy, wz):

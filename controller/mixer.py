@@ -1,7 +1,7 @@
 """Control allocation: collective thrust and body torques -> rotor thrusts.
 
 The mixing matrix is the pseudo-inverse of the airframe's allocation matrix,
-which `sim/vehicle.py` derives from the model's rotor sites and gears. Motor
+which `sim/physics/vehicle.py` derives from the model's rotor sites and gears. Motor
 saturation is handled in PX4's order of priority, airmode off (PX4's
 default): roll/pitch first, scaled down only if their spread alone exceeds
 the rotor range; then collective thrust, lowered when a rotor would exceed

@@ -11,7 +11,7 @@ a turn, so the yaw rate is lower than a differential drive's) and are scaled
 together into the wheel speed limit, which keeps the arc.
 
 The law is one compiled function (`pursuit_command`), so a compiled loop
-(sim/rover.py's drive tick) runs the very code `PurePursuit.command` runs.
+(sim/physics/rover.py's drive tick) runs the very code `PurePursuit.command` runs.
 """
 from __future__ import annotations
 
@@ -243,7 +243,7 @@ def _wrap(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-# `pursuit_command` for a compiled caller in another file (sim/rover.py), by address: void(path,
+# `pursuit_command` for a compiled caller in another file (sim/physics/rover.py), by address: void(path,
 # n_points, cum, seg_len, length, cfg, state, x, y, yaw, dt, out), arrays by address.
 @cfunc(types.void(types.intp, types.intp, types.intp, types.intp, types.float64, types.intp, types.intp,
                   types.float64, types.float64, types.float64, types.float64, types.intp), cache=True)

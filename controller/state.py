@@ -1,6 +1,6 @@
 """The data crossing the controller boundary: airframe, state estimate, setpoint.
 
-`sim/vehicle.py` is the one place MuJoCo data becomes a `StateEstimate` and a
+`sim/physics/vehicle.py` is the one place MuJoCo data becomes a `StateEstimate` and a
 model becomes an `Airframe`; everything in `controller/` consumes these.
 Quaternions are [w, x, y, z], body frame FLU (x forward, y left, z up),
 world frame ENU-like with z up.

@@ -669,7 +669,7 @@ def _arc_length_m(coeffs: np.ndarray, durations: np.ndarray) -> float:
     return float((np.linalg.norm(vel, axis=-1) @ weights * durations).sum())
 
 
-# `sample_table` for a compiled caller in another file (sim/stepping.py), by address:
+# `sample_table` for a compiled caller in another file (sim/physics/stepping.py), by address:
 # void(kind, n_segments, starts, durations, coeffs, params, t_s, out), arrays by address.
 @cfunc(types.void(types.intp, types.intp, types.intp, types.intp, types.intp, types.intp, types.float64,
                   types.intp), cache=True)

@@ -1,7 +1,7 @@
 """Measuring the controller: step, tracking and frequency-response metrics, feasibility, plots, gain search.
 
 Pure numpy/scipy/matplotlib, no MuJoCo: the experiments that produce the
-signals (real MuJoCo closed-loop runs) live in `sim/tuning.py`; this module
+signals (real MuJoCo closed-loop runs) live in `sim/experiments/tuning.py`; this module
 scores, checks and draws them, and searches gains over any cost callback.
 """
 from __future__ import annotations
