@@ -15,7 +15,7 @@ DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 
 @pytest.fixture(scope="session")
 def demo_scenario():
-    """The demo scenario and its prior map."""
+    """The demo scenario and its world geometry."""
     scenario = load_scenario(DEMO)
     return scenario, build_world_geometry(scenario)
 
@@ -67,8 +67,8 @@ def fly_script():
 
 @pytest.fixture
 def finished_run(tmp_path, demo_scenario):
-    scenario, prior = demo_scenario
+    scenario, geometry = demo_scenario
     with Recorder(tmp_path, run_info={"scenario": "demo", "seed": 7}) as rec:
-        scripted_flight(rec, scenario, prior.terrain)
+        scripted_flight(rec, scenario, geometry.terrain)
         rec.finish(SUMMARY)
     return tmp_path

@@ -16,8 +16,8 @@ def read_png(path):
 
 
 def test_plot_run_writes_top_view_and_timeseries(finished_run, demo_scenario):
-    scenario, prior = demo_scenario
-    paths = plot_run(finished_run, scenario, prior)
+    scenario, geometry = demo_scenario
+    paths = plot_run(finished_run, scenario, geometry)
     assert [p.name for p in paths] == ["top_view.png", "timeseries.png"]
     for path in paths:
         image = read_png(path)
@@ -30,8 +30,8 @@ def test_plot_run_writes_top_view_and_timeseries(finished_run, demo_scenario):
 
 
 def test_plot_run_without_telemetry_or_summary(tmp_path, demo_scenario):
-    scenario, prior = demo_scenario
-    paths = plot_run(tmp_path, scenario, prior)
+    scenario, geometry = demo_scenario
+    paths = plot_run(tmp_path, scenario, geometry)
     assert [p.name for p in paths] == ["top_view.png"]
 
 
@@ -59,17 +59,17 @@ def test_assessment_maps_are_plotted_per_site(tmp_path, demo_scenario):
         emap.add_points(np.column_stack([xy, z]))
         assessments[name] = (emap, assess_site(emap, (0.0, 0.0), footprint, AssessConfig()))
     assert assessments["flat"][1].landable and not assessments["crate"][1].landable
-    scenario, prior = demo_scenario
+    scenario, geometry = demo_scenario
     (tmp_path / "assessment_site9.png").write_bytes(b"from an older run")
-    paths = plot_run(tmp_path, scenario, prior, summary={}, assessments=assessments)
+    paths = plot_run(tmp_path, scenario, geometry, summary={}, assessments=assessments)
     assert not (tmp_path / "assessment_site9.png").exists()
     assert [p.name for p in paths] == ["top_view.png", "assessment_flat.png", "assessment_crate.png"]
     flat, crate = read_png(paths[1]), read_png(paths[2])
     assert flat.shape == crate.shape and np.abs(flat.astype(int) - crate.astype(int)).mean() > 1
 
 
-def _structures_and_legs(prior):
-    """The demo's prior map with a box and a taller cylinder added, and two flown legs that
+def _structures_and_legs(geometry):
+    """The demo's world geometry with a box and a taller cylinder added, and two flown legs that
     go around the box (paths the straight policy arrows do not follow)."""
     from sim.world.geometry import MapGeometry, Structure
 
@@ -77,7 +77,7 @@ def _structures_and_legs(prior):
     silo = Structure("silo", "cylinder", (-30.0, 30.0), (3.0, 3.0), 0.0, 0.2, 12.2)
     legs = [{"from": "base", "to": "site1", "waypoints_m": [[-12, -8, 6], [-6, 8, 6], [10, 12, 6], [24, 22, 6]]},
             {"from": "site1", "to": "site2", "waypoints_m": [[24, 22, 6], [30, 30, 6], [18, 36, 6]]}]
-    return MapGeometry(prior.terrain, (hangar, silo), None), legs
+    return MapGeometry(geometry.terrain, (hangar, silo), None), legs
 
 
 def test_top_view_shows_structures_shaded_by_height_and_dashed_planned_paths(tmp_path, finished_run,
@@ -86,16 +86,16 @@ def test_top_view_shows_structures_shaded_by_height_and_dashed_planned_paths(tmp
 
     from sim.record.plots import PLANNED_PATH_COLOR, top_view_figure
 
-    scenario, prior = demo_scenario
-    prior, legs = _structures_and_legs(prior)
+    scenario, geometry = demo_scenario
+    geometry, legs = _structures_and_legs(geometry)
     flown = json.loads((finished_run / "summary.json").read_text())
     summary = flown | {"legs": legs}
-    fig = top_view_figure(scenario, prior, summary, telemetry=None)
+    fig = top_view_figure(scenario, geometry, summary, telemetry=None)
     ax = fig.axes[0]
     patches = {p.get_gid(): p for p in ax.patches}
     hangar, silo = patches["structure_hangar"], patches["structure_silo"]
     assert isinstance(hangar, Polygon) and isinstance(silo, Circle)
-    assert np.allclose(hangar.get_xy(), prior.structures[0].footprint_outline_xy())
+    assert np.allclose(hangar.get_xy(), geometry.structures[0].footprint_outline_xy())
     assert np.allclose(silo.center, (-30.0, 30.0)) and silo.radius == 3.0
     # Grey, darker for the taller one.
     h_rgb, s_rgb = np.array(hangar.get_facecolor()[:3]), np.array(silo.get_facecolor()[:3])
@@ -114,9 +114,9 @@ def test_top_view_shows_structures_shaded_by_height_and_dashed_planned_paths(tmp
     assert np.abs(image[image.shape[0] - int(round(y)), int(round(x))] - 255 * h_rgb).max() < 12
     magenta = np.array([int(PLANNED_PATH_COLOR[i:i + 2], 16) for i in (1, 3, 5)])
     dashes = (np.abs(image - magenta).sum(axis=2) < 40).sum()
-    without = read_png(plot_run(finished_run, scenario, prior, summary=flown)[0])[:, :, ::-1].astype(int)
+    without = read_png(plot_run(finished_run, scenario, geometry, summary=flown)[0])[:, :, ::-1].astype(int)
     assert dashes > 200 and (np.abs(without - magenta).sum(axis=2) < 40).sum() < 20
     # plot_run draws the same top view (telemetry aside) from the prior map and the summary's legs.
     tmp_run = tmp_path / "run"
     tmp_run.mkdir()
-    assert np.array_equal(read_png(plot_run(tmp_run, scenario, prior, summary=summary)[0]), read_png(png))
+    assert np.array_equal(read_png(plot_run(tmp_run, scenario, geometry, summary=summary)[0]), read_png(png))

@@ -21,10 +21,10 @@ def test_report_of_finished_run(finished_run, capsys):
 
 
 def test_report_of_interrupted_run_exits_1(tmp_path, demo_scenario, fly_script, capsys):
-    scenario, prior = demo_scenario
+    scenario, geometry = demo_scenario
     try:
         with Recorder(tmp_path) as rec:
-            fly_script(rec, scenario, prior.terrain, until_s=10.0)
+            fly_script(rec, scenario, geometry.terrain, until_s=10.0)
             raise KeyboardInterrupt
     except KeyboardInterrupt:
         pass

@@ -1,4 +1,4 @@
-"""The compiled structure clearance against the prior map's numpy distance field and MuJoCo."""
+"""The compiled structure clearance against the world geometry's numpy distance field and MuJoCo."""
 from __future__ import annotations
 
 import math
@@ -16,20 +16,20 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.mark.parametrize("name", ["paper_indoor", "town_block", "trees_over_hills", "long_wall"])
-def test_compiled_distance_field_is_the_prior_maps_to_the_bit(name):
-    prior = build_world_geometry(load_scenario(ROOT / "scenarios" / "regression" / f"{name}.toml"))
-    s = prior.structures
+def test_compiled_distance_field_is_the_world_geometrys_to_the_bit(name):
+    geometry = build_world_geometry(load_scenario(ROOT / "scenarios" / "regression" / f"{name}.toml"))
+    s = geometry.structures
     args = (np.array([x.center_xy_m for x in s], float).reshape(-1, 2),
             np.array([x.half_xy_m for x in s], float).reshape(-1, 2),
             np.cos([x.yaw_rad for x in s]), np.sin([x.yaw_rad for x in s]),
             np.array([x.center_m[2] for x in s], float), np.array([x.half_height_m for x in s], float),
             np.array([x.shape == "cylinder" for x in s], float),
-            math.nan if prior.ceiling_m is None else prior.ceiling_m, prior.ceiling_m is not None)
+            math.nan if geometry.ceiling_m is None else geometry.ceiling_m, geometry.ceiling_m is not None)
     rng = np.random.default_rng(7)
     # points near every structure (inside, on faces, over the top) and anywhere on the map
     near = np.concatenate([np.array(x.center_m) + rng.normal(0.0, 1.0 + max(x.half_xy_m), (300, 3)) for x in s])
     points = np.concatenate([near, rng.uniform(-60.0, 60.0, (2000, 3)) * [1.0, 1.0, 0.2]])
-    expected = prior.structure_clearance_m(points)
+    expected = geometry.structure_clearance_m(points)
     got = np.array([structure_clearance_m(*p, *args) for p in points])
     assert np.array_equal(got, expected)
     assert (got < 0.0).any() and (got > 1.0).any()  # inside and far points were both tried
@@ -51,10 +51,10 @@ def test_clearance_is_geom_to_geom_near_a_structure():
     model = mujoco.MjModel.from_xml_string(xml)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    prior = MapGeometry(terrain=None, structures=(Structure("wall", "box", (0.0, 0.0), (0.5, 0.5), 0.0, 0.0, 2.0),),
-                        ceiling_m=None)
+    geometry = MapGeometry(terrain=None, structures=(Structure("wall", "box", (0.0, 0.0), (0.5, 0.5), 0.0, 0.0, 2.0),),
+                           ceiling_m=None)
     ids = [model.geom("beam").id, model.geom("tip").id]
-    clearance = StructureClearance(model, data, prior, model.body("vehicle").id, ids, [model.geom("wall").id])
+    clearance = StructureClearance(model, data, geometry, model.body("vehicle").id, ids, [model.geom("wall").id])
     radius = float(np.hypot(0.4, np.hypot(0.05, 0.05)))  # the beam's corners reach furthest
     assert clearance.params[0] == pytest.approx(radius)
     clearance.update()

@@ -1,4 +1,4 @@
-"""Site proposal from a prior map (issue 16): prior map, proposer, truth generator, calibration, CLI."""
+"""Site proposal from a surveyed map (issue 16): survey, proposer, truth generator, calibration, CLI."""
 import math
 from pathlib import Path
 
@@ -24,7 +24,7 @@ def trees_and_hall(raw):
     return parse_scenario(raw)
 
 
-def test_prior_is_coarse_noisy_and_misses_small_structures(raw):
+def test_survey_is_coarse_noisy_and_misses_small_structures(raw):
     raw["world"].update(terrain="hills", relief_m=4.0)
     sc = trees_and_hall(raw)
     d = Degradation(cell_m=3.0, height_sigma_m=0.3, age_years=0.0)
@@ -44,7 +44,7 @@ def test_prior_is_coarse_noisy_and_misses_small_structures(raw):
     assert np.array_equal(survey.heights_m, again.heights_m) and not np.allclose(survey.heights_m, other.heights_m)
 
 
-def test_an_old_prior_moves_and_invents_structures(raw):
+def test_an_old_survey_moves_and_invents_structures(raw):
     sc = trees_and_hall(raw)
     old = Degradation(age_years=40.0, moved_per_year=0.5, ghosts_per_hectare_year=0.05, small_missing_prob=0.0,
                       new_per_year=0.0)
@@ -84,7 +84,7 @@ def test_plane_fit_slope_and_roughness():
     assert np.median(slope) == pytest.approx(10.0, abs=1.0)
 
 
-def flat_prior(size=200.0, cell=2.0, built=None, heights=None, age=2.0, sigma=0.1):
+def flat_survey(size=200.0, cell=2.0, built=None, heights=None, age=2.0, sigma=0.1):
     n = int(size / cell)
     h = np.zeros((n, n)) if heights is None else heights
     return SurveyMap(h, np.zeros((n, n), bool) if built is None else built, (-size / 2 + cell / 2,) * 2, cell,
@@ -97,7 +97,7 @@ def test_proposed_sites_keep_the_limits():
     built[45:55, 45:55] = True  # a 20 m block at the centre
     heights = np.zeros((n, n))
     heights[:, :30] = np.arange(30)[::-1] * 2.0 * math.tan(math.radians(20))  # a steep slope on the west
-    survey = flat_prior(built=built, heights=heights)
+    survey = flat_survey(built=built, heights=heights)
     cfg = ProposalConfig()
     sites = propose_sites(survey, (-80.0, -80.0), (0.0, 25.0), 15, cfg)
     assert len(sites) == 15
@@ -114,11 +114,11 @@ def test_proposed_sites_keep_the_limits():
 
 def test_fitted_model_means_structures_and_age_cost_p_good():
     model = load_model()
-    prior_new, prior_old = flat_prior(age=0.0), flat_prior(age=10.0)
+    survey_new, survey_old = flat_survey(age=0.0), flat_survey(age=10.0)
     cfg = ProposalConfig()
-    near, far = model_features([1.0, 1.0], [0.05, 0.05], [cfg.pad_radius_m + 1.0, 60.0], prior_new, cfg)
+    near, far = model_features([1.0, 1.0], [0.05, 0.05], [cfg.pad_radius_m + 1.0, 60.0], survey_new, cfg)
     assert model.p_good(near[None])[0] < model.p_good(far[None])[0] - 0.1
-    old = model_features([1.0], [0.05], [60.0], prior_old, cfg)
+    old = model_features([1.0], [0.05], [60.0], survey_old, cfg)
     assert model.p_good(old)[0] < model.p_good(far[None])[0]
 
 

@@ -72,12 +72,12 @@ def test_structures_stand_on_the_lowest_ground_under_them(raw):
     raw["world"].update(terrain="hills", relief_m=6.0)
     raw["structures"] = [{"name": "hall", "shape": "box", "xy": [0, 0], "size_m": [20, 6, 5], "yaw_deg": 90},
                          {"name": "mast", "shape": "cylinder", "xy": [-20, 20], "radius_m": 0.5, "height_m": 15}]
-    prior = build_world_geometry(parse_scenario(raw))
-    hall, mast = prior.structures
+    geometry = build_world_geometry(parse_scenario(raw))
+    hall, mast = geometry.structures
     outline = hall.footprint_outline_xy()
     # yawed 90 deg: 20 m along y, 6 m along x
     assert np.ptp(outline[:, 1]) == pytest.approx(20.0) and np.ptp(outline[:, 0]) == pytest.approx(6.0)
-    assert hall.bottom_z_m <= prior.terrain.heights_at(outline).min() + 1e-9
+    assert hall.bottom_z_m <= geometry.terrain.heights_at(outline).min() + 1e-9
     assert hall.top_z_m == pytest.approx(hall.bottom_z_m + 5.0)
     assert mast.top_z_m - mast.bottom_z_m == pytest.approx(15.0)
 
@@ -85,23 +85,23 @@ def test_structures_stand_on_the_lowest_ground_under_them(raw):
 def test_signed_distance_of_box_and_cylinder(raw):
     raw["structures"] = [{"name": "b", "shape": "box", "xy": [0, 0], "size_m": [4, 2, 3], "yaw_deg": 90},
                          {"name": "c", "shape": "cylinder", "xy": [20, 0], "radius_m": 1.0, "height_m": 4}]
-    prior = build_world_geometry(parse_scenario(raw))
-    box, cyl = prior.structures
+    geometry = build_world_geometry(parse_scenario(raw))
+    box, cyl = geometry.structures
     points = np.array([[0.0, 0.0, 1.5], [3.0, 0.0, 1.0], [0.0, 5.0, 1.0], [0.0, 0.0, 7.0], [4.0, 6.0, 1.0],
                        [22.0, 0.0, 2.0], [20.0, 0.0, 6.0]])
     expected_box = [-1.0, 2.0, 3.0, 4.0, math.hypot(3.0, 4.0)]
     assert box.signed_distance_m(points[:5]) == pytest.approx(expected_box)
     assert cyl.signed_distance_m(points[5:]) == pytest.approx([1.0, 2.0])
-    both = prior.structure_distances_m(points)
+    both = geometry.structure_distances_m(points)
     assert both[:5, 0] == pytest.approx(expected_box) and both[5:, 1] == pytest.approx([1.0, 2.0])
-    assert prior.structure_clearance_m(points[5:6]) == pytest.approx([1.0])
+    assert geometry.structure_clearance_m(points[5:6]) == pytest.approx([1.0])
 
 
 def test_flight_space_closes_a_wall_thinner_than_a_cell(raw):
     raw["structures"] = [{"name": "wall", "shape": "box", "xy": [0.3, 0], "size_m": [0.2, 40, 6]}]
     raw["world"]["path_cell_m"] = 1.0
-    prior = build_world_geometry(parse_scenario(raw))
-    space = flight_space(prior, cell_m=1.0, floor_height_m=8.0, inflation_m=0.9)
+    geometry = build_world_geometry(parse_scenario(raw))
+    space = flight_space(geometry, cell_m=1.0, floor_height_m=8.0, inflation_m=0.9)
     x0, y0, _ = space.origin_m
     iy = int(round((0.0 - y0) / space.cell_m))
     row = space.occupied[3, iy]  # z = 3 m, along x at y = 0
