@@ -14,7 +14,7 @@ $(BIN)/landsite: pyproject.toml $(LOCK)
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
 	$(BIN)/pip check
 	# Compile the numba kernels now (20-30 s once, cached beside the sources), not inside the first run.
-	$(BIN)/python -m sim.warmup
+	$(BIN)/python -m sim.mission.warmup
 	touch $@
 
 define LATEST_VS_LOCK
@@ -51,7 +51,7 @@ test-latest:
 	.latest-venv/bin/pip install -q --upgrade --upgrade-strategy eager -e '.[test]'
 	.latest-venv/bin/pip check
 	@.latest-venv/bin/pip list --format=freeze --exclude-editable | $(PYTHON) -c "$$LATEST_VS_LOCK"
-	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m sim.warmup
+	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m sim.mission.warmup
 	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m pytest -q
 	rm -rf .latest-venv
 

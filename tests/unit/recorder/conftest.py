@@ -6,18 +6,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from sim.recorder import Recorder
-from sim.scenario import load_scenario
-from sim.terrain import build_prior_map
+from sim.record.recorder import Recorder
+from sim.world.geometry import build_world_geometry
+from sim.world.scenario import load_scenario
 
 DEMO = Path(__file__).resolve().parents[3] / "scenarios" / "demo.toml"
 
 
 @pytest.fixture(scope="session")
 def demo_scenario():
-    """The demo scenario and its prior map."""
+    """The demo scenario and its world geometry."""
     scenario = load_scenario(DEMO)
-    return scenario, build_prior_map(scenario)
+    return scenario, build_world_geometry(scenario)
 
 
 def scripted_flight(rec: Recorder, scenario, terrain, until_s: float = 40.0) -> None:
@@ -67,8 +67,8 @@ def fly_script():
 
 @pytest.fixture
 def finished_run(tmp_path, demo_scenario):
-    scenario, prior = demo_scenario
+    scenario, geometry = demo_scenario
     with Recorder(tmp_path, run_info={"scenario": "demo", "seed": 7}) as rec:
-        scripted_flight(rec, scenario, prior.terrain)
+        scripted_flight(rec, scenario, geometry.terrain)
         rec.finish(SUMMARY)
     return tmp_path
