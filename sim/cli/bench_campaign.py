@@ -6,7 +6,6 @@ import json
 import sys
 
 from sim.cli.argtypes import positive_int
-from sim.experiments.bench import DEFAULT_SCENARIO
 
 
 def register(subparsers) -> None:
@@ -16,7 +15,7 @@ def register(subparsers) -> None:
                     "--dask, a Dask cluster; print runs per minute after start-up, the speed-up against 1 "
                     "worker, and whether every executor produced the same runs.")
     p.add_argument("--spec", metavar="SPEC.toml",
-                   help=f"campaign spec (default: {DEFAULT_SCENARIO.name}, seeds 0-11, ppcp and assumptive)")
+                   help="campaign spec (default: high_probability_clear.toml, seeds 0-11, ppcp and assumptive)")
     p.add_argument("--workers", type=positive_int, default=2, metavar="N", help="the parallel pool's size (2)")
     p.add_argument("--dask", metavar="ADDRESS|local", help="also run on this Dask cluster ('local': a LocalCluster "
                                                            "of N workers)")

@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
-from sim.mission.bench import DEFAULT_SCENARIO, TARGET_REALTIME_FACTOR
+from sim.cli.argtypes import positive_int
 
 
 def register(subparsers) -> None:
@@ -19,11 +20,11 @@ def register(subparsers) -> None:
                     "wall time goes (physics, estimate, control, monitors, lidar, assessment, recording); "
                     "with --video also the realtime factor with video rendering and encoding.")
     p.add_argument("scenarios", nargs="*", metavar="SCENARIO.toml",
-                   help=f"scenarios to fly (default {DEFAULT_SCENARIO.name})")
+                   help="scenarios to fly (default: paper_blocked_first.toml)")
     p.add_argument("--scenario", action="append", default=[], metavar="SCENARIO.toml",
                    help="one more scenario (repeatable)")
     p.add_argument("--suite", action="store_true", help="every scenario of the regression suite")
-    p.add_argument("--repeat", type=int, default=3,
+    p.add_argument("--repeat", type=positive_int, default=3,
                    help="interleaved rounds (mission, timed mission, bare physics); the best of each (default %(default)s)")
     p.add_argument("--video", action="store_true", help="also fly it with video on")
     p.add_argument("--video-size", default=None, metavar="WxH",
@@ -33,11 +34,13 @@ def register(subparsers) -> None:
 
 
 def bench(args: argparse.Namespace) -> int:
-    from sim.mission.bench import FAILED_OUTCOMES, bench_missions, combine
+    from sim.mission.bench import DEFAULT_SCENARIO, FAILED_OUTCOMES, bench_missions, combine
     from sim.world.scenario import load_scenario
 
-    if args.repeat < 1:
-        raise SystemExit("landsite bench mission: --repeat must be >= 1")
+    if args.video_size is not None and not args.video:
+        print("landsite bench mission: error: --video-size sets up the video, which is off: add --video",
+              file=sys.stderr)
+        return 2
     paths = [*args.scenarios, *args.scenario]
     if args.suite:
         paths += sorted(str(p) for p in (DEFAULT_SCENARIO.parent).glob("*.toml"))
@@ -60,6 +63,8 @@ def bench(args: argparse.Namespace) -> int:
 
 
 def _print_one(r: dict, video: bool) -> None:
+    from sim.mission.bench import TARGET_REALTIME_FACTOR
+
     print(f"landsite bench mission: {r['scenario']} ({r['outcome']}, {r['sim_time_s']:.1f} s simulated)")
     rover = r.get("rover") or {}
     if rover.get("outcome") not in (None, "disabled"):

@@ -24,8 +24,8 @@ def register(subparsers) -> None:
                     "3-50 cm, parked quadrotor, ledges, rubble, partly occluded sites; range noise up to "
                     "3 cm, pose error), sweep the lidar over each, assess it and compare with the label "
                     "from the generating geometry, and land the vehicle for real wherever the assessor "
-                    "says landable. Sites a 2 cm shift of the footprint or a limit usage within 10 %% of 1 "
-                    "decides are indeterminate (either verdict accepted). Exit 1 if fewer than 98 %% of the "
+                    "says landable. Sites a 2 cm shift of the footprint or a limit usage within 10 % of 1 "
+                    "decides are indeterminate (either verdict accepted). Exit 1 if fewer than 98 % of the "
                     "decided sites are correct, any site with an obstacle >= 15 cm or a slope >= 15 deg is "
                     "called landable, any touchdown is unsafe, or a site takes 0.2 s or more on average.")
     p.add_argument("--cases", type=int, default=220, help="number of generated sites per seed (default 220)")

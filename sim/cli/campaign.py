@@ -12,7 +12,7 @@ def register(subparsers) -> None:
         "campaign", help="fly the product of scenarios, seeds, truth draws, algorithms, memory slots in parallel",
         description="Run every missing run of a campaign spec (docs/campaigns.md) on a process pool or a Dask "
                     "cluster, appending one line per finished run to DIR/runs.jsonl; then print per algorithm "
-                    "outcome counts, flown and expected cost with 95 %% confidence intervals and paired "
+                    "outcome counts, flown and expected cost with 95 % confidence intervals and paired "
                     "differences against ppcp, and write plots to DIR. Running it again on the same DIR runs "
                     "only what is missing. Exit 2 on bad input, 1 if any run raised.")
     p.add_argument("spec", metavar="SPEC.toml", help="campaign spec (docs/campaigns.md)")

@@ -6,8 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from sim.cli.argtypes import positive_int
-from sim.experiments.regression import DEFAULT_SUITE
+from sim.cli.argtypes import non_negative_int, positive_int
 
 
 def register(subparsers) -> None:
@@ -18,8 +17,8 @@ def register(subparsers) -> None:
                     "perceived site outcomes against the truth, the closest approach to structures and the "
                     "planned detour around them. Prints a table; exit 1 on any failure.")
     p.add_argument("paths", nargs="*", metavar="SCENARIO_OR_DIR",
-                   help=f"scenario files or folders of them (default {DEFAULT_SUITE})")
-    p.add_argument("--seed", type=int, action="append", metavar="N",
+                   help="scenario files or folders of them (default: scenarios/regression)")
+    p.add_argument("--seed", type=non_negative_int, action="append", metavar="N",
                    help="fly every scenario with this seed instead of its own (repeatable: a robustness sweep)")
     p.add_argument("--json", action="store_true", help="print one JSON object per scenario instead of the table")
     p.add_argument("-j", "--jobs", type=positive_int, default=1, metavar="N",

@@ -10,12 +10,13 @@ EXIT_OK, EXIT_FAILED = 0, 1
 
 def register(subparsers) -> None:
     p = subparsers.add_parser(
-        "report", help="print a readable summary of a run's output folder",
+        "report", help="print a readable summary of a run's output folder, or of a campaign's",
         description="Summarise DIR (written by `landsite run --out DIR`): outcome, sites sensed, cost "
                     "against the plan's expectation, flight figures, a timeline of the mission's "
-                    "events and the files. Exit 1 if the run did not finish (no summary or outcome "
-                    "aborted), 2 if DIR is not a run folder.")
-    p.add_argument("dir", metavar="DIR", help="run output folder")
+                    "events and the files; for a campaign folder (runs.jsonl) its table per algorithm, "
+                    "as `landsite campaign` prints it. Exit 1 if the run did not finish (no summary or "
+                    "outcome aborted), 2 if DIR is neither.")
+    p.add_argument("dir", metavar="DIR", help="run output folder or campaign folder")
     p.add_argument("--all-events", action="store_true", help="list every event, not only the milestones")
     p.add_argument("--html", action="store_true",
                    help="write DIR/report.html, a self-contained page (video linked, plots inline, policy tree, "
@@ -30,6 +31,13 @@ def report(args: argparse.Namespace) -> int:
 
         pages = write_html_report(args.dir)
         print(f"wrote {pages[-1]}" + (f" and {len(pages) - 1} run pages" if len(pages) > 1 else ""), file=sys.stderr)
+        return EXIT_OK
+    from sim.record.runfolder import RUNS_FILE
+
+    if (Path(args.dir) / RUNS_FILE).is_file():
+        from sim.experiments.campaign import report_campaign_folder
+
+        print(report_campaign_folder(Path(args.dir)))
         return EXIT_OK
     from sim.record.report import format_report
 

@@ -5,7 +5,9 @@ import argparse
 import sys
 import time
 
-EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
+from sim.cli.argtypes import non_negative_int
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 FAILED_OUTCOMES = ("crashed", "timeout", "rover_timeout", "rover_stuck")  # "aborted" (interrupted) exits 130 before this
 # Loading cached kernels takes well under this; more means numba compiled them in this run.
 KERNEL_COMPILE_S = 2.0
@@ -30,7 +32,7 @@ def register(subparsers) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scenario key before validation, e.g. planner.memory_slots=1, "
                         "sites.site1.truth=clear, controller.position.xy_p=1.2 (repeatable)")
-    p.add_argument("--seed", type=int, help="replace the scenario's seed")
+    p.add_argument("--seed", type=non_negative_int, help="replace the scenario's seed")
     p.set_defaults(handler=run)
 
 
@@ -57,6 +59,10 @@ def run(args: argparse.Namespace) -> int:
     from sim.record.recorder import make_output_folder
     from sim.world.scenario import load_scenario, parse_set_options
 
+    if not args.video and (args.video_size is not None or args.fps is not None):
+        given = "--video-size" if args.video_size is not None else "--fps"
+        print(f"landsite run: error: {given} sets up the video, which is off: add --video", file=sys.stderr)
+        return EXIT_BAD_INPUT
     scenario = load_scenario(args.scenario, overrides=parse_set_options(args.set), seed=args.seed)
     # Before the world is built: a folder that cannot be made should fail in a second, not after it.
     out = make_output_folder(args.out if args.out else Path("runs") / scenario.name)

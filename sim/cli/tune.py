@@ -9,7 +9,8 @@ import argparse
 import json
 import sys
 
-from sim.experiments.tuning import LOOPS, TuneError
+from controller.gains import LOOPS
+from sim.cli.argtypes import DefaultsFormatter, non_negative_int
 
 DEFAULT_AXIS = {"position": "x", "velocity": "x", "attitude": "roll", "rate": "roll"}
 
@@ -18,7 +19,7 @@ def register(subparsers) -> None:
     parser = subparsers.add_parser("tune", help="controller step responses, path tracking, gain search, Bode sweeps",
                                    description=__doc__)
     sub = parser.add_subparsers(dest="tune_command", required=True, metavar="{step,track,auto,sweep}")
-    fmt = argparse.ArgumentDefaultsHelpFormatter
+    fmt = DefaultsFormatter
 
     def common(p: argparse.ArgumentParser) -> None:
         p.add_argument("--set", action="append", default=[], metavar="controller.LOOP.GAIN=VALUE",
@@ -29,7 +30,7 @@ def register(subparsers) -> None:
 
     step = sub.add_parser("step", help="step response of one loop on one axis", formatter_class=fmt,
                           description="Hover at 2 m in models/scene_flat.xml, step one loop's setpoint, print rise "
-                                      "time (10-90%%), overshoot, 2%% settling, steady-state error (only if settled) "
+                                      "time (10-90%), overshoot, 2% settling, steady-state error (only if settled) "
                                       "and the altitude change. --compare / --compare-set overlay other gain sets.")
     step.add_argument("--loop", choices=LOOPS, default="position", help="loop to step")
     step.add_argument("--axis", default=None,
@@ -43,6 +44,8 @@ def register(subparsers) -> None:
                       help="gains files to overlay on the same step (each on top of --gains/--set)")
     step.add_argument("--compare-set", action="append", default=[], metavar="KEY=V[,KEY=V...]",
                       help="a gain set to overlay, as comma-separated overrides on top of --gains/--set (repeatable)")
+    step.add_argument("--allow-infeasible", action="store_true",
+                      help="step beyond a velocity, tilt or rate limit anyway (the response shows the saturation)")
     common(step)
     step.set_defaults(handler=_cmd_step)
 
@@ -63,7 +66,7 @@ def register(subparsers) -> None:
         "auto", formatter_class=fmt,
         help="search the gains of one loop and axis on the real simulation and write a gains TOML",
         description="Search the gains of the loop and axis asked for (--keys overrides) to minimise a step cost "
-                    "(2%% settling + 0.1 rise + 0.2 per %% overshoot above 5%%; unsettled: 2x window + window x "
+                    "(2% settling + 0.1 rise + 0.2 per % overshoot above 5%; unsettled: 2x window + window x "
                     "final error / step) or, with --loop track, the figure-8 RMS. Each gain is probed once; one "
                     "that does not change the cost is left out with a warning (an error if none acts). Then "
                     "bounded Nelder-Mead within the ranges of controller/gains.toml, and Sobol-sampled restarts "
@@ -76,7 +79,7 @@ def register(subparsers) -> None:
     auto.add_argument("--evaluations", type=int, default=30, help="simulation budget, probes included")
     auto.add_argument("--window", type=float, default=None, metavar="S",
                       help="step window, fixed for the whole search (default: sized to the starting gains)")
-    auto.add_argument("--seed", type=int, default=0, help="seed of the Sobol restarts")
+    auto.add_argument("--seed", type=non_negative_int, default=0, help="seed of the Sobol restarts")
     auto.add_argument("--out", default="tuned_gains.toml", help="gains TOML to write")
     common(auto)
     auto.set_defaults(handler=_cmd_auto)
@@ -115,6 +118,7 @@ def _axis(loop: str, axis: str | None) -> str:
 def _compare_sets(args) -> list[tuple[str, dict, str | None]]:
     """(label, overrides, gains file) for each --compare file and --compare-set group."""
     from controller.gains import parse_assignments
+    from sim.experiments.tuning import TuneError
 
     sets = [(path, {}, path) for path in args.compare]
     for group in args.compare_set:
@@ -126,11 +130,12 @@ def _compare_sets(args) -> list[tuple[str, dict, str | None]]:
 
 
 def _cmd_step(args) -> int:
-    from sim.experiments.tuning import check_window, tune_step
+    from sim.experiments.tuning import check_step, check_window, tune_step
 
     check_window(args.window)
     axis = _axis(args.loop, args.axis)
     gains = _gains(args)
+    check_step(args.loop, axis, args.amplitude, gains, args.allow_infeasible)
     comparisons = [(label, _gains(args, extra, path)) for label, extra, path in _compare_sets(args)]
     out, runs = tune_step(args.loop, axis, args.amplitude, gains, args.window, comparisons, args.plot)
     text = [_step_text(out)]

@@ -753,6 +753,14 @@ def summarize(lines: Iterable[dict], planned: int, name: str = "") -> dict[str, 
             "failed": sum(1 for g in lines if g.get("error")), "by_algorithm": by_algorithm, "paired": paired}
 
 
+def report_campaign_folder(folder: Path) -> str:
+    """`landsite report DIR` of a campaign folder: the table of its finished runs (runs.jsonl)."""
+    from sim.record.runfolder import RUNS_FILE, read_runs
+
+    lines = list(read_runs(Path(folder) / RUNS_FILE).values())
+    return format_report(summarize(lines, planned=len(lines), name=Path(folder).name))
+
+
 def format_report(report: dict[str, Any]) -> str:
     """The readable table of a campaign report."""
     def num(v, fmt=".1f"):

@@ -17,13 +17,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from controller.gains import Gains, load_gains
+from controller.gains import LOOPS, Gains, load_gains
 from controller.trajectory import Circle, Figure8, Hold, Setpoint, Step
 from controller.tuning import (FlightLimits, LoopFigures, PathDemand, StepMetrics, TrackingMetrics, check_feasibility,
                                Multisine, line_spectrum, loop_figures, path_demand, step_metrics, step_window_s,
                                sweep_frequencies_hz, tracking_metrics)
 
-LOOPS = ("rate", "attitude", "velocity", "position")
 AXES = {
     "position": ("x", "y", "z", "yaw"),
     "velocity": ("x", "y", "z"),
@@ -504,6 +503,41 @@ def make_objective(loop: str, axis: str, gains_for, window_s: float | None = Non
 def check_window(window: float | None) -> None:
     if window is not None and not (math.isfinite(window) and window > 0):
         raise TuneError(f"--window must be a positive number of seconds, got {window}")
+
+
+# A position step down must leave the feet this far above the ground under the 2 m hover.
+STEP_GROUND_CLEARANCE_M = 0.5
+
+
+def check_step(loop: str, axis: str, amplitude: float | None, gains: Gains, allow_infeasible: bool = False) -> None:
+    """`tune step`, before flying: a step the limits cannot follow (a velocity beyond its limit, a tilt or
+    body rate beyond the gains' limits, a position step into the ground) is a TuneError naming the limit,
+    unless `allow_infeasible`; the response would only measure the saturation ("unsettled")."""
+    check_loop_axis(loop, axis)
+    if amplitude is None:
+        return
+    p, v, a = gains.position, gains.velocity, gains.attitude
+    limit = key = None
+    if loop == "velocity":
+        if axis == "z":
+            limit, key = ((p.z_vel_max_up_mps, "z_vel_max_up_mps") if amplitude > 0
+                          else (p.z_vel_max_down_mps, "z_vel_max_down_mps"))
+        else:
+            limit, key = p.xy_vel_max_mps, "xy_vel_max_mps"
+        key = f"controller.position.{key}"
+    elif loop == "attitude" and axis in ("roll", "pitch"):
+        limit, key = v.tilt_max_deg, "controller.velocity.tilt_max_deg"
+    elif loop == "rate":
+        limit = {"roll": a.roll_rate_max_dps, "pitch": a.pitch_rate_max_dps, "yaw": a.yaw_rate_max_dps}[axis]
+        key = f"controller.attitude.{axis}_rate_max_dps"
+    elif loop == "position" and axis == "z" and amplitude < 0:
+        limit, key = HOVER_M[2] - STEP_GROUND_CLEARANCE_M, "the 2 m hover less 0.5 m above the ground"
+    if limit is None or abs(amplitude) <= limit or allow_infeasible:
+        return
+    unit = {"velocity": "m/s", "attitude": "deg", "rate": "deg/s", "position": "m"}[loop]
+    raise TuneError(f"--loop {loop} --axis {axis} --amplitude {amplitude:g}: a step of {abs(amplitude):g} {unit} "
+                    f"exceeds the limit {limit:g} {unit} ({key}); the response would only show the saturation "
+                    f"(--allow-infeasible steps anyway)")
 
 
 def step_out(res: StepResult) -> dict:

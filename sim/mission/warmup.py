@@ -1,12 +1,13 @@
 """Compile (or load from the cache) every numba kernel a mission uses, once.
 
 `make setup` runs `python -m sim.mission.warmup`, so a newcomer's first `landsite run`
-does not spend 20-30 s compiling inside what it reports as planning time. In a
+does not spend a minute or more compiling inside what it reports as planning time. In a
 process, `warm_up_kernels()` returns the seconds spent per part; the run
 reports them apart from planning (`kernel_load_s` in summary.json).
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -101,14 +102,42 @@ def warm_up_mission() -> float:
     return time.perf_counter() - t0
 
 
+def warm_up_planners() -> dict[str, float]:
+    return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact")}
+
+
+def warm_up_flight() -> dict[str, float]:
+    return {"controller_s": warm_up_controller(), "lidar_s": warm_up_lidar(), "perception_s": warm_up_perception(),
+            "mission_s": warm_up_mission()}
+
+
+def _with_cpu_time(part):
+    """`part`'s seconds per kernel group, and the CPU seconds its process spent (what a loaded machine
+    does not inflate)."""
+    cpu0 = time.process_time()
+    times = part()
+    return times, time.process_time() - cpu0
+
+
 def warm_up_kernels() -> dict[str, float]:
-    return {"planner_s": warm_up_planner("ppcp") + warm_up_planner("exact"), "controller_s": warm_up_controller(),
-            "lidar_s": warm_up_lidar(), "perception_s": warm_up_perception(), "mission_s": warm_up_mission()}
+    return warm_up_planners() | warm_up_flight()
 
 
 def main() -> int:
-    times = warm_up_kernels()
-    print("numba kernels ready: " + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in times.items()), file=sys.stderr)
+    """Compile in two processes when there are two cores: the planner's kernels (about half of the
+    compile time) beside everything else's; they share no module, so no cache file is written twice."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    t0 = time.perf_counter()
+    if (os.cpu_count() or 1) >= 2:
+        with ProcessPoolExecutor(max_workers=2) as pool:
+            parts = [pool.submit(_with_cpu_time, part).result for part in (warm_up_planners, warm_up_flight)]
+            (planners, cpu_a), (flight, cpu_b) = parts[0](), parts[1]()
+        times, cpu_s = planners | flight, cpu_a + cpu_b
+    else:
+        times, cpu_s = _with_cpu_time(warm_up_kernels)
+    print(f"numba kernels ready in {time.perf_counter() - t0:.1f} s ({cpu_s:.0f} s of CPU): "
+          + ", ".join(f"{k[:-2]} {v:.1f} s" for k, v in times.items()), file=sys.stderr)
     return 0
 
 

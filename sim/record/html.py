@@ -206,7 +206,11 @@ def folder_page(folder: Path) -> tuple[str, list[Path]]:
     runs_file = folder / RUNS_FILE
     rows, linked = [], []
     if runs_file.exists():
-        lines = list(read_runs(runs_file).values())
+        # In the order the spec expands to, not the order the workers finished in.
+        lines = sorted(read_runs(runs_file).values(), key=lambda r: (
+            str(r.get("scenario")), _order(r.get("seed")), _order(r.get("truth_draw")), str(r.get("algorithm")),
+            _order(r.get("memory_slots"))))
+        outcomes = [line.get("outcome") or "error" for line in lines]
         title = f"campaign {folder.name}: {len(lines)} runs"
         for line in lines:
             run_dir = folder / RUNS_FOLDER / str(line["run_id"]).replace("/", "__")
@@ -226,8 +230,10 @@ def folder_page(folder: Path) -> tuple[str, list[Path]]:
         if not run_dirs:
             raise RunFolderError(f"{folder}: not a run folder, a campaign (runs.jsonl) or a folder of runs")
         title = f"{folder.name}: {len(run_dirs)} runs"
+        outcomes = []
         for run_dir in run_dirs:
             s = read_summary(run_dir / SUMMARY_FILE) or {}
+            outcomes.append(s.get("outcome", "incomplete"))
             linked.append(run_dir)
             rows.append((f'<a href="{_e(run_dir.name)}/{REPORT_FILE}">{_e(run_dir.name)}</a>', _e(s.get("scenario")),
                          _e(s.get("seed")), _outcome_cell(s.get("outcome", "incomplete")), _e(s.get("landed_site") or "-"),
@@ -236,13 +242,18 @@ def folder_page(folder: Path) -> tuple[str, list[Path]]:
         header = ("run", "scenario", "seed", "outcome", "landed", "visited", "expected", "actual", "sim s")
         numeric = (6, 7, 8)
     counts: dict[str, int] = {}
-    for row in rows:
-        key = row[6] if runs_file.exists() else row[3]
-        counts[key] = counts.get(key, 0) + 1
+    for outcome in outcomes:
+        counts[outcome] = counts.get(outcome, 0) + 1
+    # Plain counts: the outcome colours are for the white table, not the blue banner.
     body = (f'<div class="banner" style="background:#1a5fb4"><h1>{_e(title)}</h1><small>'
-            + " &middot; ".join(f"{v} {k}" for k, v in counts.items()) + "</small></div>"
+            + " &middot; ".join(f"{v} {_e(k)}" for k, v in counts.items()) + "</small></div>"
             + "<section>" + _table(header, rows, numeric=numeric) + "</section>")
     return _page(title, body), linked
+
+
+def _order(value: Any) -> tuple:
+    """A sort key for a number that may be missing from an older or torn line."""
+    return (0, value) if isinstance(value, (int, float)) else (1, str(value))
 
 
 def _outcome_cell(outcome: str | None) -> str:

@@ -13,6 +13,7 @@ and the key (`ScenarioError`, an input error: the CLI exits 2).
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import math
 import tomllib
@@ -205,6 +206,7 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
         raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start})") from None
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    original = copy.deepcopy(raw) if overrides else raw
     for key, text in (overrides or {}).items():
         _apply_override(raw, key, text, str(path))
     if seed is not None:
@@ -215,12 +217,34 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
         if not getattr(exc, "input_error", False):
             raise
         # A bad value given with --set is not the file's fault: name the option the user typed.
-        raise _blame_set_option(exc, str(path), raw, overrides or {}) from None
+        raise _blame_set_option(exc, str(path), original, raw, overrides or {}) from None
 
 
-def _blame_set_option(exc: Exception, source: str, raw: dict, overrides: dict[str, str]) -> Exception:
-    """`exc` reworded to start with `--set KEY=VALUE` when it is about an overridden key."""
+def _blame_set_option(exc: Exception, source: str, original: dict, raw: dict,
+                      overrides: dict[str, str]) -> Exception:
+    """`exc` reworded to start with `--set KEY=VALUE` when an override causes it: the message names the key
+    it is about, or (an unknown key, a misspelt gain) the file alone parses and that override alone fails."""
     msg = str(exc)
+    named = _blame_by_message(msg, source, raw, overrides)
+    if named is not None or not overrides:
+        return named or exc
+    try:
+        parse_scenario(original, source=source)
+    except Exception:  # noqa: BLE001 - the file fails on its own: its fault, as reported
+        return exc
+    for key, text in overrides.items():
+        alone = copy.deepcopy(original)
+        _apply_override(alone, key, text, source)
+        try:
+            parse_scenario(alone, source=source)
+        except Exception as one:  # noqa: BLE001
+            if getattr(one, "input_error", False):
+                detail = str(one)[len(source):].lstrip(" :") if str(one).startswith(source) else str(one)
+                return ScenarioError(f"--set {key}={text}: {detail}")
+    return exc
+
+
+def _blame_by_message(msg: str, source: str, raw: dict, overrides: dict[str, str]) -> ScenarioError | None:
     for key, text in overrides.items():
         parts = key.split(".")
         paths = [key]
@@ -236,7 +260,7 @@ def _blame_set_option(exc: Exception, source: str, raw: dict, overrides: dict[st
         for prefix in prefixes:
             if msg.startswith(prefix):
                 return ScenarioError(f"--set {key}={text}: {msg[len(prefix):]}")
-    return exc
+    return None
 
 
 def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",

@@ -41,11 +41,18 @@ def spec_file(tmp_path_factory):
 
 
 @pytest.fixture(scope="module")
-def pool_lines(spec_file, tmp_path_factory):
-    """The uninterrupted campaign on a 2-process pool: the reference lines."""
+def pool_folder(spec_file, tmp_path_factory):
+    """The uninterrupted campaign on a 2-process pool: its folder."""
     out = tmp_path_factory.mktemp("pool")
     result = run_campaign(load_spec(spec_file), out, workers=2, runs_per_task=1, plots=True)
     assert result.report["finished"] == RUNS and result.report["failed"] == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def pool_lines(pool_folder):
+    """The uninterrupted campaign on a 2-process pool: the reference lines."""
+    out = pool_folder
     assert all((out / name).stat().st_size > 0 for name in ("flown_vs_expected.png", "outcome_counts.png"))
     lines = read_runs(out / RUNS_FILE)
     assert len(lines) == RUNS
@@ -53,6 +60,29 @@ def pool_lines(spec_file, tmp_path_factory):
     assert any(v != "clear" for line in lines.values() for v in line["truth"].values())
     assert all(line["outcome"] == "landed" and line["error"] is None for line in lines.values())
     return lines
+
+
+def test_report_reads_a_campaign_folder_and_its_page_lists_runs_in_spec_order(pool_folder, pool_lines, capsys):
+    """`landsite report DIR` of a campaign prints its table (it said "not a run folder"); the HTML page's
+    rows follow the spec's order, not the workers' finishing order, and its banner counts are plain text."""
+    from sim.cli.main import main
+    from sim.record.html import folder_page
+
+    assert main(["report", str(pool_folder)]) == 0
+    out = capsys.readouterr().out
+    assert f"campaign {pool_folder.name}: {RUNS}/{RUNS} runs finished, 0 failed" in out
+    assert "ppcp" in out and "assumptive" in out
+    page, _ = folder_page(pool_folder)
+    table = page[page.index("<table"):]
+    positions = [table.index(f">{rid}<") for rid in sorted(pool_lines, key=_spec_order(pool_lines))]
+    assert positions == sorted(positions)
+    banner = page[page.index('class="banner"'):page.index("</div>")]
+    assert f"{RUNS} landed" in banner and "<span" not in banner
+
+
+def _spec_order(lines):
+    return lambda rid: (lines[rid]["scenario"], lines[rid]["seed"], lines[rid]["truth_draw"], lines[rid]["algorithm"],
+                        lines[rid]["memory_slots"])
 
 
 def test_sigkill_part_way_then_resume_runs_each_run_once(spec_file, pool_lines, tmp_path):
