@@ -411,9 +411,32 @@ def start_xy(scenario: Scenario, grid: GroundGrid, inflation_m: float) -> np.nda
     xy = np.column_stack([ix, iy]) * grid.cell_m + grid.origin_xy_m
     k = int(np.argmin(np.linalg.norm(xy - goal, axis=1)))
     if np.linalg.norm(xy[k] - goal) > MAX_START_OFFSET_M:
+        slope_deg = _steepest_around_deg(grid, goal, scenario.rover.max_slope_deg)
+        if slope_deg is not None:
+            raise ScenarioError(f"{scenario.source}: goal.xy: the ground within {MAX_START_OFFSET_M:g} m of the "
+                                f"goal is too steep for the rover to wait on ({slope_deg:.1f} deg at the goal, "
+                                f"rover.max_slope_deg {scenario.rover.max_slope_deg:g})")
         raise ScenarioError(f"{scenario.source}: goal.xy: the rover (radius {rover_radius_m():.2f} m + "
                             f"rover.clearance_m) has no room within {MAX_START_OFFSET_M:g} m of the goal")
     return xy[k]
+
+
+def _steepest_around_deg(grid: GroundGrid, goal: np.ndarray, max_slope_deg: float) -> float | None:
+    """The terrain's slope at the goal when slope is what blocks most of the ground near it (else None:
+    structures, pads or the map's edge leave no room)."""
+    from planner.ground import steep_cells
+
+    steep = steep_cells(grid.heights_m, grid.cell_m, max_slope_deg)
+    ny, nx = steep.shape
+    x = grid.origin_xy_m[0] + np.arange(nx) * grid.cell_m
+    y = grid.origin_xy_m[1] + np.arange(ny) * grid.cell_m
+    near = np.hypot(x[None, :] - goal[0], y[:, None] - goal[1]) <= MAX_START_OFFSET_M
+    if not near.any() or steep[near].mean() < 0.5:
+        return None
+    gy, gx = np.gradient(np.asarray(grid.heights_m, float), grid.cell_m)
+    i = int(np.clip(round((goal[1] - grid.origin_xy_m[1]) / grid.cell_m), 0, ny - 1))
+    j = int(np.clip(round((goal[0] - grid.origin_xy_m[0]) / grid.cell_m), 0, nx - 1))
+    return math.degrees(math.atan(math.hypot(gx[i, j], gy[i, j])))
 
 
 def rover_start_xy(scenario: Scenario, geometry: MapGeometry) -> np.ndarray:

@@ -7,6 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sim.cli.main import build_parser, main
@@ -101,3 +102,24 @@ def test_tune_step_beyond_a_limit_is_refused_before_flying(loop, axis, amplitude
     assert main(["tune", "step", "--loop", loop, "--axis", axis, "--amplitude", amplitude]) == 2
     err = capsys.readouterr().err
     assert limit in err and "--allow-infeasible" in err, err
+
+
+def test_a_goal_on_a_steep_hillside_names_the_slope(tmp_path):
+    """A 26.6 deg hillside round the goal: the cause is the slope above rover.max_slope_deg, not a lack
+    of room (which is what it said)."""
+    from sim.world.build import rover_start_xy
+    from sim.world.geometry import build_world_geometry
+    from sim.world.scenario import ScenarioError, load_scenario
+
+    x = np.linspace(0.0, 1.0, 121)
+    np.save(tmp_path / "hillside.npy", np.tile(x, (121, 1)))   # rises 60 m over 120 m to the east: 26.6 deg
+    text = DEMO.read_text()
+    world = text[text.index("[world]"):].split("\n\n")[0]
+    scenario_text = text.replace(world, '[world]\nsize_m = [120, 120]\nterrain = "heightmap"\n'
+                                        'heightmap = "hillside.npy"\nrelief_m = 60.0')
+    path = tmp_path / "hillside.toml"
+    path.write_text(scenario_text)
+    scenario = load_scenario(path)
+    with pytest.raises(ScenarioError, match=r"goal\.xy: the ground within 10 m of the goal is too steep for the "
+                                            r"rover to wait on \(26\.\d deg at the goal, rover\.max_slope_deg 20\)"):
+        rover_start_xy(scenario, build_world_geometry(scenario))
