@@ -137,7 +137,12 @@ def _point_at(path, cum, seg_len, length, s_m, out):
 
 @njit(cache=True)
 def _project(path, cum, seg_len, cfg, progress, x, y):
-    """Arc length of the closest path point within a window ahead of the last progress."""
+    """Arc length of the closest path point within a window ahead of the last progress.
+
+    Only the path from the last progress on is searched: on the segment holding it, the projection is
+    clamped to it, not to the segment's start. Clamped to the start, a rover a hair behind its progress
+    (turning on the spot moves its centre by 1e-19 m) had no candidate on that segment and its progress
+    jumped to the next vertex, metres ahead: the pursuit then aimed past a corner and cut it."""
     window = progress + 2.0 * cfg[C_LOOKAHEAD] + 1.0
     best_s, best_d = progress, math.inf
     i0 = max(_segment_at(cum, progress), 0)
@@ -147,10 +152,11 @@ def _project(path, cum, seg_len, cfg, progress, x, y):
         ax, ay = path[i, 0], path[i, 1]
         dx, dy = path[i + 1, 0] - ax, path[i + 1, 1] - ay
         L2 = _dot2(dx, dy, dx, dy)
-        u = 0.0 if L2 == 0 else min(max(_dot2(x - ax, y - ay, dx, dy) / L2, 0.0), 1.0)
+        u_min = min(max((progress - cum[i]) / seg_len[i], 0.0), 1.0) if seg_len[i] > 0 else 0.0
+        u = u_min if L2 == 0 else min(max(_dot2(x - ax, y - ay, dx, dy) / L2, u_min), 1.0)
         dist = _norm2(ax + u * dx - x, ay + u * dy - y)
-        s = cum[i] + u * seg_len[i]
-        if dist < best_d and s >= progress:
+        s = max(cum[i] + u * seg_len[i], progress)  # u_min's point is the progress itself, not a rounding behind
+        if dist < best_d:
             best_s, best_d = s, dist
     return best_s
 

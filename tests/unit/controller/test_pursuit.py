@@ -79,3 +79,15 @@ def test_bad_input_is_rejected():
         PurePursuit([[0, 0]])
     with pytest.raises(ValueError, match="lookahead_m"):
         PursuitConfig(lookahead_m=0.0)
+
+
+def test_progress_holds_when_the_rover_is_a_hair_behind_it():
+    """Turning on the spot moves the rover's centre by rounding noise, here 1e-19 m behind the path's
+    start: its progress must stay there, not jump to the next vertex 2.1 m ahead (which aimed the
+    pursuit past the corner of a box the rover then drove into; issue 26, item 2)."""
+    path = [[17.5, 0.0], [16.782, 1.973], [12.849, 2.339]]
+    ctl = PurePursuit(path)
+    first = ctl.command([17.5, 1e-19], math.pi, 0.008)
+    again = ctl.command([17.5, -1e-19], math.pi, 0.008)
+    assert again.remaining_m == pytest.approx(first.remaining_m, abs=1e-9)
+    assert ctl.arrays[4][0] < 1e-9  # S_PROGRESS
