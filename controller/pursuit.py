@@ -2,7 +2,9 @@
 
 Each tick the controller finds the path point `lookahead_m` ahead of the
 rover's projection on the path and steers on the arc through it (curvature
-2 sin(alpha) / lookahead, alpha = its bearing in the body frame). Speed is
+2 sin(alpha) / lookahead, alpha = its bearing in the body frame). Near a corner the
+lookahead shortens (`max_corner_cut_m`) so the chord to that point cuts the
+corner no deeper than the clearance the path was planned with. Speed is
 the cruise speed, ramped by the acceleration limit, slowed so the rover can
 stop at the path's end, and slowed on tight arcs; a bearing beyond
 `turn_in_place_deg` turns it on the spot first. The side speeds come from the
@@ -37,13 +39,24 @@ class PursuitConfig:
     turn_rate_radps: float = 1.2
     max_lateral_accel_mps2: float = 1.0
     arrive_tolerance_m: float = 0.15
+    # The most the chord to the lookahead point may cut inside the path's corners (inf: never shortened).
+    # The rover's planner keeps its clearance from every obstacle; a full lookahead cuts a 90 deg corner
+    # by lookahead / (2 sqrt 2), 0.42 m, into it. Near a corner the lookahead shortens (not below
+    # min_lookahead_m) until the chord cuts no more than this.
+    max_corner_cut_m: float = math.inf
+    min_lookahead_m: float = 0.3
 
     def __post_init__(self) -> None:
         for name in ("cruise_speed_mps", "lookahead_m", "max_accel_mps2", "max_wheel_speed_radps", "wheel_radius_m",
-                     "effective_track_m", "turn_rate_radps", "max_lateral_accel_mps2", "arrive_tolerance_m"):
+                     "effective_track_m", "turn_rate_radps", "max_lateral_accel_mps2", "arrive_tolerance_m",
+                     "min_lookahead_m"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ValueError(f"PursuitConfig.{name} must be a positive number, got {value!r}")
+        if not self.max_corner_cut_m >= 0:
+            raise ValueError(f"PursuitConfig.max_corner_cut_m must be >= 0 (inf: no bound), got {self.max_corner_cut_m!r}")
+        if self.min_lookahead_m > self.lookahead_m:
+            raise ValueError(f"PursuitConfig.min_lookahead_m {self.min_lookahead_m} is above lookahead_m {self.lookahead_m}")
 
 
 @dataclass(frozen=True)
@@ -96,14 +109,15 @@ class PurePursuit:
 # `PurePursuit` config as an array, and its state: progress along the path (only moves
 # forward, so a path that doubles back is followed) and the speed asked for.
 (C_CRUISE, C_LOOKAHEAD, C_ACCEL, C_WHEEL_MAX, C_WHEEL_RADIUS, C_TRACK, C_TURN_IN_PLACE, C_TURN_RATE, C_LATERAL,
- C_ARRIVE) = range(10)
+ C_ARRIVE, C_MAX_CUT, C_MIN_LOOKAHEAD) = range(12)
+CONFIG_SIZE = 12
 S_PROGRESS, S_SPEED = 0, 1
 
 
 def config_array(c: PursuitConfig) -> np.ndarray:
     return np.array([c.cruise_speed_mps, c.lookahead_m, c.max_accel_mps2, c.max_wheel_speed_radps, c.wheel_radius_m,
                      c.effective_track_m, math.radians(c.turn_in_place_deg), c.turn_rate_radps,
-                     c.max_lateral_accel_mps2, c.arrive_tolerance_m])
+                     c.max_lateral_accel_mps2, c.arrive_tolerance_m, c.max_corner_cut_m, c.min_lookahead_m])
 
 
 # numpy's 2-vector dot (BLAS: a running fused multiply-add) and norm, to the bit
@@ -159,6 +173,44 @@ def _project(path, cum, seg_len, cfg, progress, x, y):
         if dist < best_d:
             best_s, best_d = s, dist
     return best_s
+
+
+@njit(cache=True)
+def _chord_cut(path, cum, seg_len, length, s0, s1):
+    """How far the path's vertices between arc lengths s0 and s1 lie from the chord joining its points there."""
+    p = np.empty(2)
+    q = np.empty(2)
+    _point_at(path, cum, seg_len, length, s0, p)
+    _point_at(path, cum, seg_len, length, s1, q)
+    dx, dy = q[0] - p[0], q[1] - p[1]
+    L2 = _dot2(dx, dy, dx, dy)
+    worst = 0.0
+    for i in range(max(_segment_at(cum, s0), 0) + 1, cum.shape[0]):
+        if cum[i] >= s1:
+            break
+        u = 0.0 if L2 == 0 else min(max(_dot2(path[i, 0] - p[0], path[i, 1] - p[1], dx, dy) / L2, 0.0), 1.0)
+        worst = max(worst, _norm2(p[0] + u * dx - path[i, 0], p[1] + u * dy - path[i, 1]))
+    return worst
+
+
+@njit(cache=True)
+def _lookahead(path, cum, seg_len, length, cfg, progress):
+    """The configured lookahead, shortened near a corner so the chord cuts it by at most C_MAX_CUT: the
+    longest (bisected to 1 %) between C_MIN_LOOKAHEAD and C_LOOKAHEAD that does."""
+    full = cfg[C_LOOKAHEAD]
+    if not math.isfinite(cfg[C_MAX_CUT]) or _chord_cut(path, cum, seg_len, length, progress,
+                                                       progress + full) <= cfg[C_MAX_CUT]:
+        return full
+    lo, hi = cfg[C_MIN_LOOKAHEAD], full
+    if _chord_cut(path, cum, seg_len, length, progress, progress + lo) > cfg[C_MAX_CUT]:
+        return lo
+    while hi - lo > 0.01 * full:
+        mid = 0.5 * (lo + hi)
+        if _chord_cut(path, cum, seg_len, length, progress, progress + mid) <= cfg[C_MAX_CUT]:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 @njit(cache=True)
@@ -219,8 +271,9 @@ def pursuit_command(path, cum, seg_len, length, cfg, state, x, y, yaw, dt, out):
         out[0], out[1], out[2], out[3], out[4], out[5] = 0.0, 0.0, 0.0, 0.0, 0.0, 1.0
         return
     target = np.empty(2)
-    _point_at(path, cum, seg_len, length, progress + cfg[C_LOOKAHEAD], target)
-    if _norm2(target[0] - x, target[1] - y) < 0.5 * cfg[C_LOOKAHEAD]:
+    lookahead = _lookahead(path, cum, seg_len, length, cfg, progress)
+    _point_at(path, cum, seg_len, length, progress + lookahead, target)
+    if _norm2(target[0] - x, target[1] - y) < 0.5 * lookahead:
         target[0], target[1] = ex, ey  # near the end the lookahead point collapses onto it: aim at the end itself
     dx, dy = target[0] - x, target[1] - y
     alpha = _wrap(math.atan2(dy, dx) - yaw)
@@ -255,7 +308,7 @@ def _wrap(a: float) -> float:
                   types.float64, types.float64, types.float64, types.float64, types.intp), cache=True)
 def _pursuit_command_c(path, n_points, cum, seg_len, length, cfg, state, x, y, yaw, dt, out):
     pursuit_command(carray(voidptr(path), (n_points, 2), np.float64), carray(voidptr(cum), n_points, np.float64),
-                    carray(voidptr(seg_len), n_points - 1, np.float64), length, carray(voidptr(cfg), 10, np.float64),
+                    carray(voidptr(seg_len), n_points - 1, np.float64), length, carray(voidptr(cfg), CONFIG_SIZE, np.float64),
                     carray(voidptr(state), 2, np.float64), x, y, yaw, dt, carray(voidptr(out), 6, np.float64))
 
 

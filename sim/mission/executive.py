@@ -524,7 +524,9 @@ class Mission:
         ctrl = [mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
         d, body = w.data, w.rover_body_id
         t0 = self.flight.t
-        drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps), t0,
+        # The pursuit cuts a corner by no more than the clearance the planner kept from the obstacles there.
+        drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps,
+                                                             max_corner_cut_m=sc.rover.clearance_m), t0,
                       self.flight.control_period_s)
         self.land2goal = {"planned_m": planned_m, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "timeout",
                           "reason": ""}

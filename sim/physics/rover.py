@@ -18,7 +18,7 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 
 from controller.native import call_void, fma, voidptr
-from controller.pursuit import PURSUIT_COMMAND_ADDRESS, PurePursuit, PursuitConfig
+from controller.pursuit import CONFIG_SIZE, PURSUIT_COMMAND_ADDRESS, PurePursuit, PursuitConfig
 from sim.physics.stepping import TickHook
 from sim.physics.vehicle import MODELS_DIR
 
@@ -143,7 +143,7 @@ def _drive_tick_c(descriptor, t_s):
     n_points, n_window, n_ctrl = d[12], d[13], d[14]
     f = np.float64
     _drive_tick(carray(voidptr(d[0]), (n_points, 2), f), carray(voidptr(d[1]), n_points, f),
-                carray(voidptr(d[2]), n_points - 1, f), carray(voidptr(d[3]), 10, f), carray(voidptr(d[4]), 2, f),
+                carray(voidptr(d[2]), n_points - 1, f), carray(voidptr(d[3]), CONFIG_SIZE, f), carray(voidptr(d[4]), 2, f),
                 carray(voidptr(d[5]), 9, f), carray(voidptr(d[6]), (n_window, 4), f), carray(voidptr(d[7]), 3, f),
                 carray(voidptr(d[8]), 4, f), carray(voidptr(d[9]), n_ctrl, f), carray(voidptr(d[10]), 2, np.int64),
                 carray(voidptr(d[11]), 6, f), d[15], t_s)

@@ -91,3 +91,33 @@ def test_progress_holds_when_the_rover_is_a_hair_behind_it():
     again = ctl.command([17.5, -1e-19], math.pi, 0.008)
     assert again.remaining_m == pytest.approx(first.remaining_m, abs=1e-9)
     assert ctl.arrays[4][0] < 1e-9  # S_PROGRESS
+
+
+def _inside_cut(trace, corner_xy, offset_m):
+    """How far the trace reaches into the quadrant inside a left turn at `corner_xy` (east, then north),
+    past a boundary `offset_m` from the path: an obstacle corner the planner kept `offset_m` away."""
+    dx = np.maximum(trace[:, 0] - (corner_xy[0] - offset_m), 0.0)
+    dy = np.maximum(corner_xy[1] + offset_m - trace[:, 1], 0.0)
+    return offset_m - float(np.hypot(dx, dy).min())
+
+
+@pytest.mark.parametrize("track_scale", [0.8, 1.0, 1.3])
+def test_corner_cut_is_bounded_by_max_corner_cut(track_scale):
+    """The planner keeps `rover.clearance_m` from obstacles; the pursuit, given it as max_corner_cut_m,
+    shortens its lookahead at a corner so it cuts no deeper (issue 26, item 2). Unbounded, the full
+    lookahead cuts a 90 deg corner by up to 0.14 m on this model."""
+    path, corner = [[0, 0], [20, 0], [20, 15]], (20.0, 0.0)
+    bound = 0.05
+    ctl, trace, cmds, _ = _drive(path, [0, 0], 0.0, config=PursuitConfig(max_corner_cut_m=bound),
+                                 track_scale=track_scale)
+    assert cmds[-1].arrived
+    assert _inside_cut(trace, corner, 0.6) <= bound
+    _, free, _, _ = _drive(path, [0, 0], 0.0, track_scale=track_scale)
+    assert _inside_cut(free, corner, 0.6) > _inside_cut(trace, corner, 0.6)
+
+
+def test_bounded_pursuit_config_is_checked():
+    with pytest.raises(ValueError, match="max_corner_cut_m"):
+        PursuitConfig(max_corner_cut_m=-0.1)
+    with pytest.raises(ValueError, match="min_lookahead_m"):
+        PursuitConfig(min_lookahead_m=2.0)
