@@ -255,7 +255,7 @@ class Mission:
             self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._tap)
             if landed_site is not None:
                 rover = self._drive_rover(sc.site_names.index(landed_site))
-                if rover in ("timeout", "stuck"):
+                if rover in ("timeout", "stuck", "error"):
                     outcome, reason = f"rover_{rover}", self.land2goal["reason"]
         except MissionEnded as end:
             outcome, reason = end.outcome, end.reason
@@ -478,7 +478,7 @@ class Mission:
     def _drive_rover(self, site_index: int) -> str:
         """The rover drives from the goal to the touchdown point (planned again to the measured point) and
         stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
-        time). Returns its outcome: arrived | timeout | stuck | disabled."""
+        time). Returns its outcome: arrived | timeout | stuck | error (impossible odometry) | disabled."""
         from controller.pursuit import PursuitConfig
         from planner.ground import drive_paths, ground_index
         from sim.mission.rover import drive_cost, drive_length_m
@@ -541,8 +541,12 @@ class Mission:
             self._tap.watch.hook = None
             d.ctrl[ctrl] = 0.0  # brake
             elapsed = self.flight.t - t0
-            outcome = "arrived" if drive.arrived else ("timeout" if elapsed >= budget - 1e-6 else "stuck")
-            if outcome == "timeout":
+            outcome = "error" if drive.impossible else "arrived" if drive.arrived else (
+                "timeout" if elapsed >= budget - 1e-6 else "stuck")
+            if outcome == "error":
+                reason = (f"rover: impossible odometry, {drive.driven_m:.1f} m in {elapsed:.1f} s (top speed "
+                          f"{drive.top_speed_mps:.1f} m/s): the simulation diverged; the drive is not priced")
+            elif outcome == "timeout":
                 reason = f"rover: not at {site.name} within {budget:.0f} s"
             elif outcome == "stuck":
                 reason = (f"rover: stuck {math.dist(tuple(d.xpos[body][:2]), tuple(route_xy[-1])):.1f} m short "
@@ -550,7 +554,8 @@ class Mission:
             else:
                 reason = ""
             self.land2goal.update(driven_m=drive.driven_m, drive_time_s=elapsed, outcome=outcome, reason=reason)
-        self.costs.add("land2goal", site.name, drive_cost(sc, drive.driven_m, elapsed))
+        if outcome != "error":  # a diverged simulation measured nothing: no cost is made of it
+            self.costs.add("land2goal", site.name, drive_cost(sc, drive.driven_m, elapsed))
         self._event("rover_end", site=site.name, **{k: v for k, v in self.land2goal.items()})
         self._set_phase("landed", site.name)
         return outcome

@@ -18,7 +18,8 @@ import numpy as np
 from numba import carray, cfunc, njit, types
 
 from controller.native import call_void, fma, voidptr
-from controller.pursuit import CONFIG_SIZE, PURSUIT_COMMAND_ADDRESS, PurePursuit, PursuitConfig
+from controller.pursuit import (C_WHEEL_MAX, C_WHEEL_RADIUS, CONFIG_SIZE, PURSUIT_COMMAND_ADDRESS, PurePursuit,
+                               PursuitConfig)
 from sim.physics.stepping import TickHook
 from sim.physics.vehicle import MODELS_DIR
 
@@ -32,6 +33,12 @@ WHEEL_RADIUS_M = 0.1
 STUCK_WINDOW_S = 5.0
 STUCK_PROGRESS_M = 0.2
 STUCK_TURN_RAD = 0.3
+# Odometry beyond what the wheels can roll: the metres driven may not exceed the top speed times the time
+# driven by more than this factor and these metres (terrain bumps, the settling at the start). More is not
+# a drive but a simulation that diverged (a rover fallen off the world's edge "drives" 0.5 g t^2): the
+# drive ends at once and the mission outcome says so, never a cost.
+ODOMETRY_SPEED_FACTOR = 1.1
+ODOMETRY_SLACK_M = 0.5
 
 
 @functools.cache
@@ -59,24 +66,30 @@ def yaw_of(quat_wxyz: np.ndarray) -> float:
 
 
 # `Drive.state`: stop (the drive is over), arrived, metres driven, the last position, the last
-# tick's time, and the stuck window's ring (oldest entry, entries).
-(D_DONE, D_ARRIVED, D_DRIVEN, D_LAST_X, D_LAST_Y, D_LAST_Z, D_T_PREV, D_HEAD, D_COUNT) = range(9)
+# tick's time, the stuck window's ring (oldest entry, entries), the drive's start time and
+# whether its odometry became impossible (ODOMETRY_SPEED_FACTOR).
+(D_DONE, D_ARRIVED, D_DRIVEN, D_LAST_X, D_LAST_Y, D_LAST_Z, D_T_PREV, D_HEAD, D_COUNT, D_T0,
+ D_IMPOSSIBLE) = range(11)
+STATE_SIZE = 11
 
 
 class Drive(TickHook):
     """The rover's drive after touchdown, one tick per control tick (a `sim.physics.stepping.TickHook`:
     the compiled loop runs `address`, Python `tick`, the same code): pure pursuit along
     `route_xy`, the odometer, and the stuck watch (less than STUCK_PROGRESS_M and no turn of
-    STUCK_TURN_RAD over STUCK_WINDOW_S). `done` is set when it arrived or is stuck."""
+    STUCK_TURN_RAD over STUCK_WINDOW_S), and the odometry check (`impossible`: more metres than the
+    wheels' top speed allows, ODOMETRY_SPEED_FACTOR). `done` is set when it arrived, is stuck or its
+    odometry is impossible."""
 
     def __init__(self, data: mujoco.MjData, body_id: int, ctrl_ids, route_xy: np.ndarray, config: PursuitConfig,
                  t0_s: float, tick_s: float) -> None:
         self.pursuit = PurePursuit(route_xy, config)
-        self.state = np.zeros(9)
+        self.state = np.zeros(STATE_SIZE)
         self.done = self.state[D_DONE:D_DONE + 1]
         self._xpos, self._xquat, self._ctrl = data.xpos[body_id], data.xquat[body_id], data.ctrl
         self.state[D_LAST_X:D_LAST_Z + 1] = self._xpos
-        self.state[D_T_PREV] = t0_s
+        self.state[D_T_PREV] = self.state[D_T0] = t0_s
+        self.top_speed_mps = config.max_wheel_speed_radps * config.wheel_radius_m
         self.window = np.zeros((int(STUCK_WINDOW_S / tick_s) + 3, 4))  # (t, x, y, yaw) per tick
         self.window[0] = (t0_s, self._xpos[0], self._xpos[1], yaw_of(self._xquat))
         self.state[D_COUNT] = 1
@@ -102,6 +115,11 @@ class Drive(TickHook):
     @property
     def arrived(self) -> bool:
         return bool(self.state[D_ARRIVED])
+
+    @property
+    def impossible(self) -> bool:
+        """The odometry ran beyond the top speed: the simulation diverged (ODOMETRY_SPEED_FACTOR)."""
+        return bool(self.state[D_IMPOSSIBLE])
 
 
 @njit(cache=True)
@@ -133,7 +151,10 @@ def _drive_tick(path, cum, seg_len, cfg, pursuit_state, state, window, xpos, xqu
     ex, ey = xb - xa, yb - ya
     stuck = (tb - ta >= STUCK_WINDOW_S - 1e-6 and math.sqrt(fma(ey, ey, ex * ex)) < STUCK_PROGRESS_M
              and abs((yawb - yawa + math.pi) % (2 * math.pi) - math.pi) < STUCK_TURN_RAD)
-    state[D_DONE] = 1.0 if out[5] != 0.0 or stuck else 0.0
+    top = cfg[C_WHEEL_MAX] * cfg[C_WHEEL_RADIUS]
+    if state[D_DRIVEN] > ODOMETRY_SPEED_FACTOR * top * (t_s - state[D_T0]) + ODOMETRY_SLACK_M:
+        state[D_IMPOSSIBLE] = 1.0
+    state[D_DONE] = 1.0 if out[5] != 0.0 or stuck or state[D_IMPOSSIBLE] != 0.0 else 0.0
 
 
 @cfunc(types.void(types.intp, types.float64), cache=True)
@@ -144,6 +165,6 @@ def _drive_tick_c(descriptor, t_s):
     f = np.float64
     _drive_tick(carray(voidptr(d[0]), (n_points, 2), f), carray(voidptr(d[1]), n_points, f),
                 carray(voidptr(d[2]), n_points - 1, f), carray(voidptr(d[3]), CONFIG_SIZE, f), carray(voidptr(d[4]), 2, f),
-                carray(voidptr(d[5]), 9, f), carray(voidptr(d[6]), (n_window, 4), f), carray(voidptr(d[7]), 3, f),
+                carray(voidptr(d[5]), STATE_SIZE, f), carray(voidptr(d[6]), (n_window, 4), f), carray(voidptr(d[7]), 3, f),
                 carray(voidptr(d[8]), 4, f), carray(voidptr(d[9]), n_ctrl, f), carray(voidptr(d[10]), 2, np.int64),
                 carray(voidptr(d[11]), 6, f), d[15], t_s)

@@ -348,9 +348,15 @@ def flight_space(geometry: MapGeometry, cell_m: float, floor_height_m: float, in
 
 def ground_grid(geometry: MapGeometry, cell_m: float, max_slope_deg: float) -> GroundGrid:
     """A map as the rover sees it (its 2-D grid): structures (cells within half a cell of a footprint, so a thin
-    wall closes its cells) and terrain too steep to climb."""
+    wall closes its cells), terrain too steep to climb, and the map's border.
+
+    The outermost ring of cells is blocked: past the edge there is no terrain to stand on (the height field
+    ends there), and the path planner's clearance counts only blocked cells, so without the ring a rover
+    could wait or drive with its wheels over the edge and fall off the world. Blocking the ring keeps
+    its centre its radius plus `rover.clearance_m` inside the ring's inner edge: fully on the map."""
     X, Y, heights = geometry.terrain.resampled(cell_m)
     blocked = steep_cells(heights, cell_m, max_slope_deg)
+    blocked[0, :] = blocked[-1, :] = blocked[:, 0] = blocked[:, -1] = True
     xy = np.stack([X, Y], axis=-1)
     for s in geometry.structures:
         blocked |= s.footprint_distance_m(xy) <= 0.5 * cell_m

@@ -30,7 +30,7 @@ OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
 OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted")
 # Landed, but the rover did not bring the payload to the goal (sim/physics/rover.py).
-ROVER_OUTCOMES = ("rover_timeout", "rover_stuck")
+ROVER_OUTCOMES = ("rover_timeout", "rover_stuck", "rover_error")
 
 
 class ScenarioError(ValueError):

@@ -71,7 +71,7 @@ def _drive_alone(path, site, **overrides):
             mujoco.mj_step(m, d)
         drive.tick(d.time)
         xy = d.xpos[world.rover_body_id][None, :2]
-        least = min(least, min(float(s.footprint_distance_m(xy)[0]) for s in world.geometry.structures))
+        least = min([least] + [float(s.footprint_distance_m(xy)[0]) for s in world.geometry.structures])
     return drive, least
 
 
@@ -85,3 +85,92 @@ def test_the_rover_rounds_a_box_corner_at_the_default_clearance(goal):
     assert drive.driven_m == pytest.approx(drive.length_m, rel=0.1)
     from sim.physics.rover import rover_radius_m
     assert least > rover_radius_m() + 0.1  # the body kept clear of the box
+
+
+EDGE_GOAL = """name = "edge_goal"
+seed = 3
+[world]
+size_m = [60, 60]
+[base]
+xy = [-20, 0]
+[goal]
+xy = [30, 0]
+[[sites]]
+name = "a"
+xy = [20, 5]
+p_good = 0.9
+sense_cost = 10.0
+land_cost = 20.0
+truth = "clear"
+"""
+
+
+def test_a_goal_on_the_map_edge_leaves_the_rover_room_on_the_map(tmp_path):
+    """Issue 26, item 1: with the goal on the edge of a 60 m map the rover waited there, half off the
+    height field, fell off the world and "drove" 6530 m in 37 s. It waits where it fits, fully on the map."""
+    from sim.mission.rover import plan_ground_routes
+    from sim.physics.rover import rover_radius_m
+    from sim.world.build import build_world, rover_start_xy
+    from sim.world.geometry import build_prior_map
+
+    path = tmp_path / "edge_goal.toml"
+    path.write_text(EDGE_GOAL)
+    sc = load_scenario(path)
+    world = build_world(sc)
+    start = rover_start_xy(sc, world.geometry)
+    half = np.asarray(sc.world.half_extent_m)
+    room = rover_radius_m() + sc.rover.clearance_m
+    assert np.all(np.abs(start) <= half - room)
+    ground = plan_ground_routes(sc, build_prior_map(sc, world.geometry))
+    assert np.all(np.abs(ground.paths_xy[0]) <= half - room + 1e-9)  # and drives on it
+    drive, _ = _drive_alone(path, "a")
+    assert drive.arrived and not drive.impossible
+    assert drive.driven_m == pytest.approx(drive.length_m, rel=0.1)
+
+
+def test_impossible_odometry_ends_the_drive(tmp_path):
+    """A rover put over the map's edge falls off the world: its odometer runs past the wheels' top speed
+    and the drive ends at once as impossible, not after the timeout as thousands of metres driven."""
+    from controller.pursuit import PursuitConfig
+    from sim.physics.rover import ROVER_ACTUATORS, ROVER_PREFIX, Drive
+    from sim.world.build import build_world
+
+    path = tmp_path / "edge_goal.toml"
+    path.write_text(EDGE_GOAL)
+    world = build_world(load_scenario(path))
+    world.reset()
+    m, d = world.model, world.data
+    world.rover_parked(False)
+    joint = m.body_jntadr[world.rover_body_id]
+    d.qpos[m.jnt_qposadr[joint]:m.jnt_qposadr[joint] + 2] = [30.6, 0.0]  # past the edge at 30 m
+    mujoco.mj_forward(m, d)
+    ctrl = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
+    drive = Drive(d, world.rover_body_id, ctrl, np.array([[30.6, 0.0], [20.0, 5.0]]), PursuitConfig(), d.time,
+                  4 * m.opt.timestep)
+    while d.time < 10.0 and not drive.done[0]:
+        for _ in range(4):
+            mujoco.mj_step(m, d)
+        drive.tick(d.time)
+    assert drive.impossible and not drive.arrived
+    assert d.time < 2.0
+    assert drive.driven_m > drive.top_speed_mps * d.time
+
+
+def test_a_diverged_drive_ends_the_mission_as_an_error_not_a_cost():
+    """The rover started 1 m under the terrain falls through the world: the mission ends `rover_error`
+    with a message naming the impossible odometry, and no land2goal is charged for it."""
+    from sim.cli.run import FAILED_OUTCOMES
+    from sim.mission.executive import Mission, plan_mission
+    from sim.world.build import build_world
+
+    sc = load_scenario(SUITE / "rover_box_corner.toml")
+    world = build_world(sc)
+    m = world.model
+    z = m.jnt_qposadr[m.body_jntadr[world.rover_body_id]] + 2
+    m.qpos0[z] = world.data.qpos[z] = -1.0
+    problem, plan, routes = plan_mission(sc, world)
+    summary = Mission(sc, world, problem, plan, routes).run()
+    assert summary["outcome"] == "rover_error" and summary["outcome"] in FAILED_OUTCOMES
+    assert "impossible odometry" in summary["reason"]
+    assert summary["land2goal"]["outcome"] == "error" and summary["land2goal"]["drive_time_s"] < 2.0
+    assert "land2goal" not in [c["kind"] for c in summary["cost_items"]]
