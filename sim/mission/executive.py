@@ -257,6 +257,8 @@ class Mission:
                 rover = self._drive_rover(sc.site_names.index(landed_site))
                 if rover in ("timeout", "stuck", "error"):
                     outcome, reason = f"rover_{rover}", self.land2goal["reason"]
+                elif rover == "unreachable_priced":  # landed as planned; the summary says how the rover fared
+                    reason = f"{reason}; {self.land2goal['reason']}"
         except MissionEnded as end:
             outcome, reason = end.outcome, end.reason
             self._event("safety_stop", outcome=end.outcome, reason=end.reason)
@@ -478,7 +480,8 @@ class Mission:
     def _drive_rover(self, site_index: int) -> str:
         """The rover drives from the goal to the touchdown point (planned again to the measured point) and
         stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
-        time). Returns its outcome: arrived | timeout | stuck | error (impossible odometry) | disabled."""
+        time). Returns its outcome: arrived | timeout | stuck | error (impossible odometry) | disabled |
+        unreachable_priced (no path, as planned: the plan priced the site's drive as unreachable)."""
         from controller.pursuit import PursuitConfig
         from planner.ground import drive_paths, ground_index
         from sim.mission.rover import drive_cost, drive_length_m
@@ -513,10 +516,21 @@ class Mission:
             found = drive_paths(ground.index, start, [touchdown], ("rover", site.name))
         path = found.paths_m[0]
         if path is None:
-            # planned unreachable (its penalty stood in for the drive), or the touchdown point is not
+            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
+            if not ground.reachable(site_index):
+                # Planned unreachable: the plan priced this in (rover.unreachable_penalty or the site's
+                # land2goal_cost stood in for the drive) and chose the site anyway. Not a failure.
+                priced = "the site's land2goal_cost" if site.land2goal_cost is not None else \
+                    "rover.unreachable_penalty"
+                self.land2goal = {"planned_m": None, "driven_m": 0.0, "drive_time_s": 0.0,
+                                  "outcome": "unreachable_priced",
+                                  "reason": f"rover: {found.reasons[0]}; planned so, priced with {priced}"}
+                self._event("rover_end", site=site.name, **self.land2goal)
+                return "unreachable_priced"
+            # planned reachable, but the touchdown point (or the way to it) is not
             self.land2goal = {"planned_m": None, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "stuck",
                               "reason": f"rover: {found.reasons[0]}"}
-            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
+            self._event("rover_end", site=site.name, **self.land2goal)
             return "stuck"
         route_xy, planned_m = drive_length_m(path, self.routes.prior_map, sc.rover.stop_distance_m)  # as planned
         ground_z = w.terrain.heights_at(route_xy) + 0.05

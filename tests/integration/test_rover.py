@@ -174,3 +174,22 @@ def test_a_diverged_drive_ends_the_mission_as_an_error_not_a_cost():
     assert "impossible odometry" in summary["reason"]
     assert summary["land2goal"]["outcome"] == "error" and summary["land2goal"]["drive_time_s"] < 2.0
     assert "land2goal" not in [c["kind"] for c in summary["cost_items"]]
+
+
+def test_a_site_priced_unreachable_is_landed_not_a_failed_mission():
+    """Issue 26, item 3: the plan lands at yard knowing the rover cannot reach it (its penalty stood in for
+    the drive). The run ended `rover_stuck`, exit 1; it is what the plan priced in: landed, the rover part
+    `unreachable_priced`, the penalty charged."""
+    from sim.cli.run import FAILED_OUTCOMES
+    from sim.experiments.regression import check
+    from sim.mission.executive import run_scenario
+
+    sc = load_scenario(SUITE / "rover_unreachable_priced.toml")
+    summary = run_scenario(sc)
+    assert summary["outcome"] == "landed" and summary["outcome"] not in FAILED_OUTCOMES
+    assert summary["landed_site"] == "yard"
+    assert summary["land2goal"]["outcome"] == "unreachable_priced"
+    assert "unreachable_priced" not in summary["reason"] and "priced with rover.unreachable_penalty" in summary["reason"]
+    charged = [c for c in summary["cost_items"] if c["kind"] == "land2goal"]
+    assert [c["cost"] for c in charged] == [sc.rover.unreachable_penalty]
+    assert check(sc, summary) == []
