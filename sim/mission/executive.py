@@ -175,6 +175,7 @@ class Mission:
         self.touchdown_xyz: np.ndarray | None = None
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
         self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
+        self._open_drive: tuple[Any, float] | None = None  # (Drive, start time) of the drive under way
 
     @property
     def min_clearance_m(self) -> float:
@@ -549,10 +550,12 @@ class Mission:
         self._event("rover_start", site=site.name, planned_m=planned_m, path_m=route_xy.round(3).tolist())
         budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
         self._tap.watch.hook = drive  # each control tick drives, after the mission's own work
+        self._open_drive = (drive, t0)
         try:
             self.flight.run_until(drive, budget, on_control=self._tap)
         finally:
             self._tap.watch.hook = None
+            self._open_drive = None
             d.ctrl[ctrl] = 0.0  # brake
             elapsed = self.flight.t - t0
             outcome = "error" if drive.impossible else "arrived" if drive.arrived else (
@@ -691,6 +694,19 @@ class Mission:
             self.recorder.frame(d, self._hud(),
                                 scan_points=np.concatenate(self._video_scans) if self._video_scans else None)
 
+    def cost_so_far(self) -> float:
+        """actual_cost as it stands now: what is charged, plus the leg in flight and the drive under way
+        (their costs are charged when they end; the HUD's cost bar must not leave them out meanwhile)."""
+        cost = self.costs.actual
+        if self._open_leg is not None:
+            cost += self._measured_since(self._open_leg)
+        if self._open_drive is not None:
+            from sim.mission.rover import drive_cost
+
+            drive, t0 = self._open_drive
+            cost += drive_cost(self.scenario, drive.driven_m, self.flight.t - t0)
+        return cost
+
     def _hud(self):
         from sim.record.recorder import HudState, SiteHud
 
@@ -698,8 +714,7 @@ class Mission:
                               position_m=tuple(self.world.site_ground_m[i]))
                       for i, s in enumerate(self.scenario.sites))
         return HudState(phase=self.phase, target_site=self.target, sites=sites,
-                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual + (
-                            0.0 if self._open_leg is None else self._measured_since(self._open_leg)),
+                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.cost_so_far(),
                         message=self.message, title=self.scenario.name,
                         planned_paths_m=tuple(self.flown_paths))
 

@@ -193,3 +193,26 @@ def test_a_site_priced_unreachable_is_landed_not_a_failed_mission():
     charged = [c for c in summary["cost_items"] if c["kind"] == "land2goal"]
     assert [c["cost"] for c in charged] == [sc.rover.unreachable_penalty]
     assert check(sc, summary) == []
+
+
+def test_the_cost_shown_during_the_drive_includes_the_land2goal_so_far():
+    """Issue 26, item 13: the HUD's cost bar (`Mission.cost_so_far`) left out land2goal during the drive
+    (154.4 shown, 214.9 final in the demo). It grows with the drive and ends at the summary's cost."""
+    from sim.mission.executive import Mission, plan_mission
+    from sim.world.build import build_world
+
+    sc = load_scenario(SUITE / "rover_box_corner.toml")
+    world = build_world(sc)
+    problem, plan, routes = plan_mission(sc, world)
+    seen = []
+    mission = Mission(sc, world, problem, plan, routes,
+                      progress=lambda phase, t: seen.append((phase, mission.cost_so_far(), mission.costs.actual)))
+    summary = mission.run()
+    assert summary["land2goal"]["outcome"] == "arrived"
+    drive = [(shown, charged) for phase, shown, charged in seen if phase == "drive"]
+    assert len(drive) >= 5
+    before = drive[0][1]  # charged before the drive: flight, sense, land
+    assert all(charged == before for _, charged in drive)
+    shown = [s for s, _ in drive]
+    assert shown == sorted(shown) and shown[-1] > before + 0.6 * (summary["actual_cost"] - before)
+    assert shown[-1] <= summary["actual_cost"] + 1e-9
