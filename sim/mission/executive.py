@@ -219,9 +219,13 @@ class Mission:
 
         wall_start = time.perf_counter()
         sc = self.scenario
+        rover = self.world.rover_body_id
         self._event("mission_start", sites=[s.name for s in sc.sites], base_xy=list(sc.base_xy),
                     goal_xy=list(sc.goal_xy), seed=sc.seed,
-                    site_ground_m={s.name: list(self.world.site_ground_m[i]) for i, s in enumerate(sc.sites)})
+                    site_ground_m={s.name: list(self.world.site_ground_m[i]) for i, s in enumerate(sc.sites)},
+                    # where the rover waits (null with it off): its pose until it drives (the Rerun export)
+                    rover_m=None if rover < 0 else self.world.data.xpos[rover].tolist(),
+                    rover_quat=None if rover < 0 else self.world.data.xquat[rover].tolist())
         self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
         outcome, landed_site, reason, error = "aborted", None, "", None
         node, location = self.plan.policy, None  # None = base
@@ -540,15 +544,15 @@ class Mission:
         d, body = w.data, w.rover_body_id
         t0 = self.flight.t
         # The pursuit cuts a corner by no more than the clearance the planner kept from the obstacles there.
+        budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
         drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps,
                                                              max_corner_cut_m=sc.rover.clearance_m), t0,
-                      self.flight.control_period_s)
+                      self.flight.control_period_s, track_s=budget)
         self.land2goal = {"planned_m": planned_m, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "timeout",
                           "reason": ""}
         self._set_phase("drive", site.name)
         w.rover_parked(False)
         self._event("rover_start", site=site.name, planned_m=planned_m, path_m=route_xy.round(3).tolist())
-        budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
         self._tap.watch.hook = drive  # each control tick drives, after the mission's own work
         self._open_drive = (drive, t0)
         try:
@@ -556,6 +560,10 @@ class Mission:
         finally:
             self._tap.watch.hook = None
             self._open_drive = None
+            if self.recorder is not None:  # the rover's track, an interrupted drive's too (docs/recording.md)
+                t_s, position_m, quat = drive.track()
+                self.recorder.telemetry_series(rover_time_s=t_s, rover_position_m=position_m,
+                                               rover_attitude_quat=quat)
             d.ctrl[ctrl] = 0.0  # brake
             elapsed = self.flight.t - t0
             outcome = "error" if drive.impossible else "arrived" if drive.arrived else (

@@ -39,6 +39,8 @@ STUCK_TURN_RAD = 0.3
 # drive ends at once and the mission outcome says so, never a cost.
 ODOMETRY_SPEED_FACTOR = 1.1
 ODOMETRY_SLACK_M = 0.5
+# The drive's track (time, position, attitude) is sampled this often, for the run folder (docs/recording.md).
+TRACK_PERIOD_S = 0.05
 
 
 @functools.cache
@@ -66,11 +68,12 @@ def yaw_of(quat_wxyz: np.ndarray) -> float:
 
 
 # `Drive.state`: stop (the drive is over), arrived, metres driven, the last position, the last
-# tick's time, the stuck window's ring (oldest entry, entries), the drive's start time and
-# whether its odometry became impossible (ODOMETRY_SPEED_FACTOR).
+# tick's time, the stuck window's ring (oldest entry, entries), the drive's start time,
+# whether its odometry became impossible (ODOMETRY_SPEED_FACTOR), and the track's samples so far
+# and the time the next is due.
 (D_DONE, D_ARRIVED, D_DRIVEN, D_LAST_X, D_LAST_Y, D_LAST_Z, D_T_PREV, D_HEAD, D_COUNT, D_T0,
- D_IMPOSSIBLE) = range(11)
-STATE_SIZE = 11
+ D_IMPOSSIBLE, D_TRACK_N, D_TRACK_NEXT_T) = range(13)
+STATE_SIZE = 13
 
 
 class Drive(TickHook):
@@ -79,10 +82,10 @@ class Drive(TickHook):
     `route_xy`, the odometer, and the stuck watch (less than STUCK_PROGRESS_M and no turn of
     STUCK_TURN_RAD over STUCK_WINDOW_S), and the odometry check (`impossible`: more metres than the
     wheels' top speed allows, ODOMETRY_SPEED_FACTOR). `done` is set when it arrived, is stuck or its
-    odometry is impossible."""
+    odometry is impossible. `track()` holds its pose every TRACK_PERIOD_S for up to `track_s` seconds."""
 
     def __init__(self, data: mujoco.MjData, body_id: int, ctrl_ids, route_xy: np.ndarray, config: PursuitConfig,
-                 t0_s: float, tick_s: float) -> None:
+                 t0_s: float, tick_s: float, track_s: float = 0.0) -> None:
         self.pursuit = PurePursuit(route_xy, config)
         self.state = np.zeros(STATE_SIZE)
         self.done = self.state[D_DONE:D_DONE + 1]
@@ -96,12 +99,16 @@ class Drive(TickHook):
         self._ctrl_ids = np.array(ctrl_ids, dtype=np.int64)
         path, cum, seg_len, cfg, pursuit_state = self.pursuit.arrays
         self._out = np.zeros(6)
+        # (t, x, y, z, qw, qx, qy, qz) rows; the first at t0, where it waited
+        self._track = np.zeros((int(math.ceil(track_s / TRACK_PERIOD_S)) + 2, 8))
+        self._track[0] = (t0_s, *self._xpos, *self._xquat)
+        self.state[D_TRACK_N], self.state[D_TRACK_NEXT_T] = 1, t0_s + TRACK_PERIOD_S
         self._arrays = (path, cum, seg_len, cfg, pursuit_state, self.state, self.window, self._xpos, self._xquat,
-                        self._ctrl, self._ctrl_ids, self._out)
+                        self._ctrl, self._ctrl_ids, self._out, self._track)
         # addresses are passed at run time: a constant would be frozen into the cached machine code
         self.descriptor = np.array([a.ctypes.data for a in self._arrays]
-                                   + [len(path), len(self.window), len(self._ctrl), PURSUIT_COMMAND_ADDRESS],
-                                   dtype=np.int64)
+                                   + [len(path), len(self.window), len(self._ctrl), PURSUIT_COMMAND_ADDRESS,
+                                      len(self._track)], dtype=np.int64)
         self.address = _drive_tick_c.address
         self.length_m = self.pursuit.length_m
 
@@ -116,6 +123,11 @@ class Drive(TickHook):
     def arrived(self) -> bool:
         return bool(self.state[D_ARRIVED])
 
+    def track(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The drive's samples so far: time (k,), position (k, 3), attitude quaternion wxyz (k, 4)."""
+        rows = self._track[:int(self.state[D_TRACK_N])].copy()
+        return rows[:, 0], rows[:, 1:4], rows[:, 4:8]
+
     @property
     def impossible(self) -> bool:
         """The odometry ran beyond the top speed: the simulation diverged (ODOMETRY_SPEED_FACTOR)."""
@@ -123,8 +135,15 @@ class Drive(TickHook):
 
 
 @njit(cache=True)
-def _drive_tick(path, cum, seg_len, cfg, pursuit_state, state, window, xpos, xquat, ctrl, ctrl_ids, out, pursuit, t_s):
+def _drive_tick(path, cum, seg_len, cfg, pursuit_state, state, window, xpos, xquat, ctrl, ctrl_ids, out, track,
+                pursuit, t_s):
     x, y, z = xpos[0], xpos[1], xpos[2]
+    k = int(state[D_TRACK_N])
+    if k < track.shape[0] and t_s >= state[D_TRACK_NEXT_T] - 1e-9:
+        track[k, 0], track[k, 1], track[k, 2], track[k, 3] = t_s, x, y, z
+        track[k, 4], track[k, 5], track[k, 6], track[k, 7] = xquat[0], xquat[1], xquat[2], xquat[3]
+        state[D_TRACK_N] = k + 1
+        state[D_TRACK_NEXT_T] += TRACK_PERIOD_S
     dx, dy, dz = x - state[D_LAST_X], y - state[D_LAST_Y], z - state[D_LAST_Z]
     state[D_DRIVEN] += math.sqrt(fma(dz, dz, fma(dy, dy, dx * dx)))  # np.linalg.norm to the bit
     state[D_LAST_X], state[D_LAST_Y], state[D_LAST_Z] = x, y, z
@@ -160,11 +179,11 @@ def _drive_tick(path, cum, seg_len, cfg, pursuit_state, state, window, xpos, xqu
 @cfunc(types.void(types.intp, types.float64), cache=True)
 def _drive_tick_c(descriptor, t_s):
     """`_drive_tick` for the compiled loop (sim/physics/stepping.py), by address: void(descriptor, t_s)."""
-    d = carray(voidptr(descriptor), 16, np.int64)
-    n_points, n_window, n_ctrl = d[12], d[13], d[14]
+    d = carray(voidptr(descriptor), 18, np.int64)
+    n_points, n_window, n_ctrl, n_track = d[13], d[14], d[15], d[17]
     f = np.float64
     _drive_tick(carray(voidptr(d[0]), (n_points, 2), f), carray(voidptr(d[1]), n_points, f),
                 carray(voidptr(d[2]), n_points - 1, f), carray(voidptr(d[3]), CONFIG_SIZE, f), carray(voidptr(d[4]), 2, f),
                 carray(voidptr(d[5]), STATE_SIZE, f), carray(voidptr(d[6]), (n_window, 4), f), carray(voidptr(d[7]), 3, f),
                 carray(voidptr(d[8]), 4, f), carray(voidptr(d[9]), n_ctrl, f), carray(voidptr(d[10]), 2, np.int64),
-                carray(voidptr(d[11]), 6, f), d[15], t_s)
+                carray(voidptr(d[11]), 6, f), carray(voidptr(d[12]), (n_track, 8), f), d[16], t_s)

@@ -200,6 +200,7 @@ class Recorder:
         self._wall_start = time.monotonic()
         self._events = open(self.out_dir / EVENTS_FILE, "w", encoding="utf-8")
         self._telemetry = _TelemetryBuffer()
+        self._series: dict[str, np.ndarray] = {}  # `telemetry_series`: on their own time base
         self._telemetry_written_at = time.monotonic()
         self._telemetry_writes = 0
         self._telemetry_write_s = 0.0
@@ -264,13 +265,22 @@ class Recorder:
         if time.monotonic() - self._telemetry_written_at >= self.telemetry_flush_s:
             self.flush_telemetry()
 
+    def telemetry_series(self, **arrays: Any) -> None:
+        """Series on their own time base, kept in telemetry.npz beside the per-tick fields (the rover's track:
+        `rover_time_s`, `rover_position_m`, `rover_attitude_quat`; docs/recording.md). A name given again
+        replaces its arrays; written with the next flush of the telemetry."""
+        clash = set(arrays) & (set(self._telemetry._numeric) | set(self._telemetry._text) | {"time_s"})
+        if clash:
+            raise RecorderError(f"telemetry series {sorted(clash)} clash with per-tick fields")
+        self._series.update({name: np.asarray(value) for name, value in arrays.items()})
+
     def flush_telemetry(self) -> None:
         """Rewrite telemetry.npz atomically with every sample so far."""
         t0 = time.monotonic()
         path = self.out_dir / TELEMETRY_FILE
         tmp = path.with_name(path.name + ".tmp")
         with open(tmp, "wb") as f:
-            np.savez(f, **self._telemetry.arrays())
+            np.savez(f, **self._telemetry.arrays(), **self._series)
         os.replace(tmp, path)
         self._telemetry_written_at = time.monotonic()
         self._telemetry_writes += 1

@@ -15,6 +15,9 @@ Entities (CONTRACTS.md section 8), all on the `sim` timeline (a duration):
 - `world/vehicle` (Transform3D per telemetry sample) with `world/vehicle/body` (static box)
 - `world/trajectory` (LineStrips3D, the flown track so far), `world/plan/legs` (planned routes)
 - `world/lidar/points` (Points3D, one row per scan of every saved sweep)
+- `world/rover` (Transform3D: where it waits from the `mission_start` event, then every sample of the
+  drive's track in telemetry.npz) with `world/rover/body` (static box), `world/rover/track`
+  (LineStrips3D, the driven track so far) and `world/rover/path` (its planned path, at `rover_start`)
 - `plots/<name>` (Scalars: altitude, speed, tilt, motor thrusts)
 - `events` (TextLog, one row per event)
 """
@@ -31,6 +34,9 @@ from sim.record.runfolder import RunFolderError, load_npz, read_events, read_sum
 
 # The flown track is re-logged at this many sim seconds apart (a growing strip per row).
 TRACK_STEP_S = 1.0
+# The rover's chassis (models/rover.xml: box 0.25 x 0.17 x 0.07 half sizes, 4 cm above the body origin).
+ROVER_HALF_SIZE_M = (0.25, 0.17, 0.07)
+ROVER_CENTRE_M = (0.0, 0.0, 0.04)
 # Elevation map cells for the per-site map: the assessor's own cell size.
 ELEVATION_CELL_M = 0.05
 
@@ -187,6 +193,8 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
             if len(upto) > 1:
                 log("world/trajectory", rr.LineStrips3D([upto[::5]], radii=0.05, colors=[[60, 120, 255]]), t_end)
 
+    _log_rover(rec, log, counts, telemetry, events, world_map)
+
     legs = [np.asarray(leg["waypoints_m"], float) for leg in summary.get("legs") or [] if leg.get("waypoints_m")]
     if legs:
         log("world/plan/legs", rr.LineStrips3D(legs, radii=0.08, colors=[[230, 60, 230]]), static=True)
@@ -221,6 +229,50 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
     rec.flush()
     rec.disconnect()
     return {"path": str(out_path), "entities": counts}
+
+
+def _terrain_z(world_map, xy: np.ndarray) -> np.ndarray | None:
+    """The map's terrain height at each point (nearest grid node), or None without map.npz."""
+    if world_map is None:
+        return None
+    heights = world_map["terrain_heights_m"].astype(float)
+    ij = np.round((np.asarray(xy, float) - world_map["terrain_origin_xy_m"])
+                  / float(world_map["terrain_resolution_m"])).astype(int)
+    ix = np.clip(ij[:, 0], 0, heights.shape[1] - 1)
+    iy = np.clip(ij[:, 1], 0, heights.shape[0] - 1)
+    return heights[iy, ix]
+
+
+def _log_rover(rec, log, counts: dict[str, int], telemetry, events, world_map) -> None:
+    """The rover: its pose where it waits (the `mission_start` event), then its drive (telemetry.npz's
+    `rover_*` series), the driven track so far, and the planned path (the `rover_start` event)."""
+    import rerun as rr
+
+    start = next((e for e in events if e.get("kind") == "mission_start"), {})
+    track_t = None if telemetry is None else telemetry.get("rover_time_s")
+    if start.get("rover_m") is None and (track_t is None or not len(track_t)):
+        return  # the rover off, or a run folder from before it was recorded
+    log("world/rover/body", rr.Boxes3D(half_sizes=[ROVER_HALF_SIZE_M], centers=[ROVER_CENTRE_M],
+                                       colors=[[230, 200, 40]]), static=True)
+    if start.get("rover_m") is not None:
+        w, x, y, z = start["rover_quat"]
+        log("world/rover", rr.Transform3D(translation=start["rover_m"], quaternion=[x, y, z, w]), start.get("t_s", 0.0))
+    for event in events:
+        if event.get("kind") == "rover_start" and event.get("path_m"):
+            xy = np.asarray(event["path_m"], float).reshape(-1, 2)
+            z = _terrain_z(world_map, xy)
+            z = np.full(len(xy), float((start.get("rover_m") or [0, 0, 0])[2])) if z is None else z + 0.05
+            log("world/rover/path", rr.LineStrips3D([np.column_stack([xy, z])], radii=0.04, colors=[[255, 230, 60]]),
+                event["t_s"])
+    if track_t is not None and len(track_t):
+        pos, quat = telemetry["rover_position_m"], telemetry["rover_attitude_quat"][:, [1, 2, 3, 0]]  # wxyz -> xyzw
+        rec.send_columns("world/rover", indexes=[rr.TimeColumn("sim", duration=track_t)],
+                         columns=rr.Transform3D.columns(translation=pos, quaternion=quat))
+        counts["world/rover"] = counts.get("world/rover", 0) + len(track_t)
+        for t_end in np.arange(track_t[0], track_t[-1] + TRACK_STEP_S, TRACK_STEP_S):
+            upto = pos[track_t <= t_end]
+            if len(upto) > 1:
+                log("world/rover/track", rr.LineStrips3D([upto], radii=0.04, colors=[[240, 170, 30]]), t_end)
 
 
 def _site_elevation(run_dir: Path, site: str, ground: np.ndarray | None, pad_radius_m: float) -> np.ndarray | None:

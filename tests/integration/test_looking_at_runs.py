@@ -75,6 +75,40 @@ def test_sweeps_saved_and_rerun_export_reads_back(run_dir, tmp_path):
     assert main(["export", str(tmp_path / "nothing"), "--rerun"]) == 2
 
 
+def test_rerun_export_has_the_rover(run_dir, tmp_path):
+    """Issue 26, item 15: the rover as an entity: where it waits (the `mission_start` event's pose), its
+    drive (telemetry.npz's `rover_*` series, every 0.05 s), the track driven so far and the planned path."""
+    from rerun.chunk import RrdReader
+
+    from sim.physics.rover import TRACK_PERIOD_S
+
+    events = [json.loads(line) for line in (run_dir / "events.jsonl").read_text().splitlines()]
+    start = next(e for e in events if e["kind"] == "mission_start")
+    summary = json.loads((run_dir / "summary.json").read_text())
+    drive = summary["land2goal"]
+    assert drive["outcome"] == "arrived"
+    with np.load(run_dir / "telemetry.npz") as telemetry:
+        t, pos, quat = telemetry["rover_time_s"], telemetry["rover_position_m"], telemetry["rover_attitude_quat"]
+    assert pos.shape == (len(t), 3) and quat.shape == (len(t), 4)
+    assert len(t) == pytest.approx(drive["drive_time_s"] / TRACK_PERIOD_S, abs=3)
+    assert np.allclose(pos[0], start["rover_m"], atol=0.15)  # it drives off from where it waited
+    driven = float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=1)))
+    assert driven == pytest.approx(drive["driven_m"], rel=0.05)
+    rover_end = next(e for e in events if e["kind"] == "rover_start")
+    assert np.linalg.norm(pos[-1, :2] - rover_end["path_m"][-1]) < 0.5  # and ends where the path does
+
+    rrd = tmp_path / "rover.rrd"
+    assert main(["export", str(run_dir), "--rerun", str(rrd)]) == 0
+    rows, static = collections.Counter(), {}
+    for chunk in RrdReader(rrd).store().stream():
+        rows[chunk.entity_path] += chunk.num_rows
+        static[chunk.entity_path] = chunk.is_static
+    assert rows["/world/rover"] == 1 + len(t) and not static["/world/rover"]
+    assert static["/world/rover/body"]
+    assert rows["/world/rover/path"] == 1
+    assert rows["/world/rover/track"] >= int(drive["drive_time_s"]) - 1
+
+
 class _LoggingHandler(http.server.SimpleHTTPRequestHandler):
     def log_message(self, *args):  # quiet; requests are collected instead
         pass
