@@ -175,6 +175,7 @@ class Mission:
         self.touchdown_xyz: np.ndarray | None = None
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
         self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
+        self._open_drive: tuple[Any, float] | None = None  # (Drive, start time) of the drive under way
 
     @property
     def min_clearance_m(self) -> float:
@@ -218,9 +219,13 @@ class Mission:
 
         wall_start = time.perf_counter()
         sc = self.scenario
+        rover = self.world.rover_body_id
         self._event("mission_start", sites=[s.name for s in sc.sites], base_xy=list(sc.base_xy),
                     goal_xy=list(sc.goal_xy), seed=sc.seed,
-                    site_ground_m={s.name: list(self.world.site_ground_m[i]) for i, s in enumerate(sc.sites)})
+                    site_ground_m={s.name: list(self.world.site_ground_m[i]) for i, s in enumerate(sc.sites)},
+                    # where the rover waits (null with it off): its pose until it drives (the Rerun export)
+                    rover_m=None if rover < 0 else self.world.data.xpos[rover].tolist(),
+                    rover_quat=None if rover < 0 else self.world.data.xquat[rover].tolist())
         self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
         outcome, landed_site, reason, error = "aborted", None, "", None
         node, location = self.plan.policy, None  # None = base
@@ -255,8 +260,10 @@ class Mission:
             self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._tap)
             if landed_site is not None:
                 rover = self._drive_rover(sc.site_names.index(landed_site))
-                if rover in ("timeout", "stuck"):
+                if rover in ("timeout", "stuck", "error"):
                     outcome, reason = f"rover_{rover}", self.land2goal["reason"]
+                elif rover == "unreachable_priced":  # landed as planned; the summary says how the rover fared
+                    reason = f"{reason}; {self.land2goal['reason']}"
         except MissionEnded as end:
             outcome, reason = end.outcome, end.reason
             self._event("safety_stop", outcome=end.outcome, reason=end.reason)
@@ -478,7 +485,8 @@ class Mission:
     def _drive_rover(self, site_index: int) -> str:
         """The rover drives from the goal to the touchdown point (planned again to the measured point) and
         stops `rover.stop_distance_m` short of the vehicle; land2goal = factor x what it drove (length or
-        time). Returns its outcome: arrived | timeout | stuck | disabled."""
+        time). Returns its outcome: arrived | timeout | stuck | error (impossible odometry) | disabled |
+        unreachable_priced (no path, as planned: the plan priced the site's drive as unreachable)."""
         from controller.pursuit import PursuitConfig
         from planner.ground import drive_paths, ground_index
         from sim.mission.rover import drive_cost, drive_length_m
@@ -513,10 +521,21 @@ class Mission:
             found = drive_paths(ground.index, start, [touchdown], ("rover", site.name))
         path = found.paths_m[0]
         if path is None:
-            # planned unreachable (its penalty stood in for the drive), or the touchdown point is not
+            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
+            if not ground.reachable(site_index):
+                # Planned unreachable: the plan priced this in (rover.unreachable_penalty or the site's
+                # land2goal_cost stood in for the drive) and chose the site anyway. Not a failure.
+                priced = "the site's land2goal_cost" if site.land2goal_cost is not None else \
+                    "rover.unreachable_penalty"
+                self.land2goal = {"planned_m": None, "driven_m": 0.0, "drive_time_s": 0.0,
+                                  "outcome": "unreachable_priced",
+                                  "reason": f"rover: {found.reasons[0]}; planned so, priced with {priced}"}
+                self._event("rover_end", site=site.name, **self.land2goal)
+                return "unreachable_priced"
+            # planned reachable, but the touchdown point (or the way to it) is not
             self.land2goal = {"planned_m": None, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "stuck",
                               "reason": f"rover: {found.reasons[0]}"}
-            self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))
+            self._event("rover_end", site=site.name, **self.land2goal)
             return "stuck"
         route_xy, planned_m = drive_length_m(path, self.routes.prior_map, sc.rover.stop_distance_m)  # as planned
         ground_z = w.terrain.heights_at(route_xy) + 0.05
@@ -524,23 +543,35 @@ class Mission:
         ctrl = [mujoco.mj_name2id(w.model, mujoco.mjtObj.mjOBJ_ACTUATOR, ROVER_PREFIX + n) for n in ROVER_ACTUATORS]
         d, body = w.data, w.rover_body_id
         t0 = self.flight.t
-        drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps), t0,
-                      self.flight.control_period_s)
+        # The pursuit cuts a corner by no more than the clearance the planner kept from the obstacles there.
+        budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
+        drive = Drive(d, body, ctrl, route_xy, PursuitConfig(cruise_speed_mps=sc.rover.speed_mps,
+                                                             max_corner_cut_m=sc.rover.clearance_m), t0,
+                      self.flight.control_period_s, track_s=budget)
         self.land2goal = {"planned_m": planned_m, "driven_m": 0.0, "drive_time_s": 0.0, "outcome": "timeout",
                           "reason": ""}
         self._set_phase("drive", site.name)
         w.rover_parked(False)
         self._event("rover_start", site=site.name, planned_m=planned_m, path_m=route_xy.round(3).tolist())
-        budget = planned_m / sc.rover.speed_mps + sc.rover.timeout_margin_s
         self._tap.watch.hook = drive  # each control tick drives, after the mission's own work
+        self._open_drive = (drive, t0)
         try:
             self.flight.run_until(drive, budget, on_control=self._tap)
         finally:
             self._tap.watch.hook = None
+            self._open_drive = None
+            if self.recorder is not None:  # the rover's track, an interrupted drive's too (docs/recording.md)
+                t_s, position_m, quat = drive.track()
+                self.recorder.telemetry_series(rover_time_s=t_s, rover_position_m=position_m,
+                                               rover_attitude_quat=quat)
             d.ctrl[ctrl] = 0.0  # brake
             elapsed = self.flight.t - t0
-            outcome = "arrived" if drive.arrived else ("timeout" if elapsed >= budget - 1e-6 else "stuck")
-            if outcome == "timeout":
+            outcome = "error" if drive.impossible else "arrived" if drive.arrived else (
+                "timeout" if elapsed >= budget - 1e-6 else "stuck")
+            if outcome == "error":
+                reason = (f"rover: impossible odometry, {drive.driven_m:.1f} m in {elapsed:.1f} s (top speed "
+                          f"{drive.top_speed_mps:.1f} m/s): the simulation diverged; the drive is not priced")
+            elif outcome == "timeout":
                 reason = f"rover: not at {site.name} within {budget:.0f} s"
             elif outcome == "stuck":
                 reason = (f"rover: stuck {math.dist(tuple(d.xpos[body][:2]), tuple(route_xy[-1])):.1f} m short "
@@ -548,7 +579,8 @@ class Mission:
             else:
                 reason = ""
             self.land2goal.update(driven_m=drive.driven_m, drive_time_s=elapsed, outcome=outcome, reason=reason)
-        self.costs.add("land2goal", site.name, drive_cost(sc, drive.driven_m, elapsed))
+        if outcome != "error":  # a diverged simulation measured nothing: no cost is made of it
+            self.costs.add("land2goal", site.name, drive_cost(sc, drive.driven_m, elapsed))
         self._event("rover_end", site=site.name, **{k: v for k, v in self.land2goal.items()})
         self._set_phase("landed", site.name)
         return outcome
@@ -670,6 +702,19 @@ class Mission:
             self.recorder.frame(d, self._hud(),
                                 scan_points=np.concatenate(self._video_scans) if self._video_scans else None)
 
+    def cost_so_far(self) -> float:
+        """actual_cost as it stands now: what is charged, plus the leg in flight and the drive under way
+        (their costs are charged when they end; the HUD's cost bar must not leave them out meanwhile)."""
+        cost = self.costs.actual
+        if self._open_leg is not None:
+            cost += self._measured_since(self._open_leg)
+        if self._open_drive is not None:
+            from sim.mission.rover import drive_cost
+
+            drive, t0 = self._open_drive
+            cost += drive_cost(self.scenario, drive.driven_m, self.flight.t - t0)
+        return cost
+
     def _hud(self):
         from sim.record.recorder import HudState, SiteHud
 
@@ -677,8 +722,7 @@ class Mission:
                               position_m=tuple(self.world.site_ground_m[i]))
                       for i, s in enumerate(self.scenario.sites))
         return HudState(phase=self.phase, target_site=self.target, sites=sites,
-                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.costs.actual + (
-                            0.0 if self._open_leg is None else self._measured_since(self._open_leg)),
+                        expected_cost=float(self.plan.expected_cost), accumulated_cost=self.cost_so_far(),
                         message=self.message, title=self.scenario.name,
                         planned_paths_m=tuple(self.flown_paths))
 
