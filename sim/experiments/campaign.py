@@ -49,6 +49,11 @@ SPEC_KEYS = ("name", "description", "scenarios", "seeds", "truth_draws", "algori
 PINNED_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                       "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 MAX_POOL_RESTARTS = 3
+# A pool worker notices its parent's death within PARENT_POLL_S (at once on Linux, by PR_SET_PDEATHSIG), then
+# has ORPHAN_GRACE_S to close a run folder it records before it exits.
+PARENT_POLL_S = 0.5
+ORPHAN_GRACE_S = 2.0
+PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
 class CampaignError(ValueError):
@@ -312,6 +317,31 @@ def build_scenario(run: RunSpec):
         raise CampaignError(str(exc)) from None
 
 
+def check_worlds(runs: Iterable[RunSpec], spec_source: str | None = None) -> int:
+    """Build each distinct world of `runs` through its routes and planner's problem, as a run would before it
+    flies: what fails there for input reasons (a rover that cannot drive from the goal to a site, a structure
+    closing every flight path, a climb through a roof) is a CampaignError naming the spec, the scenario
+    file and the problem, raised before anything is written. The world geometry and routes depend on the
+    scenario with its [set] overrides and, on hills, its seed; not on truth draws (site contents are not on
+    the prior map), algorithms or memory slots, so each is built once. Returns how many were built."""
+    from sim.mission.routes import landing_problem, plan_routes
+
+    seen: set[tuple[str, int | None]] = set()
+    for run in runs:
+        try:
+            scenario = build_scenario(replace(run, truth_draw=0))
+            key = (run.entry.name, scenario.seed if scenario.world.terrain == "hills" else None)
+            if key in seen:
+                continue
+            seen.add(key)
+            landing_problem(scenario, plan_routes(scenario))
+        except Exception as exc:  # noqa: BLE001 - only input errors; anything else is a bug and raises
+            if not getattr(exc, "input_error", False):
+                raise
+            raise CampaignError(f"{spec_source}: {exc}" if spec_source else str(exc)) from None
+    return len(seen)
+
+
 def run_one(run: RunSpec) -> dict[str, Any] | None:
     """Fly one run; its runs.jsonl line. A run that raises becomes a line with `error`;
     an interrupted one (outcome aborted) gives None: it is missing, not finished."""
@@ -399,10 +429,12 @@ def _pin_threads() -> None:
     threadpool_limits(1)
 
 
-def _worker_init() -> None:
+def _worker_init(parent_pid: int | None = None) -> None:
     # Ctrl-C reaches the whole process group: the parent decides what an interrupt means,
     # and a worker's mission must not turn it into an "aborted" result.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if parent_pid is not None:
+        die_with_parent(parent_pid)
     _pin_threads()
     # Load the numba kernels before the first task, so the pool's start-up is measured as
     # such and the first run's wall time is a run's.
@@ -411,6 +443,34 @@ def _worker_init() -> None:
     except ImportError:
         return
     warm_up_kernels()
+
+
+def die_with_parent(parent_pid: int) -> None:
+    """End this process when `parent_pid` (its parent) dies: a pool worker whose campaign was SIGKILLed
+    would otherwise wait on the task queue forever, orphaned. On Linux the kernel sends SIGTERM at the
+    parent's death (prctl PR_SET_PDEATHSIG); everywhere a daemon thread polls the parent pid."""
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):  # no prctl in this libc: the watchdog alone
+            pass
+    if os.getppid() != parent_pid:  # the parent died before prctl took effect
+        os._exit(1)
+    import threading
+
+    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watchdog", daemon=True).start()
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(PARENT_POLL_S)
+    # SIGTERM first, as the kernel's death signal: a mission recording a --keep-runs folder closes it
+    # (its recorder turns SIGTERM into an interrupt); then end whatever the worker is blocked on.
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(ORPHAN_GRACE_S)
+    os._exit(1)
 
 
 # --------------------------------------------------------------------------
@@ -431,7 +491,7 @@ class LocalPool:
         try:
             # spawn, not fork: MuJoCo, EGL and numba's threads do not survive a fork reliably.
             self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_worker_init)
+                                             initializer=_worker_init, initargs=(os.getpid(),))
             # Start every worker now, with the pinned environment (they start lazily otherwise).
             for f in [self._pool.submit(os.getpid) for _ in range(workers)]:
                 f.result()
@@ -622,14 +682,17 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = 
     """Run every missing run of `spec` into `out_dir`; the report over all of the spec's runs."""
     from sim.record.recorder import make_output_folder
 
+    planned = expand_runs(spec)
+    runs_path = Path(out_dir) / RUNS_FILE
+    finished = read_runs(runs_path)
+    missing = [r for r in planned if r.run_id not in finished]
+    # Every world to be flown is built first, so a scenario that fails there is one line and exit 2
+    # with nothing written, not a campaign of failed runs.
+    check_worlds(missing, spec.source)
     try:
         out = make_output_folder(out_dir)
     except ValueError as exc:
         raise CampaignError(str(exc)) from None
-    runs_path = out / RUNS_FILE
-    finished = read_runs(runs_path)
-    planned = expand_runs(spec)
-    missing = [r for r in planned if r.run_id not in finished]
     if keep_runs:
         missing = [replace(r, keep_dir=str(out / RUNS_FOLDER / r.run_id.replace("/", "__")))
                    for r in missing]

@@ -94,6 +94,64 @@ def test_sigkill_part_way_then_resume_runs_each_run_once(spec_file, pool_lines, 
     assert again.report["ran_now"] == 0 and runs.read_text().splitlines() == text
 
 
+def _children(pid: int) -> dict[int, str]:
+    """Live processes whose parent is `pid`: pid -> command line (from /proc)."""
+    found = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            text = stat.read_text()
+            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        fields = text[text.rindex(")") + 2:].split()  # after "pid (comm) "
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found[int(stat.parent.name)] = cmdline
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        text = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return text[text.rindex(")") + 2:].split()[0] != "Z"
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the workers through /proc (Linux)")
+def test_sigkill_of_the_campaign_ends_its_pool_workers(spec_file, tmp_path):
+    """The campaign process alone is SIGKILLed mid-run (not its session): its two pool workers, found by
+    their parent pid before the kill, must be gone within a few seconds, not left orphaned."""
+    out = tmp_path / "orphans"
+    cmd = [sys.executable, "-m", "sim.cli.main", "campaign", str(spec_file), "--out", str(out), "--workers", "2",
+           "--runs-per-task", "1", "--no-plots"]
+    proc = subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    workers: dict[int, str] = {}
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and proc.poll() is None:
+            workers = {p: c for p, c in _children(proc.pid).items() if "spawn_main" in c}
+            # Both workers up and a first run finished: the others are in flight.
+            if len(workers) == 2 and (out / RUNS_FILE).exists() and (out / RUNS_FILE).read_bytes().count(b"\n"):
+                break
+            time.sleep(0.05)
+        assert proc.poll() is None and len(workers) == 2, "the campaign ended before it could be killed mid-run"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        deadline = time.monotonic() + 5.0
+        while time.monotonic() < deadline and any(_alive(p) for p in workers):
+            time.sleep(0.05)
+        left = [p for p in workers if _alive(p)]
+        assert not left, f"pool workers {left} outlived their SIGKILLed campaign by 5 s"
+    finally:
+        for p in workers:  # never leave them behind, whatever the outcome
+            if _alive(p):
+                os.kill(p, signal.SIGKILL)
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
 def test_dask_scheduler_and_two_workers_give_the_pool_s_runs(spec_file, pool_lines, tmp_path):
     dask = Path(sys.executable).with_name("dask")
     sched_file = tmp_path / "scheduler.json"

@@ -137,3 +137,33 @@ def test_summary_counts_costs_and_pairs_against_ppcp():
     assert pair["pairs"] == 4 and pair["mean_difference"] == pytest.approx(11.5)
     assert pair["ci95"][0] < 11.5 < pair["ci95"][1]
     assert mean_ci95([3.0]) == (3.0, None)
+
+
+def test_a_scenario_failing_at_world_level_stops_the_campaign_before_anything_is_written(tmp_path, capsys):
+    """The rover cannot drive from the goal to a site: the scenario loads, its routes do not. The campaign
+    must say so in one line naming the spec and the scenario file (exit 2) and write nothing, not fly
+    and record a run error per run."""
+    suite = REPO / "scenarios" / "regression"
+    text = (suite / "rover_wall_detour.toml").read_text().replace(
+        "xy = [10, -5]\nsize_m = [0.4, 70, 3]", "xy = [10, 0]\nsize_m = [0.4, 99, 3]")  # 0.5 m gaps at the map edges
+    closed = tmp_path / "closed.toml"
+    closed.write_text(text)
+    path = _spec(tmp_path, f'scenarios = ["{HPC}", "{closed}"]\nseeds = [1, 2]\n')
+    load_spec(path)  # the scenario itself loads: only its world fails
+    out = tmp_path / "out"
+    assert main(["campaign", str(path), "--out", str(out), "--workers", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "spec.toml" in err[0] and "closed.toml" in err[0] and "the rover cannot drive from the goal to 'yard'" in err[0]
+    assert not out.exists()
+
+
+def test_each_distinct_world_is_built_once(tmp_path):
+    """Seeds, truth draws, algorithms and slots share one world on flat terrain; on hills each seed is its own."""
+    from sim.experiments.campaign import check_worlds
+
+    spec = load_spec(_spec(tmp_path, f'scenarios = ["{HPC}"]\nseeds = [1, 2, 3]\ntruth_draws = 2\n'
+                                     'algorithms = ["ppcp", "assumptive"]\n'))
+    assert len(expand_runs(spec)) == 18 and check_worlds(expand_runs(spec)) == 1
+    spec = load_spec(_spec(tmp_path, f'scenarios = ["{HPC}"]\nseeds = [1, 2, 3]\n[set]\n"world.terrain" = "hills"\n'))
+    assert check_worlds(expand_runs(spec)) == 3
