@@ -30,7 +30,29 @@ def preflight_warnings(scenario) -> list[str]:
     from sim.mission.coverage import predict_coverage
 
     prediction = predict_coverage(scenario)
-    return [] if prediction.decidable else [prediction.warning(scenario)]
+    return ([] if prediction.decidable else [prediction.warning(scenario)]) + wind_warnings(scenario)
+
+
+def wind_warnings(scenario) -> list[str]:
+    """A wind within the vehicle's authority but near it (beyond it, the scenario does not load)."""
+    from sim.physics.flight import AUTHORITY_WARN_FRACTION
+    from sim.world.scenario import describe_wind_need, wind_authority_of
+
+    w = scenario.wind
+    if w.gust_mps == 0 and not any(w.mean_mps):
+        return []
+    a = wind_authority_of(w, scenario.mission, scenario.controller_overrides)
+    lines = []
+    if a.near_limit:
+        lines.append(f"{scenario.source}: wind: near the vehicle's authority ({100 * a.used_fraction:.0f} % of the "
+                     f"horizontal force its limits allow, warned above {100 * AUTHORITY_WARN_FRACTION:.0f} %): "
+                     f"{describe_wind_need(w, a)}")
+    if not a.cruise_within:
+        lines.append(f"{scenario.source}: wind: flying upwind at mission.cruise_speed_mps "
+                     f"{scenario.mission.cruise_speed_mps:g} meets {a.cruise_airspeed_mps:.1f} m/s of airspeed, "
+                     f"more than the {a.max_airspeed_mps:.1f} m/s the vehicle can hold against: upwind legs fall "
+                     f"behind their trajectory (lower the cruise speed)")
+    return lines
 
 
 def plan_warnings(scenario, problem, plan) -> list[str]:

@@ -75,6 +75,74 @@ class WindConfig:
             raise VehicleError("wind gust_mps and drag_area_m2 must be >= 0, gust_time_constant_s > 0")
 
 
+# The gust counted on top of the mean wind when checking the vehicle's authority: each axis's
+# Ornstein-Uhlenbeck gust has standard deviation gust_mps, so 2 sigma along the mean wind is
+# exceeded about 2 % of the time (a few times in a mission of minutes, at 2 s gust time constant).
+AUTHORITY_GUST_SIGMAS = 2.0
+# Within the limits, but near them when holding position takes more than this share of the
+# horizontal force the limits allow: too little is left for braking, gust rejection and routes.
+AUTHORITY_WARN_FRACTION = 0.7
+
+
+@dataclass(frozen=True)
+class WindAuthority:
+    """What holding position (and flying upwind at `cruise_speed_mps`) in a wind takes, against what the
+    vehicle has: its drag model (`WindConfig`: 1/2 rho CdA |v| v), weight, the cascade's tilt limit and
+    collective thrust limit (vertical priority: the horizontal gets what these leave at hover thrust)."""
+
+    mean_mps: float            # |mean wind|
+    design_airspeed_mps: float  # |mean| + AUTHORITY_GUST_SIGMAS x gust_mps
+    drag_n: float              # drag at the design airspeed, vehicle at rest
+    weight_n: float
+    hold_tilt_deg: float       # tilt of the thrust vector that balances drag and weight
+    hold_thrust_n: float       # collective thrust it takes
+    tilt_max_deg: float        # controller.velocity.tilt_max_deg
+    thrust_max_n: float        # rotors' total x controller.velocity.thrust_max_fraction
+    horizontal_max_n: float    # most horizontal force at hover thrust: min(W tan(tilt max), sqrt(T^2 - W^2))
+    thrust_tilt_max_deg: float  # the tilt the thrust limit alone allows: acos(W / T)
+    max_airspeed_mps: float    # the airspeed whose drag is horizontal_max_n
+    cruise_airspeed_mps: float  # design airspeed + cruise speed (flying straight upwind)
+    cruise_drag_n: float
+
+    @property
+    def within(self) -> bool:
+        return self.drag_n <= self.horizontal_max_n
+
+    @property
+    def used_fraction(self) -> float:
+        """Share of the horizontal force the limits allow that holding position takes."""
+        return self.drag_n / self.horizontal_max_n if self.horizontal_max_n > 0 else math.inf
+
+    @property
+    def near_limit(self) -> bool:
+        return self.used_fraction > AUTHORITY_WARN_FRACTION
+
+    @property
+    def cruise_within(self) -> bool:
+        return self.cruise_drag_n <= self.horizontal_max_n
+
+
+def wind_authority(airframe, tilt_max_deg: float, thrust_max_fraction: float, wind: WindConfig,
+                   cruise_speed_mps: float = 0.0) -> WindAuthority:
+    """The wind check's numbers for `airframe` (a `controller.state.Airframe`) under the cascade's limits."""
+    scale = 0.5 * AIR_DENSITY_KGPM3 * wind.drag_area_m2
+    mean = math.hypot(*wind.mean_mps)
+    design = mean + AUTHORITY_GUST_SIGMAS * wind.gust_mps
+    drag = scale * design * design
+    weight = airframe.mass_kg * airframe.gravity_mps2
+    thrust_max = airframe.thrust_max_n * thrust_max_fraction
+    thrust_room = math.sqrt(max(thrust_max * thrust_max - weight * weight, 0.0))
+    horizontal_max = min(weight * math.tan(math.radians(tilt_max_deg)), thrust_room)
+    cruise = design + cruise_speed_mps
+    return WindAuthority(
+        mean_mps=mean, design_airspeed_mps=design, drag_n=drag, weight_n=weight,
+        hold_tilt_deg=math.degrees(math.atan2(drag, weight)), hold_thrust_n=math.hypot(drag, weight),
+        tilt_max_deg=tilt_max_deg, thrust_max_n=thrust_max, horizontal_max_n=horizontal_max,
+        thrust_tilt_max_deg=math.degrees(math.acos(min(weight / thrust_max, 1.0))),
+        max_airspeed_mps=math.sqrt(horizontal_max / scale) if scale > 0 else math.inf,
+        cruise_airspeed_mps=cruise, cruise_drag_n=scale * cruise * cruise)
+
+
 class Wind:
     def __init__(self, config: WindConfig, dt_s: float) -> None:
         """Gusts updated every `dt_s` (the velocity-loop period)."""

@@ -10,6 +10,7 @@ the one place MuJoCo data becomes a controller `StateEstimate`.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -238,6 +239,14 @@ class Vehicle:
     def position_true_m(self, data: mujoco.MjData) -> np.ndarray:
         """Ground-truth position of the centre of mass (for scoring, never for control)."""
         return data.xipos[self.body_id]
+
+
+@functools.lru_cache(maxsize=1)
+def vehicle_airframe() -> Airframe:
+    """The airframe of models/quadrotor.xml, as a `Vehicle` in any world built around it derives it
+    (for checks before a world exists, e.g. the wind against the vehicle's authority)."""
+    model = mujoco.MjModel.from_xml_path(str(VEHICLE_XML))
+    return Vehicle(model, mujoco.MjData(model)).airframe
 
 
 def load_scene(path: Path | str = SCENE_FLAT_XML) -> tuple[mujoco.MjModel, mujoco.MjData]:

@@ -266,6 +266,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     _check_geometry(source, world, base_xy, goal_xy, sites, planner)
     _check_structures(source, world, base_xy, sites, structures)
     _check_mission_limits(source, mission, controller)
+    _check_wind(source, wind, mission, controller)
     _check_slopes(source, sites, assess)
     if expect is not None:
         names = {s.name for s in sites}
@@ -562,6 +563,47 @@ def _check_mission_limits(source: str, mission: MissionConfig, controller: tuple
                     else f"{limit:g} {unit}")
             raise ScenarioError(f"{source}: {key} = {asked:g} {unit} is above {limit_key}, which allows {what}"
                                 f" (with the scenario's [controller] overrides); lower the first or raise the second")
+
+
+def wind_authority_of(wind: WindConfig, mission: MissionConfig, controller: tuple[tuple[str, Any], ...]):
+    """The scenario's wind against the vehicle's authority (`sim.physics.flight.WindAuthority`): the
+    airframe of models/quadrotor.xml, the cascade's limits with the scenario's [controller] overrides."""
+    from controller.gains import load_gains
+    from sim.physics.flight import WindConfig as DragWind
+    from sim.physics.flight import wind_authority
+    from sim.physics.vehicle import vehicle_airframe
+
+    v = load_gains(overrides=dict(controller)).velocity
+    return wind_authority(vehicle_airframe(), v.tilt_max_deg, v.thrust_max_fraction,
+                          DragWind(mean_mps=wind.mean_mps, gust_mps=wind.gust_mps, gust_time_constant_s=wind.gust_time_s),
+                          cruise_speed_mps=mission.cruise_speed_mps)
+
+
+def describe_wind_need(wind: WindConfig, a) -> str:
+    """The numbers of a wind check (`a`, a WindAuthority), for its error or warning line."""
+    from sim.physics.flight import AUTHORITY_GUST_SIGMAS
+
+    mean = f"wind.mean_mps [{wind.mean_mps[0]:g}, {wind.mean_mps[1]:g}] ({a.mean_mps:.1f} m/s)"
+    gust = (f" plus {AUTHORITY_GUST_SIGMAS:g} x wind.gust_mps {wind.gust_mps:g} = {a.design_airspeed_mps:.1f} m/s"
+            if wind.gust_mps > 0 else "")
+    return (f"{mean}{gust} needs a {a.hold_tilt_deg:.1f} deg tilt and {a.hold_thrust_n:.1f} N of thrust to hold "
+            f"position (drag {a.drag_n:.1f} N on a {a.weight_n:.1f} N vehicle); the vehicle has "
+            f"{a.tilt_max_deg:g} deg (controller.velocity.tilt_max_deg) and {a.thrust_max_n:.1f} N "
+            f"(thrust-to-weight {a.thrust_max_n / a.weight_n:.2f} with controller.velocity.thrust_max_fraction, "
+            f"{a.thrust_tilt_max_deg:.0f} deg at hover thrust): at most {a.max_airspeed_mps:.1f} m/s of mean wind "
+            f"plus gusts")
+
+
+def _check_wind(source: str, wind: WindConfig, mission: MissionConfig, controller: tuple[tuple[str, Any], ...]) -> None:
+    """A wind whose mean plus gusts needs more tilt or thrust than the vehicle has is an input error: the tilt
+    pins at its limit, the vehicle drifts downwind, sites go undecidable and landings end off the pad. (Near the
+    limit is a warning: `sim.mission.run.preflight_warnings`.)"""
+    if wind.gust_mps == 0 and not any(wind.mean_mps):
+        return
+    a = wind_authority_of(wind, mission, controller)
+    if not a.within:
+        key = "wind.mean_mps" if a.mean_mps > a.max_airspeed_mps or wind.gust_mps == 0 else "wind.gust_mps"
+        raise ScenarioError(f"{source}: {key}: beyond the vehicle's authority: {describe_wind_need(wind, a)}")
 
 
 def _check_structures(source, world, base_xy, sites, structures) -> None:

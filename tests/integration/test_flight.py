@@ -251,3 +251,33 @@ def test_lands_when_the_ground_is_lower_than_the_target():
     flight = hovering_flight((0.0, 0.0, 3.0))
     assert flight.land([0.0, 0.0, 0.5])  # ground really at 0: the slow descent keeps going
     assert flight.vehicle.position_true_m(flight.data)[2] == pytest.approx(flight.vehicle.rest_height_m, abs=0.005)
+
+
+@pytest.mark.parametrize("speed_mps", [10.0, 16.0, 20.0])
+def test_wind_authority_predicts_the_hover_tilt_and_its_limit(speed_mps):
+    """The load-time wind check's numbers (sim.physics.flight.wind_authority) against the simulated vehicle:
+    in a steady wind it holds position at the predicted tilt while within its authority, and beyond it sits
+    at the tilt limit and drifts downwind."""
+    from sim.physics.flight import wind_authority
+    from sim.physics.vehicle import vehicle_airframe
+
+    gains = load_gains()
+    wind = WindConfig(mean_mps=(speed_mps, 0.0))
+    a = wind_authority(vehicle_airframe(), gains.velocity.tilt_max_deg, gains.velocity.thrust_max_fraction, wind)
+    flight = hovering_flight(position=(0.0, 0.0, 10.0), wind=wind)
+    flight.hover([0.0, 0.0, 10.0], 8.0)  # settle
+    tilts, xs = [], []
+
+    def sample(f):
+        q = f.data.xquat[f.vehicle.body_id]
+        tilts.append(math.degrees(math.acos(max(-1.0, min(1.0, 1.0 - 2.0 * (q[1] ** 2 + q[2] ** 2))))))
+        xs.append(float(f.vehicle.position_true_m(f.data)[0]))
+
+    flight.run_until(None, 4.0, sample)
+    tilt = float(np.mean(tilts))
+    if a.within:
+        assert abs(tilt - a.hold_tilt_deg) < 1.0, (tilt, a.hold_tilt_deg)
+        assert abs(xs[-1]) < 0.3
+    else:
+        assert abs(tilt - gains.velocity.tilt_max_deg) < 1.5, tilt
+        assert xs[-1] - xs[0] > 1.0  # blown downwind
