@@ -6,7 +6,7 @@ import sys
 import time
 
 EXIT_OK, EXIT_FAILED, EXIT_INTERRUPTED = 0, 1, 130
-FAILED_OUTCOMES = ("crashed", "timeout", "rover_timeout", "rover_stuck")  # "aborted" (interrupted) exits 130 before this
+FAILED_OUTCOMES = ("crashed", "timeout", "landing_aborted", "rover_timeout", "rover_stuck")  # "aborted" (interrupted) exits 130 before this
 # Loading cached kernels takes well under this; more means numba compiled them in this run.
 KERNEL_COMPILE_S = 2.0
 

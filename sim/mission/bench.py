@@ -15,7 +15,7 @@ from typing import Iterator
 TARGET_REALTIME_FACTOR = 20.0
 DEFAULT_SCENARIO = Path(__file__).resolve().parents[2] / "scenarios" / "regression" / "paper_blocked_first.toml"
 PHASES = ("physics", "estimate", "control", "monitors", "lidar", "assessment", "recording")
-FAILED_OUTCOMES = ("crashed", "timeout", "aborted")
+FAILED_OUTCOMES = ("crashed", "timeout", "aborted", "landing_aborted")
 
 
 def _fly(scenario, out: Path, video, timed: bool = False) -> tuple[dict, dict | None, dict | None]:

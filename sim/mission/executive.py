@@ -50,6 +50,12 @@ ARRIVAL_TOLERANCE_M = 0.5
 LEG_TIMEOUT_MARGIN_S = 20.0
 SWEEP_TIMEOUT_MARGIN_S = 5.0
 LANDING_TIMEOUT_S = 60.0
+# A descent that drifts further than the vehicle's footprint radius (`Footprint.radius_m`: rotor tips plus
+# the assessor's touchdown allowance `margin_m`, 0.40 m for models/quadrotor.xml) from its touchdown point
+# before touching down is stopped: beyond it part of the airframe is over ground the assessor never checked
+# for this touchdown. The vehicle climbs back to where the descent began, re-approaches the point and
+# descends again, at most this many times; then the mission ends `landing_aborted`.
+MAX_REAPPROACHES = 2
 # Shorter hops keep the current heading: the bearing of a metre is mostly position error.
 MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
@@ -126,6 +132,7 @@ class Mission:
         if self.lidar.body_id != world.vehicle_body_id:
             raise ValueError("the lidar is not on the vehicle's body (the compiled loop snapshots that body for scans)")
         self.footprint = world.footprint()
+        self.descent_offset_max_m = self.footprint.radius_m  # see MAX_REAPPROACHES
         self.assess_config = AssessConfig(**dict(scenario.assess_overrides))
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
         self._vehicle_geom = np.zeros(world.model.ngeom, bool)
@@ -461,12 +468,34 @@ class Mission:
         # land2goal is charged by `_drive_rover`, with what the rover drove.
 
     def _descend(self, ground_xyz: np.ndarray, where: str) -> None:
+        from sim.physics.flight import LandResult
+
         self._set_phase("land", where)
         self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
-        landed = self.flight.land(np.asarray(ground_xyz, float), on_control=self._tap,
-                                  max_time_s=LANDING_TIMEOUT_S)
-        if not landed:
-            raise MissionEnded("timeout", f"no touchdown detected at {where}")
+        ground_xyz = np.asarray(ground_xyz, float)
+        bound_m = self.descent_offset_max_m
+        for attempt in range(1, MAX_REAPPROACHES + 2):
+            approach_z = float(self.flight.estimate.position_m[2])
+            result = self.flight.descend(ground_xyz, on_control=self._tap, max_time_s=LANDING_TIMEOUT_S,
+                                         max_offset_m=bound_m)
+            if result == LandResult.LANDED:
+                break
+            if result == LandResult.TIMEOUT:
+                raise MissionEnded("timeout", f"no touchdown detected at {where}")
+            here = self.flight.estimate.position_m
+            error_m = float(math.hypot(here[0] - ground_xyz[0], here[1] - ground_xyz[1]))
+            height_m = float(here[2] - ground_xyz[2])
+            self._event("descent_off_point", where=where, attempt=attempt, error_m=error_m, bound_m=bound_m,
+                        height_m=height_m, climb_back=attempt <= MAX_REAPPROACHES)
+            if attempt > MAX_REAPPROACHES:
+                raise MissionEnded("landing_aborted",
+                                   f"{where}: {attempt} descents drifted beyond {bound_m:.2f} m of the touchdown point "
+                                   f"(the last {error_m:.2f} m off at {height_m:.1f} m)")
+            # Back up to where the descent began, over the point, settled: then descend again.
+            above = [ground_xyz[0], ground_xyz[1], approach_z]
+            if not self.flight.fly_to(above, on_control=self._tap, tolerance_m=0.2):
+                raise MissionEnded("timeout", f"{where}: could not climb back over the touchdown point")
+            self.flight.hover(above, self.scenario.mission.settle_time_s, on_control=self._tap)
         self.touchdown_xyz = self.world.data.xpos[self.world.vehicle_body_id].copy()
         self.touchdown_xyz[2] -= self.world.rest_height_m
         self.touchdown_error_m = float(np.linalg.norm(self.touchdown_xyz[:2] - ground_xyz[:2]))

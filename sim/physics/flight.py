@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Callable
 
 import mujoco
@@ -33,8 +34,8 @@ from controller.gains import Gains, load_gains
 from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
-from sim.physics.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, Loop, NormalPool, Reached, RunCode,
-                                  TickHook, TickWatch)
+from sim.physics.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, LandedOrOff, Loop, NormalPool,
+                                  Reached, RunCode, TickHook, TickWatch)
 from sim.physics.vehicle import SensorNoise, Vehicle, VehicleError
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -51,6 +52,12 @@ LAND_TIMEOUT_MARGIN_S = 10.0
 RESERVE_STEPS = 1000
 
 Callback = Callable[["Flight"], object]
+
+
+class LandResult(IntEnum):
+    LANDED = 0
+    TIMEOUT = 1     # no touchdown within the time allowed
+    OFF_POINT = 2   # `descend(max_offset_m=...)`: drifted beyond the allowed offset before touching down
 
 
 @dataclass(frozen=True)
@@ -302,7 +309,8 @@ class Flight:
         dt = self.model.opt.timestep
         t_end = self.data.time + max_time_s - 0.5 * dt
         watch: TickWatch | None = getattr(on_control, "watch", None) if self.compiled_ticks else None
-        compiled_stop = predicate is None or isinstance(predicate, (Reached, TickHook)) or predicate is LANDED
+        compiled_stop = (predicate is None or isinstance(predicate, (Reached, TickHook, LandedOrOff))
+                         or predicate is LANDED)
         callback = not compiled_stop or (on_control is not None and watch is None)
         loop = self._loop
         loop.set_stop(predicate if compiled_stop else None)
@@ -388,20 +396,35 @@ class Flight:
         profile (slow final phase), spools down on ground contact, and
         disarms (motors idle) when the detector says LANDED. True if landed.
         """
+        return self.descend(touchdown_xyz, on_control, max_time_s, yaw_rad) == LandResult.LANDED
+
+    def descend(self, touchdown_xyz, on_control: Callback | None = None, max_time_s: float | None = None,
+                yaw_rad: float | None = None, max_offset_m: float | None = None) -> "LandResult":
+        """`land`, and with `max_offset_m` a guard: the descent stops (`OFF_POINT`, the vehicle left
+        holding where it is) once the estimate is further than that horizontally from the point before
+        any ground contact, instead of carrying on to a touchdown off it."""
         target = _finite_point("land touchdown_xyz", touchdown_xyz)
         here = self.estimate.position_m
         yaw = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
         if np.hypot(*(here[:2] - target[:2])) > LAND_OFFSET_MAX_M:
             if not self.fly_to([target[0], target[1], here[2]], yaw, on_control=on_control, tolerance_m=0.2):
-                return False
+                return LandResult.TIMEOUT
         descent = Descent(target[:2], float(self.estimate.position_m[2]), float(target[2]) + self.vehicle.rest_height_m,
                           self.t, self.descent_profile, yaw)
         self.set_reference(descent)
         self.detector.reset()
         self._landing = True
         budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + LAND_TIMEOUT_MARGIN_S
+        stop = LANDED if max_offset_m is None else LandedOrOff((float(target[0]), float(target[1])), float(max_offset_m))
         try:
-            return self.run_until(LANDED, budget, on_control)
+            if not self.run_until(stop, budget, on_control):
+                return LandResult.TIMEOUT
+            if self.landed:
+                return LandResult.LANDED
+            # Off the point, still airborne: hold here (the caller climbs back or gives up).
+            here = self.estimate.position_m.copy()
+            self.set_reference(Hold(here, yaw))
+            return LandResult.OFF_POINT
         finally:
             self._landing = False
             self.cascade.ground_contact = False

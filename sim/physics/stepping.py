@@ -56,7 +56,7 @@ class RunCode(IntEnum):
 (F_T_END, F_HOVER_N, F_THRUST_MAX_N, F_SPOOL_STEP, F_ATTITUDE_SIGMA, F_WIND_DECAY, F_WIND_KICK,
  F_WIND_FORCE_SCALE, F_STOP_TIME, F_STOP_TOL, F_STOP_SPEED, F_STOP_X, F_STOP_Y, F_STOP_Z, F_STOP_HAS_TARGET,
  F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME) = range(18)
-STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK = 0, 1, 2, 3
+STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK, STOP_LANDED_OR_OFF = 0, 1, 2, 3, 4
 
 # `TickWatch.params`: NaN or inf switches a check off.
 (W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE, W_SCAN_NEXT,
@@ -146,6 +146,23 @@ class _Landed:
 
 
 LANDED = _Landed()
+
+
+@dataclass(frozen=True)
+class LandedOrOff:
+    """A stop condition the compiled loop tests itself: the detector says LANDED, or, before any ground
+    contact (stage FLYING), the estimate is more than `max_offset_m` horizontally from `xy_m`."""
+
+    xy_m: tuple[float, float]
+    max_offset_m: float
+
+    def off(self, flight) -> bool:
+        est = flight.estimate.position_m
+        return (flight.landing_stage == 0
+                and math.hypot(est[0] - self.xy_m[0], est[1] - self.xy_m[1]) > self.max_offset_m)
+
+    def __call__(self, flight) -> bool:
+        return flight.landed or self.off(flight)
 
 
 class TickWatch:
@@ -324,6 +341,10 @@ class Loop:
                 f[F_STOP_X], f[F_STOP_Y], f[F_STOP_Z] = predicate.position_m
         elif predicate is LANDED:
             i[L_STOP_KIND] = STOP_LANDED
+        elif isinstance(predicate, LandedOrOff):
+            i[L_STOP_KIND] = STOP_LANDED_OR_OFF
+            f[F_STOP_X], f[F_STOP_Y] = predicate.xy_m
+            f[F_STOP_TOL] = predicate.max_offset_m
         elif isinstance(predicate, TickHook):
             i[L_STOP_KIND] = STOP_HOOK
         else:
@@ -674,6 +695,13 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                 break
         elif stop_kind == STOP_HOOK:
             if _load(hook[2], 0.0) != 0.0:
+                code = 1
+                break
+        elif stop_kind == STOP_LANDED_OR_OFF:
+            stage = detector_state[_DETECTOR_STAGE]
+            if stage == _LANDED or (stage == 0 and math.hypot(packed[_EST_POSITION] - floats[F_STOP_X],
+                                                              packed[_EST_POSITION + 1] - floats[F_STOP_Y])
+                                    > floats[F_STOP_TOL]):
                 code = 1
                 break
     ints[L_K], ints[L_ARMED] = k, armed

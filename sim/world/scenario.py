@@ -28,7 +28,7 @@ SHAPES = ("box", "cylinder")
 TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
-OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted")
+OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted", "landing_aborted")
 # Landed, but the rover did not bring the payload to the goal (sim/physics/rover.py).
 ROVER_OUTCOMES = ("rover_timeout", "rover_stuck")
 

@@ -281,3 +281,25 @@ def test_wind_authority_predicts_the_hover_tilt_and_its_limit(speed_mps):
     else:
         assert abs(tilt - gains.velocity.tilt_max_deg) < 1.5, tilt
         assert xs[-1] - xs[0] > 1.0  # blown downwind
+
+
+def test_descent_guard_stops_a_descent_blown_off_its_point():
+    """In a wind beyond the vehicle's authority the descent is carried downwind: with `max_offset_m` it stops
+    (OFF_POINT) airborne, holding, once the estimate is that far off; `land` without a guard carries on."""
+    from sim.physics.flight import LandResult
+
+    wind = WindConfig(mean_mps=(19.0, 0.0))
+    flight = hovering_flight(position=(0.0, 0.0, 3.0), wind=wind)
+    flight.hover([0.0, 0.0, 3.0], 3.0)
+    start = flight.estimate.position_m.copy()
+    result = flight.descend([start[0], start[1], 0.0], max_offset_m=0.4)
+    assert result == LandResult.OFF_POINT
+    here = flight.estimate.position_m
+    assert 0.4 < math.hypot(*(here[:2] - start[:2])) < 0.6 and here[2] > 0.5
+    assert flight.landing_stage == LandingStage.FLYING and flight.armed
+
+    unguarded = hovering_flight(position=(0.0, 0.0, 3.0), wind=wind)
+    unguarded.hover([0.0, 0.0, 3.0], 3.0)
+    start = unguarded.estimate.position_m.copy()
+    unguarded.land([start[0], start[1], 0.0], max_time_s=20.0)
+    assert math.hypot(*(unguarded.vehicle.position_true_m(unguarded.data)[:2] - start[:2])) > 1.0

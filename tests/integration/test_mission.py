@@ -230,3 +230,32 @@ def test_bench_mission_reports_the_split_and_both_bare_physics_figures(capsys):
     assert phases["physics"] > 0 and phases["lidar"] > 0 and phases["monitors"] > 0
     if out["rover"]["drive_time_s"]:
         assert out["bare_physics_rover_driving_realtime_factor"] > 0
+
+
+def _events(folder: Path, kind: str) -> list[dict]:
+    lines = [json.loads(t) for t in (folder / "events.jsonl").read_text().splitlines()]
+    return [e for e in lines if e["kind"] == kind]
+
+
+def test_a_descent_blown_off_its_point_climbs_back_and_lands_on_it(tmp_path, capsys):
+    """gusty_reapproach: a gust carries the first descent 0.40 m off 1 m above the lawn; without the guard
+    it carried on and tipped over at touchdown (crashed, 60 deg)."""
+    out = tmp_path / "run"
+    assert main(["run", str(SUITE / "gusty_reapproach.toml"), "--out", str(out), "--no-plots"]) == 0
+    off = _events(out, "descent_off_point")
+    assert len(off) == 1 and off[0]["climb_back"] and off[0]["error_m"] > off[0]["bound_m"] > 0.39
+    (touchdown,) = _events(out, "touchdown")
+    assert touchdown["t_s"] > off[0]["t_s"] and touchdown["error_m"] < off[0]["bound_m"]
+    assert json.loads((out / "summary.json").read_text())["outcome"] == "landed"
+
+
+def test_descents_that_keep_drifting_end_landing_aborted(tmp_path, capsys):
+    """gale_landing_aborted: three descents onto the base pad drift beyond the bound; the mission says so
+    (exit 1) instead of touching down 0.9 m off the pad as it did without the guard."""
+    out = tmp_path / "run"
+    assert main(["run", str(SUITE / "gale_landing_aborted.toml"), "--out", str(out), "--no-plots"]) == 1
+    off = _events(out, "descent_off_point")
+    assert [e["attempt"] for e in off] == [1, 2, 3] and [e["climb_back"] for e in off] == [True, True, False]
+    assert not _events(out, "touchdown")
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["outcome"] == "landing_aborted" and "3 descents drifted beyond 0.40 m" in summary["reason"]
