@@ -6,7 +6,9 @@ exposing `register(bench_subparsers)`. Every handler returns an exit status.
 
 Bad input is any exception carrying `input_error = True` (each package
 defines its own error class with that attribute, so no package depends on
-another for it): it is printed on one line and the exit status is 2.
+another for it): it is printed on one line and the exit status is 2. One
+carrying `run_failure = True` (a run folder that cannot be written) is
+printed on one line with exit status 1.
 """
 from __future__ import annotations
 
@@ -52,6 +54,9 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(exc, "input_error", False):
             print(f"landsite: error: {exc}", file=sys.stderr)
             return EXIT_BAD_INPUT
+        if getattr(exc, "run_failure", False):  # e.g. a full disk: the run failed, on one line
+            print(f"landsite: error: {exc}", file=sys.stderr)
+            return EXIT_FAILED
         raise
     except KeyboardInterrupt:
         print("landsite: interrupted", file=sys.stderr)

@@ -14,6 +14,7 @@ pyplot state), so plotting is safe from any thread.
 """
 from __future__ import annotations
 
+import os
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -21,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from controller.state import tilt_rad
-from sim.record.recorder import SUMMARY_FILE
+from sim.record.recorder import SUMMARY_FILE, OutputWriteError
 from sim.record.runfolder import load_telemetry, read_summary
 
 OUTCOME_COLORS = {"good": "#2ca02c", "bad": "#d62728", "unknown": "#9e9e9e"}
@@ -227,8 +228,7 @@ def plot_assessments(out_dir: Path, assessments: Mapping[str, tuple[Any, Any]]) 
     paths = []
     for name, (elevation_map, assessment) in assessments.items():
         path = Path(out_dir) / f"assessment_{name}.png"
-        plot_assessment(elevation_map, assessment, path)
-        paths.append(path)
+        paths.append(_whole(path, lambda p, e=elevation_map, a=assessment: plot_assessment(e, a, p)))
     return paths
 
 
@@ -240,10 +240,26 @@ def plot_run(out_dir: str | Path, scenario, geometry, summary: Mapping[str, Any]
     if summary is None:
         summary = read_summary(out_dir / SUMMARY_FILE) or {}
     telemetry = load_telemetry(out_dir)
-    paths = [plot_top_view(out_dir / "top_view.png", scenario, geometry, summary, telemetry)]
+    paths = [_whole(out_dir / "top_view.png", lambda p: plot_top_view(p, scenario, geometry, summary, telemetry))]
     if telemetry is not None and len(telemetry["time_s"]):
-        paths.append(plot_timeseries(out_dir / "timeseries.png", telemetry, title=scenario.name))
+        paths.append(_whole(out_dir / "timeseries.png", lambda p: plot_timeseries(p, telemetry, title=scenario.name)))
     else:
         (out_dir / "timeseries.png").unlink(missing_ok=True)
     paths += plot_assessments(out_dir, assessments or {})
     return paths
+
+
+def _whole(path: Path, plot) -> Path:
+    """`plot(png path)` into `<name>.tmp.png`, then renamed: a full disk leaves no half-written PNG
+    (the temporary file is removed) and raises `OutputWriteError`."""
+    tmp = path.with_name(path.stem + ".tmp.png")
+    try:
+        plot(tmp)
+        os.replace(tmp, path)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise OutputWriteError(f"{path}: cannot write ({exc.strerror or exc}); the run's other files are whole") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path

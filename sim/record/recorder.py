@@ -27,7 +27,7 @@ import numpy as np
 
 from sim.record.video import HudState, SiteHud, VideoConfig
 
-__all__ = ["Recorder", "RecorderError", "OutputFolderError", "RecorderStats", "Terminated", "HudState", "SiteHud", "VideoConfig",
+__all__ = ["Recorder", "RecorderError", "OutputFolderError", "OutputWriteError", "RecorderStats", "Terminated", "HudState", "SiteHud", "VideoConfig",
            "EVENTS_FILE", "TELEMETRY_FILE", "SUMMARY_FILE", "SWEEPS_DIR", "MAP_FILE"]
 
 EVENTS_FILE = "events.jsonl"
@@ -45,6 +45,15 @@ class OutputFolderError(ValueError):
     """The output folder cannot be created (a file is in the way, no permission)."""
 
     input_error = True
+
+
+class OutputWriteError(RuntimeError):
+    """A file of the run folder could not be written (a full disk, a quota, a file size limit): the run
+    stops. Temporary files are removed, `events.jsonl` is cut back to its last whole line, a video is
+    removed (a cut one would be taken for the run's); what was completely written before stays. The CLI
+    prints it on one line and exits 1 (`run_failure`)."""
+
+    run_failure = True
 
 
 class Terminated(KeyboardInterrupt):
@@ -74,10 +83,28 @@ def to_jsonable(value: Any) -> Any:
     raise RecorderError(f"cannot write {type(value).__name__} to JSON: {value!r}")
 
 
-def write_json_atomic(path: Path, obj: Any) -> None:
+def write_atomic(path: Path, write) -> None:
+    """`write(binary file)` into `path` via `path.tmp` and `os.replace`: the file is whole or absent
+    (or its old version); on any failure the temporary file is removed and the error raised."""
     tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(to_jsonable(obj), indent=2) + "\n")
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    data = (json.dumps(to_jsonable(obj), indent=2) + "\n").encode("utf-8")
+    write_atomic(path, lambda f: f.write(data))
+
+
+def _write_error(path: Path, exc: OSError) -> OutputWriteError:
+    why = exc.strerror or str(exc)
+    return OutputWriteError(f"{path}: cannot write ({why}); the run stopped, its folder keeps the files written "
+                            f"completely before")
 
 
 class _TelemetryBuffer:
@@ -198,7 +225,12 @@ class Recorder:
             from sim.record.video import VideoWriter
             self._video = VideoWriter(model, video, self.out_dir)
         self._wall_start = time.monotonic()
-        self._events = open(self.out_dir / EVENTS_FILE, "w", encoding="utf-8")
+        # Written with os.write on a raw descriptor: a failed write leaves nothing buffered to retry, and the
+        # file is cut back to `_events_bytes`, the end of its last whole line.
+        self._events_path = self.out_dir / EVENTS_FILE
+        self._events_fd: int | None = os.open(self._events_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self._events_bytes = 0
+        self._write_failed: OutputWriteError | None = None
         self._telemetry = _TelemetryBuffer()
         self._telemetry_written_at = time.monotonic()
         self._telemetry_writes = 0
@@ -240,9 +272,17 @@ class Recorder:
     def event(self, t_s: float, kind: str, **fields: Any) -> None:
         """Append one event line and flush it to the OS."""
         self._last_t_s = max(self._last_t_s, float(t_s))
+        if self._write_failed is not None:
+            raise self._write_failed
         line = json.dumps(to_jsonable({"t_s": float(t_s), "kind": kind, **fields}))
-        self._events.write(line + "\n")
-        self._events.flush()
+        data = memoryview((line + "\n").encode("utf-8"))
+        try:
+            while data:
+                data = data[os.write(self._events_fd, data):]
+        except OSError as exc:
+            os.ftruncate(self._events_fd, self._events_bytes)
+            raise self._failed(self._events_path, exc) from None
+        self._events_bytes += len(line.encode("utf-8")) + 1
         if self._video is not None:
             self._video.note_event(kind, fields)   # picks the poster frame
         if self.video_config is not None and kind in self.video_config.cut_events:
@@ -267,11 +307,14 @@ class Recorder:
     def flush_telemetry(self) -> None:
         """Rewrite telemetry.npz atomically with every sample so far."""
         t0 = time.monotonic()
+        if self._write_failed is not None:
+            raise self._write_failed
         path = self.out_dir / TELEMETRY_FILE
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as f:
-            np.savez(f, **self._telemetry.arrays())
-        os.replace(tmp, path)
+        arrays = self._telemetry.arrays()
+        try:
+            write_atomic(path, lambda f: np.savez(f, **arrays))
+        except OSError as exc:
+            raise self._failed(path, exc) from None
         self._telemetry_written_at = time.monotonic()
         self._telemetry_writes += 1
         self._telemetry_write_s += self._telemetry_written_at - t0
@@ -313,11 +356,19 @@ class Recorder:
         """Write `arrays` as a compressed .npz (relative paths inside the output folder), atomically."""
         path = Path(path)
         path = path if path.is_absolute() else self.out_dir / path
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "wb") as f:
-            np.savez_compressed(f, **{k: np.asarray(v) for k, v in arrays.items()})
-        os.replace(tmp, path)
+        if self._write_failed is not None:
+            raise self._write_failed
+        try:
+            write_atomic(path, lambda f: np.savez_compressed(f, **{k: np.asarray(v) for k, v in arrays.items()}))
+        except OSError as exc:
+            raise self._failed(path, exc) from None
         return path
+
+    def _failed(self, path: Path, exc: OSError) -> OutputWriteError:
+        """Note the run folder's first write failure (the later ones are its consequence) and return it."""
+        if self._write_failed is None:
+            self._write_failed = _write_error(path, exc)
+        return self._write_failed
 
     def frame_due(self, t_s: float) -> bool:
         return t_s >= self.frame_due_from_s
@@ -335,7 +386,15 @@ class Recorder:
         fps = self.video_config.fps
         self._next_frame_t_s = (math.floor(t_s * fps + 1e-6) + 1) / fps
         main_view = self.video_config.cut_view if t_s < self._cut_until_t_s else "chase"
-        self._video.write(data, hud, main_view, scan_points)
+        if self._write_failed is not None:
+            raise self._write_failed
+        try:
+            self._video.write(data, hud, main_view, scan_points)
+        except Exception as exc:
+            cause = exc if isinstance(exc, OSError) else exc.__cause__
+            if not isinstance(cause, OSError):
+                raise
+            raise self._failed(self.out_dir / self.video_config.filename, cause) from None
         return True
 
     # -------------------------------------------------------------- ending
@@ -350,20 +409,33 @@ class Recorder:
             self._close_streams(end_card=_end_card(summary))
         finally:  # a failing video must not lose the mission's result
             wall_time_s = time.monotonic() - self._wall_start
-            write_json_atomic(path, self.run_info | {"wall_time_s": wall_time_s} | summary)
+            self._write_summary(path, self.run_info | {"wall_time_s": wall_time_s} | summary)
         return path
+
+    def _write_summary(self, path: Path, summary: dict[str, Any]) -> None:
+        """The summary, whole or not at all; after a write failure, tried once more (it is small and says
+        how the run ended) without raising anew: the first failure is the one reported."""
+        try:
+            write_json_atomic(path, summary)
+        except OSError as exc:
+            if self._write_failed is not None:
+                return
+            raise self._failed(path, exc) from None
 
     def close(self, reason: str = "closed", error: str | None = None) -> None:
         """End an unfinished run: log why, finalize files, write an 'aborted' summary."""
         if self._finished:
             return
         self._finished = True
-        if not self._events.closed:
-            self.event(self._last_t_s, "recorder_closed", reason=reason, error=error)
+        if self._events_fd is not None and self._write_failed is None:
+            try:
+                self.event(self._last_t_s, "recorder_closed", reason=reason, error=error)
+            except OutputWriteError:
+                pass  # noted; the folder is cleaned up below
         try:
             self._close_streams(end_card=("ABORTED", error or reason))
         finally:
-            write_json_atomic(self.out_dir / SUMMARY_FILE, self.run_info | {
+            self._write_summary(self.out_dir / SUMMARY_FILE, self.run_info | {
                 "outcome": "aborted", "error": error or reason,
                 "sim_time_s": self._last_t_s, "wall_time_s": time.monotonic() - self._wall_start,
             })
@@ -375,17 +447,41 @@ class Recorder:
         try:
             if self._video is not None:
                 try:
-                    self._video.hold_last_frame(end_card, self.video_config.end_card_s)
+                    if self._write_failed is None:
+                        self._video.hold_last_frame(end_card, self.video_config.end_card_s)
                 finally:
-                    self._video.close()
+                    self._close_video()
         finally:
             try:
-                self.flush_telemetry()
-                self._events.close()
+                if self._write_failed is None:
+                    self.flush_telemetry()
             finally:
+                if self._events_fd is not None:
+                    os.close(self._events_fd)
+                    self._events_fd = None
                 if self._sweep_writer is not None:
                     self._sweep_writer.shutdown(wait=True)
-                self._raise_failed_sweep_writes(wait=True)
+                try:
+                    self._raise_failed_sweep_writes(wait=True)
+                finally:
+                    if self._write_failed is not None:
+                        self._remove_video()
+                        raise self._write_failed
+
+    def _close_video(self) -> None:
+        try:
+            self._video.close()
+        except Exception as exc:
+            cause = exc if isinstance(exc, OSError) else exc.__cause__
+            if not isinstance(cause, OSError):
+                raise
+            self._failed(self.out_dir / self.video_config.filename, cause)
+
+    def _remove_video(self) -> None:
+        """After a write failure the video stops where the run did, maybe mid-fragment: not kept."""
+        if self.video_config is not None:
+            for name in (self.video_config.filename, self.video_config.poster_filename):
+                (self.out_dir / name).unlink(missing_ok=True)
 
     def stats(self) -> RecorderStats:
         frames = self._video.times.frames if self._video else 0

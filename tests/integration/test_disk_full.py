@@ -1,0 +1,99 @@
+"""A run folder on a full disk (issue 26 item 7): one line on stderr, exit 1, no temporary or half-written
+file left, what was completely written before kept whole.
+
+The disk is a real one that fills up: a 1 MiB tmpfs mounted for the test (the sandbox runs as root), so
+writes fail with ENOSPC as on a full disk. Where mounting is not permitted, the same run goes under an
+RLIMIT_FSIZE of 256 KiB (`resource.setrlimit` in the child, SIGXFSZ ignored), where a write beyond it fails
+with EFBIG instead (per file, not per disk): the route taken is in the test's user_properties, and the test
+is never skipped.
+"""
+import json
+import os
+import resource
+import shutil
+import signal
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.slow
+
+REPO = Path(__file__).resolve().parents[2]
+# Three sites, three sweeps of about 0.8 MB each: the second does not fit in 1 MiB.
+SCENARIO = REPO / "scenarios" / "regression" / "crate_then_clear_three_sites.toml"
+LIMIT_BYTES = 1 << 20
+# RLIMIT_FSIZE limits each file, not the disk: small enough that the first sweep (0.8 MB) fails.
+FILE_LIMIT_BYTES = 256 << 10
+
+
+def _mount_tmpfs(folder: Path) -> bool:
+    folder.mkdir(parents=True, exist_ok=True)
+    if shutil.which("mount") is None:
+        return False
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={LIMIT_BYTES}", "tmpfs", str(folder)],
+                          capture_output=True)
+    return done.returncode == 0
+
+
+def _limit_file_size() -> None:
+    signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() then fails with EFBIG instead of killing us
+    resource.setrlimit(resource.RLIMIT_FSIZE, (FILE_LIMIT_BYTES, FILE_LIMIT_BYTES))
+
+
+@pytest.fixture
+def full_disk(request, tmp_path):
+    """(folder on the small disk, "tmpfs" or "rlimit": how it fills up, recorded in the test's report)."""
+    disk = tmp_path / "disk"
+    if _mount_tmpfs(disk):
+        request.node.user_properties.append(("full_disk", "tmpfs, ENOSPC"))
+        try:
+            yield disk, "tmpfs"
+        finally:
+            subprocess.run(["umount", str(disk)], check=True)
+    else:
+        request.node.user_properties.append(("full_disk", "RLIMIT_FSIZE, EFBIG (tmpfs mount not permitted)"))
+        yield disk, "rlimit"
+
+
+def test_full_disk_is_one_line_exit_1_and_nothing_half_written(full_disk):
+    disk, how = full_disk
+    out = disk / "run"
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.run([sys.executable, "-m", "sim.cli.main", "run", str(SCENARIO), "--out", str(out)],
+                          cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
+                          preexec_fn=_limit_file_size if how == "rlimit" else None)
+    err = proc.stderr.strip().splitlines()
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert len(err) == 1, proc.stderr[-3000:]
+    why = "No space left on device" if how == "tmpfs" else "File too large"
+    assert err[0].startswith("landsite: error: ") and f"cannot write ({why})" in err[0], err[0]
+    assert str(out) in err[0]
+
+    files = sorted(p for p in out.rglob("*") if p.is_file())
+    assert not [p for p in files if ".tmp" in p.name], files
+    names = {p.relative_to(out).as_posix() for p in files}
+    assert "events.jsonl" in names and "map.npz" in names, names
+    if how == "tmpfs":  # the first sweep fitted, the second did not
+        assert "sweeps/sweep_000_s1.npz" in names and "sweeps/sweep_001_s2.npz" not in names, names
+    # Every file there is whole: the event log ends on a complete line, every .npz opens, every PNG ends.
+    text = (out / "events.jsonl").read_text()
+    assert text.endswith("\n") and all(json.loads(line)["kind"] for line in text.splitlines())
+    for p in files:
+        if p.suffix == ".npz":
+            with zipfile.ZipFile(p) as z:
+                assert z.testzip() is None, p
+            with np.load(p) as arrays:
+                for key in arrays.files:
+                    arrays[key]
+        elif p.suffix == ".png":
+            assert p.read_bytes().endswith(b"IEND\xaeB`\x82"), p
+        elif p.suffix == ".json":
+            json.loads(p.read_text())
+    summary = out / "summary.json"
+    if summary.exists():  # small enough to fit after the failure: it says how the run ended
+        s = json.loads(summary.read_text())
+        assert s["outcome"] == "aborted" and why in s["error"]
