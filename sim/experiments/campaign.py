@@ -17,6 +17,7 @@ Running the same campaign on the same DIR again runs only the missing runs.
 """
 from __future__ import annotations
 
+import errno
 import glob as globlib
 import json
 import math
@@ -602,10 +603,20 @@ class RunsWriter:
         self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
 
     def append(self, line: dict) -> None:
+        from sim.record.recorder import OutputWriteError
+
         data = (json.dumps(line, allow_nan=False) + "\n").encode("utf-8")
-        written = os.write(self._fd, data)
-        if written != len(data):  # a full disk: do not leave half a line for the next append to glue onto
-            raise OSError(f"{self.path}: short write ({written} of {len(data)} bytes)")
+        end = os.lseek(self._fd, 0, os.SEEK_END)
+        try:
+            written = os.write(self._fd, data)
+            if written != len(data):
+                raise OSError(errno.ENOSPC, f"short write, {written} of {len(data)} bytes")
+        except OSError as exc:
+            # A full disk: do not leave half a line for the next append to glue onto (the parent alone
+            # appends, so the file ended at `end`); the lines before stay.
+            os.ftruncate(self._fd, end)
+            raise OutputWriteError(f"{self.path}: cannot write ({exc.strerror or exc}); the campaign stopped, "
+                                   f"the runs before are kept (run it again to go on)") from None
 
     def close(self) -> None:
         os.fsync(self._fd)
@@ -906,7 +917,16 @@ def plot_campaign(lines: Iterable[dict], out: Path) -> list[str]:
 
 
 def _save(fig, path: Path) -> str:
+    from sim.record.recorder import OutputWriteError
+
     tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    try:
+        fig.savefig(tmp, dpi=110)
+        os.replace(tmp, path)
+    except OSError as exc:  # a full disk: no half-written plot left behind
+        tmp.unlink(missing_ok=True)
+        raise OutputWriteError(f"{path}: cannot write ({exc.strerror or exc}); runs.jsonl is whole") from None
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return str(path)

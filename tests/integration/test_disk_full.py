@@ -7,6 +7,7 @@ RLIMIT_FSIZE of 256 KiB (`resource.setrlimit` in the child, SIGXFSZ ignored), wh
 with EFBIG instead (per file, not per disk): the route taken is in the test's user_properties, and the test
 is never skipped.
 """
+import functools
 import json
 import os
 import resource
@@ -39,9 +40,9 @@ def _mount_tmpfs(folder: Path) -> bool:
     return done.returncode == 0
 
 
-def _limit_file_size() -> None:
+def _limit_file_size(limit_bytes: int = FILE_LIMIT_BYTES) -> None:
     signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # write() then fails with EFBIG instead of killing us
-    resource.setrlimit(resource.RLIMIT_FSIZE, (FILE_LIMIT_BYTES, FILE_LIMIT_BYTES))
+    resource.setrlimit(resource.RLIMIT_FSIZE, (limit_bytes, limit_bytes))
 
 
 @pytest.fixture
@@ -97,3 +98,32 @@ def test_full_disk_is_one_line_exit_1_and_nothing_half_written(full_disk):
     if summary.exists():  # small enough to fit after the failure: it says how the run ended
         s = json.loads(summary.read_text())
         assert s["outcome"] == "aborted" and why in s["error"]
+
+
+def test_campaign_on_a_full_disk_is_one_line_exit_1_and_runs_jsonl_stays_whole(full_disk, tmp_path):
+    """The disk is full when the campaign appends its first run line (on the rlimit route: a 256-byte file
+    size limit, room for the pool's semaphores, not for a run line): runs.jsonl keeps only whole lines (none here), no temporary file is left, one line on
+    stderr, exit 1."""
+    disk, how = full_disk
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'scenarios = ["{REPO}/scenarios/regression/high_probability_clear.toml"]\nseeds = [1, 2]\n')
+    out = disk / "campaign"
+    out.mkdir(parents=True)
+    if how == "tmpfs":  # fill the disk to the last byte
+        try:
+            with open(disk / "filler", "wb", buffering=0) as f:
+                while True:
+                    f.write(b"\0" * 256)
+        except OSError:
+            pass
+    env = dict(os.environ, MUJOCO_GL="egl")
+    proc = subprocess.run([sys.executable, "-m", "sim.cli.main", "campaign", str(spec), "--out", str(out),
+                           "--workers", "1"], cwd=REPO, env=env, capture_output=True, text=True, timeout=600,
+                          preexec_fn=functools.partial(_limit_file_size, 256) if how == "rlimit" else None)
+    err = [line for line in proc.stderr.strip().splitlines() if line.startswith("landsite")]
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert len(err) == 1 and "runs.jsonl: cannot write" in err[0], proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr
+    assert not [p for p in out.rglob("*") if ".tmp" in p.name]
+    text = (out / "runs.jsonl").read_text()
+    assert text == "" or (text.endswith("\n") and all(json.loads(t) for t in text.splitlines()))
