@@ -9,6 +9,7 @@ Mission-facing API (see docs/controller.md):
   flight.t, flight.set_reference(ref), flight.step_physics(),
   flight.run_until(predicate, max_time_s, on_control=None) -> bool,
   flight.fly_to(...), flight.hover(...), flight.land(...) -> bool,
+  flight.descend(..., max_offset_m=...) -> LandResult (land with a guard against drifting off the point),
   and for the recorder: flight.estimate, flight.setpoint,
   flight.motor_thrusts_n, flight.landing_stage (detector stage, always
   running), flight.final_descent, flight.landed, flight.landed_time_s,
