@@ -9,6 +9,7 @@ Mission-facing API (see docs/controller.md):
   flight.t, flight.set_reference(ref), flight.step_physics(),
   flight.run_until(predicate, max_time_s, on_control=None) -> bool,
   flight.fly_to(...), flight.hover(...), flight.land(...) -> bool,
+  flight.descend(..., max_offset_m=...) -> LandResult (land with a guard against drifting off the point),
   and for the recorder: flight.estimate, flight.setpoint,
   flight.motor_thrusts_n, flight.landing_stage (detector stage, always
   running), flight.final_descent, flight.landed, flight.landed_time_s,
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import IntEnum
 from typing import Callable
 
 import mujoco
@@ -33,8 +35,8 @@ from controller.gains import Gains, load_gains
 from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
-from sim.physics.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, Loop, NormalPool, Reached, RunCode,
-                                  TickHook, TickWatch)
+from sim.physics.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, LandedOrOff, Loop, NormalPool,
+                                  Reached, RunCode, TickHook, TickWatch)
 from sim.physics.vehicle import SensorNoise, Vehicle, VehicleError
 
 AIR_DENSITY_KGPM3 = 1.225
@@ -51,6 +53,12 @@ LAND_TIMEOUT_MARGIN_S = 10.0
 RESERVE_STEPS = 1000
 
 Callback = Callable[["Flight"], object]
+
+
+class LandResult(IntEnum):
+    LANDED = 0
+    TIMEOUT = 1     # no touchdown within the time allowed
+    OFF_POINT = 2   # `descend(max_offset_m=...)`: drifted beyond the allowed offset before touching down
 
 
 @dataclass(frozen=True)
@@ -73,6 +81,74 @@ class WindConfig:
             raise VehicleError(f"wind mean_mps must be two finite numbers, got {self.mean_mps}")
         if self.gust_mps < 0 or self.gust_time_constant_s <= 0 or self.drag_area_m2 < 0:
             raise VehicleError("wind gust_mps and drag_area_m2 must be >= 0, gust_time_constant_s > 0")
+
+
+# The gust counted on top of the mean wind when checking the vehicle's authority: each axis's
+# Ornstein-Uhlenbeck gust has standard deviation gust_mps, so 2 sigma along the mean wind is
+# exceeded about 2 % of the time (a few times in a mission of minutes, at 2 s gust time constant).
+AUTHORITY_GUST_SIGMAS = 2.0
+# Within the limits, but near them when holding position takes more than this share of the
+# horizontal force the limits allow: too little is left for braking, gust rejection and routes.
+AUTHORITY_WARN_FRACTION = 0.7
+
+
+@dataclass(frozen=True)
+class WindAuthority:
+    """What holding position (and flying upwind at `cruise_speed_mps`) in a wind takes, against what the
+    vehicle has: its drag model (`WindConfig`: 1/2 rho CdA |v| v), weight, the cascade's tilt limit and
+    collective thrust limit (vertical priority: the horizontal gets what these leave at hover thrust)."""
+
+    mean_mps: float            # |mean wind|
+    design_airspeed_mps: float  # |mean| + AUTHORITY_GUST_SIGMAS x gust_mps
+    drag_n: float              # drag at the design airspeed, vehicle at rest
+    weight_n: float
+    hold_tilt_deg: float       # tilt of the thrust vector that balances drag and weight
+    hold_thrust_n: float       # collective thrust it takes
+    tilt_max_deg: float        # controller.velocity.tilt_max_deg
+    thrust_max_n: float        # rotors' total x controller.velocity.thrust_max_fraction
+    horizontal_max_n: float    # most horizontal force at hover thrust: min(W tan(tilt max), sqrt(T^2 - W^2))
+    thrust_tilt_max_deg: float  # the tilt the thrust limit alone allows: acos(W / T)
+    max_airspeed_mps: float    # the airspeed whose drag is horizontal_max_n
+    cruise_airspeed_mps: float  # design airspeed + cruise speed (flying straight upwind)
+    cruise_drag_n: float
+
+    @property
+    def within(self) -> bool:
+        return self.drag_n <= self.horizontal_max_n
+
+    @property
+    def used_fraction(self) -> float:
+        """Share of the horizontal force the limits allow that holding position takes."""
+        return self.drag_n / self.horizontal_max_n if self.horizontal_max_n > 0 else math.inf
+
+    @property
+    def near_limit(self) -> bool:
+        return self.used_fraction > AUTHORITY_WARN_FRACTION
+
+    @property
+    def cruise_within(self) -> bool:
+        return self.cruise_drag_n <= self.horizontal_max_n
+
+
+def wind_authority(airframe, tilt_max_deg: float, thrust_max_fraction: float, wind: WindConfig,
+                   cruise_speed_mps: float = 0.0) -> WindAuthority:
+    """The wind check's numbers for `airframe` (a `controller.state.Airframe`) under the cascade's limits."""
+    scale = 0.5 * AIR_DENSITY_KGPM3 * wind.drag_area_m2
+    mean = math.hypot(*wind.mean_mps)
+    design = mean + AUTHORITY_GUST_SIGMAS * wind.gust_mps
+    drag = scale * design * design
+    weight = airframe.mass_kg * airframe.gravity_mps2
+    thrust_max = airframe.thrust_max_n * thrust_max_fraction
+    thrust_room = math.sqrt(max(thrust_max * thrust_max - weight * weight, 0.0))
+    horizontal_max = min(weight * math.tan(math.radians(tilt_max_deg)), thrust_room)
+    cruise = design + cruise_speed_mps
+    return WindAuthority(
+        mean_mps=mean, design_airspeed_mps=design, drag_n=drag, weight_n=weight,
+        hold_tilt_deg=math.degrees(math.atan2(drag, weight)), hold_thrust_n=math.hypot(drag, weight),
+        tilt_max_deg=tilt_max_deg, thrust_max_n=thrust_max, horizontal_max_n=horizontal_max,
+        thrust_tilt_max_deg=math.degrees(math.acos(min(weight / thrust_max, 1.0))),
+        max_airspeed_mps=math.sqrt(horizontal_max / scale) if scale > 0 else math.inf,
+        cruise_airspeed_mps=cruise, cruise_drag_n=scale * cruise * cruise)
 
 
 class Wind:
@@ -234,7 +310,8 @@ class Flight:
         dt = self.model.opt.timestep
         t_end = self.data.time + max_time_s - 0.5 * dt
         watch: TickWatch | None = getattr(on_control, "watch", None) if self.compiled_ticks else None
-        compiled_stop = predicate is None or isinstance(predicate, (Reached, TickHook)) or predicate is LANDED
+        compiled_stop = (predicate is None or isinstance(predicate, (Reached, TickHook, LandedOrOff))
+                         or predicate is LANDED)
         callback = not compiled_stop or (on_control is not None and watch is None)
         loop = self._loop
         loop.set_stop(predicate if compiled_stop else None)
@@ -320,20 +397,35 @@ class Flight:
         profile (slow final phase), spools down on ground contact, and
         disarms (motors idle) when the detector says LANDED. True if landed.
         """
+        return self.descend(touchdown_xyz, on_control, max_time_s, yaw_rad) == LandResult.LANDED
+
+    def descend(self, touchdown_xyz, on_control: Callback | None = None, max_time_s: float | None = None,
+                yaw_rad: float | None = None, max_offset_m: float | None = None) -> "LandResult":
+        """`land`, and with `max_offset_m` a guard: the descent stops (`OFF_POINT`, the vehicle left
+        holding where it is) once the estimate is further than that horizontally from the point before
+        any ground contact, instead of carrying on to a touchdown off it."""
         target = _finite_point("land touchdown_xyz", touchdown_xyz)
         here = self.estimate.position_m
         yaw = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
         if np.hypot(*(here[:2] - target[:2])) > LAND_OFFSET_MAX_M:
             if not self.fly_to([target[0], target[1], here[2]], yaw, on_control=on_control, tolerance_m=0.2):
-                return False
+                return LandResult.TIMEOUT
         descent = Descent(target[:2], float(self.estimate.position_m[2]), float(target[2]) + self.vehicle.rest_height_m,
                           self.t, self.descent_profile, yaw)
         self.set_reference(descent)
         self.detector.reset()
         self._landing = True
         budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + LAND_TIMEOUT_MARGIN_S
+        stop = LANDED if max_offset_m is None else LandedOrOff((float(target[0]), float(target[1])), float(max_offset_m))
         try:
-            return self.run_until(LANDED, budget, on_control)
+            if not self.run_until(stop, budget, on_control):
+                return LandResult.TIMEOUT
+            if self.landed:
+                return LandResult.LANDED
+            # Off the point, still airborne: hold here (the caller climbs back or gives up).
+            here = self.estimate.position_m.copy()
+            self.set_reference(Hold(here, yaw))
+            return LandResult.OFF_POINT
         finally:
             self._landing = False
             self.cascade.ground_contact = False
