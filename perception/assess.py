@@ -42,49 +42,13 @@ import numpy as np
 from perception import assess_kernels as kernels
 from perception.config import PerceptionError, require_int, require_range
 from perception.elevation import SUB, ElevationMap
+from perception.landable import Footprint
 
 TUKEY_C = 2.0  # residuals beyond 2 scales get no weight: a step of a few cm must not tilt the plane
 HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding it are looked for
 REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
 NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter
 REFINE_LEVELS = 2  # margin reductions a grid candidate is tried with to rank it for refinement
-
-
-@dataclass(frozen=True)
-class Footprint:
-    """The vehicle's landing geometry, all heights above the plane through the feet bottoms.
-
-    Built by the simulation side from the vehicle model (its feet and the
-    lowest parts of the airframe); perception only sees these numbers.
-    """
-
-    feet_radius_m: float          # horizontal distance of the foot centres from the vehicle axis
-    foot_radius_m: float          # contact radius of one foot
-    belly_clearance_m: float      # lowest airframe part inside the feet ring
-    rotor_radius_m: float         # outermost airframe extent (rotor tips)
-    rotor_clearance_m: float      # lowest airframe part outside the feet ring
-    margin_m: float = 0.05        # touchdown position error allowance, added to the radii
-
-    def __post_init__(self) -> None:
-        require_range("footprint.feet_radius_m", self.feet_radius_m, 0.0, 10.0, lo_open=True)
-        require_range("footprint.foot_radius_m", self.foot_radius_m, 0.0, self.feet_radius_m)
-        require_range("footprint.belly_clearance_m", self.belly_clearance_m, 0.0, 10.0, lo_open=True)
-        require_range("footprint.rotor_radius_m", self.rotor_radius_m, self.feet_radius_m, 20.0)
-        require_range("footprint.rotor_clearance_m", self.rotor_clearance_m, 0.0, 10.0, lo_open=True)
-        require_range("footprint.margin_m", self.margin_m, 0.0, 5.0)
-
-    @property
-    def belly_radius_m(self) -> float:
-        return max(0.0, self.feet_radius_m - self.foot_radius_m - self.margin_m)
-
-    @property
-    def feet_outer_radius_m(self) -> float:
-        return self.feet_radius_m + self.foot_radius_m + self.margin_m
-
-    @property
-    def radius_m(self) -> float:
-        """Outer radius of everything checked."""
-        return max(self.rotor_radius_m + self.margin_m, self.feet_outer_radius_m)
 
 
 @dataclass(frozen=True)

@@ -24,6 +24,7 @@ import trimesh
 from scipy.spatial import ConvexHull
 
 from perception.assess import AssessConfig, Footprint
+from perception.landable import TOUCHDOWN_ALLOWANCE_M
 from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply, quat_to_matrix
 
 OBSTACLE_GROUP = 0
@@ -298,7 +299,7 @@ def _add_rock(spec: mujoco.MjSpec, xy, ground_z: float, rng: np.random.Generator
 # --------------------------------------------------------------------------
 
 
-def vehicle_footprint(model: mujoco.MjModel, margin_m: float = 0.05, root: str = "quadrotor",
+def vehicle_footprint(model: mujoco.MjModel, margin_m: float = TOUCHDOWN_ALLOWANCE_M, root: str = "quadrotor",
                       feet: tuple[str, ...] = ("foot0", "foot1", "foot2", "foot3")) -> Footprint:
     """The vehicle's landing footprint from its feet and airframe geoms in `model`.
 

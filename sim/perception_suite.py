@@ -11,9 +11,12 @@ label computed from the generating geometry and the vehicle's limits
 Scoring (docs/perception.md, "How the suite is scored"):
 
 - a site is *indeterminate* when its geometric truth would flip with a
-  2 cm shift of the footprint or when its limit usage is within 10 % of 1;
-  either verdict is accepted there. Every other site is *decided*, and the
-  target is on the decided sites;
+  shift of the footprint by the assessor's touchdown allowance (its
+  `Footprint.margin_m`: no assessor that keeps that allowance can find a
+  spot with less slack than it; scoring C of docs/perception.md) or when its
+  limit usage is within 10 % of 1; either verdict is accepted there. Every
+  other site is *decided*, and the target is on the decided sites. The
+  previous band (a fixed 2 cm shift) is still scored and printed beside it;
 - every site called landable is landed on for real: the vehicle descends
   under the mission's own controller, descent profile and touchdown
   detector (`sim.flight.Flight.land`) onto the touchdown point the assessor
@@ -35,8 +38,9 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-# Indeterminate: a 2 cm shift of the footprint flips the geometric truth, or the limit usage is within
-# 10 % of 1 (noise of a few mm decides there). Either verdict is accepted on such a site.
+# Indeterminate: a shift of the footprint by the touchdown allowance (scoring C; INDETERMINATE_SHIFT_M, 2 cm,
+# is the previous band, still reported) flips the geometric truth, or the limit usage is within 10 % of 1
+# (noise of a few mm decides there). Either verdict is accepted on such a site.
 from sim.obstacles import INDETERMINATE_SHIFT_M, INDETERMINATE_USAGE
 
 MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "quadrotor.xml"
@@ -118,6 +122,7 @@ class CaseResult:
     metrics: dict = field(repr=False, default_factory=dict)
     indeterminate: bool = False
     touchdown: "Touchdown | None" = None  # the physical landing, for every landable verdict
+    indeterminate_2cm: bool = False       # the previous band (a 2 cm shift), for comparison
 
     @property
     def unsafe_touchdown(self) -> bool:
@@ -155,6 +160,8 @@ class SuiteSite:
     truth_with_margin: object
     position_slack_m: float | None  # landable sites only: the widest margin the bare site still fits with
     fits_shifted: bool = False  # not-landable sites only: landable if the touchdown may go 2 cm further out
+    allowance_m: float = INDETERMINATE_SHIFT_M  # the assessor's touchdown allowance: scoring C's shift
+    fits_shifted_allowance: bool = False  # not-landable sites only: landable that much further out
 
     @property
     def margin_band(self) -> bool:
@@ -163,8 +170,17 @@ class SuiteSite:
 
     @property
     def indeterminate(self) -> bool:
-        """Geometry alone says a 2 cm shift or a few mm of noise decides this site (either verdict accepted)."""
-        shift_flips = (self.position_slack_m < INDETERMINATE_SHIFT_M) if self.truth.landable else self.fits_shifted
+        """Scoring C: a shift of the footprint by the touchdown allowance or a few mm of noise decides this
+        site (either verdict accepted)."""
+        return self._flips(self.allowance_m, self.fits_shifted_allowance)
+
+    @property
+    def indeterminate_2cm(self) -> bool:
+        """The previous band: a 2 cm shift or a few mm of noise decides this site."""
+        return self._flips(INDETERMINATE_SHIFT_M, self.fits_shifted)
+
+    def _flips(self, shift_m: float, fits_shifted: bool) -> bool:
+        shift_flips = (self.position_slack_m < shift_m) if self.truth.landable else fits_shifted
         return shift_flips or abs(self.truth.limit_usage - 1.0) < INDETERMINATE_USAGE
 
 
@@ -187,10 +203,17 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
             with_margin = ground_truth_label(features, case.center_xy, case.ground_z, footprint, config)
             slack = _position_slack(features, case, airframe, config) if truth.landable else None
             # The mirror of the slack for a site that does not fit: a spot just beyond the shift circle.
-            shifted = not truth.landable and ground_truth_label(
-                features, case.center_xy, case.ground_z, airframe,
-                dataclasses.replace(config, shift_radius_m=config.shift_radius_m + INDETERMINATE_SHIFT_M)).landable
-            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin, slack, shifted))
+            def fits_beyond(shift_m: float) -> bool:
+                return not truth.landable and ground_truth_label(
+                    features, case.center_xy, case.ground_z, airframe,
+                    dataclasses.replace(config, shift_radius_m=config.shift_radius_m + shift_m)).landable
+
+            shifted = fits_beyond(INDETERMINATE_SHIFT_M)
+            # A label that does not fit 2 cm out may still fit an allowance out (the allowance is wider).
+            shifted_allowance = shifted or (footprint.margin_m > INDETERMINATE_SHIFT_M
+                                            and fits_beyond(footprint.margin_m))
+            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin, slack, shifted,
+                                   footprint.margin_m, shifted_allowance))
     return sites
 
 
@@ -376,7 +399,8 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
                       reason=assessment.reason, touchdown_safe=safe, seconds=seconds,
                       rays=len(sweep.scans) * lidar.config.beams, ray_seconds=ray_seconds,
                       bare_ray_seconds=bare, metrics=assessment.metrics,
-                      indeterminate=site.indeterminate, touchdown=touchdown)
+                      indeterminate=site.indeterminate, touchdown=touchdown,
+                      indeterminate_2cm=site.indeterminate_2cm)
 
 
 @dataclass(frozen=True)
@@ -529,22 +553,18 @@ class SuiteResult:
         bare_rate = rays / sum(c.bare_ray_seconds for c in r)
         summary = _scores(r)
         decided = _scores([c for c in r if not c.indeterminate])
-        indeterminate = [c for c in r if c.indeterminate]
         seconds = sum(c.seconds for c in r) / len(r)
         misses = _misses(decided, summary, seconds)
+        decided_2cm = _scores([c for c in r if not c.indeterminate_2cm])
         summary.update({
             "passed": not misses,
             "missed": misses,
-            "decided": {k: decided[k] for k in ("cases", "correct", "correct_fraction", "false_landable",
-                                                "false_unlandable", "critical_false_landable", "unsafe_touchdowns")},
-            "indeterminate": {
-                "cases": len(indeterminate),
-                "landed": sum(c.predicted_landable and c.correct for c in indeterminate),
-                "said_not_landable": sum(not c.predicted_landable for c in indeterminate),
-                "false_landable": sum(c.false_landable for c in indeterminate),
-                "critical_false_landable": sum(c.critical for c in indeterminate),
-                "unsafe_touchdowns": sum(c.unsafe_touchdown for c in indeterminate),
-            },
+            "indeterminate_shift_m": self.margin_m,
+            "decided": _decided_entry(decided),
+            "indeterminate": _indeterminate_entry([c for c in r if c.indeterminate]),
+            # The previous scoring's band (a fixed 2 cm shift), for comparison: not what is judged.
+            "band_2cm": {"shift_m": INDETERMINATE_SHIFT_M, "decided": _decided_entry(decided_2cm),
+                         "indeterminate": _indeterminate_entry([c for c in r if c.indeterminate_2cm])},
             "touchdowns": [{"case": c.case.name, **c.touchdown.to_dict()} for c in r if c.touchdown is not None],
             "clear_cut": clear_cut,
             "margin_band": {
@@ -572,6 +592,22 @@ class SuiteResult:
                 for m in CEILING_ALLOWANCES_M],
         })
         return summary
+
+
+def _decided_entry(decided: dict) -> dict:
+    return {k: decided[k] for k in ("cases", "correct", "correct_fraction", "false_landable",
+                                    "false_unlandable", "critical_false_landable", "unsafe_touchdowns")}
+
+
+def _indeterminate_entry(indeterminate: list[CaseResult]) -> dict:
+    return {
+        "cases": len(indeterminate),
+        "landed": sum(c.predicted_landable and c.correct for c in indeterminate),
+        "said_not_landable": sum(not c.predicted_landable for c in indeterminate),
+        "false_landable": sum(c.false_landable for c in indeterminate),
+        "critical_false_landable": sum(c.critical for c in indeterminate),
+        "unsafe_touchdowns": sum(c.unsafe_touchdown for c in indeterminate),
+    }
 
 
 def _misses(decided: dict, everything: dict, seconds_per_site: float) -> list[str]:
@@ -602,6 +638,7 @@ def _by_usage(results: list[CaseResult]) -> list[dict]:
 
 def _case_entry(c: CaseResult) -> dict:
     return {"case": c.case.name, "margin_band": c.margin_band, "indeterminate": c.indeterminate,
+            "indeterminate_2cm": c.indeterminate_2cm,
             "truth": c.truth_landable,
             "truth_reason": c.truth_reason, "truth_limit_usage": c.truth_limit_usage,
             "position_slack_m": c.position_slack_m,
@@ -638,6 +675,8 @@ def combine(summaries: dict[int, dict]) -> dict:
     cases = sum(s["cases"] for s in rows)
     decided = sum(s["decided"]["cases"] for s in rows)
     decided_correct = sum(s["decided"]["correct"] for s in rows)
+    decided_2cm = sum(s["band_2cm"]["decided"]["cases"] for s in rows)
+    decided_2cm_correct = sum(s["band_2cm"]["decided"]["correct"] for s in rows)
     return {
         "seeds": list(summaries),
         "cases": cases,
@@ -646,6 +685,8 @@ def combine(summaries: dict[int, dict]) -> dict:
         "false_unlandable": sum(s["false_unlandable"] for s in rows),
         "decided": {"cases": decided, "correct": decided_correct,
                     "correct_fraction": decided_correct / decided if decided else 1.0},
+        "band_2cm": {"decided": {"cases": decided_2cm, "correct": decided_2cm_correct,
+                                 "correct_fraction": decided_2cm_correct / decided_2cm if decided_2cm else 1.0}},
         "indeterminate": {"cases": sum(s["indeterminate"]["cases"] for s in rows)},
         "critical_false_landable": sum(s["critical_false_landable"] for s in rows),
         "unsafe_touchdowns": sum(s["unsafe_touchdowns"] for s in rows),

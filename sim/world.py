@@ -97,11 +97,12 @@ class World:
         Vehicle(self.model, self.data).place(self.data, standing, yaw_rad=math.atan2(goal[1], goal[0]),
                                              motors_hover=False)
 
-    def footprint(self, margin_m: float = 0.05):
-        """The vehicle's landing geometry for the assessor."""
+    def footprint(self, margin_m: float | None = None):
+        """The vehicle's landing geometry for the assessor (margin: the touchdown allowance unless given)."""
+        from perception.landable import TOUCHDOWN_ALLOWANCE_M
         from sim.obstacles import vehicle_footprint
 
-        return vehicle_footprint(self.model, margin_m=margin_m)
+        return vehicle_footprint(self.model, margin_m=TOUCHDOWN_ALLOWANCE_M if margin_m is None else margin_m)
 
     def model_bytes(self) -> bytes:
         buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)

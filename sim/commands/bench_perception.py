@@ -24,8 +24,10 @@ def register(subparsers) -> None:
                     "3-50 cm, parked quadrotor, ledges, rubble, partly occluded sites; range noise up to "
                     "3 cm, pose error), sweep the lidar over each, assess it and compare with the label "
                     "from the generating geometry, and land the vehicle for real wherever the assessor "
-                    "says landable. Sites a 2 cm shift of the footprint or a limit usage within 10 %% of 1 "
-                    "decides are indeterminate (either verdict accepted). Exit 1 if fewer than 98 %% of the "
+                    "says landable. Sites a shift of the footprint by the assessor's touchdown allowance "
+                    "(its footprint margin) or a limit usage within 10 %% of 1 decides are indeterminate "
+                    "(either verdict accepted; the previous 2 cm band is printed beside it). Exit 1 if "
+                    "fewer than 98 %% of the "
                     "decided sites are correct, any site with an obstacle >= 15 cm or a slope >= 15 deg is "
                     "called landable, any touchdown is unsafe, or a site takes 0.2 s or more on average.")
     p.add_argument("--cases", type=int, default=220, help="number of generated sites per seed (default 220)")
@@ -98,7 +100,7 @@ def bench(args) -> int:
 
 def _print_seed_table(summaries: dict, total: dict) -> None:
     print(f"{'seed':>6s}{'decided correct':>22s}{'indet.':>8s}{'FL':>5s}{'crit.':>7s}{'FU':>5s}"
-          f"{'landings':>10s}{'unsafe':>8s}{'s/site (max)':>15s}  result")
+          f"{'landings':>10s}{'unsafe':>8s}{'s/site (max)':>15s}{'2 cm band: decided':>26s}  result")
     rows = [(str(seed), s, len(s["touchdowns"])) for seed, s in summaries.items()]
     rows.append(("total", total, total["touchdowns"]))
     for name, s, landings in rows:
@@ -112,20 +114,27 @@ def _print_seed_table(summaries: dict, total: dict) -> None:
         print(f"{name:>6s}{d['correct']:>9d}/{d['cases']:<4d}({100 * d['correct_fraction']:5.1f} %)"
               f"{s['indeterminate']['cases']:>8d}{s['false_landable']:>5d}{s['critical_false_landable']:>7d}"
               f"{s['false_unlandable']:>5d}{landings:>10d}{s['unsafe_touchdowns']:>8d}"
-              f"{s['seconds_per_site']:>8.3f} ({s['max_seconds_per_site']:.3f})  {verdict}")
+              f"{s['seconds_per_site']:>8.3f} ({s['max_seconds_per_site']:.3f})"
+              f"{_fraction(s['band_2cm']['decided']):>26s}  {verdict}")
+
+
+def _fraction(d: dict) -> str:
+    return f"{d['correct']}/{d['cases']} ({100 * d['correct_fraction']:.1f} %)"
 
 
 def _print_tables(s: dict) -> None:
-    from sim.perception_suite import INDETERMINATE_SHIFT_M, INDETERMINATE_USAGE, MIN_CORRECT_FRACTION
+    from sim.perception_suite import INDETERMINATE_USAGE, MIN_CORRECT_FRACTION
 
     k, b, d, i = s["clear_cut"], s["margin_band"], s["decided"], s["indeterminate"]
+    old_d, old_i = s["band_2cm"]["decided"], s["band_2cm"]["indeterminate"]
     print(f"perception suite: {s['cases']} sites = {d['cases']} decided + {i['cases']} indeterminate (a "
-          f"{100 * INDETERMINATE_SHIFT_M:.0f} cm shift of the footprint flips the bare-airframe label, or the "
-          f"limit usage is within {100 * INDETERMINATE_USAGE:.0f} % of 1); truth is the bare-geometry label")
+          f"{100 * s['indeterminate_shift_m']:.1f} cm shift of the footprint, the assessor's touchdown allowance, "
+          f"flips the bare-airframe label, or the limit usage is within {100 * INDETERMINATE_USAGE:.0f} % of 1); "
+          f"truth is the bare-geometry label")
     print(f"decided (judged, target >= {100 * MIN_CORRECT_FRACTION:.0f} %): {_headline(d)}")
-    print(f"indeterminate (either verdict accepted): {i['cases']} sites, {i['landed']} landed, "
-          f"{i['said_not_landable']} said not landable, {i['false_landable']} false landable "
-          f"({i['critical_false_landable']} critical), {i['unsafe_touchdowns']} unsafe touchdowns")
+    print(f"indeterminate (either verdict accepted): {_indeterminate(i)}")
+    print(f"previous band ({100 * s['band_2cm']['shift_m']:.0f} cm shift), for comparison: decided {_headline(old_d)}; "
+          f"indeterminate {_indeterminate(old_i)}")
     print(f"physical touchdowns (every landable verdict landed in MuJoCo): {len(s['touchdowns'])}, "
           f"unsafe {s['unsafe_touchdowns']} (geometric check: {s['geometric_unsafe_touchdowns']})")
     print(f"result: {'pass' if s['passed'] else 'MISS: ' + '; '.join(s['missed'])}")
@@ -167,6 +176,12 @@ def _print_tables(s: dict) -> None:
         print(f"  {verdict}: {e['case']}{where}: truth {truth}, said {said}"
               f"{'' if e['touchdown_safe'] else ', touchdown point unsafe (geometry)'}"
               f"{', landing: ' + e['touchdown']['reason'] if e['touchdown'] and e['touchdown']['reason'] else ''}")
+
+
+def _indeterminate(i: dict) -> str:
+    return (f"{i['cases']} sites, {i['landed']} landed, {i['said_not_landable']} said not landable, "
+            f"{i['false_landable']} false landable ({i['critical_false_landable']} critical), "
+            f"{i['unsafe_touchdowns']} unsafe touchdowns")
 
 
 def _headline(s: dict) -> str:

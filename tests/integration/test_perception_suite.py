@@ -88,17 +88,24 @@ def test_every_draw_is_kept_and_the_band_comes_from_the_geometry():
         assert (site.position_slack_m is not None) == truth.landable
         if truth.landable:
             assert site.margin_band == (site.position_slack_m < footprint.margin_m)
-        # Indeterminate from the geometry alone: a 2 cm shift flips the label, or a limit is within 10 %.
+        # Indeterminate from the geometry alone (scoring C): a shift by the assessor's touchdown allowance
+        # (the footprint's margin, the same setting) flips the label, or a limit is within 10 %; the previous
+        # band is the same with a 2 cm shift.
         near_limit = abs(truth.limit_usage - 1.0) < INDETERMINATE_USAGE
-        if truth.landable:
-            assert site.indeterminate == (site.position_slack_m < INDETERMINATE_SHIFT_M or near_limit)
-        else:
-            wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + INDETERMINATE_SHIFT_M)
-            shifted = ground_truth_label(site.features, c.center_xy, c.ground_z, bare, wider).landable
-            assert site.indeterminate == (shifted or near_limit)
+        for shift_m, indeterminate in ((footprint.margin_m, site.indeterminate),
+                                       (INDETERMINATE_SHIFT_M, site.indeterminate_2cm)):
+            if truth.landable:
+                assert indeterminate == (site.position_slack_m < shift_m or near_limit)
+            else:
+                wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + shift_m)
+                shifted = ground_truth_label(site.features, c.center_xy, c.ground_z, bare, wider).landable
+                assert indeterminate == (shifted or near_limit)
+        assert site.allowance_m == footprint.margin_m
+        assert site.indeterminate_2cm <= site.indeterminate  # the allowance's band holds the 2 cm band
         flips += site.margin_band
     assert flips >= 1
     assert 1 <= sum(s.indeterminate for s in sites) < 0.2 * len(sites)
+    assert sum(s.indeterminate for s in sites) > sum(s.indeterminate_2cm for s in sites)
 
 
 def _case(category: str, params: dict) -> SuiteCase:
@@ -134,6 +141,8 @@ def test_bench_perception_json_has_the_contract_keys(capsys):
     assert s["cases"] == 9 and s["seconds_per_site"] > 0
     assert s["clear_cut"]["cases"] + s["margin_band"]["cases"] == 9
     assert s["decided"]["cases"] + s["indeterminate"]["cases"] == 9
+    assert s["band_2cm"]["decided"]["cases"] + s["band_2cm"]["indeterminate"]["cases"] == 9
+    assert s["indeterminate_shift_m"] == vehicle_footprint(mujoco.MjModel.from_xml_path(str(MODEL_PATH))).margin_m
     for key in ("cases", "correct", "correct_fraction"):
         assert key in s["decided"]
     assert "critical_false_landable" in s and "unsafe_touchdowns" in s
@@ -170,6 +179,7 @@ def test_bench_perception_prints_its_tables(capsys):
     status = main(["bench", "perception", "--cases", "9"])
     out = capsys.readouterr().out
     assert status in (0, 1)
-    for heading in ("decided (judged", "indeterminate (either verdict", "physical touchdowns", "clear-cut",
+    for heading in ("decided (judged", "indeterminate (either verdict", "previous band (2 cm shift)",
+                    "physical touchdowns", "clear-cut",
                     "all sites", "margin band:", "truth limit usage", "category", "M rays/s"):
         assert heading in out
