@@ -12,9 +12,12 @@ from dataclasses import dataclass
 from perception.config import require_range
 
 # The touchdown position error allowance the footprint keeps (its margin). Not a free constant: it is
-# sized from the mission's measured touchdown error (docs/perception.md, "The touchdown allowance"), and
-# tests/integration/test_touchdown_allowance.py fails when a regression mission's error exceeds it.
-TOUCHDOWN_ALLOWANCE_M = 0.05
+# sized from the mission's measured touchdown error (docs/perception.md, "The touchdown allowance"): the
+# regression missions come down 0.02-0.14 mm off in calm air, 1.2 cm with sensor noise
+# (paper_blocked_first) and 5.5 cm in 4 m/s wind with 1.5 m/s gusts (windy_crate), so 5 cm was short;
+# 6 cm is the gust error rounded up to the cm. tests/integration/test_touchdown_allowance.py fails when
+# a regression mission's error exceeds it.
+TOUCHDOWN_ALLOWANCE_M = 0.06
 
 
 @dataclass(frozen=True)
