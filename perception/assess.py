@@ -42,7 +42,7 @@ import numpy as np
 from perception import assess_kernels as kernels
 from perception.config import PerceptionError, require_int, require_range
 from perception.elevation import SUB, ElevationMap
-from perception.landable import Footprint
+from perception.landable import Footprint, Limits, judge
 
 TUKEY_C = 2.0  # residuals beyond 2 scales get no weight: a step of a few cm must not tilt the plane
 HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding it are looked for
@@ -57,6 +57,10 @@ class AssessConfig:
     max_foot_step_m: float = 0.04
     clearance_margin_m: float = 0.03
     max_roughness_m: float = 0.03
+    # Deepest the surface may fall below the standing plane anywhere under the footprint (landable.judge):
+    # deeper is an edge or a pedestal's side, not a dip; twice the foot step, so a ledge of a step or two
+    # under a rotor tip is a dip, and the 3-4 cm noise of a sparse cell's mean is not a drop.
+    max_drop_m: float = 0.08
     min_coverage: float = 0.7
     min_points_per_cell: int = 3
     plane_radius_factor: float = 1.5  # the plane is fitted over this many footprint radii
@@ -88,6 +92,7 @@ class AssessConfig:
         require_range("max_foot_step_m", self.max_foot_step_m, 0.0, 1.0, lo_open=True)
         require_range("clearance_margin_m", self.clearance_margin_m, 0.0, 1.0)
         require_range("max_roughness_m", self.max_roughness_m, 0.0, 1.0, lo_open=True)
+        require_range("max_drop_m", self.max_drop_m, 0.0, 1.0, lo_open=True)
         require_range("min_coverage", self.min_coverage, 0.0, 1.0, lo_open=True)
         require_int("min_points_per_cell", self.min_points_per_cell, lo=1)
         require_range("plane_radius_factor", self.plane_radius_factor, 1.0, 5.0)
@@ -277,6 +282,13 @@ def _allowances(config: AssessConfig) -> dict:
     """What is added to a measured metric before it is judged against its limit."""
     # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
     return {"slope_deg": math.degrees(config.margin_sigmas * config.attitude_sigma_rad)}
+
+
+def landable_limits(footprint: Footprint, config: AssessConfig) -> Limits:
+    """The limits of the one definition of landable (`perception.landable.judge`) for this config."""
+    return Limits.of(footprint, max_slope_deg=config.max_slope_deg, max_foot_step_m=config.max_foot_step_m,
+                     max_drop_m=config.max_drop_m, clearance_margin_m=config.clearance_margin_m,
+                     max_roughness_m=config.max_roughness_m)
 
 
 def _limits(footprint: Footprint, config: AssessConfig) -> dict:

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numpy as np
+
 from perception.config import require_range
 
 # The touchdown position error allowance the footprint keeps (its margin). Not a free constant: it is
@@ -55,3 +57,84 @@ class Footprint:
     def radius_m(self) -> float:
         """Outer radius of everything checked."""
         return max(self.rotor_radius_m + self.margin_m, self.feet_outer_radius_m)
+
+
+# The checks, in the order a reason names the first one broken (an obstacle also makes a site rough).
+CHECKS = ("slope_deg", "max_step_m", "max_drop_m", "max_belly_height_m", "max_rotor_height_m", "roughness_m")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Each check's limit, in the units of its value (deg for the slope, m for the rest)."""
+
+    slope_deg: float
+    max_step_m: float          # |height| under a foot
+    max_drop_m: float          # depth below the plane anywhere under the footprint: an edge, a pedestal's side
+    max_belly_height_m: float  # height under the belly
+    max_rotor_height_m: float  # height under the rotors
+    roughness_m: float         # RMS height under belly and feet
+
+    @classmethod
+    def of(cls, footprint: Footprint, *, max_slope_deg: float, max_foot_step_m: float, max_drop_m: float,
+           clearance_margin_m: float, max_roughness_m: float) -> "Limits":
+        return cls(max_slope_deg, max_foot_step_m, max_drop_m, footprint.belly_clearance_m - clearance_margin_m,
+                   footprint.rotor_clearance_m - clearance_margin_m, max_roughness_m)
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in CHECKS}
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """Per touchdown point: each check's value, its fraction of the limit, the worst one, the verdict."""
+
+    values: dict
+    usage: dict
+    worst_usage: np.ndarray
+    landable: np.ndarray
+
+
+def judge(r_m, upper_m, lower_m, mid_m, slope_deg, footprint: Footprint, limits: Limits,
+          slope_allowance_deg: float = 0.0) -> Judgement:
+    """Judge touchdown points (rows) from the surface around each (columns: cells or raster samples).
+
+    `r_m` is each column's horizontal distance from its row's touchdown point ((rows, cols) or (cols,));
+    `upper_m`, `lower_m` and `mid_m` are heights above the row's standing plane (NaN: unknown, judged by
+    nothing here; coverage is the caller's): the highest the surface may reach there (obstacles), the
+    lowest (drops) and its best estimate (roughness). On exact geometry the three are the same surface.
+    `slope_deg` is each plane's slope; `slope_allowance_deg` is added to it before it is judged (an
+    attitude error tilts a measured map).
+
+    - feet (belly radius <= r <= feet outer radius): max(upper, -lower) <= max_step_m;
+    - belly (r < belly radius) and rotors (feet outer radius < r <= footprint radius): upper <= their limit;
+    - drop-offs and pedestals: -lower <= max_drop_m over the whole footprint: a footprint partly over an
+      edge, or on a top barely larger than the airframe with the ground far below its rim, is not landable;
+    - roughness: RMS of mid over belly and feet <= roughness_m; slope <= slope_deg.
+    """
+    r = np.asarray(r_m, float)
+    upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
+    belly = r < footprint.belly_radius_m
+    feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
+    disc = r <= footprint.radius_m
+    rotor = disc & ~belly & ~feet
+
+    def zone_max(values, mask):
+        out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
+        return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
+
+    support = (belly | feet) & np.isfinite(mid)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rough = np.sqrt(np.sum(np.where(support, mid * mid, 0.0), axis=-1) / np.sum(support, axis=-1))
+    values = {
+        "slope_deg": np.asarray(slope_deg, float) * np.ones(upper.shape[:-1]),
+        "max_step_m": np.maximum(zone_max(upper, feet), zone_max(-lower, feet)),
+        "max_drop_m": np.maximum(zone_max(-lower, disc), 0.0),
+        "max_belly_height_m": zone_max(upper, belly),
+        "max_rotor_height_m": zone_max(upper, rotor),
+        "roughness_m": np.where(np.isfinite(rough), rough, 0.0),
+    }
+    judged = dict(values, slope_deg=values["slope_deg"] + slope_allowance_deg)
+    lim = limits.as_dict()
+    usage = {k: judged[k] / lim[k] if lim[k] > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k in CHECKS}
+    worst = np.max(np.stack([usage[k] for k in CHECKS]), axis=0)
+    return Judgement(values, usage, worst, worst <= 1.0)

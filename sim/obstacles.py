@@ -382,9 +382,13 @@ class TruthLabel:
 
 def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy, ground_z: float,
                        footprint: Footprint, config: AssessConfig = AssessConfig()) -> TruthLabel:
-    """Landable iff some touchdown point within `shift_radius_m` of the centre (2 cm raster),
-    standing on the base surface or on a flat top, keeps every zone within the vehicle
-    limits (the surface sampled every 1 cm)."""
+    """Landable iff some touchdown point within `shift_radius_m` of the centre (2 cm raster), standing on
+    the base surface, a flat top or the top face of a solid big enough to hold the feet, passes the one
+    definition of landable (`perception.landable.judge`, the assessor's own checks: feet, belly, rotors,
+    drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm."""
+    from perception.assess import landable_limits
+    from perception.landable import judge
+
     center = np.asarray(center_xy, float)
     step = TRUTH_RASTER_M
     reach = footprint.radius_m + config.shift_radius_m
@@ -392,52 +396,77 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     gx, gy = np.meshgrid(center[0] + g, center[1] + g)
     surfaces = [f.surface for f in features if f.surface is not None]
     base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
-    slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
+    base_slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
     top = base.copy()
     for f in features:
         for solid in f.solids:
             top = np.maximum(top, solid.top(gx, gy))
     above = top - base
-    levels = [0.0] + ([] if surfaces else sorted({z - ground_z for f in features for z in f.standing_tops_z}))
+    # Standing planes, as heights above the base on the raster, with their slopes: the base itself, flat
+    # tops, and (on flat ground) the top face of any solid wide enough to hold the feet ring (a big rubble
+    # block): the assessor fits its plane to whatever surface is largest there, so the truth must ask too.
+    planes = [(np.zeros_like(above), base_slope_deg)]
+    if not surfaces:
+        planes += [(np.full_like(above, z - ground_z), 0.0)
+                   for z in sorted({z for f in features for z in f.standing_tops_z})]
+        planes += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
 
     k = math.ceil(footprint.radius_m / step)
     s = np.arange(-k, k + 1) * step
     sx, sy = np.meshgrid(s, s)
-    rho = np.hypot(sx, sy)
-    disc = rho <= footprint.radius_m
-    belly = rho < footprint.belly_radius_m
-    feet = (rho >= footprint.belly_radius_m) & (rho <= footprint.feet_outer_radius_m)
-    rotor = disc & ~belly & ~feet
-    support = disc & (belly | feet)
-    limits = (config.max_foot_step_m, footprint.belly_clearance_m - config.clearance_margin_m,
-              footprint.rotor_clearance_m - config.clearance_margin_m, config.max_roughness_m)
+    rho = np.hypot(sx, sy).ravel()
+    keep = rho <= footprint.radius_m
+    limits = landable_limits(footprint, config)
     # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
-    windows = np.lib.stride_tricks.sliding_window_view(above, (2 * k + 1, 2 * k + 1))
-    offset = (windows.shape[0] - 1) // 2
-    o = (np.arange(windows.shape[0]) - offset) * step
-    on_stride = (np.arange(windows.shape[0]) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
+    n = 2 * k + 1
+    size = above.shape[0] - n + 1
+    offset = (size - 1) // 2
+    o = (np.arange(size) - offset) * step
+    on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
     allowed = (np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9) & np.outer(on_stride, on_stride)
-    names = ("step under a foot", "obstacle under the belly", "obstacle under the rotors", "roughness")
-    best = (math.inf, "")
-    for level in levels:
-        res = windows[allowed] - level                                   # (touchdowns, window, window)
-        values = np.stack([np.max(np.abs(res[:, feet]), axis=1),
-                           np.max(res[:, belly], axis=1, initial=-np.inf),
-                           np.max(res[:, rotor], axis=1, initial=-np.inf),
-                           np.sqrt(np.mean(res[:, support] ** 2, axis=1))], axis=1)
-        usage = values / np.array(limits)
-        i = int(np.argmin(usage.max(axis=1)))
-        if usage[i].max() < best[0]:
-            worst = int(np.argmax(usage[i]))
-            best = (float(usage[i].max()), f"{names[worst]} {values[i, worst]:.3f} m > {limits[worst]:.3f} m")
+    names = {"max_step_m": "step under a foot", "max_drop_m": "drop under the footprint",
+             "max_belly_height_m": "obstacle under the belly", "max_rotor_height_m": "obstacle under the rotors",
+             "roughness_m": "roughness"}
+    best = (math.inf, "", base_slope_deg)
+    for level, slope_deg in planes:
+        windows = np.lib.stride_tricks.sliding_window_view(above - level, (n, n))
+        res = windows[allowed].reshape(-1, n * n)[:, keep]                # (touchdowns, samples)
+        verdict = judge(rho[keep], res, res, res, slope_deg, footprint, limits)
+        # The slope is the plane's, the same for every touchdown on it: the reason names the rest first.
+        others = np.max(np.stack([verdict.usage[c] for c in names]), axis=0)
+        i = int(np.argmin(verdict.worst_usage))
+        if verdict.worst_usage[i] < best[0]:
+            worst = max(names, key=lambda c: verdict.usage[c][i])
+            if others[i] >= verdict.usage["slope_deg"][i]:
+                text = f"{names[worst]} {verdict.values[worst][i]:.3f} m > {getattr(limits, worst):.3f} m"
+            else:
+                text = f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg"
+            best = (float(verdict.worst_usage[i]), text, slope_deg)
     max_height = float(np.max(above))
-    limit_usage = max(best[0], slope_deg / config.max_slope_deg)
-    if slope_deg > config.max_slope_deg:
-        return TruthLabel(False, f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg", slope_deg, max_height,
-                          limit_usage)
-    if best[0] > 1.0:
-        return TruthLabel(False, best[1], slope_deg, max_height, limit_usage)
-    return TruthLabel(True, "", slope_deg, max_height, limit_usage)
+    return TruthLabel(best[0] <= 1.0, "" if best[0] <= 1.0 else best[1], best[2], max_height, best[0])
+
+
+def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
+    """(height above the ground on the raster, slope in deg) of the top face of every solid whose top face
+    is no steeper than 1.5 slope limits and holds a disc of the feet ring's inner radius."""
+    from scipy import ndimage
+
+    planes = []
+    need = max(footprint.feet_radius_m - footprint.foot_radius_m, TRUTH_RASTER_M) / TRUTH_RASTER_M
+    for f in features:
+        if f.kind not in ("rubble", "rocks"):
+            continue  # crates and ledges have flat tops (standing_tops_z); walls, quadrotors hold no feet
+        for solid in f.solids:
+            i = int(np.argmax(solid.normals[:, 2]))
+            nx, ny, nz = solid.normals[i]
+            slope_deg = math.degrees(math.acos(min(1.0, nz)))
+            if nz <= 0.0 or slope_deg > 1.5 * config.max_slope_deg:
+                continue
+            plane = -(solid.offsets[i] + nx * gx + ny * gy) / nz
+            face = np.isfinite(top) & (np.abs(top - plane) < 0.005)
+            if face.any() and ndimage.distance_transform_edt(face).max() >= need:
+                planes.append((plane - ground_z, slope_deg))
+    return planes
 
 
 def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footprint,

@@ -128,21 +128,52 @@ def test_limit_usage_of_steps_under_a_foot(footprint):
 @pytest.mark.parametrize("margin_m", [0.0, 0.05])
 def test_ledge_labels_agree_with_the_exact_ledge_geometry(footprint, margin_m):
     # A straight edge at edge_offset_m along `direction`, a flat top beyond: the vehicle
-    # stands on the top iff its feet ring (radius R) clears the edge, t >= e + R, or on the
-    # ground iff t <= e - R (or e - rotor radius for a ledge taller than the rotor
-    # clearance), for some shift |t| <= shift_radius_m. Edges 3-6 mm either side of those
-    # limits, in oblique directions: the raster must place zone edges to better than that.
+    # stands on the top iff its feet ring (radius R) clears the edge, t >= e + R, and, for a
+    # ledge deeper than max_drop_m, its whole footprint does (t >= e + footprint radius: no
+    # part over the edge); or on the ground iff t <= e - R (or e - rotor radius for a ledge
+    # taller than the rotor clearance), for some shift |t| <= shift_radius_m. Edges 3-6 mm
+    # either side of those limits, in oblique directions: the raster must place zone edges to
+    # better than that.
     fp = dataclasses.replace(footprint, margin_m=margin_m)
     config = AssessConfig()
     feet = fp.feet_outer_radius_m
     rotor_limit = fp.rotor_clearance_m - config.clearance_margin_m
     cases = []
     for miss in (-0.006, -0.003, 0.003, 0.006):
-        cases.append((0.1, config.shift_radius_m - feet + miss, miss <= 0))           # stand on the top
+        cases.append((0.06, config.shift_radius_m - feet + miss, miss <= 0))          # on a low ledge's top
         cases.append((0.1, feet - config.shift_radius_m - miss, miss <= 0))           # stand below the edge
         cases.append((0.3, fp.radius_m - config.shift_radius_m - miss, miss <= 0))    # below a tall ledge
+    for miss in (-0.006, -0.003, 0.003, 0.006):
+        cases.append((0.1, config.shift_radius_m - fp.radius_m + miss, miss <= 0))    # on a deep one's top
     for k, (height, edge, landable) in enumerate(cases):
-        assert (height < rotor_limit) == (height == 0.1)
+        assert (height < rotor_limit) == (height < 0.2) and (height > config.max_drop_m) == (height >= 0.1)
         label = _label(lambda s, r: obstacles.add_ledge(s, CENTER, GROUND, r, height_m=height, edge_offset_m=edge,
                                                         direction_rad=0.3 + 0.7 * k), fp)
         assert label.landable == landable, (height, edge, label.reason)
+
+
+@pytest.mark.parametrize("width_m, landable", [(0.6, False), (0.68, False), (1.2, True)])
+def test_a_pedestal_top_is_landable_only_when_the_whole_footprint_stands_on_it(footprint, width_m, landable):
+    """A 28 cm block standing on the ground, its top a little larger than the feet ring (the rubble block
+    the vehicle landed on in issue 25): not landable unless no part of the footprint is over its edge."""
+    fp = dataclasses.replace(footprint, margin_m=0.0)
+    assert 2 * fp.feet_outer_radius_m < 0.6 and 0.68 < 2 * fp.radius_m < 1.2
+    label = _label(lambda s, r: obstacles.add_crate(s, CENTER, GROUND, r, size_m=(width_m, width_m), height_m=0.28,
+                                                    yaw_rad=0.2), fp)
+    assert label.landable == landable, label
+    if not landable:
+        assert label.reason.startswith("drop under the footprint")
+
+
+def test_a_wide_tilted_block_top_is_a_standing_plane_of_the_truth(footprint):
+    """The truth asks about the same surfaces the assessor fits its plane to: the top face of a wide rubble
+    block, tilted 3 deg, is landable (the ground around it is not: the block is under every footprint)."""
+    fp = dataclasses.replace(footprint, margin_m=0.0)
+    half = np.array([0.8, 0.8, 0.15])
+    quat = obstacles.quat_from_rotvec(np.array([math.radians(3.0), 0.0, 0.0]))
+    solid = obstacles._box_solid(np.array([CENTER[0], CENTER[1], GROUND + 0.1]), half, quat)
+    label = obstacles.ground_truth_label([obstacles.Feature("rubble", (solid,))], CENTER, GROUND, fp, AssessConfig())
+    assert label.landable and label.slope_deg == pytest.approx(3.0, abs=0.01), label
+    # The same block as a rock of a kind without standing faces (a wall, say) is never stood on.
+    wall = obstacles.ground_truth_label([obstacles.Feature("wall", (solid,))], CENTER, GROUND, fp, AssessConfig())
+    assert not wall.landable
