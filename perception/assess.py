@@ -49,6 +49,7 @@ HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding 
 REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
 NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter
 REFINE_LEVELS = 2  # margin reductions a grid candidate is tried with to rank it for refinement
+ENVELOPE_SIGMAS = 1.0  # standard deviations of a noisy level cell's highest return taken off it (upper_envelope)
 
 
 @dataclass(frozen=True)
@@ -76,6 +77,10 @@ class AssessConfig:
     ransac_hypotheses: int = 256
     ransac_seed: int = 0
     confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
+    # Below this confidence a landable spot is undecidable, never landable (docs/perception.md,
+    # "Confidence"): at full coverage a spot must pass every limit by 5 % of it (0.5 is a spot on a limit),
+    # at 80 % coverage by 19 %, at the least coverage decided (0.7) by 29 %.
+    min_confidence: float = 0.55
     peak_spread_k: float = 0.4        # a feet cell's step is raised by this many of its spread in excess of the noise
     # The state estimate's error between the sweep and the touchdown, as standard deviations: an attitude
     # error shifts the map by about the sensor range times it (relative to the position the vehicle then
@@ -109,6 +114,7 @@ class AssessConfig:
         require_int("ransac_hypotheses", self.ransac_hypotheses, lo=1)
         require_int("ransac_seed", self.ransac_seed, lo=0)
         require_range("confident_margin", self.confident_margin, 0.0, 10.0, lo_open=True)
+        require_range("min_confidence", self.min_confidence, 0.0, 1.0)
         require_range("peak_spread_k", self.peak_spread_k, 0.0, 2.0)
         require_range("attitude_sigma_rad", self.attitude_sigma_rad, 0.0, 0.2)
         require_range("position_sigma_m", self.position_sigma_m, 0.0, 1.0)
@@ -125,7 +131,8 @@ class Assessment:
     infinite for an undecidable site).
     `confidence` in [0, 1]: coverage times how far the deciding metric is
     from its limit (0.5 on the limit). `undecidable` means no candidate had
-    enough coverage; such a site is not landable.
+    enough coverage, or no landable candidate reached `min_confidence`; such a
+    site is not landable.
     """
 
     landable: bool
@@ -191,6 +198,7 @@ def _site_cells(elevation_map: ElevationMap, nominal: np.ndarray, reach: float, 
     px, py, pz, pknown = _blocks(elevation_map, config)
     pnear = np.hypot(px - nominal[0], py - nominal[1]) <= reach + config.plane_cell_m
     count, mean = elevation_map.count[near], mean_grid[near]
+    hole_low = _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near]
 
     # Sub-cells (SUB x SUB per cell), rows = cells, columns = sub-cells.
     n = elevation_map.cells
@@ -211,13 +219,45 @@ def _site_cells(elevation_map: ElevationMap, nominal: np.ndarray, reach: float, 
         "nominal": nominal, "near": near, "floor": floor,
         "x": cx[near], "y": cy[near], "z": mean, "known": known_grid[near], "count": count,
         "peak_excess": _peak_excess(spread_grid[near], count, floor),
-        "hole_low": _hole_floor(mean_grid, known_grid, elevation_map.count > 0)[near],
+        "hole_low": hole_low,
+        # For the one definition of landable (`landable.judge`), per sub-cell (so an edge is placed to a
+        # sub-cell's half diagonal): obstacles read the upper envelope, drops the mean (or, unseen, the
+        # lowest known height around the hole), each on the sub-cell's own returns where it has
+        # min_points_per_cell of them, else on its cell's.
+        **_sub_envelopes(elevation_map, near, known_grid[near], mean, count, hole_low, sub_n, sub_mean,
+                         sub_dx, sub_dy, cx[near], cy[near], floor),
         "sub_n": sub_n, "sub_sum": sub[1], "sub_sumsq": sub[2], "z_ref": elevation_map.z_ref,
         "sub_dx": sub_dx, "sub_dy": sub_dy, "sub_reach": float(np.hypot(offsets[0], offsets[0])),
         "distinct_cell": cell_i, "distinct_dx": sub_dx[sub_j], "distinct_dy": sub_dy[sub_j],
         "distinct_mean": sub_mean[cell_i, sub_j], "distinct_noise": sub_noise[cell_i, sub_j],
         "px": px[pnear], "py": py[pnear], "pz": np.where(pknown[pnear], pz[pnear], 0.0), "pknown": pknown[pnear],
     }
+
+
+def _sub_envelopes(elevation_map: ElevationMap, near: np.ndarray, known: np.ndarray, mean: np.ndarray,
+                   count: np.ndarray, hole_low: np.ndarray, sub_n: np.ndarray, sub_mean: np.ndarray,
+                   sub_dx: np.ndarray, sub_dy: np.ndarray, x: np.ndarray, y: np.ndarray, floor: float) -> dict:
+    """Columns for `landable.judge` (the compiled checks already judge the means, roughness included):
+
+    - every known cell's upper envelope, placed at the sub-cell holding its highest return: an obstacle is
+      placed to a sub-cell's half diagonal while its height is judged on the cell's returns (a sub-cell's
+      1-3 returns are too few to tell a peak from noise);
+    - for drops, every cell's mean (or, unseen, its hole floor: the lowest known height around it) at its
+      centre, as the compiled checks place a cell's value, and every sub-cell's own mean at the sub-cell's
+      centre where it holds min_points_per_cell returns (an edge placed to a sub-cell).
+    """
+    n = elevation_map.cells
+    sub_max = elevation_map.sub_max_height.reshape(n, SUB, n, SUB).transpose(0, 2, 1, 3)[near].reshape(-1, SUB * SUB)
+    top = np.argmax(np.where(np.isfinite(sub_max), sub_max, -np.inf), axis=1)
+    envelope = np.where(known, upper_envelope(elevation_map.max_height[near], mean, count, floor), np.nan)
+    own = np.isfinite(sub_mean)
+    cell_i, sub_j = np.nonzero(own)
+    k, nothing = len(x), np.full(len(x) + len(cell_i), np.nan)
+    return {"sub_x": np.concatenate([x + sub_dx[top], x, x[cell_i] + sub_dx[sub_j]]),
+            "sub_y": np.concatenate([y + sub_dy[top], y, y[cell_i] + sub_dy[sub_j]]),
+            "upper": np.concatenate([envelope, nothing]),
+            "lower": np.concatenate([np.full(k, np.nan), np.where(known, mean, hole_low), sub_mean[cell_i, sub_j]]),
+            "sub_cell_mean": np.concatenate([np.full(k, np.nan), nothing])}
 
 
 def _planes(site: dict, centers: np.ndarray, fit_radius: float, footprint: Footprint,
@@ -268,6 +308,7 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
         "max_belly_height_m": np.where(np.isfinite(worst[0]), worst[0], 0.0),
         "max_rotor_height_m": np.where(np.isfinite(worst[2]), worst[2], 0.0),
     }
+    m = with_landable_checks(site, centers, plane, footprint, config, m)
     limits = _limits(footprint, config)
     judged = dict(m, slope_deg=m["slope_deg"] + _allowances(config)["slope_deg"])
     usage = {k: judged[k] / v if v > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k, v in limits.items()}
@@ -276,6 +317,25 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
     return {"plane": plane, "used": used, "in_footprint": in_footprint, "coverage": coverage, "m": m,
             "usage": usage, "worst_usage": worst_usage, "decidable": decidable,
             "landable": decidable & (worst_usage <= 1.0)}
+
+
+def with_landable_checks(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Footprint,
+                         config: AssessConfig, m: dict) -> dict:
+    """The metrics `m` of the compiled checks, each made the worse of itself and the one definition of
+    landable (`landable.judge`) on the measured map, whose drop-off check is added.
+
+    The compiled checks are the feet, belly and rotor checks on cell means refined by sub-cells and value
+    margins; the definition reads obstacles on the upper envelope and drops (edges, a pedestal's sides)
+    under the whole footprint."""
+    dx, dy = site["sub_x"][None, :] - centers[:, :1], site["sub_y"][None, :] - centers[:, 1:]
+    level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
+    shared = judge(np.hypot(dx, dy), site["upper"] - level, site["lower"] - level, site["sub_cell_mean"] - level,
+                   m["slope_deg"], footprint, landable_limits(footprint, config)).values
+    m = dict(m)
+    for key in ("max_step_m", "max_belly_height_m", "max_rotor_height_m"):
+        m[key] = np.fmax(m[key], shared[key])
+    m["max_drop_m"] = shared["max_drop_m"]
+    return m
 
 
 def _allowances(config: AssessConfig) -> dict:
@@ -295,6 +355,7 @@ def _limits(footprint: Footprint, config: AssessConfig) -> dict:
     return {
         "slope_deg": config.max_slope_deg,
         "max_step_m": config.max_foot_step_m,
+        "max_drop_m": config.max_drop_m,
         "max_belly_height_m": footprint.belly_clearance_m - config.clearance_margin_m,
         "max_rotor_height_m": footprint.rotor_clearance_m - config.clearance_margin_m,
         "roughness_m": config.max_roughness_m,
@@ -357,10 +418,21 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
     cost = 1.0 + np.sum(np.stack(list(usage.values())), axis=0) + (
         shift / config.shift_radius_m if config.shift_radius_m > 0 else 0.0)
 
-    if landable.any():
-        best = int(np.argmin(np.where(landable, cost, np.inf)))
+    # Confidence: coverage times how far the deciding metric is from its limit (0.5 on the limit). A
+    # landable spot below min_confidence is not a landing: if no spot reaches it, the site is undecidable
+    # (the mission sweeps it again, then counts it bad), never landable.
+    landable_confidence = coverage * (0.5 + 0.5 * np.minimum(1.0, (1.0 - worst_usage) / config.confident_margin))
+    confident = landable & (landable_confidence >= config.min_confidence)
+    unsure = landable.any() and not confident.any()
+    if confident.any():
+        best = int(np.argmin(np.where(confident, cost, np.inf)))
         reason = ""
         margin = 1.0 - worst_usage[best]
+    elif unsure:
+        best = int(np.argmax(np.where(landable, landable_confidence, -np.inf)))
+        margin = 1.0 - worst_usage[best]
+        reason = (f"confidence {float(landable_confidence[best]):.2f} < min_confidence {config.min_confidence:.2f} "
+                  f"(coverage {coverage[best]:.2f}, worst limit usage {worst_usage[best]:.2f})")
     elif decidable.any():
         best = int(np.argmin(np.where(decidable, worst_usage + 1e-3 * cost, np.inf)))
         # Name the most specific broken limit (an obstacle also makes the site rough).
@@ -386,7 +458,7 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         "limits": {k: float(v) for k, v in limits.items()} | {"min_coverage": config.min_coverage},
     })
     return Assessment(
-        landable=bool(landable[best]), undecidable=not bool(decidable.any()), reason=reason,
+        landable=bool(confident[best]), undecidable=unsure or not bool(decidable.any()), reason=reason,
         metrics=metrics, landing_cost=float(cost[best]) if np.isfinite(cost[best]) else float("inf"),
         confidence=confidence, touchdown_xyz=(float(centers[best, 0]), float(centers[best, 1]),
                                               float(c) if np.isfinite(c) else float("nan")),
@@ -422,6 +494,39 @@ def _blocks(elevation_map: ElevationMap, config: AssessConfig):
     known = count >= config.min_points_per_cell
     with np.errstate(invalid="ignore", divide="ignore"):
         return x, y, np.where(known, total / count, np.nan), known
+
+
+def upper_envelope(max_height: np.ndarray, mean: np.ndarray, count: np.ndarray, floor: float) -> np.ndarray:
+    """Per cell, the highest its surface can be shown to reach: its highest return less what range noise
+    alone puts above the surface, never below its mean.
+
+    The highest of n returns of a level surface with noise sigma (`floor`) lies E_n sigma above it on
+    average, with a standard deviation of S_n sigma (E_n, S_n: the mean and standard deviation of the
+    largest of n standard normals, `_max_of_normals`). E_n + ENVELOPE_SIGMAS S_n sigmas are taken off:
+    pure noise rarely reads as a step (2-3 cm under the feet at 3 cm of range noise), while a 6 cm rubble
+    piece whose cell mean reads 3.4 cm still reads above the 4 cm step limit at 1 cm of noise.
+    """
+    e, sd = _max_of_normals(np.maximum(count, 1).astype(int))
+    return np.fmax(mean, max_height - floor * (e + ENVELOPE_SIGMAS * sd))
+
+
+def _max_of_normals(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation of the largest of n standard normal draws, per element of n (>= 1)."""
+    from scipy.special import ndtr
+
+    top = int(n.max(initial=1))
+    if top > len(_MAX_OF_NORMALS[0]):
+        x = np.linspace(-8.0, 8.0, 3201)
+        k = np.arange(1, 2 * top + 1)[:, None]
+        density = k * np.exp(-0.5 * x * x) / math.sqrt(2.0 * math.pi) * ndtr(x) ** (k - 1)  # of the max of k
+        dx = x[1] - x[0]
+        mean = (density * x).sum(axis=1) * dx
+        var = (density * x * x).sum(axis=1) * dx - mean * mean
+        _MAX_OF_NORMALS[0], _MAX_OF_NORMALS[1] = mean, np.sqrt(np.maximum(var, 0.0))
+    return _MAX_OF_NORMALS[0][n - 1], _MAX_OF_NORMALS[1][n - 1]
+
+
+_MAX_OF_NORMALS = [np.empty(0), np.empty(0)]  # filled on first use, for 1..N returns
 
 
 def _noise_floor(spread: np.ndarray) -> float:
@@ -551,6 +656,7 @@ _ALLOWANCE_NAMES = {"slope_deg": "attitude allowance"}
 _REASONS = {
     "slope_deg": ("slope", "deg", "max_slope_deg"),
     "max_step_m": ("step under a foot", "m", "max_foot_step_m"),
+    "max_drop_m": ("drop under the footprint (an edge)", "m", "max_drop_m"),
     "max_belly_height_m": ("obstacle under the belly", "m", "belly clearance"),
     "max_rotor_height_m": ("obstacle under the rotors", "m", "rotor clearance"),
     "roughness_m": ("roughness", "m", "max_roughness_m"),

@@ -43,10 +43,14 @@ class ElevationMap:
         self._sub_count = np.zeros(sub, dtype=np.int64)
         self._sub_sum = np.zeros(sub)
         self._sub_sumsq = np.zeros(sub)
+        # The highest return per cell (about z_ref): the upper envelope the obstacle checks read, as a cell
+        # mean shaves small rubble (`upper_envelope`).
+        self._max = np.full(shape, -np.inf)
+        self._sub_max = np.full(sub, -np.inf)
         scratch, sub_scratch = np.zeros((2, self.count.size)), np.zeros((2, self._sub_count.size))
         self._flat_sums = (self.count.reshape(-1), self._sum.reshape(-1), self._sumsq.reshape(-1), scratch,
                            self._sub_count.reshape(-1), self._sub_sum.reshape(-1), self._sub_sumsq.reshape(-1),
-                           sub_scratch)  # views, in `_fuse`'s order
+                           sub_scratch, self._max.reshape(-1), self._sub_max.reshape(-1))  # views, in `_fuse`'s order
         self._z_ref: float | None = None  # sums are kept about it, for precision far from z = 0
         self.points_added = 0
         self._range_sum = 0.0  # sensor-to-point distances of the points fused with their sensor origin
@@ -84,6 +88,16 @@ class ElevationMap:
         """Mean height per cell in m (NaN where unknown)."""
         with np.errstate(invalid="ignore", divide="ignore"):
             return np.where(self.count > 0, self._sum / self.count + (self._z_ref or 0.0), np.nan)
+
+    @property
+    def max_height(self) -> np.ndarray:
+        """Highest return per cell in m (NaN where unknown)."""
+        return np.where(self.count > 0, self._max + (self._z_ref or 0.0), np.nan)
+
+    @property
+    def sub_max_height(self) -> np.ndarray:
+        """Highest return per sub-cell in m, (SUB * cells, SUB * cells) indexed [iy, ix] (NaN where none)."""
+        return np.where(self._sub_count > 0, self._sub_max + (self._z_ref or 0.0), np.nan)
 
     @property
     def spread(self) -> np.ndarray:
@@ -135,11 +149,11 @@ def _accumulate(cells, dz, count, total, total_sq, scratch):
 
 @njit(cache=True)
 def _fuse(points, origin_xy, cell_m, sub_cell_m, cells, max_z, z_ref, with_origin, origin,
-          count, total, total_sq, scratch, sub_count, sub_total, sub_total_sq, sub_scratch):
+          count, total, total_sq, scratch, sub_count, sub_total, sub_total_sq, sub_scratch, cell_max, sub_max):
     """`add_points`' fusion of the points (k, 3) inside the map (cell index in range, z finite and at most
     `max_z`): their heights about `z_ref` (the first inside point's if NaN) accumulated into the cells
     and sub-cells (`_accumulate`). Returns how many were inside, `z_ref` and (with the sensor's `origin`)
-    their ranges. The arithmetic is that of the former numpy form: floor((p - origin_xy) / cell_m) per
+    their ranges, and each cell's and sub-cell's highest height into `cell_max` and `sub_max`. The arithmetic is that of the former numpy form: floor((p - origin_xy) / cell_m) per
     axis, a sub-cell clipped into its cell, a range sqrt((dx^2 + dy^2) + dz^2) as `np.linalg.norm` by rows."""
     k = points.shape[0]
     flat, sub_flat, dz, ranges = np.empty(k, np.int64), np.empty(k, np.int64), np.empty(k), np.empty(k)
@@ -160,6 +174,11 @@ def _fuse(points, origin_xy, cell_m, sub_cell_m, cells, max_z, z_ref, with_origi
             d0, d1, d2 = x - origin[0], y - origin[1], z - origin[2]
             ranges[m] = np.sqrt((d0 * d0 + d1 * d1) + d2 * d2)
         m += 1
+    for i in range(m):
+        if dz[i] > cell_max[flat[i]]:
+            cell_max[flat[i]] = dz[i]
+        if dz[i] > sub_max[sub_flat[i]]:
+            sub_max[sub_flat[i]] = dz[i]
     _accumulate(flat[:m], dz[:m], count, total, total_sq, scratch)
     _accumulate(sub_flat[:m], dz[:m], sub_count, sub_total, sub_total_sq, sub_scratch)
     return m, z_ref, ranges[:m]

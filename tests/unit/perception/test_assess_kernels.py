@@ -215,6 +215,7 @@ def ref_evaluate(site, centers, plane, footprint, config, sub_cells=True):
             "max_belly_height_m": np.where(np.isfinite(worst[0]), worst[0], 0.0),
             "max_rotor_height_m": np.where(np.isfinite(worst[2]), worst[2], 0.0),
         }
+    m = assess.with_landable_checks(site, centers, plane, footprint, config, m)  # numpy on both sides
     limits = assess._limits(footprint, config)
     # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
     judged = dict(m, slope_deg=m["slope_deg"] + math.degrees(config.margin_sigmas * config.attitude_sigma_rad))

@@ -1,3 +1,4 @@
+import dataclasses
 import math
 
 import numpy as np
@@ -30,7 +31,10 @@ def test_flat_ground_is_landable_at_the_nominal_centre(footprint):
     assert a.metrics["slope_deg"] < 1.0 and a.metrics["coverage"] == pytest.approx(1.0)
     # Above 1 by the noise: the steps and heights a noisy pad reads, belly and rotor heights judged a few
     # standard errors on the unsafe side.
-    assert 1.0 <= a.landing_cost < 1.75 and a.confidence > 0.8
+    assert 1.0 <= a.landing_cost < 2.1 and a.confidence > 0.8  # six checks now, the drop-off check added
+    limits = a.metrics["limits"]
+    assert all(a.metrics[k] < 0.5 * limits[k] for k in ("max_step_m", "max_drop_m", "max_belly_height_m",
+                                                         "max_rotor_height_m", "roughness_m"))
 
 
 @pytest.mark.parametrize("slope_deg, landable", [(5.0, True), (9.0, True), (12.0, False), (25.0, False)])
@@ -100,7 +104,8 @@ def test_a_ledge_just_over_the_step_limit_is_not_fitted_as_a_ramp(footprint, hei
     # the edge (residuals within +-2.7 cm) above either level, and the site passes as a gentle ramp.
     m = surface_map(lambda x, y: np.where(x > 0.0, height_m, 0.0), noise_m=0.02, density=1500)
     wide_scale = assess_site(m, (3.0, -2.0), footprint, AssessConfig(inlier_scale_m=0.015))
-    assert wide_scale.landable and wide_scale.metrics["slope_deg"] > 3.0
+    # (Its verdict is no longer landable: the upper envelope reads the ledge's top edge over the ramp.)
+    assert wide_scale.metrics["slope_deg"] > 3.0
     a = assess_site(m, (3.0, -2.0), footprint)
     assert a.metrics["slope_deg"] < 1.0
     assert not a.landable and "foot" in a.reason
@@ -123,12 +128,13 @@ def test_a_drop_hidden_in_a_lidar_shadow_is_not_taken_for_flat(footprint):
 
 
 def test_sparsely_seen_cells_beside_an_edge_hide_no_drop_from_two_cells_away(footprint):
-    # Platform 0.2 m high for x < 0.35. In the strip 0.2 < x < 0.3 under the feet ring each
+    # Platform 6 cm high for x < 0.35 (a step under a foot, within the drop allowed under the rotors).
+    # In the strip 0.2 < x < 0.3 under the feet ring each
     # cell got a single return, too few for a height: such a cell is bounded by its direct
     # neighbours (all on the platform), not by the ground two cells off beyond the edge.
     # With no return at all the strip may be a shadow hiding that drop.
     def platform(x, y):
-        return np.where(x < 0.35, 0.2, 0.0)
+        return np.where(x < 0.35, 0.06, 0.0)
 
     def strip(x, y):
         return (x > 0.2) & (x < 0.3)
@@ -141,7 +147,7 @@ def test_sparsely_seen_cells_beside_an_edge_hide_no_drop_from_two_cells_away(foo
     gx, gy = np.meshgrid(c, c)
     one_each = strip(gx, gy).ravel()
     m.add_points(np.column_stack([gx.ravel()[one_each] + 3.0, gy.ravel()[one_each] - 2.0,
-                                  np.full(one_each.sum(), 0.2)]))
+                                  np.full(one_each.sum(), 0.06)]))
     a = assess_site(m, (3.0, -2.0), footprint, config)
     assert a.landable, a.reason
     assert a.metrics["max_step_m"] < 0.02 and a.metrics["coverage"] < 0.9
@@ -263,3 +269,49 @@ def test_the_positional_margin_grows_with_the_reported_uncertainty_from_the_foot
         math.hypot(0.05, 1.5 * math.hypot(0.002 * ranged.mean_range_m, 0.03)))
     a = assess_site(m, (3.0, -2.0), footprint, config)
     assert a.landable and a.metrics["margin_m"] == pytest.approx(math.hypot(0.05, 0.045))
+
+
+def test_small_rubble_is_read_on_its_upper_envelope_not_its_cell_mean(footprint):
+    """Issue 25: 6 cm rubble whose cell means read 3.4 cm against the 4 cm step limit was landed on.
+    A ring of 6 cm ridges, each a wedge 5 cm wide under the feet: a cell mean reads about half of it; the
+    cell's highest return, less what 1 cm of range noise alone puts above a surface, reads over 4 cm."""
+    def ridges(x, y):
+        r = np.hypot(x, y)
+        ring = (r > 0.16) & (r < 0.30)
+        u = np.mod(np.degrees(np.arctan2(y, x)), 20.0) / 20.0 * 2.0 * np.pi * r  # arc length within a sector
+        return np.where(ring, np.maximum(0.0, 0.06 * (1.0 - np.abs(u - 0.05) / 0.025)), 0.0)
+
+    m = surface_map(ridges, noise_m=0.01, density=4000)
+    mean_only = np.nanmax(np.where(np.isfinite(m.mean), m.mean - 0.0, np.nan)[m.count >= 3])
+    assert mean_only < 0.045  # what the cell means alone see
+    a = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not a.landable and "foot" in a.reason and a.metrics["max_step_m"] > 0.04, a.reason
+    # The same map without the ridges is landable: the envelope is not the noise.
+    assert assess_site(surface_map(lambda x, y: 0.0 * x, noise_m=0.01, density=4000), (3.0, -2.0), footprint,
+                       AssessConfig(shift_radius_m=0.0)).landable
+
+
+def test_a_pedestal_barely_larger_than_the_airframe_is_not_landable(footprint):
+    """Issue 25: a 28 cm block whose flat top was a little larger than the feet ring was landed on: the
+    footprint's rotors reached over its edge. A top wide enough for the whole footprint is landable."""
+    for half_m, landable in ((0.30, False), (0.65, True)):
+        m = surface_map(lambda x, y: np.where((np.abs(x) < half_m) & (np.abs(y) < half_m), 0.28, 0.0))
+        a = assess_site(m, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+        assert a.landable == landable, (half_m, a.reason)
+        if not landable:
+            assert "drop under the footprint" in a.reason or "foot" in a.reason
+
+
+def test_a_landable_spot_below_the_stated_confidence_is_undecidable_never_landable(footprint):
+    """A 9.7 deg plane passes the 10 deg limit by 3 %: confidence 0.53 at full coverage, under
+    min_confidence; the site is undecidable (the mission sweeps again, then counts it bad). Stated lower,
+    the same spot is landable; a gentler plane is landable as it is."""
+    m = surface_map(lambda x, y: math.tan(math.radians(9.7)) * x, noise_m=0.002)
+    config = AssessConfig(shift_radius_m=0.0)
+    a = assess_site(m, (3.0, -2.0), footprint, config)
+    assert not a.landable and a.undecidable and a.reason.startswith("confidence"), a.reason
+    assert 0.5 <= a.confidence < config.min_confidence
+    b = assess_site(m, (3.0, -2.0), footprint, dataclasses.replace(config, min_confidence=0.5))
+    assert b.landable and not b.undecidable and b.confidence == pytest.approx(a.confidence)
+    gentle = surface_map(lambda x, y: math.tan(math.radians(8.0)) * x, noise_m=0.002)
+    assert assess_site(gentle, (3.0, -2.0), footprint, config).landable
