@@ -471,13 +471,16 @@ def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprin
 
 def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footprint,
                           config: AssessConfig = AssessConfig()) -> bool:
-    """Not landable for the bare airframe, its limit usage at least 1 + `INDETERMINATE_USAGE`, and no spot
-    even 2 cm beyond the shift circle: bad by more than noise or a touchdown error can decide."""
+    """Not landable by the assessor's own rules (`perception.landable`) for the bare airframe, its limit
+    usage at least 1 + `INDETERMINATE_USAGE`, and no spot even the footprint's touchdown allowance
+    (`footprint.margin_m`, at least 2 cm) beyond the shift circle: bad by more than noise, a touchdown
+    error or the map's offset can decide, so no sweep may find a landable spot there with margin."""
     import dataclasses
 
     bare = dataclasses.replace(footprint, margin_m=0.0)
     label = ground_truth_label(features, center_xy, ground_z, bare, config)
     if label.landable or label.limit_usage < 1.0 + INDETERMINATE_USAGE:
         return False
-    wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + INDETERMINATE_SHIFT_M)
+    beyond = max(INDETERMINATE_SHIFT_M, footprint.margin_m)
+    wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + beyond)
     return not ground_truth_label(features, center_xy, ground_z, bare, wider).landable

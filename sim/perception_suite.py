@@ -47,10 +47,18 @@ MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "quadrotor.xml"
 VEHICLE_ROOT = "quadrotor"
 
 # Case mix of the suite (fractions of the total), in generation order.
+# The draws cover what scenarios accept (sim/scenario.py, sim/world.py): rubble 2-100 cm (log-uniform, so
+# the small rubble users write is well represented), slopes up to 60 deg, the declared-blocked contents
+# ("blocked": a parked quadrotor, the 60 x 40 x 40 cm crate, four 25 cm rocks), a block standing on the
+# ground barely larger than the airframe ("pedestal"), on flat ground or in hills (a hillside rising beyond
+# the levelled pad), with structures (a tree trunk, a building) near the pad.
 CATEGORIES = (
-    ("flat", 0.08), ("slope", 0.16), ("crate", 0.14), ("rocks", 0.14), ("shifted", 0.06),
-    ("parked_quadrotor", 0.06), ("ledge", 0.09), ("rubble", 0.12), ("occluded", 0.15),
+    ("flat", 0.07), ("slope", 0.14), ("crate", 0.12), ("rocks", 0.12), ("shifted", 0.05),
+    ("parked_quadrotor", 0.05), ("ledge", 0.09), ("rubble", 0.16), ("occluded", 0.12), ("pedestal", 0.04),
+    ("blocked", 0.04),
 )
+STRUCTURE_PROBABILITY = 0.3  # a tree trunk or a building 1.5-3 m from the centre
+HILL_PROBABILITY = 0.3       # a hillside beyond the levelled pad
 CRITICAL_OBSTACLE_M = 0.15
 CRITICAL_SLOPE_DEG = 15.0
 MIN_CORRECT_FRACTION = 0.98
@@ -123,6 +131,7 @@ class CaseResult:
     indeterminate: bool = False
     touchdown: "Touchdown | None" = None  # the physical landing, for every landable verdict
     indeterminate_2cm: bool = False       # the previous band (a 2 cm shift), for comparison
+    confidence: float = 1.0               # the assessment's
 
     @property
     def unsafe_touchdown(self) -> bool:
@@ -249,7 +258,8 @@ def _draw_case(category: str, index: int, rng) -> SuiteCase:
     altitude = float(rng.uniform(4.0, 8.0))
     yaw_rate = math.radians(90.0)
     if category == "slope":
-        p = {"slope_deg": float(rng.uniform(0.0, 30.0)), "direction_rad": angle}
+        steep = rng.uniform() < 0.25  # scenarios accept ramps up to 60 deg
+        p = {"slope_deg": float(rng.uniform(30.0, 60.0) if steep else rng.uniform(0.0, 30.0)), "direction_rad": angle}
     elif category == "crate":
         p = {"height_m": _uniform(rng, 0.03, 0.5), "size_m": tuple(rng.uniform(0.15, 0.45, 2)),
              "offset_xy": tuple(rng.uniform(-0.05, 0.05, 2))}
@@ -267,7 +277,14 @@ def _draw_case(category: str, index: int, rng) -> SuiteCase:
         p = {"height_m": _uniform(rng, 0.03, 0.5), "edge_offset_m": float(rng.uniform(-0.3, 0.3)),
              "direction_rad": angle}
     elif category == "rubble":
-        p = {"height_m": _uniform(rng, 0.08, 0.3)}
+        p = {"height_m": float(math.exp(rng.uniform(math.log(0.02), math.log(1.0))))}
+    elif category == "pedestal":
+        # The top of a block standing on the ground, from a little smaller to a little larger than the
+        # footprint (its rotor disc is 0.70 m across): landable only when the whole footprint fits on it.
+        p = {"height_m": _uniform(rng, 0.1, 0.5), "size_m": tuple(rng.uniform(0.5, 1.2, 2)),
+             "offset_xy": tuple(rng.uniform(-0.1, 0.1, 2))}
+    elif category == "blocked":
+        p = {"obstacle": ("parked_quadrotor", "crate", "rocks")[int(rng.integers(0, 3))]}
     elif category == "occluded":
         # A wall between the hovering sensor and the site; its shadow ends `shadow_end_m` from
         # the site centre, hiding part of the area the touchdown may shift over.
@@ -281,6 +298,13 @@ def _draw_case(category: str, index: int, rng) -> SuiteCase:
             p["rock_height_m"] = _uniform(rng, 0.03, 0.4)
         offset = np.array([(wall + back) * math.cos(angle), (wall + back) * math.sin(angle)])
         yaw_rate = math.radians(45.0)  # the site is off nadir: sweep slower for the same density
+    if category not in ("occluded", "shifted") and rng.uniform() < STRUCTURE_PROBABILITY:
+        p["structure"] = {"kind": "tree" if rng.uniform() < 0.5 else "building",
+                          "distance_m": float(rng.uniform(1.5, 3.0)), "direction_rad": float(rng.uniform(0, 2 * math.pi)),
+                          "height_m": float(rng.uniform(3.0, 8.0))}
+    if category != "slope" and rng.uniform() < HILL_PROBABILITY:
+        p["hill"] = {"slope_deg": float(rng.uniform(5.0, 20.0)), "start_m": float(rng.uniform(1.2, 1.6)),
+                     "direction_rad": float(rng.uniform(0, 2 * math.pi))}
     noise = float(rng.uniform(0.0, 0.03))
     pose_error = {"position_bias_m": float(rng.uniform(0.0, 0.05)),
                   "attitude_bias_rad": float(math.radians(rng.uniform(0.0, 0.3))),
@@ -312,7 +336,7 @@ def build_world(case: SuiteCase, vehicle_xml: str):
     if case.category == "slope":
         features.append(obstacles.add_slope_patch(spec, c, z, rng, slope_deg=p["slope_deg"],
                                                   direction_rad=p["direction_rad"]))
-    elif case.category in ("crate", "shifted"):
+    elif case.category in ("crate", "shifted", "pedestal"):
         features.append(obstacles.add_crate(spec, c, z, rng, size_m=p["size_m"], height_m=p["height_m"],
                                             offset_xy=p["offset_xy"]))
     elif case.category == "rocks":
@@ -325,14 +349,66 @@ def build_world(case: SuiteCase, vehicle_xml: str):
                                             edge_offset_m=p["edge_offset_m"], direction_rad=p["direction_rad"]))
     elif case.category == "rubble":
         features.append(obstacles.add_rubble(spec, c, z, rng, height_m=p["height_m"]))
+    elif case.category == "blocked":
+        # As sim/world.py builds a declared-blocked site.
+        from sim.world import _BLOCKED_PARAMS
+
+        builder = {"parked_quadrotor": obstacles.add_parked_quadrotor, "crate": obstacles.add_crate,
+                   "rocks": obstacles.add_rocks}[p["obstacle"]]
+        features.append(builder(spec, c, z, rng, **_BLOCKED_PARAMS[p["obstacle"]]))
     elif case.category == "occluded":
         features.append(obstacles.add_wall(spec, c, z, rng, distance_m=p["wall_distance_m"],
                                            height_m=p["wall_height_m"], direction_rad=p["direction_rad"]))
         if "rock_height_m" in p:
             features.append(obstacles.add_rocks(spec, c, z, rng, height_m=p["rock_height_m"], spread_m=0.1))
+    if "structure" in p:
+        features.append(_add_structure(spec, c, z, p["structure"]))
+    if "hill" in p:
+        _add_hillside(spec, c, z, p["hill"])
     spec.body(VEHICLE_ROOT).pos = [c[0] + case.sensor_offset_xy[0], c[1] + case.sensor_offset_xy[1],
                                    z + case.altitude_m]
     return spec, features
+
+
+def _add_structure(spec, center_xy, ground_z: float, structure: dict):
+    """A tree trunk (a cylinder 0.15-0.4 m in radius) or a building (a box 2 m deep, 2 m wide) near the pad,
+    its near side `distance_m` from the centre: outside every footprint, but it occludes part of the site."""
+    import mujoco
+    import numpy as np
+
+    from sim import obstacles
+
+    u = np.array([math.cos(structure["direction_rad"]), math.sin(structure["direction_rad"])])
+    h = structure["height_m"]
+    if structure["kind"] == "tree":
+        radius = 0.15 + 0.25 * (structure["distance_m"] - 1.5) / 1.5
+        xy = np.asarray(center_xy) + (structure["distance_m"] + radius) * u
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[radius, 0.5 * h, 0],
+                                pos=[xy[0], xy[1], ground_z + 0.5 * h], group=obstacles.OBSTACLE_GROUP)
+        solid = obstacles.VerticalCylinder(np.array([xy[0], xy[1], ground_z + 0.5 * h]), radius, 0.5 * h)
+        return obstacles.Feature("structure", (solid,), params=dict(structure))
+    return obstacles.add_wall(spec, center_xy, ground_z, None, distance_m=structure["distance_m"], height_m=h,
+                              width_m=2.0, thickness_m=2.0, direction_rad=structure["direction_rad"])
+
+
+def _add_hillside(spec, center_xy, ground_z: float, hill: dict) -> None:
+    """A hillside rising at `slope_deg` beyond `start_m` from the centre, as the terrain around a levelled
+    pad in hills: a tilted slab, its low edge at the ground. Beyond every footprint (and plane fit)."""
+    import mujoco
+    import numpy as np
+
+    from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply
+
+    theta, d = math.radians(hill["slope_deg"]), hill["direction_rad"]
+    length, thickness = 3.0, 0.3
+    quat = quat_multiply(quat_from_yaw(d), quat_from_rotvec(np.array([0.0, -theta, 0.0])))
+    u = np.array([math.cos(d), math.sin(d)])
+    mid = np.asarray(center_xy) + (hill["start_m"] + 0.5 * length * math.cos(theta)) * u
+    top_z = ground_z + 0.5 * length * math.sin(theta)
+    normal = np.array([-math.sin(theta) * u[0], -math.sin(theta) * u[1], math.cos(theta)])
+    pos = np.array([mid[0], mid[1], top_z]) - 0.5 * thickness * normal
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * length, 2.0, 0.5 * thickness],
+                            pos=pos, quat=quat, rgba=(0.45, 0.5, 0.35, 1), group=0)
 
 
 def sweep_site(site: SuiteSite, model):
@@ -386,10 +462,17 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
         # The vehicle lands with the estimate that placed the map, so where it really comes down is the
         # chosen point less the estimate's position bias.
         true_xyz = np.asarray(assessment.touchdown_xyz) - sweep.position_bias_m
+        # The estimate's attitude bias placed the map rotated about the sensor: the spot the assessor judged
+        # at the touchdown point lies `map_shift` from where the vehicle comes down. The landing below is at
+        # the true point (the bias's shift of the map included, not corrected away), so the check sees the
+        # terrain the vehicle really meets; the shift is recorded with it.
+        judged = _world_point_of_map_point(np.asarray(assessment.touchdown_xyz), sweep, plan)
+        map_shift = float(np.linalg.norm(true_xyz[:2] - judged[:2]))
         safe = ground_truth_label(site.features, true_xyz[:2], case.ground_z,
                                   dataclasses.replace(footprint, margin_m=0.0),
                                   dataclasses.replace(assess_config, shift_radius_m=0.0)).landable
-        touchdown = land_vehicle(model, true_xyz, plan.yaw_start_rad + plan.yaw_span_rad)
+        touchdown = dataclasses.replace(land_vehicle(model, true_xyz, plan.yaw_start_rad + plan.yaw_span_rad),
+                                        map_shift_m=map_shift)
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")
     return CaseResult(case=case, truth_landable=site.truth.landable, truth_reason=site.truth.reason,
@@ -400,7 +483,7 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
                       rays=len(sweep.scans) * lidar.config.beams, ray_seconds=ray_seconds,
                       bare_ray_seconds=bare, metrics=assessment.metrics,
                       indeterminate=site.indeterminate, touchdown=touchdown,
-                      indeterminate_2cm=site.indeterminate_2cm)
+                      indeterminate_2cm=site.indeterminate_2cm, confidence=assessment.confidence)
 
 
 @dataclass(frozen=True)
@@ -413,9 +496,25 @@ class Touchdown:
     max_tilt_deg: float
     slide_m: float
     error_m: float  # horizontal distance of the settled feet centre from the aimed point
+    # Horizontal distance between where the vehicle comes down and the true place of the map point the
+    # assessor judged there: the attitude bias's shift of the map (the position bias cancels).
+    map_shift_m: float = 0.0
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def _world_point_of_map_point(map_xyz, sweep, plan):
+    """The true world point the sweep's map shows at `map_xyz`: the estimate placed every point at
+    t + b + R (p - t) (t the vehicle's true position, b its position bias, R its attitude bias), so
+    p = t + R^T (map - b - t)."""
+    import numpy as np
+
+    from perception.pose import quat_from_rotvec, quat_to_matrix
+
+    t = np.asarray(plan.position_m, float)
+    rotation = quat_to_matrix(quat_from_rotvec(np.asarray(sweep.attitude_bias_rotvec, float)))
+    return t + rotation.T @ (np.asarray(map_xyz, float) - sweep.position_bias_m - t)
 
 
 def land_vehicle(model, touchdown_xyz, yaw_rad: float) -> Touchdown:
@@ -566,6 +665,7 @@ class SuiteResult:
             "band_2cm": {"shift_m": INDETERMINATE_SHIFT_M, "decided": _decided_entry(decided_2cm),
                          "indeterminate": _indeterminate_entry([c for c in r if c.indeterminate_2cm])},
             "touchdowns": [{"case": c.case.name, **c.touchdown.to_dict()} for c in r if c.touchdown is not None],
+            "map_shift_m": _spread_of([c.touchdown.map_shift_m for c in r if c.touchdown is not None]),
             "clear_cut": clear_cut,
             "margin_band": {
                 "margin_m": self.margin_m,
@@ -592,6 +692,12 @@ class SuiteResult:
                 for m in CEILING_ALLOWANCES_M],
         })
         return summary
+
+
+def _spread_of(values: list[float]) -> dict:
+    import numpy as np
+
+    return {"median": float(np.median(values)) if values else None, "max": max(values, default=None)}
 
 
 def _decided_entry(decided: dict) -> dict:
@@ -642,7 +748,8 @@ def _case_entry(c: CaseResult) -> dict:
             "truth": c.truth_landable,
             "truth_reason": c.truth_reason, "truth_limit_usage": c.truth_limit_usage,
             "position_slack_m": c.position_slack_m,
-            "predicted": c.predicted_landable, "reason": c.reason,
+            "predicted": c.predicted_landable, "reason": c.reason, "confidence": c.confidence,
+            "undecidable": c.undecidable,
             "touchdown_safe": c.touchdown_safe,
             "touchdown": c.touchdown.to_dict() if c.touchdown is not None else None, "params": c.case.params}
 

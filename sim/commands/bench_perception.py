@@ -135,8 +135,11 @@ def _print_tables(s: dict) -> None:
     print(f"indeterminate (either verdict accepted): {_indeterminate(i)}")
     print(f"previous band ({100 * s['band_2cm']['shift_m']:.0f} cm shift), for comparison: decided {_headline(old_d)}; "
           f"indeterminate {_indeterminate(old_i)}")
+    shift = s["map_shift_m"]
     print(f"physical touchdowns (every landable verdict landed in MuJoCo): {len(s['touchdowns'])}, "
-          f"unsafe {s['unsafe_touchdowns']} (geometric check: {s['geometric_unsafe_touchdowns']})")
+          f"unsafe {s['unsafe_touchdowns']} (geometric check: {s['geometric_unsafe_touchdowns']})"
+          + (f"; the attitude bias's shift of the map at the touchdowns: median {100 * shift['median']:.1f} cm, "
+             f"max {100 * shift['max']:.1f} cm (in the landing)" if shift["median"] is not None else ""))
     print(f"result: {'pass' if s['passed'] else 'MISS: ' + '; '.join(s['missed'])}")
     print()
     print(f"clear-cut (outside the {100 * b['margin_m']:.0f} cm margin band): {_headline(k)}")
