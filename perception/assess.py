@@ -49,7 +49,7 @@ HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding 
 REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
 NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter
 REFINE_LEVELS = 2  # margin reductions a grid candidate is tried with to rank it for refinement
-ENVELOPE_SIGMAS = 1.0  # standard deviations of a noisy level cell's highest return taken off it (upper_envelope)
+ENVELOPE_SIGMAS = 1.25  # standard deviations of a noisy level cell's highest return taken off it (upper_envelope)
 
 
 @dataclass(frozen=True)
@@ -78,9 +78,10 @@ class AssessConfig:
     ransac_seed: int = 0
     confident_margin: float = 0.5     # normalised margin to a limit at which confidence saturates
     # Below this confidence a landable spot is undecidable, never landable (docs/perception.md,
-    # "Confidence"): at full coverage a spot must pass every limit by 5 % of it (0.5 is a spot on a limit),
-    # at 80 % coverage by 19 %, at the least coverage decided (0.7) by 29 %.
-    min_confidence: float = 0.55
+    # "Confidence"): the less of the footprint was seen, the wider the margin the seen part must keep to
+    # every limit: none at full coverage (0.5 is a spot on a limit there), 12.5 % of the limit at 80 %
+    # coverage, 21 % at the least coverage decided (0.7).
+    min_confidence: float = 0.5
     peak_spread_k: float = 0.4        # a feet cell's step is raised by this many of its spread in excess of the noise
     # The state estimate's error between the sweep and the touchdown, as standard deviations: an attitude
     # error shifts the map by about the sensor range times it (relative to the position the vehicle then

@@ -303,15 +303,18 @@ def test_a_pedestal_barely_larger_than_the_airframe_is_not_landable(footprint):
 
 
 def test_a_landable_spot_below_the_stated_confidence_is_undecidable_never_landable(footprint):
-    """A 9.7 deg plane passes the 10 deg limit by 3 %: confidence 0.53 at full coverage, under
-    min_confidence; the site is undecidable (the mission sweeps again, then counts it bad). Stated lower,
-    the same spot is landable; a gentler plane is landable as it is."""
-    m = surface_map(lambda x, y: math.tan(math.radians(9.7)) * x, noise_m=0.002)
+    """A 9 deg plane passes the 10 deg limit by 10 %, but a quarter of the footprint was not seen:
+    confidence 0.75 x 0.6 = 0.45, under min_confidence; the site is undecidable (the mission sweeps again,
+    then counts it bad). Stated lower, the same spot is landable; a gentler plane is landable as it is."""
+    def unseen_quarter(x, y):
+        return ~((x > 0.0) & (y > 0.0) & (np.hypot(x, y) < 0.6))
+
+    m = surface_map(lambda x, y: math.tan(math.radians(9.0)) * x, noise_m=0.002, keep=unseen_quarter)
     config = AssessConfig(shift_radius_m=0.0)
     a = assess_site(m, (3.0, -2.0), footprint, config)
     assert not a.landable and a.undecidable and a.reason.startswith("confidence"), a.reason
-    assert 0.5 <= a.confidence < config.min_confidence
-    b = assess_site(m, (3.0, -2.0), footprint, dataclasses.replace(config, min_confidence=0.5))
+    assert 0.7 <= a.metrics["coverage"] < 0.8 and a.confidence < config.min_confidence
+    b = assess_site(m, (3.0, -2.0), footprint, dataclasses.replace(config, min_confidence=0.4))
     assert b.landable and not b.undecidable and b.confidence == pytest.approx(a.confidence)
-    gentle = surface_map(lambda x, y: math.tan(math.radians(8.0)) * x, noise_m=0.002)
+    gentle = surface_map(lambda x, y: math.tan(math.radians(5.0)) * x, noise_m=0.002, keep=unseen_quarter)
     assert assess_site(gentle, (3.0, -2.0), footprint, config).landable
