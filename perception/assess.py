@@ -221,11 +221,9 @@ def _site_cells(elevation_map: ElevationMap, nominal: np.ndarray, reach: float, 
         "x": cx[near], "y": cy[near], "z": mean, "known": known_grid[near], "count": count,
         "peak_excess": _peak_excess(spread_grid[near], count, floor),
         "hole_low": hole_low,
-        # For the one definition of landable (`landable.judge`), per sub-cell (so an edge is placed to a
-        # sub-cell's half diagonal): obstacles read the upper envelope, drops the mean (or, unseen, the
-        # lowest known height around the hole), each on the sub-cell's own returns where it has
-        # min_points_per_cell of them, else on its cell's.
-        **_sub_envelopes(elevation_map, near, known_grid[near], mean, count, hole_low, sub_n, sub_mean,
+        # The columns the one definition of landable (`landable.judge`) reads: obstacles on each cell's
+        # upper envelope, drops on cell and sub-cell means (or, unseen, the hole floor).
+        **_landable_columns(elevation_map, near, known_grid[near], mean, count, hole_low, sub_n, sub_mean,
                          sub_dx, sub_dy, cx[near], cy[near], floor),
         "sub_n": sub_n, "sub_sum": sub[1], "sub_sumsq": sub[2], "z_ref": elevation_map.z_ref,
         "sub_dx": sub_dx, "sub_dy": sub_dy, "sub_reach": float(np.hypot(offsets[0], offsets[0])),
@@ -235,10 +233,11 @@ def _site_cells(elevation_map: ElevationMap, nominal: np.ndarray, reach: float, 
     }
 
 
-def _sub_envelopes(elevation_map: ElevationMap, near: np.ndarray, known: np.ndarray, mean: np.ndarray,
+def _landable_columns(elevation_map: ElevationMap, near: np.ndarray, known: np.ndarray, mean: np.ndarray,
                    count: np.ndarray, hole_low: np.ndarray, sub_n: np.ndarray, sub_mean: np.ndarray,
                    sub_dx: np.ndarray, sub_dy: np.ndarray, x: np.ndarray, y: np.ndarray, floor: float) -> dict:
-    """Columns for `landable.judge` (the compiled checks already judge the means, roughness included):
+    """Columns (x, y, upper, lower, mid) for `landable.judge` (the compiled checks already judge the
+    means, roughness included, so mid is unknown here):
 
     - every known cell's upper envelope, placed at the sub-cell holding its highest return: an obstacle is
       placed to a sub-cell's half diagonal while its height is judged on the cell's returns (a sub-cell's
@@ -254,11 +253,11 @@ def _sub_envelopes(elevation_map: ElevationMap, near: np.ndarray, known: np.ndar
     own = np.isfinite(sub_mean)
     cell_i, sub_j = np.nonzero(own)
     k, nothing = len(x), np.full(len(x) + len(cell_i), np.nan)
-    return {"sub_x": np.concatenate([x + sub_dx[top], x, x[cell_i] + sub_dx[sub_j]]),
-            "sub_y": np.concatenate([y + sub_dy[top], y, y[cell_i] + sub_dy[sub_j]]),
+    return {"col_x": np.concatenate([x + sub_dx[top], x, x[cell_i] + sub_dx[sub_j]]),
+            "col_y": np.concatenate([y + sub_dy[top], y, y[cell_i] + sub_dy[sub_j]]),
             "upper": np.concatenate([envelope, nothing]),
             "lower": np.concatenate([np.full(k, np.nan), np.where(known, mean, hole_low), sub_mean[cell_i, sub_j]]),
-            "sub_cell_mean": np.concatenate([np.full(k, np.nan), nothing])}
+            "mid": np.concatenate([np.full(k, np.nan), nothing])}
 
 
 def _planes(site: dict, centers: np.ndarray, fit_radius: float, footprint: Footprint,
@@ -328,9 +327,9 @@ def with_landable_checks(site: dict, centers: np.ndarray, plane: np.ndarray, foo
     The compiled checks are the feet, belly and rotor checks on cell means refined by sub-cells and value
     margins; the definition reads obstacles on the upper envelope and drops (edges, a pedestal's sides)
     under the whole footprint."""
-    dx, dy = site["sub_x"][None, :] - centers[:, :1], site["sub_y"][None, :] - centers[:, 1:]
+    dx, dy = site["col_x"][None, :] - centers[:, :1], site["col_y"][None, :] - centers[:, 1:]
     level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
-    shared = judge(np.hypot(dx, dy), site["upper"] - level, site["lower"] - level, site["sub_cell_mean"] - level,
+    shared = judge(np.hypot(dx, dy), site["upper"] - level, site["lower"] - level, site["mid"] - level,
                    m["slope_deg"], footprint, landable_limits(footprint, config)).values
     m = dict(m)
     for key in ("max_step_m", "max_belly_height_m", "max_rotor_height_m"):
