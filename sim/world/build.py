@@ -100,11 +100,12 @@ class World:
         Vehicle(self.model, self.data).place(self.data, standing, yaw_rad=math.atan2(goal[1], goal[0]),
                                              motors_hover=False)
 
-    def footprint(self, margin_m: float = 0.05):
-        """The vehicle's landing geometry for the assessor."""
+    def footprint(self, margin_m: float | None = None):
+        """The vehicle's landing geometry for the assessor (margin: the touchdown allowance unless given)."""
+        from perception.landable import TOUCHDOWN_ALLOWANCE_M
         from sim.world.contents import vehicle_footprint
 
-        return vehicle_footprint(self.model, margin_m=margin_m)
+        return vehicle_footprint(self.model, margin_m=TOUCHDOWN_ALLOWANCE_M if margin_m is None else margin_m)
 
     def model_bytes(self) -> bytes:
         buf = np.zeros(mujoco.mj_sizeModel(self.model), dtype=np.uint8)
@@ -280,7 +281,7 @@ MAX_TRUTH_DRAWS = 20
 def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
     """Obstacles per each site's truth, each site with its own seeded generator.
 
-    A declared bad site must be decisively bad (`obstacles.decisively_unlandable`): random placement
+    A declared bad site must be decisively bad (`contents.decisively_unlandable`): random placement
     can leave a landable spot (a gap in the rubble), and rubble or a slope just over a limit is
     decided by a few mm of noise, so the vehicle would land on a "rough" site about as often as not.
     Each draw is checked with the geometric truth label of `sim/world/contents.py` and redrawn (next seed

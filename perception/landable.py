@@ -1,0 +1,140 @@
+"""What "landable" means: the footprint, its zones and the checks, in one place.
+
+The truth label (the simulation side, on the exact geometry sampled onto a
+raster) and the assessor (on the measured map) both judge a touchdown point
+with `judge`, so the two can differ only by measurement error, which the
+assessor's margins cover. This module knows nothing of lidar, maps or truth.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from perception.config import require_range
+
+# The touchdown position error allowance the footprint keeps (its margin). Not a free constant: it is
+# sized from the mission's measured touchdown error (docs/perception.md, "The touchdown allowance"): the
+# regression missions come down 0.02-0.14 mm off in calm air, 1.2 cm with sensor noise
+# (paper_blocked_first) and 5.5 cm in 4 m/s wind with 1.5 m/s gusts (windy_crate), so 5 cm was short;
+# 6 cm is the gust error rounded up to the cm. tests/integration/test_touchdown_allowance.py fails when
+# a regression mission's error exceeds it.
+TOUCHDOWN_ALLOWANCE_M = 0.06
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """The vehicle's landing geometry, all heights above the plane through the feet bottoms.
+
+    Built by the simulation side from the vehicle model (its feet and the
+    lowest parts of the airframe); perception only sees these numbers.
+    """
+
+    feet_radius_m: float          # horizontal distance of the foot centres from the vehicle axis
+    foot_radius_m: float          # contact radius of one foot
+    belly_clearance_m: float      # lowest airframe part inside the feet ring
+    rotor_radius_m: float         # outermost airframe extent (rotor tips)
+    rotor_clearance_m: float      # lowest airframe part outside the feet ring
+    margin_m: float = TOUCHDOWN_ALLOWANCE_M  # touchdown position error allowance, added to the radii
+
+    def __post_init__(self) -> None:
+        require_range("footprint.feet_radius_m", self.feet_radius_m, 0.0, 10.0, lo_open=True)
+        require_range("footprint.foot_radius_m", self.foot_radius_m, 0.0, self.feet_radius_m)
+        require_range("footprint.belly_clearance_m", self.belly_clearance_m, 0.0, 10.0, lo_open=True)
+        require_range("footprint.rotor_radius_m", self.rotor_radius_m, self.feet_radius_m, 20.0)
+        require_range("footprint.rotor_clearance_m", self.rotor_clearance_m, 0.0, 10.0, lo_open=True)
+        require_range("footprint.margin_m", self.margin_m, 0.0, 5.0)
+
+    @property
+    def belly_radius_m(self) -> float:
+        return max(0.0, self.feet_radius_m - self.foot_radius_m - self.margin_m)
+
+    @property
+    def feet_outer_radius_m(self) -> float:
+        return self.feet_radius_m + self.foot_radius_m + self.margin_m
+
+    @property
+    def radius_m(self) -> float:
+        """Outer radius of everything checked."""
+        return max(self.rotor_radius_m + self.margin_m, self.feet_outer_radius_m)
+
+
+# The checks, in the order a reason names the first one broken (an obstacle also makes a site rough).
+CHECKS = ("slope_deg", "max_step_m", "max_drop_m", "max_belly_height_m", "max_rotor_height_m", "roughness_m")
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Each check's limit, in the units of its value (deg for the slope, m for the rest)."""
+
+    slope_deg: float
+    max_step_m: float          # |height| under a foot
+    max_drop_m: float          # depth below the plane anywhere under the footprint: an edge, a pedestal's side
+    max_belly_height_m: float  # height under the belly
+    max_rotor_height_m: float  # height under the rotors
+    roughness_m: float         # RMS height under belly and feet
+
+    @classmethod
+    def of(cls, footprint: Footprint, *, max_slope_deg: float, max_foot_step_m: float, max_drop_m: float,
+           clearance_margin_m: float, max_roughness_m: float) -> "Limits":
+        return cls(max_slope_deg, max_foot_step_m, max_drop_m, footprint.belly_clearance_m - clearance_margin_m,
+                   footprint.rotor_clearance_m - clearance_margin_m, max_roughness_m)
+
+    def as_dict(self) -> dict[str, float]:
+        return {k: getattr(self, k) for k in CHECKS}
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """Per touchdown point: each check's value, its fraction of the limit, the worst one, the verdict."""
+
+    values: dict
+    usage: dict
+    worst_usage: np.ndarray
+    landable: np.ndarray
+
+
+def judge(r_m, upper_m, lower_m, mid_m, slope_deg, footprint: Footprint, limits: Limits,
+          slope_allowance_deg: float = 0.0) -> Judgement:
+    """Judge touchdown points (rows) from the surface around each (columns: cells or raster samples).
+
+    `r_m` is each column's horizontal distance from its row's touchdown point ((rows, cols) or (cols,));
+    `upper_m`, `lower_m` and `mid_m` are heights above the row's standing plane (NaN: unknown, judged by
+    nothing here; coverage is the caller's): the highest the surface may reach there (obstacles), the
+    lowest (drops) and its best estimate (roughness). On exact geometry the three are the same surface.
+    `slope_deg` is each plane's slope; `slope_allowance_deg` is added to it before it is judged (an
+    attitude error tilts a measured map).
+
+    - feet (belly radius <= r <= feet outer radius): max(upper, -lower) <= max_step_m;
+    - belly (r < belly radius) and rotors (feet outer radius < r <= footprint radius): upper <= their limit;
+    - drop-offs and pedestals: -lower <= max_drop_m over the whole footprint: a footprint partly over an
+      edge, or on a top barely larger than the airframe with the ground far below its rim, is not landable;
+    - roughness: RMS of mid over belly and feet <= roughness_m; slope <= slope_deg.
+    """
+    r = np.asarray(r_m, float)
+    upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
+    belly = r < footprint.belly_radius_m
+    feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
+    disc = r <= footprint.radius_m
+    rotor = disc & ~belly & ~feet
+
+    def zone_max(values, mask):
+        out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
+        return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
+
+    support = (belly | feet) & np.isfinite(mid)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rough = np.sqrt(np.sum(np.where(support, mid * mid, 0.0), axis=-1) / np.sum(support, axis=-1))
+    values = {
+        "slope_deg": np.asarray(slope_deg, float) * np.ones(upper.shape[:-1]),
+        "max_step_m": np.maximum(zone_max(upper, feet), zone_max(-lower, feet)),
+        "max_drop_m": np.maximum(zone_max(-lower, disc), 0.0),
+        "max_belly_height_m": zone_max(upper, belly),
+        "max_rotor_height_m": zone_max(upper, rotor),
+        "roughness_m": np.where(np.isfinite(rough), rough, 0.0),
+    }
+    judged = dict(values, slope_deg=values["slope_deg"] + slope_allowance_deg)
+    lim = limits.as_dict()
+    usage = {k: judged[k] / lim[k] if lim[k] > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k in CHECKS}
+    worst = np.max(np.stack([usage[k] for k in CHECKS]), axis=0)
+    return Judgement(values, usage, worst, worst <= 1.0)
