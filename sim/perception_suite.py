@@ -201,8 +201,7 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
 
     rng = np.random.default_rng(seed)
     airframe = dataclasses.replace(footprint, margin_m=0.0)
-    shares = [max(1, round(f * count)) for _, f in CATEGORIES]
-    shares[0] += count - sum(shares)
+    shares = _shares(count)
     sites = []
     for (category, _), n in zip(CATEGORIES, shares):
         for index in range(n):
@@ -224,6 +223,18 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
             sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin, slack, shifted,
                                    footprint.margin_m, shifted_allowance))
     return sites
+
+
+def _shares(count: int) -> list[int]:
+    """Sites per category: CATEGORIES' fractions of `count` by largest remainder (ties in category order),
+    so they add up to `count` however small (at 220: 16 flat, 31 slopes, ... as before the last categories
+    were added, flat taking the remainder)."""
+    exact = [f * count for _, f in CATEGORIES]
+    shares = [math.floor(e) for e in exact]
+    order = sorted(range(len(exact)), key=lambda i: (-(exact[i] - shares[i]), i))
+    for i in order[:count - sum(shares)]:
+        shares[i] += 1
+    return shares
 
 
 def _position_slack(features, case: SuiteCase, airframe, config) -> float:
