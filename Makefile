@@ -13,7 +13,7 @@ $(BIN)/landsite: pyproject.toml $(LOCK)
 	$(BIN)/pip install -q --require-hashes --no-deps -r $(LOCK)
 	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
 	$(BIN)/pip check
-	# Compile the numba kernels now (about 3 min of CPU once, cached beside the sources), not inside a run.
+	# Compile the numba kernels now (about 2.5 min of CPU once, cached beside the sources), not inside a run.
 	$(BIN)/python -m sim.mission.warmup
 	touch $@
 
