@@ -217,10 +217,10 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
         if not getattr(exc, "input_error", False):
             raise
         # A bad value given with --set is not the file's fault: name the option the user typed.
-        raise _blame_set_option(exc, str(path), original, raw, overrides or {}) from None
+        raise _blame_set_option(exc, str(path), path.parent, original, raw, overrides or {}) from None
 
 
-def _blame_set_option(exc: Exception, source: str, original: dict, raw: dict,
+def _blame_set_option(exc: Exception, source: str, base_dir: Path, original: dict, raw: dict,
                       overrides: dict[str, str]) -> Exception:
     """`exc` reworded to start with `--set KEY=VALUE` when an override causes it: the message names the key
     it is about, or (an unknown key, a misspelt gain) the file alone parses and that override alone fails."""
@@ -229,14 +229,14 @@ def _blame_set_option(exc: Exception, source: str, original: dict, raw: dict,
     if named is not None or not overrides:
         return named or exc
     try:
-        parse_scenario(original, source=source)
+        parse_scenario(original, source=source, base_dir=base_dir)
     except Exception:  # noqa: BLE001 - the file fails on its own: its fault, as reported
         return exc
     for key, text in overrides.items():
         alone = copy.deepcopy(original)
         _apply_override(alone, key, text, source)
         try:
-            parse_scenario(alone, source=source)
+            parse_scenario(alone, source=source, base_dir=base_dir)
         except Exception as one:  # noqa: BLE001
             if getattr(one, "input_error", False):
                 detail = str(one)[len(source):].lstrip(" :") if str(one).startswith(source) else str(one)
