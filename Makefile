@@ -43,7 +43,8 @@ test: setup
 # allow, so that a release that breaks the project is seen on purpose (not in CI).
 # It prints every version, with the locked one where it differs, compiles the kernels (as
 # setup does: the tests time subprocess runs that would otherwise compile them) and runs the
-# whole suite; the environment (.latest-venv, with its own numba cache) is kept after a failure.
+# whole suite; the environment (.latest-venv, with its own numba cache, an absolute path since
+# those subprocesses run in other folders) is kept after a failure.
 test-latest:
 	rm -rf .latest-venv
 	$(PYTHON) -m venv .latest-venv
@@ -51,8 +52,8 @@ test-latest:
 	.latest-venv/bin/pip install -q --upgrade --upgrade-strategy eager -e '.[test]'
 	.latest-venv/bin/pip check
 	@.latest-venv/bin/pip list --format=freeze --exclude-editable | $(PYTHON) -c "$$LATEST_VS_LOCK"
-	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m sim.mission.warmup
-	NUMBA_CACHE_DIR=.latest-venv/numba-cache .latest-venv/bin/python -m pytest -q
+	NUMBA_CACHE_DIR=$(CURDIR)/.latest-venv/numba-cache .latest-venv/bin/python -m sim.mission.warmup
+	NUMBA_CACHE_DIR=$(CURDIR)/.latest-venv/numba-cache .latest-venv/bin/python -m pytest -q
 	rm -rf .latest-venv
 
 # Regenerate the lock from pyproject.toml's ranges (Python 3.11, Linux x86_64). Pins that
