@@ -149,6 +149,24 @@ def _basis(l0, l1, l2):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
+def _plane_hit(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l2):
+    """The ray's distance to the plane of a triangle it was found inside, as ray_triangle forms it, and
+    the normal (v0 - v2) x (v1 - v2), not normalised; -1 when the plane is edge-on or behind."""
+    e00, e01, e02 = v00 - v20, v01 - v21, v02 - v22
+    e10, e11, e12 = v10 - v20, v11 - v21, v12 - v22
+    n0 = e01 * e12 - e02 * e11
+    n1 = e02 * e10 - e00 * e12
+    n2 = e00 * e11 - e01 * e10
+    denom = l0 * n0 + l1 * n1 + l2 * n2
+    if abs(denom) < MINVAL:
+        return -1.0, 0.0, 0.0, 0.0
+    num = -((p0 - v20) * n0 + (p1 - v21) * n1 + (p2 - v22) * n2)
+    if num != 0 and (num < 0) != (denom < 0):
+        return -1.0, 0.0, 0.0, 0.0  # behind the ray's point
+    return num / denom, n0, n1, n2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
 def _triangle(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l2,
               b00, b01, b02, b10, b11, b12):
     """ray_triangle: (distance or -1, normal (v0 - v2) x (v1 - v2) NOT normalised: the caller
@@ -179,18 +197,7 @@ def _triangle(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l
     t1 = u1 / det
     if t0 < 0 or t1 < 0 or t0 + t1 > 1:
         return -1.0, 0.0, 0.0, 0.0
-    e00, e01, e02 = v00 - v20, v01 - v21, v02 - v22
-    e10, e11, e12 = v10 - v20, v11 - v21, v12 - v22
-    n0 = e01 * e12 - e02 * e11
-    n1 = e02 * e10 - e00 * e12
-    n2 = e00 * e11 - e01 * e10
-    denom = l0 * n0 + l1 * n1 + l2 * n2
-    if abs(denom) < MINVAL:
-        return -1.0, 0.0, 0.0, 0.0
-    num = -((p0 - v20) * n0 + (p1 - v21) * n1 + (p2 - v22) * n2)
-    if num != 0 and (num < 0) != (denom < 0):
-        return -1.0, 0.0, 0.0, 0.0  # behind the ray's point
-    return num / denom, n0, n1, n2
+    return _plane_hit(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l2)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -200,8 +207,8 @@ def _hfield_triangle(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0
     signs of the three edge functions of the vertices projected on the plane normal to
     the ray, and an edge two triangles share gives the same product difference in both,
     negated, so a ray on a shared edge is taken by one triangle (by both when exactly
-    on it) and never slips between them, as MuJoCo 4.2's `mj_rayHfield` does. The
-    barycentric test `_triangle` ports (MuJoCo 4.1) rounds both away on such a ray."""
+    on it) and never slips between them. The barycentric test `_triangle` ports
+    (MuJoCo 4.1 and 4.2) can round both away on such a ray."""
     q00 = b00 * (v00 - p0) + b01 * (v01 - p1) + b02 * (v02 - p2)
     q01 = b10 * (v00 - p0) + b11 * (v01 - p1) + b12 * (v02 - p2)
     q10 = b00 * (v10 - p0) + b01 * (v11 - p1) + b02 * (v12 - p2)
@@ -215,18 +222,7 @@ def _hfield_triangle(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0
         return -1.0, 0.0, 0.0, 0.0
     if e0 == 0 and e1 == 0 and e2 == 0:
         return -1.0, 0.0, 0.0, 0.0   # the triangle seen edge-on
-    e00, e01, e02 = v00 - v20, v01 - v21, v02 - v22
-    e10, e11, e12 = v10 - v20, v11 - v21, v12 - v22
-    n0 = e01 * e12 - e02 * e11
-    n1 = e02 * e10 - e00 * e12
-    n2 = e00 * e11 - e01 * e10
-    denom = l0 * n0 + l1 * n1 + l2 * n2
-    if abs(denom) < MINVAL:
-        return -1.0, 0.0, 0.0, 0.0
-    num = -((p0 - v20) * n0 + (p1 - v21) * n1 + (p2 - v22) * n2)
-    if num != 0 and (num < 0) != (denom < 0):
-        return -1.0, 0.0, 0.0, 0.0  # behind the ray's point
-    return num / denom, n0, n1, n2
+    return _plane_hit(v00, v01, v02, v10, v11, v12, v20, v21, v22, p0, p1, p2, l0, l1, l2)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
