@@ -123,7 +123,7 @@ def plan_routes(scenario: Scenario, prior_map: MapGeometry | None = None) -> Rou
     points = np.array([base] + [hover_point(scenario, terrain, s.xy) for s in scenario.sites])
     keep_m = trajectory_clearance_m(scenario)
     cell_m = w.path_cell_m or (INDOOR_CELL_M if w.ceiling_m is not None else OUTDOOR_CELL_M)
-    space = flight_space(prior_map, cell_m, m.cruise_height_m, keep_m + PATH_MARGIN_M)
+    space = flight_space(prior_map, cell_m, m.cruise_height_m, keep_m + PATH_MARGIN_M, m.max_altitude_m)
     _check_heights(scenario, terrain, points, space.top_m)
     # The cruise floor over each location, a little above the grid's own floor
     # (interpolated between cell centres on hills).
@@ -142,7 +142,7 @@ def plan_routes(scenario: Scenario, prior_map: MapGeometry | None = None) -> Rou
             if space.cell_m <= FINEST_CELL_M:
                 raise ScenarioError(f"{scenario.source}: structures: {exc} (on {space.cell_m:g} m cells)") from None
             space = flight_space(prior_map, max(FINEST_CELL_M, 0.5 * space.cell_m), m.cruise_height_m,
-                                 keep_m + PATH_MARGIN_M)
+                                 keep_m + PATH_MARGIN_M, m.max_altitude_m)
     limits = path_limits(scenario)
     routes = {}
     for a in range(len(names)):
@@ -168,17 +168,27 @@ def _dedupe(waypoints: np.ndarray) -> np.ndarray:
 
 
 def _check_heights(scenario: Scenario, terrain: Terrain, points: np.ndarray, top_m: float) -> None:
-    """Under a ceiling, the hover points and the cruise floor must leave room for the vehicle."""
-    if scenario.world.ceiling_m is None:
+    """Under a ceiling or an airspace limit, the hover points and the cruise floor must leave room for the vehicle."""
+    max_alt = scenario.mission.max_altitude_m
+    if scenario.world.ceiling_m is None and max_alt is None:
         return
-    limit = f"the ceiling's limit {top_m:.2f} m (world.ceiling_m less the vehicle radius and mission.clearance_m)"
+    if max_alt is not None and (scenario.world.ceiling_m is None or max_alt < scenario.world.ceiling_m
+                                - trajectory_clearance_m(scenario) - PATH_MARGIN_M):
+        limit = f"the airspace's top mission.max_altitude_m = {max_alt:g} m"
+        key = "mission.max_altitude_m"
+    else:
+        limit = f"the ceiling's limit {top_m:.2f} m (world.ceiling_m less the vehicle radius and mission.clearance_m)"
+        key = None
     if points[1:, 2].max() > top_m:
-        raise ScenarioError(f"{scenario.source}: mission.scan_height_m: hover points reach "
+        raise ScenarioError(f"{scenario.source}: {key or 'mission.scan_height_m'}: hover points reach "
                             f"{points[1:, 2].max():.2f} m, above {limit}")
-    floor = float(terrain.heights_m.max()) + scenario.mission.cruise_height_m
+    # Under a ceiling the whole cruise floor must fit; under an airspace limit only the floor over the
+    # locations (a hill that reaches past the limit is flown around).
+    ground = terrain.heights_m.max() if key is None else terrain.heights_at(points[:, :2]).max()
+    floor = float(ground) + scenario.mission.cruise_height_m
     if floor > top_m:
-        raise ScenarioError(f"{scenario.source}: mission.cruise_height_m: the cruise floor reaches {floor:.2f} m, "
-                            f"above {limit}")
+        raise ScenarioError(f"{scenario.source}: {key or 'mission.cruise_height_m'}: the cruise floor reaches "
+                            f"{floor:.2f} m, above {limit}")
 
 
 def _check_column(scenario: Scenario, prior_map: MapGeometry, name: str, point: np.ndarray, entry: np.ndarray,

@@ -5,10 +5,11 @@ Two maps are made of it, and each has its own name:
 - the world geometry (`build_world_geometry`, `World.geometry`): exactly what
   the world builder composes and MuJoCo simulates;
 - the prior map (`build_prior_map`): what the vehicle and the planner know
-  beforehand; flight routes and the rover's drives are planned on it. Every
-  structure of a scenario is on it today, so it is the world geometry itself;
-  a prior map that lacks structures or still shows torn-down ones is where
-  they will part (CONTRACTS.md section 11).
+  beforehand; flight routes and the rover's drives are planned on it. It holds
+  the structures with `in_prior` (the world holds those with `in_world`), so a
+  prior map may lack a new structure or still show a torn-down one
+  (CONTRACTS.md section 11); when every structure is on both it is the world
+  geometry itself.
 
 The site proposer's coarse, outdated survey is another thing again
 (`sim/sites/survey.py`). Everything here is a pure function of the scenario
@@ -232,8 +233,16 @@ class Structure:
         return footprint_outline_xy(self.shape, self.center_xy_m, self.half_xy_m, self.yaw_rad, segments)
 
 
-def build_structures(scenario: Scenario, terrain: Terrain) -> tuple[Structure, ...]:
-    return tuple(_structure(cfg, terrain) for cfg in scenario.structures)
+STRUCTURE_MAPS = ("world", "prior")
+
+
+def build_structures(scenario: Scenario, terrain: Terrain, on: str = "world") -> tuple[Structure, ...]:
+    """The structures standing in the world (`on="world"`: `in_world`) or drawn on the prior map
+    (`on="prior"`: `in_prior`), in the scenario's order."""
+    if on not in STRUCTURE_MAPS:
+        raise ValueError(f"on: one of {STRUCTURE_MAPS}, got {on!r}")
+    keep = (lambda cfg: cfg.in_world) if on == "world" else (lambda cfg: cfg.in_prior)
+    return tuple(_structure(cfg, terrain) for cfg in scenario.structures if keep(cfg))
 
 
 def _structure(cfg: StructureConfig, terrain: Terrain) -> Structure:
@@ -310,25 +319,40 @@ def build_world_geometry(scenario: Scenario, terrain: Terrain | None = None) -> 
     return MapGeometry(terrain, build_structures(scenario, terrain), scenario.world.ceiling_m)
 
 
+def prior_map_is_world(scenario: Scenario) -> bool:
+    """Every structure is both in the world and on the prior map: the prior map is exact."""
+    return all(cfg.in_prior and cfg.in_world for cfg in scenario.structures)
+
+
 def build_prior_map(scenario: Scenario, world_geometry: MapGeometry | None = None) -> MapGeometry:
-    """The prior map the vehicle and the planner start from (routes, the rover's drives). Every
-    structure of the scenario is on it, so today it is the world geometry itself (`world_geometry`
-    when given, else built); where it may lack a structure or show a torn-down one, it is made here."""
-    return world_geometry or build_world_geometry(scenario)
+    """The prior map the vehicle and the planner start from (routes, the rover's drives): the world's
+    terrain and ceiling with the structures that have `in_prior` (CONTRACTS.md section 11). When the
+    prior is exact it is the world geometry itself (`world_geometry` when given, else built), so such
+    a scenario plans exactly as before the keys existed."""
+    if prior_map_is_world(scenario):
+        return world_geometry or build_world_geometry(scenario)
+    terrain = world_geometry.terrain if world_geometry is not None else build_terrain(scenario)
+    return MapGeometry(terrain, build_structures(scenario, terrain, on="prior"), scenario.world.ceiling_m)
 
 
-def flight_space(geometry: MapGeometry, cell_m: float, floor_height_m: float, inflation_m: float) -> FlightSpace:
+def flight_space(geometry: MapGeometry, cell_m: float, floor_height_m: float, inflation_m: float,
+                 max_altitude_m: float | None = None) -> FlightSpace:
     """A map on a voxel grid over the whole map (the planner's flight space): terrain and structures
     occupied, the cruise floor `floor_height_m` above the terrain, the top at the
-    ceiling (less the inflation) or above the tallest structure."""
+    ceiling (less the inflation) or above the tallest structure, and never above `max_altitude_m`
+    (`mission.max_altitude_m`, the airspace's top: a structure reaching past it is flown around)."""
     X, Y, ground = geometry.terrain.resampled(cell_m)
     floor = ground + floor_height_m
     if geometry.ceiling_m is not None:
         top = geometry.ceiling_m - inflation_m
+        if max_altitude_m is not None:
+            top = min(top, max_altitude_m)
         z_max = geometry.ceiling_m
     else:
         tallest = max((s.top_z_m for s in geometry.structures), default=0.0)
         top = max(float(floor.max()), tallest + inflation_m) + SKY_MARGIN_M
+        if max_altitude_m is not None:
+            top = min(top, max_altitude_m)
         z_max = top + inflation_m
     z = np.arange(0.0, z_max + cell_m, cell_m)
     occupied = z[:, None, None] < ground[None]

@@ -105,6 +105,10 @@ class StructureConfig:
     yaw_deg: float = 0.0
     radius_m: float | None = None
     height_m: float | None = None
+    # A wrong prior map (CONTRACTS.md section 11): False = standing in the world but missing from the
+    # prior map the routes and the planner start from; in_world False = on the prior map only (torn down).
+    in_prior: bool = True
+    in_world: bool = True
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,9 @@ class MissionConfig:
     time_limit_s: float = 300.0
     tilt_limit_deg: float = 60.0
     clearance_m: float = 0.6
+    # The airspace's top (m above z = 0): the vehicle's centre stays at or under it, so a taller
+    # structure is flown around, not over. None: no limit but the ceiling or the sky margin.
+    max_altitude_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -401,7 +408,11 @@ def _structure(t: "_Reader", index: int) -> StructureConfig:
         yaw_deg=t.number("yaw_deg", default=0.0, lo=-360.0, hi=360.0) if shape == "box" else 0.0,
         radius_m=t.number("radius_m", lo=0.02, hi=500.0) if shape == "cylinder" else None,
         height_m=t.number("height_m", lo=0.05, hi=500.0) if shape == "cylinder" else None,
+        in_prior=t.boolean("in_prior", default=True),
+        in_world=t.boolean("in_world", default=True),
     )
+    if not (cfg.in_prior or cfg.in_world):
+        t._fail("in_world", "false together with in_prior = false: the structure would be nowhere")
     t.finish()
     return cfg
 
@@ -424,6 +435,8 @@ def _mission(t: "_Reader") -> MissionConfig:
         default = getattr(d, f.name)
         if f.name == "max_rescans":
             values[f.name] = t.integer(f.name, default=default, lo=0, hi=5)
+        elif f.name == "max_altitude_m":
+            values[f.name] = t.number(f.name, default=None, lo=1.0, hi=10000.0)
         else:
             lo, hi = _MISSION_RANGES[f.name]
             values[f.name] = t.number(f.name, default=default, lo=lo, hi=hi)
