@@ -186,13 +186,36 @@ class Lidar:
         """
         if self._caster is None:
             return self._scan_multiray(data, t_start_s, pose_fn, true_pose_fn)
+        return self._scan_compiled(data, t_start_s, pose_fn, true_pose_fn, self.mount)[0]
+
+    def scan_rays(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
+                  true_pose_fn: PoseFn | None = None, turret_yaw_rad: float = 0.0) -> "RayScan":
+        """`scan`, and every beam as a ray for the occupancy map (`RayScan`), with the scanner turned by
+        `turret_yaw_rad` about its own z axis (the in-flight vertical scanner faces the direction of
+        travel: perception/flight_scan.py). Same draws as `scan`."""
+        mount = self.mount
+        if turret_yaw_rad != 0.0:
+            mount = mount.compose(Pose(np.zeros(3), quat_from_rotvec(np.array([0.0, 0.0, float(turret_yaw_rad)]))))
+        cfg = self.config
+        if self._caster is None:
+            scan = self._scan_multiray(data, t_start_s, pose_fn, true_pose_fn, mount)
+            est = _scan_ends(pose_fn, t_start_s, t_start_s + cfg.scan_period_s, np.zeros((2, 7)))
+        else:
+            scan, est = self._scan_compiled(data, t_start_s, pose_fn, true_pose_fn, mount)
+        origins, ends = np.empty((cfg.beams, 3)), np.empty((cfg.beams, 3))
+        raycast.lidar_ray_ends(est[0, :3], est[0, 3:], est[1, :3], est[1, 3:], mount.position_m, mount.quat_wxyz,
+                               self._directions, self._fraction, scan.ranges_m, float(cfg.max_range_m), origins, ends)
+        return RayScan(scan=scan, origins_m=origins, ends_m=ends, hit=~np.isnan(scan.ranges_m))
+
+    def _scan_compiled(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
+                       true_pose_fn: PoseFn | None, mount: Pose) -> tuple[Scan, np.ndarray]:
+        """One scan through the compiled caster, and the estimated (position, quaternion) rows at its ends."""
         cfg = self.config
         t_end_s = t_start_s + cfg.scan_period_s
         truth = _scan_ends(true_pose_fn or self.true_pose_fn(data), t_start_s, t_end_s, self._true_ends)
         # The random draws, in the order of `_scan_multiray`: one uniform per beam, then one
         # Gaussian per return.
         uniform = self.rng.random(cfg.beams)
-        mount = self.mount
         returns = raycast.lidar_rays(
             truth[0, :3], truth[0, 3:], truth[1, :3], truth[1, 3:], mount.position_m, mount.quat_wxyz,
             self._directions, self._fraction, uniform, float(cfg.min_range_m), float(cfg.max_range_m),
@@ -205,17 +228,18 @@ class Lidar:
             est[0, :3], est[0, 3:], est[1, :3], est[1, 3:], mount.position_m, mount.quat_wxyz, self._directions,
             self._fraction, self._hit, self._dist, noise)
         return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
-                    points_m=points, origin_m=origin)
+                    points_m=points, origin_m=origin), est
 
     def _scan_multiray(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn,
-                       true_pose_fn: PoseFn | None) -> Scan:
+                       true_pose_fn: PoseFn | None, mount: Pose | None = None) -> Scan:
         """`scan` with one `mj_multiRay` call and numpy around it (the reference the
         compiled scan is tested against, and the path for models it does not handle)."""
         cfg = self.config
+        mount = self.mount if mount is None else mount
         t_end_s = t_start_s + cfg.scan_period_s
         truth = true_pose_fn or self.true_pose_fn(data)
         true_positions, directions = interpolate(
-            truth(t_start_s).compose(self.mount), truth(t_end_s).compose(self.mount), self._fraction,
+            truth(t_start_s).compose(mount), truth(t_end_s).compose(mount), self._fraction,
             self._directions)
         origin = true_positions[cfg.beams // 2].copy()
         mujoco.mj_multiRay(self.model, data, origin, directions.reshape(-1), RAY_GEOMGROUPS, 1, -1,
@@ -229,11 +253,23 @@ class Lidar:
         ranges = np.full(cfg.beams, np.nan)
         ranges[hit] = self._dist[hit] + self.rng.normal(0.0, cfg.range_noise_m, int(hit.sum()))
 
-        est_start, est_end = pose_fn(t_start_s).compose(self.mount), pose_fn(t_end_s).compose(self.mount)
+        est_start, est_end = pose_fn(t_start_s).compose(mount), pose_fn(t_end_s).compose(mount)
         est_positions, est_directions = interpolate(est_start, est_end, self._fraction[hit], self._directions[hit])
         points = est_positions + ranges[hit, None] * est_directions
         return Scan(t_start_s=t_start_s, beam_time_s=t_start_s + self._offsets_s, ranges_m=ranges,
                     points_m=points, origin_m=0.5 * (est_start.position_m + est_end.position_m))
+
+
+@dataclass(frozen=True)
+class RayScan:
+    """A scan (`scan`) with every beam as a ray in the estimated frame: `origins_m` and `ends_m` (beams, 3),
+    the end at the measured range where `hit`, else at the maximum range (a beam with no return: the
+    space along it is free as far as the sensor sees; a dropout looks the same to the vehicle)."""
+
+    scan: Scan
+    origins_m: np.ndarray
+    ends_m: np.ndarray
+    hit: np.ndarray
 
 
 class ConstantTwist:

@@ -1054,6 +1054,29 @@ def lidar_points(start_pos, start_quat, end_pos, end_quat, mount_pos, mount_quat
     return ranges, points, origin
 
 
+@njit(cache=True, error_model="numpy")
+def lidar_ray_ends(start_pos, start_quat, end_pos, end_quat, mount_pos, mount_quat, sensor_dirs, fraction,
+                   ranges, max_range, origins, ends):
+    """Every beam as a ray in the estimated frame (the scan's estimated start and end poses): its origin
+    at its own firing time and its end at the measured range, or at `max_range` where it gave no return
+    (`ranges` NaN), for the occupancy map to clear."""
+    n = sensor_dirs.shape[0]
+    p0, q0 = _compose(start_pos, start_quat, mount_pos, mount_quat)
+    p1, q1 = _compose(end_pos, end_quat, mount_pos, mount_quat)
+    angle, r0, m1, m2 = _slerp_frame(q0, q1)
+    for k in range(n):
+        f = fraction[k]
+        r = ranges[k]
+        if r != r:  # NaN: no return
+            r = max_range
+        b0, b1, b2 = _beam(sensor_dirs[k, 0], sensor_dirs[k, 1], sensor_dirs[k, 2], f, angle, r0, m1, m2)
+        for i in range(3):
+            origins[k, i] = p0[i] + f * (p1[i] - p0[i])
+        ends[k, 0] = origins[k, 0] + r * b0
+        ends[k, 1] = origins[k, 1] + r * b1
+        ends[k, 2] = origins[k, 2] + r * b2
+
+
 # --------------------------------------------------------------------------
 # The tables of a model
 # --------------------------------------------------------------------------

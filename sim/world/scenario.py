@@ -183,6 +183,8 @@ class Scenario:
     expect: ExpectConfig | None = None
     description: str = ""
     rover: RoverConfig = field(default_factory=RoverConfig)
+    # `[flight_lidar]`: the in-flight scanners (perception/flight_scan.py), as ("horizontal.max_range_m", 20.0)
+    flight_lidar_overrides: tuple[tuple[str, Any], ...] = ()
 
     @property
     def site_names(self) -> tuple[str, ...]:
@@ -288,6 +290,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     controller = _controller_overrides(r.table("controller", required=False))
     lidar = _perception_overrides(r.table("lidar", required=False), "perception.lidar", "LidarConfig")
     assess = _perception_overrides(r.table("assess", required=False), "perception.assess", "AssessConfig")
+    flight_lidar = _flight_lidar_overrides(r.table("flight_lidar", required=False))
     noise = _estimator_noise(r.table("estimator", required=False))
     rover = _rover(r.table("rover", required=False))
     expect_table = r.table("expect", required=False)
@@ -310,7 +313,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
                     goal_xy=goal_xy, planner=planner, sites=sites, structures=structures, wind=wind,
                     mission=mission, controller_overrides=controller,
                     lidar_overrides=lidar, assess_overrides=assess, estimator_noise=noise, expect=expect,
-                    description=description, rover=rover)
+                    description=description, rover=rover, flight_lidar_overrides=flight_lidar)
 
 
 def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
@@ -503,6 +506,37 @@ def _perception_overrides(t: "_Reader", module: str, cls_name: str) -> tuple[tup
     config_from_mapping(getattr(importlib.import_module(module), cls_name), values,
                         f"{t.source} [{t.where[:-1]}]")
     return tuple(sorted(values.items()))
+
+
+def _flight_lidar_overrides(t: "_Reader") -> tuple[tuple[str, Any], ...]:
+    """`[flight_lidar]` (`rate_hz`, tables `horizontal` and `vertical` of lidar keys), checked now by building
+    the config (unknown keys and bad values name the file and the key)."""
+    if not t.present:
+        return ()
+    flat = {k.split(".", 1)[1]: tuple(v) if isinstance(v, list) else v for k, v in t.flatten("flight_lidar").items()}
+    flight_lidar_config_of(flat, t.source)
+    return tuple(sorted(flat.items()))
+
+
+def flight_lidar_config_of(overrides, source: str, seed: int = 0):
+    """The in-flight scanners' `perception.flight_scan.FlightLidarConfig` from flattened overrides."""
+    from perception.flight_scan import FlightLidarConfig
+
+    nested: dict[str, Any] = {}
+    for key, value in dict(overrides).items():
+        head, _, rest = key.partition(".")
+        if rest:
+            if not isinstance(nested.setdefault(head, {}), dict):
+                raise ScenarioError(f"{source} [flight_lidar]: {head}: expected a table of lidar keys")
+            nested[head][rest] = value
+        else:
+            nested[head] = value
+    return FlightLidarConfig.from_mapping(nested, source, seed=seed)
+
+
+def flight_lidar_config(scenario: "Scenario"):
+    """The scenario's in-flight scanners (defaults: perception/flight_scan.py), seeded by the scenario."""
+    return flight_lidar_config_of(scenario.flight_lidar_overrides, scenario.source, seed=scenario.seed + 1)
 
 
 def _estimator_noise(t: "_Reader") -> tuple[tuple[str, float], ...]:
