@@ -321,3 +321,193 @@ def format_report(res: dict) -> str:
                   f"{'met' if t['all_pairs_15_sites_under_0.5_s'] else 'NOT met'}; "
                   f"exact cases within {t['rel_error']:.0%}: {'met' if t['exact_within_2_percent'] else 'NOT met'}"]
     return "\n".join(lines)
+
+
+# ----------------------------------------------------------------------------------------- replanning bench
+
+TARGET_REPLAN_MEDIAN_S = 0.005
+TARGET_REPLAN_MAX_S = 0.050
+TARGET_POLICY_REPLAN_S = 0.100
+
+
+@dataclass(frozen=True)
+class ReplanBenchConfig:
+    trials: int = 30
+    seed: int = 0
+    sites: int = 15
+    speed_mps: float = 6.0
+    accel_mps2: float = 3.0
+    ahead_m: tuple[float, float] = (12.0, 25.0)  # where the new wall stands ahead of the vehicle
+    wall_half_width_m: float = 10.0
+    city: BenchConfig = BenchConfig()
+
+
+def _wall_cells(space: FlightSpace, centre_xy: np.ndarray, along: np.ndarray, half_width_m: float,
+                thickness_m: float = 1.0) -> np.ndarray:
+    """Flat indices of the cells of a wall up to the grid's top, across the unit horizontal direction `along`."""
+    nz, ny, nx = space.occupied.shape
+    ox, oy, _ = space.origin_m
+    across = np.array([-along[1], along[0]])
+    r = half_width_m + thickness_m
+    lo = np.floor((centre_xy - r - np.array([ox, oy])) / space.cell_m).astype(int)
+    hi = np.ceil((centre_xy + r - np.array([ox, oy])) / space.cell_m).astype(int)
+    xs = np.arange(max(lo[0], 0), min(hi[0], nx - 1) + 1)
+    ys = np.arange(max(lo[1], 0), min(hi[1], ny - 1) + 1)
+    X, Y = np.meshgrid(ox + space.cell_m * xs, oy + space.cell_m * ys)
+    d = np.stack([X - centre_xy[0], Y - centre_xy[1]], axis=-1)
+    mask = (np.abs(d @ along) <= 0.5 * thickness_m) & (np.abs(d @ across) <= half_width_m)
+    iy, ix = np.nonzero(mask)
+    iy, ix = ys[iy], xs[ix]
+    cells = ((np.arange(1, nz)[:, None] * ny + iy[None]) * nx + ix[None]).ravel()
+    return cells[~space.occupied.reshape(-1)[cells]]
+
+
+def _landing_problem(paths, n: int, seed: int):
+    from planner.problem import LandingProblem
+
+    rng = np.random.default_rng(seed + 7)
+    goal = paths.points_m[-1, :2] + 10.0
+    lengths = paths.lengths_m
+    return LandingProblem.from_matrix(
+        p_good=rng.uniform(0.2, 0.8, n), sense_cost=np.full(n, 20.0), land_cost=rng.uniform(30.0, 80.0, n),
+        land2goal_cost=3.0 * np.linalg.norm(paths.points_m[1:, :2] - goal, axis=1), fly_cost=lengths,
+        return2base_cost=lengths[1:, 0] + 1000.0)
+
+
+def run_replan_bench(cfg: ReplanBenchConfig = ReplanBenchConfig(), progress=lambda message: None) -> dict:
+    """Leg replans after a wall appears ahead of the vehicle on a leg of the bench city, incremental (the live
+    index repaired, warm caches) against fresh (index built for the updated map), and policy replans."""
+    import dataclasses
+
+    from planner import warm_up as warm_planner
+    from planner.replan import LiveSpace, VehicleState, fresh_replan_leg, replan_leg, replan_policy
+    from planner.replan import warm_up as warm_replan
+
+    t0 = time.perf_counter()
+    warm_up()
+    warm_replan()
+    warm_planner()
+    progress(f"kernels loaded in {time.perf_counter() - t0:.2f} s")
+    space = city_world(cfg.city)
+    points = city_sites(space, cfg.sites + 1, cfg.city.seed)
+    base_paths = plan_all_pairs(space, points, config=cfg.city.paths)
+    problem = _landing_problem(base_paths, cfg.sites, cfg.seed)
+    rng = np.random.default_rng(cfg.seed)
+    pairs = [(a, b) for a in range(len(points)) for b in range(a + 1, len(points))
+             if base_paths.lengths_m[a, b] > 2 * cfg.ahead_m[1] + 10.0]
+    inc, fresh, updates, searches, policy, agree = [], [], [], [], [], []
+    inc_cpu, policy_cpu = [], []
+    failed = 0
+    trial = 0
+    attempts = 0
+    while trial < cfg.trials and attempts < 20 * cfg.trials:
+        attempts += 1
+        a, b = pairs[rng.integers(len(pairs))]
+        poly = base_paths.path(a, b)
+        seg = np.linalg.norm(np.diff(poly, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        s = rng.uniform(10.0, cum[-1] - cfg.ahead_m[1] - 10.0)
+        i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+        direction = (poly[i + 1] - poly[i]) / seg[i]
+        pos = poly[i] + (s - cum[i]) * direction
+        ahead = rng.uniform(*cfg.ahead_m)
+        j = min(int(np.searchsorted(cum, s + ahead, side="right")) - 1, len(seg) - 1)
+        wall_at = poly[j] + (s + ahead - cum[j]) * (poly[j + 1] - poly[j]) / seg[j]
+        along = (poly[j + 1] - poly[j])[:2]
+        along = along / np.linalg.norm(along)
+        cells = _wall_cells(space, wall_at[:2], along, cfg.wall_half_width_m)
+        if cells.size == 0:
+            continue
+        state = VehicleState(pos, direction * cfg.speed_mps, np.zeros(3))
+        goal = points[b]
+        updated = dataclasses.replace(space, occupied=space.occupied.copy())
+        updated.occupied.reshape(-1)[cells] = True
+        # the wall must leave the goal, the vehicle's stop and the other sites in free space
+        if clearance_m(updated, points).min() < space.inflation_m + 0.5 or \
+                clearance_m(updated, pos[None] + np.linspace(0, 1, 20)[:, None] * (direction * 10.0)).min() < \
+                space.inflation_m + 0.5:
+            continue
+        live = LiveSpace(space, cfg.city.paths)
+        warm_paths = plan_all_pairs(live.index, points)  # the caches a mission has warmed on its routes
+        c1, t1 = time.thread_time(), time.perf_counter()
+        live.add_occupied(cells)
+        t2 = time.perf_counter()
+        result = replan_leg(live, state, goal, cfg.accel_mps2)
+        c3, t3 = time.thread_time(), time.perf_counter()
+        base = fresh_replan_leg(updated, state, goal, cfg.accel_mps2, cfg.city.paths)
+        if not (result.ok and base.ok):
+            failed += 1
+            continue
+        inc.append(t3 - t1)
+        inc_cpu.append(c3 - c1)
+        updates.append(t2 - t1)
+        searches.append(t3 - t2)
+        fresh.append(base.planning_time_s)
+        agree.append(result.length_m / base.length_m - 1.0)
+        sensed = {int(k): False for k in rng.choice(cfg.sites, 2, replace=False) if k + 1 not in (a, b)}
+        wall_m = live.cell_centres_m(cells)
+        c4 = time.thread_time()
+        pr = replan_policy(problem, sensed, live, result.brake.stop_m, points, warm_paths, wall_m)
+        policy_cpu.append(time.thread_time() - c4)
+        policy.append(pr.paths_s + pr.ppcp_s)
+        trial += 1
+        progress(f"trial {trial}: replan {inc[-1] * 1e3:.1f} ms (index {updates[-1] * 1e3:.1f}, search "
+                 f"{searches[-1] * 1e3:.1f}), fresh {fresh[-1] * 1e3:.0f} ms, policy {policy[-1] * 1e3:.1f} ms")
+    median, worst = statistics.median(inc), max(inc)
+    policy_s = statistics.median(policy)
+    targets = {"median_under_5_ms": median < TARGET_REPLAN_MEDIAN_S, "max_under_50_ms": worst < TARGET_REPLAN_MAX_S,
+               "policy_replan_15_sites_under_100_ms": policy_s < TARGET_POLICY_REPLAN_S}
+    return {
+        "replan": {
+            "median_s": median, "max_s": worst, "fresh_median_s": statistics.median(fresh),
+            "policy_replan_s": policy_s, "policy_replan_max_s": max(policy),
+            "index_update_median_s": statistics.median(updates), "search_median_s": statistics.median(searches),
+            "cpu_median_s": statistics.median(inc_cpu), "cpu_max_s": max(inc_cpu),
+            "policy_replan_cpu_s": statistics.median(policy_cpu),
+            "load_average_1min": _load_average(),
+            "trials": len(inc), "failed": failed,
+            "length_vs_fresh_max_rel": float(np.max(np.abs(agree))),
+            "sites": cfg.sites,
+            "note": "median_s/max_s: index repair for the new wall + brake + search + refinement on the live "
+                    "index (warm caches); fresh: SpaceIndex built for the updated map, same search; "
+                    "policy_replan_s: fly costs of the pairs the wall comes near, paths from the vehicle to "
+                    "every open site, PPCP from the belief",
+        },
+        "world": {"size_m": cfg.city.size_m, "height_m": cfg.city.height_m, "cell_m": cfg.city.cell_m,
+                  "buildings": cfg.city.buildings, "inflation_m": cfg.city.inflation_m,
+                  "wall_half_width_m": cfg.wall_half_width_m, "ahead_m": list(cfg.ahead_m),
+                  "speed_mps": cfg.speed_mps},
+        "targets": {"median_s": TARGET_REPLAN_MEDIAN_S, "max_s": TARGET_REPLAN_MAX_S,
+                    "policy_replan_s": TARGET_POLICY_REPLAN_S, **targets},
+        "targets_met": all(targets.values()),
+    }
+
+
+def _load_average() -> float | None:
+    import os
+
+    try:
+        return os.getloadavg()[0]
+    except OSError:
+        return None
+
+
+def format_replan_report(res: dict) -> str:
+    r, w, t = res["replan"], res["world"], res["targets"]
+    return "\n".join([
+        f"bench paths --replan: {w['size_m']:g} x {w['size_m']:g} x {w['height_m']:g} m city, {w['cell_m']:g} m cells, "
+        f"{w['buildings']} buildings; a {2 * w['wall_half_width_m']:g} m wall appears {w['ahead_m'][0]:g}-"
+        f"{w['ahead_m'][1]:g} m ahead of the vehicle at {w['speed_mps']:g} m/s; {r['trials']} trials",
+        f"leg replan (live index): median {r['median_s'] * 1e3:.2f} ms, max {r['max_s'] * 1e3:.2f} ms "
+        f"(index repair {r['index_update_median_s'] * 1e3:.2f} ms, search {r['search_median_s'] * 1e3:.2f} ms median)",
+        f"CPU time (what a busy machine does not inflate): leg median {r['cpu_median_s'] * 1e3:.2f} ms, max "
+        f"{r['cpu_max_s'] * 1e3:.2f} ms; policy median {r['policy_replan_cpu_s'] * 1e3:.1f} ms; load average "
+        f"{r['load_average_1min']}",
+        f"fresh index + search: median {r['fresh_median_s'] * 1e3:.1f} ms; lengths agree within "
+        f"{r['length_vs_fresh_max_rel']:.2%}",
+        f"policy replan at {r['sites']} sites (paths + PPCP): median {r['policy_replan_s'] * 1e3:.1f} ms, "
+        f"max {r['policy_replan_max_s'] * 1e3:.1f} ms",
+        f"targets: median < {t['median_s'] * 1e3:g} ms {'met' if t['median_under_5_ms'] else 'NOT met'}; "
+        f"max < {t['max_s'] * 1e3:g} ms {'met' if t['max_under_50_ms'] else 'NOT met'}; policy < "
+        f"{t['policy_replan_s'] * 1e3:g} ms {'met' if t['policy_replan_15_sites_under_100_ms'] else 'NOT met'}",
+    ])

@@ -21,11 +21,24 @@ def register(bench_subparsers) -> None:
     parser.add_argument("--repeat", type=positive_int, default=5, help="timed calls per size, the median is reported (default %(default)s)")
     parser.add_argument("--seed", type=non_negative_int, default=0, help="world and site seed (default 0)")
     parser.add_argument("--json", action="store_true", help="print one JSON object instead of the tables")
+    parser.add_argument("--replan", action="store_true",
+                        help="instead: leg replans after a wall appears ahead of the vehicle (live index vs a fresh "
+                             "one) and policy replans at 15 sites; exit 1 if the median is 5 ms or more, the worst "
+                             "50 ms or more, or the policy replan 100 ms or more (docs/mapping.md)")
+    parser.add_argument("--trials", type=positive_int, default=30, help="replans timed with --replan (default %(default)s)")
     parser.set_defaults(handler=run)
 
 
 def run(args: argparse.Namespace) -> int:
-    from planner.paths_bench import BenchConfig, format_report, run_bench
+    from planner.paths_bench import BenchConfig, ReplanBenchConfig, format_replan_report, format_report, run_bench
+    from planner.paths_bench import run_replan_bench
+
+    if args.replan:
+        result = run_replan_bench(ReplanBenchConfig(trials=args.trials, seed=args.seed,
+                                                    city=BenchConfig(seed=args.seed)),
+                                  progress=lambda message: print(message, file=sys.stderr, flush=True))
+        print(json.dumps(result) if args.json else format_replan_report(result))
+        return 0 if result["targets_met"] else 1
 
     result = run_bench(BenchConfig(repeat=args.repeat, seed=args.seed),
                        progress=lambda message: print(message, file=sys.stderr, flush=True))

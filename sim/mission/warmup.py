@@ -16,10 +16,12 @@ def warm_up_planner(algorithm: str = "ppcp") -> float:
     """Load the planner's kernels for `algorithm` and the route planner's; seconds spent."""
     from planner import warm_up
     from planner.paths import warm_up as warm_paths
+    from planner.replan import warm_up as warm_replan
 
     t0 = time.perf_counter()
     warm_up(algorithm)
     warm_paths()
+    warm_replan()  # the live index's repair and the leg replan (issue 29)
     return time.perf_counter() - t0
 
 
@@ -71,6 +73,11 @@ def warm_up_lidar() -> float:
     hover = constant_twist_pose_fn(pose, np.zeros(3), np.zeros(3), 0.0)  # what a mission scans with
     lidar.scan(data, 0.0, hover, hover)
     lidar._caster.cast(data, pose.position_m, lidar._beams, 30.0)
+    # The in-flight scans as rays, into the occupancy map (perception/flight_scan.py, occupancy.py).
+    from perception.occupancy import warm_up as warm_occupancy
+
+    lidar.scan_rays(data, 0.0, hover, hover, turret_yaw_rad=0.2)
+    warm_occupancy()
     return time.perf_counter() - t0
 
 
