@@ -11,8 +11,9 @@ planner's grid (`planner.paths.FlightSpace`) and answers four questions:
    new cell as its nearest when it is nearer than its old one; checked
    against scipy's exact transform in the tests), and the search lattices'
    cached nodes and edges are reset only within reach of the new cells
-   (inflation + a lattice edge + 2 cells: farther, a cached clearance may be
-   stale but only ever decides edges whose true clearance is larger anyway).
+   (inflation + a lattice edge + half a cell's diagonal: farther, a cached
+   clearance may be stale but only ever decides edges whose true clearance
+   is larger anyway).
    Freed cells (a torn-down structure) are kept occupied until `rebuild()`
    (a fresh index, as at the policy replan): keeping them is conservative.
 2. `replan_leg`: the leg again from the vehicle's state (position, velocity,
@@ -257,9 +258,13 @@ class LiveSpace:
         if added:
             occ[cells] = 1
             prm[7] = 1.0
-            r_cells = self.space.inflation_m / self.space.cell_m
+            # A cached node or edge can change only when a new cell's cube comes within the inflation of it:
+            # for an edge from a node, within a lattice edge (step sqrt 3 cells) plus the inflation plus half
+            # a cube's diagonal of the node. Farther nodes keep stale (too large) clearances, which decide
+            # only edges that pass farther than that from every new cell, so are still right.
+            r_cells = (self.space.inflation_m + self.config.segment_tolerance_m) / self.space.cell_m
             for step, lattice in self.index._lattices.items():
-                reach = int(math.ceil(r_cells + step * math.sqrt(3.0))) + 2
+                reach = int(math.ceil(r_cells + (step + 0.5) * math.sqrt(3.0) + 1e-9))
                 _reset_near(cells, nx, ny, reach, step, lattice.dims, lattice.state, lattice.mask)
         return int(added)
 

@@ -123,3 +123,56 @@ def test_bad_values_name_file_and_key(raw, mutate, message):
     with pytest.raises(ScenarioError, match=f"^some/file.toml: {message}") as err:
         parse_scenario(raw, source="some/file.toml")
     assert err.value.input_error is True
+
+
+def test_flight_lidar_keys(raw, tmp_path):
+    from perception.config import PerceptionError
+    from sim.world.scenario import flight_lidar_config, load_scenario
+
+    sc = parse_scenario(raw)
+    assert sc.flight_lidar_overrides == ()
+    default = flight_lidar_config(sc)
+    assert default.rate_hz == 10.0 and default.horizontal.mode == "horizontal" and default.vertical.mode == "vertical"
+    assert (default.horizontal.seed, default.vertical.seed) == (sc.seed + 1, sc.seed + 2)
+    raw["flight_lidar"] = {"rate_hz": 20.0, "horizontal": {"max_range_m": 15.0}, "vertical": {"beams": 541}}
+    cfg = flight_lidar_config(parse_scenario(raw))
+    assert cfg.rate_hz == 20.0 and cfg.horizontal.max_range_m == 15.0 and cfg.vertical.beams == 541
+    raw["flight_lidar"]["vertical"]["max_range_m"] = -1.0
+    with pytest.raises(PerceptionError, match=r"^f.toml \[flight_lidar.vertical\]: max_range_m") as err:
+        parse_scenario(raw, source="f.toml")
+    assert err.value.input_error is True
+    # from a file, with --set, and through the command line: one line, exit 2
+    path = tmp_path / "s.toml"
+    path.write_text(SCENARIO_WITH_FLIGHT_LIDAR)
+    sc = load_scenario(path, overrides={"flight_lidar.horizontal.max_range_m": "12.0"})
+    assert flight_lidar_config(sc).horizontal.max_range_m == 12.0
+    import subprocess
+    import sys
+
+    proc = subprocess.run([sys.executable, "-m", "sim.cli.main", "run", str(path), "--out", str(tmp_path / "run"),
+                           "--set", "flight_lidar.vertical.rate=3"], capture_output=True, text=True)
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "flight_lidar" in lines[0] and "rate" in lines[0], proc.stderr
+
+
+SCENARIO_WITH_FLIGHT_LIDAR = """
+name = "fl"
+[world]
+size_m = [120, 120]
+[base]
+xy = [-45, -45]
+[goal]
+xy = [35, 35]
+[[sites]]
+name = "site1"
+xy = [25, 30]
+p_good = 0.6
+sense_cost = 20.0
+land_cost = 40.0
+truth = "clear"
+[flight_lidar]
+rate_hz = 5.0
+[flight_lidar.vertical]
+max_range_m = 20.0
+"""
