@@ -15,7 +15,8 @@ Scenario keys (`[flight_lidar]`, docs/mapping.md): `rate_hz` (scans per second
 of each scanner while flying; a scan takes `scan_period_s`) and one table per
 scanner, `[flight_lidar.horizontal]` and `[flight_lidar.vertical]`, holding
 `LidarConfig` fields (`max_range_m`, `beams`, `fov_deg`, `range_noise_m`, ...;
-not `mode`, which the table's name fixes).
+not `mode`, which the table's name fixes). The defaults are the site lidar's
+(the Hokuyo's data sheet) but for `beams`, FLIGHT_BEAMS.
 """
 from __future__ import annotations
 
@@ -32,12 +33,15 @@ from perception.lidar import Lidar, LidarConfig, PoseFn, RayScan
 from perception.pose import quat_to_matrix
 
 SCANNERS = ("horizontal", "vertical")
+# In flight every 4th of the Hokuyo's 1081 beams (1 deg apart) is used: at 30 m they are 0.5 m apart, two
+# beams per cell of the 1 m planning grid, at a quarter of the cast and map cost (docs/mapping.md).
+FLIGHT_BEAMS = 271
 # Below this speed the vertical scanner faces the body's heading, not the (noisy) velocity.
 TURN_MIN_SPEED_MPS = 0.3
 
 
 def _default(mode: str) -> LidarConfig:
-    return LidarConfig(mode=mode)
+    return LidarConfig(mode=mode, beams=FLIGHT_BEAMS)
 
 
 @dataclass(frozen=True)
@@ -84,7 +88,8 @@ class FlightLidarConfig:
                 raise PerceptionError(f"{where}: {name}: expected a table of lidar keys, got {values!r}")
             if "mode" in values:
                 raise PerceptionError(f"{source} [{table}.{name}]: mode: fixed by the table's name ({name!r})")
-            scanners[name] = config_from_mapping(LidarConfig, {"mode": name, "seed": seed + i, **values},
+            scanners[name] = config_from_mapping(LidarConfig, {"mode": name, "seed": seed + i, "beams": FLIGHT_BEAMS,
+                                                               **values},
                                                  f"{source} [{table}.{name}]")
         try:
             return cls(**top, **scanners)
