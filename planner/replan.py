@@ -416,7 +416,8 @@ def belief_problem(problem: LandingProblem, sensed: dict[int, bool], start_fly_m
         land_cost=problem.land_cost[idx],
         land2goal_cost=problem.land2goal_cost[idx],
         quicksense_cost=problem.quicksense_cost[idx],
-        return2base_cost=problem.return2base_cost[idx] - fly[idx + 1, 0] + sub_fly[1:, 0],
+        # the way home is priced as before, changed by what the updated map changed its flight by
+        return2base_cost=problem.return2base_cost[idx] - problem.fly_cost[idx + 1, 0] + fly[idx + 1, 0],
         fly_cost=sub_fly,
         source="belief",
     )
@@ -499,8 +500,9 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
                   site_points_m: np.ndarray, paths: PathSet, new_cells_m: np.ndarray, memory_slots: int = 0,
                   fly_scale: float = 1.0) -> PolicyReplan:
     """Fly costs on the updated map and PPCP from the current belief. `site_points_m` (n + 1, 3) are the
-    locations (base first) whose `paths` were planned on the map before the change; the fly cost of a path
-    is `fly_scale` x its length (the mission prices trajectories; this is the planner's share)."""
+    locations (base first) whose `paths` were planned on the map before the change and priced in
+    `problem.fly_cost`; a path the change lengthened costs `fly_scale` per metre it gained, a path from the
+    vehicle `fly_scale` per metre (the mission prices trajectories; this is the planner's share)."""
     from planner.ppcp import solve_ppcp
 
     t0 = time.perf_counter()
@@ -514,8 +516,10 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
         if not math.isfinite(length):
             raise PathError(f"no free path from the vehicle to site {problem.names[i]!r} on the updated map")
         start_fly[i] = fly_scale * length
+    # The mission's costs stay where the paths did not change; a changed path changes its cost by the
+    # length it gained, priced at fly_scale (the site-to-base column too: the way home).
     fly = np.array(problem.fly_cost, float)
-    fly[1:, 1:] = fly_scale * updated.lengths_m[1:, 1:]
+    fly[1:, :] += fly_scale * (updated.lengths_m[1:, :] - paths.lengths_m[1:, :])
     t1 = time.perf_counter()
     belief = belief_problem(problem, sensed, start_fly, fly)
     plan = solve_ppcp(belief.problem, memory_slots=memory_slots)

@@ -251,3 +251,13 @@ def test_untouched_paths_are_kept_and_touched_ones_searched_again():
     for a, b in ((0, 1), (0, 2)):
         assert np.allclose(moved.path(a, b)[[0, -1]], points[[a, b]])
         assert clearance_m(SpaceIndex(live.space), polyline_samples(moved.path(a, b), 0.05)).min() >= 0.99
+
+
+def test_the_belief_prices_the_way_home_on_the_updated_map():
+    problem = random_problem(4, 5)
+    fly = np.array(problem.fly_cost, float)
+    fly[2, 0] += 100.0  # the way home from site 1 got longer
+    belief = belief_problem(problem, {0: False}, np.full(4, 50.0), fly)
+    assert belief.sites == (1, 2, 3)
+    assert belief.problem.return2base_cost[0] == pytest.approx(problem.return2base_cost[1] + 100.0)
+    assert np.allclose(belief.problem.return2base_cost[1:], problem.return2base_cost[2:])
