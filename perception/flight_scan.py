@@ -135,10 +135,18 @@ class FlightScanner:
         self.rays_per_scan = sum(c.beams for c in (config.horizontal, config.vertical))
 
     def scan(self, data: mujoco.MjData, t_start_s: float, pose_fn: PoseFn, velocity_mps,
-             true_pose_fn: PoseFn | None = None) -> FlightScan:
+             true_pose_fn: PoseFn | None = None, look_along=None) -> FlightScan:
         """Both scanners from `t_start_s`, the vertical one turned along `velocity_mps` (the estimated
-        world velocity). `pose_fn`, `true_pose_fn` as in `Lidar.scan`."""
-        turn = turret_yaw_rad(pose_fn(t_start_s).quat_wxyz, velocity_mps)
+        world velocity), or along `look_along` (a world direction: where the path goes next) when given,
+        so a vehicle slowed or stopped by what it has not seen yet still looks where it is going.
+        `pose_fn`, `true_pose_fn` as in `Lidar.scan`."""
+        quat = pose_fn(t_start_s).quat_wxyz
+        if look_along is None:
+            turn = turret_yaw_rad(quat, velocity_mps)
+        else:
+            d = np.asarray(look_along, float)
+            norm = math.hypot(d[0], d[1])
+            turn = turret_yaw_rad(quat, d * (TURN_MIN_SPEED_MPS / norm)) if norm > 1e-9 else 0.0
         horizontal = self.lidars[0].scan_rays(data, t_start_s, pose_fn, true_pose_fn)
         vertical = self.lidars[1].scan_rays(data, t_start_s, pose_fn, true_pose_fn, turret_yaw_rad=turn)
         scans = (horizontal, vertical)

@@ -12,7 +12,18 @@ together), as OctoMap's `insertPointCloud` does:
 - each cell is updated once per batch, and a hit wins over a miss, so two
   beams of one scan grazing the same wall cannot erase what a third one hit;
 - log-odds are clamped to [l_min, l_max], so a changed world is re-learned
-  in a bounded number of updates.
+  in a bounded number of updates;
+- unlike OctoMap, new structures are extruded: where a cell at least
+  `extrude_above_ground_m` (2 m) over the terrain turns occupied, the cells
+  of its column that no ray has crossed turn occupied too, because the
+  project's structures stand on the ground and the two 2D scanners see a
+  wall only along two lines (without this the planner routed over the unseen
+  part of a 20 m wall, found more of it, and so on);
+- unlike OctoMap, with hysteresis: a cell turns occupied above p = 0.5 and
+  free again only below `free_prob` (0.25), because a cell a wall fills in
+  part is hit by some beams and crossed by others grazing past, and at 0.5
+  it flickers free (measured in tests/integration/test_mapping_replan.py:
+  the planner then cut the end of a newly seen wall by most of a cell).
 
 Terrain returns are not obstacles: a return whose end lies under the known
 terrain surface plus `terrain_margin_m` (the terrain heights of the prior map,
@@ -51,7 +62,16 @@ class OccupancyConfig:
     clamp_min: float = 0.1192  # OctoMap's clamping thresholds
     clamp_max: float = 0.971
     prior_prob: float = 0.971  # where the prior map has a structure (at the clamp: believed, still re-learnable)
+    # An occupied cell turns free only below this (hysteresis; OctoMap: 0.5). A cell a wall fills in part (its
+    # end, a corner) is hit by some beams and crossed by others grazing past; at 0.5 two grazing misses after a
+    # hit free it, and the planner then passes up to a cell closer to the wall than it means to.
+    free_prob: float = 0.25
     terrain_margin_m: float = 0.5  # returns and cells this close above the known terrain (or under it) are ground
+    # Structures are solids standing on the ground: where a cell this high above the terrain or higher turns
+    # occupied (a wall the prior lacked), the cells of its column no ray has crossed count as occupied too,
+    # so the planner does not route over (or under) the part of a new wall the 2D scanners have not seen.
+    # Lower returns (a crate on a pad) are not extruded. None: off (OctoMap's behaviour).
+    extrude_above_ground_m: float | None = 2.0
 
     def __post_init__(self) -> None:
         require_range("prob_hit", self.prob_hit, 0.5, 1.0, lo_open=True)
@@ -63,7 +83,10 @@ class OccupancyConfig:
         if self.clamp_max >= 1.0 or self.clamp_min >= 0.5:
             raise PerceptionError(f"clamp_min must be < 0.5 and clamp_max < 1, got {self.clamp_min}, {self.clamp_max}")
         require_range("prior_prob", self.prior_prob, 0.5, self.clamp_max, lo_open=True)
+        require_range("free_prob", self.free_prob, self.clamp_min, 0.5, lo_open=True)
         require_range("terrain_margin_m", self.terrain_margin_m, 0.0, 10.0)
+        if self.extrude_above_ground_m is not None:
+            require_range("extrude_above_ground_m", self.extrude_above_ground_m, 0.0, 1000.0)
 
 
 @dataclass(frozen=True)
@@ -166,9 +189,10 @@ def _walk(ox, oy, oz, ex, ey, ez, include_end, ground, prm, flags, touched, n_to
 
 
 @njit(cache=True)
-def _integrate(logodds, seen, flags, ground, prm, lprm, origins, ends, hit, touched, changed):
-    """One batch of rays into the map. lprm = [l_hit, l_miss, l_min, l_max]. Returns (cells updated,
-    changes); `changed[:changes]` holds the flat indices whose occupancy flipped, + 1, negated when freed."""
+def _integrate(logodds, state, seen, flags, ground, prm, lprm, origins, ends, hit, touched, changed):
+    """One batch of rays into the map. lprm = [l_hit, l_miss, l_min, l_max, l_free]. Returns (cells updated,
+    changes); `changed[:changes]` holds the flat indices whose occupancy `state` flipped, + 1, negated when
+    freed (a cell turns occupied above log-odds 0 and free again only below l_free)."""
     cell = prm[3]
     nx, ny, nz = int(prm[4]), int(prm[5]), int(prm[6])
     margin = prm[7]
@@ -195,41 +219,68 @@ def _integrate(logodds, seen, flags, ground, prm, lprm, origins, ends, hit, touc
     for k in range(n):
         n_touched = _walk(origins[k, 0], origins[k, 1], origins[k, 2], ends[k, 0], ends[k, 1], ends[k, 2],
                           not hit[k], ground, prm, flags, touched, n_touched)
-    l_hit, l_miss, l_min, l_max = lprm[0], lprm[1], lprm[2], lprm[3]
+    l_hit, l_miss, l_min, l_max, l_free = lprm[0], lprm[1], lprm[2], lprm[3], lprm[4]
     changes = 0
     for j in range(n_touched):
         c = touched[j]
-        old = logodds[c]
-        new = old + (l_hit if flags[c] == _HIT else l_miss)
+        new = logodds[c] + (l_hit if flags[c] == _HIT else l_miss)
         new = min(max(new, l_min), l_max)
         logodds[c] = new
         seen[c] = 1
-        if (old > 0.0) != (new > 0.0):
-            changed[changes] = c + 1 if new > 0.0 else -(c + 1)
+        if state[c] == 0 and new > 0.0:
+            state[c] = 1
+            changed[changes] = c + 1
+            changes += 1
+        elif state[c] == 1 and new < l_free:
+            state[c] = 0
+            changed[changes] = -(c + 1)
             changes += 1
         flags[c] = 0
     return n_touched, changes
 
 
 @njit(cache=True)
-def _free_run(logodds, seen, prm, ox, oy, oz, ux, uy, uz, max_range, step):
-    """Distance from the origin along the unit direction through cells seen and not occupied."""
+def _free_run(state, seen, prm, pts, max_range, step, radius):
+    """Distance along the polyline `pts` (k, 3) while the cells on it are seen and not occupied, and no
+    occupied cell's cube comes within `radius` (m) of it; at most `max_range`."""
     cell = prm[3]
     nx, ny, nz = int(prm[4]), int(prm[5]), int(prm[6])
     nyx = ny * nx
-    r = 0.0
-    while r < max_range:
-        x, y, z = ox + r * ux, oy + r * uy, oz + r * uz
-        ix = int(math.floor((x - prm[0]) / cell + 0.5))
-        iy = int(math.floor((y - prm[1]) / cell + 0.5))
-        iz = int(math.floor((z - prm[2]) / cell + 0.5))
-        if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz:
-            return r
-        c = iz * nyx + iy * nx + ix
-        if seen[c] == 0 or logodds[c] > 0.0:
-            return r
-        r += step
-    return max_range
+    tube = int(math.ceil(radius / cell)) + 1
+    done = 0.0
+    for k in range(pts.shape[0] - 1):
+        sx, sy, sz = pts[k, 0], pts[k, 1], pts[k, 2]
+        ux, uy, uz = pts[k + 1, 0] - sx, pts[k + 1, 1] - sy, pts[k + 1, 2] - sz
+        length = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if length < 1e-12:
+            continue
+        ux, uy, uz = ux / length, uy / length, uz / length
+        r = 0.0
+        while r < length:
+            if done + r >= max_range:
+                return max_range
+            x, y, z = sx + r * ux, sy + r * uy, sz + r * uz
+            ix = int(math.floor((x - prm[0]) / cell + 0.5))
+            iy = int(math.floor((y - prm[1]) / cell + 0.5))
+            iz = int(math.floor((z - prm[2]) / cell + 0.5))
+            if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz:
+                return done + r
+            c = iz * nyx + iy * nx + ix
+            if seen[c] == 0 or state[c] != 0:
+                return done + r
+            if radius > 0.0:
+                for jz in range(max(iz - tube, 0), min(iz + tube + 1, nz)):
+                    dz = max(abs(z - (prm[2] + jz * cell)) - 0.5 * cell, 0.0)
+                    for jy in range(max(iy - tube, 0), min(iy + tube + 1, ny)):
+                        dy = max(abs(y - (prm[1] + jy * cell)) - 0.5 * cell, 0.0)
+                        for jx in range(max(ix - tube, 0), min(ix + tube + 1, nx)):
+                            if state[jz * nyx + jy * nx + jx] != 0:
+                                dx = max(abs(x - (prm[0] + jx * cell)) - 0.5 * cell, 0.0)
+                                if dx * dx + dy * dy + dz * dz < radius * radius:
+                                    return done + r
+            r += step
+        done += length
+    return min(done, max_range)
 
 
 # --------------------------------------------------------------------------
@@ -263,8 +314,9 @@ class OccupancyMap:
         self.ground_m = ground
         self._prm = np.array([*self.origin_m, self.cell_m, nx, ny, nz, config.terrain_margin_m])
         self._lprm = np.array([logit(config.prob_hit), logit(config.prob_miss), logit(config.clamp_min),
-                               logit(config.clamp_max)])
+                               logit(config.clamp_max), logit(config.free_prob)])
         self.logodds = np.zeros(nz * ny * nx, np.float32)
+        self.state = np.zeros(nz * ny * nx, np.uint8)  # 1: occupied (with the hysteresis of free_prob)
         self.seen = np.zeros(nz * ny * nx, np.uint8)  # crossed or hit by at least one ray
         self._flags = np.zeros(nz * ny * nx, np.uint8)
         if prior_occupied is not None:
@@ -272,6 +324,7 @@ class OccupancyMap:
             if prior.shape != self.shape:
                 raise PerceptionError(f"prior_occupied: must be {self.shape}, got {prior.shape}")
             self.logodds[prior.ravel()] = logit(config.prior_prob)
+            self.state[prior.ravel()] = 1
         self.rays_integrated = 0
 
     def integrate(self, origins_m, ends_m, hit) -> MapUpdate:
@@ -294,15 +347,33 @@ class OccupancyMap:
         budget = int(np.sum(np.ceil(lengths / self.cell_m) * 3 + 3)) + n
         touched = np.empty(min(budget, nz * ny * nx + n), np.int64)
         changed = np.empty(len(touched), np.int64)
-        cells, changes = _integrate(self.logodds, self.seen, self._flags, self.ground_m, self._prm, self._lprm,
+        cells, changes = _integrate(self.logodds, self.state, self.seen, self._flags, self.ground_m, self._prm, self._lprm,
                                     origins, ends, hits, touched, changed)
         self.rays_integrated += n
         ch = changed[:changes]
-        return MapUpdate(newly_occupied=ch[ch > 0] - 1, newly_freed=-ch[ch < 0] - 1, rays=n, cells_updated=int(cells))
+        occupied, freed = ch[ch > 0] - 1, -ch[ch < 0] - 1
+        if occupied.size and self.config.extrude_above_ground_m is not None:
+            occupied = np.union1d(occupied, self._extrude(occupied))
+        return MapUpdate(newly_occupied=occupied, newly_freed=freed, rays=n, cells_updated=int(cells))
+
+    def _extrude(self, cells: np.ndarray) -> np.ndarray:
+        """The unseen cells of the columns of newly occupied `cells` high enough above the terrain, turned
+        occupied (config.extrude_above_ground_m); returns them."""
+        nz, ny, nx = self.shape
+        iz, col = cells // (ny * nx), cells % (ny * nx)
+        height = self.origin_m[2] + iz * self.cell_m - self.ground_m.reshape(-1)[col]
+        cols = np.unique(col[height >= self.config.extrude_above_ground_m])
+        if cols.size == 0:
+            return np.zeros(0, np.int64)
+        column_cells = (np.arange(nz)[:, None] * (ny * nx) + cols[None, :]).ravel()
+        add = column_cells[(self.seen[column_cells] == 0) & (self.state[column_cells] == 0)]
+        self.state[add] = 1
+        return add
 
     def occupied(self) -> np.ndarray:
-        """bool (nz, ny, nx): cells more likely occupied than not (OctoMap's threshold 0.5)."""
-        return (self.logodds > 0.0).reshape(self.shape)
+        """bool (nz, ny, nx): cells that turned occupied (p > 0.5, OctoMap's threshold) and have not been
+        freed since (p < free_prob)."""
+        return (self.state != 0).reshape(self.shape)
 
     def probability(self) -> np.ndarray:
         return (1.0 / (1.0 + np.exp(-self.logodds.astype(np.float64)))).reshape(self.shape)
@@ -320,16 +391,24 @@ class OccupancyMap:
         ijk = np.stack([flat % nx, flat // nx % ny, flat // (nx * ny)], axis=1)
         return np.array(self.origin_m) + self.cell_m * ijk
 
-    def free_range_m(self, origin_m, direction, max_range_m: float) -> float:
-        """How far from `origin_m` along `direction` the cells are seen free (crossed by a ray, not occupied):
-        the sensed range the vehicle may brake within (planner.replan.safe_speed_mps)."""
+    def free_range_m(self, origin_m, direction, max_range_m: float, radius_m: float = 0.0) -> float:
+        """`free_path_range_m` along a straight line from `origin_m` in `direction`."""
         d = np.asarray(direction, float)
         norm = float(np.linalg.norm(d))
         if norm < 1e-12:
             return float(max_range_m)
         o = np.asarray(origin_m, float)
-        return float(_free_run(self.logodds, self.seen, self._prm, o[0], o[1], o[2], d[0] / norm, d[1] / norm,
-                               d[2] / norm, float(max_range_m), 0.25 * self.cell_m))
+        return self.free_path_range_m(np.array([o, o + (max_range_m / norm) * d]), max_range_m, radius_m)
+
+    def free_path_range_m(self, path_m, max_range_m: float, radius_m: float = 0.0) -> float:
+        """How far along the polyline `path_m` (k, 3; the vehicle's remaining path, from where it is) the cells
+        are seen free (crossed by a ray, not occupied) and no occupied cell's cube comes within `radius_m` of
+        it (give a little less than the planner's inflation, which its paths keep to within a tolerance):
+        the sensed range the vehicle may brake within (planner.replan.safe_speed_mps). Only the path itself
+        must be seen: a 2D scanner sees a plane, not a tube."""
+        pts = np.ascontiguousarray(path_m, dtype=np.float64).reshape(-1, 3)
+        return float(_free_run(self.state, self.seen, self._prm, pts, float(max_range_m), 0.25 * self.cell_m,
+                               float(radius_m)))
 
 
 def column_ground_m(heights_at, origin_m, cell_m: float, shape_zyx) -> np.ndarray:
@@ -353,4 +432,4 @@ def warm_up() -> None:
     origins = np.array([[1.0, 1.0, 2.0], [1.0, 1.0, 2.0]])
     ends = np.array([[6.0, 4.0, 3.0], [9.0, 9.0, 9.0]])
     m.integrate(origins, ends, np.array([True, False]))
-    m.free_range_m(origins[0], [1.0, 0.0, 0.0], 5.0)
+    m.free_range_m(origins[0], [1.0, 0.0, 0.0], 5.0, 1.0)

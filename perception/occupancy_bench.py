@@ -22,7 +22,7 @@ import numpy as np
 
 from perception.flight_scan import FlightLidarConfig, FlightScanner
 from perception.lidar import LidarConfig, constant_twist_pose_fn
-from perception.occupancy import OccupancyMap
+from perception.occupancy import OccupancyConfig, OccupancyMap
 from perception.occupancy import warm_up as warm_occupancy
 from perception.pose import Pose, quat_from_yaw
 
@@ -84,7 +84,9 @@ def dense_map(cell_m: float) -> OccupancyMap:
     n = int(round(2 * HALF_M / cell_m))
     nz = int(round(HEIGHT_M / cell_m))
     origin = (-HALF_M + 0.5 * cell_m, -HALF_M + 0.5 * cell_m, 0.5 * cell_m)
-    return OccupancyMap(origin, cell_m, (nz, n, n), np.full((n, n), -1e9))
+    # OctoMap's threshold both ways (no hysteresis), to compare like with like
+    return OccupancyMap(origin, cell_m, (nz, n, n), np.full((n, n), -1e9), config=OccupancyConfig(free_prob=0.5,
+                                                                                   extrude_above_ground_m=None))
 
 
 def time_dense(rays, cell_m: float) -> tuple[OccupancyMap, list[float]]:
@@ -119,7 +121,7 @@ def main(argv=None) -> int:
     print(json.dumps({"scans": len(rays), "rays": n_rays, "cell_m": args.cell, "cells": int(omap.logodds.size),
                       "dense_total_s": statistics.median(totals), "dense_per_scan_median_s": per_scan,
                       "dense_rays_per_s": n_rays / statistics.median(totals), "dense_occupied": int(len(occ)),
-                      "dense_memory_mb": (omap.logodds.nbytes + omap.seen.nbytes + omap._flags.nbytes) / 1e6}))
+                      "dense_memory_mb": (omap.logodds.nbytes + omap.state.nbytes + omap.seen.nbytes + omap._flags.nbytes) / 1e6}))
     return 0
 
 

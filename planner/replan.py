@@ -82,10 +82,15 @@ def braking_distance_m(speed_mps: float, accel_mps2: float, latency_s: float = 0
     return speed_mps * latency_s + BRAKE_DISTANCE_FACTOR * speed_mps ** 2 / accel_mps2
 
 
-def safe_speed_mps(free_range_m: float, clearance_m: float, accel_mps2: float, latency_s: float = 0.0) -> float:
+def safe_speed_mps(free_range_m: float, clearance_m: float, accel_mps2: float, latency_s: float = 0.0,
+                   path_left_m: float | None = None) -> float:
     """The highest speed whose braking distance (`braking_distance_m`) fits in the range seen free ahead less
-    the clearance: the vehicle never flies into space it has not seen free within its stopping distance."""
+    the clearance: the vehicle never flies into space it has not seen free within its stopping distance.
+    With `path_left_m` (what is left of the path) seen free all along, the room is the path's end instead,
+    where the vehicle stops anyway (no clearance to keep from a goal)."""
     room = free_range_m - clearance_m
+    if path_left_m is not None and free_range_m >= path_left_m - 1e-9:
+        room = path_left_m
     if room <= 0.0:
         return 0.0
     k = BRAKE_DISTANCE_FACTOR / accel_mps2

@@ -8,7 +8,7 @@ import pytest
 from perception.config import PerceptionError
 from perception.flight_scan import FlightLidarConfig, FlightScanner, turret_yaw_rad
 from perception.lidar import LidarConfig, constant_twist_pose_fn
-from perception.occupancy import OccupancyMap, column_ground_m
+from perception.occupancy import OccupancyConfig, OccupancyMap, column_ground_m
 from perception.pose import Pose, quat_from_yaw
 
 DEV_SEEDS = (0, 1)
@@ -41,7 +41,7 @@ def world():
     return model, data
 
 
-def fly(seed, speed_mps=6.0, yaw_rad=0.0, config=None):
+def fly(seed, speed_mps=6.0, yaw_rad=0.0, config=None, map_config=OccupancyConfig(extrude_above_ground_m=None)):
     """Fly from (0, -20) toward the wall at 8 m over z = 0, scanning at the scanners' rate; the map and scans."""
     model, data = world()
     cfg = config or FlightLidarConfig(horizontal=LidarConfig(mode="horizontal", seed=seed),
@@ -55,7 +55,7 @@ def fly(seed, speed_mps=6.0, yaw_rad=0.0, config=None):
     zc = cell * np.arange(nz)
     X, Y = np.meshgrid(origin[0] + cell * np.arange(nx), origin[1] + cell * np.arange(ny))
     prior = zc[:, None, None] < hills(np.column_stack([X.ravel(), Y.ravel()])).reshape(ny, nx)[None]
-    omap = OccupancyMap(origin, cell, (nz, ny, nx), ground, prior)
+    omap = OccupancyMap(origin, cell, (nz, ny, nx), ground, prior, map_config)
     velocity = np.array([0.0, speed_mps, 0.0])
     start = np.array([0.0, -20.0, 8.0])
     scans, updates = [], []
@@ -96,6 +96,26 @@ def test_the_wall_appears_and_noise_makes_no_phantoms(seed):
     assert omap.occupied()[prior].all()
     # the air the vehicle flew through was seen free
     assert omap.free_range_m([0.0, -10.0, 8.0], [0.0, 1.0, 0.0], 40.0) == pytest.approx(27.75, abs=0.6)
+
+
+def test_unseen_cells_of_a_new_walls_columns_count_as_occupied():
+    # With the default extrusion the map also holds the unseen cells of the wall's columns: never outside
+    # the wall's footprint, never a cell a ray crossed.
+    plain = fly(2)[0]
+    omap, prior, _, _ = fly(2, map_config=OccupancyConfig())
+    extra = omap.occupied() & ~plain.occupied()
+    centres = omap.cell_centres_m(np.flatnonzero(extra.ravel()))
+    assert len(centres) > 100
+    footprint = np.maximum(np.maximum(WALL_LO[:2] - centres[:, :2], centres[:, :2] - WALL_HI[:2]), 0.0)
+    assert np.linalg.norm(footprint, axis=1).max() <= 0.5 * math.sqrt(2) * omap.cell_m + 1e-9
+    assert not omap.seen[np.flatnonzero(extra.ravel())].any()
+    # off the vertical scanner's plane only the horizontal line is seen: the wall's column there is closed
+    # from the ground band up, so no route passes under or over the part of the wall nobody saw
+    column = omap.cell_index(np.array([[5.0, 18.0, z] for z in np.arange(4.0, 14.0, 0.5)]))
+    assert omap.occupied()[column[:, 0], column[:, 1], column[:, 2]].all()
+    # in the vertical scanner's plane the rays saw over the wall's top: free there
+    above = omap.cell_index(np.array([[0.0, 18.0, 12.0]]))[0]
+    assert not omap.occupied()[tuple(above)] and omap.seen[np.ravel_multi_index(tuple(above), omap.shape)]
 
 
 def test_the_vertical_scanner_faces_the_direction_of_travel():

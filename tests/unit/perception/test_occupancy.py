@@ -25,7 +25,10 @@ def sphere_dirs(rng, n):
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def flat_map(shape=(20, 40, 40), cell=1.0, prior=None, config=OccupancyConfig()):
+NO_EXTRUSION = OccupancyConfig(extrude_above_ground_m=None)  # OctoMap's rules, for the update tests
+
+
+def flat_map(shape=(20, 40, 40), cell=1.0, prior=None, config=NO_EXTRUSION):
     nz, ny, nx = shape
     return OccupancyMap((0.0, 0.0, 0.0), cell, shape, np.full((ny, nx), -100.0), prior, config)
 
@@ -93,7 +96,7 @@ def test_a_torn_down_structure_is_cleared_and_reported():
     assert m.occupied()[prior].all()
     origin = np.array([5.0, 20.0, 5.0])
     freed = []
-    for _ in range(12):
+    for _ in range(16):
         # beams through the block's volume, which the world no longer has
         aim = rng.uniform([19.5, 17.5, 0.0], [21.5, 21.5, 9.5], (3000, 3))
         dirs = (aim - origin) / np.linalg.norm(aim - origin, axis=1, keepdims=True)
@@ -123,18 +126,31 @@ def test_hits_win_over_misses_within_one_batch():
 
 
 def test_clamping_bounds_the_log_odds():
-    cfg = OccupancyConfig()
+    cfg = NO_EXTRUSION
     m = flat_map((10, 10, 10), config=cfg)
     for _ in range(50):
         m.integrate(np.array([[1.0, 5.0, 5.0]]), np.array([[6.0, 5.0, 5.0]]), np.array([True]))
     c = (5 * 10 + 5) * 10 + 6
     assert m.logodds[c] == pytest.approx(np.log(cfg.clamp_max / (1 - cfg.clamp_max)), rel=1e-5)
-    # so a few misses undo it (a changed world is re-learned): l_max / -l_miss updates
+    # so a bounded number of misses undoes it (a changed world is re-learned): from l_max to below l_free
     n = 0
     while m.occupied().ravel()[c]:
         m.integrate(np.array([[1.0, 5.0, 5.0]]), np.array([[9.0, 5.0, 5.0]]), np.array([False]))
         n += 1
-    assert n == int(np.ceil(np.log(cfg.clamp_max / (1 - cfg.clamp_max)) / -np.log(cfg.prob_miss / (1 - cfg.prob_miss))))
+    logit = lambda p: np.log(p / (1 - p))
+    assert n == int(np.ceil((logit(cfg.clamp_max) - logit(cfg.free_prob)) / -logit(cfg.prob_miss)))
+    assert m.logodds[c] < logit(cfg.free_prob)
+
+
+def test_hysteresis_keeps_a_cell_a_wall_fills_in_part():
+    # A hit, then two grazing misses: OctoMap's threshold frees the cell, the map's hysteresis keeps it.
+    origins = np.array([[1.0, 5.0, 5.0]])
+    for free_prob, stays in ((0.5, False), (0.25, True)):
+        m = flat_map((10, 10, 10), config=OccupancyConfig(free_prob=free_prob, extrude_above_ground_m=None))
+        m.integrate(origins, np.array([[6.0, 5.0, 5.0]]), np.array([True]))
+        for _ in range(3):
+            m.integrate(origins, np.array([[9.0, 5.2, 5.0]]), np.array([False]))
+        assert m.occupied()[5, 5, 6] == stays
 
 
 @pytest.mark.parametrize("seed", DEV_SEEDS + HELD_OUT_SEEDS)
@@ -169,11 +185,25 @@ def test_terrain_returns_mark_nothing_and_keep_the_ground_solid(seed):
     assert np.array_equal(m.occupied(), prior)  # nothing new, and the ground was not cleared
 
 
+def test_a_new_obstacle_high_over_the_ground_closes_its_unseen_column():
+    m = flat_map((10, 10, 10), config=OccupancyConfig())  # ground at -100 m: every cell is high over it
+    update = m.integrate(np.array([[1.0, 5.0, 5.0]]), np.array([[6.0, 5.0, 5.0]]), np.array([True]))
+    column = [(z * 10 + 5) * 10 + 6 for z in range(10)]
+    assert sorted(update.newly_occupied) == column and m.occupied()[:, 5, 6].all()
+    # a crate's height over the ground: not extruded
+    ground = np.zeros((10, 10))
+    low = OccupancyMap((0.0, 0.0, 0.0), 1.0, (10, 10, 10), ground, config=OccupancyConfig(terrain_margin_m=0.5))
+    update = low.integrate(np.array([[1.0, 5.0, 5.0]]), np.array([[6.0, 5.0, 1.0]]), np.array([True]))
+    assert list(update.newly_occupied) == [(1 * 10 + 5) * 10 + 6]
+
+
 def test_bad_input_names_the_key():
     with pytest.raises(PerceptionError, match="^prob_hit"):
         OccupancyConfig(prob_hit=0.4)
     with pytest.raises(PerceptionError, match="^prior_prob"):
         OccupancyConfig(prior_prob=0.99)
+    with pytest.raises(PerceptionError, match="^free_prob"):
+        OccupancyConfig(free_prob=0.6)
     with pytest.raises(PerceptionError, match="^ground_m"):
         OccupancyMap((0, 0, 0), 1.0, (4, 5, 6), np.zeros((6, 5)))
     m = flat_map((4, 5, 6))

@@ -43,6 +43,9 @@ def test_the_speed_cap_fits_braking_in_the_seen_range():
         v = safe_speed_mps(free, clear, accel, latency)
         assert braking_distance_m(v, accel, latency) == pytest.approx(free - clear)
     assert safe_speed_mps(1.0, 1.5, 3.0) == 0.0
+    # the path's end seen free: the room is the path left (it stops there), not less the clearance
+    assert safe_speed_mps(1.0, 1.5, 3.0, path_left_m=1.0) == pytest.approx(2.0)
+    assert safe_speed_mps(5.0, 1.5, 3.0, path_left_m=8.0) == safe_speed_mps(5.0, 1.5, 3.0)
     # a 10 m lidar does not allow full speed; a 30 m one does
     assert safe_speed_mps(10.0, 1.6, 3.0, 0.1) < 6.0 < safe_speed_mps(30.0, 1.6, 3.0, 0.1)
 
