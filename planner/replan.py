@@ -504,7 +504,8 @@ def replan_fly_costs(live: LiveSpace, points_m: np.ndarray, old: PathSet,
 def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSpace, position_m,
                   site_points_m: np.ndarray, paths: PathSet, new_cells_m: np.ndarray, memory_slots: int = 0,
                   fly_scale: float = 1.0) -> PolicyReplan:
-    """Fly costs on the updated map and PPCP from the current belief. `site_points_m` (n + 1, 3) are the
+    """Fly costs on the updated map and PPCP from the current belief (after `live.rebuild()` and with every
+    pair searched again when the map freed cells: `LiveSpace.note_freed`). `site_points_m` (n + 1, 3) are the
     locations (base first) whose `paths` were planned on the map before the change and priced in
     `problem.fly_cost`; a path the change lengthened costs `fly_scale` per metre it gained, a path from the
     vehicle `fly_scale` per metre (the mission prices trajectories; this is the planner's share)."""
@@ -513,7 +514,12 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
     t0 = time.perf_counter()
     n = problem.n_sites
     open_sites = [i for i in range(n) if sensed.get(i, None) is not False]
-    updated, _ = replan_fly_costs(live, site_points_m, paths, new_cells_m)
+    if live.pending_free.size:
+        # Something was torn down: paths may get shorter anywhere, so a fresh index and every pair again.
+        live.rebuild()
+        updated = plan_all_pairs(live.index, site_points_m)
+    else:
+        updated, _ = replan_fly_costs(live, site_points_m, paths, new_cells_m)
     t_pairs = time.perf_counter()
     start = plan_from(live.index, position_m, site_points_m[[i + 1 for i in open_sites]])
     start_fly = np.full(n, 1e12)  # sites dropped from the belief never use theirs

@@ -264,3 +264,19 @@ def test_the_belief_prices_the_way_home_on_the_updated_map():
     assert belief.sites == (1, 2, 3)
     assert belief.problem.return2base_cost[0] == pytest.approx(problem.return2base_cost[1] + 100.0)
     assert np.allclose(belief.problem.return2base_cost[1:], problem.return2base_cost[2:])
+
+
+def test_a_torn_down_wall_shortens_the_fly_costs_at_the_policy_replan():
+    space, points, problem = _two_site_world()
+    cells = wall_cells(space, 25, 15, 45)
+    walled = with_cells(space, cells)  # on the prior map, between the base and both sites
+    live = LiveSpace(walled)
+    paths = plan_all_pairs(live.index, points)
+    problem = dataclasses.replace(problem, fly_cost=paths.lengths_m, return2base_cost=paths.lengths_m[1:, 0] + 400.0)
+    live.note_freed(cells)  # the map saw it gone
+    result = replan_policy(problem, {}, live, points[0] + [3.0, 0.0, 0.0], points, paths, np.zeros((0, 3)))
+    assert live.pending_free.size == 0 and not live.space.occupied.reshape(-1)[cells].any()
+    straight = np.linalg.norm(points[1] - points[0])
+    assert paths.lengths_m[0, 1] > straight + 1.0
+    assert result.paths.lengths_m[0, 1] == pytest.approx(straight, rel=1e-6)
+    assert result.belief.problem.return2base_cost[0] < problem.return2base_cost[0] - 1.0
