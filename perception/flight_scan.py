@@ -20,7 +20,6 @@ not `mode`, which the table's name fixes). The defaults are the site lidar's
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Mapping
@@ -163,7 +162,3 @@ class FlightScanner:
         k1 = math.ceil(t1_s / p - 1e-9)
         return p * np.arange(k0, k1)
 
-
-def config_keys() -> tuple[str, ...]:
-    """Every key of a `[flight_lidar]` scanner table (the docs list them)."""
-    return tuple(f.name for f in dataclasses.fields(LidarConfig) if f.name != "mode")
