@@ -39,7 +39,7 @@ from sim.physics.flight import AIR_DENSITY_KGPM3
 from sim.physics.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
                                   O_LAST_Z, O_MIN_COS_TILT, ROW_COLUMNS, SNAPSHOT_COLUMNS, W_AIRBORNE, W_COS_TILT,
                                   W_CRUISE_FROM_Z, W_HALF_X, W_HALF_Y, W_NEXT_PYTHON_T, W_SCAN_END, W_SCAN_NEXT,
-                                  W_SCAN_PERIOD, W_TIME_LIMIT, Reached, TickWatch)
+                                  W_SCAN_PERIOD, W_TIME_LIMIT, DescentFunnel, Reached, TickWatch)
 from sim.world.build import World
 from sim.world.scenario import Scenario
 
@@ -50,11 +50,15 @@ ARRIVAL_TOLERANCE_M = 0.5
 LEG_TIMEOUT_MARGIN_S = 20.0
 SWEEP_TIMEOUT_MARGIN_S = 5.0
 LANDING_TIMEOUT_S = 60.0
-# A descent that drifts further than the vehicle's footprint radius (`Footprint.radius_m`: rotor tips plus
-# the assessor's touchdown allowance `margin_m`, 0.40 m for models/quadrotor.xml) from its touchdown point
-# before touching down is stopped: beyond it part of the airframe is over ground the assessor never checked
-# for this touchdown. The vehicle climbs back to where the descent began, re-approaches the point and
-# descends again, at most this many times; then the mission ends `landing_aborted`.
+# A descent is guarded by a funnel around its touchdown point. High up its radius is the vehicle's
+# footprint radius (`Footprint.radius_m`: rotor tips plus the assessor's touchdown allowance, 0.41 m for
+# models/quadrotor.xml): beyond it part of the airframe is over ground the assessor never checked for this
+# touchdown. Over the last DESCENT_FUNNEL_HEIGHT_M it narrows to the touchdown allowance itself
+# (`Footprint.margin_m`), the shift of the footprint the assessor checked: a vehicle further off than that
+# near the ground would touch down where nothing was assessed. A descent leaving the funnel before touching
+# down is stopped; the vehicle climbs back to where the descent began, re-approaches the point and descends
+# again, at most MAX_REAPPROACHES times; then the mission ends `landing_aborted`.
+DESCENT_FUNNEL_HEIGHT_M = 1.0
 MAX_REAPPROACHES = 2
 # Shorter hops keep the current heading: the bearing of a metre is mostly position error.
 MIN_TURN_DISTANCE_M = 1.0
@@ -132,7 +136,8 @@ class Mission:
         if self.lidar.body_id != world.vehicle_body_id:
             raise ValueError("the lidar is not on the vehicle's body (the compiled loop snapshots that body for scans)")
         self.footprint = world.footprint()
-        self.descent_offset_max_m = self.footprint.radius_m  # see MAX_REAPPROACHES
+        self.descent_funnel = DescentFunnel(self.footprint.radius_m, self.footprint.margin_m,
+                                            DESCENT_FUNNEL_HEIGHT_M)
         self.assess_config = AssessConfig(**dict(scenario.assess_overrides))
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
         self._vehicle_geom = np.zeros(world.model.ngeom, bool)
@@ -480,11 +485,11 @@ class Mission:
         self._set_phase("land", where)
         self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
         ground_xyz = np.asarray(ground_xyz, float)
-        bound_m = self.descent_offset_max_m
+        funnel = self.descent_funnel
         for attempt in range(1, MAX_REAPPROACHES + 2):
             approach_z = float(self.flight.estimate.position_m[2])
             result = self.flight.descend(ground_xyz, on_control=self._tap, max_time_s=LANDING_TIMEOUT_S,
-                                         max_offset_m=bound_m)
+                                         funnel=funnel)
             if result == LandResult.LANDED:
                 break
             if result == LandResult.TIMEOUT:
@@ -492,13 +497,15 @@ class Mission:
             here = self.flight.estimate.position_m
             error_m = float(math.hypot(here[0] - ground_xyz[0], here[1] - ground_xyz[1]))
             height_m = float(here[2] - ground_xyz[2])
+            bound_m = funnel.bound_m(height_m - self.world.rest_height_m)
             self._event("descent_off_point", where=where, attempt=attempt, error_m=error_m, bound_m=bound_m,
                         height_m=height_m, climb_back=attempt <= MAX_REAPPROACHES)
             if attempt > MAX_REAPPROACHES:
                 raise MissionEnded("landing_aborted",
-                                   f"{where}: {attempt} descents drifted beyond {bound_m:.2f} m of the touchdown point "
-                                   f"(the last {error_m:.2f} m off at {height_m:.1f} m)")
-            # Back up to where the descent began, over the point, settled: then descend again.
+                                   f"{where}: {attempt} descents left the descent funnel (the last {error_m:.2f} m off "
+                                   f"the touchdown point at {height_m:.2f} m, against {bound_m:.2f} m there)")
+            # Back up to where the descent began, over the point, settled: then descend again. (Not back over
+            # the point low down: in a gale that tipped the vehicle over.)
             above = [ground_xyz[0], ground_xyz[1], approach_z]
             if not self.flight.fly_to(above, on_control=self._tap, tolerance_m=0.2):
                 raise MissionEnded("timeout", f"{where}: could not climb back over the touchdown point")

@@ -9,7 +9,7 @@ Mission-facing API (see docs/controller.md):
   flight.t, flight.set_reference(ref), flight.step_physics(),
   flight.run_until(predicate, max_time_s, on_control=None) -> bool,
   flight.fly_to(...), flight.hover(...), flight.land(...) -> bool,
-  flight.descend(..., max_offset_m=...) -> LandResult (land with a guard against drifting off the point),
+  flight.descend(..., funnel=...) -> LandResult (land with a guard against drifting off the point),
   and for the recorder: flight.estimate, flight.setpoint,
   flight.motor_thrusts_n, flight.landing_stage (detector stage, always
   running), flight.final_descent, flight.landed, flight.landed_time_s,
@@ -35,7 +35,7 @@ from controller.gains import Gains, load_gains
 from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
-from sim.physics.stepping import (F_EST_TIME, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, LandedOrOff, Loop, NormalPool,
+from sim.physics.stepping import (F_EST_TIME, DescentFunnel, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, LandedOrOff, Loop, NormalPool,
                                   Reached, RunCode, TickHook, TickWatch)
 from sim.physics.vehicle import SensorNoise, Vehicle, VehicleError
 
@@ -58,7 +58,7 @@ Callback = Callable[["Flight"], object]
 class LandResult(IntEnum):
     LANDED = 0
     TIMEOUT = 1     # no touchdown within the time allowed
-    OFF_POINT = 2   # `descend(max_offset_m=...)`: drifted beyond the allowed offset before touching down
+    OFF_POINT = 2   # `descend(funnel=...)`: left the descent funnel before touching down
 
 
 @dataclass(frozen=True)
@@ -400,10 +400,10 @@ class Flight:
         return self.descend(touchdown_xyz, on_control, max_time_s, yaw_rad) == LandResult.LANDED
 
     def descend(self, touchdown_xyz, on_control: Callback | None = None, max_time_s: float | None = None,
-                yaw_rad: float | None = None, max_offset_m: float | None = None) -> "LandResult":
-        """`land`, and with `max_offset_m` a guard: the descent stops (`OFF_POINT`, the vehicle left
-        holding where it is) once the estimate is further than that horizontally from the point before
-        any ground contact, instead of carrying on to a touchdown off it."""
+                yaw_rad: float | None = None, funnel: DescentFunnel | None = None) -> "LandResult":
+        """`land`, and with `funnel` a guard: the descent stops (`OFF_POINT`, the vehicle left holding
+        where it is) once the estimate leaves the funnel around the point before any ground contact,
+        instead of carrying on to a touchdown off it."""
         target = _finite_point("land touchdown_xyz", touchdown_xyz)
         here = self.estimate.position_m
         yaw = self.setpoint.yaw_rad if yaw_rad is None else float(yaw_rad)
@@ -416,7 +416,8 @@ class Flight:
         self.detector.reset()
         self._landing = True
         budget = max_time_s if max_time_s is not None else descent.expected_contact_time_s - self.t + LAND_TIMEOUT_MARGIN_S
-        stop = LANDED if max_offset_m is None else LandedOrOff((float(target[0]), float(target[1])), float(max_offset_m))
+        stop = LANDED if funnel is None else LandedOrOff((float(target[0]), float(target[1])), funnel,
+                                                         float(target[2]) + self.vehicle.rest_height_m)
         try:
             if not self.run_until(stop, budget, on_control):
                 return LandResult.TIMEOUT

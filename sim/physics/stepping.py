@@ -55,7 +55,7 @@ class RunCode(IntEnum):
 # `Loop.floats`
 (F_T_END, F_HOVER_N, F_THRUST_MAX_N, F_SPOOL_STEP, F_ATTITUDE_SIGMA, F_WIND_DECAY, F_WIND_KICK,
  F_WIND_FORCE_SCALE, F_STOP_TIME, F_STOP_TOL, F_STOP_SPEED, F_STOP_X, F_STOP_Y, F_STOP_Z, F_STOP_HAS_TARGET,
- F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME) = range(18)
+ F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME, F_STOP_NEAR_TOL, F_STOP_FUNNEL_H) = range(20)
 STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK, STOP_LANDED_OR_OFF = 0, 1, 2, 3, 4
 
 # `TickWatch.params`: NaN or inf switches a check off.
@@ -149,17 +149,43 @@ LANDED = _Landed()
 
 
 @dataclass(frozen=True)
+class DescentFunnel:
+    """How far horizontally (m) a descent may be from its touchdown point before any ground contact:
+    `far_offset_m` from `height_m` above rest height (the body's height standing on the ground) upwards,
+    narrowing linearly to `touchdown_offset_m` at rest height. High up a gust may carry the vehicle off
+    and the descent still bring it back; near the ground only what will touch down within
+    `touchdown_offset_m` is let through. `touchdown_offset_m = far_offset_m` is a cylinder."""
+
+    far_offset_m: float
+    touchdown_offset_m: float
+    height_m: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.touchdown_offset_m <= self.far_offset_m < math.inf and 0.0 < self.height_m < math.inf):
+            raise ValueError(f"descent funnel needs 0 <= touchdown_offset_m <= far_offset_m and height_m > 0, got {self}")
+
+    @classmethod
+    def cylinder(cls, offset_m: float) -> "DescentFunnel":
+        return cls(offset_m, offset_m)
+
+    def bound_m(self, height_above_rest_m: float) -> float:
+        return _funnel_bound(self.far_offset_m, self.touchdown_offset_m, height_above_rest_m, self.height_m)
+
+
+@dataclass(frozen=True)
 class LandedOrOff:
     """A stop condition the compiled loop tests itself: the detector says LANDED, or, before any ground
-    contact (stage FLYING), the estimate is more than `max_offset_m` horizontally from `xy_m`."""
+    contact (stage FLYING), the estimate is further horizontally from `xy_m` than `funnel` allows at its
+    height above `rest_z_m` (the body's height at rest on the ground there)."""
 
     xy_m: tuple[float, float]
-    max_offset_m: float
+    funnel: DescentFunnel
+    rest_z_m: float
 
     def off(self, flight) -> bool:
         est = flight.estimate.position_m
-        return (flight.landing_stage == 0
-                and math.hypot(est[0] - self.xy_m[0], est[1] - self.xy_m[1]) > self.max_offset_m)
+        return (flight.landing_stage == 0 and math.hypot(est[0] - self.xy_m[0], est[1] - self.xy_m[1])
+                > self.funnel.bound_m(est[2] - self.rest_z_m))
 
     def __call__(self, flight) -> bool:
         return flight.landed or self.off(flight)
@@ -262,7 +288,7 @@ class Loop:
                                  _MJ_OBJECT_VELOCITY, vehicle.body_id], dtype=np.int64)
         self._keep = (model, data, cascade)  # the addresses above stay valid while these live
         self.ints = np.zeros(15, dtype=np.int64)
-        self.floats = np.zeros(18)
+        self.floats = np.zeros(20)
         self.ints[L_ARMED] = 1
         self.ints[L_UNIT_GAIN] = vehicle._unit_gain
         af = vehicle.airframe
@@ -344,7 +370,9 @@ class Loop:
         elif isinstance(predicate, LandedOrOff):
             i[L_STOP_KIND] = STOP_LANDED_OR_OFF
             f[F_STOP_X], f[F_STOP_Y] = predicate.xy_m
-            f[F_STOP_TOL] = predicate.max_offset_m
+            funnel = predicate.funnel
+            f[F_STOP_TOL], f[F_STOP_NEAR_TOL] = funnel.far_offset_m, funnel.touchdown_offset_m
+            f[F_STOP_Z], f[F_STOP_FUNNEL_H] = predicate.rest_z_m, funnel.height_m
         elif isinstance(predicate, TickHook):
             i[L_STOP_KIND] = STOP_HOOK
         else:
@@ -438,6 +466,14 @@ def _norm(v):
     for i in range(1, v.shape[0]):
         s = fma(v[i], v[i], s)
     return math.sqrt(s)
+
+
+@njit(cache=True)
+def _funnel_bound(far_m, near_m, height_m, funnel_height_m):
+    """`LandedOrOff`'s horizontal bound `height_m` above rest height."""
+    if near_m == far_m:
+        return far_m
+    return near_m + (far_m - near_m) * min(1.0, max(0.0, height_m) / funnel_height_m)
 
 
 @njit(cache=True)
@@ -701,7 +737,9 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             stage = detector_state[_DETECTOR_STAGE]
             if stage == _LANDED or (stage == 0 and math.hypot(packed[_EST_POSITION] - floats[F_STOP_X],
                                                               packed[_EST_POSITION + 1] - floats[F_STOP_Y])
-                                    > floats[F_STOP_TOL]):
+                                    > _funnel_bound(floats[F_STOP_TOL], floats[F_STOP_NEAR_TOL],
+                                                    packed[_EST_POSITION + 2] - floats[F_STOP_Z],
+                                                    floats[F_STOP_FUNNEL_H])):
                 code = 1
                 break
     ints[L_K], ints[L_ARMED] = k, armed

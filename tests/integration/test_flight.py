@@ -286,19 +286,30 @@ def test_wind_authority_predicts_the_hover_tilt_and_its_limit(speed_mps):
 
 
 def test_descent_guard_stops_a_descent_blown_off_its_point():
-    """In a wind beyond the vehicle's authority the descent is carried downwind: with `max_offset_m` it stops
+    """In a wind beyond the vehicle's authority the descent is carried downwind: with a funnel it stops
     (OFF_POINT) airborne, holding, once the estimate is that far off; `land` without a guard carries on."""
     from sim.physics.flight import LandResult
+    from sim.physics.stepping import DescentFunnel
 
     wind = WindConfig(mean_mps=(19.0, 0.0))
     flight = hovering_flight(position=(0.0, 0.0, 3.0), wind=wind)
     flight.hover([0.0, 0.0, 3.0], 3.0)
     start = flight.estimate.position_m.copy()
-    result = flight.descend([start[0], start[1], 0.0], max_offset_m=0.4)
+    result = flight.descend([start[0], start[1], 0.0], funnel=DescentFunnel.cylinder(0.4))
     assert result == LandResult.OFF_POINT
     here = flight.estimate.position_m
     assert 0.4 < math.hypot(*(here[:2] - start[:2])) < 0.6 and here[2] > 0.5
     assert flight.landing_stage == LandingStage.FLYING and flight.armed
+
+    # A funnel narrowing over 5 m stops it where the bound at its height is, nearer the point.
+    funnel = DescentFunnel(0.4, 0.05, 5.0)
+    narrowing = hovering_flight(position=(0.0, 0.0, 3.0), wind=wind)
+    narrowing.hover([0.0, 0.0, 3.0], 3.0)
+    start = narrowing.estimate.position_m.copy()
+    assert narrowing.descend([start[0], start[1], 0.0], funnel=funnel) == LandResult.OFF_POINT
+    here = narrowing.estimate.position_m
+    bound_m = funnel.bound_m(here[2] - narrowing.vehicle.rest_height_m)
+    assert 0.05 < bound_m < 0.35 and bound_m < math.hypot(*(here[:2] - start[:2])) < bound_m + 0.05
 
     unguarded = hovering_flight(position=(0.0, 0.0, 3.0), wind=wind)
     unguarded.hover([0.0, 0.0, 3.0], 3.0)

@@ -6,9 +6,10 @@ import mujoco
 import numpy as np
 import pytest
 
+from perception.landable import TOUCHDOWN_ALLOWANCE_M
 from planner import solve
 from sim.cli.main import main
-from sim.mission.executive import Mission, MissionEnded, plan_mission, run_scenario
+from sim.mission.executive import DESCENT_FUNNEL_HEIGHT_M, Mission, MissionEnded, plan_mission, run_scenario
 from sim.mission.routes import landing_problem
 from sim.world.build import build_world
 from sim.world.scenario import load_scenario
@@ -238,19 +239,20 @@ def _events(folder: Path, kind: str) -> list[dict]:
 
 
 def test_a_descent_blown_off_its_point_climbs_back_and_lands_on_it(tmp_path, capsys):
-    """gusty_reapproach: a gust carries the first descent 0.40 m off 1 m above the lawn; without the guard
-    it carried on and tipped over at touchdown (crashed, 60 deg)."""
+    """gusty_reapproach: a gust carries the first descent out of its funnel 0.25 m above the lawn, where
+    the funnel has narrowed towards the touchdown allowance; the second lands within the allowance."""
     out = tmp_path / "run"
     assert main(["run", str(SUITE / "gusty_reapproach.toml"), "--out", str(out), "--no-plots"]) == 0
     off = _events(out, "descent_off_point")
-    assert len(off) == 1 and off[0]["climb_back"] and off[0]["error_m"] > off[0]["bound_m"] > 0.39
+    assert len(off) == 1 and off[0]["climb_back"] and off[0]["error_m"] > off[0]["bound_m"]
+    assert TOUCHDOWN_ALLOWANCE_M < off[0]["bound_m"] < 0.2 and off[0]["height_m"] < DESCENT_FUNNEL_HEIGHT_M
     (touchdown,) = _events(out, "touchdown")
-    assert touchdown["t_s"] > off[0]["t_s"] and touchdown["error_m"] < off[0]["bound_m"]
+    assert touchdown["t_s"] > off[0]["t_s"] and touchdown["error_m"] < TOUCHDOWN_ALLOWANCE_M
     assert json.loads((out / "summary.json").read_text())["outcome"] == "landed"
 
 
 def test_descents_that_keep_drifting_end_landing_aborted(tmp_path, capsys):
-    """gale_landing_aborted: three descents onto the base pad drift beyond the bound; the mission says so
+    """gale_landing_aborted: three descents onto the base pad leave the descent funnel; the mission says so
     (exit 1) instead of touching down 0.9 m off the pad as it did without the guard."""
     out = tmp_path / "run"
     assert main(["run", str(SUITE / "gale_landing_aborted.toml"), "--out", str(out), "--no-plots"]) == 1
@@ -258,4 +260,4 @@ def test_descents_that_keep_drifting_end_landing_aborted(tmp_path, capsys):
     assert [e["attempt"] for e in off] == [1, 2, 3] and [e["climb_back"] for e in off] == [True, True, False]
     assert not _events(out, "touchdown")
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["outcome"] == "landing_aborted" and "3 descents drifted beyond 0.40 m" in summary["reason"]
+    assert summary["outcome"] == "landing_aborted" and "3 descents left the descent funnel" in summary["reason"]
