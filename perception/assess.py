@@ -92,6 +92,12 @@ class AssessConfig:
     attitude_sigma_rad: float = 0.0
     position_sigma_m: float = 0.0
     margin_sigmas: float = 1.5
+    # The standard deviation (per axis) of the estimate's position bias, held over a sweep and the landing
+    # after it. It moves the map and the touchdown alike, so it cancels under the footprint, but not
+    # against the site's own circle: the touchdown is chosen within shift_radius_m less margin_sigmas of
+    # it on both horizontal axes (their hypot) of the nominal point, so that it lies within shift_radius_m
+    # of the nominal point in the world.
+    position_bias_sigma_m: float = 0.0
 
     def __post_init__(self) -> None:
         require_range("max_slope_deg", self.max_slope_deg, 0.0, 60.0, lo_open=True)
@@ -120,6 +126,7 @@ class AssessConfig:
         require_range("attitude_sigma_rad", self.attitude_sigma_rad, 0.0, 0.2)
         require_range("position_sigma_m", self.position_sigma_m, 0.0, 1.0)
         require_range("margin_sigmas", self.margin_sigmas, 0.0, 10.0)
+        require_range("position_bias_sigma_m", self.position_bias_sigma_m, 0.0, 1.0)
 
 
 @dataclass(frozen=True)
@@ -159,6 +166,9 @@ def assess_site(elevation_map: ElevationMap, nominal_xy: tuple[float, float], fo
                 config: AssessConfig = AssessConfig()) -> Assessment:
     """Decide whether the vehicle can land within `shift_radius_m` of `nominal_xy`."""
     nominal = np.asarray(nominal_xy, float)
+    bias_m = math.sqrt(2.0) * config.margin_sigmas * config.position_bias_sigma_m
+    config = dataclasses.replace(config, shift_radius_m=max(0.0, config.shift_radius_m - bias_m),
+                                 position_bias_sigma_m=0.0)
     footprint = dataclasses.replace(footprint, margin_m=positional_margin_m(elevation_map, footprint, config))
     fit_radius = config.plane_radius_factor * footprint.radius_m
     reach = max(fit_radius, footprint.radius_m) + config.shift_radius_m

@@ -8,6 +8,7 @@ state estimate a seeded error so the points carry it as in flight.
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass
 
 import mujoco
@@ -38,20 +39,32 @@ class PoseError:
 
 @dataclass(frozen=True)
 class SweepPlan:
-    """Hover at `position_m` and yaw from `yaw_start_rad` through `yaw_span_rad`."""
+    """Hover at `position_m` and yaw from `yaw_start_rad` through `yaw_span_rad`, anticlockwise
+    (`yaw_direction` 1) or clockwise (-1)."""
 
     position_m: tuple[float, float, float]
     yaw_start_rad: float = 0.0
     yaw_span_rad: float = math.pi
     yaw_rate_radps: float = math.radians(90.0)
+    yaw_direction: float = 1.0
 
     def __post_init__(self) -> None:
         require_range("yaw_rate_radps", self.yaw_rate_radps, 0.0, lo_open=True)
         require_range("yaw_span_rad", self.yaw_span_rad, 0.0, lo_open=True)
+        if self.yaw_direction not in (1.0, -1.0):
+            raise PerceptionError(f"yaw_direction: must be 1 or -1, got {self.yaw_direction}")
 
     @property
     def duration_s(self) -> float:
         return self.yaw_span_rad / self.yaw_rate_radps
+
+    @property
+    def yaw_end_rad(self) -> float:
+        return self.yaw_start_rad + self.yaw_direction * self.yaw_span_rad
+
+    def back(self) -> "SweepPlan":
+        """The sweep back over the same span, as a mission re-scans an undecidable site."""
+        return dataclasses.replace(self, yaw_start_rad=self.yaw_end_rad, yaw_direction=-self.yaw_direction)
 
 
 @dataclass(frozen=True)
@@ -64,18 +77,23 @@ class Sweep:
 
 
 def kinematic_sweep(lidar: Lidar, data: mujoco.MjData, plan: SweepPlan, rng: np.random.Generator,
-                    error: PoseError = PoseError(), t_start_s: float = 0.0) -> Sweep:
-    """All scans of one sweep; `data` must hold the world's geom poses (after mj_forward)."""
+                    error: PoseError = PoseError(), t_start_s: float = 0.0, held_bias: Sweep | None = None) -> Sweep:
+    """All scans of one sweep; `data` must hold the world's geom poses (after mj_forward). With
+    `held_bias` the estimate keeps that sweep's biases (the same hover) instead of drawing new ones."""
     if not isinstance(rng, np.random.Generator):
         raise PerceptionError("rng: must be a numpy.random.Generator")
     position = np.asarray(plan.position_m, float)
     period = lidar.config.scan_period_s
 
     def truth(t_s: float) -> Pose:
-        return Pose(position, quat_from_yaw(plan.yaw_start_rad + plan.yaw_rate_radps * (t_s - t_start_s)))
+        return Pose(position, quat_from_yaw(plan.yaw_start_rad
+                                            + plan.yaw_direction * plan.yaw_rate_radps * (t_s - t_start_s)))
 
-    bias_position = rng.normal(0.0, error.position_bias_m, 3)
-    bias_rotation = rng.normal(0.0, error.attitude_bias_rad, 3)
+    if held_bias is None:
+        bias_position = rng.normal(0.0, error.position_bias_m, 3)
+        bias_rotation = rng.normal(0.0, error.attitude_bias_rad, 3)
+    else:
+        bias_position, bias_rotation = held_bias.position_bias_m, held_bias.attitude_bias_rotvec
     scans = []
     for k in range(max(1, math.ceil(plan.duration_s / period))):
         offset = bias_position + rng.normal(0.0, error.position_jitter_m, 3)

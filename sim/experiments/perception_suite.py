@@ -452,18 +452,35 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     """Compile, sweep, map and assess one site; land on a landable verdict's touchdown point for real."""
     import numpy as np
 
-    from perception import assess_site, plot_assessment
+    from perception import PoseError, assess_site, kinematic_sweep, plot_assessment
     from sim.world.contents import ground_truth_label
+    from sim.world.scenario import MissionConfig
 
     case = site.case
     model = site.spec.compile()
     emap, sweep, lidar, data, plan, ray_seconds, mapped_s = sweep_site(site, model)
     # The assessor is told what a real estimator would report: the standard deviations of its error
-    # (never the drawn bias), so its footprint margin grows with them.
+    # (never the drawn bias), so its footprint margin grows with them and its touchdown stays inside the
+    # site's circle.
     assess_config = dataclasses.replace(assess_config, attitude_sigma_rad=case.pose_error.get("attitude_bias_rad", 0.0),
-                                        position_sigma_m=case.pose_error.get("position_jitter_m", 0.0))
+                                        position_sigma_m=case.pose_error.get("position_jitter_m", 0.0),
+                                        position_bias_sigma_m=case.pose_error.get("position_bias_m", 0.0))
     t0 = time.perf_counter()
     assessment = assess_site(emap, case.center_xy, footprint, assess_config)
+    # As the mission does (`MissionConfig.max_rescans`), an undecidable site is swept back over, into the
+    # same map, with the estimate's biases of the same hover, and assessed again.
+    for _ in range(MissionConfig.max_rescans):
+        if not assessment.undecidable:
+            break
+        plan = plan.back()
+        t_sweep = time.perf_counter()
+        more = kinematic_sweep(lidar, data, plan, np.random.default_rng(case.seed + 2), PoseError(**case.pose_error),
+                               t_start_s=len(sweep.scans) * lidar.config.scan_period_s, held_bias=sweep)
+        ray_seconds += time.perf_counter() - t_sweep
+        for scan in more.scans:
+            emap.add_scan(scan)
+        sweep = dataclasses.replace(sweep, scans=sweep.scans + more.scans)
+        assessment = assess_site(emap, case.center_xy, footprint, assess_config)
     seconds = mapped_s + time.perf_counter() - t0
 
     bare = _bare_multiray_seconds(lidar, data, plan, len(sweep.scans))
@@ -482,7 +499,7 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
         safe = ground_truth_label(site.features, true_xyz[:2], case.ground_z,
                                   dataclasses.replace(footprint, margin_m=0.0),
                                   dataclasses.replace(assess_config, shift_radius_m=0.0)).landable
-        touchdown = dataclasses.replace(land_vehicle(model, true_xyz, plan.yaw_start_rad + plan.yaw_span_rad),
+        touchdown = dataclasses.replace(land_vehicle(model, true_xyz, plan.yaw_end_rad),
                                         map_shift_m=map_shift)
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")

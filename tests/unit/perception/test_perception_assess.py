@@ -318,3 +318,17 @@ def test_a_landable_spot_below_the_stated_confidence_is_undecidable_never_landab
     assert b.landable and not b.undecidable and b.confidence == pytest.approx(a.confidence)
     gentle = surface_map(lambda x, y: math.tan(math.radians(5.0)) * x, noise_m=0.002, keep=unseen_quarter)
     assert assess_site(gentle, (3.0, -2.0), footprint, config).landable
+
+
+def test_the_touchdown_stays_inside_the_site_circle_whatever_the_reported_position_bias(footprint):
+    """The estimate's position bias moves the map and the touchdown alike, not the site's circle: the spot is
+    chosen inside the circle less the bias's margin_sigmas (on both axes), so it is inside the circle in the
+    world (issue 25: seed 14's ledge, landed outside the circle it was asked about)."""
+    m = surface_map(lambda x, y: box(x, y, 0.4, 0.0, 0.08, 0.3))  # the nearest spot is 9 cm off the centre
+    config = AssessConfig()
+    for sigma in (0.0, 0.02, 0.04, 0.05):  # circles of 0.2, 0.158, 0.115 and 0.094 m
+        a = assess_site(m, (3.0, -2.0), footprint, dataclasses.replace(config, position_bias_sigma_m=sigma))
+        assert a.landable and a.metrics["shift_m"] <= config.shift_radius_m - math.sqrt(2.0) * 1.5 * sigma
+    # A circle of 0.073 m holds no spot; one of none is the nominal point alone.
+    for sigma in (0.06, config.shift_radius_m / (math.sqrt(2.0) * 1.5)):
+        assert not assess_site(m, (3.0, -2.0), footprint, dataclasses.replace(config, position_bias_sigma_m=sigma)).landable

@@ -131,6 +131,28 @@ def test_kinematic_sweep_covers_the_site_and_reports_its_bias():
     assert np.median(points[near, 2]) == pytest.approx(sweep.position_bias_m[2], abs=0.01)
 
 
+def test_a_sweep_back_turns_the_other_way_over_the_same_span_with_the_hover_s_bias():
+    model, data, _ = plane_world()
+    lidar = Lidar(model, LidarConfig(), site="vehicle/lidar")
+    plan = SweepPlan((0.0, 0.0, 6.0), yaw_start_rad=0.3)
+    first = kinematic_sweep(lidar, data, plan, np.random.default_rng(0), PoseError(position_bias_m=0.05))
+    back = plan.back()
+    assert (back.yaw_start_rad, back.yaw_end_rad, back.yaw_direction) == pytest.approx((0.3 + math.pi, 0.3, -1.0))
+    again = kinematic_sweep(lidar, data, back, np.random.default_rng(1), PoseError(position_bias_m=0.05),
+                            t_start_s=plan.duration_s, held_bias=first)
+    assert np.array_equal(again.position_bias_m, first.position_bias_m)
+    assert np.array_equal(again.attitude_bias_rotvec, first.attitude_bias_rotvec)
+    # Its first scan looks where the first sweep's last one did.
+    turn = abs(_scan_yaw(again.scans[0]) - _scan_yaw(first.scans[-1]))
+    assert math.degrees(min(turn, math.pi - turn)) < 5.0
+
+
+def _scan_yaw(scan) -> float:
+    ground = scan.points_m - scan.points_m.mean(axis=0)
+    direction = np.linalg.svd(ground[:, :2], full_matrices=False)[2][0]
+    return math.atan2(direction[1], direction[0]) % math.pi
+
+
 def test_missing_site_is_an_input_error():
     model, _, _ = plane_world()
     with pytest.raises(ValueError, match="site"):
