@@ -93,10 +93,12 @@ class AssessConfig:
     position_sigma_m: float = 0.0
     margin_sigmas: float = 1.5
     # The standard deviation (per axis) of the estimate's position bias, held over a sweep and the landing
-    # after it. It moves the map and the touchdown alike, so it cancels under the footprint, but not
-    # against the site's own circle: the touchdown is chosen within shift_radius_m less margin_sigmas of
-    # it on both horizontal axes (their hypot) of the nominal point, so that it lies within shift_radius_m
-    # of the nominal point in the world.
+    # after it, when the touchdown must lie within shift_radius_m of the nominal point in the world, not
+    # only in the estimate's frame. The bias moves the map and the touchdown alike, so it cancels under
+    # the footprint (a landable spot is landable wherever the bias puts the circle), but not against the
+    # site's circle: with it the touchdown is chosen within shift_radius_m less margin_sigmas of it on
+    # both horizontal axes (their hypot). Off (0) by default: docs/perception.md, "The position bias and
+    # the site's circle", has what it costs.
     position_bias_sigma_m: float = 0.0
 
     def __post_init__(self) -> None:

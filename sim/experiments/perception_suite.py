@@ -460,11 +460,10 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     model = site.spec.compile()
     emap, sweep, lidar, data, plan, ray_seconds, mapped_s = sweep_site(site, model)
     # The assessor is told what a real estimator would report: the standard deviations of its error
-    # (never the drawn bias), so its footprint margin grows with them and its touchdown stays inside the
-    # site's circle.
+    # (never the drawn bias), so its footprint margin grows with them. Not the position bias's: it moves
+    # the map and the touchdown alike (docs/perception.md, "The position bias and the site's circle").
     assess_config = dataclasses.replace(assess_config, attitude_sigma_rad=case.pose_error.get("attitude_bias_rad", 0.0),
-                                        position_sigma_m=case.pose_error.get("position_jitter_m", 0.0),
-                                        position_bias_sigma_m=case.pose_error.get("position_bias_m", 0.0))
+                                        position_sigma_m=case.pose_error.get("position_jitter_m", 0.0))
     t0 = time.perf_counter()
     assessment = assess_site(emap, case.center_xy, footprint, assess_config)
     # As the mission does (`MissionConfig.max_rescans`), an undecidable site is swept back over, into the
