@@ -55,7 +55,7 @@ class RunCode(IntEnum):
 # `Loop.floats`
 (F_T_END, F_HOVER_N, F_THRUST_MAX_N, F_SPOOL_STEP, F_ATTITUDE_SIGMA, F_WIND_DECAY, F_WIND_KICK,
  F_WIND_FORCE_SCALE, F_STOP_TIME, F_STOP_TOL, F_STOP_SPEED, F_STOP_X, F_STOP_Y, F_STOP_Z, F_STOP_HAS_TARGET,
- F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME, F_STOP_NEAR_TOL, F_STOP_FUNNEL_H) = range(20)
+ F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME, F_STOP_TOUCHDOWN_TOL, F_STOP_FUNNEL_H) = range(20)
 STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK, STOP_LANDED_OR_OFF = 0, 1, 2, 3, 4
 
 # `TickWatch.params`: NaN or inf switches a check off.
@@ -371,7 +371,7 @@ class Loop:
             i[L_STOP_KIND] = STOP_LANDED_OR_OFF
             f[F_STOP_X], f[F_STOP_Y] = predicate.xy_m
             funnel = predicate.funnel
-            f[F_STOP_TOL], f[F_STOP_NEAR_TOL] = funnel.far_offset_m, funnel.touchdown_offset_m
+            f[F_STOP_TOL], f[F_STOP_TOUCHDOWN_TOL] = funnel.far_offset_m, funnel.touchdown_offset_m
             f[F_STOP_Z], f[F_STOP_FUNNEL_H] = predicate.rest_z_m, funnel.height_m
         elif isinstance(predicate, TickHook):
             i[L_STOP_KIND] = STOP_HOOK
@@ -469,11 +469,11 @@ def _norm(v):
 
 
 @njit(cache=True)
-def _funnel_bound(far_m, near_m, height_m, funnel_height_m):
+def _funnel_bound(far_m, touchdown_m, height_m, funnel_height_m):
     """`LandedOrOff`'s horizontal bound `height_m` above rest height."""
-    if near_m == far_m:
+    if touchdown_m == far_m:
         return far_m
-    return near_m + (far_m - near_m) * min(1.0, max(0.0, height_m) / funnel_height_m)
+    return touchdown_m + (far_m - touchdown_m) * min(1.0, max(0.0, height_m) / funnel_height_m)
 
 
 @njit(cache=True)
@@ -737,7 +737,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             stage = detector_state[_DETECTOR_STAGE]
             if stage == _LANDED or (stage == 0 and math.hypot(packed[_EST_POSITION] - floats[F_STOP_X],
                                                               packed[_EST_POSITION + 1] - floats[F_STOP_Y])
-                                    > _funnel_bound(floats[F_STOP_TOL], floats[F_STOP_NEAR_TOL],
+                                    > _funnel_bound(floats[F_STOP_TOL], floats[F_STOP_TOUCHDOWN_TOL],
                                                     packed[_EST_POSITION + 2] - floats[F_STOP_Z],
                                                     floats[F_STOP_FUNNEL_H])):
                 code = 1
