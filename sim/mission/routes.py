@@ -23,7 +23,7 @@ import numpy as np
 
 from controller.trajectory import CornerPath, PathLimits, TrajectoryError
 from planner import LandingProblem
-from planner.paths import PathError, plan_all_pairs
+from planner.paths import FlightSpace, PathError, PathSet, plan_all_pairs
 from sim.mission.rover import GroundRoutes, drive_cost, plan_ground_routes
 from sim.physics.vehicle import ROOT_BODY, VEHICLE_XML
 from sim.world.geometry import MapGeometry, Terrain, build_prior_map, flight_space
@@ -100,6 +100,11 @@ class RouteTable:
     prior_map: MapGeometry
     planning_time_s: float
     ground: GroundRoutes | None = None  # the rover's drives from the goal (None with the rover off)
+    # The prior map's flight space the paths were planned on and those paths (between the cruise-floor entry
+    # points over the locations, `paths.points_m`): where the in-flight map and the replanners start
+    # (sim/mission/mapping.py).
+    space: FlightSpace | None = None
+    paths: PathSet | None = None
 
     def route(self, a: int, b: int) -> Route:
         return self.routes[(a, b)]
@@ -159,7 +164,7 @@ def plan_routes(scenario: Scenario, prior_map: MapGeometry | None = None) -> Rou
                         + abs(entries[b, 2] - points[b, 2]))
             routes[(a, b)] = Route(waypoints, trajectory, straight)
     ground = plan_ground_routes(scenario, prior_map)
-    return RouteTable(names, points, routes, prior_map, time.perf_counter() - t0, ground)
+    return RouteTable(names, points, routes, prior_map, time.perf_counter() - t0, ground, space, paths)
 
 
 def _dedupe(waypoints: np.ndarray) -> np.ndarray:

@@ -1,0 +1,296 @@
+"""The mission's in-flight map and replanning state (issue 29; docs/mapping.md, CONTRACTS.md section 11).
+
+While a leg is flown, both in-flight scanners (perception/flight_scan.py) scan at `[flight_lidar]
+rate_hz`; every scan goes into the occupancy map (perception/occupancy.py), which starts from the
+prior map. Cells the map turns occupied that no prior structure explains go into the live planner
+index (planner/replan.py); when one comes within the clearance of the rest of the leg's trajectory
+the executive brakes, flies the leg again on the updated map and plans the policy again from the
+current belief. This module holds that state; sim/mission/executive.py flies what it decides.
+
+With a correct prior map nothing here changes a flight: the scanners have their own generators,
+cells a mapped structure explains are no change, and so no replan happens (checked on every
+regression scenario, docs/mapping.md).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from controller.trajectory import ReferenceTable, _sample_segments
+from perception.flight_scan import FlightScanner
+from perception.occupancy import OccupancyMap, column_ground_m
+from planner.paths import PathError, clearance_m, plan_from
+from planner.policy import FlyTo, Land, Node, policy_to_dict
+from planner.replan import (LegReplan, LiveSpace, VehicleState, map_change_near, polyline_samples, replan_leg,
+                            replan_policy, safe_speed_mps)
+from sim.world.geometry import Structure
+from sim.world.scenario import Scenario, flight_lidar_config
+
+# The rest of the leg is sampled at this time step for change detection, then refined to this spacing.
+TRAJECTORY_SAMPLE_S = 0.1
+CHANGE_SPACING_M = 0.25
+# A learned cell whose cube reaches within this of a prior structure (or the ceiling) is that structure,
+# seen in part of a cell the prior's conservative cells left free: no change. Half a cube's diagonal, plus
+# the lidar's range noise and grazing returns.
+EXPLAINED_SLACK_M = 0.1
+# A return this close to an unmapped structure's surface is a ray hitting it (range noise is cm).
+HIT_TOLERANCE_M = 0.15
+
+
+class LegThreat(Exception):
+    """Raised inside the control loop: the map changed within the clearance of the rest of the leg."""
+
+
+class PolicyChanged(Exception):
+    """The policy planned again at a replan goes to another site first: the leg in flight is given up."""
+
+    def __init__(self, policy: Node):
+        super().__init__("policy replanned")
+        self.policy = policy
+
+
+class BrakeReference:
+    """A `planner.replan.BrakeSegment` as a flight reference (one quintic segment, yaw held), followed
+    inside the compiled loop through its table."""
+
+    def __init__(self, brake, yaw_rad: float, start_time_s: float) -> None:
+        coeffs = np.zeros((1, 4, 6))
+        coeffs[0, :3] = brake.coeffs
+        coeffs[0, 3, 0] = yaw_rad
+        self._starts, self._durations, self._coeffs = [start_time_s], [brake.duration_s], coeffs
+        self.end_time_s = start_time_s + brake.duration_s
+        self.stop_m = np.asarray(brake.stop_m, float)
+
+    def sample(self, t_s: float):
+        return _sample_segments(self._starts, self._durations, self._coeffs, t_s)
+
+    @property
+    def table(self) -> ReferenceTable:
+        return ReferenceTable.segments(self._starts, self._durations, self._coeffs)
+
+
+@dataclass
+class UnmappedStructure:
+    """A structure the prior map lacks: when a flight scan first hit it and the closest approach."""
+
+    structure: Structure
+    first_seen_s: float | None = None
+    min_clearance_m: float = math.inf
+
+    def to_dict(self) -> dict:
+        return {"name": self.structure.name, "first_seen_s": self.first_seen_s,
+                "min_clearance_m": None if math.isinf(self.min_clearance_m) else float(self.min_clearance_m)}
+
+
+@dataclass(frozen=True)
+class ReplanRecord:
+    """One replan, as the `replan` event (CONTRACTS.md section 11) gives it."""
+
+    t_s: float
+    scope: str  # "leg" | "policy"
+    old_length_m: float
+    new_length_m: float
+    planning_time_s: float
+    policy: dict | None = None
+    ok: bool = True
+    reason: str = ""
+
+
+@dataclass
+class _Leg:
+    goal_index: int  # the leg's end on the planner's grid: `paths.points_m[goal_index]`
+    samples_t_s: np.ndarray
+    samples_m: np.ndarray
+    length_m: float
+
+
+class FlightMapping:
+    """In-flight map, live planner index and the replans of one mission.
+
+    `routes` is the mission's `RouteTable` (its `space` and `paths`), `bounding_radius_m` the airframe's
+    bounding sphere about its centre (the clearance to the unmapped structures is measured with it:
+    never more than the airframe's true clearance)."""
+
+    def __init__(self, scenario: Scenario, world, routes, bounding_radius_m: float) -> None:
+        space = routes.space
+        self.scenario = scenario
+        self.live = LiveSpace(space)
+        shape = space.occupied.shape
+        self.omap = OccupancyMap(space.origin_m, space.cell_m, shape,
+                                 column_ground_m(routes.prior_map.terrain.heights_at, space.origin_m, space.cell_m,
+                                                 shape), prior_occupied=space.occupied)
+        self._prior_occupied = np.array(space.occupied, bool, copy=True)
+        self.scanner = FlightScanner(world.model, flight_lidar_config(scenario))
+        self.prior_map = routes.prior_map
+        self.paths = routes.paths  # between the cruise-floor entries; kept current by the policy replans
+        self.entries_m = routes.paths.points_m
+        self.new_cells_m: list[np.ndarray] = []  # cells learned since `paths` were planned
+        self.bounding_radius_m = bounding_radius_m
+        prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
+        self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
+        self.records: list[ReplanRecord] = []
+        self.next_scan_s = math.inf  # scans only while a leg is flown
+        self._leg: _Leg | None = None
+        self._explain_within_m = 0.5 * math.sqrt(3.0) * space.cell_m + EXPLAINED_SLACK_M
+        self.scans = 0
+        self.scan_time_s = 0.0  # wall time in scanning, mapping and change detection
+
+    # ------------------------------------------------------------ counts for the summary
+    @property
+    def replans(self) -> int:
+        return sum(r.scope == "leg" for r in self.records)
+
+    @property
+    def policy_replans(self) -> int:
+        return sum(r.scope == "policy" for r in self.records)
+
+    @property
+    def max_replan_time_s(self) -> float:
+        return max((r.planning_time_s for r in self.records), default=0.0)
+
+    def learned_cells_m(self) -> np.ndarray:
+        """Centres of the cells the flight found occupied that the prior map did not have (for the video)."""
+        new = self.omap.occupied() & ~self._prior_occupied
+        return self.omap.cell_centres_m(np.flatnonzero(new.ravel()))
+
+    # ------------------------------------------------------------ the leg in flight
+    def start_leg(self, reference, goal_index: int, t_s: float) -> None:
+        """A leg (or what is left of it, after a replan) starts to be flown along `reference`."""
+        times = np.append(np.arange(t_s, reference.end_time_s, TRAJECTORY_SAMPLE_S), reference.end_time_s)
+        pts = np.array([reference.sample(float(t)).position_m for t in times])
+        length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
+        self._leg = _Leg(goal_index, times, pts, length)
+        p = self.scanner.config.period_s
+        self.next_scan_s = p * math.ceil(t_s / p - 1e-9)
+
+    def end_leg(self) -> None:
+        self._leg = None
+        self.next_scan_s = math.inf
+
+    def remaining_length_m(self, t_s: float) -> float:
+        leg = self._leg
+        if leg is None:
+            return 0.0
+        ahead = leg.samples_m[leg.samples_t_s >= t_s]
+        return float(np.sum(np.linalg.norm(np.diff(ahead, axis=0), axis=1))) if len(ahead) > 1 else 0.0
+
+    def scan(self, data, t_s: float, pose_fn, velocity_mps, look_along) -> bool:
+        """The scan due at tick `t_s`: map it; True when a learned cell threatens the rest of the leg."""
+        w0 = time.perf_counter()
+        p = self.scanner.config.period_s
+        while self.next_scan_s <= t_s + 1e-9:
+            self.next_scan_s += p
+        scan = self.scanner.scan(data, t_s, pose_fn, velocity_mps, look_along=look_along)
+        self.scans += 1
+        if self.unmapped and scan.hit.any():
+            ends = scan.ends_m[scan.hit]
+            for u in self.unmapped:
+                if u.first_seen_s is None and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
+                    u.first_seen_s = float(t_s)
+        update = self.omap.integrate(scan.origins_m, scan.ends_m, scan.hit)
+        if update.newly_freed.size:
+            self.live.note_freed(update.newly_freed)
+        threatened = False
+        cells = self._unexplained(update.newly_occupied)
+        if cells.size and self.live.add_occupied(cells):
+            new_m = self.live.cell_centres_m(cells)
+            self.new_cells_m.append(new_m)
+            leg = self._leg
+            if leg is not None:
+                ahead = leg.samples_m[leg.samples_t_s >= t_s - TRAJECTORY_SAMPLE_S]
+                if len(ahead) >= 1:
+                    samples = polyline_samples(ahead, CHANGE_SPACING_M) if len(ahead) > 1 else ahead
+                    threatened = map_change_near(samples, new_m, self.live.cell_m, self.live.space.inflation_m,
+                                                 CHANGE_SPACING_M).threatened
+        self.scan_time_s += time.perf_counter() - w0
+        return threatened
+
+    def _unexplained(self, cells: np.ndarray) -> np.ndarray:
+        """The cells no prior structure (nor the ceiling) explains."""
+        cells = np.asarray(cells, np.int64)
+        if cells.size == 0:
+            return cells
+        centres = self.live.cell_centres_m(cells)
+        near_prior = self.prior_map.structure_clearance_m(centres) <= self._explain_within_m
+        return cells[~near_prior]
+
+    def track(self, positions_m: np.ndarray) -> None:
+        """Closest approach of the airframe (its bounding sphere) to each unmapped structure, per tick."""
+        if not self.unmapped or len(positions_m) == 0:
+            return
+        pts = np.asarray(positions_m, float).reshape(-1, 3)
+        for u in self.unmapped:
+            d = float(u.structure.signed_distance_m(pts).min()) - self.bounding_radius_m
+            if d < u.min_clearance_m:
+                u.min_clearance_m = d
+
+    # ------------------------------------------------------------ replans
+    def speed_cap_mps(self) -> float:
+        """The cruise speed whose braking fits in the flight lidar's range less the clearance (the range the
+        scanners can have seen free ahead; what is nearer is seen at every scan)."""
+        cfg = self.scanner.config
+        m = self.scenario.mission
+        return safe_speed_mps(cfg.max_range_m, self.live.space.inflation_m, m.max_accel_mps2,
+                              latency_s=cfg.period_s)
+
+    def replan_leg(self, t_s: float, state: VehicleState) -> LegReplan:
+        leg = self._leg
+        old = self.remaining_length_m(t_s)
+        result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2)
+        self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None, result.ok,
+                                         result.reason))
+        return result
+
+    def path_clearance_m(self, points_m) -> np.ndarray:
+        """Distance from points to the nearest occupied cell of the live map (prior and learned)."""
+        return clearance_m(self.live.index, points_m)
+
+    def replan_policy(self, t_s: float, problem, sensed: dict[int, bool], position_m, current: Node,
+                      old_length_m: float):
+        """PPCP from the current belief on the updated map, the vehicle at `position_m`. Returns
+        (policy, paths from the vehicle to each site's entry or None, the problem priced on the updated map)."""
+        p = self.scenario.planner
+        fly_scale = 1.0 if p.cost_model == "length" else 1.0 / self.scenario.mission.cruise_speed_mps
+        new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
+        t0 = time.perf_counter()
+        result = replan_policy(problem, sensed, self.live, position_m, self.entries_m, self.paths, new_m,
+                               memory_slots=p.memory_slots, fly_scale=fly_scale)
+        elapsed = time.perf_counter() - t0
+        # Later replans price from here: the problem's fly costs and way home as the updated map has them.
+        fly = np.array(problem.fly_cost, float)
+        fly[1:, :] += fly_scale * (result.paths.lengths_m[1:, :] - self.paths.lengths_m[1:, :])
+        updated = dataclasses.replace(problem, fly_cost=fly,
+                                      return2base_cost=problem.return2base_cost - problem.fly_cost[1:, 0] + fly[1:, 0])
+        self.paths = result.paths
+        self.new_cells_m = []
+        from_here = {site: path for site, path in zip(result.belief.sites, result.start_paths_m)}
+        changed = not _same_next(current, result.policy)
+        new_len = old_length_m
+        first = _first_site(result.policy)
+        if first is not None and from_here.get(first) is not None:
+            path = from_here[first]
+            new_len = float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+        self.records.append(ReplanRecord(t_s, "policy", old_length_m, new_len, elapsed,
+                                         policy_to_dict(result.policy) if changed else None))
+        return result.policy, from_here, updated, changed
+
+    def path_from(self, position_m, goal_index: int) -> np.ndarray | None:
+        """A path on the live map from `position_m` to a location's entry (None if there is none)."""
+        try:
+            return plan_from(self.live.index, np.asarray(position_m, float),
+                             self.entries_m[goal_index][None]).paths_m[0]
+        except PathError:
+            return None
+
+
+def _first_site(node: Node) -> int | None:
+    return node.site if isinstance(node, (FlyTo, Land)) else None
+
+
+def _same_next(current: Node, new: Node) -> bool:
+    """The new policy goes on as the current one does (same next action, same tree)."""
+    return policy_to_dict(current) == policy_to_dict(new)
