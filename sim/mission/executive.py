@@ -24,6 +24,7 @@ airframe to any structure over the whole flight (`min_clearance_m`).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -33,8 +34,10 @@ import mujoco
 import numpy as np
 
 from controller.state import tilt_from_cos, tilt_rad
-from sim.mission.clearance import StructureClearance
-from sim.mission.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
+from sim.mission.clearance import StructureClearance, _bounding_radius_m
+from sim.mission.mapping import BrakeReference, FlightMapping, LegThreat, PolicyChanged
+from sim.mission.routes import (Route, RouteTable, hover_point, land2goal_cost, path_limits,
+                                trajectory_clearance_m)
 from sim.physics.flight import AIR_DENSITY_KGPM3
 from sim.physics.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
                                   O_LAST_Z, O_MIN_COS_TILT, ROW_COLUMNS, SNAPSHOT_COLUMNS, W_AIRBORNE, W_COS_TILT,
@@ -60,6 +63,14 @@ LANDING_TIMEOUT_S = 60.0
 # again, at most MAX_REAPPROACHES times; then the mission ends `landing_aborted`.
 DESCENT_FUNNEL_HEIGHT_M = 1.0
 MAX_REAPPROACHES = 2
+# `location` of a vehicle a policy replan left between sites (where it braked), not at the base or a site.
+HERE = -1
+# A leg with no safe path after a replan hovers this long at the brake's stop point, then looks again
+# (the map may have cleared), at most MAX_HOLDS times before the mission ends.
+HOLD_S = 1.0
+MAX_HOLDS = 10
+# The vertical scanner looks at the reference this far ahead (where the path goes next).
+LOOK_AHEAD_S = 1.0
 # Shorter hops keep the current heading: the bearing of a metre is mostly position error.
 MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
@@ -154,6 +165,17 @@ class Mission:
         self._clearance = StructureClearance(world.model, world.data, world.geometry, world.vehicle_body_id,
                                              world.vehicle_geom_ids, world.structure_geom_ids) \
             if world.structure_geom_ids else None
+        # The in-flight map and the replans (issue 29): scans only while a leg is flown.
+        self.mapping = None if routes.space is None else FlightMapping(
+            scenario, world, routes, _bounding_radius_m(world.model, world.data, world.vehicle_body_id,
+                                                        np.array(sorted(world.vehicle_geom_ids))))
+        self._problem_now = problem  # priced on the map as it stands (the policy replans update it)
+        self._node = None  # the policy node being flown
+        self._policy_override = None  # a replanned policy going on to the same site
+        self._here_paths: dict[int, np.ndarray] = {}  # from where a policy replan left the vehicle
+        self._braking = False
+        self._threat_pending = False
+        self._cost_at_policy_replan = 0.0  # actual cost when the last policy replan was made
         # Views of MjData built once (the bindings build a new array object per access);
         # qpos and qvel are finite iff their dot product with zeros is 0.
         d = world.data
@@ -249,7 +271,16 @@ class Mission:
         try:
             while True:
                 if isinstance(node, FlyTo):
-                    self._fly_to_site(node.site, location)
+                    self._node = node
+                    try:
+                        self._fly_to_site(node.site, location)
+                    except PolicyChanged as change:  # the replanned policy goes elsewhere first
+                        node, location = change.policy, HERE
+                        continue
+                    finally:
+                        self._node = None
+                    if self._policy_override is not None:  # replanned, on to the same site
+                        node, self._policy_override = self._policy_override, None
                     location = node.site
                     good = self._sense(node.site, quick=False)
                     node = node.if_good if good else node.if_bad
@@ -300,8 +331,37 @@ class Mission:
         site = self.scenario.sites[site_index]
         target = hover_point(self.scenario, self.world.terrain, site.xy)
         self._set_phase("takeoff" if location is None else "cruise", site.name)
-        route = self.routes.route(self._route_index(location), site_index + 1)
-        self._fly_leg(route, target, cost_kind="fly", where=f"{self._loc_name(location)}->{site.name}")
+        route = self._route(location, site_index + 1, target)
+        self._fly_leg(route, target, cost_kind="fly", where=f"{self._loc_name(location)}->{site.name}",
+                      goal_index=site_index + 1)
+
+    def _route(self, location: int | None, to: int, target_m: np.ndarray) -> Route:
+        """The planned route from a location to location `to`; from where a policy replan left the vehicle,
+        the path that replan found (or one found now on the in-flight map)."""
+        if location != HERE:
+            return self.routes.route(self._route_index(location), to)
+        from controller.trajectory import CornerPath
+
+        here = self.flight.estimate.position_m.copy()
+        path = self._here_paths.get(to - 1) if to > 0 else None
+        if path is None:
+            path = self.mapping.path_from(here, to)
+        if path is None:
+            raise MissionEnded("timeout", f"no free path on the in-flight map to {self.routes.names[to]}")
+        waypoints = np.vstack([here, path, target_m])
+        waypoints = waypoints[np.concatenate([[True], np.linalg.norm(np.diff(waypoints, axis=0), axis=1) > 1e-3])]
+        trajectory = CornerPath(waypoints, 0.0, 0.0, limits=self._limits(),
+                                clearance_fn=self.mapping.trajectory_clearance_fn(),
+                                min_clearance_m=trajectory_clearance_m(self.scenario))
+        straight = float(np.sum(np.linalg.norm(np.diff(waypoints, axis=0), axis=1)))
+        return Route(waypoints, trajectory, straight)
+
+    def _limits(self):
+        """The path limits, the cruise speed capped so braking fits in the flight lidar's range."""
+        limits = path_limits(self.scenario)
+        if self.mapping is not None and self.mapping.speed_cap_mps() < limits.speed_mps:
+            limits = dataclasses.replace(limits, speed_mps=self.mapping.speed_cap_mps())
+        return limits
 
     def _return_to_base(self, location: int | None) -> None:
         base_xy = self.scenario.base_xy
@@ -309,16 +369,18 @@ class Mission:
         target = hover_point(self.scenario, self.world.terrain, base_xy)
         where = f"{self._loc_name(location)}->base"
         self._open_leg = self._measure_start()
-        self._fly_leg(self.routes.route(self._route_index(location), 0), target, cost_kind=None, where=where)
+        self._fly_leg(self._route(location, 0, target), target, cost_kind=None, where=where, goal_index=0)
         self._descend(np.array([*base_xy, self.world.base_ground_m[2]]), "base")
         flown = self._measured_since(self._open_leg)
         self.legs[-1]["flown_length_m"] = self.distance_m - self._open_leg[1]
         self.costs.add("return2base", where, flown + self.scenario.planner.return2base_penalty)
         self._open_leg = None
 
-    def _fly_leg(self, route: Route, target_m: np.ndarray, cost_kind: str | None, where: str) -> None:
+    def _fly_leg(self, route: Route, target_m: np.ndarray, cost_kind: str | None, where: str,
+                 goal_index: int) -> None:
         """Fly `route`'s trajectory from where the vehicle is to `target_m` (the route's end, or
-        the hover point above it when the route ends on the ground)."""
+        the hover point above it when the route ends on the ground); location `goal_index` is where it
+        goes (its entry on the planner's grid is where a replanned path ends)."""
         from controller.trajectory import CornerPath, unwrap_yaw
 
         start = self.flight.estimate.position_m.copy()
@@ -330,7 +392,7 @@ class Mission:
         waypoints = route.trajectory.waypoints_m.copy()
         waypoints[0], waypoints[-1] = start, target_m
         t0 = self.flight.t
-        ref = CornerPath(waypoints, yaw0, heading, start_time_s=t0, limits=path_limits(self.scenario))
+        ref = CornerPath(waypoints, yaw0, heading, start_time_s=t0, limits=self._limits())
         self.flown_paths.append(waypoints)
         leg_start = self._measure_start()
         if cost_kind is not None:
@@ -339,9 +401,30 @@ class Mission:
         if self.phase == "takeoff":
             self._cruise_from_z = float(waypoints[1, 2]) - ARRIVAL_TOLERANCE_M  # the climb ends at the first corner
         settle = self.scenario.mission.settle_time_s
-        self._run_until(Reached(ref.end_time_s + settle, tuple(target_m), ARRIVAL_TOLERANCE_M),
-                        ref.end_time_s - t0 + settle + LEG_TIMEOUT_MARGIN_S, f"reach {where.split('->')[-1]}")
         names = where.split("->")
+        try:
+            while True:
+                if self.mapping is not None:
+                    self.mapping.start_leg(ref, goal_index, self.flight.t)
+                try:
+                    self._run_until(Reached(ref.end_time_s + settle, tuple(target_m), ARRIVAL_TOLERANCE_M),
+                                    ref.end_time_s - self.flight.t + settle + LEG_TIMEOUT_MARGIN_S,
+                                    f"reach {names[-1]}")
+                    break
+                except LegThreat:
+                    ref = self._replan_leg(target_m, heading)
+                    self.flown_paths.append(ref.waypoints_m)
+        except PolicyChanged:
+            # The leg is given up where the vehicle braked: what was flown of it is charged.
+            self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
+                              "flown_length_m": self.distance_m - leg_start[1], "given_up": True})
+            if cost_kind is not None:
+                self.costs.add(cost_kind, f"{where} (given up)", self._measured_since(self._open_leg))
+                self._open_leg = None
+            raise
+        finally:
+            if self.mapping is not None:
+                self.mapping.end_leg()
         self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
                           "flown_length_m": self.distance_m - leg_start[1],
                           "planned_cost": route.cost(self.scenario.planner.cost_model),
@@ -351,6 +434,84 @@ class Mission:
         if cost_kind is not None:
             self.costs.add(cost_kind, where, self._measured_since(self._open_leg))
             self._open_leg = None
+
+    def _replan_leg(self, target_m: np.ndarray, heading_rad: float):
+        """The map changed near the rest of the leg: brake, plan the policy again (when flying to sense a site),
+        then the leg again from where the brake stopped. Returns the new reference (a CornerPath)."""
+        self._braking = True  # changes seen while braking, holding or planning are acted on after it
+        try:
+            return self._replan_leg_braking(target_m, heading_rad)
+        finally:
+            self._braking = False
+
+    def _replan_leg_braking(self, target_m: np.ndarray, heading_rad: float):
+        from controller.trajectory import CornerPath, TrajectoryError
+        from planner.policy import FlyTo
+        from planner.replan import VehicleState
+
+        f, mp = self.flight, self.mapping
+        # From the reference's state, not the estimate's: the controller tracks the reference, and a brake
+        # starting where the reference is keeps it continuous in position, velocity and acceleration.
+        sp = f.setpoint
+        leg = mp.replan_leg(f.t, VehicleState(sp.position_m.copy(), sp.velocity_mps.copy(),
+                                              sp.acceleration_mps2.copy()))
+        self._replan_event(mp.records[-1])
+        self._fly_brake(leg.brake, sp.yaw_rad)
+        stop = leg.brake.stop_m
+        if self._node is not None:  # flying to sense a site: which site is best may have changed
+            sensed = {self.scenario.site_names.index(k): v.outcome == "good" for k, v in self.sensed.items()}
+            policy, from_here, self._problem_now, changed = mp.replan_policy(
+                f.t, self._problem_now, sensed, stop, self._node, leg.length_m)
+            self._cost_at_policy_replan = self.cost_so_far()
+            self._replan_event(mp.records[-1])
+            if changed:
+                self._here_paths = from_here
+                if not (isinstance(policy, FlyTo) and policy.site == self._node.site):
+                    raise PolicyChanged(policy)
+                self._policy_override = policy
+        holds = 0
+        while True:
+            if leg.ok and self._threat_pending is False and not mp.path_clear(leg.path_m):
+                self._threat_pending = True  # what was learned while braking blocks the path found before it
+            if leg.ok and not self._threat_pending:
+                waypoints = np.vstack([stop, leg.path_m[1:], target_m])
+                keep = np.concatenate([[True], np.linalg.norm(np.diff(waypoints, axis=0), axis=1) > 1e-3])
+                try:
+                    ref = CornerPath(waypoints[keep], float(f.estimate.yaw_rad), heading_rad, start_time_s=f.t,
+                                     limits=self._limits(), clearance_fn=mp.trajectory_clearance_fn(),
+                                     min_clearance_m=trajectory_clearance_m(self.scenario))
+                    f.set_reference(ref)
+                    return ref
+                except TrajectoryError as exc:
+                    leg = dataclasses.replace(leg, ok=False, reason=f"no smooth trajectory: {exc}")
+            if not leg.ok:  # no safe trajectory: hover where the brake stopped, then look again
+                self._event("replan_failed", reason=leg.reason)
+                if holds >= MAX_HOLDS:
+                    raise MissionEnded("timeout", f"no safe path after {holds} holds: {leg.reason}")
+                holds += 1
+                f.hover(f.setpoint.position_m.copy(), HOLD_S, on_control=self._tap)
+            # Seen while braking or holding: plan again from rest on the map as it now is.
+            self._threat_pending = False
+            leg = mp.replan_leg(f.t, VehicleState.at_rest(f.setpoint.position_m.copy()))
+            self._replan_event(mp.records[-1])
+            stop = leg.brake.stop_m
+
+    def _fly_brake(self, brake, yaw_rad: float) -> None:
+        """Fly the brake to rest; changes seen meanwhile are kept for after it."""
+        ref = BrakeReference(brake, yaw_rad, self.flight.t)
+        self.flight.set_reference(ref)
+        self._run_until(Reached(ref.end_time_s), brake.duration_s + SWEEP_TIMEOUT_MARGIN_S, "brake")
+
+    def _replan_event(self, r) -> None:
+        fields = {"scope": r.scope, "old_length_m": r.old_length_m,
+                  "new_length_m": r.new_length_m if math.isfinite(r.new_length_m) else None,
+                  "planning_time_s": r.planning_time_s, "target_site": self.target}
+        if r.policy is not None:
+            fields["policy"] = r.policy
+        if not r.ok:
+            fields["reason"] = r.reason
+        self.message = f"replan ({r.scope})"
+        self._event("replan", **fields)
 
     def _charge_open_leg(self) -> None:
         """A leg cut short (Ctrl-C, a safety stop) still cost what was flown of it."""
@@ -641,6 +802,9 @@ class Mission:
         if self._sweep_state is not None:
             self._fire_scans(t, self._estimated_pose_fn())
         pos = self._vehicle_xpos
+        mp = self.mapping
+        if mp is not None:
+            mp.track(pos)
         step = float(np.linalg.norm(pos - self._last_position))
         dt = t - self._last_t
         thrust = np.asarray(flight.motor_thrusts_n, float)
@@ -657,6 +821,24 @@ class Mission:
         if self.progress is not None and t >= self._next_progress_t:
             self.progress(self.phase, t)
             self._next_progress_t = t + 1.0
+        if mp is not None and t >= mp.next_scan_s - 1e-9:
+            if mp.scan(d, t, self._estimated_pose_fn(), flight.estimate.velocity_mps.copy(), self._look_along(t)):
+                self._threat_pending = True
+            # Acted on once any brake is flown, and in the cruise: below the cruise floor (the climb off a pad)
+            # the planner's flight space has no room to plan from.
+            if self._threat_pending and not self._braking and not mp.below_floor(flight.estimate.position_m):
+                self._threat_pending = False
+                raise LegThreat()
+
+    def _look_along(self, t: float) -> np.ndarray:
+        """Where the path goes next (the reference a little ahead), for the vertical scanner."""
+        ref = self.flight.reference
+        here = self.flight.estimate.position_m
+        end = getattr(ref, "end_time_s", t)
+        ahead = ref.sample(min(t + LOOK_AHEAD_S, end)).position_m - here
+        if math.hypot(ahead[0], ahead[1]) < 0.5:
+            ahead = ref.sample(end).position_m - here
+        return ahead
 
     def _monitor(self, t: float) -> None:
         m, d = self.world.model, self.world.data
@@ -692,7 +874,9 @@ class Mission:
         progress_due = self._next_progress_t if self.progress is not None else math.inf
         sweep = self._sweep_state
         scan_due = math.inf if sweep is None or sweep.next_s >= sweep.end_s else sweep.next_s + sweep.period_s
-        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due)
+        flight_scan_due = math.inf if self.mapping is None else self.mapping.next_scan_s
+        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due,
+                                 flight_scan_due)
         if sweep is None or not self._scan_from_snapshots:
             w[W_SCAN_END] = -math.inf
         else:
@@ -703,6 +887,8 @@ class Mission:
     def _take_rows(self, rows: np.ndarray) -> None:
         """Ticks the compiled loop did: their energy and telemetry."""
         columns = {name: rows[:, at] for name, at in ROW_COLUMNS.items()}
+        if self.mapping is not None:
+            self.mapping.track(columns["position_m"])
         if self._airborne:
             # per tick as `_on_control` adds it: dt * sum(T^1.5) / sqrt(2 rho A), summed in tick order
             thrust = np.ascontiguousarray(np.maximum(columns["motor_thrust_n"], 0.0))
@@ -777,6 +963,8 @@ class Mission:
             self.recorder.event(self.flight.t, kind, **fields)
 
     def _loc_name(self, location: int | None) -> str:
+        if location == HERE:
+            return "replan point"
         return "base" if location is None else self.scenario.sites[location].name
 
     def _summary(self, outcome: str, landed_site: str | None, reason: str, wall_s: float) -> dict[str, Any]:
@@ -787,7 +975,14 @@ class Mission:
                      for s in sc.sites]
         model_cost = None
         if outcome in ("landed", "returned_to_base"):
-            model_cost = rollout(self.problem, self.plan.policy, perceived).cost
+            if self.mapping is not None and self.mapping.last_belief is not None:
+                # replanned: the cost up to the last policy replan, then that policy's branch on its problem
+                from sim.mission.mapping import belief_rollout_cost
+
+                belief, policy = self.mapping.last_belief
+                model_cost = self._cost_at_policy_replan + belief_rollout_cost(belief, policy, perceived)
+            else:
+                model_cost = rollout(self.problem, self.plan.policy, perceived).cost
         return {
             "scenario": sc.name,
             "seed": sc.seed,
@@ -819,6 +1014,11 @@ class Mission:
             "legs": [dict(leg) for leg in self.legs],
             "land2goal": None if self.land2goal is None else {k: v for k, v in self.land2goal.items() if k != "reason"},
             "route_planning_time_s": self.routes.planning_time_s,
+            # issue 29 (CONTRACTS.md section 11)
+            "replans": 0 if self.mapping is None else self.mapping.replans,
+            "policy_replans": 0 if self.mapping is None else self.mapping.policy_replans,
+            "max_replan_time_s": 0.0 if self.mapping is None else self.mapping.max_replan_time_s,
+            "unmapped": [] if self.mapping is None else [u.to_dict() for u in self.mapping.unmapped],
             "plan": self.plan.to_dict(),
         }
 

@@ -23,6 +23,8 @@ import numpy as np
 from controller.trajectory import ReferenceTable, _sample_segments
 from perception.flight_scan import FlightScanner
 from perception.occupancy import OccupancyMap, column_ground_m
+from scipy.spatial import cKDTree
+
 from planner.paths import PathError, clearance_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
 from planner.replan import (LegReplan, LiveSpace, VehicleState, map_change_near, polyline_samples, replan_leg,
@@ -37,6 +39,8 @@ CHANGE_SPACING_M = 0.25
 # seen in part of a cell the prior's conservative cells left free: no change. Half a cube's diagonal, plus
 # the lidar's range noise and grazing returns.
 EXPLAINED_SLACK_M = 0.1
+# The learned cubes nearest a point (by centre) among which its nearest cube is (equal cubes: a few suffice).
+NEAREST_CUBES = 8
 # A return this close to an unmapped structure's surface is a ray hitting it (range noise is cm).
 HIT_TOLERANCE_M = 0.15
 
@@ -133,6 +137,7 @@ class FlightMapping:
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
         self.records: list[ReplanRecord] = []
+        self.last_belief = None  # (BeliefProblem, policy in the original site indices) of the last policy replan
         self.next_scan_s = math.inf  # scans only while a leg is flown
         self._leg: _Leg | None = None
         self._explain_within_m = 0.5 * math.sqrt(3.0) * space.cell_m + EXPLAINED_SLACK_M
@@ -191,7 +196,7 @@ class FlightMapping:
             for u in self.unmapped:
                 if u.first_seen_s is None and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
                     u.first_seen_s = float(t_s)
-        update = self.omap.integrate(scan.origins_m, scan.ends_m, scan.hit)
+        update = self.omap.integrate(scan.origins_m, *self._without_ceiling(scan.origins_m, scan.ends_m, scan.hit))
         if update.newly_freed.size:
             self.live.note_freed(update.newly_freed)
         threatened = False
@@ -208,6 +213,23 @@ class FlightMapping:
                                                  CHANGE_SPACING_M).threatened
         self.scan_time_s += time.perf_counter() - w0
         return threatened
+
+    def _without_ceiling(self, origins_m: np.ndarray, ends_m: np.ndarray, hit: np.ndarray):
+        """Returns from the ceiling are no obstacle (the planner's space ends under it): kept as rays that
+        clear the space up to a cell short of it, marking nothing. Marked, the map's extrusion of new
+        structures would have filled every column under them (phantom walls from floor to ceiling)."""
+        ceiling = self.prior_map.ceiling_m
+        if ceiling is None:
+            return ends_m, hit
+        at = hit & (ends_m[:, 2] >= ceiling - self._explain_within_m)
+        if not at.any():
+            return ends_m, hit
+        ends, hit = ends_m.copy(), hit.copy()
+        ray = ends[at] - origins_m[at]
+        length = np.linalg.norm(ray, axis=1, keepdims=True)
+        ends[at] -= ray / np.maximum(length, 1e-9) * np.minimum(length, self.live.cell_m)
+        hit[at] = False
+        return ends, hit
 
     def _unexplained(self, cells: np.ndarray) -> np.ndarray:
         """The cells no prior structure (nor the ceiling) explains."""
@@ -245,9 +267,45 @@ class FlightMapping:
                                          result.reason))
         return result
 
-    def path_clearance_m(self, points_m) -> np.ndarray:
-        """Distance from points to the nearest occupied cell of the live map (prior and learned)."""
-        return clearance_m(self.live.index, points_m)
+    def below_floor(self, position_m) -> bool:
+        """Below the cruise floor of its column (or off the grid): no path can be planned from there."""
+        space = self.live.space
+        ny, nx = space.floor_m.shape
+        ix = int(round((position_m[0] - space.origin_m[0]) / space.cell_m))
+        iy = int(round((position_m[1] - space.origin_m[1]) / space.cell_m))
+        if not (0 <= ix < nx and 0 <= iy < ny):
+            return True
+        return bool(position_m[2] < space.floor_m[iy, ix] - self.live.config.floor_tolerance_m)
+
+    def path_clear(self, path_m: np.ndarray) -> bool:
+        """The polyline keeps the planner's inflation (less its tolerance) from every occupied cell of the live
+        map as it is now."""
+        samples = polyline_samples(np.asarray(path_m, float), CHANGE_SPACING_M)
+        keep = self.live.space.inflation_m - self.live.config.segment_tolerance_m
+        return bool(clearance_m(self.live.index, samples).min() >= keep)
+
+    def trajectory_clearance_fn(self):
+        """Distance from points (k, 3) to what the vehicle knows: the prior map's structures (exactly) and the
+        learned cells (as cubes, bounded by their half diagonal): what a replanned trajectory is checked
+        against, as the routes are against the prior map."""
+        learned = self.learned_cells_m()
+        tree = cKDTree(learned) if len(learned) else None
+        half = 0.5 * self.live.cell_m
+        k = min(NEAREST_CUBES, len(learned))
+        prior = self.prior_map.structure_clearance_m
+
+        def clearance(points_m) -> np.ndarray:
+            pts = np.asarray(points_m, float).reshape(-1, 3)
+            d = prior(pts)
+            if tree is not None:
+                _, near = tree.query(pts, k=k)
+                near = np.asarray(near).reshape(len(pts), -1)
+                # exact distance to each of the nearest cubes
+                gap = np.maximum(np.abs(pts[:, None, :] - learned[near]) - half, 0.0)
+                d = np.minimum(d, np.linalg.norm(gap, axis=2).min(axis=1))
+            return d
+
+        return clearance
 
     def replan_policy(self, t_s: float, problem, sensed: dict[int, bool], position_m, current: Node,
                       old_length_m: float):
@@ -257,8 +315,13 @@ class FlightMapping:
         fly_scale = 1.0 if p.cost_model == "length" else 1.0 / self.scenario.mission.cruise_speed_mps
         new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
         t0 = time.perf_counter()
-        result = replan_policy(problem, sensed, self.live, position_m, self.entries_m, self.paths, new_m,
-                               memory_slots=p.memory_slots, fly_scale=fly_scale)
+        try:
+            result = replan_policy(problem, sensed, self.live, position_m, self.entries_m, self.paths, new_m,
+                                   memory_slots=p.memory_slots, fly_scale=fly_scale)
+        except PathError as exc:  # a site cut off on the updated map: the policy stays, the leg is replanned
+            self.records.append(ReplanRecord(t_s, "policy", old_length_m, math.inf, time.perf_counter() - t0,
+                                             None, False, str(exc)))
+            return current, {}, problem, False
         elapsed = time.perf_counter() - t0
         # Later replans price from here: the problem's fly costs and way home as the updated map has them.
         fly = np.array(problem.fly_cost, float)
@@ -267,6 +330,7 @@ class FlightMapping:
                                       return2base_cost=problem.return2base_cost - problem.fly_cost[1:, 0] + fly[1:, 0])
         self.paths = result.paths
         self.new_cells_m = []
+        self.last_belief = (result.belief, result.policy)
         from_here = {site: path for site, path in zip(result.belief.sites, result.start_paths_m)}
         changed = not _same_next(current, result.policy)
         new_len = old_length_m
@@ -285,6 +349,21 @@ class FlightMapping:
                              self.entries_m[goal_index][None]).paths_m[0]
         except PathError:
             return None
+
+
+def belief_rollout_cost(belief, policy: Node, perceived: list[bool]) -> float:
+    """The model cost, from the replan point on, of the branch `perceived` takes through `policy` (original
+    site indices) on the belief problem it was planned on."""
+    from planner.policy import ReturnToBase, rollout
+
+    def to_belief(node: Node) -> Node:
+        if isinstance(node, FlyTo):
+            return FlyTo(belief.sites.index(node.site), to_belief(node.if_good), to_belief(node.if_bad))
+        if isinstance(node, Land):
+            return Land(belief.sites.index(node.site))
+        return ReturnToBase()
+
+    return float(rollout(belief.problem, to_belief(policy), [perceived[i] for i in belief.sites]).cost)
 
 
 def _first_site(node: Node) -> int | None:
