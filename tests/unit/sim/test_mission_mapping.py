@@ -1,0 +1,61 @@
+"""The mission's in-flight mapping state (sim/mission/mapping.py) on the indoor furniture scenario's world."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner.policy import FlyTo, Land, ReturnToBase
+from planner.replan import belief_problem
+from sim.mission.executive import plan_mission
+from sim.mission.mapping import FlightMapping, belief_rollout_cost
+from sim.world.build import build_world
+from sim.world.scenario import load_scenario
+
+INDOOR = Path(__file__).resolve().parents[3] / "scenarios" / "regression" / "unmapped_furniture_indoor.toml"
+
+
+@pytest.fixture(scope="module")
+def mapping():
+    sc = load_scenario(INDOOR)
+    world = build_world(sc)
+    problem, plan, routes = plan_mission(sc, world)
+    return FlightMapping(sc, world, routes, bounding_radius_m=0.3), problem
+
+
+def test_ceiling_returns_mark_nothing(mapping):
+    mp, _ = mapping
+    origins = np.array([[-5.0, -3.0, 1.5], [-5.0, -3.0, 1.5]])
+    ends = np.array([[-5.0, -3.0, 3.0], [-5.0, -3.0, 2.0]])
+    hit = np.array([True, True])
+    e, h = mp._without_ceiling(origins, ends, hit)
+    assert h.tolist() == [False, True]  # the ceiling's return is a ray that clears, the other stays a hit
+    assert e[0, 2] < 3.0 - 0.2 and np.array_equal(e[1], ends[1])
+    assert hit.tolist() == [True, True]  # the scan's own arrays are not changed
+
+
+def test_cells_of_mapped_structures_are_no_change_but_furniture_is(mapping):
+    mp, _ = mapping
+
+    def cells_at(points):
+        return np.ravel_multi_index(mp.omap.cell_index(np.asarray(points, float)).T, mp.live.space.occupied.shape)
+    wall = cells_at([[-12.0, 0.0, 1.5]])  # wall_west, on the prior map
+    shelf = cells_at([[0.0, 1.5, 1.5]])  # not on it
+    assert mp._unexplained(wall).size == 0
+    assert mp._unexplained(shelf).size == 1
+
+
+def test_below_the_cruise_floor_nothing_is_planned(mapping):
+    mp, _ = mapping
+    assert mp.below_floor(np.array([-9.0, -3.0, 0.2]))
+    assert not mp.below_floor(np.array([-9.0, -3.0, 1.6]))
+    assert mp.below_floor(np.array([500.0, 0.0, 1.6]))  # off the grid
+
+
+def test_belief_rollout_prices_the_branch_taken(mapping):
+    _, problem = mapping
+    belief = belief_problem(problem, {}, np.array([7.0]))
+    policy = FlyTo(0, Land(0), ReturnToBase())
+    good = belief_rollout_cost(belief, policy, [True])
+    bad = belief_rollout_cost(belief, policy, [False])
+    assert good == pytest.approx(7.0 + problem.sense_cost[0] + problem.land_cost[0] + problem.land2goal_cost[0])
+    assert bad == pytest.approx(7.0 + problem.sense_cost[0] + problem.return2base_cost[0])
