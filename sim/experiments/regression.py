@@ -20,7 +20,7 @@ DEFAULT_SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "regression"
 DRIVE_REL_TOL = 0.10
 # What each scenario's result line (`landsite regress --json`) holds besides scenario, seed, pass, failures.
 RESULT_KEYS = ("outcome", "landed_site", "visited", "touchdown_error_m", "expected_cost", "model_cost",
-               "actual_cost", "min_clearance_m", "sim_time_s", "wall_time_s")
+               "actual_cost", "min_clearance_m", "sim_time_s", "wall_time_s", "replans", "policy_replans")
 
 
 def scenario_files(paths: list[str]) -> list[Path]:
@@ -130,7 +130,8 @@ def _error_summary(sc, error: str) -> dict:
     """The table's columns for a scenario whose run raised."""
     return {"outcome": "error", "reason": error, "landed_site": None, "visited": [], "touchdown_error_m": None,
             "expected_cost": float("nan"), "model_cost": None, "actual_cost": float("nan"),
-            "min_clearance_m": None, "sim_time_s": 0.0, "wall_time_s": 0.0, "perceived_equals_truth": {}}
+            "min_clearance_m": None, "sim_time_s": 0.0, "wall_time_s": 0.0, "perceived_equals_truth": {},
+            "replans": 0, "policy_replans": 0}
 
 
 def result_line(sc, summary: dict, failures: list[str]) -> dict:

@@ -417,7 +417,11 @@ class Mission:
         except PolicyChanged:
             # The leg is given up where the vehicle braked: what was flown of it is charged.
             self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
-                              "flown_length_m": self.distance_m - leg_start[1], "given_up": True})
+                              "flown_length_m": self.distance_m - leg_start[1],
+                              "planned_cost": route.cost(self.scenario.planner.cost_model),
+                              "straight_length_m": route.straight_length_m,
+                              "planned_duration_s": route.duration_s, "flown_duration_s": self.flight.t - t0,
+                              "waypoints_m": route.waypoints_m.round(3).tolist(), "given_up": True})
             if cost_kind is not None:
                 self.costs.add(cost_kind, f"{where} (given up)", self._measured_since(self._open_leg))
                 self._open_leg = None
@@ -951,7 +955,8 @@ class Mission:
         return HudState(phase=self.phase, target_site=self.target, sites=sites,
                         expected_cost=float(self.plan.expected_cost), accumulated_cost=self.cost_so_far(),
                         message=self.message, title=self.scenario.name,
-                        planned_paths_m=tuple(self.flown_paths))
+                        planned_paths_m=tuple(self.flown_paths),
+                        learned_cells_m=None if self.mapping is None else self.mapping.learned_cells_m())
 
     # ------------------------------------------------------------ bookkeeping
     def _set_phase(self, phase: str, target: str | None) -> None:

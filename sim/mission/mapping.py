@@ -128,6 +128,7 @@ class FlightMapping:
                                  column_ground_m(routes.prior_map.terrain.heights_at, space.origin_m, space.cell_m,
                                                  shape), prior_occupied=space.occupied)
         self._prior_occupied = np.array(space.occupied, bool, copy=True)
+        self._learned: np.ndarray | None = None
         self.scanner = FlightScanner(world.model, flight_lidar_config(scenario))
         self.prior_map = routes.prior_map
         self.paths = routes.paths  # between the cruise-floor entries; kept current by the policy replans
@@ -159,8 +160,10 @@ class FlightMapping:
 
     def learned_cells_m(self) -> np.ndarray:
         """Centres of the cells the flight found occupied that the prior map did not have (for the video)."""
-        new = self.omap.occupied() & ~self._prior_occupied
-        return self.omap.cell_centres_m(np.flatnonzero(new.ravel()))
+        if self._learned is None:  # recomputed only after a scan changed the map
+            new = self.omap.occupied() & ~self._prior_occupied
+            self._learned = self.omap.cell_centres_m(np.flatnonzero(new.ravel()))
+        return self._learned
 
     # ------------------------------------------------------------ the leg in flight
     def start_leg(self, reference, goal_index: int, t_s: float) -> None:
@@ -197,6 +200,8 @@ class FlightMapping:
                 if u.first_seen_s is None and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
                     u.first_seen_s = float(t_s)
         update = self.omap.integrate(scan.origins_m, *self._without_ceiling(scan.origins_m, scan.ends_m, scan.hit))
+        if update.newly_freed.size or update.newly_occupied.size:
+            self._learned = None
         if update.newly_freed.size:
             self.live.note_freed(update.newly_freed)
         threatened = False

@@ -34,6 +34,31 @@ def _event_line(event: dict) -> str:
     return f"  {_fmt(t, '7.1f')} s  {kind:<15s} {text}"
 
 
+def _replan_lines(summary: dict, events: list[dict]) -> list[str]:
+    """The replans of a wrong prior map (issue 29) and the structures the prior lacked."""
+    lines = []
+    names = next((e["sites"] for e in events if e.get("kind") == "mission_start" and "sites" in e), [])
+    if summary.get("replans") or summary.get("policy_replans"):
+        lines.append(f"  replans    {summary['replans']} of the leg, {summary['policy_replans']} of the policy, "
+                     f"longest {1e3 * (summary.get('max_replan_time_s') or 0.0):.1f} ms")
+    for e in events:
+        if e.get("kind") != "replan":
+            continue
+        new = e.get("new_length_m")
+        text = (f"  replan     {_fmt(e.get('t_s'), '.1f', ' s')} {e.get('scope')}, to {e.get('target_site')}: "
+                f"{_fmt(e.get('old_length_m'), '.1f', ' m')} left -> "
+                + (f"{new:.1f} m" if new is not None else "no path") + f" in {1e3 * e.get('planning_time_s', 0.0):.1f} ms")
+        if e.get("policy"):
+            text += f"; new policy {_policy_text(e['policy'], names)}"
+        if e.get("reason"):
+            text += f" ({e['reason']})"
+        lines.append(text)
+    for u in summary.get("unmapped") or []:
+        seen = "never seen" if u.get("first_seen_s") is None else f"first seen at {u['first_seen_s']:.1f} s"
+        lines.append(f"  unmapped   {u['name']}: {seen}, closest approach {_fmt(u.get('min_clearance_m'), '.2f', ' m')}")
+    return lines
+
+
 def _policy_text(node: dict, names: list[str]) -> str:
     """One line: `site1? land site1 : (site2? ...)` — sense, then good branch : bad branch."""
     def name(i: int) -> str:
@@ -110,6 +135,7 @@ def format_report(out_dir: Path, all_events: bool = False) -> tuple[str, bool]:
                          f"(straight {leg['straight_length_m']:.1f} m), flown {leg['flown_length_m']:.1f} m")
         if summary.get("min_clearance_m") is not None:
             lines.append(f"  clearance  closest approach to a structure {summary['min_clearance_m']:.2f} m")
+        lines.extend(_replan_lines(summary, events))
         plan = summary.get("plan") or {}
         if plan:
             lines.append(f"  plan       {plan.get('algorithm', '?')}, {plan.get('memory_slots', '?')} memory slots, "

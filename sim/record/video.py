@@ -137,6 +137,11 @@ class SiteHud:
             raise ValueError(f"SiteHud {self.name}: outcome {self.outcome!r} not in {tuple(OUTCOME_COLORS_RGB)}")
 
 
+# Cells the flight mapped occupied that the prior map lacked (issue 29): magenta, bigger than lidar points.
+LEARNED_CELL_RGBA = (0.95, 0.2, 0.85, 1.0)
+LEARNED_CELL_SIZE_M = 0.35
+
+
 @dataclass(frozen=True)
 class HudState:
     """What the mission tells the viewer, besides the sim time."""
@@ -149,6 +154,7 @@ class HudState:
     message: str = ""
     title: str = ""
     planned_paths_m: tuple[np.ndarray, ...] = ()   # (k, 3) planned polylines of the legs flown so far
+    learned_cells_m: np.ndarray | None = None       # (k, 3) centres of cells the flight mapped occupied, not on the prior map
 
 
 # ---------------------------------------------------------------- rendering
@@ -407,6 +413,9 @@ class SceneRenderer:
             self._add_paths(hud.planned_paths_m)
         if scan_points is not None and len(scan_points) and self.config.max_scan_points:
             self._add_points(scan_points)
+        if hud is not None and hud.learned_cells_m is not None and len(hud.learned_cells_m) \
+                and self.config.max_scan_points:
+            self._add_points(hud.learned_cells_m, LEARNED_CELL_RGBA, LEARNED_CELL_SIZE_M)
         mujoco.mjr_render(self._full_rect, self._main_scene, self._ctx)
         mujoco.mjr_readPixels(self._bottom_up, None, self._full_rect, self._ctx)
         np.copyto(out, self._bottom_up[::-1])
@@ -521,7 +530,8 @@ class SceneRenderer:
             geom.emission = 1.0   # flat colour whatever the light
         scene.ngeom = first + len(segments)
 
-    def _add_points(self, points_m: np.ndarray) -> None:
+    def _add_points(self, points_m: np.ndarray, rgba=None, size_m: float | None = None) -> None:
+        """Camera-facing triangles at the points: coloured by height (lidar points), or all `rgba`."""
         scene = self._main_scene
         points_m = np.asarray(points_m, dtype=np.float64).reshape(-1, 3)
         points_m = points_m[np.isfinite(points_m).all(axis=1)]
@@ -536,9 +546,11 @@ class SceneRenderer:
         right = np.cross(forward, up)
         self._triangle_mat[:, 0], self._triangle_mat[:, 1], self._triangle_mat[:, 2] = right, up, -forward
         mat = self._triangle_mat.ravel()
-        size = np.array([self.config.scan_point_size_m] * 3)
-        colors = _height_colors(points_m[:, 2], self.config.scan_color_span_m)
-        offset = (right + up) * (-self.config.scan_point_size_m / 3)   # centre the triangle on the point
+        point_m = self.config.scan_point_size_m if size_m is None else size_m
+        size = np.array([point_m] * 3)
+        colors = _height_colors(points_m[:, 2], self.config.scan_color_span_m) if rgba is None else \
+            np.tile(np.asarray(rgba, np.float32), (len(points_m), 1))
+        offset = (right + up) * (-point_m / 3)   # centre the triangle on the point
         first = scene.ngeom
         for i, (p, rgba) in enumerate(zip(points_m + offset, colors)):
             geom = scene.geoms[first + i]

@@ -248,8 +248,13 @@ def _add_atmosphere(spec: mujoco.MjSpec, scenario: Scenario) -> None:
 
 
 def _add_structures(spec: mujoco.MjSpec, geometry: MapGeometry, scenario: Scenario) -> None:
+    unmapped = {cfg.name for cfg in scenario.structures if not cfg.in_prior}
+    if unmapped:  # structures the prior map lacks (issue 29) show in their own colour on the video
+        spec.add_material(name="structure_unmapped", rgba=[0.95, 0.55, 0.1, 1.0], specular=0.1)
     for s in geometry.structures:
-        _structure_geom(spec.worldbody, s)
+        geom = _structure_geom(spec.worldbody, s)
+        if s.name in unmapped:
+            geom.material = "structure_unmapped"
     if geometry.ceiling_m is not None:
         hx, hy = scenario.world.half_extent_m
         spec.worldbody.add_geom(name=CEILING_NAME, type=mujoco.mjtGeom.mjGEOM_BOX,

@@ -51,3 +51,28 @@ def test_report_bad_folders_exit_2(tmp_path, capsys):
     (tmp_path / "summary.json").write_bytes(b"\xff\xfe{}")
     assert main(["report", str(tmp_path)]) == 2
     assert "summary.json: not UTF-8" in capsys.readouterr().err
+
+
+def test_report_lists_the_replans_and_the_unmapped_structures(tmp_path, capsys):
+    summary = {"scenario": "switch", "seed": 1, "outcome": "landed", "landed_site": "site2", "replans": 2,
+               "policy_replans": 1, "max_replan_time_s": 0.0123,
+               "unmapped": [{"name": "new_block", "first_seen_s": 20.2, "min_clearance_m": 5.46},
+                            {"name": "shed", "first_seen_s": None, "min_clearance_m": 30.0}]}
+    (tmp_path / "summary.json").write_text(json.dumps(summary))
+    events = [{"t_s": 0.0, "kind": "mission_start", "sites": ["site1", "site2"]},
+              {"t_s": 20.2, "kind": "replan", "scope": "leg", "old_length_m": 62.2, "new_length_m": 61.4,
+               "planning_time_s": 0.006, "target_site": "site1"},
+              {"t_s": 23.1, "kind": "replan", "scope": "policy", "old_length_m": 61.4, "new_length_m": 15.4,
+               "planning_time_s": 0.0123, "target_site": "site1",
+               "policy": {"fly_to": 1, "if_good": {"land": 1}, "if_bad": {"return_to_base": True}}},
+              {"t_s": 24.0, "kind": "replan", "scope": "leg", "old_length_m": 10.0, "new_length_m": None,
+               "planning_time_s": 0.002, "target_site": "site2", "reason": "no free path"}]
+    (tmp_path / "events.jsonl").write_text("".join(json.dumps(e) + "\n" for e in events))
+    main(["report", str(tmp_path)])
+    out = capsys.readouterr().out
+    assert "replans    2 of the leg, 1 of the policy, longest 12.3 ms" in out
+    assert "replan     20.2 s leg, to site1: 62.2 m left -> 61.4 m in 6.0 ms" in out
+    assert "new policy site2? land site2 : (return to base)" in out
+    assert "-> no path in 2.0 ms (no free path)" in out
+    assert "unmapped   new_block: first seen at 20.2 s, closest approach 5.46 m" in out
+    assert "unmapped   shed: never seen" in out
