@@ -826,8 +826,15 @@ class Mission:
             self.progress(self.phase, t)
             self._next_progress_t = t + 1.0
         if mp is not None and t >= mp.next_scan_s - 1e-9:
-            if mp.scan(d, t, self._estimated_pose_fn(), flight.estimate.velocity_mps.copy(), self._look_along(t)):
+            # Only in the cruise: below the cruise floor (the climb off a pad, the descent onto a hover point)
+            # the vertical scanner's blind wedge faces the way it goes and no path could be planned from there;
+            # those columns rely on the prior map and the site sweep. Half the cost of scanning is saved there.
+            if mp.below_floor(flight.estimate.position_m):
+                mp.skip_scan(t)
+            elif mp.scan(d, t, self._estimated_pose_fn(), flight.estimate.velocity_mps.copy(), self._look_along(t)):
                 self._threat_pending = True
+            if mp.last_new_cells_m is not None and self.recorder is not None:
+                self._event("map_learned", cells_m=mp.last_new_cells_m.round(2).tolist(), cell_m=mp.live.cell_m)
             # Acted on once any brake is flown, and in the cruise: below the cruise floor (the climb off a pad)
             # the planner's flight space has no room to plan from.
             if self._threat_pending and not self._braking and not mp.below_floor(flight.estimate.position_m):

@@ -39,6 +39,10 @@ CHANGE_SPACING_M = 0.25
 # seen in part of a cell the prior's conservative cells left free: no change. Half a cube's diagonal, plus
 # the lidar's range noise and grazing returns.
 EXPLAINED_SLACK_M = 0.1
+# More learned cells than this at once: the live index is built afresh (about 25 ms on these grids), not
+# repaired (a brushfire from 10-160 cells of a tall new wall took 30-170 ms here: its columns move the
+# nearest obstacle of a large volume).
+REBUILD_ABOVE_CELLS = 8
 # The learned cubes nearest a point (by centre) among which its nearest cube is (equal cubes: a few suffice).
 NEAREST_CUBES = 8
 # A return this close to an unmapped structure's surface is a ray hitting it (range noise is cm).
@@ -129,6 +133,8 @@ class FlightMapping:
                                                  shape), prior_occupied=space.occupied)
         self._prior_occupied = np.array(space.occupied, bool, copy=True)
         self._learned: np.ndarray | None = None
+        self.last_new_cells_m: np.ndarray | None = None  # cells the last scan added to the live map
+        self._unsynced: list[np.ndarray] = []  # learned cells not yet in the live index
         self.scanner = FlightScanner(world.model, flight_lidar_config(scenario))
         self.prior_map = routes.prior_map
         self.paths = routes.paths  # between the cruise-floor entries; kept current by the policy replans
@@ -186,12 +192,17 @@ class FlightMapping:
         ahead = leg.samples_m[leg.samples_t_s >= t_s]
         return float(np.sum(np.linalg.norm(np.diff(ahead, axis=0), axis=1))) if len(ahead) > 1 else 0.0
 
-    def scan(self, data, t_s: float, pose_fn, velocity_mps, look_along) -> bool:
-        """The scan due at tick `t_s`: map it; True when a learned cell threatens the rest of the leg."""
-        w0 = time.perf_counter()
+    def skip_scan(self, t_s: float) -> None:
+        """No scan at tick `t_s`: the next one at the scanners' clock."""
         p = self.scanner.config.period_s
         while self.next_scan_s <= t_s + 1e-9:
             self.next_scan_s += p
+        self.last_new_cells_m = None
+
+    def scan(self, data, t_s: float, pose_fn, velocity_mps, look_along) -> bool:
+        """The scan due at tick `t_s`: map it; True when a learned cell threatens the rest of the leg."""
+        w0 = time.perf_counter()
+        self.skip_scan(t_s)
         scan = self.scanner.scan(data, t_s, pose_fn, velocity_mps, look_along=look_along)
         self.scans += 1
         if self.unmapped and scan.hit.any():
@@ -205,9 +216,14 @@ class FlightMapping:
         if update.newly_freed.size:
             self.live.note_freed(update.newly_freed)
         threatened = False
+        self.last_new_cells_m = None
         cells = self._unexplained(update.newly_occupied)
-        if cells.size and self.live.add_occupied(cells):
+        if cells.size:
+            # The live index is repaired only when a replan needs it (`_sync`): one brushfire from every
+            # cell learned since costs a fraction of one per scan (a tall new block adds columns at each).
+            self._unsynced.append(cells)
             new_m = self.live.cell_centres_m(cells)
+            self.last_new_cells_m = new_m
             self.new_cells_m.append(new_m)
             leg = self._leg
             if leg is not None:
@@ -264,10 +280,28 @@ class FlightMapping:
         return safe_speed_mps(cfg.max_range_m, self.live.space.inflation_m, m.max_accel_mps2,
                               latency_s=cfg.period_s)
 
+    def _sync(self) -> None:
+        """The live index with every cell learned so far."""
+        if self._unsynced:
+            cells = np.unique(np.concatenate(self._unsynced))
+            self._unsynced = []
+            if cells.size > REBUILD_ABOVE_CELLS:
+                # A big structure moves the nearest obstacle of a large volume: a fresh index is cheaper
+                # than the brushfire's repair there (freed cells are rebuilt as `rebuild` does).
+                self.live.space.occupied.reshape(-1)[cells] = True
+                self.live.rebuild()
+            else:
+                self.live.add_occupied(cells)
+
     def replan_leg(self, t_s: float, state: VehicleState) -> LegReplan:
+        """The leg again from `state`; its planning time includes the live index's repair."""
+        t0 = time.perf_counter()
+        self._sync()
+        repair_s = time.perf_counter() - t0
         leg = self._leg
         old = self.remaining_length_m(t_s)
         result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2)
+        result = dataclasses.replace(result, planning_time_s=result.planning_time_s + repair_s)
         self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None, result.ok,
                                          result.reason))
         return result
@@ -285,6 +319,7 @@ class FlightMapping:
     def path_clear(self, path_m: np.ndarray) -> bool:
         """The polyline keeps the planner's inflation (less its tolerance) from every occupied cell of the live
         map as it is now."""
+        self._sync()
         samples = polyline_samples(np.asarray(path_m, float), CHANGE_SPACING_M)
         keep = self.live.space.inflation_m - self.live.config.segment_tolerance_m
         return bool(clearance_m(self.live.index, samples).min() >= keep)
@@ -318,8 +353,9 @@ class FlightMapping:
         (policy, paths from the vehicle to each site's entry or None, the problem priced on the updated map)."""
         p = self.scenario.planner
         fly_scale = 1.0 if p.cost_model == "length" else 1.0 / self.scenario.mission.cruise_speed_mps
-        new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
         t0 = time.perf_counter()
+        self._sync()
+        new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
         try:
             result = replan_policy(problem, sensed, self.live, position_m, self.entries_m, self.paths, new_m,
                                    memory_slots=p.memory_slots, fly_scale=fly_scale)
@@ -349,6 +385,7 @@ class FlightMapping:
 
     def path_from(self, position_m, goal_index: int) -> np.ndarray | None:
         """A path on the live map from `position_m` to a location's entry (None if there is none)."""
+        self._sync()
         try:
             return plan_from(self.live.index, np.asarray(position_m, float),
                              self.entries_m[goal_index][None]).paths_m[0]

@@ -45,15 +45,23 @@ class ExportError(RunFolderError):
     """The folder cannot be exported (not a run folder), or no format was asked for."""
 
 
+# Issue 29: structures the prior map lacked, and the cells the flight learned (as on the video).
+UNMAPPED_RGB = [242, 140, 25]
+LEARNED_RGB = [242, 51, 217]
+
+
 def world_map_arrays(scenario, world) -> dict[str, np.ndarray]:
     """What `map.npz` holds: terrain heights, structure outlines, base, goal and site geometry."""
     terrain = world.geometry.terrain
     outlines = [s.footprint_outline_xy() for s in world.geometry.structures]
+    unmapped = {cfg.name for cfg in scenario.structures if not cfg.in_prior}
     return {
         "terrain_heights_m": np.asarray(terrain.heights_m, np.float32),
         "terrain_origin_xy_m": np.asarray(terrain.origin_xy_m, float),
         "terrain_resolution_m": np.float64(terrain.resolution_m),
         "structure_names": np.array([s.name for s in world.geometry.structures], dtype=str),
+        # false: missing from the prior map (issue 29), drawn in its own colour
+        "structure_in_prior": np.array([s.name not in unmapped for s in world.geometry.structures], bool),
         "structure_z_m": np.array([[s.bottom_z_m, s.top_z_m] for s in world.geometry.structures], float).reshape(-1, 2),
         "structure_outline_sizes": np.array([len(o) for o in outlines], np.int32),
         "structure_outlines_xy_m": (np.concatenate(outlines) if outlines else np.zeros((0, 2))).astype(float),
@@ -143,13 +151,16 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
         log("world/terrain", rr.Mesh3D(vertex_positions=v, triangle_indices=f,
                                        vertex_colors=_height_colors(v[:, 2]) // 2 + 60), static=True)
         start = 0
-        for name, (z0, z1), size in zip(world_map["structure_names"], world_map["structure_z_m"],
-                                        world_map["structure_outline_sizes"]):
+        names = world_map["structure_names"]
+        in_prior = world_map["structure_in_prior"] if "structure_in_prior" in world_map else np.ones(len(names), bool)
+        for name, (z0, z1), size, mapped in zip(names, world_map["structure_z_m"],
+                                                world_map["structure_outline_sizes"], in_prior):
             outline = world_map["structure_outlines_xy_m"][start:start + size]
             start += size
             v, f = _prism_mesh(outline, float(z0), float(z1))
             log(f"world/structures/{name}", rr.Mesh3D(vertex_positions=v, triangle_indices=f,
-                                                      albedo_factor=[150, 150, 160]), static=True)
+                                                      albedo_factor=[150, 150, 160] if mapped else UNMAPPED_RGB),
+                static=True)
         log("world/base", rr.Points3D([world_map["base_m"]], radii=0.6, colors=[[80, 200, 255]], labels=["base"]),
             static=True)
         goal_xy = world_map["goal_xy_m"]
@@ -209,8 +220,15 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
             log("world/lidar/points", rr.Points3D(p, radii=0.02, colors=_height_colors(p[:, 2])), t_scan)
 
     # ---------------------------------------------------------------- events and assessments
+    learned: list = []
     for event in events:
         kind, t_s = event.get("kind", "?"), event.get("t_s", 0.0)
+        if kind == "map_learned" and event.get("cells_m"):
+            # the cells the flight mapped occupied that the prior map lacked, as they are learned
+            learned.extend(event["cells_m"])
+            log("world/map/learned", rr.Points3D(np.asarray(learned, float), radii=float(event.get("cell_m", 1.0)) / 2,
+                                                 colors=[LEARNED_RGB]), t_s)
+            continue
         details = {k: v for k, v in event.items() if k not in ("t_s", "kind", "plan", "problem", "metrics")}
         level = "WARN" if kind in ("safety_stop", "recorder_closed", "rescan") else "INFO"
         log("events", rr.TextLog(f"{kind}: " + json.dumps(details)[:300], level=level), t_s)
