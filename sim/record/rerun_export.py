@@ -47,7 +47,7 @@ class ExportError(RunFolderError):
 
 # Issue 29: structures the prior map lacked, and the cells the flight learned (as on the video).
 UNMAPPED_RGB = [242, 140, 25]
-LEARNED_RGB = [242, 51, 217]
+LEARNED_RGB = [25, 217, 242]
 
 
 def world_map_arrays(scenario, world) -> dict[str, np.ndarray]:

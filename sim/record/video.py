@@ -137,9 +137,10 @@ class SiteHud:
             raise ValueError(f"SiteHud {self.name}: outcome {self.outcome!r} not in {tuple(OUTCOME_COLORS_RGB)}")
 
 
-# Cells the flight mapped occupied that the prior map lacked (issue 29): magenta, bigger than lidar points.
-LEARNED_CELL_RGBA = (0.95, 0.2, 0.85, 1.0)
-LEARNED_CELL_SIZE_M = 0.35
+# Cells the flight mapped occupied that the prior map lacked (issue 29): cyan (the planned paths are magenta),
+# big enough to show through the face of the structure whose cells they are (their centres lie inside it).
+LEARNED_CELL_RGBA = (0.1, 0.85, 0.95, 1.0)
+LEARNED_CELL_SIZE_M = 0.8
 
 
 @dataclass(frozen=True)
@@ -551,6 +552,8 @@ class SceneRenderer:
         colors = _height_colors(points_m[:, 2], self.config.scan_color_span_m) if rgba is None else \
             np.tile(np.asarray(rgba, np.float32), (len(points_m), 1))
         offset = (right + up) * (-point_m / 3)   # centre the triangle on the point
+        if rgba is not None:  # learned cells: their centres lie inside the structure seen, so come forward
+            offset = offset - forward * point_m
         first = scene.ngeom
         for i, (p, rgba) in enumerate(zip(points_m + offset, colors)):
             geom = scene.geoms[first + i]
