@@ -11,9 +11,12 @@ label computed from the generating geometry and the vehicle's limits
 Scoring (docs/perception.md, "How the suite is scored"):
 
 - a site is *indeterminate* when its geometric truth would flip with a
-  2 cm shift of the footprint or when its limit usage is within 10 % of 1;
-  either verdict is accepted there. Every other site is *decided*, and the
-  target is on the decided sites;
+  shift of the footprint by the assessor's touchdown allowance (its
+  `Footprint.margin_m`: no assessor that keeps that allowance can find a
+  spot with less slack than it; scoring C of docs/perception.md) or when its
+  limit usage is within 10 % of 1; either verdict is accepted there. Every
+  other site is *decided*, and the target is on the decided sites. The
+  previous band (a fixed 2 cm shift) is still scored and printed beside it;
 - every site called landable is landed on for real: the vehicle descends
   under the mission's own controller, descent profile and touchdown
   detector (`sim.physics.flight.Flight.land`) onto the touchdown point the assessor
@@ -35,18 +38,27 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-# Indeterminate: a 2 cm shift of the footprint flips the geometric truth, or the limit usage is within
-# 10 % of 1 (noise of a few mm decides there). Either verdict is accepted on such a site.
+# Indeterminate: a shift of the footprint by the touchdown allowance (scoring C; INDETERMINATE_SHIFT_M, 2 cm,
+# is the previous band, still reported) flips the geometric truth, or the limit usage is within 10 % of 1
+# (noise of a few mm decides there). Either verdict is accepted on such a site.
 from sim.world.contents import INDETERMINATE_SHIFT_M, INDETERMINATE_USAGE
 
 MODEL_PATH = Path(__file__).resolve().parents[2] / "models" / "quadrotor.xml"
 VEHICLE_ROOT = "quadrotor"
 
 # Case mix of the suite (fractions of the total), in generation order.
+# The draws cover what scenarios accept (sim/world/scenario.py, sim/world/build.py): rubble 2-100 cm (log-uniform, so
+# the small rubble users write is well represented), slopes up to 60 deg, the declared-blocked contents
+# ("blocked": a parked quadrotor, the 60 x 40 x 40 cm crate, four 25 cm rocks), a block standing on the
+# ground barely larger than the airframe ("pedestal"), on flat ground or in hills (a hillside rising beyond
+# the levelled pad), with structures (a tree trunk, a building) near the pad.
 CATEGORIES = (
-    ("flat", 0.08), ("slope", 0.16), ("crate", 0.14), ("rocks", 0.14), ("shifted", 0.06),
-    ("parked_quadrotor", 0.06), ("ledge", 0.09), ("rubble", 0.12), ("occluded", 0.15),
+    ("flat", 0.07), ("slope", 0.14), ("crate", 0.12), ("rocks", 0.12), ("shifted", 0.05),
+    ("parked_quadrotor", 0.05), ("ledge", 0.09), ("rubble", 0.16), ("occluded", 0.12), ("pedestal", 0.04),
+    ("blocked", 0.04),
 )
+STRUCTURE_PROBABILITY = 0.3  # a tree trunk or a building 1.5-3 m from the centre
+HILL_PROBABILITY = 0.3       # a hillside beyond the levelled pad
 CRITICAL_OBSTACLE_M = 0.15
 CRITICAL_SLOPE_DEG = 15.0
 MIN_CORRECT_FRACTION = 0.98
@@ -118,6 +130,8 @@ class CaseResult:
     metrics: dict = field(repr=False, default_factory=dict)
     indeterminate: bool = False
     touchdown: "Touchdown | None" = None  # the physical landing, for every landable verdict
+    indeterminate_2cm: bool = False       # the previous band (a 2 cm shift), for comparison
+    confidence: float = 1.0               # the assessment's
 
     @property
     def unsafe_touchdown(self) -> bool:
@@ -155,6 +169,8 @@ class SuiteSite:
     truth_with_margin: object
     position_slack_m: float | None  # landable sites only: the widest margin the bare site still fits with
     fits_shifted: bool = False  # not-landable sites only: landable if the touchdown may go 2 cm further out
+    allowance_m: float = INDETERMINATE_SHIFT_M  # the assessor's touchdown allowance: scoring C's shift
+    fits_shifted_allowance: bool = False  # not-landable sites only: landable that much further out
 
     @property
     def margin_band(self) -> bool:
@@ -163,8 +179,17 @@ class SuiteSite:
 
     @property
     def indeterminate(self) -> bool:
-        """Geometry alone says a 2 cm shift or a few mm of noise decides this site (either verdict accepted)."""
-        shift_flips = (self.position_slack_m < INDETERMINATE_SHIFT_M) if self.truth.landable else self.fits_shifted
+        """Scoring C: a shift of the footprint by the touchdown allowance or a few mm of noise decides this
+        site (either verdict accepted)."""
+        return self._flips(self.allowance_m, self.fits_shifted_allowance)
+
+    @property
+    def indeterminate_2cm(self) -> bool:
+        """The previous band: a 2 cm shift or a few mm of noise decides this site."""
+        return self._flips(INDETERMINATE_SHIFT_M, self.fits_shifted)
+
+    def _flips(self, shift_m: float, fits_shifted: bool) -> bool:
+        shift_flips = (self.position_slack_m < shift_m) if self.truth.landable else fits_shifted
         return shift_flips or abs(self.truth.limit_usage - 1.0) < INDETERMINATE_USAGE
 
 
@@ -176,8 +201,7 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
 
     rng = np.random.default_rng(seed)
     airframe = dataclasses.replace(footprint, margin_m=0.0)
-    shares = [max(1, round(f * count)) for _, f in CATEGORIES]
-    shares[0] += count - sum(shares)
+    shares = _shares(count)
     sites = []
     for (category, _), n in zip(CATEGORIES, shares):
         for index in range(n):
@@ -187,11 +211,30 @@ def generate_suite(count: int, seed: int, vehicle_xml: str, footprint, config) -
             with_margin = ground_truth_label(features, case.center_xy, case.ground_z, footprint, config)
             slack = _position_slack(features, case, airframe, config) if truth.landable else None
             # The mirror of the slack for a site that does not fit: a spot just beyond the shift circle.
-            shifted = not truth.landable and ground_truth_label(
-                features, case.center_xy, case.ground_z, airframe,
-                dataclasses.replace(config, shift_radius_m=config.shift_radius_m + INDETERMINATE_SHIFT_M)).landable
-            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin, slack, shifted))
+            def fits_beyond(shift_m: float) -> bool:
+                return not truth.landable and ground_truth_label(
+                    features, case.center_xy, case.ground_z, airframe,
+                    dataclasses.replace(config, shift_radius_m=config.shift_radius_m + shift_m)).landable
+
+            shifted = fits_beyond(INDETERMINATE_SHIFT_M)
+            # A label that does not fit 2 cm out may still fit an allowance out (the allowance is wider).
+            shifted_allowance = shifted or (footprint.margin_m > INDETERMINATE_SHIFT_M
+                                            and fits_beyond(footprint.margin_m))
+            sites.append(SuiteSite(case, spec, tuple(features), truth, with_margin, slack, shifted,
+                                   footprint.margin_m, shifted_allowance))
     return sites
+
+
+def _shares(count: int) -> list[int]:
+    """Sites per category: CATEGORIES' fractions of `count` by largest remainder (ties in category order),
+    so they add up to `count` however small (at 220: 16 flat, 31 slopes, ... as before the last categories
+    were added, flat taking the remainder)."""
+    exact = [f * count for _, f in CATEGORIES]
+    shares = [math.floor(e) for e in exact]
+    order = sorted(range(len(exact)), key=lambda i: (-(exact[i] - shares[i]), i))
+    for i in order[:count - sum(shares)]:
+        shares[i] += 1
+    return shares
 
 
 def _position_slack(features, case: SuiteCase, airframe, config) -> float:
@@ -226,7 +269,8 @@ def _draw_case(category: str, index: int, rng) -> SuiteCase:
     altitude = float(rng.uniform(4.0, 8.0))
     yaw_rate = math.radians(90.0)
     if category == "slope":
-        p = {"slope_deg": float(rng.uniform(0.0, 30.0)), "direction_rad": angle}
+        steep = rng.uniform() < 0.25  # scenarios accept ramps up to 60 deg
+        p = {"slope_deg": float(rng.uniform(30.0, 60.0) if steep else rng.uniform(0.0, 30.0)), "direction_rad": angle}
     elif category == "crate":
         p = {"height_m": _uniform(rng, 0.03, 0.5), "size_m": tuple(rng.uniform(0.15, 0.45, 2)),
              "offset_xy": tuple(rng.uniform(-0.05, 0.05, 2))}
@@ -244,7 +288,14 @@ def _draw_case(category: str, index: int, rng) -> SuiteCase:
         p = {"height_m": _uniform(rng, 0.03, 0.5), "edge_offset_m": float(rng.uniform(-0.3, 0.3)),
              "direction_rad": angle}
     elif category == "rubble":
-        p = {"height_m": _uniform(rng, 0.08, 0.3)}
+        p = {"height_m": float(math.exp(rng.uniform(math.log(0.02), math.log(1.0))))}
+    elif category == "pedestal":
+        # The top of a block standing on the ground, from a little smaller to a little larger than the
+        # footprint (its rotor disc is 0.70 m across): landable only when the whole footprint fits on it.
+        p = {"height_m": _uniform(rng, 0.1, 0.5), "size_m": tuple(rng.uniform(0.5, 1.2, 2)),
+             "offset_xy": tuple(rng.uniform(-0.1, 0.1, 2))}
+    elif category == "blocked":
+        p = {"obstacle": ("parked_quadrotor", "crate", "rocks")[int(rng.integers(0, 3))]}
     elif category == "occluded":
         # A wall between the hovering sensor and the site; its shadow ends `shadow_end_m` from
         # the site centre, hiding part of the area the touchdown may shift over.
@@ -258,6 +309,13 @@ def _draw_case(category: str, index: int, rng) -> SuiteCase:
             p["rock_height_m"] = _uniform(rng, 0.03, 0.4)
         offset = np.array([(wall + back) * math.cos(angle), (wall + back) * math.sin(angle)])
         yaw_rate = math.radians(45.0)  # the site is off nadir: sweep slower for the same density
+    if category not in ("occluded", "shifted") and rng.uniform() < STRUCTURE_PROBABILITY:
+        p["structure"] = {"kind": "tree" if rng.uniform() < 0.5 else "building",
+                          "distance_m": float(rng.uniform(1.5, 3.0)), "direction_rad": float(rng.uniform(0, 2 * math.pi)),
+                          "height_m": float(rng.uniform(3.0, 8.0))}
+    if category != "slope" and rng.uniform() < HILL_PROBABILITY:
+        p["hill"] = {"slope_deg": float(rng.uniform(5.0, 20.0)), "start_m": float(rng.uniform(1.2, 1.6)),
+                     "direction_rad": float(rng.uniform(0, 2 * math.pi))}
     noise = float(rng.uniform(0.0, 0.03))
     pose_error = {"position_bias_m": float(rng.uniform(0.0, 0.05)),
                   "attitude_bias_rad": float(math.radians(rng.uniform(0.0, 0.3))),
@@ -288,10 +346,10 @@ def build_world(case: SuiteCase, vehicle_xml: str):
     features = []
     if case.category == "slope":
         features.append(contents.add_slope_patch(spec, c, z, rng, slope_deg=p["slope_deg"],
-                                                 direction_rad=p["direction_rad"]))
-    elif case.category in ("crate", "shifted"):
+                                                  direction_rad=p["direction_rad"]))
+    elif case.category in ("crate", "shifted", "pedestal"):
         features.append(contents.add_crate(spec, c, z, rng, size_m=p["size_m"], height_m=p["height_m"],
-                                           offset_xy=p["offset_xy"]))
+                                            offset_xy=p["offset_xy"]))
     elif case.category == "rocks":
         features.append(contents.add_rocks(spec, c, z, rng, count=p["count"], height_m=p["height_m"],
                                            spread_m=p["spread_m"]))
@@ -302,14 +360,66 @@ def build_world(case: SuiteCase, vehicle_xml: str):
                                            edge_offset_m=p["edge_offset_m"], direction_rad=p["direction_rad"]))
     elif case.category == "rubble":
         features.append(contents.add_rubble(spec, c, z, rng, height_m=p["height_m"]))
+    elif case.category == "blocked":
+        # As sim/world/build.py builds a declared-blocked site.
+        from sim.world.build import _BLOCKED_PARAMS
+
+        builder = {"parked_quadrotor": contents.add_parked_quadrotor, "crate": contents.add_crate,
+                   "rocks": contents.add_rocks}[p["obstacle"]]
+        features.append(builder(spec, c, z, rng, **_BLOCKED_PARAMS[p["obstacle"]]))
     elif case.category == "occluded":
         features.append(contents.add_wall(spec, c, z, rng, distance_m=p["wall_distance_m"],
                                           height_m=p["wall_height_m"], direction_rad=p["direction_rad"]))
         if "rock_height_m" in p:
             features.append(contents.add_rocks(spec, c, z, rng, height_m=p["rock_height_m"], spread_m=0.1))
+    if "structure" in p:
+        features.append(_add_structure(spec, c, z, p["structure"]))
+    if "hill" in p:
+        _add_hillside(spec, c, z, p["hill"])
     spec.body(VEHICLE_ROOT).pos = [c[0] + case.sensor_offset_xy[0], c[1] + case.sensor_offset_xy[1],
                                    z + case.altitude_m]
     return spec, features
+
+
+def _add_structure(spec, center_xy, ground_z: float, structure: dict):
+    """A tree trunk (a cylinder 0.15-0.4 m in radius) or a building (a box 2 m deep, 2 m wide) near the pad,
+    its near side `distance_m` from the centre: outside every footprint, but it occludes part of the site."""
+    import mujoco
+    import numpy as np
+
+    from sim.world import contents
+
+    u = np.array([math.cos(structure["direction_rad"]), math.sin(structure["direction_rad"])])
+    h = structure["height_m"]
+    if structure["kind"] == "tree":
+        radius = 0.15 + 0.25 * (structure["distance_m"] - 1.5) / 1.5
+        xy = np.asarray(center_xy) + (structure["distance_m"] + radius) * u
+        spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[radius, 0.5 * h, 0],
+                                pos=[xy[0], xy[1], ground_z + 0.5 * h], group=contents.OBSTACLE_GROUP)
+        solid = contents.VerticalCylinder(np.array([xy[0], xy[1], ground_z + 0.5 * h]), radius, 0.5 * h)
+        return contents.Feature("structure", (solid,), params=dict(structure))
+    return contents.add_wall(spec, center_xy, ground_z, None, distance_m=structure["distance_m"], height_m=h,
+                              width_m=2.0, thickness_m=2.0, direction_rad=structure["direction_rad"])
+
+
+def _add_hillside(spec, center_xy, ground_z: float, hill: dict) -> None:
+    """A hillside rising at `slope_deg` beyond `start_m` from the centre, as the terrain around a levelled
+    pad in hills: a tilted slab, its low edge at the ground. Beyond every footprint (and plane fit)."""
+    import mujoco
+    import numpy as np
+
+    from perception.pose import quat_from_rotvec, quat_from_yaw, quat_multiply
+
+    theta, d = math.radians(hill["slope_deg"]), hill["direction_rad"]
+    length, thickness = 3.0, 0.3
+    quat = quat_multiply(quat_from_yaw(d), quat_from_rotvec(np.array([0.0, -theta, 0.0])))
+    u = np.array([math.cos(d), math.sin(d)])
+    mid = np.asarray(center_xy) + (hill["start_m"] + 0.5 * length * math.cos(theta)) * u
+    top_z = ground_z + 0.5 * length * math.sin(theta)
+    normal = np.array([-math.sin(theta) * u[0], -math.sin(theta) * u[1], math.cos(theta)])
+    pos = np.array([mid[0], mid[1], top_z]) - 0.5 * thickness * normal
+    spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * length, 2.0, 0.5 * thickness],
+                            pos=pos, quat=quat, rgba=(0.45, 0.5, 0.35, 1), group=0)
 
 
 def sweep_site(site: SuiteSite, model):
@@ -342,18 +452,34 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     """Compile, sweep, map and assess one site; land on a landable verdict's touchdown point for real."""
     import numpy as np
 
-    from perception import assess_site, plot_assessment
+    from perception import PoseError, assess_site, kinematic_sweep, plot_assessment
     from sim.world.contents import ground_truth_label
+    from sim.world.scenario import MissionConfig
 
     case = site.case
     model = site.spec.compile()
     emap, sweep, lidar, data, plan, ray_seconds, mapped_s = sweep_site(site, model)
     # The assessor is told what a real estimator would report: the standard deviations of its error
-    # (never the drawn bias), so its footprint margin grows with them.
+    # (never the drawn bias), so its footprint margin grows with them. Not the position bias's: it moves
+    # the map and the touchdown alike (docs/perception.md, "The position bias and the site's circle").
     assess_config = dataclasses.replace(assess_config, attitude_sigma_rad=case.pose_error.get("attitude_bias_rad", 0.0),
                                         position_sigma_m=case.pose_error.get("position_jitter_m", 0.0))
     t0 = time.perf_counter()
     assessment = assess_site(emap, case.center_xy, footprint, assess_config)
+    # As the mission does (`MissionConfig.max_rescans`), an undecidable site is swept back over, into the
+    # same map, with the estimate's biases of the same hover, and assessed again.
+    for _ in range(MissionConfig.max_rescans):
+        if not assessment.undecidable:
+            break
+        plan = plan.back()
+        t_sweep = time.perf_counter()
+        more = kinematic_sweep(lidar, data, plan, np.random.default_rng(case.seed + 2), PoseError(**case.pose_error),
+                               t_start_s=len(sweep.scans) * lidar.config.scan_period_s, held_bias=sweep)
+        ray_seconds += time.perf_counter() - t_sweep
+        for scan in more.scans:
+            emap.add_scan(scan)
+        sweep = dataclasses.replace(sweep, scans=sweep.scans + more.scans)
+        assessment = assess_site(emap, case.center_xy, footprint, assess_config)
     seconds = mapped_s + time.perf_counter() - t0
 
     bare = _bare_multiray_seconds(lidar, data, plan, len(sweep.scans))
@@ -363,10 +489,17 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
         # The vehicle lands with the estimate that placed the map, so where it really comes down is the
         # chosen point less the estimate's position bias.
         true_xyz = np.asarray(assessment.touchdown_xyz) - sweep.position_bias_m
+        # The estimate's attitude bias placed the map rotated about the sensor: the spot the assessor judged
+        # at the touchdown point lies `map_shift` from where the vehicle comes down. The landing below is at
+        # the true point (the bias's shift of the map included, not corrected away), so the check sees the
+        # terrain the vehicle really meets; the shift is recorded with it.
+        judged = _world_point_of_map_point(np.asarray(assessment.touchdown_xyz), sweep, plan)
+        map_shift = float(np.linalg.norm(true_xyz[:2] - judged[:2]))
         safe = ground_truth_label(site.features, true_xyz[:2], case.ground_z,
                                   dataclasses.replace(footprint, margin_m=0.0),
                                   dataclasses.replace(assess_config, shift_radius_m=0.0)).landable
-        touchdown = land_vehicle(model, true_xyz, plan.yaw_start_rad + plan.yaw_span_rad)
+        touchdown = dataclasses.replace(land_vehicle(model, true_xyz, plan.yaw_end_rad),
+                                        map_shift_m=map_shift)
     if plot_dir is not None:
         plot_assessment(emap, assessment, plot_dir / f"{case.name}.png")
     return CaseResult(case=case, truth_landable=site.truth.landable, truth_reason=site.truth.reason,
@@ -376,7 +509,8 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
                       reason=assessment.reason, touchdown_safe=safe, seconds=seconds,
                       rays=len(sweep.scans) * lidar.config.beams, ray_seconds=ray_seconds,
                       bare_ray_seconds=bare, metrics=assessment.metrics,
-                      indeterminate=site.indeterminate, touchdown=touchdown)
+                      indeterminate=site.indeterminate, touchdown=touchdown,
+                      indeterminate_2cm=site.indeterminate_2cm, confidence=assessment.confidence)
 
 
 @dataclass(frozen=True)
@@ -389,9 +523,25 @@ class Touchdown:
     max_tilt_deg: float
     slide_m: float
     error_m: float  # horizontal distance of the settled feet centre from the aimed point
+    # Horizontal distance between where the vehicle comes down and the true place of the map point the
+    # assessor judged there: the attitude bias's shift of the map (the position bias cancels).
+    map_shift_m: float = 0.0
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+
+def _world_point_of_map_point(map_xyz, sweep, plan):
+    """The true world point the sweep's map shows at `map_xyz`: the estimate placed every point at
+    t + b + R (p - t) (t the vehicle's true position, b its position bias, R its attitude bias), so
+    p = t + R^T (map - b - t)."""
+    import numpy as np
+
+    from perception.pose import quat_from_rotvec, quat_to_matrix
+
+    t = np.asarray(plan.position_m, float)
+    rotation = quat_to_matrix(quat_from_rotvec(np.asarray(sweep.attitude_bias_rotvec, float)))
+    return t + rotation.T @ (np.asarray(map_xyz, float) - sweep.position_bias_m - t)
 
 
 def land_vehicle(model, touchdown_xyz, yaw_rad: float) -> Touchdown:
@@ -529,23 +679,20 @@ class SuiteResult:
         bare_rate = rays / sum(c.bare_ray_seconds for c in r)
         summary = _scores(r)
         decided = _scores([c for c in r if not c.indeterminate])
-        indeterminate = [c for c in r if c.indeterminate]
         seconds = sum(c.seconds for c in r) / len(r)
         misses = _misses(decided, summary, seconds)
+        decided_2cm = _scores([c for c in r if not c.indeterminate_2cm])
         summary.update({
             "passed": not misses,
             "missed": misses,
-            "decided": {k: decided[k] for k in ("cases", "correct", "correct_fraction", "false_landable",
-                                                "false_unlandable", "critical_false_landable", "unsafe_touchdowns")},
-            "indeterminate": {
-                "cases": len(indeterminate),
-                "landed": sum(c.predicted_landable and c.correct for c in indeterminate),
-                "said_not_landable": sum(not c.predicted_landable for c in indeterminate),
-                "false_landable": sum(c.false_landable for c in indeterminate),
-                "critical_false_landable": sum(c.critical for c in indeterminate),
-                "unsafe_touchdowns": sum(c.unsafe_touchdown for c in indeterminate),
-            },
+            "indeterminate_shift_m": self.margin_m,
+            "decided": _decided_entry(decided),
+            "indeterminate": _indeterminate_entry([c for c in r if c.indeterminate]),
+            # The previous scoring's band (a fixed 2 cm shift), for comparison: not what is judged.
+            "band_2cm": {"shift_m": INDETERMINATE_SHIFT_M, "decided": _decided_entry(decided_2cm),
+                         "indeterminate": _indeterminate_entry([c for c in r if c.indeterminate_2cm])},
             "touchdowns": [{"case": c.case.name, **c.touchdown.to_dict()} for c in r if c.touchdown is not None],
+            "map_shift_m": _spread_of([c.touchdown.map_shift_m for c in r if c.touchdown is not None]),
             "clear_cut": clear_cut,
             "margin_band": {
                 "margin_m": self.margin_m,
@@ -572,6 +719,28 @@ class SuiteResult:
                 for m in CEILING_ALLOWANCES_M],
         })
         return summary
+
+
+def _spread_of(values: list[float]) -> dict:
+    import numpy as np
+
+    return {"median": float(np.median(values)) if values else None, "max": max(values, default=None)}
+
+
+def _decided_entry(decided: dict) -> dict:
+    return {k: decided[k] for k in ("cases", "correct", "correct_fraction", "false_landable",
+                                    "false_unlandable", "critical_false_landable", "unsafe_touchdowns")}
+
+
+def _indeterminate_entry(indeterminate: list[CaseResult]) -> dict:
+    return {
+        "cases": len(indeterminate),
+        "landed": sum(c.predicted_landable and c.correct for c in indeterminate),
+        "said_not_landable": sum(not c.predicted_landable for c in indeterminate),
+        "false_landable": sum(c.false_landable for c in indeterminate),
+        "critical_false_landable": sum(c.critical for c in indeterminate),
+        "unsafe_touchdowns": sum(c.unsafe_touchdown for c in indeterminate),
+    }
 
 
 def _misses(decided: dict, everything: dict, seconds_per_site: float) -> list[str]:
@@ -602,10 +771,12 @@ def _by_usage(results: list[CaseResult]) -> list[dict]:
 
 def _case_entry(c: CaseResult) -> dict:
     return {"case": c.case.name, "margin_band": c.margin_band, "indeterminate": c.indeterminate,
+            "indeterminate_2cm": c.indeterminate_2cm,
             "truth": c.truth_landable,
             "truth_reason": c.truth_reason, "truth_limit_usage": c.truth_limit_usage,
             "position_slack_m": c.position_slack_m,
-            "predicted": c.predicted_landable, "reason": c.reason,
+            "predicted": c.predicted_landable, "reason": c.reason, "confidence": c.confidence,
+            "undecidable": c.undecidable,
             "touchdown_safe": c.touchdown_safe,
             "touchdown": c.touchdown.to_dict() if c.touchdown is not None else None, "params": c.case.params}
 
@@ -636,6 +807,8 @@ def combine(summaries: dict[int, dict]) -> dict:
     cases = sum(s["cases"] for s in rows)
     decided = sum(s["decided"]["cases"] for s in rows)
     decided_correct = sum(s["decided"]["correct"] for s in rows)
+    decided_2cm = sum(s["band_2cm"]["decided"]["cases"] for s in rows)
+    decided_2cm_correct = sum(s["band_2cm"]["decided"]["correct"] for s in rows)
     return {
         "seeds": list(summaries),
         "cases": cases,
@@ -644,6 +817,8 @@ def combine(summaries: dict[int, dict]) -> dict:
         "false_unlandable": sum(s["false_unlandable"] for s in rows),
         "decided": {"cases": decided, "correct": decided_correct,
                     "correct_fraction": decided_correct / decided if decided else 1.0},
+        "band_2cm": {"decided": {"cases": decided_2cm, "correct": decided_2cm_correct,
+                                 "correct_fraction": decided_2cm_correct / decided_2cm if decided_2cm else 1.0}},
         "indeterminate": {"cases": sum(s["indeterminate"]["cases"] for s in rows)},
         "critical_false_landable": sum(s["critical_false_landable"] for s in rows),
         "unsafe_touchdowns": sum(s["unsafe_touchdowns"] for s in rows),
