@@ -105,6 +105,10 @@ class StructureConfig:
     yaw_deg: float = 0.0
     radius_m: float | None = None
     height_m: float | None = None
+    # A wrong prior map (CONTRACTS.md section 11): False = standing in the world but missing from the
+    # prior map the routes and the planner start from; in_world False = on the prior map only (torn down).
+    in_prior: bool = True
+    in_world: bool = True
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,9 @@ class MissionConfig:
     time_limit_s: float = 300.0
     tilt_limit_deg: float = 60.0
     clearance_m: float = 0.6
+    # The airspace's top (m above z = 0): the vehicle's centre stays at or under it, so a taller
+    # structure is flown around, not over. None: no limit but the ceiling or the sky margin.
+    max_altitude_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -176,6 +183,8 @@ class Scenario:
     expect: ExpectConfig | None = None
     description: str = ""
     rover: RoverConfig = field(default_factory=RoverConfig)
+    # `[flight_lidar]`: the in-flight scanners (perception/flight_scan.py), as ("horizontal.max_range_m", 20.0)
+    flight_lidar_overrides: tuple[tuple[str, Any], ...] = ()
 
     @property
     def site_names(self) -> tuple[str, ...]:
@@ -281,6 +290,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     controller = _controller_overrides(r.table("controller", required=False))
     lidar = _perception_overrides(r.table("lidar", required=False), "perception.lidar", "LidarConfig")
     assess = _perception_overrides(r.table("assess", required=False), "perception.assess", "AssessConfig")
+    flight_lidar = _flight_lidar_overrides(r.table("flight_lidar", required=False))
     noise = _estimator_noise(r.table("estimator", required=False))
     rover = _rover(r.table("rover", required=False))
     expect_table = r.table("expect", required=False)
@@ -303,7 +313,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
                     goal_xy=goal_xy, planner=planner, sites=sites, structures=structures, wind=wind,
                     mission=mission, controller_overrides=controller,
                     lidar_overrides=lidar, assess_overrides=assess, estimator_noise=noise, expect=expect,
-                    description=description, rover=rover)
+                    description=description, rover=rover, flight_lidar_overrides=flight_lidar)
 
 
 def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
@@ -401,7 +411,11 @@ def _structure(t: "_Reader", index: int) -> StructureConfig:
         yaw_deg=t.number("yaw_deg", default=0.0, lo=-360.0, hi=360.0) if shape == "box" else 0.0,
         radius_m=t.number("radius_m", lo=0.02, hi=500.0) if shape == "cylinder" else None,
         height_m=t.number("height_m", lo=0.05, hi=500.0) if shape == "cylinder" else None,
+        in_prior=t.boolean("in_prior", default=True),
+        in_world=t.boolean("in_world", default=True),
     )
+    if not (cfg.in_prior or cfg.in_world):
+        t._fail("in_world", "false together with in_prior = false: the structure would be nowhere")
     t.finish()
     return cfg
 
@@ -424,6 +438,8 @@ def _mission(t: "_Reader") -> MissionConfig:
         default = getattr(d, f.name)
         if f.name == "max_rescans":
             values[f.name] = t.integer(f.name, default=default, lo=0, hi=5)
+        elif f.name == "max_altitude_m":
+            values[f.name] = t.number(f.name, default=None, lo=1.0, hi=10000.0)
         else:
             lo, hi = _MISSION_RANGES[f.name]
             values[f.name] = t.number(f.name, default=default, lo=lo, hi=hi)
@@ -490,6 +506,37 @@ def _perception_overrides(t: "_Reader", module: str, cls_name: str) -> tuple[tup
     config_from_mapping(getattr(importlib.import_module(module), cls_name), values,
                         f"{t.source} [{t.where[:-1]}]")
     return tuple(sorted(values.items()))
+
+
+def _flight_lidar_overrides(t: "_Reader") -> tuple[tuple[str, Any], ...]:
+    """`[flight_lidar]` (`rate_hz`, tables `horizontal` and `vertical` of lidar keys), checked now by building
+    the config (unknown keys and bad values name the file and the key)."""
+    if not t.present:
+        return ()
+    flat = {k.split(".", 1)[1]: tuple(v) if isinstance(v, list) else v for k, v in t.flatten("flight_lidar").items()}
+    flight_lidar_config_of(flat, t.source)
+    return tuple(sorted(flat.items()))
+
+
+def flight_lidar_config_of(overrides, source: str, seed: int = 0):
+    """The in-flight scanners' `perception.flight_scan.FlightLidarConfig` from flattened overrides."""
+    from perception.flight_scan import FlightLidarConfig
+
+    nested: dict[str, Any] = {}
+    for key, value in dict(overrides).items():
+        head, _, rest = key.partition(".")
+        if rest:
+            if not isinstance(nested.setdefault(head, {}), dict):
+                raise ScenarioError(f"{source} [flight_lidar]: {head}: expected a table of lidar keys")
+            nested[head][rest] = value
+        else:
+            nested[head] = value
+    return FlightLidarConfig.from_mapping(nested, source, seed=seed)
+
+
+def flight_lidar_config(scenario: "Scenario"):
+    """The scenario's in-flight scanners (defaults: perception/flight_scan.py), seeded by the scenario."""
+    return flight_lidar_config_of(scenario.flight_lidar_overrides, scenario.source, seed=scenario.seed + 1)
 
 
 def _estimator_noise(t: "_Reader") -> tuple[tuple[str, float], ...]:
