@@ -55,12 +55,42 @@ MAX_POOL_RESTARTS = 3
 PARENT_POLL_S = 0.5
 ORPHAN_GRACE_S = 2.0
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+# In DIR: the flock that keeps a second campaign off the folder (its content, the holder's pid, is only for the message).
+LOCK_FILE = ".campaign.lock"
+# distributed's loggers that print a traceback when the scheduler goes away; the campaign says it in one line.
+DASK_NOISY_LOGGERS = ("distributed.client", "distributed.utils", "distributed.comm", "distributed.core",
+                      "distributed.batched")
 
 
 class CampaignError(ValueError):
     """A campaign spec or option that cannot be used (the CLI exits 2)."""
 
     input_error = True
+
+
+class CampaignStopped(RuntimeError):
+    """The campaign cannot go on (a full disk, a lost Dask scheduler, another campaign on the folder): the CLI
+    prints it on one line and exits 1. The lines already in runs.jsonl stay whole, and the same command goes
+    on from them."""
+
+    run_failure = True
+
+
+class ExecutorLost(CampaignStopped):
+    """The executor itself failed (the Dask scheduler went away, a task lost worker after worker)."""
+
+
+class ChunkStopped(Exception):
+    """Raised in a worker when a run could not write its folder (a full disk under --keep-runs): carries the
+    chunk's lines finished before it, so the parent stores them and stops. Not a failed run: that run is
+    missing, and the next invocation flies it again."""
+
+    def __init__(self, lines: list, message: str):
+        super().__init__(lines, message)  # both in args: the exception crosses the process boundary by pickle
+        self.lines, self.message = lines, message
+
+    def __str__(self) -> str:
+        return self.message
 
 
 # --------------------------------------------------------------------------
@@ -362,6 +392,8 @@ def run_one(run: RunSpec) -> dict[str, Any] | None:
     except KeyboardInterrupt:
         return None
     except Exception as exc:  # noqa: BLE001 - recorded per run; the campaign goes on
+        if getattr(exc, "run_failure", False):
+            raise  # the run folder could not be written (a full disk): the campaign stops, the run is missing
         return line | {"outcome": None, "expected_cost": None, "actual_cost": None, "sim_time_s": None,
                        "wall_time_s": time.perf_counter() - wall_start,
                        "error": f"{type(exc).__name__}: {exc}"}
@@ -394,9 +426,14 @@ def _run_recorded(scenario, out: Path) -> dict[str, Any]:
 def run_chunk(runs: list[RunSpec]) -> list[dict[str, Any]]:
     """Several runs in one task (runs of 1-5 s: fewer round trips); the finished lines."""
     _pin_threads()
-    out = []
+    out: list[dict[str, Any]] = []
     for run in runs:
-        line = run_one(run)
+        try:
+            line = run_one(run)
+        except Exception as exc:  # noqa: BLE001 - only a run folder that cannot be written gets here
+            if getattr(exc, "run_failure", False):
+                raise ChunkStopped(out, str(exc)) from None
+            raise
         if line is None:
             break  # interrupted: the rest of the chunk is missing too
         out.append(line)
@@ -524,15 +561,27 @@ class DaskPool:
         except ImportError:
             raise CampaignError("--dask: the distributed package is not installed (pip install 'dask[distributed]')") \
                 from None
+        import logging
+
+        self.address = address
         self._cluster = None
+        # A lost scheduler is reported once, as a CampaignStopped line; distributed would log a traceback
+        # from its reconnecting thread on top of it.
+        self._log_levels = {name: logging.getLogger(name).level for name in DASK_NOISY_LOGGERS}
+        for name in DASK_NOISY_LOGGERS:
+            logging.getLogger(name).setLevel(logging.CRITICAL)
         if address == "local":
             self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
                                          dashboard_address=None, silence_logs=40)
+            # Its workers are this process's children and end with it however it ends, SIGKILL included:
+            # distributed's own process wrapper exits a worker at once when the pipe from its parent
+            # closes (tests/integration/test_campaign_faults.py kills a campaign to check it).
             self._client = Client(self._cluster)
         else:
             try:
                 self._client = Client(address, timeout=20)
             except (OSError, TimeoutError, ValueError) as exc:
+                self._restore_logs()
                 raise CampaignError(f"--dask {address}: cannot connect to the scheduler ({exc})") from None
         self._executor = self._client.get_executor(pure=False)
         self.workers = max(1, sum(self._client.nthreads().values()))
@@ -542,13 +591,33 @@ class DaskPool:
     def submit(self, fn, *args) -> Future:
         return self._executor.submit(fn, *args)
 
+    def lost(self, exc: BaseException) -> ExecutorLost:
+        """What a task's exception says about the cluster, as one line."""
+        from concurrent.futures import CancelledError
+
+        where = f"Dask scheduler {self.address}" if self._cluster is None else "the Dask LocalCluster"
+        if isinstance(exc, CancelledError) or self._client.status != "running":
+            return ExecutorLost(f"lost the {where} (its runs in flight were cancelled)")
+        if type(exc).__name__ == "KilledWorker":
+            return ExecutorLost(f"{where}: a task ended every worker it was sent to ({exc})")
+        return ExecutorLost(f"{where}: a task failed in the cluster ({type(exc).__name__}: {exc})")
+
+    def _restore_logs(self) -> None:
+        import logging
+
+        for name, level in self._log_levels.items():
+            logging.getLogger(name).setLevel(level)
+
     def close(self, kill: bool = False) -> None:
         try:
             self._executor.shutdown(wait=False)
         finally:
-            self._client.close()
-            if self._cluster is not None:
-                self._cluster.close()
+            try:
+                self._client.close()
+                if self._cluster is not None:
+                    self._cluster.close()
+            finally:
+                self._restore_logs()
 
 
 def make_pool(workers: int | None, dask: str | None):
@@ -580,6 +649,14 @@ def map_chunks(fn: Callable[[list], list], chunks: list[list], pool, window: int
                     except BrokenProcessPool:
                         todo.append(chunk)
                         raise
+                    except ChunkStopped:
+                        raise
+                    except Exception as exc:
+                        # From Dask, a task's own errors are caught inside it (run_chunk, fly_scenarios): what
+                        # reaches here is the cluster failing (scheduler gone, KilledWorker).
+                        if isinstance(pool, DaskPool):
+                            raise pool.lost(exc) from None
+                        raise
                     yield result
         except BrokenProcessPool:
             todo.extend(in_flight.values())
@@ -599,8 +676,13 @@ class RunsWriter:
     """Appends one line per run with a single write on an O_APPEND descriptor."""
 
     def __init__(self, path: Path):
+        from sim.record.recorder import OutputWriteError
+
         self.path = path
-        self._fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        try:
+            self._fd: int | None = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise OutputWriteError(f"{path}: cannot be opened for writing ({exc.strerror or exc})") from None
 
     def append(self, line: dict) -> None:
         from sim.record.recorder import OutputWriteError
@@ -614,13 +696,73 @@ class RunsWriter:
         except OSError as exc:
             # A full disk: do not leave half a line for the next append to glue onto (the parent alone
             # appends, so the file ended at `end`); the lines before stay.
-            os.ftruncate(self._fd, end)
+            try:
+                os.ftruncate(self._fd, end)
+            except OSError:  # not a regular file (a device): nothing to cut, read_runs drops a torn line anyway
+                pass
             raise OutputWriteError(f"{self.path}: cannot write ({exc.strerror or exc}); the campaign stopped, "
                                    f"the runs before are kept (run it again to go on)") from None
 
-    def close(self) -> None:
-        os.fsync(self._fd)
-        os.close(self._fd)
+    def close(self, quiet: bool = False) -> None:
+        """Sync and close; a sync that fails (an I/O error, a full disk on a network filesystem) is an
+        OutputWriteError, one line and exit 1, unless `quiet` (the campaign is already stopping for
+        another reason, which stays the one reported)."""
+        from sim.record.recorder import OutputWriteError
+
+        if self._fd is None:
+            return
+        fd, self._fd = self._fd, None
+        try:
+            os.fsync(fd)
+        except OSError as exc:
+            if not quiet:
+                raise OutputWriteError(f"{self.path}: cannot be synced to disk ({exc.strerror or exc}); the "
+                                       f"campaign stopped, the lines before may not all have reached the disk "
+                                       f"(run it again to go on: a missing line is a run flown again)") from None
+        finally:
+            os.close(fd)
+
+
+class FolderLock:
+    """An exclusive `flock` on DIR/.campaign.lock for as long as a campaign works in DIR, so that a second
+    campaign on the same DIR refuses at once (CampaignStopped: one line, exit 1) instead of flying and
+    appending the same runs, or cutting the first one's line in progress as torn. The kernel drops the lock
+    when its holder ends, however it ends (SIGKILL, a lost machine on a local disk), so a lock file left
+    behind never blocks anyone: stale-safe by construction, nothing to clean up. The file holds the holder's
+    pid, for the message only. The descriptor is close-on-exec (Python's default), so workers never hold it."""
+
+    def __init__(self, folder: Path):
+        import fcntl
+
+        self.path = folder / LOCK_FILE
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise CampaignError(f"output folder {folder}: cannot be written ({exc.strerror})") from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            try:
+                holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            finally:
+                os.close(fd)
+            if exc.errno not in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+                raise CampaignStopped(f"{self.path}: cannot lock the campaign folder ({exc.strerror})") from None
+            who = f" (pid {holder})" if holder.isdigit() else ""
+            raise CampaignStopped(f"{folder}: another landsite campaign{who} is running in this folder; "
+                                  f"nothing was run or written (wait for it to end, or give another --out)") \
+                from None
+        self._fd: int | None = fd
+        try:  # the pid is for the message only: a full disk must not stop the campaign here
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        except OSError:
+            pass
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fd, self._fd = self._fd, None
+            os.close(fd)  # drops the flock; the file stays (removing it would race a campaign opening it)
 
 
 # --------------------------------------------------------------------------
@@ -695,15 +837,34 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = 
 
     planned = expand_runs(spec)
     runs_path = Path(out_dir) / RUNS_FILE
-    finished = read_runs(runs_path)
-    missing = [r for r in planned if r.run_id not in finished]
-    # Every world to be flown is built first, so a scenario that fails there is one line and exit 2
-    # with nothing written, not a campaign of failed runs.
-    check_worlds(missing, spec.source)
+    # An existing folder is locked at once, so a second campaign on it refuses before any work; a new one
+    # once made, after the checks (a campaign that fails them writes nothing, not even the folder).
+    lock = FolderLock(Path(out_dir)) if Path(out_dir).is_dir() else None
     try:
-        out = make_output_folder(out_dir)
-    except ValueError as exc:
-        raise CampaignError(str(exc)) from None
+        finished = read_runs(runs_path, cut_torn=lock is not None)
+        missing = [r for r in planned if r.run_id not in finished]
+        # Every world to be flown is built first, so a scenario that fails there is one line and exit 2
+        # with nothing written, not a campaign of failed runs.
+        check_worlds(missing, spec.source)
+        try:
+            out = make_output_folder(out_dir)
+        except ValueError as exc:
+            raise CampaignError(str(exc)) from None
+        if lock is None:
+            lock = FolderLock(out)
+            # Another campaign may have made the folder and stored runs since the first read.
+            finished = read_runs(runs_path)
+            missing = [r for r in planned if r.run_id not in finished]
+        return _run_locked(spec, planned, finished, missing, out, runs_path, workers, dask, keep_runs,
+                           runs_per_task, plots, progress_stream)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _run_locked(spec: CampaignSpec, planned: list[RunSpec], finished: dict[str, dict], missing: list[RunSpec],
+                out: Path, runs_path: Path, workers: int | None, dask: str | None, keep_runs: bool,
+                runs_per_task: int | None, plots: bool, progress_stream) -> CampaignResult:
     if keep_runs:
         missing = [replace(r, keep_dir=str(out / RUNS_FOLDER / r.run_id.replace("/", "__")))
                    for r in missing]
@@ -719,20 +880,35 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = 
         chunks = [missing[i:i + size] for i in range(0, len(missing), size)]
         previous_term = _terminate_as_interrupt()
         killed = False
+
+        def store(lines: list[dict]) -> None:
+            new = [line for line in lines if line["run_id"] not in finished]  # once each, whatever the executor
+            for line in new:
+                writer.append(line)
+                finished[line["run_id"]] = line
+            progress.update(new)
+
         try:
             progress.show(final=True)
-            for lines in map_chunks(run_chunk, chunks, executor):
-                for line in lines:
-                    writer.append(line)
-                    finished[line["run_id"]] = line
-                progress.update(lines)
+            try:
+                for lines in map_chunks(run_chunk, chunks, executor):
+                    store(lines)
+            except ChunkStopped as stop:  # a run's folder could not be written: keep what finished, stop
+                store(stop.lines)
+                raise CampaignStopped(f"{stop.message}; the campaign stopped, the runs before are kept in "
+                                      f"{runs_path} (run it again to go on)") from None
+            except ExecutorLost as lost:
+                raise CampaignStopped(f"{lost}; the runs finished before are kept in {runs_path} (run the same "
+                                      f"command again to go on)") from None
         except BaseException:
             killed = True
             raise
         finally:
             signal.signal(signal.SIGTERM, previous_term)
-            writer.close()
-            executor.close(kill=killed)
+            try:
+                writer.close(quiet=killed)
+            finally:
+                executor.close(kill=killed)
         progress.show(final=True)
     wall_s = time.monotonic() - wall_start
     lines = tuple(finished[r.run_id] for r in planned if r.run_id in finished)

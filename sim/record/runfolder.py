@@ -89,14 +89,15 @@ def is_run(path: Path) -> bool:
     return (path / SUMMARY_FILE).exists() or (path / EVENTS_FILE).exists()
 
 
-def read_runs(path: Path) -> dict[str, dict]:
-    """A campaign's finished runs (`runs.jsonl`) by run_id; a torn last line (a kill mid-write) is cut
-    off the file, so the campaign's next append starts on a fresh line."""
+def read_runs(path: Path, cut_torn: bool = True) -> dict[str, dict]:
+    """A campaign's finished runs (`runs.jsonl`) by run_id; a torn last line (a kill mid-write) is ignored
+    and, with `cut_torn`, cut off the file, so the campaign's next append starts on a fresh line (only the
+    campaign holding the folder's lock may cut: another one's last line may be a write in progress)."""
     if not path.exists():
         return {}
     data = path.read_bytes()
     keep = data if data.endswith(b"\n") or not data else data[: data.rfind(b"\n") + 1]
-    if len(keep) != len(data):
+    if cut_torn and len(keep) != len(data):
         with open(path, "r+b") as f:
             f.truncate(len(keep))
     lines: dict[str, dict] = {}

@@ -100,10 +100,31 @@ def test_full_disk_is_one_line_exit_1_and_nothing_half_written(full_disk):
         assert s["outcome"] == "aborted" and why in s["error"]
 
 
+def _campaign(spec: Path, out: Path, *options: str, preexec_fn=None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sim.cli.main", "campaign", str(spec), "--out", str(out),
+                           "--workers", "1", "--no-plots", *options], cwd=REPO, env=dict(os.environ, MUJOCO_GL="egl"),
+                          capture_output=True, text=True, timeout=600, preexec_fn=preexec_fn)
+
+
+def _runs_lines(out: Path) -> list[dict]:
+    """runs.jsonl parsed line by line: only whole lines (a torn or unparsable one fails the test)."""
+    text = (out / "runs.jsonl").read_text()
+    assert text == "" or text.endswith("\n"), "runs.jsonl ends in a torn line"
+    return [json.loads(t) for t in text.splitlines()]
+
+
+def _assert_resumed(out: Path, before: list[dict], runs: int) -> None:
+    lines = _runs_lines(out)
+    ids = [line["run_id"] for line in lines]
+    assert len(ids) == runs and len(set(ids)) == runs, ids
+    assert lines[:len(before)] == before and all(line["error"] is None for line in lines)
+
+
 def test_campaign_on_a_full_disk_is_one_line_exit_1_and_runs_jsonl_stays_whole(full_disk, tmp_path):
     """The disk is full when the campaign appends its first run line (on the rlimit route: a 256-byte file
-    size limit, room for the pool's semaphores, not for a run line): runs.jsonl keeps only whole lines (none here), no temporary file is left, one line on
-    stderr, exit 1."""
+    size limit, room for the pool's semaphores, not for a run line): runs.jsonl keeps only whole lines (none
+    here), no temporary file is left, one line on stderr, exit 1. With room again, the same command runs
+    every run, each once."""
     disk, how = full_disk
     spec = tmp_path / "spec.toml"
     spec.write_text(f'scenarios = ["{REPO}/scenarios/regression/high_probability_clear.toml"]\nseeds = [1, 2]\n')
@@ -125,5 +146,61 @@ def test_campaign_on_a_full_disk_is_one_line_exit_1_and_runs_jsonl_stays_whole(f
     assert len(err) == 1 and "runs.jsonl: cannot write" in err[0], proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     assert not [p for p in out.rglob("*") if ".tmp" in p.name]
-    text = (out / "runs.jsonl").read_text()
-    assert text == "" or (text.endswith("\n") and all(json.loads(t) for t in text.splitlines()))
+    before = _runs_lines(out)
+
+    if how == "tmpfs":
+        (disk / "filler").unlink()
+    again = _campaign(spec, out)  # the rlimit route: the same command without the limit
+    assert again.returncode == 0, again.stderr[-3000:]
+    _assert_resumed(out, before, runs=2)
+
+
+def test_campaign_keeping_run_folders_on_a_full_disk_stops_with_one_line_and_resumes(full_disk, tmp_path):
+    """--keep-runs on the small disk: a run's folder (its telemetry and sweeps, written in the pool worker)
+    does not fit. The run is not stored as a failed run (it would never be flown again): the campaign stops,
+    one line naming the file that did not fit, exit 1, runs.jsonl whole. With room again (the tmpfs grown, or
+    the file size limit lifted) the same command flies what is missing, each run once, and every kept
+    folder holds a whole run."""
+    disk, how = full_disk
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'scenarios = ["{REPO}/scenarios/regression/high_probability_clear.toml"]\nseeds = [1, 2]\n')
+    out = disk / "campaign"
+    proc = _campaign(spec, out, "--keep-runs", preexec_fn=_limit_file_size if how == "rlimit" else None)
+    err = [line for line in proc.stderr.strip().splitlines() if line.startswith("landsite")]
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr and len(err) == 1, proc.stderr[-3000:]
+    why = "No space left on device" if how == "tmpfs" else "File too large"
+    assert err[0].startswith(f"landsite: error: {out / 'runs'}/") and f"cannot write ({why})" in err[0], err[0]
+    assert "the campaign stopped" in err[0] and str(out / "runs.jsonl") in err[0], err[0]
+    before = _runs_lines(out)
+    assert len(before) < 2 and all(line["error"] is None for line in before), before
+
+    if how == "tmpfs":
+        subprocess.run(["mount", "-o", f"remount,size={64 << 20}", str(disk)], check=True)
+    again = _campaign(spec, out, "--keep-runs")
+    assert again.returncode == 0, again.stderr[-3000:]
+    _assert_resumed(out, before, runs=2)
+    for line in _runs_lines(out):
+        summary = json.loads((out / "runs" / line["run_id"].replace("/", "__") / "summary.json").read_text())
+        assert (summary["outcome"], summary["actual_cost"]) == (line["outcome"], line["actual_cost"])
+
+
+def test_campaign_whose_runs_jsonl_cannot_be_synced_is_one_line_exit_1(tmp_path):
+    """fsync of runs.jsonl fails when the campaign closes it (a real failure, not an injected one: the kernel
+    refuses to sync /dev/null, EINVAL, as a failing disk or a network filesystem refuses with EIO or ENOSPC).
+    One line naming the file, exit 1, no traceback; with a real file again the same command goes on."""
+    spec = tmp_path / "spec.toml"
+    spec.write_text(f'scenarios = ["{REPO}/scenarios/regression/high_probability_clear.toml"]\nseeds = [1]\n')
+    out = tmp_path / "campaign"
+    out.mkdir()
+    (out / "runs.jsonl").symlink_to(os.devnull)
+    proc = _campaign(spec, out)
+    err = [line for line in proc.stderr.strip().splitlines() if line.startswith("landsite")]
+    assert proc.returncode == 1, proc.stderr[-3000:]
+    assert "Traceback" not in proc.stderr and len(err) == 1, proc.stderr[-3000:]
+    assert err[0].startswith(f"landsite: error: {out / 'runs.jsonl'}: cannot be synced to disk (Invalid argument)")
+
+    (out / "runs.jsonl").unlink()
+    again = _campaign(spec, out)
+    assert again.returncode == 0, again.stderr[-3000:]
+    _assert_resumed(out, [], runs=1)
