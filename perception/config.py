@@ -7,7 +7,9 @@ command line reports it on one line and exits 2.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
+import re
 from typing import Any, Mapping, TypeVar
 
 
@@ -55,7 +57,8 @@ def config_from_mapping(cls: type[C], mapping: Mapping[str, Any], source: str) -
     names = {f.name for f in dataclasses.fields(cls)}
     unknown = sorted(set(mapping) - names)
     if unknown:
-        raise PerceptionError(f"{source}: {unknown[0]}: unknown key (known: {', '.join(sorted(names))})")
+        key = unknown[0] if re.fullmatch(r"[A-Za-z0-9_-]+", str(unknown[0])) else json.dumps(str(unknown[0]))
+        raise PerceptionError(f"{source}: {key}: unknown key (known: {', '.join(sorted(names))})")
     try:
         return cls(**dict(mapping))
     except PerceptionError as exc:

@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+# The most all costs of a problem may add up to: far beyond any real mission (1e15 m is 7000 times the
+# distance to the sun), far below where the planner's sums overflow or lose every digit of a small cost.
+MAX_TOTAL_COST = 1e15
 
 
 class ProblemError(ValueError):
@@ -125,6 +130,7 @@ class LandingProblem:
             raise ProblemError(
                 f"{source}: sites[{i}].quicksense_cost: must not exceed sense_cost ({qs[i]} > {costs['sense_cost'][i]})"
             )
+        _check_total(fly, {**costs, "quicksense_cost": qs, "return2base_cost": r2b}, source)
         names = tuple(f"site{i + 1}" for i in range(n)) if names is None else tuple(str(s) for s in names)
         if len(names) != n:
             raise ProblemError(f"{source}: sites: {len(names)} names for {n} sites")
@@ -220,8 +226,16 @@ class LandingProblem:
             _check_keys(site, set(_GEOM_SITE_REQUIRED), set(_GEOM_SITE_OPTIONAL), f"sites[{i}].", source)
         xy = np.array([_xy(s["xy"], f"sites[{i}].xy", source) for i, s in enumerate(sites)])
         points = np.vstack([base, xy])
-        fly = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
-        l2g = factor * np.linalg.norm(xy - goal, axis=1)
+        with np.errstate(over="ignore", invalid="ignore"):  # coordinates near the float maximum: said below
+            fly = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+            l2g = factor * np.linalg.norm(xy - goal, axis=1)
+        far = [a for a in range(len(points)) if not np.isfinite(fly[a]).all()]
+        if far or not np.isfinite(l2g).all():
+            # The file holds no fly_cost to name: name the coordinates that cannot be measured apart.
+            key = ("base.xy" if far[0] == 0 else f"sites[{far[0] - 1}].xy") if far else \
+                f"sites[{int(np.flatnonzero(~np.isfinite(l2g))[0])}].xy"
+            raise ProblemError(f"{source}: {key}: too far from the other points for a finite distance "
+                               f"(or land2goal_factor x distance)")
         l2g_given = [s.get("land2goal_cost") for s in sites]
         r2b_given = [s.get("return2base_cost") for s in sites]
         return cls.from_matrix(
@@ -289,11 +303,16 @@ def random_problem(n: int, seed: int, quicksense_cost: float = 0.0) -> LandingPr
 
 
 # ------------------------------------------------------------------ helpers
+def _key_text(key: str) -> str:
+    # A plain word bare, anything else quoted: a key holding a line break must not break the one-line message.
+    return key if re.fullmatch(r"[A-Za-z0-9_-]+", key) else json.dumps(key)
+
+
 def _check_keys(obj: dict, required: set[str], optional: set[str], prefix: str, source: str) -> None:
     for key in obj:
         if key not in required and key not in optional:
             allowed = ", ".join(sorted(required | optional))
-            raise ProblemError(f"{source}: {prefix}{key}: unknown key (allowed: {allowed})")
+            raise ProblemError(f"{source}: {prefix}{_key_text(key)}: unknown key (allowed: {allowed})")
     for key in sorted(required):
         if key not in obj:
             raise ProblemError(f"{source}: {prefix}{key}: missing")
@@ -317,7 +336,11 @@ def _name(value: Any, i: int, source: str) -> str:
 def _number(value: Any, key: str, source: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ProblemError(f"{source}: {key}: must be a number, got {value!r}")
-    value = float(value)
+    try:
+        value = float(value)
+    except OverflowError:  # JSON integers have no size limit in Python; floats have
+        raise ProblemError(f"{source}: {key}: must be finite, got an integer of {len(str(abs(value)))} digits") \
+            from None
     if not math.isfinite(value):
         raise ProblemError(f"{source}: {key}: must be finite, got {value}")
     return value
@@ -346,7 +369,10 @@ def _matrix(value: Any, key: str, source: str) -> np.ndarray:
 
 
 def _vector(value: Any, key: str, source: str) -> np.ndarray:
-    arr = np.array(value, dtype=float).reshape(-1)
+    try:
+        arr = np.array(value, dtype=float).reshape(-1)
+    except (OverflowError, TypeError, ValueError) as exc:
+        raise ProblemError(f"{source}: {key}: must be numbers, one per site ({exc})") from None
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         i = int(bad[0])
@@ -363,6 +389,24 @@ def _cost_vector(value: Any, key: str, n: int, source: str) -> np.ndarray:
         i = int(neg[0])
         raise ProblemError(f"{source}: sites[{i}].{key}: must be non-negative, got {arr[i]}")
     return arr
+
+
+def _check_total(fly: np.ndarray, per_site: dict[str, np.ndarray], source: str) -> None:
+    """Every cost finite is not enough: the planner adds them up (a policy's expected cost is a sum over its
+    legs), and costs near the float maximum overflow to inf there, and the search then never converges. So the
+    sum of every cost in the problem is at most MAX_TOTAL_COST; the message names the largest entry."""
+    with np.errstate(over="ignore"):
+        total = float(fly.sum() + sum(float(v.sum()) for v in per_site.values()))
+    if total <= MAX_TOTAL_COST:
+        return
+    a, b = (int(v) for v in np.unravel_index(int(np.argmax(fly)), fly.shape))
+    key, value = f"fly_cost[{a}][{b}]", float(fly[a, b])
+    for name, v in per_site.items():
+        if v.size and float(v.max()) > value:
+            i = int(np.argmax(v))
+            key, value = f"sites[{i}].{name}", float(v[i])
+    raise ProblemError(f"{source}: {key}: {value:.6g} is too large: all costs of a problem must add up to at most "
+                       f"{MAX_TOTAL_COST:g} (the planner sums them); give them in a larger unit")
 
 
 def _check_costs(matrix: np.ndarray, key: str, source: str) -> None:

@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from sim.record.runfolder import RUNS_FILE, RUNS_FOLDER, read_runs
-from sim.world.scenario import ScenarioError
+from sim.world.scenario import ScenarioError, key_text
 
 PLOT_FILES = ("flown_vs_expected.png", "cost_distributions.png", "outcome_counts.png")
 # Outcomes whose actual cost is the whole mission's: crashed and timed-out runs stop part way.
@@ -153,7 +153,7 @@ def load_spec(path: str | Path) -> CampaignSpec:
     src = str(path)
     for key in raw:
         if key not in SPEC_KEYS:
-            raise CampaignError(f"{src}: {key}: unknown key (known: {', '.join(SPEC_KEYS)})")
+            raise CampaignError(f"{src}: {key_text(key)}: unknown key (known: {', '.join(SPEC_KEYS)})")
     name = raw.get("name", path.stem)
     if not isinstance(name, str) or not name:
         raise CampaignError(f"{src}: name: expected a non-empty string, got {name!r}")
@@ -261,7 +261,7 @@ def _seeds(value: Any, src: str) -> tuple[int, ...] | None:
     if isinstance(value, dict):
         unknown = set(value) - {"from", "count"}
         if unknown:
-            raise CampaignError(f"{src}: seeds.{sorted(unknown)[0]}: unknown key (known: from, count)")
+            raise CampaignError(f"{src}: seeds.{key_text(sorted(unknown)[0])}: unknown key (known: from, count)")
         start, count = value.get("from", 0), value.get("count")
         for key, v in (("from", start), ("count", count)):
             if isinstance(v, bool) or not isinstance(v, int) or v < (0 if key == "from" else 1):
@@ -287,7 +287,9 @@ def _toml_text(value: Any, where: str) -> str:
     """A TOML value as the text `--set` takes (round trip through sim.world.scenario's parser)."""
     if isinstance(value, bool):
         return "true" if value else "false"
-    if isinstance(value, (int, float)):
+    if isinstance(value, int):
+        return str(value)  # any size: math.isfinite would overflow on a huge one
+    if isinstance(value, float):
         return repr(value) if math.isfinite(value) else ("nan" if value != value else ("inf" if value > 0 else "-inf"))
     if isinstance(value, str):
         return json.dumps(value)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.world.scenario import OBSTACLES, ScenarioError
+from sim.world.scenario import OBSTACLES, ScenarioError, key_text
 
 # The paper's geometry: base at (0, 0), goal at (1000, 1000), sites uniform on
 # the 100 m square centred at the goal; sense U[10, 100], land U[50, 150].
@@ -85,7 +85,7 @@ def parse_generate(table: dict[str, Any], source: str) -> GenerateConfig:
     known = {"count", "sites", "seed", "scale", "name", "pad_radius_m", "return2base_penalty"}
     for key in table:
         if key not in known:
-            raise ScenarioError(f"{source}: generate.{key}: unknown key (known: {', '.join(sorted(known))})")
+            raise ScenarioError(f"{source}: generate.{key_text(key)}: unknown key (known: {', '.join(sorted(known))})")
 
     def integer(key, lo, hi):
         v = table.get(key, getattr(d, key))

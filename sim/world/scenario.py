@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +32,10 @@ TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
 OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted", "landing_aborted")
+# The most one cost (and one land2goal factor) may be: the planner refuses problems whose costs add up to more
+# than planner.problem.MAX_TOTAL_COST (1e15), because it sums them; this leaves room for a thousand sites.
+MAX_COST = 1e12
+MAX_FACTOR = 1e6
 # Landed, but the rover did not bring the payload to the goal (sim/physics/rover.py).
 ROVER_OUTCOMES = ("rover_timeout", "rover_stuck", "rover_error")
 
@@ -38,6 +44,16 @@ class ScenarioError(ValueError):
     """A scenario file (or a --set override) that cannot be used."""
 
     input_error = True
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def key_text(key: object) -> str:
+    """A key as an error message names it: bare when it is a plain word, else quoted as TOML and JSON quote
+    it (so a key holding a line break or a colon cannot break the message's one line or its shape)."""
+    text = str(key)
+    return text if _BARE_KEY.fullmatch(text) else json.dumps(text)
 
 
 # --------------------------------------------------------------------------
@@ -344,9 +360,9 @@ def _planner(t: "_Reader") -> PlannerConfig:
     cfg = PlannerConfig(
         algorithm=t.choice("algorithm", ALGORITHMS, default=d.algorithm),
         memory_slots=t.integer("memory_slots", default=d.memory_slots, lo=0, hi=4),
-        land2goal_factor=t.number("land2goal_factor", default=d.land2goal_factor, lo=0.0),
+        land2goal_factor=t.number("land2goal_factor", default=d.land2goal_factor, lo=0.0, hi=MAX_FACTOR),
         cost_model=t.choice("cost_model", COST_MODELS, default=d.cost_model),
-        return2base_penalty=t.number("return2base_penalty", default=d.return2base_penalty, lo=0.0),
+        return2base_penalty=t.number("return2base_penalty", default=d.return2base_penalty, lo=0.0, hi=MAX_COST),
         time_limit_s=t.number("time_limit_s", default=None, lo=1e-3),
     )
     t.finish()
@@ -370,12 +386,17 @@ def _site(t: "_Reader") -> SiteConfig:
         name=name,
         xy=t.xy("xy"),
         p_good=t.number("p_good", lo=0.0, hi=1.0),
-        sense_cost=t.number("sense_cost", lo=0.0),
-        land_cost=t.number("land_cost", lo=0.0),
-        quicksense_cost=t.number("quicksense_cost", default=0.0, lo=0.0),
-        land2goal_cost=t.number("land2goal_cost", default=None, lo=0.0),
+        sense_cost=t.number("sense_cost", lo=0.0, hi=MAX_COST),
+        land_cost=t.number("land_cost", lo=0.0, hi=MAX_COST),
+        quicksense_cost=t.number("quicksense_cost", default=0.0, lo=0.0, hi=MAX_COST),
+        land2goal_cost=t.number("land2goal_cost", default=None, lo=0.0, hi=MAX_COST),
         truth=truth, obstacle=obstacle, slope_deg=slope_deg, rubble_m=rubble_m,
     )
+    if cfg.quicksense_cost > cfg.sense_cost:
+        # The planner refuses it (a quick check dearer than a full sweep); say so now, not after the world
+        # is built and the output folder made.
+        t._fail("quicksense_cost", f"{cfg.quicksense_cost:g} is above sense_cost {cfg.sense_cost:g} (a quick "
+                                   f"check of a site remembered good costs at most a full sense)")
     t.finish()
     return cfg
 
@@ -455,7 +476,7 @@ def _rover(t: "_Reader") -> RoverConfig:
         clearance_m=t.number("clearance_m", default=d.clearance_m, lo=0.0, hi=5.0),
         path_cell_m=t.number("path_cell_m", default=d.path_cell_m, lo=0.1, hi=2.0),
         stop_distance_m=t.number("stop_distance_m", default=d.stop_distance_m, lo=0.8, hi=10.0),
-        unreachable_penalty=t.number("unreachable_penalty", default=None, lo=0.0),
+        unreachable_penalty=t.number("unreachable_penalty", default=None, lo=0.0, hi=MAX_COST),
         timeout_margin_s=t.number("timeout_margin_s", default=d.timeout_margin_s, lo=1.0, hi=3600.0),
     )
     t.finish()
@@ -502,7 +523,8 @@ def _estimator_noise(t: "_Reader") -> tuple[tuple[str, float], ...]:
     values = {}
     for key in list(t.keys()):
         if key not in names:
-            raise ScenarioError(f"{t.source}: {t.where}{key}: unknown key (known: {', '.join(sorted(names))})")
+            raise ScenarioError(f"{t.source}: {t.where}{key_text(key)}: unknown key "
+                                f"(known: {', '.join(sorted(names))})")
         values[key] = t.number(key, lo=0.0, hi=10.0)
     SensorNoise(**values)
     return tuple(sorted(values.items()))
@@ -729,9 +751,15 @@ class _Reader:
         return default
 
     def _fail(self, key: str, msg: str):
-        raise ScenarioError(f"{self.source}: {self.where}{key}: {msg}")
+        raise ScenarioError(f"{self.source}: {self.where}{key_text(key)}: {msg}")
 
     _REQUIRED = object()
+
+    def _float(self, key: str, v: int | float) -> float:
+        try:
+            return float(v)
+        except OverflowError:  # a TOML integer has no size limit in tomllib; a float has
+            self._fail(key, f"must be finite, got an integer of {len(str(abs(v)))} digits")
 
     def number(self, key, default: Any = _REQUIRED, lo: float | None = None, hi: float | None = None):
         v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
@@ -739,7 +767,7 @@ class _Reader:
             return None
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self._fail(key, f"expected a number, got {type(v).__name__} {v!r}")
-        v = float(v)
+        v = self._float(key, v)
         if not math.isfinite(v):
             self._fail(key, f"must be finite, got {v}")
         if lo is not None and v < lo:
@@ -791,7 +819,7 @@ class _Reader:
         if (not isinstance(v, (list, tuple)) or len(v) != 2
                 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
             self._fail(key, f"expected two numbers [x, y], got {v!r}")
-        out = (float(v[0]), float(v[1]))
+        out = (self._float(key, v[0]), self._float(key, v[1]))
         for x in out:
             if not math.isfinite(x):
                 self._fail(key, f"must be finite, got {list(v)}")
@@ -807,7 +835,7 @@ class _Reader:
         if (not isinstance(v, list) or len(v) != n
                 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
             self._fail(key, f"expected {n} numbers, got {v!r}")
-        out = tuple(float(x) for x in v)
+        out = tuple(self._float(key, x) for x in v)
         for x in out:
             if not math.isfinite(x) or (lo is not None and x < lo) or (hi is not None and x > hi):
                 self._fail(key, f"{list(v)}: each must be finite and in [{lo}, {hi}]")
