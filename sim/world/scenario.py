@@ -49,6 +49,17 @@ class ScenarioError(ValueError):
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
+def shown(text: str) -> str:
+    """Text typed by the user as a message quotes it: as typed, unless it holds a line break or another
+    character that does not print (then quoted, escapes and all), so the message stays one line."""
+    return text if text.isprintable() else json.dumps(text)
+
+
+def option_text(key: str, text: str) -> str:
+    """`KEY=VALUE` of a --set option as a message names it (`shown`)."""
+    return shown(f"{key}={text}")
+
+
 def key_text(key: object) -> str:
     """A key as an error message names it: bare when it is a plain word, else quoted as TOML and JSON quote
     it (so a key holding a line break or a colon cannot break the message's one line or its shape)."""
@@ -256,7 +267,7 @@ def _blame_set_option(exc: Exception, source: str, base_dir: Path, original: dic
         except Exception as one:  # noqa: BLE001
             if getattr(one, "input_error", False):
                 detail = str(one)[len(source):].lstrip(" :") if str(one).startswith(source) else str(one)
-                return ScenarioError(f"--set {key}={text}: {detail}")
+                return ScenarioError(f"--set {option_text(key, text)}: {detail}")
     return exc
 
 
@@ -265,7 +276,8 @@ def _blame_by_message(msg: str, source: str, raw: dict, overrides: dict[str, str
         parts = key.split(".")
         paths = [key]
         if parts[0] == "sites" and len(parts) > 2:
-            names = [t.get("name") for t in raw.get("sites", []) if isinstance(t, dict)]
+            sites = raw.get("sites")  # another override may have made it anything
+            names = [t.get("name") for t in sites if isinstance(t, dict)] if isinstance(sites, list) else []
             if parts[1] in names:
                 paths.append(f"sites[{names.index(parts[1])}].{'.'.join(parts[2:])}")
         prefixes = [f"{source}: {p}: " for p in paths]
@@ -275,7 +287,7 @@ def _blame_by_message(msg: str, source: str, raw: dict, overrides: dict[str, str
             prefixes.append(f"{source}: [controller]: ")
         for prefix in prefixes:
             if msg.startswith(prefix):
-                return ScenarioError(f"--set {key}={text}: {msg[len(prefix):]}")
+                return ScenarioError(f"--set {option_text(key, text)}: {msg[len(prefix):]}")
     return None
 
 
@@ -707,19 +719,19 @@ def _apply_override(raw: dict, key: str, text: str, source: str) -> None:
         if isinstance(node, list):
             matches = [t for t in node if isinstance(t, dict) and t.get("name") == part]
             if not matches:
-                raise ScenarioError(f"{source}: --set {key}: no site named {part!r}")
+                raise ScenarioError(f"{source}: --set {shown(key)}: no site named {part!r}")
             node = matches[0]
             continue
         nxt = node.get(part)
         if nxt is None:
             nxt = node[part] = {}
         if not isinstance(nxt, (dict, list)):
-            raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:i + 1])} is not a table")
+            raise ScenarioError(f"{source}: --set {shown(key)}: {'.'.join(parts[:i + 1])} is not a table")
         node = nxt
     if isinstance(node, list):
         if node and all(isinstance(t, dict) for t in node):
-            raise ScenarioError(f"{source}: --set {key}: name a site, e.g. sites.<name>.<key>")
-        raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:-1])} is not a table")
+            raise ScenarioError(f"{source}: --set {shown(key)}: name a site, e.g. sites.<name>.<key>")
+        raise ScenarioError(f"{source}: --set {shown(key)}: {'.'.join(parts[:-1])} is not a table")
     node[parts[-1]] = _parse_value(text)
 
 

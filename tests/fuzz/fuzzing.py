@@ -241,8 +241,8 @@ def check_input_error(exc: BaseException, source: str | Path, *, set_option_ok: 
     msg = str(exc)
     assert "\n" not in msg and "\r" not in msg, f"message on more than one line: {msg!r}"
     source = str(source)
-    if set_option_ok and msg.startswith("--set "):
-        assert re.match(r"--set [^=]+=", msg), msg
+    if set_option_ok and msg.startswith("--set "):  # the option to blame, as typed (or quoted)
+        assert re.match(r'--set (?:[^=]*=|"(?:[^"\\]|\\.)*")', msg), msg
         return msg
     assert msg.startswith(source), f"message does not start with the file {source!r}: {msg!r}"
     rest = msg[len(source):]
@@ -251,6 +251,9 @@ def check_input_error(exc: BaseException, source: str | Path, *, set_option_ok: 
     assert rest.startswith(": ") or rest.startswith("["), f"no key after the file: {msg!r}"
     rest = rest[2:] if rest.startswith(": ") else rest
     if rest.startswith(WHOLE_FILE):
+        return msg
+    if set_option_ok and rest.startswith("--set "):  # `FILE: --set KEY: no site named ...`, KEY as typed
+        assert re.match(r'--set (?:[^\s:]+|"(?:[^"\\]|\\.)*"): ', rest), msg
         return msg
     assert re.match(_KEY + r"(?::| =| \(| [a-z])", rest), f"no key named after the file: {msg!r}"
     return msg
