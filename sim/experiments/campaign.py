@@ -33,7 +33,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 from sim.record.runfolder import RUNS_FILE, RUNS_FOLDER, read_runs
-from sim.world.scenario import ScenarioError, key_text
+from sim.world.scenario import ScenarioError, key_text, shown
 
 PLOT_FILES = ("flown_vs_expected.png", "cost_distributions.png", "outcome_counts.png")
 # Outcomes whose actual cost is the whole mission's: crashed and timed-out runs stop part way.
@@ -50,6 +50,10 @@ SPEC_KEYS = ("name", "description", "scenarios", "seeds", "truth_draws", "algori
 PINNED_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
                       "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
 MAX_POOL_RESTARTS = 3
+# Bounds of a spec, far beyond a campaign anyone flies (a million runs of 3 s is a month of one core's
+# time): the run list is made in memory, and a typo such as count = 10**18 must be an error, not a hang.
+MAX_SEEDS = 100_000
+MAX_RUNS = 1_000_000
 # A pool worker notices its parent's death within PARENT_POLL_S (at once on Linux, by PR_SET_PDEATHSIG), then
 # has ORPHAN_GRACE_S to close a run folder it records before it exits.
 PARENT_POLL_S = 0.5
@@ -213,7 +217,14 @@ def load_spec(path: str | Path) -> CampaignSpec:
     sets = raw.get("set", {})
     if not isinstance(sets, dict):
         raise CampaignError(f"{src}: set: expected a table [set] of \"dotted.key\" = value")
-    overrides = tuple((str(k), _toml_text(v, f"{src}: set.{k}")) for k, v in _flatten(sets))
+    overrides = tuple((str(k), _toml_text(v, f"{src}: set.{shown(str(k))}")) for k, v in _flatten(sets))
+    factors = {"scenarios": len(entries), "seeds": len(seeds) if seeds is not None else 1,
+               "truth_draws": truth_draws + 1, "algorithms": len(set(algorithms)), "memory_slots": len(set(slots))}
+    total = math.prod(factors.values())
+    if total > MAX_RUNS:
+        biggest = max(factors, key=factors.get)
+        raise CampaignError(f"{src}: {biggest}: the spec asks for {total} runs "
+                            f"({' x '.join(f'{v} {k}' for k, v in factors.items())}), more than {MAX_RUNS}")
     spec = CampaignSpec(name=name, source=src, scenarios=tuple(entries), seeds=seeds, truth_draws=truth_draws,
                         algorithms=tuple(dict.fromkeys(algorithms)), memory_slots=tuple(dict.fromkeys(slots)),
                         overrides=overrides, description=description)
@@ -263,10 +274,11 @@ def _seeds(value: Any, src: str) -> tuple[int, ...] | None:
         if unknown:
             raise CampaignError(f"{src}: seeds.{key_text(sorted(unknown)[0])}: unknown key (known: from, count)")
         start, count = value.get("from", 0), value.get("count")
-        for key, v in (("from", start), ("count", count)):
-            if isinstance(v, bool) or not isinstance(v, int) or v < (0 if key == "from" else 1):
-                raise CampaignError(f"{src}: seeds.{key}: expected an integer >= {0 if key == 'from' else 1}, "
-                                    f"got {v!r}")
+        for key, v, hi in (("from", start, None), ("count", count, MAX_SEEDS)):
+            lo = 0 if key == "from" else 1
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo or (hi is not None and v > hi):
+                raise CampaignError(f"{src}: seeds.{key}: expected an integer "
+                                    f"{f'in [{lo}, {hi}]' if hi else f'>= {lo}'}, got {v!r}")
         return tuple(range(start, start + count))
     if (not isinstance(value, list) or not value
             or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0 for s in value)):
@@ -292,7 +304,10 @@ def _toml_text(value: Any, where: str) -> str:
     if isinstance(value, float):
         return repr(value) if math.isfinite(value) else ("nan" if value != value else ("inf" if value > 0 else "-inf"))
     if isinstance(value, str):
-        return json.dumps(value)
+        # A TOML basic string (json.dumps is not one: it writes astral characters as surrogate pairs,
+        # which TOML refuses, and leaves DEL bare, which TOML forbids).
+        return '"' + "".join(f"\\u{ord(c):04x}" if ord(c) < 0x20 or ord(c) == 0x7F else
+                             "\\" + c if c in '"\\' else c for c in value) + '"'
     if isinstance(value, list):
         return "[" + ", ".join(_toml_text(v, where) for v in value) + "]"
     raise CampaignError(f"{where}: cannot use a {type(value).__name__} as a --set value")
@@ -337,10 +352,16 @@ def build_scenario(run: RunSpec):
 
     e = run.entry
     raw = copy.deepcopy(e.raw)
-    overrides = (*run.overrides, ("planner.algorithm", json.dumps(run.algorithm)),
-                 ("planner.memory_slots", str(run.memory_slots)))
-    for key, text in overrides:
-        _apply_override(raw, key, text, e.source)
+    own = (("planner.algorithm", json.dumps(run.algorithm)), ("planner.memory_slots", str(run.memory_slots)))
+    for key, text in (*run.overrides, *own):
+        try:
+            _apply_override(raw, key, text, e.source)
+        except ScenarioError as exc:
+            # Name the spec's key: `set.KEY` as written there (the algorithm and slots overrides fail only
+            # when a [set] key made `planner` something else than a table).
+            detail = str(exc).removeprefix(f"{e.source}: ").removeprefix(f"--set {shown(key)}: ")
+            blame = f"set.{shown(key)}" if (key, text) in run.overrides else "set.planner"
+            raise CampaignError(f"{e.source}: {blame}: {detail}") from None
     raw["seed"] = run.seed
     if run.truth_draw > 0:
         raw = redraw_truths(raw, truth_seed(e.name, run.seed, run.truth_draw))

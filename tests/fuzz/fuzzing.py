@@ -233,9 +233,11 @@ WHOLE_FILE = ("not valid TOML", "not UTF-8 text", "invalid JSON at line", "top l
               "cannot read")
 
 
-def check_input_error(exc: BaseException, source: str | Path, *, set_option_ok: bool = False) -> str:
+def check_input_error(exc: BaseException, source: str | Path, *, set_option_ok: bool = False,
+                      inner_file_ok: bool = False) -> str:
     """`exc` is an input error, on one line, starting with `source` (or `--set KEY=VALUE:` when the option is
-    to blame) and naming a key; its message."""
+    to blame; with `inner_file_ok`, `SPEC: SCENARIO:` when a campaign's scenario is) and naming a key; its
+    message."""
     if not getattr(exc, "input_error", False):
         raise AssertionError(f"not an input error: {type(exc).__name__}: {exc}") from exc
     msg = str(exc)
@@ -250,6 +252,9 @@ def check_input_error(exc: BaseException, source: str | Path, *, set_option_ok: 
         rest = rest[1:]
     assert rest.startswith(": ") or rest.startswith("["), f"no key after the file: {msg!r}"
     rest = rest[2:] if rest.startswith(": ") else rest
+    inner = re.match(r"(?:/[^:]*?\.toml|<[^>]*>|\S+\.toml)(?: \[generate\] #\d+)?(?=: | \[)", rest)
+    if inner_file_ok and inner:  # `SPEC: /path/scenario.toml: key: ...`
+        return check_input_error(type(exc)(rest), inner.group(0), set_option_ok=True)
     if rest.startswith(WHOLE_FILE):
         return msg
     if set_option_ok and rest.startswith("--set "):  # `FILE: --set KEY: no site named ...`, KEY as typed
