@@ -34,7 +34,7 @@ import numpy as np
 
 from planner.ground import GroundGrid, steep_cells
 from planner.paths import FlightSpace
-from sim.world.scenario import Scenario, ScenarioError, StructureConfig, WorldConfig
+from sim.world.scenario import Scenario, StructureConfig, WorldConfig, read_heightmap
 from sim.world.shapes import footprint_distance_m, footprint_outline_xy
 
 # A pad is levelled when the terrain under it varies by more than this.
@@ -159,20 +159,7 @@ def _hills(X, Y, relief_m, wavelength_m, rng) -> np.ndarray:
 
 def _heightmap(path: Path, X, Y, w: WorldConfig, source: str) -> np.ndarray:
     """A grey image or .npy array stretched over the map; 0..max -> 0..relief_m."""
-    if path.suffix == ".npy":
-        try:
-            grid = np.load(path, allow_pickle=False).astype(float)
-        except (OSError, ValueError) as exc:
-            raise ScenarioError(f"{source}: world.heightmap: cannot read {path} as a numpy array ({exc})") from None
-    else:
-        import cv2
-
-        grid = cv2.imread(str(path), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
-        if grid is None:
-            raise ScenarioError(f"{source}: world.heightmap: cannot read image {path}")
-        grid = grid.astype(float)
-    if grid.ndim != 2 or min(grid.shape) < 2 or not np.all(np.isfinite(grid)):
-        raise ScenarioError(f"{source}: world.heightmap: {path} must be a finite 2-D grid of at least 2x2")
+    grid = read_heightmap(path, source)  # checked as the scenario was read; read again, it may have changed
     grid = grid - grid.min()
     if grid.max() > 0:
         grid *= w.relief_m / grid.max()

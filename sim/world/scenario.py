@@ -350,6 +350,8 @@ def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
             raise ScenarioError(f"{t.source}: world.heightmap: expected a .npy or .png file, got {heightmap!r}")
         if not heightmap_path.is_file():
             raise ScenarioError(f"{t.source}: world.heightmap: no such file {heightmap_path}")
+        # Read now, not when the world is built: a bad file is an input error before any output folder.
+        read_heightmap(heightmap_path, t.source)
     cfg = WorldConfig(
         size_m=size,
         terrain=terrain,
@@ -365,6 +367,73 @@ def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
     )
     t.finish()
     return cfg
+
+
+def read_heightmap(path: Path, source: str):
+    """The grid of a heightmap file (.npy: a 2-D array of real numbers; .png: a grey image, 8 or 16 bit),
+    as floats, checked: at least 2 x 2, finite, with a finite span. Anything else is a ScenarioError naming
+    world.heightmap. A PNG's chunks are checked (lengths, CRCs) before OpenCV decodes it, because libpng
+    prints its complaints about a damaged file straight to stderr, lines the one-line error cannot hide."""
+    import numpy as np
+
+    def bad(why: str) -> ScenarioError:
+        return ScenarioError(f"{source}: world.heightmap: {path}: {why}")
+
+    if path.suffix == ".npy":
+        try:
+            grid = np.load(path, allow_pickle=False)
+        except Exception as exc:  # noqa: BLE001 - numpy raises ValueError, OSError, EOFError, ... for a bad file
+            raise bad(f"cannot read as a numpy array ({type(exc).__name__}: {shown(str(exc))})") from None
+        if not isinstance(grid, np.ndarray):  # a .npz archive under a .npy name
+            raise bad("not a single numpy array (an .npz archive?)")
+        if grid.dtype.kind not in "biuf":
+            raise bad(f"expected real numbers, got dtype {grid.dtype}")
+    else:
+        import cv2
+
+        data = path.read_bytes()
+        why = _png_damage(data)
+        if why:
+            raise bad(f"not a readable PNG ({why})")
+        grid = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
+        if grid is None:
+            raise bad("cannot decode the image")
+    if grid.ndim != 2 or min(grid.shape) < 2:
+        raise bad(f"expected a 2-D grid of at least 2 x 2, got shape {list(grid.shape)}")
+    grid = grid.astype(float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = float(grid.max() - grid.min()) if np.isfinite(grid).all() else math.nan
+    if not math.isfinite(span):
+        raise bad("heights must be finite, and so must their span (max - min)")
+    return grid
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_damage(data: bytes) -> str | None:
+    """What is wrong with a PNG's framing (signature, chunk lengths and CRCs, IHDR first, IEND last), or None."""
+    import zlib
+
+    if not data.startswith(PNG_SIGNATURE):
+        return "no PNG signature"
+    pos, first = len(PNG_SIGNATURE), True
+    while True:
+        if pos + 12 > len(data):
+            return "cut short"
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        end = pos + 12 + length
+        if length > 2**31 - 1 or end > len(data):
+            return f"chunk {kind!r} runs past the end"
+        if zlib.crc32(data[pos + 4:end - 4]) != int.from_bytes(data[end - 4:end], "big"):
+            return f"chunk {kind!r}: CRC mismatch"
+        if first and kind != b"IHDR":
+            return "IHDR is not the first chunk"
+        first = False
+        if kind == b"IEND":
+            return None
+        pos = end
 
 
 def _planner(t: "_Reader") -> PlannerConfig:

@@ -1,6 +1,5 @@
 import pytest
 
-from sim.world.geometry import build_terrain
 from sim.world.scenario import ScenarioError, load_scenario, parse_scenario, parse_set_options
 
 SCENARIO_TOML = """
@@ -166,9 +165,9 @@ def test_unreadable_files_name_the_file(raw, tmp_path):
         load_scenario(binary)
     (tmp_path / "map.npy").write_text("not a numpy file")
     raw["world"].update(terrain="heightmap", heightmap="map.npy")
-    sc = parse_scenario(raw, source="s.toml", base_dir=tmp_path)
-    with pytest.raises(ScenarioError, match="s.toml: world.heightmap: cannot read"):
-        build_terrain(sc)
+    # Read with the scenario, before any world is built or output folder made.
+    with pytest.raises(ScenarioError, match="s.toml: world.heightmap: .*map.npy: cannot read"):
+        parse_scenario(raw, source="s.toml", base_dir=tmp_path)
 
 
 def test_set_overrides_apply_before_validation(tmp_path):
