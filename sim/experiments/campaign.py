@@ -894,8 +894,12 @@ def _run_locked(spec: CampaignSpec, planned: list[RunSpec], finished: dict[str, 
     wall_start = time.monotonic()
     executor, startup_s = None, 0.0
     if missing:
-        writer = RunsWriter(runs_path)
         executor = make_pool(workers, dask)
+        try:
+            writer = RunsWriter(runs_path)
+        except BaseException:
+            executor.close(kill=True)
+            raise
         startup_s = time.monotonic() - wall_start
     progress = Progress(spec.name, len(planned), len(planned) - len(missing), progress_stream)
     if missing:
