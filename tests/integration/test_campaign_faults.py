@@ -89,10 +89,10 @@ def _error_lines(stderr: str) -> list[str]:
     return [line for line in stderr.splitlines() if line.strip() and not line.startswith("faults [")]
 
 
-def _assert_every_run_once(out: Path) -> list[dict]:
+def _assert_every_run_once(out: Path, runs: int = RUNS) -> list[dict]:
     lines = _lines(out)
     ids = [line["run_id"] for line in lines]
-    assert len(ids) == RUNS and len(set(ids)) == RUNS, ids
+    assert len(ids) == runs and len(set(ids)) == runs, ids
     assert all(line["error"] is None and line["outcome"] == "landed" for line in lines), lines
     return lines
 
@@ -230,7 +230,11 @@ def test_the_dask_scheduler_sigkilled_is_one_line_exit_1_and_the_same_command_re
     assert lines[:len(before)] == before  # the stored lines untouched, the rest appended
 
 
-def test_a_second_campaign_on_the_same_folder_refuses_and_a_killed_holder_leaves_no_stale_lock(spec_file, tmp_path):
+def test_a_second_campaign_on_the_same_folder_refuses_and_a_killed_holder_leaves_no_stale_lock(tmp_path):
+    # Twelve runs: the first campaign must still be running when the second has started up and refused.
+    spec_file = tmp_path / "twelve.toml"
+    spec_file.write_text(SPEC.replace("seeds = [1, 2, 3]", "seeds = [1, 2, 3, 4, 5, 6]"))
+    runs = 2 * RUNS
     out = tmp_path / "out"
     cmd = _campaign_cmd(spec_file, out, "--workers", "1")
     first = _start(cmd)
@@ -254,12 +258,12 @@ def test_a_second_campaign_on_the_same_folder_refuses_and_a_killed_holder_leaves
     finally:
         _kill_session(first)
     before = _lines(out)
-    assert len(before) < RUNS, "the first campaign finished before it was killed"
+    assert len(before) < runs, "the first campaign finished before it was killed"
     assert (out / LOCK_FILE).read_text().strip() == str(first.pid)
-    third = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300,
+    third = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=600,
                            env=dict(os.environ, MUJOCO_GL="egl"))
     assert third.returncode == 0, third.stderr[-3000:]
-    lines = _assert_every_run_once(out)
+    lines = _assert_every_run_once(out, runs)
     assert lines[:len(before)] == before
 
 
