@@ -40,12 +40,19 @@ def _dotted(doc: dict) -> list[str]:
 def overrides(draw) -> tuple[str, list[str]]:
     base = draw(st.sampled_from(BASES))
     doc = REPO_DOCS[base]
-    keys = st.one_of(st.sampled_from(KNOWN), st.sampled_from(_dotted(doc)), st.sampled_from(ODD),
+    keys = st.one_of(st.sampled_from(KNOWN), st.sampled_from(_dotted(doc)), st.sampled_from(_dotted(doc)),
+                     st.sampled_from(ODD),
                      st.lists(identifiers, min_size=1, max_size=3).map(".".join))
-    values = st.one_of(nasty_values().map(toml_value), st.text(max_size=12),
+    # Plausible values too (numbers in the usual ranges, the enum words), so that overrides are also
+    # accepted, and the accepted branch is tried, not only the errors.
+    plausible = st.one_of(st.integers(0, 4).map(str), st.floats(0.5, 8).map(repr), st.booleans().map(toml_value),
+                          st.sampled_from(['"ppcp"', '"assumptive"', '"hills"', '"flat"', '"landed"', "[40, 40]"]))
+    values = st.one_of(plausible, plausible, nasty_values().map(toml_value), st.text(max_size=12),
                        st.sampled_from(["nan", "inf", "-inf", "1e999", "[1,", '"', "'", "{", "true", "0x10",
                                         "1_000", "a\nb", "=", "[]", "{}"]))
-    items = draw(st.lists(st.tuples(keys, values).map(lambda kv: f"{kv[0]}={kv[1]}"), min_size=1, max_size=3))
+    count = draw(st.sampled_from([1, 1, 1, 2, 3]))
+    items = draw(st.lists(st.tuples(keys, values).map(lambda kv: f"{kv[0]}={kv[1]}"), min_size=count,
+                          max_size=count))
     if draw(st.integers(0, 9)) == 0:
         items.append(draw(st.sampled_from(["novalue", "=1", " =2", ""])))
     return base, items
