@@ -391,7 +391,10 @@ def read_heightmap(path: Path, source: str):
     else:
         import cv2
 
-        data = path.read_bytes()
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise bad(f"cannot read ({exc.strerror})") from None
         why = _png_damage(data)
         if why:
             raise bad(f"not a readable PNG ({why})")
