@@ -348,7 +348,7 @@ def build_scenario(run: RunSpec):
     import copy
 
     from sim.world.generate import redraw_truths, truth_seed
-    from sim.world.scenario import _apply_override, parse_scenario
+    from sim.world.scenario import _apply_override, _blame_by_message, option_text, parse_scenario
 
     e = run.entry
     raw = copy.deepcopy(e.raw)
@@ -367,7 +367,15 @@ def build_scenario(run: RunSpec):
         raw = redraw_truths(raw, truth_seed(e.name, run.seed, run.truth_draw))
     try:
         return parse_scenario(raw, source=e.source, base_dir=Path(e.base_dir))
-    except ScenarioError as exc:
+    except Exception as exc:  # noqa: BLE001 - only input errors ([lidar] and [assess] raise their own class)
+        if not getattr(exc, "input_error", False):
+            raise
+        # A bad value that came from the spec's [set] is the spec's fault: name set.KEY, not the scenario's key.
+        named = _blame_by_message(str(exc), e.source, raw, dict(run.overrides))
+        for key, text in run.overrides if named is not None else ():
+            prefix = f"--set {option_text(key, text)}: "
+            if str(named).startswith(prefix):
+                raise CampaignError(f"{e.source}: set.{shown(key)}: {str(named)[len(prefix):]}") from None
         raise CampaignError(str(exc)) from None
 
 

@@ -45,7 +45,9 @@ def test_runs_are_the_product_with_stable_ids(tmp_path):
     ('scenarios = ["{hpc}"]\nalgorithms = ["ppcp", "greedy"]\n', "algorithms[1]"),
     ('scenarios = ["nowhere/*.toml"]\n', "scenarios[0]"),
     ('scenarios = ["{hpc}"]\nseeds = {{from = 0, count = 0}}\n', "seeds.count"),
-    ('scenarios = ["{hpc}"]\n[set]\n"mission.cruise_speed_mps" = 99.0\n', "mission.cruise_speed_mps"),
+    # A value from [set] is named as the spec's key, not as the scenario's (whose own value is fine).
+    ('scenarios = ["{hpc}"]\n[set]\n"mission.cruise_speed_mps" = 99.0\n', "set.mission.cruise_speed_mps: 99"),
+    ('scenarios = ["{hpc}"]\n[set.sites.sure]\np_good = 2.0\n', "set.sites.sure.p_good: 2.0 is above"),
     ('scenarios = ["{hpc}"]\nmemory_slots = [5]\n', "memory_slots"),
     ('[generate]\ncount = 2\nsites = 10\nscale = 0.03\n', "generate.sites"),
     ('[generate]\ncolour = "red"\n', "generate.colour: unknown key"),
