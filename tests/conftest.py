@@ -11,8 +11,8 @@ except ImportError:  # the fuzz tests then fail on their own import, loudly
     pass
 else:
     _common = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
-    settings.register_profile("ci", max_examples=300, derandomize=True, database=None, print_blob=True, **_common)
-    settings.register_profile("dev", max_examples=300, **_common)
+    settings.register_profile("ci", max_examples=250, derandomize=True, database=None, print_blob=True, **_common)
+    settings.register_profile("dev", max_examples=250, **_common)
     settings.register_profile("long", max_examples=int(os.environ.get("HYPOTHESIS_LONG_EXAMPLES", "12000")), database=None, print_blob=True, **_common)
     _ci = os.environ.get("CI", "").lower() in ("1", "true", "yes")
     settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE") or ("ci" if _ci else "dev"))

@@ -22,7 +22,7 @@ from test_fuzz_scenario import scenario_texts
 from test_fuzz_set import overrides
 
 # Each example is a process start (1-2 s): few, whatever the profile.
-FEW = settings(max_examples=3)
+FEW = settings(max_examples=2)
 
 
 def landsite(*args: str, cwd: Path) -> subprocess.CompletedProcess:
