@@ -12,6 +12,7 @@ import pytest
 
 from sim.experiments.campaign import load_spec, run_campaign
 from sim.record.runfolder import RUNS_FILE, read_runs
+from tests.integration.procs import alive, children
 
 pytestmark = pytest.mark.slow
 
@@ -124,29 +125,6 @@ def test_sigkill_part_way_then_resume_runs_each_run_once(spec_file, pool_lines, 
     assert again.report["ran_now"] == 0 and runs.read_text().splitlines() == text
 
 
-def _children(pid: int) -> dict[int, str]:
-    """Live processes whose parent is `pid`: pid -> command line (from /proc)."""
-    found = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            text = stat.read_text()
-            cmdline = (stat.parent / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        fields = text[text.rindex(")") + 2:].split()  # after "pid (comm) "
-        if int(fields[1]) == pid and fields[0] != "Z":
-            found[int(stat.parent.name)] = cmdline
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return text[text.rindex(")") + 2:].split()[0] != "Z"
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the workers through /proc (Linux)")
 def test_sigkill_of_the_campaign_ends_its_pool_workers(spec_file, tmp_path):
     """The campaign process alone is SIGKILLed mid-run (not its session): its two pool workers, found by
@@ -160,7 +138,7 @@ def test_sigkill_of_the_campaign_ends_its_pool_workers(spec_file, tmp_path):
     try:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and proc.poll() is None:
-            workers = {p: c for p, c in _children(proc.pid).items() if "spawn_main" in c}
+            workers = {p: c for p, c in children(proc.pid).items() if "spawn_main" in c}
             # Both workers up and a first run finished: the others are in flight.
             if len(workers) == 2 and (out / RUNS_FILE).exists() and (out / RUNS_FILE).read_bytes().count(b"\n"):
                 break
@@ -169,13 +147,13 @@ def test_sigkill_of_the_campaign_ends_its_pool_workers(spec_file, tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline and any(_alive(p) for p in workers):
+        while time.monotonic() < deadline and any(alive(p) for p in workers):
             time.sleep(0.05)
-        left = [p for p in workers if _alive(p)]
+        left = [p for p in workers if alive(p)]
         assert not left, f"pool workers {left} outlived their SIGKILLed campaign by 5 s"
     finally:
         for p in workers:  # never leave them behind, whatever the outcome
-            if _alive(p):
+            if alive(p):
                 os.kill(p, signal.SIGKILL)
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

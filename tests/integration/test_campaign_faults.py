@@ -23,6 +23,7 @@ import pytest
 
 from sim.experiments.campaign import LOCK_FILE
 from sim.record.runfolder import RUNS_FILE
+from tests.integration.procs import alive, children
 
 pytestmark = pytest.mark.slow
 
@@ -267,27 +268,6 @@ def test_a_second_campaign_on_the_same_folder_refuses_and_a_killed_holder_leaves
     assert lines[:len(before)] == before
 
 
-def _children(pid: int) -> dict[int, str]:
-    out = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            text = stat.read_text()
-            ppid = int(text[text.rindex(")") + 2:].split()[1])
-            if ppid == pid:
-                out[int(stat.parent.name)] = (stat.parent / "cmdline").read_bytes().decode(errors="replace")
-        except (OSError, ValueError):
-            continue
-    return out
-
-
-def _alive(pid: int) -> bool:
-    try:
-        text = Path(f"/proc/{pid}/stat").read_text()
-    except OSError:
-        return False
-    return text[text.rindex(")") + 2:].split()[0] != "Z"
-
-
 @pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="finds the workers through /proc (Linux)")
 def test_sigkill_of_the_campaign_ends_its_local_dask_workers(spec_file, tmp_path):
     """`--dask local`: the LocalCluster's two worker processes are the campaign's children (its nannies and
@@ -299,19 +279,19 @@ def test_sigkill_of_the_campaign_ends_its_local_dask_workers(spec_file, tmp_path
     try:
         def up() -> bool:
             workers.clear()
-            workers.update({p: c for p, c in _children(proc.pid).items() if "spawn_main" in c})
+            workers.update({p: c for p, c in children(proc.pid).items() if "spawn_main" in c})
             return len(workers) == 2 and _count_lines(out) >= 1
 
         _wait_for(up, 180, "two local workers and a first run", proc)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
         deadline = time.monotonic() + 8.0
-        while time.monotonic() < deadline and any(_alive(p) for p in workers):
+        while time.monotonic() < deadline and any(alive(p) for p in workers):
             time.sleep(0.05)
-        left = [p for p in workers if _alive(p)]
+        left = [p for p in workers if alive(p)]
         assert not left, f"LocalCluster workers {left} outlived their SIGKILLed campaign by 8 s"
     finally:
         for p in workers:  # never leave them behind, whatever the outcome
-            if _alive(p):
+            if alive(p):
                 os.kill(p, signal.SIGKILL)
         _kill_session(proc)

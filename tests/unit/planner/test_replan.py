@@ -86,8 +86,8 @@ def test_the_live_index_matches_a_fresh_one(seed):
     assert np.array_equal(clearance_m(live.index, pts), clearance_m(fresh, pts))
     # the search on the repaired lattice (stale caches reset) finds what a fresh one does
     a, b = np.array([5.0, 25.0, 4.0]), np.array([66.0, 25.0, 4.0])
-    if min(clearance_m(fresh, [a, b])) < space.inflation_m:
-        pytest.skip("a drawn wall covers an end point")
+    # The walls are drawn at x 10-59 m and the building stands at y 10-20 m: 5 m or more from both ends.
+    assert min(clearance_m(fresh, [a, b])) >= space.inflation_m
     got, want = plan_from(live.index, a, b[None]), plan_from(fresh, a, b[None])
     assert got.lengths_m[0] == pytest.approx(want.lengths_m[0], rel=1e-9)
     path = got.paths_m[0]
