@@ -211,6 +211,8 @@ def _number(raw: object, key: str, source: object) -> float:
         value = float(raw)  # type: ignore[arg-type]
     except (TypeError, ValueError):
         raise GainsError(f"{source}: {key} must be a number, got {raw!r}") from None
+    except OverflowError:
+        raise GainsError(f"{source}: {key} must be finite, got an integer of {len(str(raw))} digits") from None
     if not math.isfinite(value):
         raise GainsError(f"{source}: {key} must be finite, got {raw!r}")
     return value

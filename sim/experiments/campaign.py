@@ -143,17 +143,10 @@ def load_spec(path: str | Path) -> CampaignSpec:
     """Read and validate a campaign spec; a CampaignError naming the file and key if it cannot be used."""
     from planner import ALGORITHMS
 
+    from sim.world.scenario import read_toml
+
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise CampaignError(f"{path}: no such campaign spec") from None
-    except OSError as exc:
-        raise CampaignError(f"{path}: cannot read campaign spec ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise CampaignError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path, "campaign spec", CampaignError)
     src = str(path)
     for key in raw:
         if key not in SPEC_KEYS:

@@ -223,6 +223,20 @@ class Scenario:
 # --------------------------------------------------------------------------
 
 
+def read_toml(path: Path, what: str, error: type[Exception]) -> dict:
+    """The TOML document at `path`, or `error` with one line naming the file and what is wrong with it."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what} ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+
+
 def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
                   seed: int | None = None) -> Scenario:
     """Read and validate a scenario file.
@@ -232,16 +246,7 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
     `seed` replaces the file's seed.
     """
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path, "scenario file", ScenarioError)
     original = copy.deepcopy(raw) if overrides else raw
     for key, text in (overrides or {}).items():
         _apply_override(raw, key, text, str(path))

@@ -32,6 +32,7 @@ def test_override_applies_and_parses_strings():
     ("controller.nope.xy_p", 1.0, "controller.nope.xy_p"),
     ("controller.position.xy_p", 99.0, r"controller.position.xy_p = 99.0 is outside \[0.0, 5.0\]"),
     ("controller.position.xy_p", "nan", "must be finite"),
+    ("controller.position.xy_p", 10 ** 400, "must be finite, got an integer of 401 digits"),
     ("controller.position.xy_p", "fast", "must be a number"),
     ("controller.position.xy_p", True, "must be a number"),
 ])
