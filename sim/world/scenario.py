@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import json
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +32,10 @@ TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
 OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted", "landing_aborted")
+# The most one cost (and one land2goal factor) may be: the planner refuses problems whose costs add up to more
+# than planner.problem.MAX_TOTAL_COST (1e15), because it sums them; this leaves room for a thousand sites.
+MAX_COST = 1e12
+MAX_FACTOR = 1e6
 # Landed, but the rover did not bring the payload to the goal (sim/physics/rover.py).
 ROVER_OUTCOMES = ("rover_timeout", "rover_stuck", "rover_error")
 
@@ -38,6 +44,27 @@ class ScenarioError(ValueError):
     """A scenario file (or a --set override) that cannot be used."""
 
     input_error = True
+
+
+_BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
+
+
+def shown(text: str) -> str:
+    """Text typed by the user as a message quotes it: as typed, unless it holds a line break or another
+    character that does not print (then quoted, escapes and all), so the message stays one line."""
+    return text if text.isprintable() else json.dumps(text)
+
+
+def option_text(key: str, text: str) -> str:
+    """`KEY=VALUE` of a --set option as a message names it (`shown`)."""
+    return shown(f"{key}={text}")
+
+
+def key_text(key: object) -> str:
+    """A key as an error message names it: bare when it is a plain word, else quoted as TOML and JSON quote
+    it (so a key holding a line break or a colon cannot break the message's one line or its shape)."""
+    text = str(key)
+    return text if _BARE_KEY.fullmatch(text) else json.dumps(text)
 
 
 # --------------------------------------------------------------------------
@@ -196,6 +223,20 @@ class Scenario:
 # --------------------------------------------------------------------------
 
 
+def read_toml(path: Path, what: str, error: type[Exception]) -> dict:
+    """The TOML document at `path`, or `error` with one line naming the file and what is wrong with it."""
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise error(f"{path}: no such {what}") from None
+    except OSError as exc:
+        raise error(f"{path}: cannot read {what} ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise error(f"{path}: not UTF-8 text (byte {exc.start})") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise error(f"{path}: not valid TOML: {exc}") from None
+
+
 def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
                   seed: int | None = None) -> Scenario:
     """Read and validate a scenario file.
@@ -205,16 +246,7 @@ def load_scenario(path: str | Path, overrides: dict[str, str] | None = None,
     `seed` replaces the file's seed.
     """
     path = Path(path)
-    try:
-        raw = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ScenarioError(f"{path}: no such scenario file") from None
-    except OSError as exc:
-        raise ScenarioError(f"{path}: cannot read scenario file ({exc.strerror})") from None
-    except UnicodeDecodeError as exc:
-        raise ScenarioError(f"{path}: not UTF-8 text (byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ScenarioError(f"{path}: not valid TOML: {exc}") from None
+    raw = read_toml(path, "scenario file", ScenarioError)
     original = copy.deepcopy(raw) if overrides else raw
     for key, text in (overrides or {}).items():
         _apply_override(raw, key, text, str(path))
@@ -249,7 +281,7 @@ def _blame_set_option(exc: Exception, source: str, base_dir: Path, original: dic
         except Exception as one:  # noqa: BLE001
             if getattr(one, "input_error", False):
                 detail = str(one)[len(source):].lstrip(" :") if str(one).startswith(source) else str(one)
-                return ScenarioError(f"--set {key}={text}: {detail}")
+                return ScenarioError(f"--set {option_text(key, text)}: {detail}")
     return exc
 
 
@@ -258,7 +290,8 @@ def _blame_by_message(msg: str, source: str, raw: dict, overrides: dict[str, str
         parts = key.split(".")
         paths = [key]
         if parts[0] == "sites" and len(parts) > 2:
-            names = [t.get("name") for t in raw.get("sites", []) if isinstance(t, dict)]
+            sites = raw.get("sites")  # another override may have made it anything
+            names = [t.get("name") for t in sites if isinstance(t, dict)] if isinstance(sites, list) else []
             if parts[1] in names:
                 paths.append(f"sites[{names.index(parts[1])}].{'.'.join(parts[2:])}")
         prefixes = [f"{source}: {p}: " for p in paths]
@@ -268,7 +301,7 @@ def _blame_by_message(msg: str, source: str, raw: dict, overrides: dict[str, str
             prefixes.append(f"{source}: [controller]: ")
         for prefix in prefixes:
             if msg.startswith(prefix):
-                return ScenarioError(f"--set {key}={text}: {msg[len(prefix):]}")
+                return ScenarioError(f"--set {option_text(key, text)}: {msg[len(prefix):]}")
     return None
 
 
@@ -332,6 +365,8 @@ def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
             raise ScenarioError(f"{t.source}: world.heightmap: expected a .npy or .png file, got {heightmap!r}")
         if not heightmap_path.is_file():
             raise ScenarioError(f"{t.source}: world.heightmap: no such file {heightmap_path}")
+        # Read now, not when the world is built: a bad file is an input error before any output folder.
+        read_heightmap(heightmap_path, t.source)
     cfg = WorldConfig(
         size_m=size,
         terrain=terrain,
@@ -349,14 +384,84 @@ def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
     return cfg
 
 
+def read_heightmap(path: Path, source: str):
+    """The grid of a heightmap file (.npy: a 2-D array of real numbers; .png: a grey image, 8 or 16 bit),
+    as floats, checked: at least 2 x 2, finite, with a finite span. Anything else is a ScenarioError naming
+    world.heightmap. A PNG's chunks are checked (lengths, CRCs) before OpenCV decodes it, because libpng
+    prints its complaints about a damaged file straight to stderr, lines the one-line error cannot hide."""
+    import numpy as np
+
+    def bad(why: str) -> ScenarioError:
+        return ScenarioError(f"{source}: world.heightmap: {path}: {why}")
+
+    if path.suffix == ".npy":
+        try:
+            grid = np.load(path, allow_pickle=False)
+        except Exception as exc:  # noqa: BLE001 - numpy raises ValueError, OSError, EOFError, ... for a bad file
+            raise bad(f"cannot read as a numpy array ({type(exc).__name__}: {shown(str(exc))})") from None
+        if not isinstance(grid, np.ndarray):  # a .npz archive under a .npy name
+            raise bad("not a single numpy array (an .npz archive?)")
+        if grid.dtype.kind not in "biuf":
+            raise bad(f"expected real numbers, got dtype {grid.dtype}")
+    else:
+        import cv2
+
+        try:
+            data = path.read_bytes()
+        except OSError as exc:
+            raise bad(f"cannot read ({exc.strerror})") from None
+        why = _png_damage(data)
+        if why:
+            raise bad(f"not a readable PNG ({why})")
+        grid = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_GRAYSCALE)
+        if grid is None:
+            raise bad("cannot decode the image")
+    if grid.ndim != 2 or min(grid.shape) < 2:
+        raise bad(f"expected a 2-D grid of at least 2 x 2, got shape {list(grid.shape)}")
+    grid = grid.astype(float)
+    with np.errstate(over="ignore", invalid="ignore"):
+        span = float(grid.max() - grid.min()) if np.isfinite(grid).all() else math.nan
+    if not math.isfinite(span):
+        raise bad("heights must be finite, and so must their span (max - min)")
+    return grid
+
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def _png_damage(data: bytes) -> str | None:
+    """What is wrong with a PNG's framing (signature, chunk lengths and CRCs, IHDR first, IEND last), or None."""
+    import zlib
+
+    if not data.startswith(PNG_SIGNATURE):
+        return "no PNG signature"
+    pos, first = len(PNG_SIGNATURE), True
+    while True:
+        if pos + 12 > len(data):
+            return "cut short"
+        length = int.from_bytes(data[pos:pos + 4], "big")
+        kind = data[pos + 4:pos + 8]
+        end = pos + 12 + length
+        if length > 2**31 - 1 or end > len(data):
+            return f"chunk {kind!r} runs past the end"
+        if zlib.crc32(data[pos + 4:end - 4]) != int.from_bytes(data[end - 4:end], "big"):
+            return f"chunk {kind!r}: CRC mismatch"
+        if first and kind != b"IHDR":
+            return "IHDR is not the first chunk"
+        first = False
+        if kind == b"IEND":
+            return None
+        pos = end
+
+
 def _planner(t: "_Reader") -> PlannerConfig:
     d = PlannerConfig()
     cfg = PlannerConfig(
         algorithm=t.choice("algorithm", ALGORITHMS, default=d.algorithm),
         memory_slots=t.integer("memory_slots", default=d.memory_slots, lo=0, hi=4),
-        land2goal_factor=t.number("land2goal_factor", default=d.land2goal_factor, lo=0.0),
+        land2goal_factor=t.number("land2goal_factor", default=d.land2goal_factor, lo=0.0, hi=MAX_FACTOR),
         cost_model=t.choice("cost_model", COST_MODELS, default=d.cost_model),
-        return2base_penalty=t.number("return2base_penalty", default=d.return2base_penalty, lo=0.0),
+        return2base_penalty=t.number("return2base_penalty", default=d.return2base_penalty, lo=0.0, hi=MAX_COST),
         time_limit_s=t.number("time_limit_s", default=None, lo=1e-3),
     )
     t.finish()
@@ -380,12 +485,17 @@ def _site(t: "_Reader") -> SiteConfig:
         name=name,
         xy=t.xy("xy"),
         p_good=t.number("p_good", lo=0.0, hi=1.0),
-        sense_cost=t.number("sense_cost", lo=0.0),
-        land_cost=t.number("land_cost", lo=0.0),
-        quicksense_cost=t.number("quicksense_cost", default=0.0, lo=0.0),
-        land2goal_cost=t.number("land2goal_cost", default=None, lo=0.0),
+        sense_cost=t.number("sense_cost", lo=0.0, hi=MAX_COST),
+        land_cost=t.number("land_cost", lo=0.0, hi=MAX_COST),
+        quicksense_cost=t.number("quicksense_cost", default=0.0, lo=0.0, hi=MAX_COST),
+        land2goal_cost=t.number("land2goal_cost", default=None, lo=0.0, hi=MAX_COST),
         truth=truth, obstacle=obstacle, slope_deg=slope_deg, rubble_m=rubble_m,
     )
+    if cfg.quicksense_cost > cfg.sense_cost:
+        # The planner refuses it (a quick check dearer than a full sweep); say so now, not after the world
+        # is built and the output folder made.
+        t._fail("quicksense_cost", f"{cfg.quicksense_cost:g} is above sense_cost {cfg.sense_cost:g} (a quick "
+                                   f"check of a site remembered good costs at most a full sense)")
     t.finish()
     return cfg
 
@@ -471,7 +581,7 @@ def _rover(t: "_Reader") -> RoverConfig:
         clearance_m=t.number("clearance_m", default=d.clearance_m, lo=0.0, hi=5.0),
         path_cell_m=t.number("path_cell_m", default=d.path_cell_m, lo=0.1, hi=2.0),
         stop_distance_m=t.number("stop_distance_m", default=d.stop_distance_m, lo=0.8, hi=10.0),
-        unreachable_penalty=t.number("unreachable_penalty", default=None, lo=0.0),
+        unreachable_penalty=t.number("unreachable_penalty", default=None, lo=0.0, hi=MAX_COST),
         timeout_margin_s=t.number("timeout_margin_s", default=d.timeout_margin_s, lo=1.0, hi=3600.0),
     )
     t.finish()
@@ -549,7 +659,8 @@ def _estimator_noise(t: "_Reader") -> tuple[tuple[str, float], ...]:
     values = {}
     for key in list(t.keys()):
         if key not in names:
-            raise ScenarioError(f"{t.source}: {t.where}{key}: unknown key (known: {', '.join(sorted(names))})")
+            raise ScenarioError(f"{t.source}: {t.where}{key_text(key)}: unknown key "
+                                f"(known: {', '.join(sorted(names))})")
         values[key] = t.number(key, lo=0.0, hi=10.0)
     SensorNoise(**values)
     return tuple(sorted(values.items()))
@@ -732,19 +843,19 @@ def _apply_override(raw: dict, key: str, text: str, source: str) -> None:
         if isinstance(node, list):
             matches = [t for t in node if isinstance(t, dict) and t.get("name") == part]
             if not matches:
-                raise ScenarioError(f"{source}: --set {key}: no site named {part!r}")
+                raise ScenarioError(f"{source}: --set {shown(key)}: no site named {part!r}")
             node = matches[0]
             continue
         nxt = node.get(part)
         if nxt is None:
             nxt = node[part] = {}
         if not isinstance(nxt, (dict, list)):
-            raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:i + 1])} is not a table")
+            raise ScenarioError(f"{source}: --set {shown(key)}: {'.'.join(parts[:i + 1])} is not a table")
         node = nxt
     if isinstance(node, list):
         if node and all(isinstance(t, dict) for t in node):
-            raise ScenarioError(f"{source}: --set {key}: name a site, e.g. sites.<name>.<key>")
-        raise ScenarioError(f"{source}: --set {key}: {'.'.join(parts[:-1])} is not a table")
+            raise ScenarioError(f"{source}: --set {shown(key)}: name a site, e.g. sites.<name>.<key>")
+        raise ScenarioError(f"{source}: --set {shown(key)}: {'.'.join(parts[:-1])} is not a table")
     node[parts[-1]] = _parse_value(text)
 
 
@@ -776,9 +887,15 @@ class _Reader:
         return default
 
     def _fail(self, key: str, msg: str):
-        raise ScenarioError(f"{self.source}: {self.where}{key}: {msg}")
+        raise ScenarioError(f"{self.source}: {self.where}{key_text(key)}: {msg}")
 
     _REQUIRED = object()
+
+    def _float(self, key: str, v: int | float) -> float:
+        try:
+            return float(v)
+        except OverflowError:  # a TOML integer has no size limit in tomllib; a float has
+            self._fail(key, f"must be finite, got an integer of {len(str(abs(v)))} digits")
 
     def number(self, key, default: Any = _REQUIRED, lo: float | None = None, hi: float | None = None):
         v = self._get(key, None if default is self._REQUIRED else default, default is self._REQUIRED)
@@ -786,7 +903,7 @@ class _Reader:
             return None
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self._fail(key, f"expected a number, got {type(v).__name__} {v!r}")
-        v = float(v)
+        v = self._float(key, v)
         if not math.isfinite(v):
             self._fail(key, f"must be finite, got {v}")
         if lo is not None and v < lo:
@@ -838,7 +955,7 @@ class _Reader:
         if (not isinstance(v, (list, tuple)) or len(v) != 2
                 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
             self._fail(key, f"expected two numbers [x, y], got {v!r}")
-        out = (float(v[0]), float(v[1]))
+        out = (self._float(key, v[0]), self._float(key, v[1]))
         for x in out:
             if not math.isfinite(x):
                 self._fail(key, f"must be finite, got {list(v)}")
@@ -854,7 +971,7 @@ class _Reader:
         if (not isinstance(v, list) or len(v) != n
                 or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v)):
             self._fail(key, f"expected {n} numbers, got {v!r}")
-        out = tuple(float(x) for x in v)
+        out = tuple(self._float(key, x) for x in v)
         for x in out:
             if not math.isfinite(x) or (lo is not None and x < lo) or (hi is not None and x > hi):
                 self._fail(key, f"{list(v)}: each must be finite and in [{lo}, {hi}]")
