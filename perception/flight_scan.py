@@ -27,14 +27,17 @@ from typing import Any, Mapping
 import mujoco
 import numpy as np
 
+from perception import raycast
 from perception.config import PerceptionError, config_from_mapping, require_range
 from perception.lidar import Lidar, LidarConfig, PoseFn, RayScan
 from perception.pose import quat_to_matrix
 
 SCANNERS = ("horizontal", "vertical")
-# In flight every 4th of the Hokuyo's 1081 beams (1 deg apart) is used: at 30 m they are 0.5 m apart, two
-# beams per cell of the 1 m planning grid, at a quarter of the cast and map cost (docs/mapping.md).
-FLIGHT_BEAMS = 271
+# In flight every 8th of the Hokuyo's 1081 beams (2 deg apart) is used: at 30 m they are 1 m apart, one
+# beam per cell of the 1 m planning grid, at an eighth of the cast and map cost. Measured against every 4th
+# (docs/mapping.md): the unmapped structures of the regression scenarios are first seen at the same ranges
+# (the 30 m wall and block at the lidar's range, the furniture 9 and 12 m out).
+FLIGHT_BEAMS = 136
 # Below this speed the vertical scanner faces the body's heading, not the (noisy) velocity.
 TURN_MIN_SPEED_MPS = 0.3
 
@@ -162,3 +165,41 @@ class FlightScanner:
         k1 = math.ceil(t1_s / p - 1e-9)
         return p * np.arange(k0, k1)
 
+
+class ScannerRays:
+    """One scanner's arrays and the descriptor of `raycast.flight_rays_c` (FLIGHT_RAYS_ADDRESS), for compiled
+    code that scans with it (sim/mission/scan_hook.py): it writes `motion`, the turned `mount` and the draws'
+    addresses, the call writes the rays into `origins`, `ends`, `hit` (contiguous, the caller's)."""
+
+    def __init__(self, lidar: Lidar, data: mujoco.MjData, origins: np.ndarray, ends: np.ndarray,
+                 hit: np.ndarray) -> None:
+        if lidar._caster is None:
+            raise PerceptionError("flight scans: the world has a geom type the compiled caster does not handle")
+        r, cfg, n = raycast, lidar.config, lidar.config.beams
+        self.motion, self.poses = np.zeros(r.MOTION_SIZE), np.zeros((4, 7))
+        self.mount = np.concatenate([lidar.mount.position_m, lidar.mount.quat_wxyz]).astype(np.float64)
+        self.dirs = np.ascontiguousarray(lidar._directions, dtype=np.float64)
+        self.fraction = np.ascontiguousarray(lidar._fraction, dtype=np.float64)
+        self.prm = np.array([cfg.min_range_m, cfg.max_range_m, lidar._cos_max_incidence, cfg.dropout_prob,
+                             cfg.grazing_dropout_prob, cfg.range_noise_m], dtype=np.float64)
+        self.directions, self.dist, self.normal = np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3))
+        self.geomid, self.returns = np.zeros(n, np.int32), np.zeros(1)
+        geoms, sizes, items, hdata, blocks, vert, face, aabb, child, nodeid = lidar._caster.tables
+        self._keep = (lidar._caster.tables, data, origins, ends, hit)  # the addresses stay valid while these live
+        xpos, xmat = data.geom_xpos, data.geom_xmat
+        d = np.zeros(r.FLIGHT_RAYS_SIZE, dtype=np.int64)
+        arrays = {r.FR_MOTION: self.motion, r.FR_POSES: self.poses, r.FR_MOUNT: self.mount, r.FR_DIRS: self.dirs,
+                  r.FR_FRACTION: self.fraction, r.FR_PRM: self.prm, r.FR_GEOMS: geoms, r.FR_SIZES: sizes,
+                  r.FR_ITEMS: items, r.FR_HDATA: hdata, r.FR_BLOCKS: blocks, r.FR_MESH_VERT: vert,
+                  r.FR_MESH_FACE: face, r.FR_BVH_AABB: aabb, r.FR_BVH_CHILD: child, r.FR_BVH_NODEID: nodeid,
+                  r.FR_XPOS: xpos, r.FR_XMAT: xmat, r.FR_DIRECTIONS: self.directions, r.FR_OUT_GEOM: self.geomid,
+                  r.FR_OUT_DIST: self.dist, r.FR_OUT_NORMAL: self.normal, r.FR_HIT: hit, r.FR_ORIGINS: origins,
+                  r.FR_ENDS: ends, r.FR_RETURNS: self.returns}
+        for slot, a in arrays.items():
+            if not a.flags.c_contiguous:
+                raise PerceptionError(f"flight scans: array {slot} of the descriptor is not contiguous")
+            d[slot] = a.ctypes.data
+        d[r.FR_N_BEAMS], d[r.FR_N_GEOMS], d[r.FR_N_ITEMS], d[r.FR_N_HDATA] = n, len(geoms), len(items), len(hdata)
+        d[r.FR_N_BLOCKS], d[r.FR_N_VERT], d[r.FR_N_FACE] = len(blocks), len(vert), len(face)
+        d[r.FR_N_BVH], d[r.FR_N_MODEL_GEOMS] = len(aabb), len(xpos)
+        self.descriptor = d

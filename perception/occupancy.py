@@ -44,9 +44,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
 
 from perception.config import PerceptionError, require_range
+from perception.native import voidptr
 
 
 def logit(p: float) -> float:
@@ -240,6 +241,61 @@ def _integrate(logodds, state, seen, flags, ground, prm, lprm, origins, ends, hi
 
 
 @njit(cache=True)
+def _integrate_extrude(logodds, state, seen, flags, ground, prm, lprm, origins, ends, hit, touched, changed):
+    """`_integrate`, then the extrusion of new structures: where a cell at least lprm[5] (m; NaN: off) above
+    the ground turned occupied, the cells of its column no ray has crossed and not occupied turn occupied
+    too, appended to `changed` as flips (+ 1). Only returns flip cells to occupied (one per ray at most), so
+    `changed` needs room for the touched cells plus nz per ray. Returns (cells updated, changes)."""
+    cells, changes = _integrate(logodds, state, seen, flags, ground, prm, lprm, origins, ends, hit, touched, changed)
+    extrude_m = lprm[5]
+    if extrude_m == extrude_m:
+        nx, ny, nz = int(prm[4]), int(prm[5]), int(prm[6])
+        nyx = ny * nx
+        flips = changes
+        for j in range(flips):
+            if changed[j] <= 0:
+                continue
+            c = changed[j] - 1
+            iz, col = c // nyx, c % nyx
+            if prm[2] + iz * prm[3] - ground[col // nx, col % nx] < extrude_m:
+                continue
+            for kz in range(nz):
+                cc = kz * nyx + col
+                if seen[cc] == 0 and state[cc] == 0:
+                    state[cc] = 1
+                    changed[changes] = cc + 1
+                    changes += 1
+    return cells, changes
+
+
+# `integrate_c`'s descriptor (int64): addresses, then sizes.
+(IN_LOGODDS, IN_STATE, IN_SEEN, IN_FLAGS, IN_GROUND, IN_PRM, IN_LPRM, IN_ORIGINS, IN_ENDS, IN_HIT, IN_TOUCHED,
+ IN_CHANGED, IN_OUT, IN_N_RAYS, IN_N_CELLS, IN_NY, IN_NX, IN_N_TOUCHED, IN_N_CHANGED) = range(19)
+INTEGRATE_SIZE = 19
+
+
+@cfunc(types.void(types.intp), cache=True)
+def _integrate_c(descriptor):
+    """`_integrate_extrude` by address (sim/mission/scan_hook.py calls it inside the compiled flight loop);
+    out = [cells updated, changes]."""
+    d = carray(voidptr(descriptor), INTEGRATE_SIZE, np.int64)
+    n, cells = d[IN_N_RAYS], d[IN_N_CELLS]
+    u8 = np.uint8
+    out = carray(voidptr(d[IN_OUT]), 2, np.float64)
+    a, b = _integrate_extrude(
+        carray(voidptr(d[IN_LOGODDS]), cells, np.float32), carray(voidptr(d[IN_STATE]), cells, u8),
+        carray(voidptr(d[IN_SEEN]), cells, u8), carray(voidptr(d[IN_FLAGS]), cells, u8),
+        carray(voidptr(d[IN_GROUND]), (d[IN_NY], d[IN_NX]), np.float64), carray(voidptr(d[IN_PRM]), 8, np.float64),
+        carray(voidptr(d[IN_LPRM]), 6, np.float64), carray(voidptr(d[IN_ORIGINS]), (n, 3), np.float64),
+        carray(voidptr(d[IN_ENDS]), (n, 3), np.float64), carray(voidptr(d[IN_HIT]), n, np.bool_),
+        carray(voidptr(d[IN_TOUCHED]), d[IN_N_TOUCHED], np.int64), carray(voidptr(d[IN_CHANGED]), d[IN_N_CHANGED], np.int64))
+    out[0], out[1] = a, b
+
+
+INTEGRATE_ADDRESS = _integrate_c.address
+
+
+@njit(cache=True)
 def _free_run(state, seen, prm, pts, max_range, step, radius):
     """Distance along the polyline `pts` (k, 3) while the cells on it are seen and not occupied, and no
     occupied cell's cube comes within `radius` (m) of it; at most `max_range`."""
@@ -314,7 +370,8 @@ class OccupancyMap:
         self.ground_m = ground
         self._prm = np.array([*self.origin_m, self.cell_m, nx, ny, nz, config.terrain_margin_m])
         self._lprm = np.array([logit(config.prob_hit), logit(config.prob_miss), logit(config.clamp_min),
-                               logit(config.clamp_max), logit(config.free_prob)])
+                               logit(config.clamp_max), logit(config.free_prob),
+                               np.nan if config.extrude_above_ground_m is None else config.extrude_above_ground_m])
         self.logodds = np.zeros(nz * ny * nx, np.float32)
         self.state = np.zeros(nz * ny * nx, np.uint8)  # 1: occupied (with the hysteresis of free_prob)
         self.seen = np.zeros(nz * ny * nx, np.uint8)  # crossed or hit by at least one ray
@@ -346,29 +403,33 @@ class OccupancyMap:
         # Cells a ray can cross: at most its length in cells along each axis, plus the two ends.
         budget = int(np.sum(np.ceil(lengths / self.cell_m) * 3 + 3)) + n
         touched = np.empty(min(budget, nz * ny * nx + n), np.int64)
-        changed = np.empty(len(touched), np.int64)
-        cells, changes = _integrate(self.logodds, self.state, self.seen, self._flags, self.ground_m, self._prm, self._lprm,
-                                    origins, ends, hits, touched, changed)
+        changed = np.empty(len(touched) + nz * n, np.int64)
+        cells, changes = _integrate_extrude(self.logodds, self.state, self.seen, self._flags, self.ground_m, self._prm,
+                                            self._lprm, origins, ends, hits, touched, changed)
         self.rays_integrated += n
         ch = changed[:changes]
-        occupied, freed = ch[ch > 0] - 1, -ch[ch < 0] - 1
-        if occupied.size and self.config.extrude_above_ground_m is not None:
-            occupied = np.union1d(occupied, self._extrude(occupied))
+        occupied, freed = np.unique(ch[ch > 0] - 1), -ch[ch < 0] - 1
         return MapUpdate(newly_occupied=occupied, newly_freed=freed, rays=n, cells_updated=int(cells))
 
-    def _extrude(self, cells: np.ndarray) -> np.ndarray:
-        """The unseen cells of the columns of newly occupied `cells` high enough above the terrain, turned
-        occupied (config.extrude_above_ground_m); returns them."""
+    def flight_descriptor(self, origins_m: np.ndarray, ends_m: np.ndarray, hit: np.ndarray, touched: np.ndarray,
+                          changed: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """The descriptor of `integrate_c` (INTEGRATE_ADDRESS) for rays in these arrays (float64 (n, 3), bool
+        (n,)) and these buffers (int64; `changed` with room for `touched` plus nz per ray; out float64 (2,)):
+        for a compiled caller that integrates rays it writes there itself."""
         nz, ny, nx = self.shape
-        iz, col = cells // (ny * nx), cells % (ny * nx)
-        height = self.origin_m[2] + iz * self.cell_m - self.ground_m.reshape(-1)[col]
-        cols = np.unique(col[height >= self.config.extrude_above_ground_m])
-        if cols.size == 0:
-            return np.zeros(0, np.int64)
-        column_cells = (np.arange(nz)[:, None] * (ny * nx) + cols[None, :]).ravel()
-        add = column_cells[(self.seen[column_cells] == 0) & (self.state[column_cells] == 0)]
-        self.state[add] = 1
-        return add
+        arrays = (self.logodds, self.state, self.seen, self._flags, self.ground_m, self._prm, self._lprm, origins_m,
+                  ends_m, hit, touched, changed, out)
+        for a in arrays:
+            if not a.flags.c_contiguous:
+                raise PerceptionError("flight_descriptor: arrays must be contiguous")
+        if changed.size < touched.size + nz * len(hit):
+            raise PerceptionError("flight_descriptor: `changed` needs room for the touched cells plus nz per ray")
+        return np.array([a.ctypes.data for a in arrays]
+                        + [len(hit), nz * ny * nx, ny, nx, touched.size, changed.size], dtype=np.int64)
+
+    def ray_budget(self, rays: int, max_range_m: float) -> int:
+        """Cells `rays` rays of at most `max_range_m` can touch in one batch (the `touched` buffer's size)."""
+        return int(rays * (math.ceil(max_range_m / self.cell_m + 1.0) * 3 + 3) + rays)
 
     def occupied(self) -> np.ndarray:
         """bool (nz, ny, nx): cells that turned occupied (p > 0.5, OctoMap's threshold) and have not been

@@ -52,7 +52,9 @@ import math
 
 import mujoco
 import numpy as np
-from numba import njit
+from numba import carray, cfunc, njit, types
+
+from perception.native import voidptr
 
 MINVAL = 1e-15          # mjMINVAL
 MAX_TREE_DEPTH = 50     # mjMAXTREEDEPTH
@@ -1075,6 +1077,74 @@ def lidar_ray_ends(start_pos, start_quat, end_pos, end_quat, mount_pos, mount_qu
         ends[k, 0] = origins[k, 0] + r * b0
         ends[k, 1] = origins[k, 1] + r * b1
         ends[k, 2] = origins[k, 2] + r * b2
+
+
+@njit(cache=True, error_model="numpy")
+def flight_rays(motion, poses, mount, sensor_dirs, fraction, prm, uniform, normal, geoms, sizes, items, hdata, blocks,
+                mesh_vert, mesh_face, bvh_aabb, bvh_child, bvh_nodeid, xpos, xmat, directions, out_geom, out_dist,
+                out_normal, hit, origins, ends):
+    """One in-flight scan as rays for the occupancy map, in one call. `motion` (MOTION_SIZE) holds the root
+    body's true pose and world twist and its estimated pose, velocity and body rates, and the scan's start
+    and end after each one's reference time; their poses at the scan's ends go to `poses` (rows: true start,
+    true end, estimated start, estimated end), as `Lidar` builds them with `ConstantTwist`s. Then
+    `lidar_rays` on the true poses, the range noise (`normal`: one standard draw per beam, used by the
+    returns) and `lidar_ray_ends` on the estimated ones. `mount` = (position (3), quaternion (4)) of the
+    scanner in the root body. prm = [min_range, max_range, cos_max_incidence, dropout_prob,
+    grazing_dropout_prob, range_noise_sigma]. Returns the number of returns."""
+    m = motion
+    twist_poses(m[0:3], m[3:7], m[7:10], m[10:13], m[26], m[27], False, poses[0:2])
+    twist_poses(m[13:16], m[16:20], m[20:23], m[23:26], m[28], m[29], True, poses[2:4])
+    returns = lidar_rays(poses[0, :3], poses[0, 3:], poses[1, :3], poses[1, 3:], mount[:3], mount[3:], sensor_dirs,
+                         fraction, uniform, prm[0], prm[1], prm[2], prm[3], prm[4], geoms, sizes, items, hdata, blocks,
+                         mesh_vert, mesh_face, bvh_aabb, bvh_child, bvh_nodeid, xpos, xmat, directions, out_geom,
+                         out_dist, out_normal, hit)
+    n = sensor_dirs.shape[0]
+    for k in range(n):
+        out_dist[k] = out_dist[k] + prm[5] * normal[k] if hit[k] else np.nan
+    lidar_ray_ends(poses[2, :3], poses[2, 3:], poses[3, :3], poses[3, 3:], mount[:3], mount[3:], sensor_dirs,
+                   fraction, out_dist, prm[1], origins, ends)
+    return returns
+
+
+# `flight_rays`' motion: true position (3), quaternion (4), linear and angular velocity (world, 3 + 3);
+# estimated position, quaternion, velocity, body rates; true start and end, estimated start and end (s after
+# each one's reference time).
+MOTION_SIZE = 30
+
+
+# `flight_rays_c`'s descriptor (int64): addresses, and the row counts of the tables.
+(FR_MOTION, FR_POSES, FR_MOUNT, FR_DIRS, FR_FRACTION, FR_PRM, FR_UNIFORM, FR_NORMAL, FR_GEOMS, FR_SIZES, FR_ITEMS, FR_HDATA,
+ FR_BLOCKS, FR_MESH_VERT, FR_MESH_FACE, FR_BVH_AABB, FR_BVH_CHILD, FR_BVH_NODEID, FR_XPOS, FR_XMAT, FR_DIRECTIONS,
+ FR_OUT_GEOM, FR_OUT_DIST, FR_OUT_NORMAL, FR_HIT, FR_ORIGINS, FR_ENDS, FR_RETURNS,
+ FR_N_BEAMS, FR_N_GEOMS, FR_N_ITEMS, FR_N_HDATA, FR_N_BLOCKS, FR_N_VERT, FR_N_FACE, FR_N_BVH, FR_N_MODEL_GEOMS) = range(37)
+FLIGHT_RAYS_SIZE = 37
+
+
+@cfunc(types.void(types.intp), cache=True)
+def _flight_rays_c(descriptor):
+    """`flight_rays` by address (sim/mission/scan_hook.py calls it inside the compiled flight loop)."""
+    d = carray(voidptr(descriptor), FLIGHT_RAYS_SIZE, np.int64)
+    n, ng, ni, mg = d[FR_N_BEAMS], d[FR_N_GEOMS], d[FR_N_ITEMS], d[FR_N_MODEL_GEOMS]
+    f = np.float64
+    out = carray(voidptr(d[FR_RETURNS]), 1, f)
+    out[0] = flight_rays(
+        carray(voidptr(d[FR_MOTION]), MOTION_SIZE, f), carray(voidptr(d[FR_POSES]), (4, 7), f),
+        carray(voidptr(d[FR_MOUNT]), 7, f), carray(voidptr(d[FR_DIRS]), (n, 3), f),
+        carray(voidptr(d[FR_FRACTION]), n, f), carray(voidptr(d[FR_PRM]), 6, f), carray(voidptr(d[FR_UNIFORM]), n, f),
+        carray(voidptr(d[FR_NORMAL]), n, f), carray(voidptr(d[FR_GEOMS]), (ng, 7), np.int64),
+        carray(voidptr(d[FR_SIZES]), (ng, 5), f), carray(voidptr(d[FR_ITEMS]), (ni, 3), np.int64),
+        carray(voidptr(d[FR_HDATA]), d[FR_N_HDATA], np.float32), carray(voidptr(d[FR_BLOCKS]), (d[FR_N_BLOCKS], 2), np.float32),
+        carray(voidptr(d[FR_MESH_VERT]), (d[FR_N_VERT], 3), np.float32),
+        carray(voidptr(d[FR_MESH_FACE]), (d[FR_N_FACE], 3), np.int32),
+        carray(voidptr(d[FR_BVH_AABB]), (d[FR_N_BVH], 6), f), carray(voidptr(d[FR_BVH_CHILD]), (d[FR_N_BVH], 2), np.int32),
+        carray(voidptr(d[FR_BVH_NODEID]), d[FR_N_BVH], np.int32), carray(voidptr(d[FR_XPOS]), (mg, 3), f),
+        carray(voidptr(d[FR_XMAT]), (mg, 9), f), carray(voidptr(d[FR_DIRECTIONS]), (n, 3), f),
+        carray(voidptr(d[FR_OUT_GEOM]), n, np.int32), carray(voidptr(d[FR_OUT_DIST]), n, f),
+        carray(voidptr(d[FR_OUT_NORMAL]), (n, 3), f), carray(voidptr(d[FR_HIT]), n, np.bool_),
+        carray(voidptr(d[FR_ORIGINS]), (n, 3), f), carray(voidptr(d[FR_ENDS]), (n, 3), f))
+
+
+FLIGHT_RAYS_ADDRESS = _flight_rays_c.address
 
 
 # --------------------------------------------------------------------------

@@ -69,8 +69,6 @@ HERE = -1
 # (the map may have cleared), at most MAX_HOLDS times before the mission ends.
 HOLD_S = 1.0
 MAX_HOLDS = 10
-# The vertical scanner looks at the reference this far ahead (where the path goes next).
-LOOK_AHEAD_S = 1.0
 # Shorter hops keep the current heading: the bearing of a metre is mostly position error.
 MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
@@ -193,6 +191,8 @@ class Mission:
         self.assessments: dict[str, tuple[Any, Any]] = {}  # site -> (ElevationMap, Assessment), for the plots
         self.visited: list[str] = []
         self._tap = _ControlTap(self)
+        if self.mapping is not None:
+            self.mapping.attach(self.flight, world, self._after_scan)
         self._odometry = self._tap.watch.odometry
         self._odometry[O_MIN_COS_TILT] = math.inf
         self._max_tilt_python_rad = 0.0  # of the ticks Python monitored; the loop keeps the others'
@@ -402,6 +402,8 @@ class Mission:
             self._cruise_from_z = float(waypoints[1, 2]) - ARRIVAL_TOLERANCE_M  # the climb ends at the first corner
         settle = self.scenario.mission.settle_time_s
         names = where.split("->")
+        if self.mapping is not None:
+            self._tap.watch.hook = self.mapping.hook  # the scans, in the compiled loop while the leg is flown
         try:
             while True:
                 if self.mapping is not None:
@@ -429,6 +431,7 @@ class Mission:
         finally:
             if self.mapping is not None:
                 self.mapping.end_leg()
+                self._tap.watch.hook = None
         self.legs.append({"from": names[0], "to": names[1], "planned_length_m": route.length_m,
                           "flown_length_m": self.distance_m - leg_start[1],
                           "planned_cost": route.cost(self.scenario.planner.cost_model),
@@ -493,7 +496,9 @@ class Mission:
                 if holds >= MAX_HOLDS:
                     raise MissionEnded("timeout", f"no safe path after {holds} holds: {leg.reason}")
                 holds += 1
-                f.hover(f.setpoint.position_m.copy(), HOLD_S, on_control=self._tap)
+                hold = f.setpoint.position_m.copy()
+                mp.hook.look(np.array([f.t]), hold[None])
+                f.hover(hold, HOLD_S, on_control=self._tap)
             # Seen while braking or holding: plan again from rest on the map as it now is.
             self._threat_pending = False
             leg = mp.replan_leg(f.t, VehicleState.at_rest(f.setpoint.position_m.copy()))
@@ -504,6 +509,8 @@ class Mission:
         """Fly the brake to rest; changes seen meanwhile are kept for after it."""
         ref = BrakeReference(brake, yaw_rad, self.flight.t)
         self.flight.set_reference(ref)
+        times = np.append(np.arange(ref.end_time_s - brake.duration_s, ref.end_time_s, 0.1), ref.end_time_s)
+        self.mapping.hook.look(times, np.array([ref.sample(float(t)).position_m for t in times]))
         self._run_until(Reached(ref.end_time_s), brake.duration_s + SWEEP_TIMEOUT_MARGIN_S, "brake")
 
     def _replan_event(self, r) -> None:
@@ -825,31 +832,19 @@ class Mission:
         if self.progress is not None and t >= self._next_progress_t:
             self.progress(self.phase, t)
             self._next_progress_t = t + 1.0
-        if mp is not None and t >= mp.next_scan_s - 1e-9:
-            # Only in the cruise: below the cruise floor (the climb off a pad, the descent onto a hover point)
-            # the vertical scanner's blind wedge faces the way it goes and no path could be planned from there;
-            # those columns rely on the prior map and the site sweep. Half the cost of scanning is saved there.
-            if mp.below_floor(flight.estimate.position_m):
-                mp.skip_scan(t)
-            elif mp.scan(d, t, self._estimated_pose_fn(), flight.estimate.velocity_mps.copy(), self._look_along(t)):
-                self._threat_pending = True
-            if mp.last_new_cells_m is not None and self.recorder is not None:
-                self._event("map_learned", cells_m=mp.last_new_cells_m.round(2).tolist(), cell_m=mp.live.cell_m)
-            # Acted on once any brake is flown, and in the cruise: below the cruise floor (the climb off a pad)
-            # the planner's flight space has no room to plan from.
-            if self._threat_pending and not self._braking and not mp.below_floor(flight.estimate.position_m):
-                self._threat_pending = False
-                raise LegThreat()
 
-    def _look_along(self, t: float) -> np.ndarray:
-        """Where the path goes next (the reference a little ahead), for the vertical scanner."""
-        ref = self.flight.reference
-        here = self.flight.estimate.position_m
-        end = getattr(ref, "end_time_s", t)
-        ahead = ref.sample(min(t + LOOK_AHEAD_S, end)).position_m - here
-        if math.hypot(ahead[0], ahead[1]) < 0.5:
-            ahead = ref.sample(end).position_m - here
-        return ahead
+    def _after_scan(self, hook) -> None:
+        """A flight scan the compiled loop made needs Python (sim/mission/scan_hook.py): what it found is
+        mapped, and a change within the clearance of the rest of the leg ends the run (LegThreat), except
+        while braking, holding or planning (kept pending, acted on after it)."""
+        mp = self.mapping
+        if mp.after_scan(hook):
+            self._threat_pending = True
+        if mp.last_new_cells_m is not None and self.recorder is not None:
+            self._event("map_learned", cells_m=mp.last_new_cells_m.round(2).tolist(), cell_m=mp.live.cell_m)
+        if self._threat_pending and not self._braking:
+            self._threat_pending = False
+            raise LegThreat()
 
     def _monitor(self, t: float) -> None:
         m, d = self.world.model, self.world.data
@@ -885,9 +880,7 @@ class Mission:
         progress_due = self._next_progress_t if self.progress is not None else math.inf
         sweep = self._sweep_state
         scan_due = math.inf if sweep is None or sweep.next_s >= sweep.end_s else sweep.next_s + sweep.period_s
-        flight_scan_due = math.inf if self.mapping is None else self.mapping.next_scan_s
-        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due,
-                                 flight_scan_due)
+        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due)
         if sweep is None or not self._scan_from_snapshots:
             w[W_SCAN_END] = -math.inf
         else:
@@ -1076,8 +1069,11 @@ class _ControlTap:
 
     def __call__(self, flight) -> None:
         self.mission._on_control(flight)
-        if self.watch.hook is not None:
-            self.watch.hook.tick(flight.t)
+        hook = self.watch.hook
+        if hook is not None:
+            hook.tick(flight.t)
+            if hook.wants_python:
+                hook.on_python(flight)
 
 
 def plan_mission(scenario: Scenario, world: World):

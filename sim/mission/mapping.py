@@ -29,6 +29,7 @@ from planner.paths import PathError, clearance_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
 from planner.replan import (LegReplan, LiveSpace, VehicleState, map_change_near, polyline_samples, replan_leg,
                             replan_policy, safe_speed_mps)
+from sim.mission.scan_hook import ScanHook
 from sim.world.geometry import Structure
 from sim.world.scenario import Scenario, flight_lidar_config
 
@@ -47,6 +48,15 @@ REBUILD_ABOVE_CELLS = 8
 NEAREST_CUBES = 8
 # A return this close to an unmapped structure's surface is a ray hitting it (range noise is cm).
 HIT_TOLERANCE_M = 0.15
+# The vertical scanner looks at the reference this far ahead (where the path goes next).
+LOOK_AHEAD_S = 1.0
+
+
+def _box_around(structure: Structure, margin_m: float) -> list[float]:
+    """An axis-aligned box (min xyz, max xyz) holding the structure and `margin_m` around it."""
+    r = math.hypot(*structure.half_xy_m) + margin_m
+    x, y = structure.center_xy_m
+    return [x - r, y - r, structure.bottom_z_m - margin_m, x + r, y + r, structure.top_z_m + margin_m]
 
 
 class LegThreat(Exception):
@@ -145,11 +155,49 @@ class FlightMapping:
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
         self.records: list[ReplanRecord] = []
         self.last_belief = None  # (BeliefProblem, policy in the original site indices) of the last policy replan
-        self.next_scan_s = math.inf  # scans only while a leg is flown
         self._leg: _Leg | None = None
         self._explain_within_m = 0.5 * math.sqrt(3.0) * space.cell_m + EXPLAINED_SLACK_M
-        self.scans = 0
-        self.scan_time_s = 0.0  # wall time in scanning, mapping and change detection
+        self._explained = self._explained_cells()
+        self._learned_at = -1  # the hook's change count the learned cells were taken at
+        self.hook: ScanHook | None = None  # the scans inside the compiled loop (`attach`)
+
+    def attach(self, flight, world, on_python) -> ScanHook:
+        """The compiled scans and map updates of `flight` (sim/mission/scan_hook.py); `on_python(hook)` is
+        called when a scan needs Python (it calls `after_scan`)."""
+        space = self.live.space
+        cfg = self.scanner.config
+        boxes = [_box_around(u.structure, HIT_TOLERANCE_M) for u in self.unmapped]
+        self.hook = ScanHook(self.scanner.lidars, self.omap, space.floor_m, self.live.config.floor_tolerance_m,
+                             self.prior_map.ceiling_m, self._explain_within_m, cfg.period_s, LOOK_AHEAD_S, flight,
+                             world, np.array(boxes).reshape(-1, 6), self._explained, on_python)
+        return self.hook
+
+    def _explained_cells(self) -> np.ndarray:
+        """bool per cell (flat): its centre within `_explain_within_m` of a prior structure or the ceiling.
+        Only the cells in each structure's box (grown by that) are measured."""
+        space = self.live.space
+        nz, ny, nx = space.occupied.shape
+        o, c, r = np.asarray(space.origin_m, float), space.cell_m, self._explain_within_m
+        out = np.zeros((nz, ny, nx), bool)
+        for st in self.prior_map.structures:
+            reach = math.hypot(*st.half_xy_m) + r
+            lo = np.array([st.center_xy_m[0] - reach, st.center_xy_m[1] - reach, st.bottom_z_m - r])
+            hi = np.array([st.center_xy_m[0] + reach, st.center_xy_m[1] + reach, st.top_z_m + r])
+            i0 = np.clip(np.floor((lo - o) / c).astype(int), 0, [nx - 1, ny - 1, nz - 1])
+            i1 = np.clip(np.ceil((hi - o) / c).astype(int), 0, [nx - 1, ny - 1, nz - 1])
+            iz, iy, ix = np.meshgrid(np.arange(i0[2], i1[2] + 1), np.arange(i0[1], i1[1] + 1),
+                                     np.arange(i0[0], i1[0] + 1), indexing="ij")
+            centres = o + c * np.stack([ix.ravel(), iy.ravel(), iz.ravel()], axis=1)
+            near = st.signed_distance_m(centres) <= r
+            out[iz.ravel()[near], iy.ravel()[near], ix.ravel()[near]] = True
+        if self.prior_map.ceiling_m is not None:
+            z = o[2] + c * np.arange(nz)
+            out[self.prior_map.ceiling_m - z <= r] = True
+        return out.reshape(-1)
+
+    @property
+    def scans(self) -> int:
+        return 0 if self.hook is None else self.hook.scans
 
     # ------------------------------------------------------------ counts for the summary
     @property
@@ -166,7 +214,9 @@ class FlightMapping:
 
     def learned_cells_m(self) -> np.ndarray:
         """Centres of the cells the flight found occupied that the prior map did not have (for the video)."""
-        if self._learned is None:  # recomputed only after a scan changed the map
+        changes = -1 if self.hook is None else self.hook.total_changes
+        if self._learned is None or changes != self._learned_at:  # recomputed only after a scan changed the map
+            self._learned_at = changes
             new = self.omap.occupied() & ~self._prior_occupied
             self._learned = self.omap.cell_centres_m(np.flatnonzero(new.ravel()))
         return self._learned
@@ -178,12 +228,13 @@ class FlightMapping:
         pts = np.array([reference.sample(float(t)).position_m for t in times])
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         self._leg = _Leg(goal_index, times, pts, length)
-        p = self.scanner.config.period_s
-        self.next_scan_s = p * math.ceil(t_s / p - 1e-9)
+        if self.hook is not None:
+            self.hook.start(t_s, times, pts)
 
     def end_leg(self) -> None:
         self._leg = None
-        self.next_scan_s = math.inf
+        if self.hook is not None:
+            self.hook.stop()
 
     def remaining_length_m(self, t_s: float) -> float:
         leg = self._leg
@@ -192,32 +243,27 @@ class FlightMapping:
         ahead = leg.samples_m[leg.samples_t_s >= t_s]
         return float(np.sum(np.linalg.norm(np.diff(ahead, axis=0), axis=1))) if len(ahead) > 1 else 0.0
 
-    def skip_scan(self, t_s: float) -> None:
-        """No scan at tick `t_s`: the next one at the scanners' clock."""
-        p = self.scanner.config.period_s
-        while self.next_scan_s <= t_s + 1e-9:
-            self.next_scan_s += p
+    def after_scan(self, hook: ScanHook) -> bool:
+        """What the hook's last scan found, in Python: an unmapped structure's first return, the cells it
+        turned occupied or free; True when a learned cell threatens the rest of the leg."""
+        t_s = hook.last_scan_s
         self.last_new_cells_m = None
-
-    def scan(self, data, t_s: float, pose_fn, velocity_mps, look_along) -> bool:
-        """The scan due at tick `t_s`: map it; True when a learned cell threatens the rest of the leg."""
-        w0 = time.perf_counter()
-        self.skip_scan(t_s)
-        scan = self.scanner.scan(data, t_s, pose_fn, velocity_mps, look_along=look_along)
-        self.scans += 1
-        if self.unmapped and scan.hit.any():
-            ends = scan.ends_m[scan.hit]
-            for u in self.unmapped:
-                if u.first_seen_s is None and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
+        if self.unmapped:
+            ends = hook.candidate_ends_m()
+            for i, u in enumerate(self.unmapped):
+                if u.first_seen_s is None and len(ends) and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
                     u.first_seen_s = float(t_s)
-        update = self.omap.integrate(scan.origins_m, *self._without_ceiling(scan.origins_m, scan.ends_m, scan.hit))
-        if update.newly_freed.size or update.newly_occupied.size:
-            self._learned = None
-        if update.newly_freed.size:
-            self.live.note_freed(update.newly_freed)
-        threatened = False
+                    hook.mark_seen(i)
+        return self._map_changed(t_s, hook.newly_occupied(), hook.take_freed())
+
+    def _map_changed(self, t_s: float, newly_occupied: np.ndarray, newly_freed: np.ndarray) -> bool:
         self.last_new_cells_m = None
-        cells = self._unexplained(update.newly_occupied)
+        if newly_freed.size or newly_occupied.size:
+            self._learned = None
+        if newly_freed.size:
+            self.live.note_freed(newly_freed)
+        threatened = False
+        cells = self._unexplained(newly_occupied)
         if cells.size:
             # The live index is repaired only when a replan needs it (`_sync`): one brushfire from every
             # cell learned since costs a fraction of one per scan (a tall new block adds columns at each).
@@ -232,34 +278,12 @@ class FlightMapping:
                     samples = polyline_samples(ahead, CHANGE_SPACING_M) if len(ahead) > 1 else ahead
                     threatened = map_change_near(samples, new_m, self.live.cell_m, self.live.space.inflation_m,
                                                  CHANGE_SPACING_M).threatened
-        self.scan_time_s += time.perf_counter() - w0
         return threatened
-
-    def _without_ceiling(self, origins_m: np.ndarray, ends_m: np.ndarray, hit: np.ndarray):
-        """Returns from the ceiling are no obstacle (the planner's space ends under it): kept as rays that
-        clear the space up to a cell short of it, marking nothing. Marked, the map's extrusion of new
-        structures would have filled every column under them (phantom walls from floor to ceiling)."""
-        ceiling = self.prior_map.ceiling_m
-        if ceiling is None:
-            return ends_m, hit
-        at = hit & (ends_m[:, 2] >= ceiling - self._explain_within_m)
-        if not at.any():
-            return ends_m, hit
-        ends, hit = ends_m.copy(), hit.copy()
-        ray = ends[at] - origins_m[at]
-        length = np.linalg.norm(ray, axis=1, keepdims=True)
-        ends[at] -= ray / np.maximum(length, 1e-9) * np.minimum(length, self.live.cell_m)
-        hit[at] = False
-        return ends, hit
 
     def _unexplained(self, cells: np.ndarray) -> np.ndarray:
         """The cells no prior structure (nor the ceiling) explains."""
         cells = np.asarray(cells, np.int64)
-        if cells.size == 0:
-            return cells
-        centres = self.live.cell_centres_m(cells)
-        near_prior = self.prior_map.structure_clearance_m(centres) <= self._explain_within_m
-        return cells[~near_prior]
+        return cells[~self._explained[cells]]
 
     def track(self, positions_m: np.ndarray) -> None:
         """Closest approach of the airframe (its bounding sphere) to each unmapped structure, per tick."""
@@ -282,6 +306,10 @@ class FlightMapping:
 
     def _sync(self) -> None:
         """The live index with every cell learned so far."""
+        if self.hook is not None:
+            freed = self.hook.take_freed()
+            if freed.size:
+                self.live.note_freed(freed)
         if self._unsynced:
             cells = np.unique(np.concatenate(self._unsynced))
             self._unsynced = []

@@ -325,6 +325,11 @@ class Flight:
             self.estimate.time_s = float(loop.floats[F_EST_TIME])
             if watch is not None:
                 watch.take_rows()
+                if watch.hook is not None and watch.hook.wants_python:
+                    watch.hook.on_python(self)  # may end the run by raising
+                if code == RunCode.HOOK:
+                    watch.refresh()
+                    continue
             if code == RunCode.END:
                 return False
             if code == RunCode.DONE:

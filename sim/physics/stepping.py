@@ -47,6 +47,7 @@ class RunCode(IntEnum):
     AFTER_TICK = 2    # a velocity tick ran; its per-tick work needs Python
     BEFORE_STEP = 3   # the next step samples a reference that has no table: Python samples it
     REFILL = 4        # a pool runs low or the row buffer is full: top up and run again
+    HOOK = 5          # the watch's hook asks for Python after its tick (`TickHook.wants_python`); the tick is done
 
 
 # `Loop.ints`
@@ -260,11 +261,22 @@ class TickHook:
     """A compiled step the loop runs at every velocity tick after the watch's work, and in Python
     `tick(t_s)` the same code: `address` of a cfunc void(descriptor address, t_s), its
     `descriptor` (int64 addresses and sizes of its state), `done` a float64 array whose first
-    entry it sets non-zero to stop the run (a stop condition: pass the hook as `predicate`)."""
+    entry it sets non-zero to stop the run (a stop condition: pass the hook as `predicate`).
+    `python_flag`, when given, a float64 array whose first entry it sets non-zero when it needs
+    Python after its tick: the loop then returns (`RunCode.HOOK`, the tick's work and stop test
+    done) and the caller runs `on_python(flight)`."""
 
     address: int
     descriptor: np.ndarray
     done: np.ndarray
+    python_flag: np.ndarray | None = None
+
+    @property
+    def wants_python(self) -> bool:
+        return self.python_flag is not None and bool(self.python_flag[0])
+
+    def on_python(self, flight) -> None:
+        raise NotImplementedError
 
     def tick(self, t_s: float) -> None:
         raise NotImplementedError
@@ -330,7 +342,7 @@ class Loop:
         self._vehicle_xquat = data.xquat[vehicle.body_id]
         self._qvel_adr = vehicle.qvel_adr
         self._no_watch = TickWatch(capacity=0)
-        self._no_hook = np.zeros(3, dtype=np.int64)
+        self._no_hook = np.zeros(4, dtype=np.int64)
         self._twist = np.zeros(6)
         self.set_table(None)
         # Seconds in physics (mj_step1 + mj_step2), estimate, control and the watch, accumulated
@@ -390,7 +402,8 @@ class Loop:
         self.floats[F_T_END] = t_end_s
         w = watch if watch is not None else self._no_watch
         hook = self._no_hook if w.hook is None else np.array(
-            [w.hook.address, w.hook.descriptor.ctypes.data, w.hook.done.ctypes.data], dtype=np.int64)
+            [w.hook.address, w.hook.descriptor.ctypes.data, w.hook.done.ctypes.data,
+             0 if w.hook.python_flag is None else w.hook.python_flag.ctypes.data], dtype=np.int64)
         d = self._detector
         starts, durations, coeffs, params = self._table
         return RunCode(_run(
@@ -742,5 +755,8 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                                                     floats[F_STOP_FUNNEL_H])):
                 code = 1
                 break
+        if watch_on and hook[3] != 0 and _load(hook[3], 0.0) != 0.0:
+            code = 5
+            break
     ints[L_K], ints[L_ARMED] = k, armed
     return code

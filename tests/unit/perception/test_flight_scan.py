@@ -145,7 +145,7 @@ def test_keys_are_validated_with_file_and_key():
     cfg = FlightLidarConfig.from_mapping({"rate_hz": 20.0, "horizontal": {"max_range_m": 15.0, "beams": 541},
                                           "vertical": {"range_noise_m": 0.02}}, "f.toml", seed=4)
     assert cfg.rate_hz == 20.0 and cfg.horizontal.max_range_m == 15.0 and cfg.horizontal.beams == 541
-    assert cfg.vertical.beams == 271 and FlightLidarConfig().horizontal.beams == 271  # 1 deg apart in flight
+    assert cfg.vertical.beams == 136 and FlightLidarConfig().horizontal.beams == 136  # 2 deg apart in flight
     assert cfg.horizontal.mode == "horizontal" and cfg.vertical.mode == "vertical"
     assert cfg.horizontal.seed == 4 and cfg.vertical.seed == 5
     for mapping, message in (

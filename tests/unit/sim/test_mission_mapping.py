@@ -22,17 +22,6 @@ def mapping():
     return FlightMapping(sc, world, routes, bounding_radius_m=0.3), problem
 
 
-def test_ceiling_returns_mark_nothing(mapping):
-    mp, _ = mapping
-    origins = np.array([[-5.0, -3.0, 1.5], [-5.0, -3.0, 1.5]])
-    ends = np.array([[-5.0, -3.0, 3.0], [-5.0, -3.0, 2.0]])
-    hit = np.array([True, True])
-    e, h = mp._without_ceiling(origins, ends, hit)
-    assert h.tolist() == [False, True]  # the ceiling's return is a ray that clears, the other stays a hit
-    assert e[0, 2] < 3.0 - 0.2 and np.array_equal(e[1], ends[1])
-    assert hit.tolist() == [True, True]  # the scan's own arrays are not changed
-
-
 def test_cells_of_mapped_structures_are_no_change_but_furniture_is(mapping):
     mp, _ = mapping
 
