@@ -50,7 +50,10 @@ def _default(mode: str) -> LidarConfig:
 class FlightLidarConfig:
     """`[flight_lidar]`: the two in-flight scanners and how often they scan."""
 
-    rate_hz: float = 10.0
+    # 5 scans per second of each scanner in the cruise: at 6 m/s the vehicle flies 1.2 m between scans of a
+    # 30 m range, and the regression scenarios' unmapped structures are first seen where 10 Hz saw them
+    # (docs/mapping.md); each scan costs about 0.15-0.3 ms of the flight loop.
+    rate_hz: float = 5.0
     horizontal: LidarConfig = field(default_factory=lambda: _default("horizontal"))
     vertical: LidarConfig = field(default_factory=lambda: _default("vertical"))
 

@@ -135,7 +135,7 @@ def test_the_vertical_scanner_faces_the_direction_of_travel():
 def test_scans_are_seeded_and_the_rate_is_kept():
     a = fly(5)[2]
     b = fly(5)[2]
-    assert len(a) == 50  # 10 Hz for 5 s
+    assert len(a) == 25  # 5 Hz for 5 s
     assert all(np.array_equal(x.ends_m, y.ends_m) and np.array_equal(x.hit, y.hit) for x, y in zip(a, b))
     c = fly(6)[2]
     assert not np.array_equal(a[10].ends_m, c[10].ends_m)

@@ -132,7 +132,7 @@ def test_flight_lidar_keys(raw, tmp_path):
     sc = parse_scenario(raw)
     assert sc.flight_lidar_overrides == ()
     default = flight_lidar_config(sc)
-    assert default.rate_hz == 10.0 and default.horizontal.mode == "horizontal" and default.vertical.mode == "vertical"
+    assert default.rate_hz == 5.0 and default.horizontal.mode == "horizontal" and default.vertical.mode == "vertical"
     assert (default.horizontal.seed, default.vertical.seed) == (sc.seed + 1, sc.seed + 2)
     raw["flight_lidar"] = {"rate_hz": 20.0, "horizontal": {"max_range_m": 15.0}, "vertical": {"beams": 541}}
     cfg = flight_lidar_config(parse_scenario(raw))

@@ -52,9 +52,10 @@ def test_a_scan_in_the_cruise_learns_the_furniture_and_asks_python(mission):
     near_walls = mp.prior_map.structure_distances_m(learned).min(axis=1) <= within
     assert np.all(near_shelf | near_walls)
     # the next scan is the scanners' period later, not at the next tick
-    hook.tick(0.05)
+    period = hook.state[sh.S_PERIOD_S]
+    hook.tick(0.5 * period)
     assert hook.scans == 1
-    hook.tick(0.1)
+    hook.tick(period)
     assert hook.scans == 2
 
 
