@@ -351,25 +351,41 @@ def brake_clearance_m(live: LiveSpace, brake: BrakeSegment) -> float:
     return float(clearance_m(live.index, pts).min())
 
 
-def replan_leg(live: LiveSpace, state: VehicleState, goal_m, accel_mps2: float) -> LegReplan:
+def replan_leg(live: LiveSpace, state: VehicleState, goal_m, accel_mps2: float, search: bool = True) -> LegReplan:
     """Plan the leg again from `state` to `goal_m` on the live map: brake to rest along the current motion,
-    then the shortest free path from the stop point."""
+    then the shortest free path from the stop point (`search` False: the brake only, `path_m` None and the
+    length inf, for a caller that finds the path from the stop point itself: `leg_from_stop`)."""
     t0 = time.perf_counter()
     brake = brake_to_rest(state, accel_mps2)
-    brake_len = float(np.linalg.norm(brake.stop_m - np.asarray(state.position_m, float)))
     inflation = live.space.inflation_m
     if brake_clearance_m(live, brake) < inflation - live.config.segment_tolerance_m:
         return LegReplan(False, brake, None, math.inf, time.perf_counter() - t0,
                          "the brake to rest passes closer than the inflation to an obstacle")
+    if not search:
+        return LegReplan(True, brake, None, math.inf, time.perf_counter() - t0)
+    return leg_from_stop(live, LegReplan(True, brake, None, math.inf, time.perf_counter() - t0), goal_m,
+                         float(np.linalg.norm(brake.stop_m - np.asarray(state.position_m, float))))
+
+
+def leg_from_stop(live: LiveSpace, leg: LegReplan, goal_m, brake_length_m: float,
+                  path_m: np.ndarray | None = None) -> LegReplan:
+    """`leg` (a brake, no path yet) with the shortest free path from its stop point to `goal_m` on the live
+    map as it is now, or with `path_m` when given (found from the stop point by a policy replan)."""
+    t0 = time.perf_counter()
+    brake = leg.brake
+    if path_m is not None:
+        length = brake_length_m + float(np.sum(np.linalg.norm(np.diff(path_m, axis=0), axis=1)))
+        return dataclasses.replace(leg, path_m=path_m, length_m=length)
     try:
         result = plan_from(live.index, brake.stop_m, np.asarray(goal_m, float)[None])
     except PathError as exc:
-        return LegReplan(False, brake, None, math.inf, time.perf_counter() - t0, str(exc))
+        return LegReplan(False, brake, None, math.inf, leg.planning_time_s + time.perf_counter() - t0, str(exc))
     path = result.paths_m[0]
     if path is None:
-        return LegReplan(False, brake, None, math.inf, time.perf_counter() - t0, result.reasons[0])
-    length = brake_len + float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
-    return LegReplan(True, brake, path, length, time.perf_counter() - t0)
+        return LegReplan(False, brake, None, math.inf, leg.planning_time_s + time.perf_counter() - t0,
+                         result.reasons[0])
+    length = brake_length_m + float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
+    return LegReplan(True, brake, path, length, leg.planning_time_s + time.perf_counter() - t0)
 
 
 def fresh_replan_leg(space: FlightSpace, state: VehicleState, goal_m, accel_mps2: float,

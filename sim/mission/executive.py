@@ -460,17 +460,30 @@ class Mission:
         # From the reference's state, not the estimate's: the controller tracks the reference, and a brake
         # starting where the reference is keeps it continuous in position, velocity and acceleration.
         sp = f.setpoint
-        leg = mp.replan_leg(f.t, VehicleState(sp.position_m.copy(), sp.velocity_mps.copy(),
-                                              sp.acceleration_mps2.copy()))
-        self._replan_event(mp.records[-1])
+        t_seen, old_length = f.t, mp.remaining_length_m(f.t)
+        start = sp.position_m.copy()
+        # Flying to sense a site, the policy is planned again after the brake, from its stop point to every
+        # open site: the leg's path comes from that search (one search and one index rebuild fewer a replan,
+        # and it knows what was seen while braking).
+        with_policy = self._node is not None
+        leg = mp.replan_leg(f.t, VehicleState(start, sp.velocity_mps.copy(), sp.acceleration_mps2.copy()),
+                            search=not with_policy)
+        if not with_policy or not leg.ok:
+            self._replan_event(mp.records[-1])
         self._fly_brake(leg.brake, sp.yaw_rad)
         stop = leg.brake.stop_m
-        if self._node is not None:  # flying to sense a site: which site is best may have changed
+        if with_policy and leg.ok:  # which site is best may have changed
             sensed = {self.scenario.site_names.index(k): v.outcome == "good" for k, v in self.sensed.items()}
             policy, from_here, self._problem_now, changed = mp.replan_policy(
-                f.t, self._problem_now, sensed, stop, self._node, leg.length_m)
+                f.t, self._problem_now, sensed, stop, self._node, old_length)
             self._cost_at_policy_replan = self.cost_so_far()
+            policy_record = mp.records[-1]
+            leg = mp.finish_leg(t_seen, leg, old_length, start, from_here.get(self._node.site))
             self._replan_event(mp.records[-1])
+            self._replan_event(policy_record)
+            # a change seen while braking threatened the path given up; this one was found after it
+            # (`path_clear` below checks it on the map as it is)
+            self._threat_pending = False
             if changed:
                 self._here_paths = from_here
                 if not (isinstance(policy, FlyTo) and policy.site == self._node.site):

@@ -27,8 +27,8 @@ from scipy.spatial import cKDTree
 
 from planner.paths import PathError, clearance_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
-from planner.replan import (LegReplan, LiveSpace, VehicleState, map_change_near, polyline_samples, replan_leg,
-                            replan_policy, safe_speed_mps)
+from planner.replan import (LegReplan, LiveSpace, VehicleState, leg_from_stop, map_change_near, polyline_samples,
+                            replan_leg, replan_policy, safe_speed_mps)
 from sim.mission.scan_hook import ScanHook
 from sim.world.geometry import Structure
 from sim.world.scenario import Scenario, flight_lidar_config
@@ -321,17 +321,36 @@ class FlightMapping:
             else:
                 self.live.add_occupied(cells)
 
-    def replan_leg(self, t_s: float, state: VehicleState) -> LegReplan:
-        """The leg again from `state`; its planning time includes the live index's repair."""
+    def replan_leg(self, t_s: float, state: VehicleState, search: bool = True) -> LegReplan:
+        """The leg again from `state`; its planning time includes the live index's repair. `search` False: the
+        brake only (not recorded yet), the path to come from the stop point (`finish_leg`)."""
         t0 = time.perf_counter()
         self._sync()
         repair_s = time.perf_counter() - t0
         leg = self._leg
         old = self.remaining_length_m(t_s)
-        result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2)
+        result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2,
+                            search=search)
         result = dataclasses.replace(result, planning_time_s=result.planning_time_s + repair_s)
-        self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None, result.ok,
-                                         result.reason))
+        if search or not result.ok:
+            self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None,
+                                             result.ok, result.reason))
+        return result
+
+    def finish_leg(self, t_s: float, leg: LegReplan, old_length_m: float, brake_start_m,
+                   path_m: np.ndarray | None = None) -> LegReplan:
+        """A brake from `replan_leg(search=False)` completed with the path from its stop point: `path_m` (a
+        policy replan found it from there) or searched now on the map as it is after the brake. Recorded as
+        the leg replan at `t_s` (when the change was seen)."""
+        t0 = time.perf_counter()
+        if path_m is None:
+            self._sync()
+        sync_s = time.perf_counter() - t0
+        brake_len = float(np.linalg.norm(leg.brake.stop_m - np.asarray(brake_start_m, float)))
+        result = leg_from_stop(self.live, leg, self.entries_m[self._leg.goal_index], brake_len, path_m)
+        result = dataclasses.replace(result, planning_time_s=result.planning_time_s + sync_s)
+        self.records.append(ReplanRecord(t_s, "leg", old_length_m, result.length_m, result.planning_time_s, None,
+                                         result.ok, result.reason))
         return result
 
     def below_floor(self, position_m) -> bool:
