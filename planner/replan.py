@@ -351,20 +351,27 @@ def brake_clearance_m(live: LiveSpace, brake: BrakeSegment) -> float:
     return float(clearance_m(live.index, pts).min())
 
 
-def replan_leg(live: LiveSpace, state: VehicleState, goal_m, accel_mps2: float, search: bool = True) -> LegReplan:
+def replan_leg(live: LiveSpace, state: VehicleState, goal_m, accel_mps2: float, search: bool = True,
+               brake_keep_m: float | None = None) -> LegReplan:
     """Plan the leg again from `state` to `goal_m` on the live map: brake to rest along the current motion,
     then the shortest free path from the stop point (`search` False: the brake only, `path_m` None and the
-    length inf, for a caller that finds the path from the stop point itself: `leg_from_stop`)."""
+    length inf, for a caller that finds the path from the stop point itself: `leg_from_stop`). The brake
+    must keep `brake_keep_m` from every obstacle (default the inflation: a caller whose trajectories keep
+    less, as the mission's smoothed ones do, gives what they keep)."""
     t0 = time.perf_counter()
     brake = brake_to_rest(state, accel_mps2)
     inflation = live.space.inflation_m
-    if brake_clearance_m(live, brake) < inflation - live.config.segment_tolerance_m:
+    keep = inflation if brake_keep_m is None else min(inflation, brake_keep_m)
+    brake_length = float(np.linalg.norm(brake.stop_m - np.asarray(state.position_m, float)))
+    # At rest there is nothing to brake: the vehicle is where it is, and the search starts from the nearest
+    # point with the inflation's clearance (`escape_point`).
+    if brake_length > 1e-3 and brake_clearance_m(live, brake) < keep - live.config.segment_tolerance_m:
         return LegReplan(False, brake, None, math.inf, time.perf_counter() - t0,
                          "the brake to rest passes closer than the inflation to an obstacle")
     if not search:
         return LegReplan(True, brake, None, math.inf, time.perf_counter() - t0)
     return leg_from_stop(live, LegReplan(True, brake, None, math.inf, time.perf_counter() - t0), goal_m,
-                         float(np.linalg.norm(brake.stop_m - np.asarray(state.position_m, float))))
+                         brake_length)
 
 
 def leg_from_stop(live: LiveSpace, leg: LegReplan, goal_m, brake_length_m: float,
@@ -376,16 +383,47 @@ def leg_from_stop(live: LiveSpace, leg: LegReplan, goal_m, brake_length_m: float
     if path_m is not None:
         length = brake_length_m + float(np.sum(np.linalg.norm(np.diff(path_m, axis=0), axis=1)))
         return dataclasses.replace(leg, path_m=path_m, length_m=length)
+    start = escape_point(live, brake.stop_m)
     try:
-        result = plan_from(live.index, brake.stop_m, np.asarray(goal_m, float)[None])
+        result = plan_from(live.index, start, np.asarray(goal_m, float)[None])
     except PathError as exc:
         return LegReplan(False, brake, None, math.inf, leg.planning_time_s + time.perf_counter() - t0, str(exc))
     path = result.paths_m[0]
     if path is None:
         return LegReplan(False, brake, None, math.inf, leg.planning_time_s + time.perf_counter() - t0,
                          result.reasons[0])
+    path = from_point(brake.stop_m, path)
     length = brake_length_m + float(np.sum(np.linalg.norm(np.diff(path, axis=0), axis=1)))
     return LegReplan(True, brake, path, length, leg.planning_time_s + time.perf_counter() - t0)
+
+
+def escape_point(live: LiveSpace, point_m, margin_m: float = 0.05, rounds: int = 6) -> np.ndarray:
+    """A point near `point_m` with the inflation (and `margin_m`) of clearance on the live map, stepped away
+    from the nearest obstacle along the clearance's gradient; `point_m` itself when it has that clearance
+    already, or when no step finds the way out. A trajectory smoothed to keep less than the inflation (the
+    mission's keep the vehicle's radius and its clearance) can leave the vehicle where no search may start."""
+    p = np.asarray(point_m, float).copy()
+    need = live.space.inflation_m + margin_m
+    h = 0.25 * live.cell_m
+    steps = np.vstack([np.eye(3) * h, -np.eye(3) * h])
+    for _ in range(rounds):
+        c = float(clearance_m(live.index, p[None])[0])
+        if c >= need:
+            return p
+        around = clearance_m(live.index, p + steps)
+        grad = (around[:3] - around[3:]) / (2.0 * h)
+        norm = float(np.linalg.norm(grad))
+        if norm < 1e-9:
+            break
+        p = p + grad / norm * (need - c + 0.5 * h)
+    c = float(clearance_m(live.index, p[None])[0])
+    return p if c >= need else np.asarray(point_m, float).copy()
+
+
+def from_point(point_m, path_m: np.ndarray) -> np.ndarray:
+    """`path_m` with `point_m` before it (a path planned from an escape point, flown from where it began)."""
+    p = np.asarray(point_m, float)
+    return path_m if np.linalg.norm(path_m[0] - p) < 1e-6 else np.vstack([p, path_m])
 
 
 def fresh_replan_leg(space: FlightSpace, state: VehicleState, goal_m, accel_mps2: float,

@@ -69,6 +69,9 @@ HERE = -1
 # (the map may have cleared), at most MAX_HOLDS times before the mission ends.
 HOLD_S = 1.0
 MAX_HOLDS = 10
+# Paths planned again from rest in a row (each found blocked by what the scans learned meanwhile) before
+# the vehicle holds instead.
+MAX_RETRIES = 3
 # Shorter hops keep the current heading: the bearing of a metre is mostly position error.
 MIN_TURN_DISTANCE_M = 1.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
@@ -287,7 +290,15 @@ class Mission:
                 elif isinstance(node, Land):
                     site = sc.sites[node.site]
                     if location != node.site:
-                        self._fly_to_site(node.site, location)
+                        self._node = node  # a remembered site: the policy is planned again at a replan too
+                        try:
+                            self._fly_to_site(node.site, location)
+                        except PolicyChanged as change:
+                            node, location = change.policy, HERE
+                            continue
+                        finally:
+                            self._node = None
+                        self._policy_override = None  # on to the same site: it lands there (after its check)
                         location = node.site
                         if not self._sense(node.site, quick=True):
                             # The policy assumed the remembered site is still good;
@@ -404,10 +415,15 @@ class Mission:
         names = where.split("->")
         if self.mapping is not None:
             self._tap.watch.hook = self.mapping.hook  # the scans, in the compiled loop while the leg is flown
+        first = True
         try:
             while True:
-                if self.mapping is not None:
-                    self.mapping.start_leg(ref, goal_index, self.flight.t)
+                # A route of the prior map through a structure seen earlier in the flight: replanned at the
+                # first scan in the cruise. (A replanned trajectory was planned knowing it.)
+                if self.mapping is not None and self.mapping.start_leg(ref, goal_index, self.flight.t) and first:
+                    self._threat_pending = True
+                    self.mapping.hook.ask_after_next_scan()
+                first = False
                 try:
                     self._run_until(Reached(ref.end_time_s + settle, tuple(target_m), ARRIVAL_TOLERANCE_M),
                                     ref.end_time_s - self.flight.t + settle + LEG_TIMEOUT_MARGIN_S,
@@ -453,7 +469,7 @@ class Mission:
 
     def _replan_leg_braking(self, target_m: np.ndarray, heading_rad: float):
         from controller.trajectory import CornerPath, TrajectoryError
-        from planner.policy import FlyTo
+        from planner.policy import FlyTo, Land
         from planner.replan import VehicleState
 
         f, mp = self.flight, self.mapping
@@ -486,20 +502,26 @@ class Mission:
             self._threat_pending = False
             if changed:
                 self._here_paths = from_here
-                if not (isinstance(policy, FlyTo) and policy.site == self._node.site):
+                if not (isinstance(policy, (FlyTo, Land)) and policy.site == self._node.site):
                     raise PolicyChanged(policy)
                 self._policy_override = policy
-        holds = 0
+        holds = retries = 0
         while True:
             if leg.ok and self._threat_pending is False and not mp.path_clear(leg.path_m):
                 self._threat_pending = True  # what was learned while braking blocks the path found before it
+                retries += 1
+                if retries > MAX_RETRIES:  # a path found on the map as it is, and still not clear: hold
+                    leg = dataclasses.replace(leg, ok=False, reason="the path found is not clear of the map")
             if leg.ok and not self._threat_pending:
                 waypoints = np.vstack([stop, leg.path_m[1:], target_m])
                 keep = np.concatenate([[True], np.linalg.norm(np.diff(waypoints, axis=0), axis=1) > 1e-3])
+                clearance_fn = mp.trajectory_clearance_fn()
+                # Tracking error may have left the stop point a little nearer than the clearance: the
+                # trajectory away from it keeps what the stop point has.
+                keep_m = min(trajectory_clearance_m(self.scenario), float(clearance_fn(stop[None])[0]) - 0.01)
                 try:
                     ref = CornerPath(waypoints[keep], float(f.estimate.yaw_rad), heading_rad, start_time_s=f.t,
-                                     limits=self._limits(), clearance_fn=mp.trajectory_clearance_fn(),
-                                     min_clearance_m=trajectory_clearance_m(self.scenario))
+                                     limits=self._limits(), clearance_fn=clearance_fn, min_clearance_m=keep_m)
                     f.set_reference(ref)
                     return ref
                 except TrajectoryError as exc:

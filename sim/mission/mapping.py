@@ -27,8 +27,9 @@ from scipy.spatial import cKDTree
 
 from planner.paths import PathError, clearance_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
-from planner.replan import (LegReplan, LiveSpace, VehicleState, leg_from_stop, map_change_near, polyline_samples,
-                            replan_leg, replan_policy, safe_speed_mps)
+from planner.replan import (LegReplan, LiveSpace, VehicleState, escape_point, from_point, leg_from_stop,
+                            map_change_near, polyline_samples, replan_leg, replan_policy, safe_speed_mps)
+from sim.mission.routes import trajectory_clearance_m
 from sim.mission.scan_hook import ScanHook
 from sim.world.geometry import Structure
 from sim.world.scenario import Scenario, flight_lidar_config
@@ -150,6 +151,7 @@ class FlightMapping:
         self.paths = routes.paths  # between the cruise-floor entries; kept current by the policy replans
         self.entries_m = routes.paths.points_m
         self.new_cells_m: list[np.ndarray] = []  # cells learned since `paths` were planned
+        self.learned_m: list[np.ndarray] = []  # every cell learned in flight that no prior structure explains
         self.bounding_radius_m = bounding_radius_m
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
@@ -222,14 +224,21 @@ class FlightMapping:
         return self._learned
 
     # ------------------------------------------------------------ the leg in flight
-    def start_leg(self, reference, goal_index: int, t_s: float) -> None:
-        """A leg (or what is left of it, after a replan) starts to be flown along `reference`."""
+    def start_leg(self, reference, goal_index: int, t_s: float) -> bool:
+        """A leg (or what is left of it, after a replan) starts to be flown along `reference`. True when a cell
+        learned earlier in the flight lies within the clearance of it (a leg planned on the prior map, from a
+        site to another, through a structure seen since): to be replanned, in the cruise."""
         times = np.append(np.arange(t_s, reference.end_time_s, TRAJECTORY_SAMPLE_S), reference.end_time_s)
         pts = np.array([reference.sample(float(t)).position_m for t in times])
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         self._leg = _Leg(goal_index, times, pts, length)
         if self.hook is not None:
             self.hook.start(t_s, times, pts)
+        if not self.learned_m:
+            return False
+        samples = polyline_samples(pts, CHANGE_SPACING_M) if len(pts) > 1 else pts
+        return map_change_near(samples, np.vstack(self.learned_m), self.live.cell_m, self.live.space.inflation_m,
+                               CHANGE_SPACING_M).threatened
 
     def end_leg(self) -> None:
         self._leg = None
@@ -271,6 +280,7 @@ class FlightMapping:
             new_m = self.live.cell_centres_m(cells)
             self.last_new_cells_m = new_m
             self.new_cells_m.append(new_m)
+            self.learned_m.append(new_m)
             leg = self._leg
             if leg is not None:
                 ahead = leg.samples_m[leg.samples_t_s >= t_s - TRAJECTORY_SAMPLE_S]
@@ -330,7 +340,7 @@ class FlightMapping:
         leg = self._leg
         old = self.remaining_length_m(t_s)
         result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2,
-                            search=search)
+                            search=search, brake_keep_m=trajectory_clearance_m(self.scenario))
         result = dataclasses.replace(result, planning_time_s=result.planning_time_s + repair_s)
         if search or not result.ok:
             self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None,
@@ -365,11 +375,20 @@ class FlightMapping:
 
     def path_clear(self, path_m: np.ndarray) -> bool:
         """The polyline keeps the planner's inflation (less its tolerance) from every occupied cell of the live
-        map as it is now."""
+        map as it is now; its first segment, from where the vehicle stopped (which may lie nearer than the
+        inflation: `escape_point`), what the trajectories keep, or what the stop point has if less (measured
+        as the trajectories are: `trajectory_clearance_fn`)."""
         self._sync()
-        samples = polyline_samples(np.asarray(path_m, float), CHANGE_SPACING_M)
-        keep = self.live.space.inflation_m - self.live.config.segment_tolerance_m
-        return bool(clearance_m(self.live.index, samples).min() >= keep)
+        path = np.asarray(path_m, float)
+        tol = self.live.config.segment_tolerance_m
+        first = polyline_samples(path[:2], CHANGE_SPACING_M)
+        near = self.trajectory_clearance_fn()(first)
+        if near.min() < min(trajectory_clearance_m(self.scenario), float(near[0])) - tol:
+            return False
+        if len(path) < 3:
+            return True
+        rest = polyline_samples(path[1:], CHANGE_SPACING_M)
+        return bool(clearance_m(self.live.index, rest).min() >= self.live.space.inflation_m - tol)
 
     def trajectory_clearance_fn(self):
         """Distance from points (k, 3) to what the vehicle knows: the prior map's structures (exactly) and the
@@ -403,8 +422,9 @@ class FlightMapping:
         t0 = time.perf_counter()
         self._sync()
         new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
+        start = escape_point(self.live, position_m)  # the search's start, with the inflation's clearance
         try:
-            result = replan_policy(problem, sensed, self.live, position_m, self.entries_m, self.paths, new_m,
+            result = replan_policy(problem, sensed, self.live, start, self.entries_m, self.paths, new_m,
                                    memory_slots=p.memory_slots, fly_scale=fly_scale)
         except PathError as exc:  # a site cut off on the updated map: the policy stays, the leg is replanned
             self.records.append(ReplanRecord(t_s, "policy", old_length_m, math.inf, time.perf_counter() - t0,
@@ -419,7 +439,8 @@ class FlightMapping:
         self.paths = result.paths
         self.new_cells_m = []
         self.last_belief = (result.belief, result.policy)
-        from_here = {site: path for site, path in zip(result.belief.sites, result.start_paths_m)}
+        from_here = {site: None if path is None else from_point(position_m, path)
+                     for site, path in zip(result.belief.sites, result.start_paths_m)}
         changed = not _same_next(current, result.policy)
         new_len = old_length_m
         first = _first_site(result.policy)
@@ -433,11 +454,12 @@ class FlightMapping:
     def path_from(self, position_m, goal_index: int) -> np.ndarray | None:
         """A path on the live map from `position_m` to a location's entry (None if there is none)."""
         self._sync()
+        start = escape_point(self.live, position_m)
         try:
-            return plan_from(self.live.index, np.asarray(position_m, float),
-                             self.entries_m[goal_index][None]).paths_m[0]
+            path = plan_from(self.live.index, start, self.entries_m[goal_index][None]).paths_m[0]
         except PathError:
             return None
+        return None if path is None else from_point(position_m, path)
 
 
 def belief_rollout_cost(belief, policy: Node, perceived: list[bool]) -> float:

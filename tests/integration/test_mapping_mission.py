@@ -44,3 +44,32 @@ def test_an_unmapped_block_switches_the_policy_to_the_other_site():
     given_up = [leg for leg in summary["legs"] if leg.get("given_up")]
     assert len(given_up) == 1 and given_up[0]["to"] == "site1"
     assert np.isfinite(summary["model_cost"])
+
+
+MEMORY = SUITE / "memory_slot_route.toml"
+# memory_slot_route (A sensed good and remembered, B blocked, back to A) with a wall the prior lacks along
+# the line from A to B: seen from afar on the way to A, in the way of the prior's routes A -> B and B -> A.
+WALL_BETWEEN = """
+[[structures]]
+name = "new_wall"
+shape = "box"
+xy = [14, 14]
+size_m = [2, 24, 14]
+yaw_deg = -45
+in_prior = false
+"""
+
+
+def test_legs_planned_on_the_prior_are_replanned_around_a_structure_seen_earlier(tmp_path):
+    text = MEMORY.read_text().replace('name = "memory_slot_route"', 'name = "memory_wall_between"')
+    path = tmp_path / "memory_wall_between.toml"
+    path.write_text(text + WALL_BETWEEN + "\n[rover]\nenabled = false\n")
+    summary = run_scenario(load_scenario(path))
+    assert summary["outcome"] == "landed" and summary["landed_site"] == "A"
+    assert summary["visited"][:2] == ["A", "B"] and set(summary["visited"]) == {"A", "B"}
+    (wall,) = summary["unmapped"]
+    assert wall["first_seen_s"] < 20.0  # seen on the way to A, before the legs through it were flown
+    assert wall["min_clearance_m"] >= 0.3 and summary["min_clearance_m"] >= 0.3
+    # the way back to the remembered site is a Land leg: its replans plan the policy again too
+    back = [leg for leg in summary["legs"] if leg["from"] == "B"]
+    assert back and back[-1]["to"] == "A"

@@ -1,11 +1,11 @@
-"""The in-flight scans inside the compiled loop (sim/mission/scan_hook.py), ticked from Python on the indoor
+"""The in-flight scans inside the compiled loop (sim/mission/scan_hook.py, perception/flight_kernel.py), ticked from Python on the indoor
 furniture scenario's world: the vehicle placed, its estimate set to the truth."""
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from sim.mission import scan_hook as sh
+from perception import flight_kernel as sh
 from sim.mission.executive import Mission, plan_mission
 from sim.world.build import build_world
 from sim.world.scenario import load_scenario
