@@ -32,10 +32,10 @@ _MJ_OBJECT_VELOCITY = mujoco_address("mj_objectVelocity")
 
 class ScanHook(TickHook):
     """Both flight scanners and the occupancy map, one compiled step per control tick (see the module
-    docstring). `on_python()` is called by whoever holds the tick when `wants_python`: it tops the pools up,
-    then the mission's handler reads `newly_occupied()`, `take_freed()`, `candidate_ends_m()`. `start(t0, look_t, look_p)` turns the scans on (the
-    scanners' clock from `t0`, looking along the samples), `look(...)` changes where they look, `stop()`
-    turns them off."""
+    docstring). `on_python()` is called by whoever holds the tick when `wants_python`: it tops the pools
+    up, then the mission's handler reads `newly_occupied()`, `take_freed()`, `candidate_ends_m()`.
+    `start(t0, look_t, look_p)` turns the scans on (the scanners' clock from `t0`, looking along the
+    samples), `look(...)` changes where they look, `stop()` turns them off."""
 
     def __init__(self, scanners, omap: OccupancyMap, floor_m: np.ndarray, floor_tolerance_m: float,
                  ceiling_m: float | None, ceiling_slack_m: float, period_s: float, look_ahead_s: float,
