@@ -8,7 +8,7 @@ import time
 from sim.cli.argtypes import non_negative_int
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
-FAILED_OUTCOMES = ("crashed", "timeout", "landing_aborted", "rover_timeout", "rover_stuck",
+FAILED_OUTCOMES = ("crashed", "timeout", "landing_aborted", "emergency_landed", "rover_timeout", "rover_stuck",
                    "rover_error")  # "aborted" (interrupted) exits 130 before this
 # Loading cached kernels takes well under this; more means numba compiled them in this run.
 KERNEL_COMPILE_S = 2.0

@@ -24,6 +24,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from planner import ALGORITHMS
+from sim.faults.kinds import KINDS, PARAMETERS, Fault
 from sim.world.shapes import footprint_distance_m, footprint_outline_xy
 
 TERRAINS = ("flat", "hills", "heightmap")
@@ -31,7 +32,9 @@ SHAPES = ("box", "cylinder")
 TRUTHS = ("clear", "blocked", "slope", "rough")
 OBSTACLES = ("parked_quadrotor", "crate", "rocks")
 COST_MODELS = ("length", "time")
-OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted", "landing_aborted")
+# emergency_landed: a controlled descent where the vehicle was, because a fault left it unable to go on
+# (CONTRACTS.md section 12).
+OUTCOMES = ("landed", "returned_to_base", "crashed", "timeout", "aborted", "landing_aborted", "emergency_landed")
 # The most one cost (and one land2goal factor) may be: the planner refuses problems whose costs add up to more
 # than planner.problem.MAX_TOTAL_COST (1e15), because it sums them; this leaves room for a thousand sites.
 MAX_COST = 1e12
@@ -212,6 +215,8 @@ class Scenario:
     rover: RoverConfig = field(default_factory=RoverConfig)
     # `[flight_lidar]`: the in-flight scanners (perception/flight_scan.py), as ("horizontal.max_range_m", 20.0)
     flight_lidar_overrides: tuple[tuple[str, Any], ...] = ()
+    # `[[faults]]`: injected into the simulation (sim/faults/), never told to the mission
+    faults: tuple[Fault, ...] = ()
 
     @property
     def site_names(self) -> tuple[str, ...]:
@@ -326,6 +331,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     flight_lidar = _flight_lidar_overrides(r.table("flight_lidar", required=False))
     noise = _estimator_noise(r.table("estimator", required=False))
     rover = _rover(r.table("rover", required=False))
+    faults = tuple(_fault(t, mission) for t in r.array_of_tables("faults", required=False))
     expect_table = r.table("expect", required=False)
     expect = _expect(expect_table) if expect_table.present else None
     r.finish()
@@ -346,7 +352,7 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
                     goal_xy=goal_xy, planner=planner, sites=sites, structures=structures, wind=wind,
                     mission=mission, controller_overrides=controller,
                     lidar_overrides=lidar, assess_overrides=assess, estimator_noise=noise, expect=expect,
-                    description=description, rover=rover, flight_lidar_overrides=flight_lidar)
+                    description=description, rover=rover, flight_lidar_overrides=flight_lidar, faults=faults)
 
 
 def _world(t: "_Reader", base_dir: Path) -> WorldConfig:
@@ -586,6 +592,32 @@ def _rover(t: "_Reader") -> RoverConfig:
     )
     t.finish()
     return cfg
+
+
+def _fault(t: "_Reader", mission: MissionConfig) -> Fault:
+    """One `[[faults]]` table: `kind`, `start_s`, optional `end_s`, and the kind's own keys
+    (`sim.faults.kinds.PARAMETERS`); a key of another kind is named as such."""
+    kind = t.choice("kind", tuple(KINDS))
+    limit = mission.time_limit_s
+    start = t.number("start_s", lo=0.0, hi=limit)
+    end = t.number("end_s", default=None, lo=0.0, hi=limit)
+    if end is not None and end <= start:
+        t._fail("end_s", f"{end:g} is not after start_s {start:g}")
+    values: dict[str, Any] = {}
+    for p in PARAMETERS[kind]:
+        default = t._REQUIRED if p.default is None else p.default
+        if p.shape == "number":
+            values[p.name] = t.number(p.name, default=default, lo=p.lo, hi=p.hi)
+        elif p.shape == "integer":
+            values[p.name] = t.integer(p.name, default=default, lo=int(p.lo), hi=int(p.hi))
+        else:
+            values[p.name] = t.numbers(p.name, p.shape, lo=p.lo, hi=p.hi)
+    others = {p.name: k for k, ps in PARAMETERS.items() if k != kind for p in ps}
+    for key in sorted(set(t.keys()) - {"kind", "start_s", "end_s"} - set(values)):
+        if key in others:
+            t._fail(key, f"only for kind = {others[key]!r} (kind is {kind!r})")
+    t.finish()
+    return KINDS[kind](start_s=start, end_s=end, **values)
 
 
 def _controller_overrides(t: "_Reader") -> tuple[tuple[str, Any], ...]:
