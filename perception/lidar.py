@@ -167,6 +167,10 @@ class Lidar:
         # type the caster does not handle). Tests set it to None to compare with MuJoCo.
         caster = raycast.RayCaster(model, RAY_GEOMGROUPS)
         self._caster = caster if caster.supported else None
+        # A sensor fault, or None: `beam_fault(t_start_s, hit, distance_m)` edits the scan's true returns
+        # in place (a beam lost, a range off) before the range noise is drawn, so the scan carries it as a
+        # faulty scanner would (sim/faults/inject.py). Nothing is drawn from the lidar's generator for it.
+        self.beam_fault: Callable[[float, np.ndarray, np.ndarray], None] | None = None
 
     def true_pose_fn(self, data: mujoco.MjData) -> PoseFn:
         """The root body's true pose near `data.time`, extrapolated with its twist."""
@@ -222,6 +226,9 @@ class Lidar:
             self._cos_max_incidence, float(cfg.dropout_prob), float(cfg.grazing_dropout_prob),
             *self._caster.tables, data.geom_xpos, data.geom_xmat, self._beams, self._geomid, self._dist,
             self._normal.reshape(-1, 3), self._hit)
+        if self.beam_fault is not None:
+            self.beam_fault(t_start_s, self._hit, self._dist)
+            returns = int(np.count_nonzero(self._hit))
         noise = self.rng.normal(0.0, cfg.range_noise_m, returns)
         est = _scan_ends(pose_fn, t_start_s, t_end_s, self._estimated_ends)
         ranges, points, origin = raycast.lidar_points(
@@ -250,6 +257,8 @@ class Lidar:
         hit &= cos_incidence >= self._cos_max_incidence
         dropout = cfg.dropout_prob + cfg.grazing_dropout_prob * (1.0 - cos_incidence) ** 2
         hit &= self.rng.random(cfg.beams) >= dropout
+        if self.beam_fault is not None:
+            self.beam_fault(t_start_s, hit, self._dist)
         ranges = np.full(cfg.beams, np.nan)
         ranges[hit] = self._dist[hit] + self.rng.normal(0.0, cfg.range_noise_m, int(hit.sum()))
 

@@ -35,7 +35,7 @@ from controller.gains import Gains, load_gains
 from controller.landing import Descent, DescentProfile, DetectorConfig, LandingStage, TouchdownDetector
 from controller.state import Setpoint, StateEstimate
 from controller.trajectory import Hold, Limits, MinJerkPath, unwrap_yaw
-from sim.physics.stepping import (F_EST_TIME, DescentFunnel, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, LandedOrOff, Loop, NormalPool,
+from sim.physics.stepping import (F_EST_TIME, FAULT_GUST, DescentFunnel, L_ARMED, L_HAS_TABLE, L_K, L_LANDING, LANDED, LandedOrOff, Loop, NormalPool,
                                   Reached, RunCode, TickHook, TickWatch)
 from sim.physics.vehicle import SensorNoise, Vehicle, VehicleError
 
@@ -169,14 +169,21 @@ class Wind:
 class Flight:
     def __init__(self, model: mujoco.MjModel, data: mujoco.MjData, vehicle: Vehicle, cascade: Cascade, *,
                  wind: WindConfig | None = None, detector: DetectorConfig = DetectorConfig(),
-                 descent: DescentProfile = DescentProfile(), spool_down_s: float = 0.3) -> None:
+                 descent: DescentProfile = DescentProfile(), spool_down_s: float = 0.3,
+                 faults: np.ndarray | None = None) -> None:
+        """`faults`: the rows of `sim.faults.inject.physics_table` the loop injects (None: a healthy vehicle)."""
         if abs(cascade.physics_dt_s - model.opt.timestep) > 1e-12:
             raise VehicleError(f"cascade built for dt {cascade.physics_dt_s} s, model timestep is {model.opt.timestep} s")
         self.model, self.data, self.vehicle, self.cascade = model, data, vehicle, cascade
         div = cascade.divisors
         self._control_period_s = div.velocity * model.opt.timestep
+        faults = np.zeros((0, 6)) if faults is None else np.asarray(faults, float)
+        # A gust burst blows through the wind model's drag, so a still-air run with one gets the model too.
+        bursts = bool((faults[:, 0] == FAULT_GUST).any())
+        if bursts and wind is None:
+            wind = WindConfig()
         self.wind = (Wind(wind, self._control_period_s)
-                     if wind is not None and (wind.gust_mps > 0 or any(wind.mean_mps)) else None)
+                     if wind is not None and (wind.gust_mps > 0 or any(wind.mean_mps) or bursts) else None)
         self.detector = TouchdownDetector(detector)
         self.descent_profile = descent
         self.spool_down_s = spool_down_s
@@ -186,6 +193,7 @@ class Flight:
                           | (k % div.attitude == 0) * ATTITUDE_TICK | (k % div.rate == 0) * RATE_TICK
                           for k in range(period)]
         self._loop = Loop(self)
+        self._loop.set_faults(faults)
         # False: every tick's per-tick work in Python even when it comes with a `TickWatch`
         # (the reference the compiled ticks are checked against).
         self.compiled_ticks = True

@@ -51,12 +51,14 @@ class RunCode(IntEnum):
 
 # `Loop.ints`
 (L_K, L_ARMED, L_LANDING, L_HAS_TABLE, L_TABLE_KIND, L_WATCH, L_CALLBACK, L_NOISE_WIDTH, L_STOP_KIND,
- L_PRESAMPLED, L_MAX_STEPS, L_UNIT_GAIN, L_TIMED, L_WIND, L_N_SEGMENTS) = range(15)
+ L_PRESAMPLED, L_MAX_STEPS, L_UNIT_GAIN, L_TIMED, L_WIND, L_N_SEGMENTS, L_N_FAULTS) = range(16)
 # `Loop.floats`
 (F_T_END, F_HOVER_N, F_THRUST_MAX_N, F_SPOOL_STEP, F_ATTITUDE_SIGMA, F_WIND_DECAY, F_WIND_KICK,
  F_WIND_FORCE_SCALE, F_STOP_TIME, F_STOP_TOL, F_STOP_SPEED, F_STOP_X, F_STOP_Y, F_STOP_Z, F_STOP_HAS_TARGET,
  F_WIND_MEAN_X, F_WIND_MEAN_Y, F_EST_TIME, F_STOP_TOUCHDOWN_TOL, F_STOP_FUNNEL_H) = range(20)
 STOP_NONE, STOP_REACHED, STOP_LANDED, STOP_HOOK, STOP_LANDED_OR_OFF = 0, 1, 2, 3, 4
+# Rows of the injected-fault table (`sim.faults.inject.physics_table`): (code, start_s, end_s, p0, p1, p2).
+FAULT_MOTOR, FAULT_DRIFT, FAULT_GUST = 1.0, 2.0, 3.0
 
 # `TickWatch.params`: NaN or inf switches a check off.
 (W_TIME_LIMIT, W_HALF_X, W_HALF_Y, W_COS_TILT, W_NEXT_PYTHON_T, W_CRUISE_FROM_Z, W_AIRBORNE, W_SCAN_NEXT,
@@ -68,7 +70,9 @@ ODOMETRY_SIZE = 7
 # `TickWatch.rows` columns: the telemetry of one tick (docs/recording.md) and its dt.
 ROW_FIELDS = (("time_s", 1), ("dt_s", 1), ("position_m", 3), ("velocity_mps", 3), ("attitude_quat", 4),
               ("body_rates_radps", 3), ("setpoint_position_m", 3), ("setpoint_velocity_mps", 3),
-              ("setpoint_yaw_rad", 1), ("motor_thrust_n", 4), ("estimate_position_m", 3), ("wind_mps", 3))
+              ("setpoint_yaw_rad", 1), ("motor_thrust_n", 4), ("estimate_position_m", 3), ("wind_mps", 3),
+              # what the mission's fault monitors read (sim/faults/detect.py): the estimate, never the truth
+              ("estimate_velocity_mps", 3), ("estimate_quat", 4), ("specific_force_mps2", 3))
 ROW_SIZE = sum(n for _, n in ROW_FIELDS)
 # `TickWatch.snapshots` columns: what a lidar scan due at a tick reads of that tick (sim/mission/executive.py).
 SNAPSHOT_FIELDS = (("time_s", 1), ("estimate_time_s", 1), ("estimate_position_m", 3), ("estimate_quat", 4),
@@ -287,7 +291,7 @@ class Loop:
                                  _ncon_address(data), SAMPLE_TABLE_ADDRESS, DETECTOR_UPDATE_ADDRESS,
                                  _MJ_OBJECT_VELOCITY, vehicle.body_id], dtype=np.int64)
         self._keep = (model, data, cascade)  # the addresses above stay valid while these live
-        self.ints = np.zeros(15, dtype=np.int64)
+        self.ints = np.zeros(16, dtype=np.int64)
         self.floats = np.zeros(20)
         self.ints[L_ARMED] = 1
         self.ints[L_UNIT_GAIN] = vehicle._unit_gain
@@ -318,6 +322,7 @@ class Loop:
             self.floats[F_WIND_FORCE_SCALE] = wind.force_scale
             self.floats[F_WIND_MEAN_X], self.floats[F_WIND_MEAN_Y] = c.mean_mps
         self._xfrc = data.xfrc_applied[vehicle.body_id]
+        self.set_faults(np.zeros((0, 6)))
         self._qpos, self._qvel = data.qpos, data.qvel
         self._sensordata, self._ctrl = vehicle._sensordata, vehicle._ctrl
         self._sensor_order = vehicle._sensor_order
@@ -356,6 +361,11 @@ class Loop:
             table_arrays = (table.starts_s, table.durations_s, table.coeffs, table.params)
         self._table = tuple(np.ascontiguousarray(a, dtype=np.float64) for a in table_arrays)
         self.ints[L_N_SEGMENTS] = self._table[0].shape[0]
+
+    def set_faults(self, table: np.ndarray) -> None:
+        """The faults the loop injects (`sim.faults.inject.physics_table`); none: the loop never looks."""
+        self._faults = np.ascontiguousarray(table, dtype=np.float64).reshape(-1, 6)
+        self.ints[L_N_FAULTS] = self._faults.shape[0]
 
     def set_stop(self, predicate) -> None:
         f, i = self.floats, self.ints
@@ -400,7 +410,7 @@ class Loop:
             durations, coeffs, params, d.state, d.config_array, self.wind_pool.buffer, self.wind_pool.cursor,
             self._gust, self._wind_velocity, self._xfrc, self._qpos, self._qvel, self._qvel_adr, w.params,
             w.odometry, w.rows, w.n_rows, w.snapshots, w.n_snapshots, w.geom_flags, w.contacts, w.clearance, hook,
-            self._vehicle_xpos, self._vehicle_xquat, self._twist, self.phase_s, self._clock))
+            self._vehicle_xpos, self._vehicle_xquat, self._twist, self.phase_s, self._clock, self._faults))
 
 
 # --- addresses ---------------------------------------------------------------------
@@ -435,12 +445,13 @@ _CLOCK_GETTIME = ctypes.cast(ctypes.CDLL(None).clock_gettime, ctypes.c_void_p).v
 _CLOCK_MONOTONIC = 1
 # Offsets into StateEstimate.packed and the detector's stages and stage slot, as literals
 # (numba's cache keys on this file only), checked here against where they are defined.
-_EST_RATE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, _ESTIMATE_SIZE = 0, 6, 10, 13, 16
+_EST_RATE, _EST_FORCE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, _ESTIMATE_SIZE = 0, 3, 6, 10, 13, 16
 _GROUND_CONTACT, _LANDED, _DETECTOR_STAGE = 1, 3, 0
-_DEFINED = (ESTIMATE_LAYOUT["body_rate_radps"][0], ESTIMATE_LAYOUT["quaternion_wxyz"][0],
+_DEFINED = (ESTIMATE_LAYOUT["body_rate_radps"][0], ESTIMATE_LAYOUT["specific_force_mps2"][0],
+            ESTIMATE_LAYOUT["quaternion_wxyz"][0],
             ESTIMATE_LAYOUT["position_m"][0], ESTIMATE_LAYOUT["velocity_mps"][0], ESTIMATE_SIZE,
             LandingStage.GROUND_CONTACT, LandingStage.LANDED, DETECTOR_STAGE)
-if _DEFINED != (_EST_RATE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, _ESTIMATE_SIZE, _GROUND_CONTACT, _LANDED,
+if _DEFINED != (_EST_RATE, _EST_FORCE, _EST_QUATERNION, _EST_POSITION, _EST_VELOCITY, _ESTIMATE_SIZE, _GROUND_CONTACT, _LANDED,
                 _DETECTOR_STAGE):
     raise ImportError("sim.physics.stepping's literals disagree with controller.state / controller.landing")
 
@@ -494,6 +505,31 @@ def _write_ctrl(ctrl, ctrl_index, ctrl_scale, unit_gain, thrusts_n):
 
 
 @njit(cache=True)
+def _drift_estimate(faults, t, packed):
+    """Each active drift: the position estimate's error grown at its rate since its start."""
+    for f in range(faults.shape[0]):
+        if faults[f, 0] == FAULT_DRIFT and faults[f, 1] <= t < faults[f, 2]:
+            for j in range(3):
+                packed[_EST_POSITION + j] += faults[f, 3 + j] * (t - faults[f, 1])
+
+
+@njit(cache=True)
+def _degrade_motors(faults, t, ctrl, ctrl_index):
+    """Each active degraded rotor gives its efficiency of the command the mixer wrote."""
+    for f in range(faults.shape[0]):
+        if faults[f, 0] == FAULT_MOTOR and faults[f, 1] <= t < faults[f, 2]:
+            ctrl[ctrl_index[int(faults[f, 3])]] *= faults[f, 4]
+
+
+@njit(cache=True)
+def _add_gusts(faults, t, wind_velocity):
+    for f in range(faults.shape[0]):
+        if faults[f, 0] == FAULT_GUST and faults[f, 1] <= t < faults[f, 2]:
+            wind_velocity[0] += faults[f, 3]
+            wind_velocity[1] += faults[f, 4]
+
+
+@njit(cache=True)
 def _contact_needs_python(ncon, geom_flags, contacts):
     if contacts[0] == 0:
         return True
@@ -536,7 +572,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
          ctrl_index, ctrl_scale, thrusts_n, cascade_state, reference, starts, durations, coeffs, table_params,
          detector_state, detector_config, wind_noise, wind_at, gust, wind_velocity, xfrc, qpos, qvel, qvel_adr,
          watch, odometry, rows, n_rows, snapshots, n_snapshots, geom_flags, contacts, clearance, hook, xpos, xquat,
-         twist, phase_s, timespec):
+         twist, phase_s, timespec, faults):
     step1, step2, mulquat, axisangle, model, data = native[0], native[1], native[2], native[3], native[4], native[5]
     control, state, params, mixer, n_rotors, reference_adr, estimate, thrusts = (
         native[6], native[7], native[8], native[9], native[10], native[11], native[12], native[13])
@@ -548,6 +584,7 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
     stop_kind, presampled, max_steps = ints[L_STOP_KIND], ints[L_PRESAMPLED] != 0, ints[L_MAX_STEPS]
     unit_gain, timed, wind_on, gusty = ints[L_UNIT_GAIN] != 0, ints[L_TIMED] != 0, ints[L_WIND] != 0, ints[L_WIND] == 2
     t_end, attitude_sigma = floats[F_T_END], floats[F_ATTITUDE_SIGMA]
+    faulty = ints[L_N_FAULTS] > 0
     s = cascade_state[0]
     q = packed[_EST_QUATERNION:_EST_QUATERNION + 4]
     axis, dq, q_before = np.empty(3), np.empty(4), np.empty(4)
@@ -599,6 +636,8 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                 norm = _norm(q)
                 for j in range(4):
                     q[j] /= norm
+        if faulty:
+            _drift_estimate(faults, t, packed)
         if timed:
             t2 = _now(clock, timespec)
         if armed:
@@ -630,6 +669,8 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                         s.thrust_ceiling_fraction = 1.0
             if ticks & RATE_TICK and armed:
                 _write_ctrl(ctrl, ctrl_index, ctrl_scale, unit_gain, thrusts_n)
+                if faulty:
+                    _degrade_motors(faults, t, ctrl, ctrl_index)
         if velocity_tick and wind_on:
             if gusty:
                 decay, kick = floats[F_WIND_DECAY], floats[F_WIND_KICK]
@@ -639,6 +680,8 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
                 gust[1] = decay * gust[1] + kick * z1
             wind_velocity[0] = floats[F_WIND_MEAN_X] + gust[0]
             wind_velocity[1] = floats[F_WIND_MEAN_Y] + gust[1]
+            if faulty:
+                _add_gusts(faults, t, wind_velocity)
             rx = wind_velocity[0] - qvel[qvel_adr]
             ry = wind_velocity[1] - qvel[qvel_adr + 1]
             rz = wind_velocity[2] - qvel[qvel_adr + 2]
@@ -711,6 +754,9 @@ def _run(native, ints, floats, schedule, sensordata, sensor_order, packed, noise
             row[22:26] = thrusts_n
             row[26:29] = packed[_EST_POSITION:_EST_POSITION + 3]
             row[29:32] = wind_velocity
+            row[32:35] = packed[_EST_VELOCITY:_EST_VELOCITY + 3]
+            row[35:39] = packed[_EST_QUATERNION:_EST_QUATERNION + 4]
+            row[39:42] = packed[_EST_FORCE:_EST_FORCE + 3]
             if hook[0] != 0:
                 call_void(hook[0], (hook[1], t))
             if timed:
