@@ -34,6 +34,7 @@ import numpy as np
 
 from controller.state import tilt_from_cos, tilt_rad
 from sim.mission.clearance import StructureClearance
+from sim.mission.faults import MONITOR_PERIOD_S, FaultHandling, FaultResponse
 from sim.mission.routes import Route, RouteTable, hover_point, land2goal_cost, path_limits
 from sim.physics.flight import AIR_DENSITY_KGPM3
 from sim.physics.stepping import (GEOM_BODY, GEOM_STRUCTURE, GEOM_VEHICLE, O_AIRBORNE_S, O_DISTANCE, O_LAST_T, O_LAST_X,
@@ -50,6 +51,8 @@ ARRIVAL_TOLERANCE_M = 0.5
 LEG_TIMEOUT_MARGIN_S = 20.0
 SWEEP_TIMEOUT_MARGIN_S = 5.0
 LANDING_TIMEOUT_S = 60.0
+# A descent stopped by a gust burst waits at most this long for it to pass before descending anyway.
+GUST_HOLD_MAX_S = 30.0
 # A descent is guarded by a funnel around its touchdown point. High up its radius is the vehicle's
 # footprint radius (`Footprint.radius_m`: rotor tips plus the assessor's touchdown allowance, 0.41 m for
 # models/quadrotor.xml): beyond it part of the airframe is over ground the assessor never checked for this
@@ -114,6 +117,8 @@ class Mission:
         from controller.gains import load_gains
         from perception.assess import AssessConfig
         from perception.lidar import Lidar, LidarConfig
+        from sim.faults.detect import Airframe as MonitorAirframe
+        from sim.faults.inject import LidarFaults, physics_table
         from sim.physics.flight import Flight, WindConfig
         from sim.physics.vehicle import SensorNoise
 
@@ -130,9 +135,19 @@ class Mission:
             world.model, world.data, gains=load_gains(overrides=dict(scenario.controller_overrides)),
             wind=WindConfig(mean_mps=w.mean_mps, gust_mps=w.gust_mps, gust_time_constant_s=w.gust_time_s,
                             seed=scenario.seed),
-            noise=SensorNoise(**dict(scenario.estimator_noise)), seed=scenario.seed)
+            noise=SensorNoise(**dict(scenario.estimator_noise)), seed=scenario.seed,
+            faults=physics_table(scenario.faults) if scenario.faults else None)
         lidar_cfg = LidarConfig(**{"seed": scenario.seed, **dict(scenario.lidar_overrides)})
         self.lidar = Lidar(world.model, lidar_cfg)
+        # The scenario's faults go into the simulation here and are never looked at again by the mission:
+        # what it knows of them is what its monitors notice.
+        self.lidar.beam_fault = LidarFaults.of(scenario.faults, lidar_cfg, scenario.seed)
+        af = self.flight.vehicle.airframe
+        self.fault_handling = FaultHandling(
+            MonitorAirframe(mass_kg=af.mass_kg, gravity_mps2=af.gravity_mps2, rotor_thrust_max_n=af.rotor_thrust_max_n,
+                            rotors=af.allocation.shape[1], drag_area_m2=WindConfig().drag_area_m2,
+                            air_density_kgpm3=AIR_DENSITY_KGPM3),
+            lidar_cfg.beam_angles_rad(), event=self._event)
         if self.lidar.body_id != world.vehicle_body_id:
             raise ValueError("the lidar is not on the vehicle's body (the compiled loop snapshots that body for scans)")
         self.footprint = world.footprint()
@@ -193,6 +208,9 @@ class Mission:
         self._touchdown_target: np.ndarray | None = None  # assessed touchdown point of the site just sensed
         self.land2goal: dict[str, Any] | None = None  # the rover's drive (CONTRACTS.md section 9)
         self._open_drive: tuple[Any, float] | None = None  # (Drive, start time) of the drive under way
+        self._course_changed = False  # a fault made the mission leave its policy
+        self._location: int | None = None  # where the policy walk last arrived (None: base)
+        self._last_sweep: _SweepScans | None = None
 
     @property
     def min_clearance_m(self) -> float:
@@ -245,34 +263,38 @@ class Mission:
                     rover_quat=None if rover < 0 else self.world.data.xquat[rover].tolist())
         self._event("plan", plan=self.plan.to_dict(), problem=self.problem.to_dict())
         outcome, landed_site, reason, error = "aborted", None, "", None
-        node, location = self.plan.policy, None  # None = base
+        node = self.plan.policy
+        self._location = None  # None = base
         try:
-            while True:
-                if isinstance(node, FlyTo):
-                    self._fly_to_site(node.site, location)
-                    location = node.site
-                    good = self._sense(node.site, quick=False)
-                    node = node.if_good if good else node.if_bad
-                elif isinstance(node, Land):
-                    site = sc.sites[node.site]
-                    if location != node.site:
-                        self._fly_to_site(node.site, location)
-                        location = node.site
-                        if not self._sense(node.site, quick=True):
-                            # The policy assumed the remembered site is still good;
-                            # with no branch left for this, go home.
-                            self._return_to_base(location)
-                            outcome, reason = "returned_to_base", f"{site.name} failed its quick check"
-                            break
-                    self._land_at_site(node.site)
-                    outcome, landed_site, reason = "landed", site.name, "policy: land"
-                    break
-                elif isinstance(node, ReturnToBase):
-                    self._return_to_base(location)
-                    outcome, reason = "returned_to_base", "every site sensed bad"
-                    break
-                else:
-                    raise TypeError(f"unknown policy node {node!r}")
+            try:
+                while True:
+                    if isinstance(node, FlyTo):
+                        self._fly_to_site(node.site, self._location)
+                        self._location = node.site
+                        good = self._sense(node.site, quick=False)
+                        node = node.if_good if good else node.if_bad
+                    elif isinstance(node, Land):
+                        site = sc.sites[node.site]
+                        if self._location != node.site:
+                            self._fly_to_site(node.site, self._location)
+                            self._location = node.site
+                            if not self._sense(node.site, quick=True):
+                                # The policy assumed the remembered site is still good;
+                                # with no branch left for this, go home.
+                                self._return_to_base(self._location)
+                                outcome, reason = "returned_to_base", f"{site.name} failed its quick check"
+                                break
+                        self._land_at_site(node.site)
+                        outcome, landed_site, reason = "landed", site.name, "policy: land"
+                        break
+                    elif isinstance(node, ReturnToBase):
+                        self._return_to_base(self._location)
+                        outcome, reason = "returned_to_base", "every site sensed bad"
+                        break
+                    else:
+                        raise TypeError(f"unknown policy node {node!r}")
+            except FaultResponse as fault:
+                outcome, reason = self._respond(fault)
             # Motors off: the monitors keep watching that it stays on its feet.
             self.flight.run_until(None, TOUCHDOWN_SETTLE_S, on_control=self._tap)
             if landed_site is not None:
@@ -291,9 +313,98 @@ class Mission:
             error = f"{type(stop).__name__}: {stop}" if str(stop) else type(stop).__name__
         self._charge_open_leg()
         self._set_phase("done", None)
+        self._event("fault_monitors", **self.fault_handling.margins())
         self._event("mission_end", outcome=outcome, landed_site=landed_site, reason=reason)
         summary = self._summary(outcome, landed_site, reason, time.perf_counter() - wall_start)
         return summary if error is None else summary | {"error": error}
+
+    # ------------------------------------------------------------ faults
+    def _respond(self, fault: FaultResponse) -> tuple[str, str]:
+        """Act on a fault that stopped the policy: return to base, or come down where the vehicle is. A worse
+        fault noticed meanwhile takes over (a return becomes a descent). The outcome and its reason."""
+        self._course_changed = True
+        while True:
+            d = fault.detection
+            self._charge_open_leg()
+            self._event("fault_response", fault=d.kind, action=fault.action, phase=self.phase, target_site=self.target)
+            try:
+                if fault.action == "return":
+                    d.response = f"returned to base from {self._where_now()}"
+                    self._return_after_fault()
+                    return "returned_to_base", f"{d.kind}: {d.evidence}; returned to base"
+                d.response = f"controlled descent where it was ({self._where_now()})"
+                self._emergency_descent()
+                xy = self.touchdown_xyz
+                d.response = f"controlled descent where it was: down at [{xy[0]:.1f}, {xy[1]:.1f}]"
+                return "emergency_landed", f"{d.kind}: {d.evidence}; came down at [{xy[0]:.1f}, {xy[1]:.1f}]"
+            except FaultResponse as worse:
+                d.response += f", until {worse.detection.kind} at {worse.detection.t_s:.1f} s"
+                fault = worse
+
+    def _where_now(self) -> str:
+        p = self.flight.estimate.position_m
+        what = f"{self.phase} {self.target}" if self.target else self.phase
+        return f"{what}, [{p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}] m"
+
+    def _return_after_fault(self) -> None:
+        """Home from where the vehicle is: along the planned route when it is at a location's hover point,
+        else straight at the cruise floor (no route exists from mid-leg; docs/faults.md)."""
+        from controller.trajectory import CornerPath
+
+        sc, terrain = self.scenario, self.world.terrain
+        here = self.flight.estimate.position_m.copy()
+        at = self._location
+        over = hover_point(sc, terrain, sc.base_xy if at is None else sc.sites[at].xy)
+        if np.linalg.norm(here - over) < 2.0 * ARRIVAL_TOLERANCE_M:
+            self._return_to_base(at)
+            return
+        base = hover_point(sc, terrain, sc.base_xy)
+        cruise_z = max(here[2], float(terrain.height_at(here[:2])) + sc.mission.cruise_height_m,
+                       float(base[2]) + sc.mission.cruise_height_m - sc.mission.scan_height_m)
+        waypoints = [here]
+        if cruise_z - here[2] > 0.1:
+            waypoints.append(np.array([here[0], here[1], cruise_z]))
+        waypoints += [np.array([base[0], base[1], cruise_z]), base]
+        self._set_phase("return", "base")
+        start = self._measure_start()
+        self._open_leg = start
+        yaw0 = self.flight.estimate.yaw_rad
+        ref = CornerPath(np.array(waypoints), yaw0, yaw0, start_time_s=self.flight.t, limits=path_limits(sc))
+        self.flown_paths.append(np.array(waypoints))
+        self.flight.set_reference(ref)
+        settle = sc.mission.settle_time_s
+        self._run_until(Reached(ref.end_time_s + settle, tuple(base), ARRIVAL_TOLERANCE_M),
+                        ref.end_time_s - self.flight.t + settle + LEG_TIMEOUT_MARGIN_S, "reach base")
+        self._descend(np.array([*sc.base_xy, self.world.base_ground_m[2]]), "base")
+        self.costs.add("return2base", "fault->base", self._measured_since(start) + sc.planner.return2base_penalty)
+        self._open_leg = None
+
+    def _emergency_descent(self) -> None:
+        """Straight down onto the prior map's terrain under the estimate, no funnel: the vehicle cannot go on."""
+        here = self.flight.estimate.position_m
+        ground = np.array([here[0], here[1], self.world.terrain.height_at(here[:2])])
+        self._descend(ground, "emergency", funnel=None)
+
+    def _hold_out_gust(self, where: str, over_xyz: np.ndarray, approach_z: float) -> None:
+        """A gust burst during a descent: hold where the vehicle is until the monitor says it passed (or
+        GUST_HOLD_MAX_S), then climb back over the point to descend again."""
+        f, gust = self.flight, self.fault_handling.gust
+        d = gust.burst
+        t0 = f.t
+        here = f.estimate.position_m.copy()
+        height = float(here[2] - over_xyz[2])
+        self._event("fault_response", fault="gust_burst", action="hold", where=where, height_m=height)
+        while gust.active and f.t - t0 < GUST_HOLD_MAX_S:
+            f.hover(here, 0.5, on_control=self._tap)
+        held = f.t - t0
+        above = [over_xyz[0], over_xyz[1], approach_z]
+        if not f.fly_to(above, on_control=self._tap, tolerance_m=0.2):
+            raise MissionEnded("timeout", f"{where}: could not climb back over the touchdown point")
+        f.hover(above, self.scenario.mission.settle_time_s, on_control=self._tap)
+        if d is not None:
+            passed = "the burst passed" if not gust.active else f"no end to the burst in {GUST_HOLD_MAX_S:g} s"
+            d.response = (f"stopped the descent at {where} {height:.1f} m up, held {held:.1f} s until {passed}, "
+                          f"then descended again")
 
     # ------------------------------------------------------------ legs
     def _fly_to_site(self, site_index: int, location: int | None) -> None:
@@ -389,17 +500,23 @@ class Mission:
         sweeps, direction, scans = 0, 1.0, 0
         rescans = 0 if quick else m.max_rescans
         while True:
+            self.fault_handling.start_sweep()
             scans += self._sweep(emap, direction * math.radians(m.sweep_deg), m.sweep_time_s)
             sweeps += 1
             assessment = assess_site(emap, site.xy, self.footprint, self.assess_config)
-            if not assessment.undecidable or sweeps > rescans:
+            # A lidar that cannot be trusted leaves the site undecidable, whatever its points say.
+            unsensed = self.fault_handling.sweep_verdict(
+                self.flight.t, self._sweep_points(), site.xy, sc.world.pad_radius_m, self.world.terrain, site.name)
+            undecidable = bool(assessment.undecidable) or unsensed is not None
+            why = unsensed or assessment.reason
+            if not undecidable or sweeps > rescans:
                 break
-            self._event("rescan", site=site.name, reason=assessment.reason)
+            self._event("rescan", site=site.name, reason=why)
             direction = -direction
-        good = bool(assessment.landable) and not assessment.undecidable
+        good = bool(assessment.landable) and not undecidable
         reason = assessment.reason or "landable"
-        if assessment.undecidable:
-            reason = f"undecidable after {sweeps - 1} re-scan(s): {assessment.reason}"
+        if undecidable:
+            reason = f"undecidable after {sweeps - 1} re-scan(s): {why}"
         kind, cost = ("quicksense", site.quicksense_cost) if quick else ("sense", site.sense_cost * sweeps)
         self.costs.add(kind, site.name, cost)
         record = SiteRecord(site.name, "good" if good else "bad", reason, site.truth)
@@ -409,7 +526,7 @@ class Mission:
             self.assessments[site.name] = (emap, assessment)
         self.message = f"{site.name}: {'good' if good else 'bad'} ({reason})"
         self._event("site_assessed", site=site.name, quick=quick, landable=good, reason=reason,
-                    undecidable=bool(assessment.undecidable), sweeps=sweeps, scans=scans,
+                    undecidable=undecidable, sweeps=sweeps, scans=scans,
                     metrics=dict(assessment.metrics), truth=site.truth,
                     perceived_equals_truth=record.perceived_equals_truth)
         self._event("decision", site=site.name, outcome=record.outcome)
@@ -427,6 +544,7 @@ class Mission:
         f.set_reference(ref)
         sweep = _SweepScans(emap, t0, self.lidar.config.scan_period_s, ref.end_time_s)
         self._sweep_state = sweep
+        self._last_sweep = sweep
         self._video_scans = []
         try:
             self._run_until(Reached(ref.end_time_s), duration_s + SWEEP_TIMEOUT_MARGIN_S, "sweep")
@@ -436,6 +554,10 @@ class Mission:
                 self.recorder.sweep(f.t, self.target, sweep.saved)
         return sweep.scans
 
+    def _sweep_points(self) -> np.ndarray:
+        saved = self._last_sweep.saved
+        return np.concatenate([points for _, points, _ in saved]) if saved else np.zeros((0, 3))
+
     def _fire_scans(self, t_s: float, pose_fn, true_pose_fn=None) -> None:
         """The sweep's scans due at tick `t_s`: `pose_fn` the tick's state estimate, `true_pose_fn`
         the vehicle's true motion from that tick (None: from the world now, the tick itself)."""
@@ -443,6 +565,7 @@ class Mission:
         while sweep.next_s + sweep.period_s <= t_s and sweep.next_s < sweep.end_s:
             scan = self.lidar.scan(self.world.data, sweep.next_s, pose_fn, true_pose_fn)
             sweep.emap.add_scan(scan)
+            self.fault_handling.scan(sweep.next_s, scan.ranges_m)
             self._video_scans.append(scan.points_m[::VIDEO_SCAN_STRIDE])
             del self._video_scans[:-VIDEO_SCANS_SHOWN]
             sweep.saved.append((sweep.next_s, scan.points_m, scan.origin_m))
@@ -484,21 +607,32 @@ class Mission:
         self.costs.add("land", site.name, site.land_cost)
         # land2goal is charged by `_drive_rover`, with what the rover drove.
 
-    def _descend(self, ground_xyz: np.ndarray, where: str) -> None:
+    def _descend(self, ground_xyz: np.ndarray, where: str, funnel: DescentFunnel | None | str = "guard") -> None:
+        """Down onto `ground_xyz`, guarded by the descent funnel (`funnel` None: unguarded)."""
         from sim.physics.flight import LandResult
 
         self._set_phase("land", where)
         self._event("land_start", target=where, touchdown_target_m=list(ground_xyz))
         ground_xyz = np.asarray(ground_xyz, float)
-        funnel = self.descent_funnel
-        for attempt in range(1, MAX_REAPPROACHES + 2):
+        funnel = self.descent_funnel if funnel == "guard" else funnel
+        attempt = 1
+        while True:
             approach_z = float(self.flight.estimate.position_m[2])
-            result = self.flight.descend(ground_xyz, on_control=self._tap, max_time_s=LANDING_TIMEOUT_S,
-                                         funnel=funnel)
+            try:
+                result = self.flight.descend(ground_xyz, on_control=self._tap, max_time_s=LANDING_TIMEOUT_S,
+                                             funnel=funnel)
+            except FaultResponse as fault:
+                if fault.action != "hold":
+                    raise
+                self._hold_out_gust(where, ground_xyz, approach_z)
+                continue
             if result == LandResult.LANDED:
                 break
             if result == LandResult.TIMEOUT:
                 raise MissionEnded("timeout", f"no touchdown detected at {where}")
+            if self.fault_handling.gust.active:  # blown off by a burst already noticed: wait it out, no try lost
+                self._hold_out_gust(where, ground_xyz, approach_z)
+                continue
             here = self.flight.estimate.position_m
             error_m = float(math.hypot(here[0] - ground_xyz[0], here[1] - ground_xyz[1]))
             height_m = float(here[2] - ground_xyz[2])
@@ -515,6 +649,7 @@ class Mission:
             if not self.flight.fly_to(above, on_control=self._tap, tolerance_m=0.2):
                 raise MissionEnded("timeout", f"{where}: could not climb back over the touchdown point")
             self.flight.hover(above, self.scenario.mission.settle_time_s, on_control=self._tap)
+            attempt += 1
         self.touchdown_xyz = self.world.data.xpos[self.world.vehicle_body_id].copy()
         self.touchdown_xyz[2] -= self.world.rest_height_m
         self.touchdown_error_m = float(np.linalg.norm(self.touchdown_xyz[:2] - ground_xyz[:2]))
@@ -657,6 +792,11 @@ class Mission:
         if self.progress is not None and t >= self._next_progress_t:
             self.progress(self.phase, t)
             self._next_progress_t = t + 1.0
+        faults = self.fault_handling
+        faults.take_tick(flight, self._flying)
+        if t >= faults.next_python_s:
+            faults.next_python_s = t + MONITOR_PERIOD_S
+        faults.act(self.phase, self.target)
 
     def _monitor(self, t: float) -> None:
         m, d = self.world.model, self.world.data
@@ -692,7 +832,8 @@ class Mission:
         progress_due = self._next_progress_t if self.progress is not None else math.inf
         sweep = self._sweep_state
         scan_due = math.inf if sweep is None or sweep.next_s >= sweep.end_s else sweep.next_s + sweep.period_s
-        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due)
+        w[W_NEXT_PYTHON_T] = min(frame_due, progress_due, math.inf if self._scan_from_snapshots else scan_due,
+                                 self.fault_handling.next_python_s)
         if sweep is None or not self._scan_from_snapshots:
             w[W_SCAN_END] = -math.inf
         else:
@@ -703,6 +844,7 @@ class Mission:
     def _take_rows(self, rows: np.ndarray) -> None:
         """Ticks the compiled loop did: their energy and telemetry."""
         columns = {name: rows[:, at] for name, at in ROW_COLUMNS.items()}
+        self.fault_handling.take_rows(columns, self._flying)
         if self._airborne:
             # per tick as `_on_control` adds it: dt * sum(T^1.5) / sqrt(2 rho A), summed in tick order
             thrust = np.ascontiguousarray(np.maximum(columns["motor_thrust_n"], 0.0))
@@ -722,6 +864,11 @@ class Mission:
     @property
     def _airborne(self) -> bool:
         return self.phase not in ("idle", "landed", "drive", "done")
+
+    @property
+    def _flying(self) -> bool:
+        """Off the ground under control: what the thrust and wind monitors can read."""
+        return self._airborne and self.flight.armed and self.flight.landing_stage == 0
 
     def _record(self, flight, t: float, thrust: np.ndarray) -> None:
         d = self.world.data
@@ -786,7 +933,7 @@ class Mission:
         perceived = [self.sensed[s.name].outcome == "good" if s.name in self.sensed else s.p_good >= 0.5
                      for s in sc.sites]
         model_cost = None
-        if outcome in ("landed", "returned_to_base"):
+        if outcome in ("landed", "returned_to_base") and not self._course_changed:  # the policy's branch, flown
             model_cost = rollout(self.problem, self.plan.policy, perceived).cost
         return {
             "scenario": sc.name,
@@ -820,6 +967,7 @@ class Mission:
             "land2goal": None if self.land2goal is None else {k: v for k, v in self.land2goal.items() if k != "reason"},
             "route_planning_time_s": self.routes.planning_time_s,
             "plan": self.plan.to_dict(),
+            "faults": self.fault_handling.report(sc.faults),
         }
 
 

@@ -1,0 +1,336 @@
+"""The mission's fault monitors: what an autopilot can notice from its own signals.
+
+They read only what a flight controller has: the state estimate (position, velocity, attitude, the
+accelerometer's specific force), its own rotor thrust commands, the lidar's scans and the prior map.
+Never the injected faults, never the true state. Each returns a `Detection`: the fault it diagnoses,
+when, and the evidence as one line.
+
+- `MotorMonitor`: in steady flight the four rotors of a quad-X carry equal thrust (roll, pitch and yaw
+  balance force it), so a rotor whose command stays well above every other's is giving less thrust per
+  command: its effectiveness is about the others' mean command over its own. With it the monitor
+  bounds the thrust left: four rotors at most that effectiveness times their maximum.
+- `DriftMonitor`: the position estimate (a GNSS-like fix) and the velocity estimate come from
+  separate sensors; the change of position over a window must equal the integral of velocity over it.
+  A residual held above `drift_mps` is a position estimate drifting at that rate (an EKF's innovation
+  test on the position fix).
+- `GustMonitor`: a multirotor's thrust is along its body z, so the accelerometer's body x and y read
+  the aerodynamic drag alone; with the airframe's drag area that is the airspeed, and airspeed plus
+  ground velocity is the wind. A wind estimate that leaves its slow mean by more than the gusts seen so
+  far explain (`gust_sigmas` of its own variation, at least `gust_min_mps`) is a gust burst.
+- `lidar_returns`: over level ground every beam aimed within `nadir_cone_deg` of straight down has
+  ground within reach at the scan height, so nearly all return (the healthy scanner loses 0.5 % plus a
+  few at grazing angles); a scan where fewer than `min_return_fraction` did is a scanner losing beams.
+- `ground_offset`: outside a site's landing area the ground is the prior map's terrain; the lidar's
+  ground points (placed with the estimated pose) must lie on it. A median offset beyond
+  `ground_offset_m` means the ranges, or the altitude estimate, are off; with the estimate consistent
+  (`DriftMonitor` quiet) it is the ranges.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.signal import lfilter
+
+from perception.pose import quat_to_matrix
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    """Thresholds of the monitors (SI units). Chosen so that no scenario of the regression suite
+    without faults trips any of them (docs/faults.md gives the margins measured)."""
+
+    sample_period_s: float = 0.01         # the velocity-loop tick the samples come at
+    motor_window_s: float = 1.0
+    motor_ratio: float = 1.25             # one rotor's mean command over every other's (efficiency < 0.8)
+    motor_hold_s: float = 0.5
+    go_on_thrust_to_weight: float = 1.4   # what is left must carry this much: else a controlled descent
+    drift_window_s: float = 2.0
+    drift_end_s: float = 0.2              # each end of the window is the mean of this much
+    drift_mps: float = 0.15
+    drift_hold_s: float = 0.5
+    gust_fast_s: float = 0.5              # time constants of the wind estimate's fast and slow means
+    gust_slow_s: float = 20.0
+    gust_spread_s: float = 30.0           # ... and of the variation it is judged against
+    gust_min_mps: float = 3.0
+    gust_sigmas: float = 4.0
+    gust_hold_s: float = 0.5
+    gust_warmup_s: float = 5.0            # airborne this long before a burst can be told from the mean
+    gust_passed_fraction: float = 0.5     # passed: back within this share of the threshold ...
+    gust_passed_s: float = 2.0            # ... for this long
+    gust_ground_speed_mps: float = 1.5    # judged only while slower than this (hover, sweep, descent)
+    nadir_cone_deg: float = 45.0
+    min_return_fraction: float = 0.8
+    low_return_scans: int = 3
+    ground_offset_m: float = 0.25
+    ground_ring_m: tuple[float, float] = (0.5, 10.0)  # beyond the landing area by the first, out to the second
+    ground_window_m: float = 2.0          # points further off the terrain are structures, not ground
+
+
+@dataclass
+class Detection:
+    """A fault the mission noticed: `kind` as `sim.faults.kinds` names it (the diagnosis), `t_s` the sim
+    time it was noticed, `evidence` one line, `values` the numbers; `response` what the mission did."""
+
+    kind: str
+    t_s: float
+    evidence: str
+    values: dict = field(default_factory=dict)
+    response: str = ""
+
+
+@dataclass(frozen=True)
+class Airframe:
+    """What the monitors know of the vehicle (its own data sheet)."""
+
+    mass_kg: float
+    gravity_mps2: float
+    rotor_thrust_max_n: float
+    rotors: int
+    drag_area_m2: float
+    air_density_kgpm3: float
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * self.gravity_mps2
+
+
+class _History:
+    """The last `keep` samples of one signal, (n, k) float rows."""
+
+    def __init__(self, width: int, keep: int) -> None:
+        self.rows = np.zeros((0, width))
+        self.keep = keep
+
+    def extend(self, new: np.ndarray) -> tuple[np.ndarray, int]:
+        """All kept rows with `new` appended, and where `new` starts in them."""
+        rows = np.concatenate([self.rows, new])
+        self.rows = rows[-self.keep:]
+        return rows, rows.shape[0] - new.shape[0]
+
+
+def _window_means(values: np.ndarray, valid: np.ndarray, n: int, start: int) -> tuple[np.ndarray, np.ndarray]:
+    """Means of the `n` rows ending at each row from `start` on, and whether all `n` were valid."""
+    c = np.concatenate([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
+    bad = np.concatenate([[0], np.cumsum(~valid)])
+    idx = np.arange(start, values.shape[0]) + 1
+    lo = idx - n
+    ok = lo >= 0
+    lo = np.maximum(lo, 0)
+    means = (c[idx] - c[lo]) / n
+    return means, ok & (bad[idx] - bad[lo] == 0)
+
+
+def _first_held(condition: np.ndarray, run: int, hold: int) -> tuple[int | None, int]:
+    """The index where `condition` has held `hold` samples running (counting `run` from before), and the run now."""
+    for i, c in enumerate(condition.tolist()):
+        run = run + 1 if c else 0
+        if run >= hold:
+            return i, run
+    return None, run
+
+
+class MotorMonitor:
+    def __init__(self, config: MonitorConfig, airframe: Airframe) -> None:
+        self.c, self.a = config, airframe
+        self.n = max(1, round(config.motor_window_s / config.sample_period_s))
+        self.hold = max(1, round(config.motor_hold_s / config.sample_period_s))
+        self.thrust = _History(airframe.rotors, self.n + 1)
+        self.valid = _History(1, self.n + 1)
+        self.run = 0
+        self.detected: Detection | None = None
+        self.largest_ratio = 0.0  # over the flight (docs/faults.md: the margin in healthy runs)
+
+    def add(self, t_s: np.ndarray, thrust_n: np.ndarray, flying: bool) -> Detection | None:
+        rows, start = self.thrust.extend(thrust_n)
+        # A spun-down or idle vehicle has no balance to read.
+        valid = np.full((thrust_n.shape[0], 1), flying, float)
+        valid_rows, _ = self.valid.extend(valid)
+        if self.detected is not None:
+            return None
+        means, ok = _window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
+        k = means.shape[1]
+        ratio = np.zeros((means.shape[0], k))
+        for r in range(k):
+            others = np.delete(means, r, axis=1)
+            ratio[:, r] = means[:, r] / np.maximum(others.max(axis=1), 1e-9)
+        ratio[~ok] = 0.0
+        if ratio.size:
+            self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
+        at, self.run = _first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
+        if at is None:
+            return None
+        motor = int(np.argmax(ratio[at]))
+        m = means[at]
+        efficiency = float(np.delete(m, motor).mean() / m[motor])
+        thrust_left = self.a.rotors * efficiency * self.a.rotor_thrust_max_n
+        tw = thrust_left / self.a.weight_n
+        go_on = tw >= self.c.go_on_thrust_to_weight
+        self.detected = Detection(
+            "motor_degraded", float(t_s[at]),
+            f"rotor{motor} commanded {ratio[at, motor]:.2f} x the others for {self.c.motor_hold_s:g} s: effectiveness "
+            f"about {efficiency:.2f}, thrust-to-weight left {tw:.2f} (needs {self.c.go_on_thrust_to_weight:g} to go on)",
+            {"motor": motor, "efficiency": efficiency, "thrust_to_weight": tw, "go_on": go_on})
+        return self.detected
+
+
+class DriftMonitor:
+    def __init__(self, config: MonitorConfig) -> None:
+        self.c = config
+        self.n = max(2, round(config.drift_window_s / config.sample_period_s))
+        self.m = max(1, round(config.drift_end_s / config.sample_period_s))
+        self.hold = max(1, round(config.drift_hold_s / config.sample_period_s))
+        self.samples = _History(7, self.n + self.m + 1)  # t, position, velocity
+        self.run = 0
+        self.detected: Detection | None = None
+        self.largest_mps = 0.0
+
+    def add(self, t_s: np.ndarray, position_m: np.ndarray, velocity_mps: np.ndarray) -> Detection | None:
+        rows, start = self.samples.extend(np.column_stack([t_s, position_m, velocity_mps]))
+        if self.detected is not None:
+            return None
+        t, p, v = rows[:, 0], rows[:, 1:4], rows[:, 4:7]
+        # the velocity's integral (trapezoids), so the window's displacement is one difference
+        dt = np.diff(t)[:, None]
+        integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * dt * (v[1:] + v[:-1]), axis=0)])
+        residual = p - integral  # constant while the position estimate and the velocity agree (up to noise)
+        ends, ok = _window_means(residual, np.ones(len(t), bool), self.m, 0)
+        first = max(start, self.n + self.m - 1)
+        if first >= len(t):
+            return None
+        i = np.arange(first, len(t))
+        span = t[i] - t[i - self.n]
+        rate = (ends[i] - ends[i - self.n]) / span[:, None]
+        speed = np.linalg.norm(rate, axis=1)
+        if speed.size:
+            self.largest_mps = max(self.largest_mps, float(speed.max()))
+        at, self.run = _first_held(speed > self.c.drift_mps, self.run, self.hold)
+        if at is None:
+            return None
+        r = rate[at]
+        self.detected = Detection(
+            "estimate_drift", float(t[i[at]]),
+            f"position estimate moves {float(speed[at]):.2f} m/s apart from the velocity's integral "
+            f"([{r[0]:.2f}, {r[1]:.2f}, {r[2]:.2f}] m/s over {self.c.drift_window_s:g} s): the position fix drifts",
+            {"drift_mps": [float(x) for x in r]})
+        return self.detected
+
+
+class GustMonitor:
+    def __init__(self, config: MonitorConfig, airframe: Airframe) -> None:
+        self.c, self.a = config, airframe
+        dt = config.sample_period_s
+        self.fast_a, self.slow_a, self.spread_a = (1.0 - math.exp(-dt / tau) for tau in
+                                                   (config.gust_fast_s, config.gust_slow_s, config.gust_spread_s))
+        self.fast = self.slow = None  # filter states (2,)
+        self.spread = None           # mean square deviation
+        self.airborne_s = 0.0
+        self.hold = max(1, round(config.gust_hold_s / dt))
+        self.passed_hold = max(1, round(config.gust_passed_s / dt))
+        self.run = 0
+        self.burst: Detection | None = None   # the burst in progress
+        self.baseline: np.ndarray | None = None  # the slow mean when it began
+        self.quiet_run = 0
+        self.detections: list[Detection] = []
+        self.largest_ratio = 0.0  # deviation over threshold, healthy flight (docs/faults.md)
+        self.last_deviation_mps = 0.0
+
+    def wind_estimate(self, velocity_mps: np.ndarray, quat: np.ndarray, force_mps2: np.ndarray) -> np.ndarray:
+        """(n, 2) horizontal wind from the accelerometer's body x/y (drag alone) and the ground velocity."""
+        scale = 0.5 * self.a.air_density_kgpm3 * self.a.drag_area_m2
+        out = np.empty((len(quat), 2))
+        for k in range(len(quat)):
+            drag = quat_to_matrix(quat[k]) @ np.array([force_mps2[k, 0], force_mps2[k, 1], 0.0]) * self.a.mass_kg
+            size = math.hypot(drag[0], drag[1])
+            air = drag[:2] / math.sqrt(scale * size) if size > 0 else np.zeros(2)
+            out[k] = velocity_mps[k, :2] + air
+        return out
+
+    @property
+    def active(self) -> bool:
+        return self.burst is not None
+
+    def add(self, t_s: np.ndarray, velocity_mps: np.ndarray, quat: np.ndarray, force_mps2: np.ndarray,
+            flying: bool) -> Detection | None:
+        """New samples; a burst that starts among them (None otherwise). Only samples of slow flight count
+        (hover, sweeps, descents: where the mission's response depends on the wind; and a simulation
+        without a wind model has no drag, so there the estimate is the vehicle's own speed): the filters
+        wait through the others."""
+        slow = np.hypot(velocity_mps[:, 0], velocity_mps[:, 1]) < self.c.gust_ground_speed_mps
+        if not flying or not slow.any():
+            self.run = 0
+            return None
+        t_s, velocity_mps, quat, force_mps2 = t_s[slow], velocity_mps[slow], quat[slow], force_mps2[slow]
+        wind = self.wind_estimate(velocity_mps, quat, force_mps2)
+        if self.fast is None:
+            self.fast = self.slow = wind[0].copy()
+            self.spread = 0.0
+        fast = self._ema(wind, self.fast_a, self.fast)
+        slow = self._ema(fast, self.slow_a, self.slow)
+        deviation = np.linalg.norm(fast - slow, axis=1)
+        spread = lfilter([self.spread_a], [1.0, self.spread_a - 1.0], deviation ** 2,
+                         zi=[(1.0 - self.spread_a) * self.spread])[0]
+        self.fast, self.slow, self.spread = fast[-1].copy(), slow[-1].copy(), float(spread[-1])
+        # judged against the variation before each sample (a burst must not raise its own bar first)
+        before = np.concatenate([[spread[0]], spread[:-1]])
+        threshold = np.maximum(self.c.gust_min_mps, self.c.gust_sigmas * np.sqrt(before))
+        started = self.airborne_s
+        self.airborne_s += len(t_s) * self.c.sample_period_s
+        warm = started + np.arange(1, len(t_s) + 1) * self.c.sample_period_s >= self.c.gust_warmup_s
+        if self.burst is not None:
+            # over when the fast mean is back near the mean the burst left, for a while
+            back = np.linalg.norm(fast - self.baseline, axis=1) < self.c.gust_passed_fraction * self.burst.values[
+                "threshold_mps"]
+            at, self.quiet_run = _first_held(back, self.quiet_run, self.passed_hold)
+            self.last_deviation_mps = float(np.linalg.norm(fast[-1] - self.baseline))
+            if at is not None:
+                self.burst.values["passed_s"] = float(t_s[at])
+                self.burst = None
+            return None
+        ratio = np.where(warm, deviation / threshold, 0.0)
+        self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
+        at, self.run = _first_held(ratio > 1.0, self.run, self.hold)
+        if at is None:
+            return None
+        d = fast[at] - slow[at]
+        self.baseline = slow[at].copy()
+        self.quiet_run = 0
+        self.burst = Detection(
+            "gust_burst", float(t_s[at]),
+            f"wind estimate {float(deviation[at]):.1f} m/s off its mean ([{d[0]:.1f}, {d[1]:.1f}] m/s, threshold "
+            f"{float(threshold[at]):.1f} m/s) for {self.c.gust_hold_s:g} s",
+            {"gust_mps": [float(d[0]), float(d[1])], "threshold_mps": float(threshold[at])})
+        self.detections.append(self.burst)
+        return self.burst
+
+    @staticmethod
+    def _ema(x: np.ndarray, a: float, state: np.ndarray) -> np.ndarray:
+        out = np.empty_like(x)
+        for j in range(x.shape[1]):
+            out[:, j] = lfilter([a], [1.0, a - 1.0], x[:, j], zi=[(1.0 - a) * state[j]])[0]
+        return out
+
+
+def lidar_returns(ranges_m: np.ndarray, beam_angles_rad: np.ndarray, config: MonitorConfig) -> float:
+    """Share of the beams aimed within the nadir cone (angle from the fan's centre, which points straight
+    down while the vehicle hovers level) that returned."""
+    cone = np.abs(beam_angles_rad) <= math.radians(config.nadir_cone_deg)
+    return float(np.count_nonzero(~np.isnan(ranges_m[cone]))) / max(1, int(np.count_nonzero(cone)))
+
+
+def ground_offset(points_m: np.ndarray, site_xy, pad_radius_m: float, terrain, config: MonitorConfig) -> tuple[float, int]:
+    """Median height of the lidar's ground points above the prior map's terrain, in the ring around a site's
+    landing area (its contents are inside it), and how many points it is of (NaN, 0 when none)."""
+    if points_m.shape[0] == 0:
+        return math.nan, 0
+    r = np.hypot(points_m[:, 0] - site_xy[0], points_m[:, 1] - site_xy[1])
+    near, far = config.ground_ring_m
+    ring = points_m[(r >= pad_radius_m + near) & (r <= far)]
+    if ring.shape[0] == 0:
+        return math.nan, 0
+    offset = ring[:, 2] - terrain.heights_at(ring[:, :2])
+    offset = offset[np.abs(offset) <= config.ground_window_m]
+    if offset.shape[0] == 0:
+        return math.nan, 0
+    return float(np.median(offset)), int(offset.shape[0])
