@@ -20,7 +20,7 @@ DEFAULT_SUITE = Path(__file__).resolve().parents[2] / "scenarios" / "regression"
 DRIVE_REL_TOL = 0.10
 # What each scenario's result line (`landsite regress --json`) holds besides scenario, seed, pass, failures.
 RESULT_KEYS = ("outcome", "landed_site", "visited", "touchdown_error_m", "expected_cost", "model_cost",
-               "actual_cost", "min_clearance_m", "sim_time_s", "wall_time_s")
+               "actual_cost", "min_clearance_m", "sim_time_s", "wall_time_s", "faults")
 
 
 def scenario_files(paths: list[str]) -> list[Path]:
@@ -84,6 +84,13 @@ def check(scenario, summary: dict) -> list[str]:
         if detour < e.min_detour_m:
             failures.append(f"planned legs {detour:.1f} m longer than straight ones, expected at least "
                             f"{e.min_detour_m} m")
+    if e.max_detection_delay_s is not None:
+        for f in summary.get("faults", []):
+            if f["detected_s"] is None:
+                failures.append(f"{f['kind']} fault from {f['start_s']:g} s not detected")
+            elif f["detected_s"] - f["start_s"] > e.max_detection_delay_s:
+                failures.append(f"{f['kind']} fault from {f['start_s']:g} s detected {f['detected_s'] - f['start_s']:.1f} s "
+                                f"later, expected within {e.max_detection_delay_s:g} s")
     if e.perceived_equals_truth:
         wrong = [name for name, ok in summary["perceived_equals_truth"].items() if not ok]
         if wrong:
@@ -130,7 +137,7 @@ def _error_summary(sc, error: str) -> dict:
     """The table's columns for a scenario whose run raised."""
     return {"outcome": "error", "reason": error, "landed_site": None, "visited": [], "touchdown_error_m": None,
             "expected_cost": float("nan"), "model_cost": None, "actual_cost": float("nan"),
-            "min_clearance_m": None, "sim_time_s": 0.0, "wall_time_s": 0.0, "perceived_equals_truth": {}}
+            "min_clearance_m": None, "sim_time_s": 0.0, "wall_time_s": 0.0, "perceived_equals_truth": {}, "faults": []}
 
 
 def result_line(sc, summary: dict, failures: list[str]) -> dict:

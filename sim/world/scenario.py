@@ -191,6 +191,8 @@ class ExpectConfig:
     perceived_equals_truth: bool = True
     min_clearance_m: float = 0.3
     min_detour_m: float | None = None
+    # every injected fault detected within this of its start_s (summary.json `faults`); None: not checked
+    max_detection_delay_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -342,6 +344,8 @@ def parse_scenario(raw: dict[str, Any], source: str = "<scenario>",
     _check_wind(source, wind, mission, controller)
     _check_slopes(source, sites, assess)
     if expect is not None:
+        if expect.max_detection_delay_s is not None and not faults:
+            raise ScenarioError(f"{source}: expect.max_detection_delay_s: the scenario has no [[faults]] to detect")
         names = {s.name for s in sites}
         if expect.landed_site is not None and expect.landed_site not in names:
             raise ScenarioError(f"{source}: expect.landed_site: no site named {expect.landed_site!r}")
@@ -709,6 +713,7 @@ def _expect(t: "_Reader") -> ExpectConfig:
         perceived_equals_truth=t.boolean("perceived_equals_truth", default=d.perceived_equals_truth),
         min_clearance_m=t.number("min_clearance_m", default=d.min_clearance_m, lo=0.0),
         min_detour_m=t.number("min_detour_m", default=None, lo=0.0),
+        max_detection_delay_s=t.number("max_detection_delay_s", default=None, lo=0.0, hi=7200.0),
     )
     t.finish()
     if cfg.landed_site is not None and cfg.outcome not in ("landed",) + ROVER_OUTCOMES:
