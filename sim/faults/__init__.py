@@ -1,4 +1,3 @@
-"""Injected faults (`[[faults]]`, docs/faults.md): the kinds (`kinds`), how each is put into the
-simulation (`inject`), and the mission's monitors that notice them from the signals an autopilot has
-(`detect`). The mission never reads the injected faults; only the summary's report matches them with
-what the monitors found (`report`)."""
+"""Injected faults (`[[faults]]`, docs/faults.md): kinds.py (each kind and its keys), inject.py (into the lidar and the
+compiled loop), detect.py (monitors on the signals an autopilot has; they never see the injected faults).
+May import perception and sim.physics only."""

@@ -18,6 +18,7 @@ ROOT = Path(__file__).resolve().parents[3]
 # Earliest stage first: each stage may import the stages before it, never one after.
 STAGES = (
     ("physics",),           # the vehicles in MuJoCo and the compiled closed loop
+    ("faults",),            # injected faults: their kinds, their injection, the monitors that notice them
     ("world",),             # scenario -> exact world geometry, site contents -> MjModel
     ("record", "sites"),    # run folders and what reads them; site proposal on the survey
     ("mission",),           # routes on the prior map, the executive, the rover's drives

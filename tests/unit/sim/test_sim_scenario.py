@@ -226,7 +226,10 @@ def test_every_scenario_key_is_documented():
     for cls in (s.WorldConfig, s.PlannerConfig, s.SiteConfig, s.StructureConfig, s.WindConfig, s.MissionConfig,
                 s.ExpectConfig):
         keys |= {f.name for f in dataclasses.fields(cls)}
+    from sim.faults.kinds import KINDS, PARAMETERS
+
+    keys |= {"kind", "start_s", "end_s", *KINDS, *(p.name for ps in PARAMETERS.values() for p in ps)}
     sections = ["[world]", "[base]", "[planner]", "[[sites]]", "[[structures]]", "[wind]", "[mission]", "[controller]", "[lidar]",
-                "[assess]", "[estimator]", "[expect]"]
+                "[assess]", "[estimator]", "[[faults]]", "[expect]"]
     missing = [k for k in sorted(keys) if f"`{k}`" not in doc] + [t for t in sections if f"### `{t}`" not in doc]
     assert not missing, missing
