@@ -56,7 +56,7 @@ class MonitorConfig:
     gust_min_mps: float = 3.0
     gust_sigmas: float = 4.0
     gust_hold_s: float = 0.5
-    gust_warmup_s: float = 5.0            # airborne this long before a burst can be told from the mean
+    gust_warmup_s: float = 8.0            # in slow flight this long before a burst can be told from the mean
     gust_passed_fraction: float = 0.5     # passed: back within this share of the threshold ...
     gust_passed_s: float = 2.0            # ... for this long
     gust_ground_speed_mps: float = 1.5    # judged only while slower than this (hover, sweep, descent)
@@ -142,10 +142,11 @@ class MotorMonitor:
         self.detected: Detection | None = None
         self.largest_ratio = 0.0  # over the flight (docs/faults.md: the margin in healthy runs)
 
-    def add(self, t_s: np.ndarray, thrust_n: np.ndarray, flying: bool) -> Detection | None:
+    def add(self, t_s: np.ndarray, thrust_n: np.ndarray, flying) -> Detection | None:
+        """New samples; `flying` (per sample, or one for all): off the ground under control. A spun-down,
+        idle or touching-down vehicle has no balance to read."""
         rows, start = self.thrust.extend(thrust_n)
-        # A spun-down or idle vehicle has no balance to read.
-        valid = np.full((thrust_n.shape[0], 1), flying, float)
+        valid = np.broadcast_to(np.asarray(flying, float), (thrust_n.shape[0],))[:, None]
         valid_rows, _ = self.valid.extend(valid)
         if self.detected is not None:
             return None
@@ -224,8 +225,8 @@ class GustMonitor:
         self.fast_a, self.slow_a, self.spread_a = (1.0 - math.exp(-dt / tau) for tau in
                                                    (config.gust_fast_s, config.gust_slow_s, config.gust_spread_s))
         self.fast = self.slow = None  # filter states (2,)
-        self.spread = None           # mean square deviation
-        self.airborne_s = 0.0
+        self.spread = None           # mean square deviation (an average from 0: divided by its weight when read)
+        self.samples = 0
         self.hold = max(1, round(config.gust_hold_s / dt))
         self.passed_hold = max(1, round(config.gust_passed_s / dt))
         self.run = 0
@@ -252,32 +253,37 @@ class GustMonitor:
         return self.burst is not None
 
     def add(self, t_s: np.ndarray, velocity_mps: np.ndarray, quat: np.ndarray, force_mps2: np.ndarray,
-            flying: bool) -> Detection | None:
+            flying) -> Detection | None:
         """New samples; a burst that starts among them (None otherwise). Only samples of slow flight count
         (hover, sweeps, descents: where the mission's response depends on the wind; and a simulation
         without a wind model has no drag, so there the estimate is the vehicle's own speed): the filters
         wait through the others."""
         slow = np.hypot(velocity_mps[:, 0], velocity_mps[:, 1]) < self.c.gust_ground_speed_mps
-        if not flying or not slow.any():
+        slow &= np.broadcast_to(np.asarray(flying, bool), slow.shape)
+        if not slow.any():
             self.run = 0
             return None
         t_s, velocity_mps, quat, force_mps2 = t_s[slow], velocity_mps[slow], quat[slow], force_mps2[slow]
         wind = self.wind_estimate(velocity_mps, quat, force_mps2)
         if self.fast is None:
             self.fast = self.slow = wind[0].copy()
-            self.spread = 0.0
+            self.spread = self.spread_before = 0.0
         fast = self._ema(wind, self.fast_a, self.fast)
         slow = self._ema(fast, self.slow_a, self.slow)
         deviation = np.linalg.norm(fast - slow, axis=1)
         spread = lfilter([self.spread_a], [1.0, self.spread_a - 1.0], deviation ** 2,
                          zi=[(1.0 - self.spread_a) * self.spread])[0]
         self.fast, self.slow, self.spread = fast[-1].copy(), slow[-1].copy(), float(spread[-1])
-        # judged against the variation before each sample (a burst must not raise its own bar first)
-        before = np.concatenate([[spread[0]], spread[:-1]])
+        # An average started from zero reads low until it has filled: divided by its weight so far (as Adam's
+        # moments are), it is the mean square of the deviations seen. Each sample is judged against the
+        # variation before it (a burst must not raise its own bar first).
+        n = self.samples + np.arange(len(t_s))  # samples before each
+        weight = 1.0 - (1.0 - self.spread_a) ** np.maximum(n, 1)
+        before = np.concatenate([[self.spread_before], spread[:-1]]) / weight
+        self.spread_before = float(spread[-1])
+        self.samples += len(t_s)
         threshold = np.maximum(self.c.gust_min_mps, self.c.gust_sigmas * np.sqrt(before))
-        started = self.airborne_s
-        self.airborne_s += len(t_s) * self.c.sample_period_s
-        warm = started + np.arange(1, len(t_s) + 1) * self.c.sample_period_s >= self.c.gust_warmup_s
+        warm = (n + 1) * self.c.sample_period_s >= self.c.gust_warmup_s
         if self.burst is not None:
             # over when the fast mean is back near the mean the burst left, for a while
             back = np.linalg.norm(fast - self.baseline, axis=1) < self.c.gust_passed_fraction * self.burst.values[

@@ -147,7 +147,7 @@ class Mission:
             MonitorAirframe(mass_kg=af.mass_kg, gravity_mps2=af.gravity_mps2, rotor_thrust_max_n=af.rotor_thrust_max_n,
                             rotors=af.allocation.shape[1], drag_area_m2=WindConfig().drag_area_m2,
                             air_density_kgpm3=AIR_DENSITY_KGPM3),
-            lidar_cfg.beam_angles_rad(), event=self._event)
+            lidar_cfg.beam_angles_rad(), world.terrain, world.rest_height_m, event=self._event)
         if self.lidar.body_id != world.vehicle_body_id:
             raise ValueError("the lidar is not on the vehicle's body (the compiled loop snapshots that body for scans)")
         self.footprint = world.footprint()
@@ -326,7 +326,8 @@ class Mission:
         while True:
             d = fault.detection
             self._charge_open_leg()
-            self._event("fault_response", fault=d.kind, action=fault.action, phase=self.phase, target_site=self.target)
+            self._event("fault_response", fault=d.kind, action=fault.action, phase=self.phase, target_site=self.target,
+                        position_m=self.flight.estimate.position_m.tolist())
             try:
                 if fault.action == "return":
                     d.response = f"returned to base from {self._where_now()}"

@@ -34,6 +34,9 @@ from sim.physics.stepping import ROW_COLUMNS
 MONITOR_PERIOD_S = 0.25
 # Detected this long after a fault ended it still counts as that fault (the monitors' windows lag).
 REPORT_SLACK_S = 5.0
+# The thrust and wind monitors read only samples estimated at least this high above the prior map's terrain
+# (plus the rest height): nearer, a touchdown's contact forces reach the accelerometer and the rotors.
+MIN_HEIGHT_M = 0.5
 # Phases in which the vehicle is already coming down where it means to.
 LANDING_PHASES = ("land", "landed", "drive", "done")
 
@@ -50,9 +53,10 @@ class FaultResponse(Exception):
 class FaultHandling:
     """The monitors of one mission and what it made of them."""
 
-    def __init__(self, airframe: Airframe, beam_angles_rad: np.ndarray, config: MonitorConfig = MonitorConfig(),
-                 event=None) -> None:
+    def __init__(self, airframe: Airframe, beam_angles_rad: np.ndarray, terrain, rest_height_m: float,
+                 config: MonitorConfig = MonitorConfig(), event=None) -> None:
         self.config = config
+        self.terrain, self.rest_height_m = terrain, rest_height_m
         self.motor = MotorMonitor(config, airframe)
         self.drift = DriftMonitor(config)
         self.gust = GustMonitor(config, airframe)
@@ -79,6 +83,9 @@ class FaultHandling:
 
     def _take(self, t_s, position_m, velocity_mps, quat, force_mps2, thrust_n, flying: bool) -> None:
         t_s = np.asarray(t_s, float)
+        if flying:
+            p = np.asarray(position_m, float)
+            flying = p[:, 2] - self.terrain.heights_at(p[:, :2]) - self.rest_height_m >= MIN_HEIGHT_M
         for found in (self.motor.add(t_s, np.asarray(thrust_n, float), flying),
                       self.drift.add(t_s, np.asarray(position_m, float), np.asarray(velocity_mps, float)),
                       self.gust.add(t_s, np.asarray(velocity_mps, float), np.asarray(quat, float),

@@ -26,9 +26,10 @@ REPORT_FILE = "report.html"
 CSP = ("default-src 'none'; img-src data:; media-src 'self'; style-src 'unsafe-inline'; "
        "script-src 'none'; connect-src 'none'; frame-src 'none'; form-action 'none'; base-uri 'none'")
 OUTCOME_COLORS = {"landed": "#1b7f3b", "returned_to_base": "#b26b00", "crashed": "#b3261e",
-                  "timeout": "#b3261e", "aborted": "#5f6368"}
+                  "timeout": "#b3261e", "aborted": "#5f6368", "emergency_landed": "#b3261e",
+                  "landing_aborted": "#b3261e"}
 TIMELINE_KINDS = ("mission_start", "phase", "sense_start", "rescan", "site_assessed", "decision", "land_start",
-                  "touchdown", "safety_stop", "mission_end", "recorder_closed")
+                  "touchdown", "safety_stop", "fault_detected", "fault_response", "mission_end", "recorder_closed")
 STYLE = """
 body{font:14px/1.4 system-ui,sans-serif;margin:0;background:#f4f5f7;color:#202124}
 main{max-width:1100px;margin:auto;padding:16px}

@@ -12,7 +12,7 @@ from sim.record.recorder import EVENTS_FILE, SUMMARY_FILE, TELEMETRY_FILE
 from sim.record.runfolder import RunFolderError, load_telemetry, read_events, read_summary
 
 TIMELINE_KINDS = ("mission_start", "phase", "sense_start", "site_assessed", "decision", "touchdown",
-                  "mission_end", "recorder_closed")
+                  "fault_detected", "fault_response", "mission_end", "recorder_closed")
 MAX_TIMELINE_LINES = 60
 
 
@@ -108,6 +108,10 @@ def format_report(out_dir: Path, all_events: bool = False) -> tuple[str, bool]:
         for leg in summary.get("legs") or []:
             lines.append(f"  leg        {leg['from']} -> {leg['to']}: planned {leg['planned_length_m']:.1f} m "
                          f"(straight {leg['straight_length_m']:.1f} m), flown {leg['flown_length_m']:.1f} m")
+        for f in summary.get("faults") or []:  # injected faults (docs/faults.md)
+            when = "never detected" if f.get("detected_s") is None else \
+                f"detected {f['detected_s'] - f['start_s']:.1f} s after"
+            lines.append(f"  fault      {f['kind']} from {f['start_s']:.1f} s, {when}: {f.get('response', '')}")
         if summary.get("min_clearance_m") is not None:
             lines.append(f"  clearance  closest approach to a structure {summary['min_clearance_m']:.2f} m")
         plan = summary.get("plan") or {}

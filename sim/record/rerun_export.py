@@ -212,7 +212,7 @@ def export_rerun(run_dir: str | Path, out_path: str | Path | None = None) -> dic
     for event in events:
         kind, t_s = event.get("kind", "?"), event.get("t_s", 0.0)
         details = {k: v for k, v in event.items() if k not in ("t_s", "kind", "plan", "problem", "metrics")}
-        level = "WARN" if kind in ("safety_stop", "recorder_closed", "rescan") else "INFO"
+        level = "WARN" if kind in ("safety_stop", "recorder_closed", "rescan", "fault_detected", "fault_response") else "INFO"
         log("events", rr.TextLog(f"{kind}: " + json.dumps(details)[:300], level=level), t_s)
         if kind == "site_assessed" and not event.get("quick"):
             name = event.get("site")
