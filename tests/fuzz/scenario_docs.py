@@ -72,8 +72,30 @@ def generated_docs(draw) -> dict:
     if draw(st.booleans()):
         doc["controller"] = {"position": {"xy_p": draw(st.floats(0.1, 3))}}
     if draw(st.booleans()):
+        doc["faults"] = [draw(fault_tables()) for _ in range(draw(st.integers(1, 3)))]
+    if draw(st.booleans()):
         doc["expect"] = {"outcome": "landed", "landed_site": "s0"}
     return doc
+
+
+@st.composite
+def fault_tables(draw) -> dict:
+    """One `[[faults]]` table of any kind with its keys in range (some with an end before the start)."""
+    kind = draw(st.sampled_from(["lidar_dropout", "lidar_bias", "motor_degraded", "estimate_drift", "gust_burst"]))
+    table: dict = {"kind": kind, "start_s": draw(st.floats(0, 100))}
+    if draw(st.booleans()):
+        table["end_s"] = draw(st.floats(0, 200))
+    if kind == "lidar_dropout" and draw(st.booleans()):
+        table["fraction"] = draw(st.floats(0, 1))
+    elif kind == "lidar_bias":
+        table["bias_m"] = draw(st.floats(-2, 2))
+    elif kind == "motor_degraded":
+        table.update(motor=draw(st.integers(0, 3)), efficiency=draw(st.floats(0, 1)))
+    elif kind == "estimate_drift":
+        table["drift_mps"] = [draw(st.floats(-1, 1)) for _ in range(3)]
+    elif kind == "gust_burst":
+        table["speed_mps"] = [draw(st.floats(-10, 10)) for _ in range(2)]
+    return table
 
 
 def base_docs() -> st.SearchStrategy:
