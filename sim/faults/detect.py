@@ -54,7 +54,7 @@ class MonitorConfig:
     gust_slow_s: float = 20.0
     gust_spread_s: float = 30.0           # ... and of the variation it is judged against
     gust_min_mps: float = 3.0
-    gust_sigmas: float = 4.0
+    gust_sigmas: float = 3.5              # x the rms deviation: 4.9 sigma of a Gaussian gust per axis
     gust_hold_s: float = 0.5
     gust_warmup_s: float = 8.0            # in slow flight this long before a burst can be told from the mean
     gust_passed_fraction: float = 0.5     # passed: back within this share of the threshold ...
@@ -266,18 +266,19 @@ class GustMonitor:
         t_s, velocity_mps, quat, force_mps2 = t_s[slow], velocity_mps[slow], quat[slow], force_mps2[slow]
         wind = self.wind_estimate(velocity_mps, quat, force_mps2)
         if self.fast is None:
-            self.fast = self.slow = wind[0].copy()
-            self.spread = self.spread_before = 0.0
+            self.fast = wind[0].copy()
+            self.slow, self.spread, self.spread_before = np.zeros(2), 0.0, 0.0
+        n = self.samples + np.arange(len(t_s))  # samples before each
         fast = self._ema(wind, self.fast_a, self.fast)
-        slow = self._ema(fast, self.slow_a, self.slow)
+        # The slow mean and the spread are averages started from zero: divided by their weight so far (as
+        # Adam's moments are) they are the mean of what was seen, not of zeros and the first samples.
+        raw_slow = self._ema(fast, self.slow_a, self.slow)
+        slow = raw_slow / (1.0 - (1.0 - self.slow_a) ** (n + 1))[:, None]
         deviation = np.linalg.norm(fast - slow, axis=1)
         spread = lfilter([self.spread_a], [1.0, self.spread_a - 1.0], deviation ** 2,
                          zi=[(1.0 - self.spread_a) * self.spread])[0]
-        self.fast, self.slow, self.spread = fast[-1].copy(), slow[-1].copy(), float(spread[-1])
-        # An average started from zero reads low until it has filled: divided by its weight so far (as Adam's
-        # moments are), it is the mean square of the deviations seen. Each sample is judged against the
-        # variation before it (a burst must not raise its own bar first).
-        n = self.samples + np.arange(len(t_s))  # samples before each
+        self.fast, self.slow, self.spread = fast[-1].copy(), raw_slow[-1].copy(), float(spread[-1])
+        # Each sample is judged against the variation before it (a burst must not raise its own bar first).
         weight = 1.0 - (1.0 - self.spread_a) ** np.maximum(n, 1)
         before = np.concatenate([[self.spread_before], spread[:-1]]) / weight
         self.spread_before = float(spread[-1])

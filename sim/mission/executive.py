@@ -404,7 +404,7 @@ class Mission:
         f.hover(above, self.scenario.mission.settle_time_s, on_control=self._tap)
         if d is not None:
             passed = "the burst passed" if not gust.active else f"no end to the burst in {GUST_HOLD_MAX_S:g} s"
-            d.response = (f"stopped the descent at {where} {height:.1f} m up, held {held:.1f} s until {passed}, "
+            d.response = (f"held the descent at {where} {height:.1f} m up for {held:.1f} s until {passed}, "
                           f"then descended again")
 
     # ------------------------------------------------------------ legs
@@ -617,22 +617,28 @@ class Mission:
         ground_xyz = np.asarray(ground_xyz, float)
         funnel = self.descent_funnel if funnel == "guard" else funnel
         attempt = 1
+        gust = self.fault_handling.gust
+        held = None  # the burst last waited out: each is waited out once (at most GUST_HOLD_MAX_S)
         while True:
             approach_z = float(self.flight.estimate.position_m[2])
+            if gust.active and gust.burst is not held:  # not into a burst already noticed: wait it out first
+                held = gust.burst
+                self._hold_out_gust(where, ground_xyz, approach_z)
+                continue
             try:
                 result = self.flight.descend(ground_xyz, on_control=self._tap, max_time_s=LANDING_TIMEOUT_S,
                                              funnel=funnel)
             except FaultResponse as fault:
                 if fault.action != "hold":
                     raise
+                held = gust.burst
                 self._hold_out_gust(where, ground_xyz, approach_z)
                 continue
             if result == LandResult.LANDED:
                 break
             if result == LandResult.TIMEOUT:
                 raise MissionEnded("timeout", f"no touchdown detected at {where}")
-            if self.fault_handling.gust.active:  # blown off by a burst already noticed: wait it out, no try lost
-                self._hold_out_gust(where, ground_xyz, approach_z)
+            if gust.active and gust.burst is not held:  # blown off by a burst noticed: wait it out, no try lost
                 continue
             here = self.flight.estimate.position_m
             error_m = float(math.hypot(here[0] - ground_xyz[0], here[1] - ground_xyz[1]))
@@ -797,7 +803,7 @@ class Mission:
         faults.take_tick(flight, self._flying)
         if t >= faults.next_python_s:
             faults.next_python_s = t + MONITOR_PERIOD_S
-        faults.act(self.phase, self.target)
+        faults.act(self.phase, self.target, flight.descending)
 
     def _monitor(self, t: float) -> None:
         m, d = self.world.model, self.world.data

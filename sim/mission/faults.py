@@ -100,17 +100,17 @@ class FaultHandling:
         self._event("fault_detected", fault=detection.kind, detected_s=detection.t_s, evidence=detection.evidence,
                     **{k: v for k, v in detection.values.items() if k != "go_on"})
 
-    def act(self, phase: str, where: str | None) -> None:
+    def act(self, phase: str, where: str | None, descending: bool) -> None:
         """At a Python tick: decide on what was noticed since the last one; raises `FaultResponse` when the
-        manoeuvre in flight must stop."""
+        manoeuvre in flight must stop (`descending`: a descent is under way)."""
         pending, self._pending = self._pending, []
         for i, d in enumerate(pending):
-            action = self._action(d, phase, where)
+            action = self._action(d, phase, where, descending)
             if action is not None:
                 self._pending = pending[i + 1:] + self._pending
                 raise FaultResponse(d, action)
 
-    def _action(self, d: Detection, phase: str, where: str | None) -> str | None:
+    def _action(self, d: Detection, phase: str, where: str | None, descending: bool) -> str | None:
         """The action for `d` in `phase`, or None with `d.response` said (nothing to stop)."""
         at = f" at {where}" if where else ""
         if d.kind == "motor_degraded":
@@ -129,8 +129,9 @@ class FaultHandling:
                 return None
             return "descend"
         if d.kind == "gust_burst":
-            if phase == "land":
+            if descending:
                 return "hold"
+            # (a descent about to begin waits for the burst to pass first: it says so then)
             d.response = f"flew on ({phase}{at}): the cascade held the track"
             return None
         d.response = "none"

@@ -261,6 +261,11 @@ class Flight:
         return self._control_period_s
 
     @property
+    def descending(self) -> bool:
+        """In a `land()` / `descend()` (from its start until it returns)."""
+        return self._landing
+
+    @property
     def _landing(self) -> bool:
         return bool(self._loop.ints[L_LANDING])
 
