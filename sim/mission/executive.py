@@ -341,6 +341,9 @@ class Mission:
             except FaultResponse as worse:
                 d.response += f", until {worse.detection.kind} at {worse.detection.t_s:.1f} s"
                 fault = worse
+            except MissionEnded as end:  # the response did not save it: the entry says so, never silently
+                d.response += f"; then {end.outcome}: {end.reason}"
+                raise
 
     def _where_now(self) -> str:
         p = self.flight.estimate.position_m
@@ -974,7 +977,7 @@ class Mission:
             "land2goal": None if self.land2goal is None else {k: v for k, v in self.land2goal.items() if k != "reason"},
             "route_planning_time_s": self.routes.planning_time_s,
             "plan": self.plan.to_dict(),
-            "faults": self.fault_handling.report(sc.faults),
+            "faults": self.fault_handling.report(sc.faults, outcome, reason, float(self.flight.t)),
         }
 
 

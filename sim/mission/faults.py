@@ -206,9 +206,10 @@ class FaultHandling:
                 "ground_offset": self.largest_ground_offset_m / c.ground_offset_m}
 
     # ------------------------------------------------------------ the report
-    def report(self, faults) -> list[dict[str, Any]]:
+    def report(self, faults, outcome: str, reason: str, end_s: float) -> list[dict[str, Any]]:
         """summary.json's `faults` (CONTRACTS.md section 12): each injected fault with the first unclaimed
-        detection of its kind at or after its start (and not long after its end), and the response."""
+        detection of its kind at or after its start (and not long after its end), and the response; an
+        undetected one says how the mission ended (`outcome`, `reason` at sim time `end_s`)."""
         used: set[int] = set()
         out = []
         for f in faults:
@@ -217,8 +218,10 @@ class FaultHandling:
                 if i not in used and d.kind == f.kind and f.start_s <= d.t_s <= f.end_or_inf_s + REPORT_SLACK_S:
                     match = i
                     break
-            entry = {"kind": f.kind, "start_s": f.start_s, "end_s": f.end_s, "detected_s": None,
-                     "response": "not detected: the mission went on as planned"}
+            unseen = (f"not detected: the mission ended ({outcome}) before it began" if f.start_s > end_s else
+                      f"not detected: the mission went on and ended {outcome}"
+                      + ("" if outcome in ("landed", "returned_to_base") else f" ({reason})"))
+            entry = {"kind": f.kind, "start_s": f.start_s, "end_s": f.end_s, "detected_s": None, "response": unseen}
             if match is not None:
                 used.add(match)
                 d = self.detections[match]

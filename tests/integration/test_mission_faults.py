@@ -60,9 +60,21 @@ def test_a_rotor_with_thrust_left_returns_to_base_and_an_undetected_fault_is_rep
     (detected,) = _events(events, "fault_detected")
     assert detected["motor"] == 2 and detected["efficiency"] == pytest.approx(0.7, abs=0.05)  # injected: 0.7
     assert lidar == {"kind": "lidar_dropout", "start_s": 200.0, "end_s": None, "detected_s": None,
-                     "response": "not detected: the mission went on as planned"}
+                     "response": "not detected: the mission ended (returned_to_base) before it began"}
     assert math.dist(summary["touchdown_m"][:2], (-30.0, -30.0)) < 0.2
     assert summary["model_cost"] is None  # the policy's branch was left: no model cost to compare with
+
+
+def test_a_rotor_too_weak_to_hover_crashes_and_the_summary_says_what_was_tried(tmp_path):
+    """Efficiency 0.3: thrust-to-weight 0.7, no descent can be controlled; the entry says it was noticed,
+    what was tried and how it ended (never a silent crash)."""
+    path = tmp_path / "weak.toml"
+    path.write_text((SUITE / "fault_motor_emergency.toml").read_text().replace("efficiency = 0.45", "efficiency = 0.3"))
+    code = main(["run", str(path), "--out", str(tmp_path / "weak"), "--no-video", "--no-plots"])
+    summary = json.loads((tmp_path / "weak" / "summary.json").read_text())
+    f = _one_fault(summary)
+    assert code == 1 and summary["outcome"] == "crashed" and f["detected_s"] - f["start_s"] < 1.5
+    assert f["response"].startswith("controlled descent where it was") and "; then crashed: tilt" in f["response"]
 
 
 def test_a_drifting_position_estimate_is_told_from_the_velocity_and_ends_the_flight(tmp_path):
