@@ -33,7 +33,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.signal import lfilter
 
-from perception.pose import quat_to_matrix
 
 
 @dataclass(frozen=True)
@@ -171,7 +170,8 @@ class MotorMonitor:
         self.detected = Detection(
             "motor_degraded", float(t_s[at]),
             f"rotor{motor} commanded {ratio[at, motor]:.2f} x the others for {self.c.motor_hold_s:g} s: effectiveness "
-            f"about {efficiency:.2f}, thrust-to-weight left {tw:.2f} (needs {self.c.go_on_thrust_to_weight:g} to go on)",
+            f"about {efficiency:.2f}, thrust-to-weight left {tw:.2f} "
+            f"(needs {self.c.go_on_thrust_to_weight:g} to go on)",
             {"motor": motor, "efficiency": efficiency, "thrust_to_weight": tw, "go_on": go_on})
         return self.detected
 
@@ -240,13 +240,15 @@ class GustMonitor:
     def wind_estimate(self, velocity_mps: np.ndarray, quat: np.ndarray, force_mps2: np.ndarray) -> np.ndarray:
         """(n, 2) horizontal wind from the accelerometer's body x/y (drag alone) and the ground velocity."""
         scale = 0.5 * self.a.air_density_kgpm3 * self.a.drag_area_m2
-        out = np.empty((len(quat), 2))
-        for k in range(len(quat)):
-            drag = quat_to_matrix(quat[k]) @ np.array([force_mps2[k, 0], force_mps2[k, 1], 0.0]) * self.a.mass_kg
-            size = math.hypot(drag[0], drag[1])
-            air = drag[:2] / math.sqrt(scale * size) if size > 0 else np.zeros(2)
-            out[k] = velocity_mps[k, :2] + air
-        return out
+        body = np.column_stack([force_mps2[:, 0], force_mps2[:, 1], np.zeros(len(quat))]) * self.a.mass_kg
+        q = quat / np.linalg.norm(quat, axis=1, keepdims=True)
+        u = q[:, 1:]
+        # the body vector in the world: v + 2w (u x v) + 2 u x (u x v)
+        twice = 2.0 * np.cross(u, body)
+        drag = (body + q[:, :1] * twice + np.cross(u, twice))[:, :2]
+        size = np.hypot(drag[:, 0], drag[:, 1])
+        air = np.divide(drag, np.sqrt(scale * size)[:, None], out=np.zeros_like(drag), where=size[:, None] > 0)
+        return velocity_mps[:, :2] + air
 
     @property
     def active(self) -> bool:
@@ -326,7 +328,8 @@ def lidar_returns(ranges_m: np.ndarray, beam_angles_rad: np.ndarray, config: Mon
     return float(np.count_nonzero(~np.isnan(ranges_m[cone]))) / max(1, int(np.count_nonzero(cone)))
 
 
-def ground_offset(points_m: np.ndarray, site_xy, pad_radius_m: float, terrain, config: MonitorConfig) -> tuple[float, int]:
+def ground_offset(points_m: np.ndarray, site_xy, pad_radius_m: float, terrain,
+                  config: MonitorConfig) -> tuple[float, int]:
     """Median height of the lidar's ground points above the prior map's terrain, in the ring around a site's
     landing area (its contents are inside it), and how many points it is of (NaN, 0 when none)."""
     if points_m.shape[0] == 0:

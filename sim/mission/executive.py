@@ -392,13 +392,13 @@ class Mission:
     def _hold_out_gust(self, where: str, over_xyz: np.ndarray, approach_z: float) -> None:
         """A gust burst during a descent: hold where the vehicle is until the monitor says it passed (or
         GUST_HOLD_MAX_S), then climb back over the point to descend again."""
-        f, gust = self.flight, self.fault_handling.gust
-        d = gust.burst
+        f, faults = self.flight, self.fault_handling
+        d = faults.gust.burst
         t0 = f.t
         here = f.estimate.position_m.copy()
         height = float(here[2] - over_xyz[2])
         self._event("fault_response", fault="gust_burst", action="hold", where=where, height_m=height)
-        while gust.active and f.t - t0 < GUST_HOLD_MAX_S:
+        while faults.gust_active and f.t - t0 < GUST_HOLD_MAX_S:
             f.hover(here, 0.5, on_control=self._tap)
         held = f.t - t0
         above = [over_xyz[0], over_xyz[1], approach_z]
@@ -406,7 +406,7 @@ class Mission:
             raise MissionEnded("timeout", f"{where}: could not climb back over the touchdown point")
         f.hover(above, self.scenario.mission.settle_time_s, on_control=self._tap)
         if d is not None:
-            passed = "the burst passed" if not gust.active else f"no end to the burst in {GUST_HOLD_MAX_S:g} s"
+            passed = "the burst passed" if not faults.gust_active else f"no end to the burst in {GUST_HOLD_MAX_S:g} s"
             d.response = (f"held the descent at {where} {height:.1f} m up for {held:.1f} s until {passed}, "
                           f"then descended again")
 
@@ -624,7 +624,8 @@ class Mission:
         held = None  # the burst last waited out: each is waited out once (at most GUST_HOLD_MAX_S)
         while True:
             approach_z = float(self.flight.estimate.position_m[2])
-            if gust.active and gust.burst is not held:  # not into a burst already noticed: wait it out first
+            # not into a burst already noticed: wait it out first
+            if self.fault_handling.gust_active and gust.burst is not held:
                 held = gust.burst
                 self._hold_out_gust(where, ground_xyz, approach_z)
                 continue
@@ -641,7 +642,8 @@ class Mission:
                 break
             if result == LandResult.TIMEOUT:
                 raise MissionEnded("timeout", f"no touchdown detected at {where}")
-            if gust.active and gust.burst is not held:  # blown off by a burst noticed: wait it out, no try lost
+            # blown off by a burst noticed: wait it out, no try lost
+            if self.fault_handling.gust_active and gust.burst is not held:
                 continue
             here = self.flight.estimate.position_m
             error_m = float(math.hypot(here[0] - ground_xyz[0], here[1] - ground_xyz[1]))

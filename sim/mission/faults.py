@@ -31,7 +31,7 @@ from sim.physics.stepping import ROW_COLUMNS
 
 # The monitors see the rows at least this often: the mission's per-tick work runs in Python then, so a
 # fault that needs acting on is acted on within this of being noticed.
-MONITOR_PERIOD_S = 0.25
+MONITOR_PERIOD_S = 0.5
 # Detected this long after a fault ended it still counts as that fault (the monitors' windows lag).
 REPORT_SLACK_S = 5.0
 # The thrust and wind monitors read only samples estimated at least this high above the prior map's terrain
@@ -68,24 +68,42 @@ class FaultHandling:
         self.lowest_return_fraction = 1.0   # of the scans a healthy lidar made: docs/faults.md's margins
         self.largest_ground_offset_m = 0.0
         self.next_python_s = 0.0
+        self._buffer: list[tuple] = []
         self._unsensed: dict[str, list[str]] = {}  # lidar fault kind -> the sites it left undecidable
         self.start_sweep()
 
     # ------------------------------------------------------------ flight signals
+    # The samples wait in `_buffer` (in tick order) and go through the monitors together when the mission
+    # asks (`act`, a sweep's verdict, `gust_active`, the report): one pass per Python tick, not two.
+    _FIELDS = ("time_s", "estimate_position_m", "estimate_velocity_mps", "estimate_quat", "specific_force_mps2",
+               "motor_thrust_n")
+
     def take_rows(self, columns: dict[str, np.ndarray], flying: bool) -> None:
-        self._take(columns["time_s"], columns["estimate_position_m"], columns["estimate_velocity_mps"],
-                   columns["estimate_quat"], columns["specific_force_mps2"], columns["motor_thrust_n"], flying)
+        """The compiled loop's rows (views of its buffer: copied)."""
+        self._buffer.append(tuple(np.array(columns[k], float) for k in self._FIELDS)
+                            + (np.full(len(columns["time_s"]), flying),))
 
     def take_tick(self, flight, flying: bool) -> None:
         e = flight.estimate
-        self._take(np.array([flight.t]), e.position_m[None], e.velocity_mps[None], e.quaternion_wxyz[None],
-                   e.specific_force_mps2[None], flight.cascade.thrusts_n[None], flying)
+        self._buffer.append((np.array([flight.t]), e.position_m[None].copy(), e.velocity_mps[None].copy(),
+                             e.quaternion_wxyz[None].copy(), e.specific_force_mps2[None].copy(),
+                             flight.cascade.thrusts_n[None].copy(), np.array([flying])))
 
-    def _take(self, t_s, position_m, velocity_mps, quat, force_mps2, thrust_n, flying: bool) -> None:
-        t_s = np.asarray(t_s, float)
-        if flying:
-            p = np.asarray(position_m, float)
-            flying = p[:, 2] - self.terrain.heights_at(p[:, :2]) - self.rest_height_m >= MIN_HEIGHT_M
+    def _process(self) -> None:
+        if not self._buffer:
+            return
+        parts = [np.concatenate(column) for column in zip(*self._buffer)]
+        self._buffer.clear()
+        self._take(*parts)
+
+    @property
+    def gust_active(self) -> bool:
+        self._process()
+        return self.gust.active
+
+    def _take(self, t_s, position_m, velocity_mps, quat, force_mps2, thrust_n, flying: np.ndarray) -> None:
+        p = position_m
+        flying = flying & (p[:, 2] - self.terrain.heights_at(p[:, :2]) - self.rest_height_m >= MIN_HEIGHT_M)
         for found in (self.motor.add(t_s, np.asarray(thrust_n, float), flying),
                       self.drift.add(t_s, np.asarray(position_m, float), np.asarray(velocity_mps, float)),
                       self.gust.add(t_s, np.asarray(velocity_mps, float), np.asarray(quat, float),
@@ -103,6 +121,7 @@ class FaultHandling:
     def act(self, phase: str, where: str | None, descending: bool) -> None:
         """At a Python tick: decide on what was noticed since the last one; raises `FaultResponse` when the
         manoeuvre in flight must stop (`descending`: a descent is under way)."""
+        self._process()
         pending, self._pending = self._pending, []
         for i, d in enumerate(pending):
             action = self._action(d, phase, where, descending)
@@ -143,7 +162,6 @@ class FaultHandling:
         fraction = lidar_returns(ranges_m, self.beam_angles_rad, self.config)
         if fraction < self.config.min_return_fraction:
             self._low_scans += 1
-            self._sweep_low = min(self._sweep_low, fraction) if self._sweep_low is not None else fraction
         else:
             self._low_scans = 0
             self.lowest_return_fraction = min(self.lowest_return_fraction, fraction)
@@ -157,12 +175,12 @@ class FaultHandling:
 
     def start_sweep(self) -> None:
         self._sweep_lidar: Detection | None = None
-        self._sweep_low: float | None = None
         self._low_scans = 0
 
     def sweep_verdict(self, t_s: float, points_m: np.ndarray, site_xy, pad_radius_m: float, terrain,
                       site: str) -> str | None:
         """After a sweep over `site`: why its scans cannot be trusted (so the site cannot be sensed), or None."""
+        self._process()
         d = self._sweep_lidar
         if d is not None:
             self._remember(d, site, "lidar losing beams")
@@ -198,6 +216,7 @@ class FaultHandling:
 
     def margins(self) -> dict[str, float]:
         """How near the healthy signals came to each monitor's threshold over the flight (1: at it)."""
+        self._process()
         c = self.config
         return {"motor_ratio": self.motor.largest_ratio / c.motor_ratio,
                 "drift": self.drift.largest_mps / c.drift_mps,
@@ -210,6 +229,7 @@ class FaultHandling:
         """summary.json's `faults` (CONTRACTS.md section 12): each injected fault with the first unclaimed
         detection of its kind at or after its start (and not long after its end), and the response; an
         undetected one says how the mission ended (`outcome`, `reason` at sim time `end_s`)."""
+        self._process()
         used: set[int] = set()
         out = []
         for f in faults:
