@@ -5,6 +5,7 @@ import pytest
 
 from sim.cli.main import main
 from sim.experiments.regression import DEFAULT_SUITE
+from sim.world.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -19,7 +20,10 @@ def test_every_regression_scenario_passes(capsys):
     assert f"{len(files)}/{len(files)} scenarios pass" in out
     counts = out.rsplit("perceived outcome = truth at ", 1)[1].split()[0]
     agree, sensed = map(int, counts.split("/"))
-    assert sensed >= len(files) and agree == sensed
+    # A scenario may declare one site perceived wrong (`perceived_equals_truth = false`: an injected lidar
+    # fault leaves a clear site undecidable, so bad); every other sensed site agrees with its truth.
+    declared = sum(not load_scenario(f).expect.perceived_equals_truth for f in files)
+    assert sensed >= len(files) and sensed - declared <= agree <= sensed
 
 
 def test_a_wrong_expectation_fails(tmp_path, capsys):
