@@ -83,6 +83,10 @@ class Limits:
     def as_dict(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in CHECKS}
 
+    def loosened(self, height_m: float) -> "Limits":
+        """Every height limit raised by `height_m`, the slope's kept."""
+        return Limits(self.slope_deg, *(getattr(self, k) + height_m for k in CHECKS[1:]))
+
 
 @dataclass(frozen=True)
 class Judgement:

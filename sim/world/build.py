@@ -338,7 +338,10 @@ _SEVERITY_MAX = {"rubble_m": 1.0, "slope_deg": 60.0}
 
 
 def _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, seed_prefix) -> str:
-    what = f"{MAX_TRUTH_DRAWS} draws of {site.truth!r} contents are all landable or within 10 % of a limit"
+    from sim.world.contents import SENSED_HEIGHT_ALLOWANCE_M
+
+    what = (f"{MAX_TRUTH_DRAWS} draws of {site.truth!r} contents are all landable, within 10 % of a limit or "
+            f"within {100 * SENSED_HEIGHT_ALLOWANCE_M:g} cm of a height limit")
     if key is None:
         return f"truth: {what}"
     name = "height_m" if key == "rubble_m" else key

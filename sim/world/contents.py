@@ -33,6 +33,10 @@ OBSTACLE_GROUP = 0
 # declared bad site must lie outside it (`decisively_unlandable`).
 INDETERMINATE_SHIFT_M = 0.02
 INDETERMINATE_USAGE = 0.1
+# A declared bad site must stay bad with every height limit raised by this: the assessor reads a marginal
+# rubble step up to 6.6 mm low at 1-2 cm of range noise, 3.5 mm without noise (a peak between returns, the
+# least of many candidates' readings); docs/perception.md, "Declared-bad sites in missions".
+SENSED_HEIGHT_ALLOWANCE_M = 0.015
 TRUTH_RASTER_M = 0.01       # surface samples: zone edges are placed to half of it
 TRUTH_TOUCHDOWN_STRIDE = 2   # touchdown points every 2 samples (2 cm)
 _COLOURS = {"crate": (0.55, 0.4, 0.22, 1), "rock": (0.5, 0.48, 0.45, 1), "slope": (0.45, 0.5, 0.35, 1),
@@ -381,11 +385,13 @@ class TruthLabel:
 
 
 def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy, ground_z: float,
-                       footprint: Footprint, config: AssessConfig = AssessConfig()) -> TruthLabel:
+                       footprint: Footprint, config: AssessConfig = AssessConfig(),
+                       height_allowance_m: float = 0.0) -> TruthLabel:
     """Landable iff some touchdown point within `shift_radius_m` of the centre (2 cm raster), standing on
     the base surface, a flat top or the top face of a solid big enough to hold the feet, passes the one
     definition of landable (`perception.landable.judge`, the assessor's own checks: feet, belly, rotors,
-    drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm."""
+    drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm, every height
+    limit raised by `height_allowance_m` (`decisively_unlandable`)."""
     from perception.assess import landable_limits
     from perception.landable import judge
 
@@ -416,7 +422,7 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     sx, sy = np.meshgrid(s, s)
     rho = np.hypot(sx, sy).ravel()
     keep = rho <= footprint.radius_m
-    limits = landable_limits(footprint, config)
+    limits = landable_limits(footprint, config).loosened(height_allowance_m)
     # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
     n = 2 * k + 1
     size = above.shape[0] - n + 1
@@ -473,8 +479,9 @@ def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footp
                           config: AssessConfig = AssessConfig()) -> bool:
     """Not landable by the assessor's own rules (`perception.landable`) for the bare airframe, its limit
     usage at least 1 + `INDETERMINATE_USAGE`, and no spot even the footprint's touchdown allowance
-    (`footprint.margin_m`, at least 2 cm) beyond the shift circle: bad by more than noise, a touchdown
-    error or the map's offset can decide, so no sweep may find a landable spot there with margin."""
+    (`footprint.margin_m`, at least 2 cm) beyond the shift circle with every height limit raised by
+    `SENSED_HEIGHT_ALLOWANCE_M`: bad by more than noise, a touchdown error, the map's offset or the lidar's
+    sampling of a peak can decide, so no sweep may find a landable spot there with margin."""
     import dataclasses
 
     bare = dataclasses.replace(footprint, margin_m=0.0)
@@ -483,4 +490,4 @@ def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footp
         return False
     beyond = max(INDETERMINATE_SHIFT_M, footprint.margin_m)
     wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + beyond)
-    return not ground_truth_label(features, center_xy, ground_z, bare, wider).landable
+    return not ground_truth_label(features, center_xy, ground_z, bare, wider, SENSED_HEIGHT_ALLOWANCE_M).landable

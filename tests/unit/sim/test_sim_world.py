@@ -133,3 +133,24 @@ def test_declared_rough_site_is_decisively_rough(raw):
     feature = contents.add_rubble(mujoco.MjSpec(), xy, z, np.random.default_rng(seed), height_m=smallest)
     label = contents.ground_truth_label([feature], xy, z, dataclasses.replace(footprint, margin_m=0.0))
     assert not label.landable and label.limit_usage >= 1.1
+
+
+def test_a_site_bad_only_by_less_than_the_lidar_resolves_is_not_decisively_bad():
+    """The 6 cm rubble draw the vehicle landed on (seed 1 of tests/integration/test_declared_bad_sites.py):
+    every spot is 1.12 of the step limit for the bare airframe, the best one 4.3 cm with the touchdown
+    allowance beyond the circle, which the assessor read as 3.97 cm. Bad by 10 % but not by the 1.5 cm the
+    sensed heights may be low by, so the builder must not keep it."""
+    import dataclasses
+
+    from perception.assess import AssessConfig
+    from sim.physics.vehicle import VEHICLE_XML
+    from sim.world import contents
+
+    footprint = contents.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    xy, z = (15.0, 10.0), 0.0
+    feature = contents.add_rubble(mujoco.MjSpec(), xy, z, np.random.default_rng([1, 0x517E, 0, 0]), height_m=0.06)
+    bare = dataclasses.replace(footprint, margin_m=0.0)
+    label = contents.ground_truth_label([feature], xy, z, bare)
+    assert not label.landable and label.limit_usage >= 1.1
+    assert contents.ground_truth_label([feature], xy, z, bare, height_allowance_m=0.005).landable
+    assert not contents.decisively_unlandable([feature], xy, z, footprint, AssessConfig())
