@@ -1,0 +1,3 @@
+"""Injected faults (`[[faults]]`, docs/faults.md): kinds.py (each kind and its keys), inject.py (into the lidar and the
+compiled loop), detect.py (monitors on the signals an autopilot has; they never see the injected faults).
+May import perception and sim.physics only."""
