@@ -394,15 +394,20 @@ class Mission:
 
     def _return_after_fault(self) -> None:
         """Home from where the vehicle is: along the planned route when it is at a location's hover point,
-        else straight at the cruise floor (no route exists from mid-leg; docs/faults.md)."""
+        else on a path planned now on the in-flight map around every structure known so far, or, in a world
+        without structures (no flight space), straight at the cruise floor (docs/faults.md)."""
         from controller.trajectory import CornerPath
 
         sc, terrain = self.scenario, self.world.terrain
         here = self.flight.estimate.position_m.copy()
         at = self._location
-        over = hover_point(sc, terrain, sc.base_xy if at is None else sc.sites[at].xy)
-        if np.linalg.norm(here - over) < 2.0 * ARRIVAL_TOLERANCE_M:
-            self._return_to_base(at)
+        if at != HERE:
+            over = hover_point(sc, terrain, sc.base_xy if at is None else sc.sites[at].xy)
+            if np.linalg.norm(here - over) < 2.0 * ARRIVAL_TOLERANCE_M:
+                self._return_to_base(at)
+                return
+        if self.mapping is not None:
+            self._return_to_base(HERE)
             return
         base = hover_point(sc, terrain, sc.base_xy)
         cruise_z = max(here[2], float(terrain.height_at(here[:2])) + sc.mission.cruise_height_m,
@@ -1163,7 +1168,7 @@ class Mission:
 
     def _loc_name(self, location: int | None) -> str:
         if location == HERE:
-            return "replan point"
+            return "here"
         return "base" if location is None else self.scenario.sites[location].name
 
     def _summary(self, outcome: str, landed_site: str | None, reason: str, wall_s: float) -> dict[str, Any]:
