@@ -661,6 +661,14 @@ def clearance_m(space: FlightSpace | SpaceIndex, points_m) -> np.ndarray:
     return _clearance_many(np.ascontiguousarray(index.to_cells(pts)), feat, occ, prm) * index.cell
 
 
+def floor_m(index: SpaceIndex, points_m) -> np.ndarray:
+    """The flight space's floor (m) under each point (k, 3): the lowest a search may start from there."""
+    pts = np.atleast_2d(np.asarray(points_m, dtype=float))
+    _, _, floor_c, prm = index.geo
+    cells = index.to_cells(pts)
+    return np.array([_floor_under(p[0], p[1], floor_c, prm) for p in cells]) * index.cell + index.origin[2]
+
+
 def _label(i: int, names) -> str:
     return f"{names[i]!r} (point {i})" if names is not None else f"point {i}"
 

@@ -25,7 +25,7 @@ from perception.flight_scan import FlightScanner
 from perception.occupancy import OccupancyMap, column_ground_m
 from scipy.spatial import cKDTree
 
-from planner.paths import PathError, clearance_m, plan_from
+from planner.paths import PathError, clearance_m, floor_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
 from planner.replan import (LegReplan, LiveSpace, VehicleState, escape_point, from_point, leg_from_stop,
                             map_change_near, polyline_samples, replan_leg, replan_policy, safe_speed_mps)
@@ -219,9 +219,15 @@ class FlightMapping:
         changes = -1 if self.hook is None else self.hook.total_changes
         if self._learned is None or changes != self._learned_at:  # recomputed only after a scan changed the map
             self._learned_at = changes
-            new = self.omap.occupied() & ~self._prior_occupied
-            self._learned = self.omap.cell_centres_m(np.flatnonzero(new.ravel()))
+            new = np.flatnonzero((self.omap.occupied() & ~self._prior_occupied).ravel())
+            self._learned = self.omap.cell_centres_m(new)
+            self._learned_obstacles = self.omap.cell_centres_m(new[~self._explained[new]])
         return self._learned
+
+    def learned_obstacles_m(self) -> np.ndarray:
+        """Centres of the learned cells no prior structure explains: what the live index plans around."""
+        self.learned_cells_m()
+        return self._learned_obstacles
 
     # ------------------------------------------------------------ the leg in flight
     def start_leg(self, reference, goal_index: int, t_s: float) -> bool:
@@ -394,7 +400,9 @@ class FlightMapping:
         """Distance from points (k, 3) to what the vehicle knows: the prior map's structures (exactly) and the
         learned cells (as cubes, bounded by their half diagonal): what a replanned trajectory is checked
         against, as the routes are against the prior map."""
-        learned = self.learned_cells_m()
+        # The cells a prior structure explains are that structure, checked exactly: as cubes they would
+        # stand out of it where the search, which does not see them, plans its paths.
+        learned = self.learned_obstacles_m()
         tree = cKDTree(learned) if len(learned) else None
         half = 0.5 * self.live.cell_m
         k = min(NEAREST_CUBES, len(learned))
@@ -454,7 +462,10 @@ class FlightMapping:
     def path_from(self, position_m, goal_index: int) -> np.ndarray | None:
         """A path on the live map from `position_m` to a location's entry (None if there is none)."""
         self._sync()
-        start = escape_point(self.live, position_m)
+        start = np.asarray(position_m, float).copy()
+        # Below the floor (a climb off a pad, a stop that sank): straight up onto it first.
+        start[2] = max(start[2], float(floor_m(self.live.index, start)[0]) + 0.05)
+        start = escape_point(self.live, start)
         try:
             path = plan_from(self.live.index, start, self.entries_m[goal_index][None]).paths_m[0]
         except PathError:

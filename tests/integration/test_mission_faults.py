@@ -121,3 +121,31 @@ def test_healthy_runs_keep_their_monitors_quiet(tmp_path):
         assert summary["faults"] == [] and not _events(events, "fault_detected")
         (margins,) = _events(events, "fault_monitors")
         assert max(v for k, v in margins.items() if k not in ("t_s", "kind")) < 1.0, margins
+
+
+WALL = '\n[[structures]]\nname = "wall"\nshape = "box"\nxy = [-18, -20]\nsize_m = [24, 0.5, 40]\nyaw_deg = 128.5\n'
+WALL_ENDS = np.array([[-25.47, -10.61], [-10.53, -29.39]])  # its centre line's ends (24 m at 128.5 deg)
+
+
+def _crosses(a, b, c, d) -> bool:
+    """Segments ab and cd cross (2-D)."""
+    side = lambda p, q, r: np.sign((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
+    return side(a, b, c) != side(a, b, d) and side(c, d, a) != side(c, d, b)
+
+
+def test_a_return_from_mid_leg_goes_around_the_structures_between(tmp_path):
+    # A 40 m wall across the way from the base to "far": the route out goes round its south end, and the
+    # rotor fails well past it, so the straight line home runs through the wall.
+    text = (SUITE / "fault_motor_return.toml").read_text().replace("start_s = 10.0", "start_s = 14.0")
+    path = tmp_path / "wall.toml"
+    path.write_text(text + WALL)
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--no-video", "--no-plots"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    assert summary["outcome"] == "returned_to_base", summary["reason"]
+    assert _one_fault(summary)["response"].startswith("returned to base from cruise far")
+    (response,) = _events(events, "fault_response", action="return")
+    assert _crosses(np.array(response["position_m"][:2]), np.array([-30.0, -30.0]), *WALL_ENDS)
+    assert summary["min_clearance_m"] >= 0.3
+    assert summary["legs"][-1]["from"] == "here" and summary["legs"][-1]["to"] == "base"
