@@ -35,7 +35,7 @@ import numpy as np
 
 from controller.state import tilt_from_cos, tilt_rad
 from sim.mission.clearance import StructureClearance, _bounding_radius_m
-from sim.mission.faults import MONITOR_PERIOD_S, FaultHandling, FaultResponse
+from sim.faults.respond import MONITOR_PERIOD_S, FaultHandling, FaultResponse
 from sim.mission.mapping import BrakeReference, FlightMapping, LegThreat, PolicyChanged
 from sim.mission.routes import (Route, RouteTable, hover_point, land2goal_cost, path_limits,
                                 trajectory_clearance_m)

@@ -27,7 +27,7 @@ class FlownRun:
 
 def preflight_warnings(scenario) -> list[str]:
     """Settings that will make the run pointless, found before the world is built."""
-    from sim.mission.coverage import predict_coverage
+    from sim.world.coverage import predict_coverage
 
     prediction = predict_coverage(scenario)
     return ([] if prediction.decidable else [prediction.warning(scenario)]) + wind_warnings(scenario)

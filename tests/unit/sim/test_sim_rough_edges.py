@@ -98,7 +98,7 @@ def test_limit_messages_never_print_equal_numbers():
 
 
 def test_coverage_predicted_at_load_time():
-    from sim.mission.coverage import predict_coverage
+    from sim.world.coverage import predict_coverage
     from sim.mission.run import preflight_warnings
 
     assert predict_coverage(load_scenario(DEMO)).decidable and preflight_warnings(load_scenario(DEMO)) == []
