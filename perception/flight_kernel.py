@@ -25,11 +25,15 @@ from perception.raycast import FLIGHT_RAYS_SIZE, FR_NORMAL, FR_UNIFORM, MOTION_S
 # `state` (the float64 array the descriptor's H_STATE points to)
 (S_PYTHON, S_ON, S_NEXT_S, S_PERIOD_S, S_REFILL, S_CANDIDATE, S_CHANGES, S_SCANS, S_POOL_AT, S_POOL_SCANS,
  S_FLOOR_TOL_M, S_CEILING_M, S_CEILING_SLACK_M, S_LOOK_AHEAD_S, S_N_LOOK, S_LAST_T, S_SKIPPED, S_N_BOXES,
- S_N_FREED, S_TOTAL_CHANGES, S_ASK) = range(21)
-STATE_SIZE = 21
-# `ScanHook.params`: the grid (origin x, y; cell), each scanner's scan duration and beams.
-P_OX, P_OY, P_CELL, P_PERIOD0, P_PERIOD1, P_N0, P_N1 = range(7)
-PARAMS_SIZE = 7
+ S_N_FREED, S_TOTAL_CHANGES, S_ASK, S_CAP_ON, S_CAP_HIT, S_CAP_CLEAR_M, S_CAP_RADIUS_M, S_CAP_ACCEL,
+ S_CAP_RANGE_M, S_CAP_SUSPEND_S, S_CAP_SPEED, S_CAP_ROOM, S_CAP_VMAX) = range(31)
+STATE_SIZE = 31
+# `ScanHook.params`: the grid (origin x, y; cell), each scanner's scan duration and beams, the grid's z origin
+# and its size in cells.
+P_OX, P_OY, P_CELL, P_PERIOD0, P_PERIOD1, P_N0, P_N1, P_OZ, P_NX, P_NY, P_NZ = range(11)
+PARAMS_SIZE = 11
+# The speed cap's braking: the brake to rest (planner.replan.brake_to_rest) covers this times v^2 / a.
+BRAKE_DISTANCE_FACTOR = 0.75
 # Scans drawn ahead in the pools (Python tops them up whenever it has the tick, and when they run out).
 POOL_SCANS = 256
 # Below this horizontal distance to where the reference is LOOK_AHEAD_S ahead, the scanner looks at its end.
@@ -42,8 +46,8 @@ _MJOBJ_BODY = 1
  H_MOTION1, H_MOUNT0, H_BASE_MOUNT1, H_MOUNT1, H_DESC0, H_DESC1, H_POOL_U0, H_POOL_U1, H_POOL_N0, H_POOL_N1,
  H_INT_DESC, H_INT_OUT, H_ORIGINS, H_ENDS, H_HIT, H_FLOOR, H_NY, H_NX, H_LOOK_T, H_LOOK_P, H_N_LOOK_CAP,
  H_BOXES, H_BOX_SEEN, H_N_RAYS, H_OBJECT_VELOCITY, H_FLIGHT_RAYS, H_INTEGRATE, H_CHANGED, H_N_CHANGED,
- H_EXPLAINED, H_N_CELLS, H_FREED) = range(43)
-DESCRIPTOR_SIZE = 43
+ H_EXPLAINED, H_N_CELLS, H_FREED, H_OCC, H_SEEN, H_TRUSTED) = range(46)
+DESCRIPTOR_SIZE = 46
 
 
 @njit(cache=True)
@@ -98,10 +102,117 @@ def _motion(motion, xpos, xquat, twist, packed, t, est_t, period):
 
 
 @njit(cache=True)
+def seen_free_run(occ, seen, trusted, params, pts, max_range, radius):
+    """Distance along the polyline `pts` (k, 3) while its cells are seen (crossed or hit by a flight ray) and
+    not occupied, and no occupied cell's cube comes within `radius` (m) of it; at most `max_range`. An
+    occupied cell `trusted` flags (a prior structure's, or one its returns marked: that structure, which the
+    trajectories keep their clearance from exactly) cuts nothing: the prior is trusted where it knows a
+    structure. (perception.occupancy's `_free_run` less the trusted cells.)"""
+    cell = params[P_CELL]
+    ox, oy, oz = params[P_OX], params[P_OY], params[P_OZ]
+    nx, ny, nz = int(params[P_NX]), int(params[P_NY]), int(params[P_NZ])
+    nyx = ny * nx
+    step = 0.25 * cell
+    tube = int(math.ceil(radius / cell)) + 1
+    done = 0.0
+    for k in range(pts.shape[0] - 1):
+        sx, sy, sz = pts[k, 0], pts[k, 1], pts[k, 2]
+        ux, uy, uz = pts[k + 1, 0] - sx, pts[k + 1, 1] - sy, pts[k + 1, 2] - sz
+        length = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if length < 1e-12:
+            continue
+        ux, uy, uz = ux / length, uy / length, uz / length
+        r = 0.0
+        while r < length:
+            if done + r >= max_range:
+                return max_range
+            x, y, z = sx + r * ux, sy + r * uy, sz + r * uz
+            ix = int(math.floor((x - ox) / cell + 0.5))
+            iy = int(math.floor((y - oy) / cell + 0.5))
+            iz = int(math.floor((z - oz) / cell + 0.5))
+            if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz:
+                return done + r
+            c = iz * nyx + iy * nx + ix
+            if seen[c] == 0 or (occ[c] != 0 and trusted[c] == 0):
+                return done + r
+            if radius > 0.0:
+                for jz in range(max(iz - tube, 0), min(iz + tube + 1, nz)):
+                    dz = max(abs(z - (oz + jz * cell)) - 0.5 * cell, 0.0)
+                    for jy in range(max(iy - tube, 0), min(iy + tube + 1, ny)):
+                        dy = max(abs(y - (oy + jy * cell)) - 0.5 * cell, 0.0)
+                        for jx in range(max(ix - tube, 0), min(ix + tube + 1, nx)):
+                            j = jz * nyx + jy * nx + jx
+                            if occ[j] != 0 and trusted[j] == 0:
+                                dx = max(abs(x - (ox + jx * cell)) - 0.5 * cell, 0.0)
+                                if dx * dx + dy * dy + dz * dz < radius * radius:
+                                    return done + r
+            r += step
+        done += length
+    return min(done, max_range)
+
+
+@njit(cache=True)
+def cap_check(state, params, look_t, look_p, occ, seen, trusted, t):
+    """The speed cap along the path as seen free, at a scan at `t`: the reference from `t` on (the look
+    samples) against the range seen free along it (`seen_free_run`). Until the next scan (the scanners'
+    period later) the vehicle follows the reference; then it must still be able to brake to rest
+    (BRAKE_DISTANCE_FACTOR v^2 / a) inside that range less the clearance. Sets S_CAP_HIT when the
+    reference's speed over the period exceeds the speed that allows it (S_CAP_SPEED; S_CAP_ROOM the range,
+    S_CAP_VMAX the speed); nothing when the whole rest of the reference is seen free (it stops at its end
+    anyway) or the cap is off (the prior is trusted until the flight finds it wrong) or suspended."""
+    n = int(state[S_N_LOOK])
+    if state[S_CAP_ON] == 0.0 or n < 2 or t < state[S_CAP_SUSPEND_S]:
+        return
+    k = 0
+    while k < n and look_t[k] <= t:
+        k += 1
+    if k >= n:
+        return  # at the reference's end
+    pts = np.empty((n - k + 1, 3))
+    if k == 0:
+        for a in range(3):
+            pts[0, a] = look_p[0, a]
+    else:
+        span = look_t[k] - look_t[k - 1]
+        f = (t - look_t[k - 1]) / span if span > 1e-12 else 1.0
+        for a in range(3):
+            pts[0, a] = look_p[k - 1, a] + f * (look_p[k, a] - look_p[k - 1, a])
+    for j in range(k, n):
+        for a in range(3):
+            pts[j - k + 1, a] = look_p[j, a]
+    period = state[S_PERIOD_S]
+    vmax, left, tprev = 0.0, 0.0, t
+    for j in range(1, pts.shape[0]):
+        d = math.sqrt((pts[j, 0] - pts[j - 1, 0]) ** 2 + (pts[j, 1] - pts[j - 1, 1]) ** 2
+                      + (pts[j, 2] - pts[j - 1, 2]) ** 2)
+        left += d
+        tj = look_t[k + j - 1]
+        if tprev < t + period and tj - tprev > 1e-9:
+            vmax = max(vmax, d / (tj - tprev))
+        tprev = tj
+    state[S_CAP_VMAX] = vmax
+    seen_m = seen_free_run(occ, seen, trusted, params, pts, state[S_CAP_RANGE_M], state[S_CAP_RADIUS_M])
+    state[S_CAP_ROOM] = seen_m
+    if seen_m >= left - 1e-9:
+        state[S_CAP_SPEED] = math.inf
+        return
+    room = seen_m - state[S_CAP_CLEAR_M]
+    if room <= 0.0:
+        v_safe = 0.0
+    else:
+        kb = BRAKE_DISTANCE_FACTOR / state[S_CAP_ACCEL]
+        v_safe = (-period + math.sqrt(period * period + 4.0 * kb * room)) / (2.0 * kb)
+    state[S_CAP_SPEED] = v_safe
+    if vmax > v_safe + 1e-6:
+        state[S_CAP_HIT] = 1.0
+        state[S_PYTHON] = 1.0
+
+
+@njit(cache=True)
 def _scan_tick(state, params, packed, est_time, xpos, xquat, twist, model, data, body, motion0, motion1,
                mount0, base_mount1, mount1, desc0, desc1, pool_u0, pool_u1, pool_n0, pool_n1, int_desc, int_out,
                origins, ends, hit, floor, look_t, look_p, boxes, box_seen, object_velocity, flight_rays, integrate,
-               changed, explained, freed, t):
+               changed, explained, freed, occ, seen, trusted, t):
     if state[S_ON] == 0.0 or t < state[S_NEXT_S] - 1e-9:
         return
     if state[S_POOL_AT] >= state[S_POOL_SCANS]:
@@ -187,6 +298,7 @@ def _scan_tick(state, params, packed, est_time, xpos, xquat, twist, model, data,
                 state[S_CANDIDATE] = 1.0
                 state[S_PYTHON] = 1.0
                 break
+    cap_check(state, params, look_t, look_p, occ, seen, trusted, t)
 
 
 @cfunc(types.void(types.intp, types.float64), cache=True)
@@ -217,7 +329,8 @@ def _scan_tick_c(descriptor, t_s):
                carray(voidptr(d[H_BOXES]), (nb, 6), f), carray(voidptr(d[H_BOX_SEEN]), nb, f), d[H_OBJECT_VELOCITY],
                d[H_FLIGHT_RAYS], d[H_INTEGRATE], carray(voidptr(d[H_CHANGED]), d[H_N_CHANGED], np.int64),
                carray(voidptr(d[H_EXPLAINED]), d[H_N_CELLS], np.uint8), carray(voidptr(d[H_FREED]), d[H_N_CHANGED], np.int64),
-               t_s)
+               carray(voidptr(d[H_OCC]), d[H_N_CELLS], np.uint8), carray(voidptr(d[H_SEEN]), d[H_N_CELLS], np.uint8),
+               carray(voidptr(d[H_TRUSTED]), d[H_N_CELLS], np.uint8), t_s)
 
 
 SCAN_TICK_ADDRESS = _scan_tick_c.address

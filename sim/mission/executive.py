@@ -77,6 +77,14 @@ MAX_HOLDS = 10
 MAX_RETRIES = 3
 # Shorter hops keep the current heading: the bearing of a metre is mostly position error.
 MIN_TURN_DISTANCE_M = 1.0
+# The speed cap's brake found the vehicle this slow already: it is at rest where it cannot see the path
+# ahead free; after CAP_MAX_REST_BRAKES of those in a row (looking along the path for CAP_LOOK_S each), the
+# path runs where no scanner can look from there (straight up or down, the scanners' blind wedge) and the
+# cap is suspended for CAP_SUSPEND_S.
+CAP_REST_MPS = 0.3
+CAP_LOOK_S = 0.5
+CAP_MAX_REST_BRAKES = 3
+CAP_SUSPEND_S = 2.0
 # Lidar points on the video: every 8th point of the last 40 scans (1 s of sweep at 25 ms a scan).
 VIDEO_SCAN_STRIDE = 8
 VIDEO_SCANS_SHOWN = 40
@@ -191,6 +199,8 @@ class Mission:
         self._here_paths: dict[int, np.ndarray] = {}  # from where a policy replan left the vehicle
         self._braking = False
         self._threat_pending = False
+        self.speed_cap_brakes = 0  # brakes the speed cap along the path as seen free made
+        self._cap_rest_brakes = 0
         self._cost_at_policy_replan = 0.0  # actual cost when the last policy replan was made
         # Views of MjData built once (the bindings build a new array object per access);
         # qpos and qvel are finite iff their dot product with zeros is 0.
@@ -549,8 +559,9 @@ class Mission:
                                     ref.end_time_s - self.flight.t + settle + LEG_TIMEOUT_MARGIN_S,
                                     f"reach {names[-1]}")
                     break
-                except LegThreat:
-                    ref = self._replan_leg(target_m, heading)
+                except LegThreat as threat:
+                    ref = (self._cap_brake(ref, target_m, heading) if threat.cap
+                           else self._replan_leg(target_m, heading))
                     self.flown_paths.append(ref.waypoints_m)
         except PolicyChanged:
             # The leg is given up where the vehicle braked: what was flown of it is charged.
@@ -659,6 +670,52 @@ class Mission:
             leg = mp.replan_leg(f.t, VehicleState.at_rest(f.setpoint.position_m.copy()))
             self._replan_event(mp.records[-1])
             stop = leg.brake.stop_m
+
+    def _cap_brake(self, ref, target_m: np.ndarray, heading_rad: float):
+        """The reference was too fast to brake inside the range seen free along it (`flight_kernel.cap_check`):
+        brake to rest now (within that range: the check runs a scan period ahead), then fly the rest of the
+        leg's waypoints from the stop point. A change seen meanwhile is replanned as any other."""
+        from controller.trajectory import CornerPath, TrajectoryError
+        from planner.replan import VehicleState, brake_to_rest
+
+        f, mp = self.flight, self.mapping
+        sp = f.setpoint
+        speed = float(np.linalg.norm(sp.velocity_mps))
+        vmax, v_safe, seen_m = mp.hook.cap_reading()
+        self.speed_cap_brakes += 1
+        self._event("speed_cap", speed_mps=speed, reference_speed_mps=vmax, cap_mps=v_safe, seen_free_m=seen_m)
+        self._braking = True
+        try:
+            brake = brake_to_rest(VehicleState(sp.position_m.copy(), sp.velocity_mps.copy(),
+                                               sp.acceleration_mps2.copy()), self.scenario.mission.max_accel_mps2)
+            self._fly_brake(brake, sp.yaw_rad)
+            stop = f.setpoint.position_m.copy()
+            waypoints = _rest_of(ref.waypoints_m, stop, target_m)
+            if speed < CAP_REST_MPS:
+                # At rest and still not seen: look along the path a while; repeatedly so, the path runs where no
+                # scanner looks from here.
+                self._cap_rest_brakes += 1
+                mp.hook.look(np.array([f.t, f.t + 1.0]), waypoints[:2] if len(waypoints) > 1 else waypoints)
+                f.hover(stop, CAP_LOOK_S, on_control=self._tap)
+                if self._cap_rest_brakes >= CAP_MAX_REST_BRAKES:
+                    self._cap_rest_brakes = 0
+                    mp.hook.suspend_cap(f.t + CAP_SUSPEND_S)
+                    self._event("speed_cap_suspended", seconds=CAP_SUSPEND_S)
+            else:
+                self._cap_rest_brakes = 0
+        finally:
+            self._braking = False
+        if self._threat_pending:  # the map changed near the path while braking: replanned from rest
+            return self._replan_leg(target_m, heading_rad)
+        clearance_fn = mp.trajectory_clearance_fn()
+        keep_m = min(trajectory_clearance_m(self.scenario), float(clearance_fn(stop[None])[0]) - 0.01)
+        try:
+            new = CornerPath(waypoints, float(f.estimate.yaw_rad), heading_rad, start_time_s=f.t,
+                             limits=self._limits(), clearance_fn=clearance_fn, min_clearance_m=keep_m)
+        except TrajectoryError:
+            return self._replan_leg(target_m, heading_rad)
+        f.set_reference(new)
+        return new
 
     def _fly_brake(self, brake, yaw_rad: float) -> None:
         """Fly the brake to rest; changes seen meanwhile are kept for after it."""
@@ -1030,6 +1087,7 @@ class Mission:
         mapped, and a change within the clearance of the rest of the leg ends the run (LegThreat), except
         while braking, holding or planning (kept pending, acted on after it)."""
         mp = self.mapping
+        cap = hook.cap_hit
         if mp.after_scan(hook):
             self._threat_pending = True
         if mp.last_new_cells_m is not None and self.recorder is not None:
@@ -1037,6 +1095,8 @@ class Mission:
         if self._threat_pending and not self._braking:
             self._threat_pending = False
             raise LegThreat()
+        if cap and not self._braking:
+            raise LegThreat(cap=True)
 
     def _monitor(self, t: float) -> None:
         m, d = self.world.model, self.world.data
@@ -1220,6 +1280,7 @@ class Mission:
             "route_planning_time_s": self.routes.planning_time_s,
             # issue 29 (CONTRACTS.md section 11)
             "replans": 0 if self.mapping is None else self.mapping.replans,
+            "speed_cap_brakes": self.speed_cap_brakes,
             "policy_replans": 0 if self.mapping is None else self.mapping.policy_replans,
             "max_replan_time_s": 0.0 if self.mapping is None else self.mapping.max_replan_time_s,
             "unmapped": [] if self.mapping is None else [u.to_dict() for u in self.mapping.unmapped],
@@ -1274,6 +1335,22 @@ class _ControlTap:
             hook.tick(flight.t)
             if hook.wants_python:
                 hook.on_python(flight)
+
+
+def _rest_of(waypoints_m: np.ndarray, point_m: np.ndarray, target_m: np.ndarray) -> np.ndarray:
+    """`point_m`, then the waypoints after the segment of the polyline nearest to it, ending at `target_m`."""
+    w = np.asarray(waypoints_m, float)
+    p = np.asarray(point_m, float)
+    best, at = math.inf, len(w) - 2
+    for i in range(len(w) - 1):
+        a, b = w[i], w[i + 1]
+        ab = b - a
+        u = 0.0 if float(ab @ ab) < 1e-12 else min(max(float((p - a) @ ab) / float(ab @ ab), 0.0), 1.0)
+        d = float(np.linalg.norm(a + u * ab - p))
+        if d < best - 1e-9:
+            best, at = d, i
+    out = np.vstack([p, w[at + 1:-1], np.asarray(target_m, float)])
+    return out[np.concatenate([[True], np.linalg.norm(np.diff(out, axis=0), axis=1) > 1e-3])]
 
 
 def plan_mission(scenario: Scenario, world: World):

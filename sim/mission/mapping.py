@@ -51,6 +51,9 @@ NEAREST_CUBES = 8
 HIT_TOLERANCE_M = 0.15
 # The vertical scanner looks at the reference this far ahead (where the path goes next).
 LOOK_AHEAD_S = 1.0
+# The speed cap's tube: an occupied cell cuts the range seen free along the path when its cube comes within
+# the inflation less this (the planner's paths keep the inflation to within its segment tolerance).
+CAP_TUBE_SLACK_M = 0.05
 
 
 def _box_around(structure: Structure, margin_m: float) -> list[float]:
@@ -61,7 +64,12 @@ def _box_around(structure: Structure, margin_m: float) -> list[float]:
 
 
 class LegThreat(Exception):
-    """Raised inside the control loop: the map changed within the clearance of the rest of the leg."""
+    """Raised inside the control loop: the map changed within the clearance of the rest of the leg, or
+    (`cap`) the reference is too fast to brake inside the range seen free along it."""
+
+    def __init__(self, cap: bool = False):
+        super().__init__("speed cap" if cap else "map changed near the leg")
+        self.cap = cap
 
 
 class PolicyChanged(Exception):
@@ -169,9 +177,18 @@ class FlightMapping:
         space = self.live.space
         cfg = self.scanner.config
         boxes = [_box_around(u.structure, HIT_TOLERANCE_M) for u in self.unmapped]
+        # The speed cap along the path as seen free: braking to rest must fit in the range seen free along
+        # the reference less the planner's inflation (what `speed_cap_mps` keeps at the lidar's range); an
+        # occupied cell cuts that range when its cube comes within a little less than the inflation (the
+        # paths keep the inflation within a tolerance). The prior's structures (and the cells their returns
+        # mark) are trusted: the trajectories keep their clearance from them exactly.
+        trusted = self._explained | self._prior_occupied.reshape(-1)
+        cap = (space.inflation_m, space.inflation_m - CAP_TUBE_SLACK_M, self.scenario.mission.max_accel_mps2,
+               cfg.max_range_m)
         self.hook = ScanHook(self.scanner.lidars, self.omap, space.floor_m, self.live.config.floor_tolerance_m,
                              self.prior_map.ceiling_m, self._explain_within_m, cfg.period_s, LOOK_AHEAD_S, flight,
-                             world, np.array(boxes).reshape(-1, 6), self._explained, on_python)
+                             world, np.array(boxes).reshape(-1, 6), self._explained, on_python, trusted=trusted,
+                             cap=cap)
         return self.hook
 
     def _explained_cells(self) -> np.ndarray:
@@ -279,6 +296,10 @@ class FlightMapping:
             self.live.note_freed(newly_freed)
         threatened = False
         cells = self._unexplained(newly_occupied)
+        if cells.size and self.hook is not None and not self.hook.cap_on:
+            # The prior map is wrong somewhere: from now on only what the flight saw free is free for the
+            # speed cap. (Until then the prior is trusted: with a correct prior nothing changes.)
+            self.hook.trust_prior(False)
         if cells.size:
             # The live index is repaired only when a replan needs it (`_sync`): one brushfire from every
             # cell learned since costs a fraction of one per scan (a tall new block adds columns at each).

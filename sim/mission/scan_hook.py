@@ -18,7 +18,9 @@ import math
 import numpy as np
 
 from perception import flight_kernel as fk
-from perception.flight_kernel import (POOL_SCANS, S_ASK, S_CANDIDATE, S_CEILING_M,
+from perception.flight_kernel import (POOL_SCANS, S_ASK, S_CANDIDATE, S_CAP_ACCEL, S_CAP_CLEAR_M, S_CAP_HIT,
+                                      S_CAP_ON, S_CAP_RADIUS_M, S_CAP_RANGE_M, S_CAP_ROOM, S_CAP_SPEED,
+                                      S_CAP_SUSPEND_S, S_CAP_VMAX, S_CEILING_M,
                                       S_CEILING_SLACK_M, S_CHANGES, S_FLOOR_TOL_M, S_LAST_T, S_LOOK_AHEAD_S, S_N_BOXES,
                                       S_N_FREED, S_N_LOOK, S_NEXT_S, S_ON, S_PERIOD_S, S_POOL_AT, S_POOL_SCANS,
                                       S_PYTHON, S_REFILL, S_SCANS, S_TOTAL_CHANGES, STATE_SIZE)
@@ -39,7 +41,8 @@ class ScanHook(TickHook):
 
     def __init__(self, scanners, omap: OccupancyMap, floor_m: np.ndarray, floor_tolerance_m: float,
                  ceiling_m: float | None, ceiling_slack_m: float, period_s: float, look_ahead_s: float,
-                 flight, world, unmapped_boxes: np.ndarray, explained: np.ndarray, on_python) -> None:
+                 flight, world, unmapped_boxes: np.ndarray, explained: np.ndarray, on_python,
+                 trusted: np.ndarray | None = None, cap=None) -> None:
         from controller.state import ESTIMATE_LAYOUT
 
         if (ESTIMATE_LAYOUT["body_rate_radps"][0], ESTIMATE_LAYOUT["quaternion_wxyz"][0],
@@ -60,8 +63,20 @@ class ScanHook(TickHook):
         s[S_FLOOR_TOL_M], s[S_CEILING_M] = floor_tolerance_m, math.nan if ceiling_m is None else ceiling_m
         s[S_CEILING_SLACK_M], s[S_LOOK_AHEAD_S] = ceiling_slack_m, look_ahead_s
         s[S_POOL_SCANS] = POOL_SCANS
+        nz, ny, nx = omap.shape
         self.params = np.array([omap.origin_m[0], omap.origin_m[1], omap.cell_m, h.config.scan_period_s,
-                                v.config.scan_period_s, *self.n_beams], dtype=np.float64)
+                                v.config.scan_period_s, *self.n_beams, omap.origin_m[2], nx, ny, nz],
+                               dtype=np.float64)
+        # The speed cap along the path as seen free (`cap`: clearance, tube radius, deceleration, range):
+        # off until `trust_prior(False)`.
+        if cap is not None:
+            s[S_CAP_CLEAR_M], s[S_CAP_RADIUS_M], s[S_CAP_ACCEL], s[S_CAP_RANGE_M] = cap
+        else:
+            s[S_CAP_ACCEL], s[S_CAP_RANGE_M] = 1.0, 0.0
+        s[S_CAP_SUSPEND_S] = -math.inf
+        self.occ, self.seen = omap.state, omap.seen
+        self.trusted = (np.zeros(omap.logodds.size, np.uint8) if trusted is None
+                        else np.ascontiguousarray(trusted, dtype=np.uint8).reshape(-1))
         self.pools_u = [np.zeros(POOL_SCANS * k) for k in self.n_beams]
         self.pools_n = [np.zeros(POOL_SCANS * k) for k in self.n_beams]
         self.refill()
@@ -111,7 +126,8 @@ class ScanHook(TickHook):
                      self.floor.shape[1], self.look_t.ctypes.data, self.look_p.ctypes.data, look_cap,
                      self.boxes.ctypes.data, self.box_seen.ctypes.data, len(self.hit), _MJ_OBJECT_VELOCITY,
                      FLIGHT_RAYS_ADDRESS, INTEGRATE_ADDRESS, self.changed.ctypes.data, self.changed.size,
-                     self.explained.ctypes.data, self.explained.size, self.freed.ctypes.data], dtype=np.int64)
+                     self.explained.ctypes.data, self.explained.size, self.freed.ctypes.data,
+                     self.occ.ctypes.data, self.seen.ctypes.data, self.trusted.ctypes.data], dtype=np.int64)
         self._world_body = (world, body)
 
     # ------------------------------------------------------------ Python's side
@@ -182,6 +198,30 @@ class ScanHook(TickHook):
         """The last scan's returns (k, 3)."""
         return self.ends[self.hit]
 
+    # ------------------------------------------------------------ the speed cap
+    def trust_prior(self, trusted: bool) -> None:
+        """False: the flight found the prior map wrong, so from now on only space the flight's rays saw free
+        counts as free for the speed cap (`flight_kernel.cap_check`)."""
+        self.state[S_CAP_ON] = 0.0 if trusted else 1.0
+
+    @property
+    def cap_on(self) -> bool:
+        return bool(self.state[S_CAP_ON])
+
+    @property
+    def cap_hit(self) -> bool:
+        """The last scan found the reference too fast for the range seen free along it."""
+        return bool(self.state[S_CAP_HIT])
+
+    def cap_reading(self) -> tuple[float, float, float]:
+        """(reference speed over the next period, the speed that fits, the range seen free) of the last check."""
+        s = self.state
+        return float(s[S_CAP_VMAX]), float(s[S_CAP_SPEED]), float(s[S_CAP_ROOM])
+
+    def suspend_cap(self, until_s: float) -> None:
+        """No cap until `until_s` (the path ahead runs where no scanner looks from where the vehicle is)."""
+        self.state[S_CAP_SUSPEND_S] = until_s
+
     def mark_seen(self, box: int) -> None:
         self.box_seen[box] = 1.0
 
@@ -199,4 +239,4 @@ class ScanHook(TickHook):
         try:
             self._on_python(self)
         finally:
-            s[S_PYTHON] = s[S_CANDIDATE] = s[S_CHANGES] = 0.0
+            s[S_PYTHON] = s[S_CANDIDATE] = s[S_CHANGES] = s[S_CAP_HIT] = 0.0
