@@ -223,6 +223,20 @@ def _reset_near(cells, nx, ny, reach, step, dims, state, mask):
     return reset
 
 
+@njit(cache=True)
+def _feature_distances2(feat, nx, ny):
+    """Squared distance (cells) from each cell to its nearest occupied cell `feat`."""
+    nyx = nx * ny
+    out = np.empty(feat.size, np.int64)
+    for c in range(feat.size):
+        f = feat[c]
+        dz = c // nyx - f // nyx
+        dy = (c // nx) % ny - (f // nx) % ny
+        dx = c % nx - f % nx
+        out[c] = dz * dz + dy * dy + dx * dx
+    return out
+
+
 class LiveSpace:
     """A FlightSpace (its own copy of the occupancy) and its SpaceIndex, kept current as cells turn occupied."""
 
@@ -238,14 +252,15 @@ class LiveSpace:
 
     def _index(self, index: SpaceIndex) -> None:
         self.index = index
-        feat, _, _, prm = index.geo
-        nz, ny, nx = index.shape
-        if prm[7] != 0.0:
-            cells = np.arange(feat.size)
-            self._dist2 = ((cells // (nx * ny) - feat // (nx * ny)) ** 2 + (cells // nx % ny - feat // nx % ny) ** 2
-                           + (cells % nx - feat % nx) ** 2).astype(np.int64)
-        else:
-            self._dist2 = np.full(feat.size, np.iinfo(np.int64).max, np.int64)
+        self._dist2 = None  # squared distances to the nearest occupied cell: made when a repair needs them
+
+    def _distances2(self) -> np.ndarray:
+        if self._dist2 is None:
+            feat, _, _, prm = self.index.geo
+            nz, ny, nx = self.index.shape
+            self._dist2 = (_feature_distances2(feat, nx, ny) if prm[7] != 0.0
+                           else np.full(feat.size, np.iinfo(np.int64).max, np.int64))
+        return self._dist2
 
     @property
     def cell_m(self) -> float:
@@ -259,19 +274,46 @@ class LiveSpace:
             return 0
         feat, occ, _, prm = self.index.geo
         nz, ny, nx = self.index.shape
-        added, _ = _brushfire(feat, self._dist2, nx, ny, nz, cells, self._queue)
+        added, _ = _brushfire(feat, self._distances2(), nx, ny, nz, cells, self._queue)
         if added:
             occ[cells] = 1
             prm[7] = 1.0
-            # A cached node or edge can change only when a new cell's cube comes within the inflation of it:
-            # for an edge from a node, within a lattice edge (step sqrt 3 cells) plus the inflation plus half
-            # a cube's diagonal of the node. Farther nodes keep stale (too large) clearances, which decide
-            # only edges that pass farther than that from every new cell, so are still right.
-            r_cells = (self.space.inflation_m + self.config.segment_tolerance_m) / self.space.cell_m
-            for step, lattice in self.index._lattices.items():
-                reach = int(math.ceil(r_cells + (step + 0.5) * math.sqrt(3.0) + 1e-9))
-                _reset_near(cells, nx, ny, reach, step, lattice.dims, lattice.state, lattice.mask)
+            self._reset_lattices(cells)
         return int(added)
+
+    def _reset_lattices(self, cells: np.ndarray) -> None:
+        """Forget the search lattices' cached nodes and edges within reach of new occupied `cells`."""
+        nz, ny, nx = self.index.shape
+        # A cached node or edge can change only when a new cell's cube comes within the inflation of it:
+        # for an edge from a node, within a lattice edge (step sqrt 3 cells) plus the inflation plus half
+        # a cube's diagonal of the node. Farther nodes keep stale (too large) clearances, which decide
+        # only edges that pass farther than that from every new cell, so are still right.
+        r_cells = (self.space.inflation_m + self.config.segment_tolerance_m) / self.space.cell_m
+        for step, lattice in self.index._lattices.items():
+            reach = int(math.ceil(r_cells + (step + 0.5) * math.sqrt(3.0) + 1e-9))
+            _reset_near(cells, nx, ny, reach, step, lattice.dims, lattice.state, lattice.mask)
+
+    def add_occupied_rebuilt(self, cells: np.ndarray) -> int:
+        """As `add_occupied`, but the transform built afresh (cheaper than the brushfire's repair for a big
+        structure, whose columns move the nearest obstacle of a large volume). The search lattices and their
+        caches are kept but within reach of the new cells, as `add_occupied` keeps them: a fresh index would
+        make the next searches check every node and edge again (most of a long detour's search time). With
+        freed cells pending it is `rebuild()` (paths may get shorter anywhere: nothing cached is kept)."""
+        cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1)
+        occ = self.space.occupied.reshape(-1)
+        new = cells[~occ[cells]]
+        if self.pending_free.size:
+            occ[new] = True
+            self.rebuild()
+            return int(new.size)
+        if new.size == 0:
+            return 0
+        occ[new] = True
+        lattices = self.index._lattices
+        self._index(SpaceIndex(self.space, self.config))
+        self.index._lattices = lattices
+        self._reset_lattices(new)
+        return int(new.size)
 
     def note_freed(self, cells: np.ndarray) -> None:
         """Cells the map found free again: kept occupied (conservative) until `rebuild`."""
@@ -345,19 +387,26 @@ class LegReplan:
     reason: str = ""
 
 
-def brake_clearance_m(live: LiveSpace, brake: BrakeSegment) -> float:
-    """Least clearance (m) of the brake's samples on the live map."""
+def brake_clearance_m(live: LiveSpace, brake: BrakeSegment, unsynced_m: np.ndarray | None = None) -> float:
+    """Least clearance (m) of the brake's samples on the live map, and to the cubes of `unsynced_m` (centres
+    (k, 3) of occupied cells not yet in the live index: the brake is checked without repairing it first)."""
     pts = brake.positions_m(np.linspace(0.0, brake.duration_s, BRAKE_CHECK_SAMPLES))
-    return float(clearance_m(live.index, pts).min())
+    c = float(clearance_m(live.index, pts).min())
+    if unsynced_m is not None and len(unsynced_m):
+        cells = np.asarray(unsynced_m, float).reshape(-1, 3)
+        gap = np.maximum(np.abs(pts[:, None, :] - cells[None]) - 0.5 * live.cell_m, 0.0)
+        c = min(c, float(np.sqrt((gap * gap).sum(axis=2)).min()))
+    return c
 
 
 def replan_leg(live: LiveSpace, state: VehicleState, goal_m, accel_mps2: float, search: bool = True,
-               brake_keep_m: float | None = None) -> LegReplan:
+               brake_keep_m: float | None = None, unsynced_m: np.ndarray | None = None) -> LegReplan:
     """Plan the leg again from `state` to `goal_m` on the live map: brake to rest along the current motion,
     then the shortest free path from the stop point (`search` False: the brake only, `path_m` None and the
     length inf, for a caller that finds the path from the stop point itself: `leg_from_stop`). The brake
     must keep `brake_keep_m` from every obstacle (default the inflation: a caller whose trajectories keep
-    less, as the mission's smoothed ones do, gives what they keep)."""
+    less, as the mission's smoothed ones do, gives what they keep). `unsynced_m`: occupied cells (centres)
+    not in the live index yet, which the brake is checked against too (`brake_clearance_m`)."""
     t0 = time.perf_counter()
     brake = brake_to_rest(state, accel_mps2)
     inflation = live.space.inflation_m
@@ -365,7 +414,7 @@ def replan_leg(live: LiveSpace, state: VehicleState, goal_m, accel_mps2: float, 
     brake_length = float(np.linalg.norm(brake.stop_m - np.asarray(state.position_m, float)))
     # At rest there is nothing to brake: the vehicle is where it is, and the search starts from the nearest
     # point with the inflation's clearance (`escape_point`).
-    if brake_length > 1e-3 and brake_clearance_m(live, brake) < keep - live.config.segment_tolerance_m:
+    if brake_length > 1e-3 and brake_clearance_m(live, brake, unsynced_m) < keep - live.config.segment_tolerance_m:
         return LegReplan(False, brake, None, math.inf, time.perf_counter() - t0,
                          "the brake to rest passes closer than the inflation to an obstacle")
     if not search:
@@ -502,6 +551,7 @@ class PolicyReplan:
     paths_s: float  # all of the fly costs
     ppcp_s: float
     pairs_s: float = 0.0  # of which the pairs between locations (the rest: paths from the vehicle)
+    unsure: frozenset = frozenset()  # pairs known blocked whose length is only bounded (not searched)
 
 
 def polyline_samples(poly: np.ndarray, spacing_m: float) -> np.ndarray:
@@ -511,27 +561,35 @@ def polyline_samples(poly: np.ndarray, spacing_m: float) -> np.ndarray:
     return np.column_stack([np.interp(s, cum, poly[:, i]) for i in range(3)])
 
 
+def pairs_near(points_m: np.ndarray, paths: PathSet, cell_m: float, inflation_m: float,
+               new_cells_m: np.ndarray) -> set[tuple[int, int]]:
+    """The pairs (a < b) whose path in `paths` comes within `inflation_m` of a new occupied cell's cube."""
+    cells = np.atleast_2d(np.asarray(new_cells_m, float))
+    if not cells.size:
+        return set()
+    tree = cKDTree(cells)
+    reach = inflation_m + 0.5 * math.sqrt(3.0) * cell_m + 0.25 * cell_m
+    near = set()
+    for (a, b), poly in paths._paths.items():
+        samples = polyline_samples(poly, 0.5 * cell_m)
+        d, _ = tree.query(samples, distance_upper_bound=reach)
+        if np.isfinite(d).any() and map_change_near(samples, cells, cell_m, inflation_m, 0.5 * cell_m).threatened:
+            near.add((a, b))
+    return near
+
+
 def replan_fly_costs(live: LiveSpace, points_m: np.ndarray, old: PathSet,
-                     new_cells_m: np.ndarray) -> tuple[PathSet, int]:
+                     new_cells_m: np.ndarray, redo: set[tuple[int, int]] | None = None) -> tuple[PathSet, int]:
     """Path lengths between the locations on the updated map: the pairs whose old path comes within the
-    inflation of a new occupied cell are searched again, the others keep their path (obstacles were only
-    added, so it is still the shortest). Returns the new PathSet and how many pairs were searched."""
+    inflation of a new occupied cell are searched again (or the pairs `redo` when given), the others keep
+    their path (obstacles were only added, so it is still the shortest). Returns the new PathSet and how
+    many pairs were searched."""
     k = len(points_m)
     lengths = old.lengths_m.copy()
     paths = dict(old._paths)
-    inflation = live.space.inflation_m
-    cell = live.cell_m
-    redo = []
-    cells = np.atleast_2d(np.asarray(new_cells_m, float))
-    tree = cKDTree(cells) if cells.size else None
-    reach = inflation + 0.5 * math.sqrt(3.0) * cell + 0.25 * cell
-    for (a, b), poly in old._paths.items():
-        if tree is None:
-            break
-        samples = polyline_samples(poly, 0.5 * cell)
-        d, _ = tree.query(samples, distance_upper_bound=reach)
-        if np.isfinite(d).any() and map_change_near(samples, cells, cell, inflation, 0.5 * cell).threatened:
-            redo.append((a, b))
+    if redo is None:
+        redo = pairs_near(points_m, old, live.cell_m, live.space.inflation_m, new_cells_m)
+    redo = sorted(redo)
     # One search per source reaches all its targets: cover the pairs with few sources (greedy vertex cover).
     # (Repairing only the blocked stretch of each path was measured too: no faster here, and up to 13 %
     # longer.)
@@ -555,25 +613,69 @@ def replan_fly_costs(live: LiveSpace, points_m: np.ndarray, old: PathSet,
                    stats={"pairs_searched": len(redo), "pairs": k * (k - 1) // 2}, _paths=paths), len(redo)
 
 
+# A policy replan bounds at most this many blocked pairs instead of searching them (2^k PPCP solves).
+MAX_BOUNDED_PAIRS = 3
+
+
+def _corner_policies(problem, sensed, start_fly, base_fly, pairs, lo, hi, fly_scale, memory_slots):
+    """PPCP's policy at every corner of the box of fly costs [lo, hi] of `pairs` (the other costs as in
+    `base_fly`, priced on `lo`); None as soon as two corners disagree, else (policy, expected cost at lo,
+    belief problem at lo)."""
+    import itertools
+
+    from planner.policy import policy_to_dict
+    from planner.ppcp import solve_ppcp
+
+    first = None
+    for corner in itertools.product((0, 1), repeat=len(pairs)):
+        fly = base_fly.copy()
+        for (a, b), up, l0, l1 in zip(pairs, corner, lo, hi):
+            fly[a, b] = fly[b, a] = base_fly[a, b] + fly_scale * ((l1 if up else l0) - l0)
+        belief = belief_problem(problem, sensed, start_fly, fly)
+        plan = solve_ppcp(belief.problem, memory_slots=memory_slots)
+        policy = remap_policy(plan.policy, belief.sites)
+        if first is None:
+            first = (policy, float(plan.expected_cost), belief, policy_to_dict(policy))
+        elif policy_to_dict(policy) != first[3]:
+            return None
+    return first[:3]
+
+
 def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSpace, position_m,
                   site_points_m: np.ndarray, paths: PathSet, new_cells_m: np.ndarray, memory_slots: int = 0,
-                  fly_scale: float = 1.0) -> PolicyReplan:
+                  fly_scale: float = 1.0, unsure: frozenset = frozenset(), bounded: bool = False) -> PolicyReplan:
     """Fly costs on the updated map and PPCP from the current belief (after `live.rebuild()` and with every
     pair searched again when the map freed cells: `LiveSpace.note_freed`). `site_points_m` (n + 1, 3) are the
     locations (base first) whose `paths` were planned on the map before the change and priced in
     `problem.fly_cost`; a path the change lengthened costs `fly_scale` per metre it gained, a path from the
-    vehicle `fly_scale` per metre (the mission prices trajectories; this is the planner's share)."""
+    vehicle `fly_scale` per metre (the mission prices trajectories; this is the planner's share).
+
+    `unsure`: pairs whose path in `paths` is known blocked but was not searched again (a bounded replan
+    before): searched (or bounded) as the pairs the new cells come near. `bounded`: the blocked pairs
+    between open locations are first bounded instead of searched: at least their old length (adding
+    obstacles never shortens a path), at most the way through the vehicle (its paths to both ends, found
+    anyway). When PPCP gives the same policy at every corner of that box of costs, the policy is that one
+    (each policy's expected cost is linear in the fly costs, so where one is best is convex) and the pairs
+    stay `unsure` (`PolicyReplan.unsure`), priced at their old length; otherwise they are searched. Pairs with
+    a site sensed bad are never searched: nothing flies them again."""
     from planner.ppcp import solve_ppcp
 
     t0 = time.perf_counter()
     n = problem.n_sites
     open_sites = [i for i in range(n) if sensed.get(i, None) is not False]
+    still_unsure: set[tuple[int, int]] = set()
     if live.pending_free.size:
         # Something was torn down: paths may get shorter anywhere, so a fresh index and every pair again.
         live.rebuild()
         updated = plan_all_pairs(live.index, site_points_m)
+        redo: set[tuple[int, int]] = set()
     else:
-        updated, _ = replan_fly_costs(live, site_points_m, paths, new_cells_m)
+        redo = pairs_near(site_points_m, paths, live.cell_m, live.space.inflation_m, new_cells_m) | set(unsure)
+        open_points = {0} | {i + 1 for i in open_sites}
+        dropped = {p for p in redo if not (p[0] in open_points and p[1] in open_points)}
+        still_unsure |= dropped
+        redo -= dropped
+        updated = None
     t_pairs = time.perf_counter()
     start = plan_from(live.index, position_m, site_points_m[[i + 1 for i in open_sites]])
     start_fly = np.full(n, 1e12)  # sites dropped from the belief never use theirs
@@ -581,16 +683,44 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
         if not math.isfinite(length):
             raise PathError(f"no free path from the vehicle to site {problem.names[i]!r} on the updated map")
         start_fly[i] = fly_scale * length
+    t_start = time.perf_counter()
+    result = None
+    if updated is None and bounded and 0 < len(redo) <= MAX_BOUNDED_PAIRS:
+        from_vehicle = {i + 1: length for i, length in zip(open_sites, start.lengths_m)}
+        if any(0 in p for p in redo):
+            home = plan_from(live.index, position_m, site_points_m[[0]]).lengths_m[0]
+            from_vehicle[0] = home
+        pairs = sorted(redo)
+        lo = [float(paths.lengths_m[a, b]) for a, b in pairs]
+        hi = [max(l0, from_vehicle.get(a, math.inf) + from_vehicle.get(b, math.inf)) for (a, b), l0 in zip(pairs, lo)]
+        if all(math.isfinite(h) for h in hi):
+            result = _corner_policies(problem, sensed, start_fly, np.array(problem.fly_cost, float), pairs, lo, hi,
+                                      fly_scale, memory_slots)
+        if result is not None:
+            still_unsure |= redo
+            k = len(site_points_m)
+            updated = PathSet(points_m=np.asarray(site_points_m, float).copy(), lengths_m=paths.lengths_m.copy(),
+                              stats={"pairs_searched": 0, "pairs_bounded": len(pairs), "pairs": k * (k - 1) // 2},
+                              _paths=dict(paths._paths))
+    if updated is None:
+        updated, _ = replan_fly_costs(live, site_points_m, paths, new_cells_m, redo=redo)
+    t_searched = time.perf_counter()
     # The mission's costs stay where the paths did not change; a changed path changes its cost by the
     # length it gained, priced at fly_scale (the site-to-base column too: the way home).
     fly = np.array(problem.fly_cost, float)
     fly[1:, :] += fly_scale * (updated.lengths_m[1:, :] - paths.lengths_m[1:, :])
     t1 = time.perf_counter()
-    belief = belief_problem(problem, sensed, start_fly, fly)
-    plan = solve_ppcp(belief.problem, memory_slots=memory_slots)
+    if result is not None:
+        policy, expected, belief = result
+    else:
+        belief = belief_problem(problem, sensed, start_fly, fly)
+        plan = solve_ppcp(belief.problem, memory_slots=memory_slots)
+        policy, expected = remap_policy(plan.policy, belief.sites), float(plan.expected_cost)
     t2 = time.perf_counter()
-    return PolicyReplan(remap_policy(plan.policy, belief.sites), float(plan.expected_cost), belief, updated,
-                        start.paths_m, t1 - t0, t2 - t1, t_pairs - t0)
+    paths_s = (t_pairs - t0) + (t_start - t_pairs) + (t_searched - t_start if result is None else 0.0)
+    return PolicyReplan(policy, expected, belief, updated, start.paths_m, paths_s, t2 - t1 + (
+        t_searched - t_start if result is not None else 0.0), t_pairs - t0 + (t_searched - t_start if result is None else 0.0),
+        frozenset(still_unsure))
 
 
 def warm_up() -> None:

@@ -159,6 +159,7 @@ class FlightMapping:
         self.paths = routes.paths  # between the cruise-floor entries; kept current by the policy replans
         self.entries_m = routes.paths.points_m
         self.new_cells_m: list[np.ndarray] = []  # cells learned since `paths` were planned
+        self._unsure_pairs: frozenset = frozenset()  # pairs of `paths` known blocked, only bounded since
         self.learned_m: list[np.ndarray] = []  # every cell learned in flight that no prior structure explains
         self.bounding_radius_m = bounding_radius_m
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
@@ -351,10 +352,10 @@ class FlightMapping:
             cells = np.unique(np.concatenate(self._unsynced))
             self._unsynced = []
             if cells.size > REBUILD_ABOVE_CELLS:
-                # A big structure moves the nearest obstacle of a large volume: a fresh index is cheaper
-                # than the brushfire's repair there (freed cells are rebuilt as `rebuild` does).
-                self.live.space.occupied.reshape(-1)[cells] = True
-                self.live.rebuild()
+                # A big structure moves the nearest obstacle of a large volume: a fresh transform is cheaper
+                # than the brushfire's repair there; the search caches are kept but near the new cells
+                # (freed cells are rebuilt as `rebuild` does).
+                self.live.add_occupied_rebuilt(cells)
             else:
                 self.live.add_occupied(cells)
 
@@ -362,12 +363,18 @@ class FlightMapping:
         """The leg again from `state`; its planning time includes the live index's repair. `search` False: the
         brake only (not recorded yet), the path to come from the stop point (`finish_leg`)."""
         t0 = time.perf_counter()
-        self._sync()
+        unsynced = None
+        if search:
+            self._sync()
+        elif self._unsynced:
+            # The brake alone is checked against the cells not in the live index yet, as cubes: the index is
+            # repaired once, after the brake, for the search from its stop point (with what the brake saw).
+            unsynced = self.live.cell_centres_m(np.unique(np.concatenate(self._unsynced)))
         repair_s = time.perf_counter() - t0
         leg = self._leg
         old = self.remaining_length_m(t_s)
         result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2,
-                            search=search, brake_keep_m=trajectory_clearance_m(self.scenario))
+                            search=search, brake_keep_m=trajectory_clearance_m(self.scenario), unsynced_m=unsynced)
         result = dataclasses.replace(result, planning_time_s=result.planning_time_s + repair_s)
         if search or not result.ok:
             self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None,
@@ -453,8 +460,11 @@ class FlightMapping:
         new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
         start = escape_point(self.live, position_m)  # the search's start, with the inflation's clearance
         try:
+            # Bounded: blocked pairs between the locations are searched only when their bounds could change
+            # the policy (the long detours round a big new structure were most of a replan's time).
             result = replan_policy(problem, sensed, self.live, start, self.entries_m, self.paths, new_m,
-                                   memory_slots=p.memory_slots, fly_scale=fly_scale)
+                                   memory_slots=p.memory_slots, fly_scale=fly_scale, unsure=self._unsure_pairs,
+                                   bounded=True)
         except PathError as exc:  # a site cut off on the updated map: the policy stays, the leg is replanned
             self.records.append(ReplanRecord(t_s, "policy", old_length_m, math.inf, time.perf_counter() - t0,
                                              None, False, str(exc)))
@@ -466,6 +476,7 @@ class FlightMapping:
         updated = dataclasses.replace(problem, fly_cost=fly,
                                       return2base_cost=problem.return2base_cost - problem.fly_cost[1:, 0] + fly[1:, 0])
         self.paths = result.paths
+        self._unsure_pairs = result.unsure
         self.new_cells_m = []
         self.last_belief = (result.belief, result.policy)
         from_here = {site: None if path is None else from_point(position_m, path)

@@ -7,7 +7,7 @@ import pytest
 
 from planner.exact import solve_exact
 from planner.paths import FlightSpace, SpaceIndex, clearance_m, plan_all_pairs, plan_from
-from planner.policy import FlyTo, Land, expected_cost
+from planner.policy import FlyTo, Land, expected_cost, policy_to_dict
 from planner.ppcp import solve_ppcp
 from planner.problem import LandingProblem, random_problem
 from planner.replan import (BRAKE_DISTANCE_FACTOR, LiveSpace, VehicleState, belief_problem, brake_to_rest,
@@ -280,3 +280,54 @@ def test_a_torn_down_wall_shortens_the_fly_costs_at_the_policy_replan():
     assert paths.lengths_m[0, 1] > straight + 1.0
     assert result.paths.lengths_m[0, 1] == pytest.approx(straight, rel=1e-6)
     assert result.belief.problem.return2base_cost[0] < problem.return2base_cost[0] - 1.0
+
+
+def test_a_bounded_policy_replan_gives_the_exact_replans_policy():
+    # the walled-in A of `test_a_policy_replan_follows_the_changed_map`: the paths from the vehicle are
+    # exact, and they decide it (B first); the blocked pairs between the locations stay unsure
+    space, points, problem = _two_site_world()
+    live = LiveSpace(space)
+    paths = plan_all_pairs(live.index, points)
+    fly = paths.lengths_m
+    problem = dataclasses.replace(problem, fly_cost=fly, return2base_cost=fly[1:, 0] + 400.0)
+    box = np.concatenate([wall_cells(space, 38, 20, 45), wall_cells(space, 52, 20, 45)]
+                         + [np.array([(z * 60 + y) * 90 + x for z in range(1, 13) for x in range(38, 53)])
+                            for y in (20, 44)])
+    box = box[(box % 90 != 52) | ((box // 90) % 60 < 28) | ((box // 90) % 60 > 36)]
+    live.add_occupied(box)
+    position = np.array([15.0, 30.0, 5.0])
+    exact = replan_policy(problem, {}, live, position, points, paths, live.cell_centres_m(box))
+    bounded = replan_policy(problem, {}, live, position, points, paths, live.cell_centres_m(box), bounded=True)
+    assert policy_to_dict(bounded.policy) == policy_to_dict(exact.policy)
+    assert isinstance(bounded.policy, FlyTo) and bounded.policy.site == 1
+    assert bounded.unsure and bounded.paths.stats["pairs_searched"] == 0
+    for a, b in bounded.unsure:  # priced at their old length, a lower bound of the exact one
+        assert bounded.paths.lengths_m[a, b] == paths.lengths_m[a, b] <= exact.paths.lengths_m[a, b] + 1e-9
+
+
+def test_a_bounded_policy_replan_keeps_a_blocked_pair_unsure_when_no_bound_changes_the_policy(monkeypatch):
+    # a wall across base-A and base-B: the way home only matters when both sites are bad (p_good 0.9 each), so
+    # every corner of the bounds gives the same policy; the pairs stay unsure at their old length, and a
+    # later replan takes them up again
+    space, points, problem = _two_site_world()
+    live = LiveSpace(space)
+    paths = plan_all_pairs(live.index, points)
+    problem = dataclasses.replace(problem, fly_cost=paths.lengths_m, return2base_cost=paths.lengths_m[1:, 0] + 400.0)
+    across = wall_cells(space, 25, 15, 45)
+    live.add_occupied(across)
+    position = np.array([30.0, 30.0, 5.0])  # past the wall
+    exact = replan_policy(problem, {}, live, position, points, paths, live.cell_centres_m(across))
+    bounded = replan_policy(problem, {}, live, position, points, paths, live.cell_centres_m(across), bounded=True)
+    assert policy_to_dict(bounded.policy) == policy_to_dict(exact.policy)
+    assert bounded.unsure == {(0, 1), (0, 2)} and bounded.paths.stats["pairs_searched"] == 0
+    assert np.array_equal(bounded.paths.lengths_m, paths.lengths_m)  # priced at the lower bound
+    again = replan_policy(problem, {}, live, position, points, bounded.paths, np.zeros((0, 3)),
+                          unsure=bounded.unsure)
+    assert again.paths.stats["pairs_searched"] == 2 and np.array_equal(again.paths.lengths_m, exact.paths.lengths_m)
+    # a pair with a site sensed bad is never searched: nothing flies it again
+    sensed_bad = replan_policy(problem, {0: False}, live, position, points, paths, live.cell_centres_m(across))
+    assert sensed_bad.paths.stats["pairs_searched"] == 1 and (0, 1) in sensed_bad.unsure
+    # more blocked pairs than it bounds: searched, as without bounds
+    monkeypatch.setattr("planner.replan.MAX_BOUNDED_PAIRS", 1)
+    searched = replan_policy(problem, {}, live, position, points, paths, live.cell_centres_m(across), bounded=True)
+    assert not searched.unsure and np.array_equal(searched.paths.lengths_m, exact.paths.lengths_m)
