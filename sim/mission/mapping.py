@@ -51,8 +51,8 @@ NEAREST_CUBES = 8
 HIT_TOLERANCE_M = 0.15
 # The vertical scanner looks at the reference this far ahead (where the path goes next).
 LOOK_AHEAD_S = 1.0
-# The speed cap's tube: an occupied cell cuts the range seen free along the path when its cube comes within
-# the inflation less this (the planner's paths keep the inflation to within its segment tolerance).
+# The speed cap's tube: a learned cell cuts the range seen free along the path when its cube comes within the
+# trajectories' clearance less this (they keep it to within the tracking of their smoothing).
 CAP_TUBE_SLACK_M = 0.05
 
 
@@ -179,13 +179,15 @@ class FlightMapping:
         cfg = self.scanner.config
         boxes = [_box_around(u.structure, HIT_TOLERANCE_M) for u in self.unmapped]
         # The speed cap along the path as seen free: braking to rest must fit in the range seen free along
-        # the reference less the planner's inflation (what `speed_cap_mps` keeps at the lidar's range); an
-        # occupied cell cuts that range when its cube comes within a little less than the inflation (the
-        # paths keep the inflation within a tolerance). The prior's structures (and the cells their returns
-        # mark) are trusted: the trajectories keep their clearance from them exactly.
+        # the reference less what the trajectories keep from any structure (the vehicle's radius and the
+        # clearance); a learned cell cuts that range when its cube comes within a little less than that of
+        # the reference (the replanned trajectories keep that much from the learned cubes, not the planner's
+        # inflation: with the inflation the cap stopped the vehicle beside a wall it was flying round). The
+        # prior's structures (and the cells their returns mark) are trusted: the trajectories keep their
+        # clearance from them exactly.
         trusted = self._explained | self._prior_occupied.reshape(-1)
-        cap = (space.inflation_m, space.inflation_m - CAP_TUBE_SLACK_M, self.scenario.mission.max_accel_mps2,
-               cfg.max_range_m)
+        keep = trajectory_clearance_m(self.scenario)
+        cap = (keep, keep - CAP_TUBE_SLACK_M, self.scenario.mission.max_accel_mps2, cfg.max_range_m)
         self.hook = ScanHook(self.scanner.lidars, self.omap, space.floor_m, self.live.config.floor_tolerance_m,
                              self.prior_map.ceiling_m, self._explain_within_m, cfg.period_s, LOOK_AHEAD_S, flight,
                              world, np.array(boxes).reshape(-1, 6), self._explained, on_python, trusted=trusted,
