@@ -963,7 +963,10 @@ class Mission:
         # a site bad, or the unknown contents of one never sensed, may stop the rover too. A pad next to
         # where the rover stands (or must reach) is closed only as far as leaves it room there.
         start = w.data.xpos[w.rover_body_id][:2].copy()
-        grid = ground.grid
+        # Round what the flight learned stands on the ground too (a structure the prior lacks): the prior's
+        # ground path may cross it (with a correct prior this is the prior's grid itself).
+        learned = ground.grid if self.mapping is None else self.mapping.ground_with_learned(ground.grid)
+        grid = learned
         for i, s in enumerate(sc.sites):
             if i == site_index or (s.name in self.sensed and self.sensed[s.name].outcome == "good"):
                 continue
@@ -974,8 +977,9 @@ class Mission:
                 grid = blocked_pads(grid, [centre], min(sc.world.pad_radius_m, room_m))
         index = ground.index if grid is ground.grid else ground_index(grid, ground.inflation_m)
         found = drive_paths(index, start, [touchdown], ("rover", site.name))
-        if found.paths_m[0] is None and grid is not ground.grid:  # the pads close the way: drive across them
-            found = drive_paths(ground.index, start, [touchdown], ("rover", site.name))
+        if found.paths_m[0] is None and grid is not learned:  # the pads close the way: drive across them
+            found = drive_paths(ground.index if learned is ground.grid else ground_index(learned, ground.inflation_m),
+                                start, [touchdown], ("rover", site.name))
         path = found.paths_m[0]
         if path is None:
             self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))

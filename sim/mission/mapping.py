@@ -51,6 +51,8 @@ NEAREST_CUBES = 8
 HIT_TOLERANCE_M = 0.15
 # The vertical scanner looks at the reference this far ahead (where the path goes next).
 LOOK_AHEAD_S = 1.0
+# A learned cell whose cube reaches this close to the terrain stands on the ground: the rover drives round it.
+STANDING_M = 2.0
 # The speed cap's tube: a learned cell cuts the range seen free along the path when its cube comes within the
 # trajectories' clearance less this (they keep it to within the tracking of their smoothing).
 CAP_TUBE_SLACK_M = 0.05
@@ -249,6 +251,33 @@ class FlightMapping:
         """Centres of the learned cells no prior structure explains: what the live index plans around."""
         self.learned_cells_m()
         return self._learned_obstacles
+
+    def ground_with_learned(self, grid):
+        """The rover's ground grid (`planner.ground.GroundGrid`) with the footprints of the learned cells no
+        prior structure explains that stand on the ground (their cube reaches within STANDING_M of the
+        terrain: the new structures, extruded down their columns), or `grid` itself when there are none (a
+        correct prior: the drive is planned as before). Conservative: a ground cell is blocked when its own
+        square overlaps a learned cell's footprint."""
+        from planner.ground import GroundGrid
+
+        cells = self.learned_obstacles_m()
+        if len(cells) == 0:
+            return grid
+        half = 0.5 * self.live.cell_m
+        ground = self.prior_map.terrain.heights_at(cells[:, :2])
+        cells = cells[cells[:, 2] - half <= ground + STANDING_M]
+        if len(cells) == 0:
+            return grid
+        ny, nx = grid.blocked.shape
+        reach = half + 0.5 * grid.cell_m
+        lo = np.ceil((cells[:, :2] - reach - np.asarray(grid.origin_xy_m)) / grid.cell_m - 1e-9).astype(int)
+        hi = np.floor((cells[:, :2] + reach - np.asarray(grid.origin_xy_m)) / grid.cell_m + 1e-9).astype(int)
+        blocked = grid.blocked.copy()
+        for (x0, y0), (x1, y1) in zip(np.clip(lo, 0, [nx - 1, ny - 1]), np.clip(hi, 0, [nx - 1, ny - 1])):
+            blocked[y0:y1 + 1, x0:x1 + 1] = True
+        if np.array_equal(blocked, grid.blocked):
+            return grid
+        return GroundGrid(blocked, grid.heights_m, grid.origin_xy_m, grid.cell_m)
 
     # ------------------------------------------------------------ the leg in flight
     def start_leg(self, reference, goal_index: int, t_s: float) -> bool:

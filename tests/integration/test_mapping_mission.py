@@ -73,3 +73,16 @@ def test_legs_planned_on_the_prior_are_replanned_around_a_structure_seen_earlier
     # the way back to the remembered site is a Land leg: its replans plan the policy again too
     back = [leg for leg in summary["legs"] if leg["from"] == "B"]
     assert back and back[-1]["to"] == "A"
+
+
+def test_the_rover_drives_round_a_structure_the_flight_learned(tmp_path):
+    # The same world with the rover on: its ground path of the prior map from the goal to A crosses the wall
+    # the prior lacks. Planned round what the flight learned stands on the ground, it arrives (on the prior's
+    # grid it drove into the wall and timed out).
+    text = MEMORY.read_text().replace('name = "memory_slot_route"', 'name = "memory_wall_between_rover"')
+    path = tmp_path / "memory_wall_between_rover.toml"
+    path.write_text(text + WALL_BETWEEN)
+    summary = run_scenario(load_scenario(path))
+    assert summary["outcome"] == "landed" and summary["landed_site"] == "A"
+    assert summary["land2goal"]["outcome"] == "arrived"
+    assert summary["min_clearance_m"] >= 0.3
