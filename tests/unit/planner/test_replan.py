@@ -68,19 +68,23 @@ def test_the_brake_is_continuous_and_within_the_limit(seed):
     assert steady.stop_m == pytest.approx([BRAKE_DISTANCE_FACTOR * 36.0 / 3.0, 0.0, 0.0])
 
 
+@pytest.mark.parametrize("rebuilt", [False, True])
 @pytest.mark.parametrize("seed", DEV_SEEDS + HELD_OUT_SEEDS)
-def test_the_live_index_matches_a_fresh_one(seed):
+def test_the_live_index_matches_a_fresh_one(seed, rebuilt):
+    # repaired by the brushfire, or (`rebuilt`) with the transform built afresh and the caches kept but near
+    # the new cells; a repair after a rebuild needs the distances the rebuild no longer makes (made then)
     rng = np.random.default_rng(seed)
     space = open_space()
     space.occupied[:8, 10:20, 30:34] = True  # a building
     before = space.occupied.copy()
     live = LiveSpace(space)
     plan_all_pairs(live.index, [[5.0, 5.0, 4.0], [65.0, 45.0, 4.0], [60.0, 5.0, 6.0]])  # warm caches
-    for _ in range(3):
+    for k in range(3):
         x, y = int(rng.integers(10, 60)), int(rng.integers(5, 35))
         cells = wall_cells(space, x, y, y + int(rng.integers(3, 12)), int(rng.integers(4, 13)))
         new = np.setdiff1d(cells, np.flatnonzero(live.space.occupied.reshape(-1)))
-        assert live.add_occupied(cells) == len(new)
+        add = live.add_occupied_rebuilt if rebuilt and k != 1 else live.add_occupied
+        assert add(cells) == len(new)
     fresh = SpaceIndex(live.space)
     pts = rng.uniform([0, 0, 0], [69, 49, 12], (5000, 3))
     assert np.array_equal(clearance_m(live.index, pts), clearance_m(fresh, pts))
