@@ -172,6 +172,9 @@ class FlightMapping:
         self._leg: _Leg | None = None
         self._explain_within_m = 0.5 * math.sqrt(3.0) * space.cell_m + EXPLAINED_SLACK_M
         self._explained = self._explained_cells()
+        # Columns holding a cell a prior structure explains: a learned cell above one (the extrusion fills a
+        # hit cell's column to the top, over a prior structure too) is no sign the prior is wrong.
+        self._explained_columns = self._explained.reshape(shape).any(axis=0).reshape(-1)
         self._learned_at = -1  # the hook's change count the learned cells were taken at
         self.hook: ScanHook | None = None  # the scans inside the compiled loop (`attach`)
 
@@ -329,7 +332,7 @@ class FlightMapping:
             self.live.note_freed(newly_freed)
         threatened = False
         cells = self._unexplained(newly_occupied)
-        if cells.size and self.hook is not None and not self.hook.cap_on:
+        if cells.size and self.hook is not None and not self.hook.cap_on and self._contradicts_prior(cells):
             # The prior map is wrong somewhere: from now on only what the flight saw free is free for the
             # speed cap. (Until then the prior is trusted: with a correct prior nothing changes.)
             self.hook.trust_prior(False)
@@ -349,6 +352,13 @@ class FlightMapping:
                     threatened = map_change_near(samples, new_m, self.live.cell_m, self.live.space.inflation_m,
                                                  CHANGE_SPACING_M).threatened
         return threatened
+
+    def _contradicts_prior(self, cells: np.ndarray) -> bool:
+        """Some of these unexplained cells stand in a column no prior structure explains (cells over a prior
+        structure's top are the extrusion's, of a structure the prior has: found by a 40 m wall on the prior
+        map, whose top's returns extruded cells above it and turned the cap on with a correct prior)."""
+        ny_nx = self._explained_columns.size
+        return bool((~self._explained_columns[np.asarray(cells, np.int64) % ny_nx]).any())
 
     def _unexplained(self, cells: np.ndarray) -> np.ndarray:
         """The cells no prior structure (nor the ceiling) explains."""
