@@ -51,6 +51,11 @@ NEAREST_CUBES = 8
 HIT_TOLERANCE_M = 0.15
 # The vertical scanner looks at the reference this far ahead (where the path goes next).
 LOOK_AHEAD_S = 1.0
+# A learned cell whose cube reaches this close to the terrain stands on the ground: the rover drives round it.
+STANDING_M = 2.0
+# The speed cap's tube: a learned cell cuts the range seen free along the path when its cube comes within the
+# trajectories' clearance less this (they keep it to within the tracking of their smoothing).
+CAP_TUBE_SLACK_M = 0.05
 
 
 def _box_around(structure: Structure, margin_m: float) -> list[float]:
@@ -61,7 +66,12 @@ def _box_around(structure: Structure, margin_m: float) -> list[float]:
 
 
 class LegThreat(Exception):
-    """Raised inside the control loop: the map changed within the clearance of the rest of the leg."""
+    """Raised inside the control loop: the map changed within the clearance of the rest of the leg, or
+    (`cap`) the reference is too fast to brake inside the range seen free along it."""
+
+    def __init__(self, cap: bool = False):
+        super().__init__("speed cap" if cap else "map changed near the leg")
+        self.cap = cap
 
 
 class PolicyChanged(Exception):
@@ -151,15 +161,20 @@ class FlightMapping:
         self.paths = routes.paths  # between the cruise-floor entries; kept current by the policy replans
         self.entries_m = routes.paths.points_m
         self.new_cells_m: list[np.ndarray] = []  # cells learned since `paths` were planned
+        self._unsure_pairs: frozenset = frozenset()  # pairs of `paths` known blocked, only bounded since
         self.learned_m: list[np.ndarray] = []  # every cell learned in flight that no prior structure explains
         self.bounding_radius_m = bounding_radius_m
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
+        self._unmapped_boxes = [np.array(_box_around(u.structure, 0.0)) for u in self.unmapped]
         self.records: list[ReplanRecord] = []
         self.last_belief = None  # (BeliefProblem, policy in the original site indices) of the last policy replan
         self._leg: _Leg | None = None
         self._explain_within_m = 0.5 * math.sqrt(3.0) * space.cell_m + EXPLAINED_SLACK_M
         self._explained = self._explained_cells()
+        # Columns holding a cell a prior structure explains: a learned cell above one (the extrusion fills a
+        # hit cell's column to the top, over a prior structure too) is no sign the prior is wrong.
+        self._explained_columns = self._explained.reshape(shape).any(axis=0).reshape(-1)
         self._learned_at = -1  # the hook's change count the learned cells were taken at
         self.hook: ScanHook | None = None  # the scans inside the compiled loop (`attach`)
 
@@ -169,9 +184,20 @@ class FlightMapping:
         space = self.live.space
         cfg = self.scanner.config
         boxes = [_box_around(u.structure, HIT_TOLERANCE_M) for u in self.unmapped]
+        # The speed cap along the path as seen free: braking to rest must fit in the range seen free along
+        # the reference less what the trajectories keep from any structure (the vehicle's radius and the
+        # clearance); a learned cell cuts that range when its cube comes within a little less than that of
+        # the reference (the replanned trajectories keep that much from the learned cubes, not the planner's
+        # inflation: with the inflation the cap stopped the vehicle beside a wall it was flying round). The
+        # prior's structures (and the cells their returns mark) are trusted: the trajectories keep their
+        # clearance from them exactly.
+        trusted = self._explained | self._prior_occupied.reshape(-1)
+        keep = trajectory_clearance_m(self.scenario)
+        cap = (keep, keep - CAP_TUBE_SLACK_M, self.scenario.mission.max_accel_mps2, cfg.max_range_m)
         self.hook = ScanHook(self.scanner.lidars, self.omap, space.floor_m, self.live.config.floor_tolerance_m,
                              self.prior_map.ceiling_m, self._explain_within_m, cfg.period_s, LOOK_AHEAD_S, flight,
-                             world, np.array(boxes).reshape(-1, 6), self._explained, on_python)
+                             world, np.array(boxes).reshape(-1, 6), self._explained, on_python, trusted=trusted,
+                             cap=cap)
         return self.hook
 
     def _explained_cells(self) -> np.ndarray:
@@ -229,6 +255,33 @@ class FlightMapping:
         self.learned_cells_m()
         return self._learned_obstacles
 
+    def ground_with_learned(self, grid):
+        """The rover's ground grid (`planner.ground.GroundGrid`) with the footprints of the learned cells no
+        prior structure explains that stand on the ground (their cube reaches within STANDING_M of the
+        terrain: the new structures, extruded down their columns), or `grid` itself when there are none (a
+        correct prior: the drive is planned as before). Conservative: a ground cell is blocked when its own
+        square overlaps a learned cell's footprint."""
+        from planner.ground import GroundGrid
+
+        cells = self.learned_obstacles_m()
+        if len(cells) == 0:
+            return grid
+        half = 0.5 * self.live.cell_m
+        ground = self.prior_map.terrain.heights_at(cells[:, :2])
+        cells = cells[cells[:, 2] - half <= ground + STANDING_M]
+        if len(cells) == 0:
+            return grid
+        ny, nx = grid.blocked.shape
+        reach = half + 0.5 * grid.cell_m
+        lo = np.ceil((cells[:, :2] - reach - np.asarray(grid.origin_xy_m)) / grid.cell_m - 1e-9).astype(int)
+        hi = np.floor((cells[:, :2] + reach - np.asarray(grid.origin_xy_m)) / grid.cell_m + 1e-9).astype(int)
+        blocked = grid.blocked.copy()
+        for (x0, y0), (x1, y1) in zip(np.clip(lo, 0, [nx - 1, ny - 1]), np.clip(hi, 0, [nx - 1, ny - 1])):
+            blocked[y0:y1 + 1, x0:x1 + 1] = True
+        if np.array_equal(blocked, grid.blocked):
+            return grid
+        return GroundGrid(blocked, grid.heights_m, grid.origin_xy_m, grid.cell_m)
+
     # ------------------------------------------------------------ the leg in flight
     def start_leg(self, reference, goal_index: int, t_s: float) -> bool:
         """A leg (or what is left of it, after a replan) starts to be flown along `reference`. True when a cell
@@ -279,6 +332,10 @@ class FlightMapping:
             self.live.note_freed(newly_freed)
         threatened = False
         cells = self._unexplained(newly_occupied)
+        if cells.size and self.hook is not None and not self.hook.cap_on and self._contradicts_prior(cells):
+            # The prior map is wrong somewhere: from now on only what the flight saw free is free for the
+            # speed cap. (Until then the prior is trusted: with a correct prior nothing changes.)
+            self.hook.trust_prior(False)
         if cells.size:
             # The live index is repaired only when a replan needs it (`_sync`): one brushfire from every
             # cell learned since costs a fraction of one per scan (a tall new block adds columns at each).
@@ -296,6 +353,13 @@ class FlightMapping:
                                                  CHANGE_SPACING_M).threatened
         return threatened
 
+    def _contradicts_prior(self, cells: np.ndarray) -> bool:
+        """Some of these unexplained cells stand in a column no prior structure explains (cells over a prior
+        structure's top are the extrusion's, of a structure the prior has: found by a 40 m wall on the prior
+        map, whose top's returns extruded cells above it and turned the cap on with a correct prior)."""
+        ny_nx = self._explained_columns.size
+        return bool((~self._explained_columns[np.asarray(cells, np.int64) % ny_nx]).any())
+
     def _unexplained(self, cells: np.ndarray) -> np.ndarray:
         """The cells no prior structure (nor the ceiling) explains."""
         cells = np.asarray(cells, np.int64)
@@ -306,7 +370,13 @@ class FlightMapping:
         if not self.unmapped or len(positions_m) == 0:
             return
         pts = np.asarray(positions_m, float).reshape(-1, 3)
-        for u in self.unmapped:
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        for u, box in zip(self.unmapped, self._unmapped_boxes):
+            # The gap between the ticks' box and the structure's is a lower bound of their distance: a batch
+            # no nearer than the closest approach so far cannot lower it (most batches, far from it).
+            gap = np.maximum(np.maximum(box[:3] - hi, lo - box[3:]), 0.0)
+            if float(np.sqrt(gap @ gap)) - self.bounding_radius_m >= u.min_clearance_m:
+                continue
             d = float(u.structure.signed_distance_m(pts).min()) - self.bounding_radius_m
             if d < u.min_clearance_m:
                 u.min_clearance_m = d
@@ -330,10 +400,10 @@ class FlightMapping:
             cells = np.unique(np.concatenate(self._unsynced))
             self._unsynced = []
             if cells.size > REBUILD_ABOVE_CELLS:
-                # A big structure moves the nearest obstacle of a large volume: a fresh index is cheaper
-                # than the brushfire's repair there (freed cells are rebuilt as `rebuild` does).
-                self.live.space.occupied.reshape(-1)[cells] = True
-                self.live.rebuild()
+                # A big structure moves the nearest obstacle of a large volume: a fresh transform is cheaper
+                # than the brushfire's repair there; the search caches are kept but near the new cells
+                # (freed cells are rebuilt as `rebuild` does).
+                self.live.add_occupied_rebuilt(cells)
             else:
                 self.live.add_occupied(cells)
 
@@ -341,12 +411,18 @@ class FlightMapping:
         """The leg again from `state`; its planning time includes the live index's repair. `search` False: the
         brake only (not recorded yet), the path to come from the stop point (`finish_leg`)."""
         t0 = time.perf_counter()
-        self._sync()
+        unsynced = None
+        if search:
+            self._sync()
+        elif self._unsynced:
+            # The brake alone is checked against the cells not in the live index yet, as cubes: the index is
+            # repaired once, after the brake, for the search from its stop point (with what the brake saw).
+            unsynced = self.live.cell_centres_m(np.unique(np.concatenate(self._unsynced)))
         repair_s = time.perf_counter() - t0
         leg = self._leg
         old = self.remaining_length_m(t_s)
         result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2,
-                            search=search, brake_keep_m=trajectory_clearance_m(self.scenario))
+                            search=search, brake_keep_m=trajectory_clearance_m(self.scenario), unsynced_m=unsynced)
         result = dataclasses.replace(result, planning_time_s=result.planning_time_s + repair_s)
         if search or not result.ok:
             self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None,
@@ -432,8 +508,11 @@ class FlightMapping:
         new_m = np.vstack(self.new_cells_m) if self.new_cells_m else np.zeros((0, 3))
         start = escape_point(self.live, position_m)  # the search's start, with the inflation's clearance
         try:
+            # Bounded: blocked pairs between the locations are searched only when their bounds could change
+            # the policy (the long detours round a big new structure were most of a replan's time).
             result = replan_policy(problem, sensed, self.live, start, self.entries_m, self.paths, new_m,
-                                   memory_slots=p.memory_slots, fly_scale=fly_scale)
+                                   memory_slots=p.memory_slots, fly_scale=fly_scale, unsure=self._unsure_pairs,
+                                   bounded=True)
         except PathError as exc:  # a site cut off on the updated map: the policy stays, the leg is replanned
             self.records.append(ReplanRecord(t_s, "policy", old_length_m, math.inf, time.perf_counter() - t0,
                                              None, False, str(exc)))
@@ -445,6 +524,7 @@ class FlightMapping:
         updated = dataclasses.replace(problem, fly_cost=fly,
                                       return2base_cost=problem.return2base_cost - problem.fly_cost[1:, 0] + fly[1:, 0])
         self.paths = result.paths
+        self._unsure_pairs = result.unsure
         self.new_cells_m = []
         self.last_belief = (result.belief, result.policy)
         from_here = {site: None if path is None else from_point(position_m, path)
