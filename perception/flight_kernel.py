@@ -1,6 +1,6 @@
 """The in-flight scans and map updates as one compiled step per control tick (issue 29; docs/mapping.md).
 
-`_scan_tick_c` (SCAN_TICK_ADDRESS, a cfunc void(descriptor, t_s)) is what sim/mission/scan_hook.py's tick hook
+`_scan_tick_c` (SCAN_TICK_ADDRESS, a cfunc void(descriptor, t_s)) is what sim/inflight/scan_hook.py's tick hook
 runs inside the compiled flight loop: at the tick a scan is due (the scanners' clock, `state`), in the
 cruise (the estimate above the cruise floor of its column), it builds both scanners' true and estimated
 motion, turns the vertical scanner towards where the reference goes next (the look samples), casts both
@@ -38,7 +38,7 @@ BRAKE_DISTANCE_FACTOR = 0.75
 POOL_SCANS = 256
 # Below this horizontal distance to where the reference is LOOK_AHEAD_S ahead, the scanner looks at its end.
 LOOK_MIN_M = 0.5
-# Estimate offsets in controller.state's packed estimate (sim/mission/scan_hook.py checks them against it).
+# Estimate offsets in controller.state's packed estimate (sim/inflight/scan_hook.py checks them against it).
 EST_RATE, EST_QUATERNION, EST_POSITION, EST_VELOCITY = 0, 6, 10, 13
 _MJOBJ_BODY = 1
 # The descriptor (int64) of `_scan_tick_c`.

@@ -171,7 +171,7 @@ class FlightScanner:
 
 class ScannerRays:
     """One scanner's arrays and the descriptor of `raycast.flight_rays_c` (FLIGHT_RAYS_ADDRESS), for compiled
-    code that scans with it (sim/mission/scan_hook.py): it writes `motion`, the turned `mount` and the draws'
+    code that scans with it (sim/inflight/scan_hook.py): it writes `motion`, the turned `mount` and the draws'
     addresses, the call writes the rays into `origins`, `ends`, `hit` (contiguous, the caller's)."""
 
     def __init__(self, lidar: Lidar, data: mujoco.MjData, origins: np.ndarray, ends: np.ndarray,

@@ -1,7 +1,7 @@
 """Helpers for compiled code that calls, or is called, by C address (perception imports no other library,
 tests/unit/sim/test_layering.py, so these are its own copies of controller.native's).
 
-numba's cache keys on a function's own file only: a kernel in another file (sim/mission/scan_hook.py) calls
+numba's cache keys on a function's own file only: a kernel in another file (sim/inflight/scan_hook.py) calls
 this package's in-flight scan and map update through `cfunc` addresses, which are always the current code.
 """
 from __future__ import annotations

@@ -276,7 +276,7 @@ INTEGRATE_SIZE = 19
 
 @cfunc(types.void(types.intp), cache=True)
 def _integrate_c(descriptor):
-    """`_integrate_extrude` by address (sim/mission/scan_hook.py calls it inside the compiled flight loop);
+    """`_integrate_extrude` by address (sim/inflight/scan_hook.py calls it inside the compiled flight loop);
     out = [cells updated, changes]."""
     d = carray(voidptr(descriptor), INTEGRATE_SIZE, np.int64)
     n, cells = d[IN_N_RAYS], d[IN_N_CELLS]

@@ -1122,7 +1122,7 @@ FLIGHT_RAYS_SIZE = 37
 
 @cfunc(types.void(types.intp), cache=True)
 def _flight_rays_c(descriptor):
-    """`flight_rays` by address (sim/mission/scan_hook.py calls it inside the compiled flight loop)."""
+    """`flight_rays` by address (sim/inflight/scan_hook.py calls it inside the compiled flight loop)."""
     d = carray(voidptr(descriptor), FLIGHT_RAYS_SIZE, np.int64)
     n, ng, ni, mg = d[FR_N_BEAMS], d[FR_N_GEOMS], d[FR_N_ITEMS], d[FR_N_MODEL_GEOMS]
     f = np.float64

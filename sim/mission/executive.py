@@ -34,9 +34,9 @@ import mujoco
 import numpy as np
 
 from controller.state import tilt_from_cos, tilt_rad
-from sim.mission.clearance import StructureClearance, _bounding_radius_m
 from sim.faults.respond import MONITOR_PERIOD_S, FaultHandling, FaultResponse
-from sim.mission.mapping import BrakeReference, FlightMapping, LegThreat, PolicyChanged
+from sim.inflight.mapping import BrakeReference, FlightMapping, LegThreat, PolicyChanged
+from sim.mission.clearance import StructureClearance, _bounding_radius_m
 from sim.mission.routes import (Route, RouteTable, hover_point, land2goal_cost, path_limits,
                                 trajectory_clearance_m)
 from sim.physics.flight import AIR_DENSITY_KGPM3
@@ -192,7 +192,8 @@ class Mission:
         # The in-flight map and the replans (issue 29): scans only while a leg is flown.
         self.mapping = None if routes.space is None else FlightMapping(
             scenario, world, routes, _bounding_radius_m(world.model, world.data, world.vehicle_body_id,
-                                                        np.array(sorted(world.vehicle_geom_ids))))
+                                                        np.array(sorted(world.vehicle_geom_ids))),
+            trajectory_clearance_m(scenario))
         self._problem_now = problem  # priced on the map as it stands (the policy replans update it)
         self._node = None  # the policy node being flown
         self._policy_override = None  # a replanned policy going on to the same site
@@ -1087,7 +1088,7 @@ class Mission:
         faults.act(self.phase, self.target, flight.descending)
 
     def _after_scan(self, hook) -> None:
-        """A flight scan the compiled loop made needs Python (sim/mission/scan_hook.py): what it found is
+        """A flight scan the compiled loop made needs Python (sim/inflight/scan_hook.py): what it found is
         mapped, and a change within the clearance of the rest of the leg ends the run (LegThreat), except
         while braking, holding or planning (kept pending, acted on after it)."""
         mp = self.mapping
@@ -1245,7 +1246,7 @@ class Mission:
         if outcome in ("landed", "returned_to_base") and not self._course_changed:  # the policy's branch, flown
             if self.mapping is not None and self.mapping.last_belief is not None:
                 # replanned: the cost up to the last policy replan, then that policy's branch on its problem
-                from sim.mission.mapping import belief_rollout_cost
+                from sim.inflight.mapping import belief_rollout_cost
 
                 belief, policy = self.mapping.last_belief
                 model_cost = self._cost_at_policy_replan + belief_rollout_cost(belief, policy, perceived)

@@ -102,7 +102,7 @@ class RouteTable:
     ground: GroundRoutes | None = None  # the rover's drives from the goal (None with the rover off)
     # The prior map's flight space the paths were planned on and those paths (between the cruise-floor entry
     # points over the locations, `paths.points_m`): where the in-flight map and the replanners start
-    # (sim/mission/mapping.py).
+    # (sim/inflight/mapping.py).
     space: FlightSpace | None = None
     paths: PathSet | None = None
 

@@ -20,7 +20,7 @@ STAGES = (
     ("physics",),           # the vehicles in MuJoCo and the compiled closed loop
     ("faults",),            # injected faults: their kinds, their injection, the monitors that notice them
     ("world",),             # scenario -> exact world geometry, site contents -> MjModel
-    ("record", "sites"),    # run folders and what reads them; site proposal on the survey
+    ("record", "sites", "inflight"),  # run folders and their readers; site proposal; the in-flight map
     ("mission",),           # routes on the prior map, the executive, the rover's drives
     ("experiments",),       # many missions and closed-loop experiments
     ("cli",),               # `landsite`: argument parsing and printing

@@ -1,4 +1,4 @@
-"""The mission's in-flight mapping state (sim/mission/mapping.py) on the indoor furniture scenario's world."""
+"""The mission's in-flight mapping state (sim/inflight/mapping.py) on the indoor furniture scenario's world."""
 from pathlib import Path
 
 import numpy as np
@@ -6,8 +6,9 @@ import pytest
 
 from planner.policy import FlyTo, Land, ReturnToBase
 from planner.replan import belief_problem
+from sim.inflight.mapping import FlightMapping, belief_rollout_cost
 from sim.mission.executive import plan_mission
-from sim.mission.mapping import FlightMapping, belief_rollout_cost
+from sim.mission.routes import trajectory_clearance_m
 from sim.world.build import build_world
 from sim.world.scenario import load_scenario
 
@@ -19,7 +20,7 @@ def mapping():
     sc = load_scenario(INDOOR)
     world = build_world(sc)
     problem, plan, routes = plan_mission(sc, world)
-    return FlightMapping(sc, world, routes, bounding_radius_m=0.3), problem
+    return FlightMapping(sc, world, routes, bounding_radius_m=0.3, keep_m=trajectory_clearance_m(sc)), problem
 
 
 def test_cells_of_mapped_structures_are_no_change_but_furniture_is(mapping):

@@ -1,4 +1,4 @@
-"""The in-flight scans inside the compiled loop (sim/mission/scan_hook.py, perception/flight_kernel.py), ticked from Python on the indoor
+"""The in-flight scans inside the compiled loop (sim/inflight/scan_hook.py, perception/flight_kernel.py), ticked from Python on the indoor
 furniture scenario's world: the vehicle placed, its estimate set to the truth."""
 from pathlib import Path
 

@@ -29,8 +29,7 @@ from planner.paths import PathError, clearance_m, floor_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
 from planner.replan import (LegReplan, LiveSpace, VehicleState, escape_point, from_point, leg_from_stop,
                             map_change_near, polyline_samples, replan_leg, replan_policy, safe_speed_mps)
-from sim.mission.routes import trajectory_clearance_m
-from sim.mission.scan_hook import ScanHook
+from sim.inflight.scan_hook import ScanHook
 from sim.world.geometry import Structure
 from sim.world.scenario import Scenario, flight_lidar_config
 
@@ -144,9 +143,10 @@ class FlightMapping:
     bounding sphere about its centre (the clearance to the unmapped structures is measured with it:
     never more than the airframe's true clearance)."""
 
-    def __init__(self, scenario: Scenario, world, routes, bounding_radius_m: float) -> None:
+    def __init__(self, scenario: Scenario, world, routes, bounding_radius_m: float, keep_m: float) -> None:
         space = routes.space
         self.scenario = scenario
+        self.keep_m = keep_m  # the trajectories' clearance: the vehicle's centre from any structure (m)
         self.live = LiveSpace(space)
         shape = space.occupied.shape
         self.omap = OccupancyMap(space.origin_m, space.cell_m, shape,
@@ -179,7 +179,7 @@ class FlightMapping:
         self.hook: ScanHook | None = None  # the scans inside the compiled loop (`attach`)
 
     def attach(self, flight, world, on_python) -> ScanHook:
-        """The compiled scans and map updates of `flight` (sim/mission/scan_hook.py); `on_python(hook)` is
+        """The compiled scans and map updates of `flight` (sim/inflight/scan_hook.py); `on_python(hook)` is
         called when a scan needs Python (it calls `after_scan`)."""
         space = self.live.space
         cfg = self.scanner.config
@@ -192,7 +192,7 @@ class FlightMapping:
         # prior's structures (and the cells their returns mark) are trusted: the trajectories keep their
         # clearance from them exactly.
         trusted = self._explained | self._prior_occupied.reshape(-1)
-        keep = trajectory_clearance_m(self.scenario)
+        keep = self.keep_m
         cap = (keep, keep - CAP_TUBE_SLACK_M, self.scenario.mission.max_accel_mps2, cfg.max_range_m)
         self.hook = ScanHook(self.scanner.lidars, self.omap, space.floor_m, self.live.config.floor_tolerance_m,
                              self.prior_map.ceiling_m, self._explain_within_m, cfg.period_s, LOOK_AHEAD_S, flight,
@@ -422,7 +422,7 @@ class FlightMapping:
         leg = self._leg
         old = self.remaining_length_m(t_s)
         result = replan_leg(self.live, state, self.entries_m[leg.goal_index], self.scenario.mission.max_accel_mps2,
-                            search=search, brake_keep_m=trajectory_clearance_m(self.scenario), unsynced_m=unsynced)
+                            search=search, brake_keep_m=self.keep_m, unsynced_m=unsynced)
         result = dataclasses.replace(result, planning_time_s=result.planning_time_s + repair_s)
         if search or not result.ok:
             self.records.append(ReplanRecord(t_s, "leg", old, result.length_m, result.planning_time_s, None,
@@ -465,7 +465,7 @@ class FlightMapping:
         tol = self.live.config.segment_tolerance_m
         first = polyline_samples(path[:2], CHANGE_SPACING_M)
         near = self.trajectory_clearance_fn()(first)
-        if near.min() < min(trajectory_clearance_m(self.scenario), float(near[0])) - tol:
+        if near.min() < min(self.keep_m, float(near[0])) - tol:
             return False
         if len(path) < 3:
             return True
