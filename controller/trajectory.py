@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numba import carray, cfunc, njit, types
@@ -431,43 +431,24 @@ class CornerPath:
 
     def __init__(self, waypoints_m, yaw_start_rad: float, yaw_end_rad: float, start_time_s: float = 0.0,
                  limits: PathLimits = PathLimits(), clearance_fn=None, min_clearance_m: float = 0.0) -> None:
-        pts = np.asarray(waypoints_m, dtype=float)
-        if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
-            raise TrajectoryError(f"waypoints must be (n >= 2, 3), got shape {pts.shape}")
-        if not (np.all(np.isfinite(pts)) and math.isfinite(yaw_start_rad) and math.isfinite(yaw_end_rad)
-                and math.isfinite(start_time_s)):
+        solved = _solve_corners(waypoints_m, limits, clearance_fn, min_clearance_m,
+                                also_finite=(yaw_start_rad, yaw_end_rad, start_time_s))
+        self._finish(solved, yaw_start_rad, yaw_end_rad, start_time_s, limits)
+
+    @classmethod
+    def of_shape(cls, shape: "CornerShape", yaw_start_rad: float, yaw_end_rad: float, start_time_s: float = 0.0,
+                 limits: PathLimits = PathLimits()) -> "CornerPath":
+        """The CornerPath `shape` was solved for (with `limits`, the shape's own): no second solve."""
+        if not (math.isfinite(yaw_start_rad) and math.isfinite(yaw_end_rad) and math.isfinite(start_time_s)):
             raise TrajectoryError("waypoints, yaws and start time must be finite")
-        if not (math.isfinite(min_clearance_m) and min_clearance_m >= 0.0):
-            raise TrajectoryError(f"min_clearance_m must be finite and >= 0, got {min_clearance_m}")
-        keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) >= DUPLICATE_WAYPOINT_M])
-        pts = pts[keep]
-        if len(pts) < 2:
-            raise TrajectoryError("waypoints collapse to a single point (all within 1 mm of each other)")
+        path = cls.__new__(cls)
+        path._finish(shape._solved, yaw_start_rad, yaw_end_rad, start_time_s, limits)
+        return path
 
-        self.min_clearance_found_m: float | None = None
-        for round_ in range(CLEARANCE_ROUNDS + 1):
-            knots = _Knots(pts, limits)
-            coeffs, durations, peak_speed = _fit(knots, limits)
-            if clearance_fn is None:
-                break
-            seg, tau = _arc_samples(durations, peak_speed)
-            positions = _eval_segments(coeffs, seg, tau)[0]
-            clearance = np.asarray(clearance_fn(positions), dtype=float).reshape(-1)
-            if clearance.shape != (len(positions),):
-                raise TrajectoryError(f"clearance_fn returned {clearance.shape} for {len(positions)} points")
-            worst = int(np.argmin(clearance))
-            self.min_clearance_found_m = float(clearance[worst])
-            if self.min_clearance_found_m >= min_clearance_m:
-                break
-            leg = knots.leg[seg]
-            if round_ == CLEARANCE_ROUNDS:
-                x, y, z = positions[worst]
-                raise TrajectoryError(
-                    f"trajectory cuts the clearance at ({x:.2f}, {y:.2f}, {z:.2f}) m between waypoints "
-                    f"{leg[worst]} and {leg[worst] + 1}: {self.min_clearance_found_m:.3f} m < min_clearance_m "
-                    f"{min_clearance_m:.3f} m after {CLEARANCE_ROUNDS} rounds of waypoint insertion")
-            pts = _insert_waypoints(pts, leg, positions, clearance, min_clearance_m)
-
+    def _finish(self, solved: "_Solved", yaw_start_rad: float, yaw_end_rad: float, start_time_s: float,
+                limits: PathLimits) -> None:
+        pts, knots, coeffs, durations = solved.waypoints_m, solved.knots, solved.coeffs, solved.durations
+        self.min_clearance_found_m = solved.min_clearance_found_m
         # One yaw profile over the whole flight; a turn too fast for the yaw
         # rate stretches the flight (exactly: same path, slower).
         needed_s = MIN_JERK_PEAK_SPEED * abs(yaw_end_rad - yaw_start_rad) / limits.yaw_rate_radps
@@ -492,6 +473,82 @@ class CornerPath:
     @property
     def table(self) -> "ReferenceTable":
         return ReferenceTable.segments(self._starts, self._durations, self._coeffs)
+
+
+@dataclass(frozen=True)
+class CornerShape:
+    """What a CornerPath from rest to rest with a constant yaw would be, without the trajectory itself: its
+    waypoints (with those the clearance check inserted), length and duration. Pricing a route needs only
+    these; the trajectory (`CornerPath(shape.waypoints_m, yaw, yaw, limits=...)`, the same fit) is built
+    for the legs actually flown."""
+
+    waypoints_m: np.ndarray
+    length_m: float
+    duration_s: float
+    min_clearance_found_m: float | None
+    _solved: "_Solved" = field(repr=False, compare=False)
+
+
+@dataclass(frozen=True)
+class _Solved:
+    """The solve of a CornerPath before its yaw profile and timing are laid on."""
+
+    waypoints_m: np.ndarray
+    knots: "_Knots"
+    coeffs: np.ndarray
+    durations: np.ndarray
+    min_clearance_found_m: float | None
+
+
+def corner_shape(waypoints_m, limits: PathLimits = PathLimits(), clearance_fn=None,
+                 min_clearance_m: float = 0.0) -> CornerShape:
+    """The CornerShape of `CornerPath(waypoints_m, y, y, limits=limits, clearance_fn=..., min_clearance_m=...)`
+    for any yaw y: the same solve, so the same numbers bit for bit (a constant yaw never stretches it)."""
+    solved = _solve_corners(waypoints_m, limits, clearance_fn, min_clearance_m)
+    return CornerShape(solved.waypoints_m, _arc_length_m(solved.coeffs, solved.durations),
+                       float(solved.durations.sum()), solved.min_clearance_found_m, solved)
+
+
+def _solve_corners(waypoints_m, limits: PathLimits, clearance_fn, min_clearance_m: float,
+                   also_finite: tuple[float, ...] = ()) -> _Solved:
+    """A CornerPath's waypoints (after any clearance insertions), knots, coefficients, durations and the least
+    clearance found (None without `clearance_fn`)."""
+    pts = np.asarray(waypoints_m, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 2:
+        raise TrajectoryError(f"waypoints must be (n >= 2, 3), got shape {pts.shape}")
+    if not (np.all(np.isfinite(pts)) and all(math.isfinite(v) for v in also_finite)):
+        raise TrajectoryError("waypoints, yaws and start time must be finite")
+    if not (math.isfinite(min_clearance_m) and min_clearance_m >= 0.0):
+        raise TrajectoryError(f"min_clearance_m must be finite and >= 0, got {min_clearance_m}")
+    keep = np.concatenate([[True], np.linalg.norm(np.diff(pts, axis=0), axis=1) >= DUPLICATE_WAYPOINT_M])
+    pts = pts[keep]
+    if len(pts) < 2:
+        raise TrajectoryError("waypoints collapse to a single point (all within 1 mm of each other)")
+
+    found: float | None = None
+    for round_ in range(CLEARANCE_ROUNDS + 1):
+        knots = _Knots(pts, limits)
+        coeffs, durations, peak_speed = _fit(knots, limits)
+        if clearance_fn is None:
+            break
+        seg, tau = _arc_samples(durations, peak_speed)
+        positions = _eval_segments(coeffs, seg, tau)[0]
+        clearance = np.asarray(clearance_fn(positions), dtype=float).reshape(-1)
+        if clearance.shape != (len(positions),):
+            raise TrajectoryError(f"clearance_fn returned {clearance.shape} for {len(positions)} points")
+        worst = int(np.argmin(clearance))
+        found = float(clearance[worst])
+        if found >= min_clearance_m:
+            break
+        leg = knots.leg[seg]
+        if round_ == CLEARANCE_ROUNDS:
+            x, y, z = positions[worst]
+            raise TrajectoryError(
+                f"trajectory cuts the clearance at ({x:.2f}, {y:.2f}, {z:.2f}) m between waypoints "
+                f"{leg[worst]} and {leg[worst] + 1}: {found:.3f} m < min_clearance_m "
+                f"{min_clearance_m:.3f} m after {CLEARANCE_ROUNDS} rounds of waypoint insertion")
+        pts = _insert_waypoints(pts, leg, positions, clearance, min_clearance_m)
+    return _Solved(pts, knots, coeffs, durations, found)
 
 
 class _Knots:

@@ -9,7 +9,9 @@ structures, under a ceiling, kept `mission.clearance_m` plus the vehicle's
 radius from every structure), and descends vertically onto b. It is flown as
 one smooth trajectory (`controller.trajectory.CornerPath`), checked against
 the structures' exact distance, and its fly cost is that trajectory's length
-or duration: the cost of what the vehicle will actually fly.
+or duration: the cost of what the vehicle will actually fly. Pricing needs
+only the length and duration (`controller.trajectory.corner_shape`, the same
+solve): the trajectory object itself is built for the legs actually flown.
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from controller.trajectory import CornerPath, PathLimits, TrajectoryError
+from controller.trajectory import CornerPath, CornerShape, PathLimits, TrajectoryError, corner_shape
 from planner import LandingProblem
 from planner.paths import FlightSpace, PathError, PathSet, plan_all_pairs
 from sim.mission.rover import GroundRoutes, drive_cost, plan_ground_routes
@@ -72,19 +74,29 @@ def trajectory_clearance_m(scenario: Scenario) -> float:
 
 @dataclass(frozen=True)
 class Route:
-    """One planned leg: its waypoints and the trajectory through them (starting at t = 0)."""
+    """One planned leg: its waypoints and the trajectory through them (starting at t = 0), or only that
+    trajectory's shape (its length and duration: what the fly costs need) with the limits it was solved
+    with; then the trajectory is built when first asked for, from the same solve."""
 
     waypoints_m: np.ndarray  # (k, 3) from the start location to the end location
-    trajectory: CornerPath
+    planned: CornerPath | CornerShape
     straight_length_m: float  # up to the cruise floor, straight across, down: the open-field leg
+    limits: PathLimits | None = None  # with a CornerShape: the limits of its solve
 
     @property
     def length_m(self) -> float:
-        return self.trajectory.length_m
+        return self.planned.length_m
 
     @property
     def duration_s(self) -> float:
-        return self.trajectory.duration_s
+        return self.planned.duration_s
+
+    @functools.cached_property
+    def trajectory(self) -> CornerPath:
+        # Only the legs a mission flies get here (2-4 of the 110 routes of a 10-site instance).
+        if isinstance(self.planned, CornerPath):
+            return self.planned
+        return CornerPath.of_shape(self.planned, 0.0, 0.0, limits=self.limits)
 
     def cost(self, cost_model: str) -> float:
         return self.length_m if cost_model == "length" else self.duration_s
@@ -149,6 +161,9 @@ def plan_routes(scenario: Scenario, prior_map: MapGeometry | None = None) -> Rou
             space = flight_space(prior_map, max(FINEST_CELL_M, 0.5 * space.cell_m), m.cruise_height_m,
                                  keep_m + PATH_MARGIN_M, m.max_altitude_m)
     limits = path_limits(scenario)
+    # With no structure and no ceiling the clearance is infinite everywhere: sampling it changes nothing.
+    clearance_fn = prior_map.structure_clearance_m if prior_map.structures or prior_map.ceiling_m is not None \
+        else None
     routes = {}
     for a in range(len(names)):
         for b in range(len(names)):
@@ -156,13 +171,12 @@ def plan_routes(scenario: Scenario, prior_map: MapGeometry | None = None) -> Rou
                 continue
             waypoints = _dedupe(np.vstack([points[a], paths.path(a, b), points[b]]))
             try:
-                trajectory = CornerPath(waypoints, 0.0, 0.0, limits=limits,
-                                        clearance_fn=prior_map.structure_clearance_m, min_clearance_m=keep_m)
+                shape = corner_shape(waypoints, limits=limits, clearance_fn=clearance_fn, min_clearance_m=keep_m)
             except TrajectoryError as exc:
                 raise ScenarioError(f"{scenario.source}: route {names[a]} -> {names[b]}: {exc}") from None
             straight = (abs(entries[a, 2] - points[a, 2]) + math.dist(entries[a], entries[b])
                         + abs(entries[b, 2] - points[b, 2]))
-            routes[(a, b)] = Route(waypoints, trajectory, straight)
+            routes[(a, b)] = Route(waypoints, shape, straight, limits)
     ground = plan_ground_routes(scenario, prior_map)
     return RouteTable(names, points, routes, prior_map, time.perf_counter() - t0, ground, space, paths)
 
