@@ -485,9 +485,29 @@ def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footp
     import dataclasses
 
     bare = dataclasses.replace(footprint, margin_m=0.0)
+    if _slope_alone_decides(features, bare, config):
+        return True
     label = ground_truth_label(features, center_xy, ground_z, bare, config)
     if label.landable or label.limit_usage < 1.0 + INDETERMINATE_USAGE:
         return False
     beyond = max(INDETERMINATE_SHIFT_M, footprint.margin_m)
     wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + beyond)
     return not ground_truth_label(features, center_xy, ground_z, bare, wider, SENSED_HEIGHT_ALLOWANCE_M).landable
+
+
+def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -> bool:
+    """True when a ramp's slope alone makes both checks of `decisively_unlandable` fail the site, so the two
+    rasters need not be judged: with a surface, `ground_truth_label` stands every touchdown on that one
+    plane, each touchdown's worst usage is at least the slope's (`judge` takes the maximum over the checks,
+    the slope's usage being the same number for all), and the height allowance leaves the slope limit as
+    it is. The same division as `judge`, so the same verdict bit for bit."""
+    from perception.assess import landable_limits
+
+    surfaces = [f.surface for f in features if f.surface is not None]
+    if not surfaces:
+        return False
+    limit = landable_limits(footprint, config).slope_deg
+    if not limit > 0:
+        return False
+    usage = float(np.float64(math.degrees(surfaces[0].slope_rad)) / limit)
+    return usage >= 1.0 + INDETERMINATE_USAGE
