@@ -137,6 +137,8 @@ class RunSpec:
     memory_slots: int
     overrides: tuple[tuple[str, str], ...]
     keep_dir: str | None = None
+    # Reuse what the runs of one instance share, in the worker (`sim/experiments/reuse.py`): the same lines.
+    reuse: bool = True
 
 
 def load_spec(path: str | Path) -> CampaignSpec:
@@ -410,7 +412,11 @@ def run_one(run: RunSpec) -> dict[str, Any] | None:
         scenario = build_scenario(run)
         line["scenario"] = scenario.name
         if run.keep_dir is not None:
-            summary = _run_recorded(scenario, Path(run.keep_dir))
+            summary = _run_recorded(scenario, Path(run.keep_dir), run.reuse)
+        elif run.reuse:
+            from sim.experiments.reuse import fly_reusing
+
+            summary = fly_reusing(scenario)
         else:
             summary = run_scenario(scenario)
     except KeyboardInterrupt:
@@ -432,14 +438,19 @@ def run_one(run: RunSpec) -> dict[str, Any] | None:
         **{k: summary.get(k) for k in EXTRA_SUMMARY_KEYS}})
 
 
-def _run_recorded(scenario, out: Path) -> dict[str, Any]:
+def _run_recorded(scenario, out: Path, reuse: bool = False) -> dict[str, Any]:
     """As `landsite run --no-video --no-plots --out DIR` does it."""
     from sim.mission.executive import Mission, plan_mission
     from sim.record.recorder import Recorder
     from sim.world.build import build_world
 
-    world = build_world(scenario)
-    problem, plan, routes = plan_mission(scenario, world)
+    if reuse:
+        from sim.experiments.reuse import prepare
+
+        world, problem, plan, routes = prepare(scenario)
+    else:
+        world = build_world(scenario)
+        problem, plan, routes = plan_mission(scenario, world)
     with Recorder(out, world.model, run_info={"scenario": scenario.name, "seed": scenario.seed,
                                               "source": scenario.source}) as rec:
         summary = Mission(scenario, world, problem, plan, routes, recorder=rec).run()
@@ -855,8 +866,9 @@ def default_runs_per_task(pending: int, workers: int) -> int:
 
 def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = None, dask: str | None = None,
                  keep_runs: bool = False, runs_per_task: int | None = None, plots: bool = True,
-                 progress_stream=None) -> CampaignResult:
-    """Run every missing run of `spec` into `out_dir`; the report over all of the spec's runs."""
+                 progress_stream=None, reuse: bool = True) -> CampaignResult:
+    """Run every missing run of `spec` into `out_dir`; the report over all of the spec's runs. `reuse`: each
+    worker reuses what the runs of one instance share (`sim/experiments/reuse.py`; the same lines either way)."""
     from sim.record.recorder import make_output_folder
 
     planned = expand_runs(spec)
@@ -879,6 +891,7 @@ def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = 
             # Another campaign may have made the folder and stored runs since the first read.
             finished = read_runs(runs_path)
             missing = [r for r in planned if r.run_id not in finished]
+        missing = [replace(r, reuse=reuse) for r in missing]
         return _run_locked(spec, planned, finished, missing, out, runs_path, workers, dask, keep_runs,
                            runs_per_task, plots, progress_stream)
     finally:

@@ -1276,15 +1276,17 @@ class _ControlTap:
                 hook.on_python(flight)
 
 
-def plan_mission(scenario: Scenario, world: World):
+def plan_mission(scenario: Scenario, world: World, routes: RouteTable | None = None):
     """The routes between every pair of locations on the prior map (what the vehicle and the planner
-    know of the world beforehand: `sim.world.geometry.build_prior_map`), the planner's problem priced
-    with them (priors + geometry) and its plan."""
+    know of the world beforehand: `sim.world.geometry.build_prior_map`; `routes` when planned already,
+    as a campaign reuses them across an instance's runs), the planner's problem priced with them
+    (priors + geometry) and its plan."""
     from planner import solve
     from sim.mission.routes import landing_problem, plan_routes
     from sim.world.geometry import build_prior_map
 
-    routes = plan_routes(scenario, build_prior_map(scenario, world.geometry))
+    if routes is None:
+        routes = plan_routes(scenario, build_prior_map(scenario, world.geometry))
     problem = landing_problem(scenario, routes)
     p = scenario.planner
     plan = solve(problem, algorithm=p.algorithm, memory_slots=p.memory_slots, time_limit_s=p.time_limit_s)

@@ -20,8 +20,9 @@ scenario compiles to the same model, byte for byte.
 """
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
@@ -30,6 +31,7 @@ from planner.ground import GroundGrid
 from sim.physics.vehicle import FEET, ROOT_BODY, VEHICLE_XML, Vehicle
 from sim.world.geometry import (CEILING_THICKNESS_M, MapGeometry, Structure, Terrain, blocked_pads,
                                 build_world_geometry, ground_grid)
+from sim.world.instance import truthless_key
 from sim.world.scenario import Scenario, ScenarioError
 from sim.world.texture import TerrainTexture, bake_terrain_texture
 
@@ -113,8 +115,23 @@ class World:
         return buf.tobytes()
 
 
-def build_world(scenario: Scenario, geometry: MapGeometry | None = None) -> World:
+@dataclass(frozen=True)
+class CompiledWorld:
+    """A compiled world model before a World is made of it: `world_from` gives each flight its own copy."""
+
+    model: mujoco.MjModel
+    base_ground_m: np.ndarray
+    site_ground_m: np.ndarray
+
+
+def build_world(scenario: Scenario, geometry: MapGeometry | None = None, memo: "BuildMemo | None" = None) -> World:
+    """The scenario's World. `memo` (`BuildMemo`) keeps what a builder may reuse for the next world of the same
+    instance (campaigns, `sim/experiments/reuse.py`); the world is the same bit for bit with or without it."""
     geometry = geometry or build_world_geometry(scenario)
+    return world_from(scenario, geometry, compile_world(scenario, geometry, memo))
+
+
+def compile_world(scenario: Scenario, geometry: MapGeometry, memo: "BuildMemo | None" = None) -> CompiledWorld:
     terrain = geometry.terrain
     # The vehicle file is the root of the spec, so every vehicle name, default
     # class, option and keyframe stays exactly as authored (what attaching
@@ -131,12 +148,19 @@ def build_world(scenario: Scenario, geometry: MapGeometry | None = None) -> Worl
 
     base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
-    _add_site_contents(spec, scenario, site_ground)
+    _add_site_contents(spec, scenario, site_ground, None if memo is None else memo.decisive_seeds)
     _add_markers(spec, scenario, terrain, base_ground, site_ground)
-    _add_rover(spec, scenario, geometry)
+    _add_rover(spec, scenario, geometry, memo)
     _add_cameras(spec, scenario, geometry)
+    return CompiledWorld(spec.compile(), base_ground, site_ground)
 
-    model = spec.compile()
+
+def world_from(scenario: Scenario, geometry: MapGeometry, compiled: CompiledWorld, copy_model: bool = False) -> World:
+    """A World (fresh MjData, standing on the base pad) of a compiled model; with `copy_model`, of its own
+    copy of the model (the mission changes a model's rover collision flags), so `compiled` can serve again."""
+    import copy
+
+    model = copy.copy(compiled.model) if copy_model else compiled.model
     data = mujoco.MjData(model)
     body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, ROOT_BODY)
     vehicle_geoms = frozenset(int(g) for g in np.flatnonzero(model.geom_bodyid == body_id))
@@ -144,11 +168,23 @@ def build_world(scenario: Scenario, geometry: MapGeometry | None = None) -> Worl
     prop_radius_m = model.geom_size[mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "prop0")][0]
     structure_geoms = frozenset(g for g in range(model.ngeom) if model.geom(g).name.startswith(STRUCTURE_PREFIX)
                                 or model.geom(g).name == CEILING_NAME)
-    world = World(scenario, geometry, model, data, base_ground, site_ground, feet, vehicle_geoms, body_id,
-                  Vehicle(model, data).rest_height_m, float(math.pi * prop_radius_m ** 2), structure_geoms)
+    world = World(scenario, geometry, model, data, compiled.base_ground_m.copy(), compiled.site_ground_m.copy(),
+                  feet, vehicle_geoms, body_id, Vehicle(model, data).rest_height_m,
+                  float(math.pi * prop_radius_m ** 2), structure_geoms)
     world.rover_body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "rover/rover")
     world.reset()
     return world
+
+
+@dataclass
+class BuildMemo:
+    """What the world builder may keep between the worlds of one instance (same terrain, structures and site
+    places; other truths): each a pure function of its inputs, which are the keys."""
+
+    # (builder, parameters, seed prefix, place, footprint, assess config) -> the first decisive seed (or None)
+    decisive_seeds: dict = field(default_factory=dict)
+    # (scenario without its truths and plans) -> where the rover waits
+    rover_start: dict = field(default_factory=dict)
 
 
 def _set_options(spec: mujoco.MjSpec, scenario: Scenario) -> None:
@@ -283,7 +319,8 @@ _BLOCKED_PARAMS = {
 MAX_TRUTH_DRAWS = 20
 
 
-def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray) -> None:
+def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.ndarray,
+                       decisive_seeds: dict | None = None) -> None:
     """Obstacles per each site's truth, each site with its own seeded generator.
 
     A declared bad site must be decisively bad (`contents.decisively_unlandable`): random placement
@@ -291,14 +328,16 @@ def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.
     decided by a few mm of noise, so the vehicle would land on a "rough" site about as often as not.
     Each draw is checked with the geometric truth label of `sim/world/contents.py` and redrawn (next seed
     in a fixed sequence) until it is bad by more than that; if no draw is, the scenario is an input
-    error naming the smallest value of its key that works.
+    error naming the smallest value of its key that works. `decisive_seeds` (a dict) remembers the seed
+    found for the same contents at the same place: another truth draw of an instance often puts the same
+    obstacle on a site again, and the two planners of one draw fly the same world.
     """
     if all(site.truth == "clear" for site in scenario.sites):
         return
     from perception.assess import AssessConfig
     from sim.world import contents
 
-    footprint = contents.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    footprint = _vehicle_footprint()
     assess = AssessConfig(**dict(scenario.assess_overrides))
     for i, (site, ground) in enumerate(zip(scenario.sites, site_ground)):
         if site.truth == "clear":
@@ -306,11 +345,25 @@ def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.
         xy, ground_z = (float(ground[0]), float(ground[1])), float(ground[2])
         builder, params, key = _site_builder(site)
         prefix = [scenario.seed, 0x517E, i]
-        seed = _decisive_draw(builder, params, prefix, xy, ground_z, footprint, assess)
+        key = (builder.__name__, repr(sorted(params.items())), tuple(prefix), xy, ground_z, repr(assess))
+        if decisive_seeds is not None and key in decisive_seeds:
+            seed = decisive_seeds[key]
+        else:
+            seed = _decisive_draw(builder, params, prefix, xy, ground_z, footprint, assess)
+            if decisive_seeds is not None:
+                decisive_seeds[key] = seed
         if seed is None:
             why = _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, prefix)
             raise ScenarioError(f"{scenario.source}: sites[{i}].{why}")
         builder(spec, xy, ground_z, np.random.default_rng(seed), **params)
+
+
+@functools.cache
+def _vehicle_footprint():
+    """The bare vehicle's footprint (models/quadrotor.xml does not change while a process runs)."""
+    from sim.world import contents
+
+    return contents.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
 
 
 def _site_builder(site):
@@ -364,7 +417,7 @@ def _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, seed_
     return f"{key}: {what}"
 
 
-def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, geometry: MapGeometry) -> None:
+def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, geometry: MapGeometry, memo: BuildMemo | None = None) -> None:
     """models/rover.xml, standing at the goal (or the free point nearest it) facing the map centre,
     names prefixed `rover/`. Its geoms are in the vehicle group 3: the lidar does not see it, the
     video draws it."""
@@ -374,7 +427,14 @@ def _add_rover(spec: mujoco.MjSpec, scenario: Scenario, geometry: MapGeometry) -
 
     rover = mujoco.MjSpec.from_file(str(ROVER_XML))
     terrain = geometry.terrain
-    goal = rover_start_xy(scenario, geometry)
+    if memo is None:
+        goal = rover_start_xy(scenario, geometry)
+    else:
+        # Where the rover waits depends on the prior ground and the pads, never on what stands on them.
+        key = truthless_key(scenario)
+        if key not in memo.rover_start:
+            memo.rover_start[key] = rover_start_xy(scenario, geometry)
+        goal = memo.rover_start[key]
     yaw = math.atan2(-goal[1], -goal[0]) if np.linalg.norm(goal) > 1e-6 else 0.0
     quat = np.zeros(4)
     mujoco.mju_axisAngle2Quat(quat, np.array([0.0, 0.0, 1.0]), yaw)
