@@ -117,28 +117,85 @@ def judge(r_m, upper_m, lower_m, mid_m, slope_deg, footprint: Footprint, limits:
     """
     r = np.asarray(r_m, float)
     upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
-    belly = r < footprint.belly_radius_m
-    feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
-    disc = r <= footprint.radius_m
-    rotor = disc & ~belly & ~feet
-
-    def zone_max(values, mask):
-        out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
-        return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
-
-    support = (belly | feet) & np.isfinite(mid)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rough = np.sqrt(np.sum(np.where(support, mid * mid, 0.0), axis=-1) / np.sum(support, axis=-1))
-    values = {
-        "slope_deg": np.asarray(slope_deg, float) * np.ones(upper.shape[:-1]),
-        "max_step_m": np.maximum(zone_max(upper, feet), zone_max(-lower, feet)),
-        "max_drop_m": np.maximum(zone_max(-lower, disc), 0.0),
-        "max_belly_height_m": zone_max(upper, belly),
-        "max_rotor_height_m": zone_max(upper, rotor),
-        "roughness_m": np.where(np.isfinite(rough), rough, 0.0),
-    }
+    zones = _Zones(r, footprint)
+    values = {k: _check_value(k, zones, upper, lower, mid, slope_deg) for k in CHECKS}
     judged = dict(values, slope_deg=values["slope_deg"] + slope_allowance_deg)
     lim = limits.as_dict()
     usage = {k: judged[k] / lim[k] if lim[k] > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k in CHECKS}
     worst = np.max(np.stack([usage[k] for k in CHECKS]), axis=0)
     return Judgement(values, usage, worst, worst <= 1.0)
+
+
+class _Zones:
+    """The footprint's zones over the columns (`judge`)."""
+
+    def __init__(self, r: np.ndarray, footprint: Footprint) -> None:
+        self.belly = r < footprint.belly_radius_m
+        self.feet = (r >= footprint.belly_radius_m) & (r <= footprint.feet_outer_radius_m)
+        self.disc = r <= footprint.radius_m
+        self.rotor = self.disc & ~self.belly & ~self.feet
+
+
+def _zone_max(values, mask):
+    if mask.ndim == 1 and values.ndim == 2:
+        # One zone for every row: the zone's columns alone. The same maximum when they are all finite (a
+        # maximum does not depend on which other values are looked at); otherwise the masked form below.
+        zone = values[:, mask]
+        if zone.shape[1] and np.isfinite(zone).all():
+            return zone.max(axis=-1)
+    out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
+    return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
+
+
+def _check_value(check: str, z: _Zones, upper, lower, mid, slope_deg) -> np.ndarray:
+    """One check's value per row (`judge`'s arithmetic: each row's value depends on that row alone)."""
+    if check == "slope_deg":
+        return np.asarray(slope_deg, float) * np.ones(upper.shape[:-1])
+    if check == "max_step_m":
+        return np.maximum(_zone_max(upper, z.feet), _zone_max(-lower, z.feet))
+    if check == "max_drop_m":
+        return np.maximum(_zone_max(-lower, z.disc), 0.0)
+    if check == "max_belly_height_m":
+        return _zone_max(upper, z.belly)
+    if check == "max_rotor_height_m":
+        return _zone_max(upper, z.rotor)
+    support = (z.belly | z.feet) & np.isfinite(mid)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rough = np.sqrt(np.sum(np.where(support, mid * mid, 0.0), axis=-1) / np.sum(support, axis=-1))
+    return np.where(np.isfinite(rough), rough, 0.0)
+
+
+def _usage(check: str, value: np.ndarray, limits: Limits) -> np.ndarray:
+    limit = getattr(limits, check)
+    return value / limit if limit > 0 else np.where(value > 0, np.inf, 0.0)
+
+
+def all_exceed(r_m, upper_m, lower_m, mid_m, slope_deg, footprint: Footprint, limits: Limits,
+               threshold: float, strict: bool) -> bool:
+    """Whether `judge`'s worst usage of every row is at least `threshold` (> it with `strict`), answered
+    check by check on the rows still in doubt, so a row that one check already puts past the threshold is
+    not judged by the others. The same verdict as `judge` bit for bit: each check's value of a row is the
+    same number whichever rows are computed with it, and the worst usage is their maximum. `r_m` is (cols,)."""
+    r = np.asarray(r_m, float)
+    if r.ndim != 1:
+        raise ValueError(f"all_exceed: r_m must be (cols,), got shape {r.shape}")
+    upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
+    zones = _Zones(r, footprint)
+    # The slope (one number) first, then the checks over the widest zones, roughness (a sum) last.
+    for check in ("slope_deg", "max_drop_m", "max_rotor_height_m", "max_step_m", "max_belly_height_m",
+                  "roughness_m"):
+        usage = _usage(check, _check_value(check, zones, upper, lower, mid, slope_deg), limits)
+        doubt = ~(usage > threshold if strict else usage >= threshold)
+        if not doubt.any():
+            return True
+        if not doubt.all():  # the rows still in doubt (one copy of each distinct array)
+            upper, lower, mid = _rows_of((upper, lower, mid), doubt)
+    return False
+
+
+def _rows_of(arrays: tuple, rows: np.ndarray) -> tuple:
+    taken: dict[int, np.ndarray] = {}
+    for a in arrays:
+        if id(a) not in taken:
+            taken[id(a)] = a[rows]
+    return tuple(taken[id(a)] for a in arrays)

@@ -126,7 +126,7 @@ class CompiledWorld:
 
 def build_world(scenario: Scenario, geometry: MapGeometry | None = None, memo: "BuildMemo | None" = None) -> World:
     """The scenario's World. `memo` (`BuildMemo`) keeps what a builder may reuse for the next world of the same
-    instance (campaigns, `sim/experiments/reuse.py`); the world is the same bit for bit with or without it."""
+    instance (campaigns, `sim/campaign/reuse.py`); the world is the same bit for bit with or without it."""
     geometry = geometry or build_world_geometry(scenario)
     return world_from(scenario, geometry, compile_world(scenario, geometry, memo))
 
@@ -345,13 +345,13 @@ def _add_site_contents(spec: mujoco.MjSpec, scenario: Scenario, site_ground: np.
         xy, ground_z = (float(ground[0]), float(ground[1])), float(ground[2])
         builder, params, key = _site_builder(site)
         prefix = [scenario.seed, 0x517E, i]
-        key = (builder.__name__, repr(sorted(params.items())), tuple(prefix), xy, ground_z, repr(assess))
-        if decisive_seeds is not None and key in decisive_seeds:
-            seed = decisive_seeds[key]
+        memo_key = (builder.__name__, repr(sorted(params.items())), tuple(prefix), xy, ground_z, repr(assess))
+        if decisive_seeds is not None and memo_key in decisive_seeds:
+            seed = decisive_seeds[memo_key]
         else:
             seed = _decisive_draw(builder, params, prefix, xy, ground_z, footprint, assess)
             if decisive_seeds is not None:
-                decisive_seeds[key] = seed
+                decisive_seeds[memo_key] = seed
         if seed is None:
             why = _too_mild(site, key, builder, params, xy, ground_z, footprint, assess, prefix)
             raise ScenarioError(f"{scenario.source}: sites[{i}].{why}")

@@ -392,52 +392,16 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     definition of landable (`perception.landable.judge`, the assessor's own checks: feet, belly, rotors,
     drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm, every height
     limit raised by `height_allowance_m` (`decisively_unlandable`)."""
-    from perception.assess import landable_limits
     from perception.landable import judge
 
-    center = np.asarray(center_xy, float)
-    step = TRUTH_RASTER_M
-    reach = footprint.radius_m + config.shift_radius_m
-    g = np.arange(-math.ceil(reach / step), math.ceil(reach / step) + 1) * step
-    gx, gy = np.meshgrid(center[0] + g, center[1] + g)
-    surfaces = [f.surface for f in features if f.surface is not None]
-    base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
-    base_slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
-    top = base.copy()
-    for f in features:
-        for solid in f.solids:
-            top = np.maximum(top, solid.top(gx, gy))
-    above = top - base
-    # Standing planes, as heights above the base on the raster, with their slopes: the base itself, flat
-    # tops, and (on flat ground) the top face of any solid wide enough to hold the feet ring (a big rubble
-    # block): the assessor fits its plane to whatever surface is largest there, so the truth must ask too.
-    planes = [(np.zeros_like(above), base_slope_deg)]
-    if not surfaces:
-        planes += [(np.full_like(above, z - ground_z), 0.0)
-                   for z in sorted({z for f in features for z in f.standing_tops_z})]
-        planes += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
-
-    k = math.ceil(footprint.radius_m / step)
-    s = np.arange(-k, k + 1) * step
-    sx, sy = np.meshgrid(s, s)
-    rho = np.hypot(sx, sy).ravel()
-    keep = rho <= footprint.radius_m
-    limits = landable_limits(footprint, config).loosened(height_allowance_m)
-    # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
-    n = 2 * k + 1
-    size = above.shape[0] - n + 1
-    offset = (size - 1) // 2
-    o = (np.arange(size) - offset) * step
-    on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
-    allowed = (np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9) & np.outer(on_stride, on_stride)
+    t = _Touchdowns(features, center_xy, ground_z, footprint, config, height_allowance_m)
     names = {"max_step_m": "step under a foot", "max_drop_m": "drop under the footprint",
              "max_belly_height_m": "obstacle under the belly", "max_rotor_height_m": "obstacle under the rotors",
              "roughness_m": "roughness"}
-    best = (math.inf, "", base_slope_deg)
-    for level, slope_deg in planes:
-        windows = np.lib.stride_tricks.sliding_window_view(above - level, (n, n))
-        res = windows[allowed].reshape(-1, n * n)[:, keep]                # (touchdowns, samples)
-        verdict = judge(rho[keep], res, res, res, slope_deg, footprint, limits)
+    best = (math.inf, "", t.base_slope_deg)
+    limits = t.limits
+    for res, slope_deg in t.planes():
+        verdict = judge(t.rho, res, res, res, slope_deg, footprint, limits)
         # The slope is the plane's, the same for every touchdown on it: the reason names the rest first.
         others = np.max(np.stack([verdict.usage[c] for c in names]), axis=0)
         i = int(np.argmin(verdict.worst_usage))
@@ -448,8 +412,62 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
             else:
                 text = f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg"
             best = (float(verdict.worst_usage[i]), text, slope_deg)
-    max_height = float(np.max(above))
-    return TruthLabel(best[0] <= 1.0, "" if best[0] <= 1.0 else best[1], best[2], max_height, best[0])
+    return TruthLabel(best[0] <= 1.0, "" if best[0] <= 1.0 else best[1], best[2], t.max_height_m, best[0])
+
+
+class _Touchdowns:
+    """The true surface around a site on the 1 cm raster and, per standing plane, the surface under every
+    touchdown point (rows) as heights above that plane (`ground_truth_label`)."""
+
+    def __init__(self, features, center_xy, ground_z: float, footprint: Footprint, config: AssessConfig,
+                 height_allowance_m: float) -> None:
+        from perception.assess import landable_limits
+
+        center = np.asarray(center_xy, float)
+        step = TRUTH_RASTER_M
+        reach = footprint.radius_m + config.shift_radius_m
+        g = np.arange(-math.ceil(reach / step), math.ceil(reach / step) + 1) * step
+        gx, gy = np.meshgrid(center[0] + g, center[1] + g)
+        surfaces = [f.surface for f in features if f.surface is not None]
+        base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
+        self.base_slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
+        top = base.copy()
+        for f in features:
+            for solid in f.solids:
+                top = np.maximum(top, solid.top(gx, gy))
+        self.above = top - base
+        # Standing planes, as heights above the base on the raster, with their slopes: the base itself, flat
+        # tops, and (on flat ground) the top face of any solid wide enough to hold the feet ring (a big rubble
+        # block): the assessor fits its plane to whatever surface is largest there, so the truth must ask too.
+        self._levels = [(np.zeros_like(self.above), self.base_slope_deg)]
+        if not surfaces:
+            self._levels += [(np.full_like(self.above, z - ground_z), 0.0)
+                             for z in sorted({z for f in features for z in f.standing_tops_z})]
+            self._levels += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
+
+        k = math.ceil(footprint.radius_m / step)
+        s = np.arange(-k, k + 1) * step
+        sx, sy = np.meshgrid(s, s)
+        rho = np.hypot(sx, sy).ravel()
+        self._keep = rho <= footprint.radius_m
+        self.rho = rho[self._keep]
+        self.limits = landable_limits(footprint, config).loosened(height_allowance_m)
+        # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
+        self._n = n = 2 * k + 1
+        size = self.above.shape[0] - n + 1
+        offset = (size - 1) // 2
+        o = (np.arange(size) - offset) * step
+        on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
+        self._allowed = ((np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9)
+                         & np.outer(on_stride, on_stride))
+        self.max_height_m = float(np.max(self.above))
+
+    def planes(self):
+        """(heights above the plane (touchdowns, samples), the plane's slope in deg), plane by plane."""
+        n = self._n
+        for level, slope_deg in self._levels:
+            windows = np.lib.stride_tricks.sliding_window_view(self.above - level, (n, n))
+            yield windows[self._allowed].reshape(-1, n * n)[:, self._keep], slope_deg
 
 
 def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
@@ -487,12 +505,23 @@ def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footp
     bare = dataclasses.replace(footprint, margin_m=0.0)
     if _slope_alone_decides(features, bare, config):
         return True
-    label = ground_truth_label(features, center_xy, ground_z, bare, config)
-    if label.landable or label.limit_usage < 1.0 + INDETERMINATE_USAGE:
+    # As `ground_truth_label` would say (not landable, limit usage at least 1.1; then not landable wider and
+    # with the allowance), asked only as far as the verdict needs: a touchdown point past the threshold by
+    # one check is not judged by the rest, and a plane that has a point below it ends the question.
+    if not _every_touchdown_exceeds(_Touchdowns(features, center_xy, ground_z, bare, config, 0.0), bare,
+                                    1.0 + INDETERMINATE_USAGE, strict=False):
         return False
     beyond = max(INDETERMINATE_SHIFT_M, footprint.margin_m)
     wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + beyond)
-    return not ground_truth_label(features, center_xy, ground_z, bare, wider, SENSED_HEIGHT_ALLOWANCE_M).landable
+    return _every_touchdown_exceeds(_Touchdowns(features, center_xy, ground_z, bare, wider,
+                                                SENSED_HEIGHT_ALLOWANCE_M), bare, 1.0, strict=True)
+
+
+def _every_touchdown_exceeds(t: _Touchdowns, footprint: Footprint, threshold: float, strict: bool) -> bool:
+    from perception.landable import all_exceed
+
+    return all(all_exceed(t.rho, res, res, res, slope_deg, footprint, t.limits, threshold, strict)
+               for res, slope_deg in t.planes())
 
 
 def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -> bool:
