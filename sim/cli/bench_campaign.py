@@ -13,7 +13,8 @@ def register(subparsers) -> None:
         "campaign", help="campaign runs per minute with 1 and N workers, and on Dask (target >= 1.7x at 2)",
         description="Run one campaign from scratch on a 1-worker process pool, an N-worker pool and, with "
                     "--dask, a Dask cluster; print runs per minute after start-up, the speed-up against 1 "
-                    "worker, and whether every executor produced the same runs.")
+                    "worker, simulated seconds per wall second and worker against the bare physics of the same "
+                    "worlds (mj_step alone), and whether every executor produced the same runs.")
     p.add_argument("--spec", metavar="SPEC.toml",
                    help="campaign spec (default: high_probability_clear.toml, seeds 0-11, ppcp and assumptive)")
     p.add_argument("--workers", type=positive_int, default=2, metavar="N", help="the parallel pool's size (2)")
@@ -25,7 +26,7 @@ def register(subparsers) -> None:
 
 
 def bench(args: argparse.Namespace) -> int:
-    from sim.experiments.bench import TARGET_SPEEDUP_2_WORKERS, bench_campaign
+    from sim.experiments.bench import TARGET_RATIO_TO_BARE_PHYSICS, TARGET_SPEEDUP_2_WORKERS, bench_campaign
 
     result = bench_campaign(args.spec, args.workers, args.dask, args.runs_per_task,
                             progress=lambda line: print(line, file=sys.stderr, flush=True))
@@ -37,6 +38,11 @@ def bench(args: argparse.Namespace) -> int:
         for label, row in result["executors"].items():
             print(f"  {label:<8s} {row['runs_per_minute']:7.1f} runs/min  x{row['speedup_vs_1_worker']:.2f}  "
                   f"start-up {row['startup_s']:5.1f} s  wall {row['wall_time_s']:6.1f} s  {row['executor']}")
+        for label, row in result["executors"].items():
+            print(f"  {label:<8s} {row['sim_seconds_per_wall_second']:7.1f} sim s per wall s and worker, "
+                  f"{row['ratio_to_bare_physics']:.2f} of the bare physics")
+        print(f"  bare physics of the spec's worlds: {result['bare_physics_realtime_factor']:.1f} sim s per wall s "
+              f"(target for one worker: {TARGET_RATIO_TO_BARE_PHYSICS} of it)")
         print(f"  same runs on every executor: {'yes' if same else 'NO'}; target at 2 workers "
               f"x{TARGET_SPEEDUP_2_WORKERS}")
         for label, diffs in result["differences"].items():

@@ -26,6 +26,8 @@ def register(subparsers) -> None:
     p.add_argument("--keep-runs", action="store_true",
                    help="also write every run's folder (summary.json, events.jsonl, telemetry.npz) under DIR/runs/")
     p.add_argument("--no-plots", dest="plots", action="store_false", help="skip the PNG plots")
+    p.add_argument("--no-reuse", dest="reuse", action="store_false",
+                   help="build every run's world and routes from scratch (the same lines, slower: for checking)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.set_defaults(handler=run)
 
@@ -35,7 +37,7 @@ def run(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     result = run_campaign(spec, args.out, workers=args.workers, dask=args.dask, keep_runs=args.keep_runs,
-                          runs_per_task=args.runs_per_task, plots=args.plots)
+                          runs_per_task=args.runs_per_task, plots=args.plots, reuse=args.reuse)
     if args.json:
         print(json.dumps(result.report | {"plots": list(result.plots)}))
     else:

@@ -9,7 +9,9 @@ truth draw > 0 also redraws every site's truth from its p_good,
 `sim.world.generate.redraw_truths`), so its summary equals that command's.
 
 Runs go to a process pool (BLAS and numba threads pinned to 1 in every
-worker) or a Dask cluster, several per task. The parent alone writes
+worker) or a Dask cluster (`sim/campaign/executors.py`), several runs of one
+instance per task, an instance's tasks to the worker that holds its shared
+parts (`sim/campaign/reuse.py`). The parent alone writes
 `DIR/runs.jsonl`, one line per finished run in a single `write` on an
 O_APPEND descriptor, so a kill (Ctrl-C, SIGTERM, SIGKILL, a lost worker)
 loses at most the runs in flight and a torn last line is dropped on resume.
@@ -26,12 +28,12 @@ import signal
 import sys
 import time
 import tomllib
-from concurrent.futures import FIRST_COMPLETED, Future, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Iterable, Iterator
 
+from sim.campaign.errors import CampaignError, CampaignStopped, ChunkStopped, ExecutorLost
+from sim.campaign.executors import _pin_threads, make_pool, map_chunks
 from sim.record.runfolder import RUNS_FILE, RUNS_FOLDER, read_runs
 from sim.world.scenario import ScenarioError, key_text, shown
 
@@ -46,55 +48,12 @@ EXTRA_SUMMARY_KEYS = ("reason", "landed_site", "visited", "sensed", "truth", "mo
                       "touchdown_error_m", "max_tilt_deg", "min_clearance_m")
 SPEC_KEYS = ("name", "description", "scenarios", "seeds", "truth_draws", "algorithms", "memory_slots", "set",
              "generate")
-# Threads each worker may use: one run per core is the parallelism.
-PINNED_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
-                      "NUMBA_NUM_THREADS", "VECLIB_MAXIMUM_THREADS")
-MAX_POOL_RESTARTS = 3
 # Bounds of a spec, far beyond a campaign anyone flies (a million runs of 3 s is a month of one core's
 # time): the run list is made in memory, and a typo such as count = 10**18 must be an error, not a hang.
 MAX_SEEDS = 100_000
 MAX_RUNS = 1_000_000
-# A pool worker notices its parent's death within PARENT_POLL_S (at once on Linux, by PR_SET_PDEATHSIG), then
-# has ORPHAN_GRACE_S to close a run folder it records before it exits.
-PARENT_POLL_S = 0.5
-ORPHAN_GRACE_S = 2.0
-PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 # In DIR: the flock that keeps a second campaign off the folder (its content, the holder's pid, is only for the message).
 LOCK_FILE = ".campaign.lock"
-# distributed's loggers that print a traceback when the scheduler goes away; the campaign says it in one line.
-DASK_NOISY_LOGGERS = ("distributed.client", "distributed.utils", "distributed.comm", "distributed.core",
-                      "distributed.batched")
-
-
-class CampaignError(ValueError):
-    """A campaign spec or option that cannot be used (the CLI exits 2)."""
-
-    input_error = True
-
-
-class CampaignStopped(RuntimeError):
-    """The campaign cannot go on (a full disk, a lost Dask scheduler, another campaign on the folder): the CLI
-    prints it on one line and exits 1. The lines already in runs.jsonl stay whole, and the same command goes
-    on from them."""
-
-    run_failure = True
-
-
-class ExecutorLost(CampaignStopped):
-    """The executor itself failed (the Dask scheduler went away, a task lost worker after worker)."""
-
-
-class ChunkStopped(Exception):
-    """Raised in a worker when a run could not write its folder (a full disk under --keep-runs): carries the
-    chunk's lines finished before it, so the parent stores them and stops. Not a failed run: that run is
-    missing, and the next invocation flies it again."""
-
-    def __init__(self, lines: list, message: str):
-        super().__init__(lines, message)  # both in args: the exception crosses the process boundary by pickle
-        self.lines, self.message = lines, message
-
-    def __str__(self) -> str:
-        return self.message
 
 
 # --------------------------------------------------------------------------
@@ -137,7 +96,7 @@ class RunSpec:
     memory_slots: int
     overrides: tuple[tuple[str, str], ...]
     keep_dir: str | None = None
-    # Reuse what the runs of one instance share, in the worker (`sim/experiments/reuse.py`): the same lines.
+    # Reuse what the runs of one instance share, in the worker (`sim/campaign/reuse.py`): the same lines.
     reuse: bool = True
 
 
@@ -414,7 +373,7 @@ def run_one(run: RunSpec) -> dict[str, Any] | None:
         if run.keep_dir is not None:
             summary = _run_recorded(scenario, Path(run.keep_dir), run.reuse)
         elif run.reuse:
-            from sim.experiments.reuse import fly_reusing
+            from sim.campaign.reuse import fly_reusing
 
             summary = fly_reusing(scenario)
         else:
@@ -445,7 +404,7 @@ def _run_recorded(scenario, out: Path, reuse: bool = False) -> dict[str, Any]:
     from sim.world.build import build_world
 
     if reuse:
-        from sim.experiments.reuse import prepare
+        from sim.campaign.reuse import prepare
 
         world, problem, plan, routes = prepare(scenario)
     else:
@@ -488,218 +447,6 @@ def fly_scenarios(items: list[tuple[int, str, int]]) -> list[tuple[int, dict | N
         except Exception as exc:  # noqa: BLE001 - reported as that scenario's failure
             out.append((index, None, f"{type(exc).__name__}: {exc}"))
     return out
-
-
-def _pin_threads() -> None:
-    # The environment variables reach only libraries loaded after them (the pool sets them
-    # before spawning); threadpoolctl, when present, also reins in an already loaded BLAS.
-    for var in PINNED_THREAD_VARS:
-        os.environ.setdefault(var, "1")
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        return
-    threadpool_limits(1)
-
-
-def _worker_init(parent_pid: int | None = None) -> None:
-    # Ctrl-C reaches the whole process group: the parent decides what an interrupt means,
-    # and a worker's mission must not turn it into an "aborted" result.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if parent_pid is not None:
-        die_with_parent(parent_pid)
-    _pin_threads()
-    # Load the numba kernels before the first task, so the pool's start-up is measured as
-    # such and the first run's wall time is a run's.
-    try:
-        from sim.mission.warmup import warm_up_kernels
-    except ImportError:
-        return
-    warm_up_kernels()
-
-
-def die_with_parent(parent_pid: int) -> None:
-    """End this process when `parent_pid` (its parent) dies: a pool worker whose campaign was SIGKILLed
-    would otherwise wait on the task queue forever, orphaned. On Linux the kernel sends SIGTERM at the
-    parent's death (prctl PR_SET_PDEATHSIG); everywhere a daemon thread polls the parent pid."""
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        try:
-            ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
-        except (OSError, AttributeError):  # no prctl in this libc: the watchdog alone
-            pass
-    if os.getppid() != parent_pid:  # the parent died before prctl took effect
-        os._exit(1)
-    import threading
-
-    threading.Thread(target=_watch_parent, args=(parent_pid,), name="parent-watchdog", daemon=True).start()
-
-
-def _watch_parent(parent_pid: int) -> None:
-    while os.getppid() == parent_pid:
-        time.sleep(PARENT_POLL_S)
-    # SIGTERM first, as the kernel's death signal: a mission recording a --keep-runs folder closes it
-    # (its recorder turns SIGTERM into an interrupt); then end whatever the worker is blocked on.
-    os.kill(os.getpid(), signal.SIGTERM)
-    time.sleep(ORPHAN_GRACE_S)
-    os._exit(1)
-
-
-# --------------------------------------------------------------------------
-# Executors: a process pool or Dask, the same concurrent.futures interface
-# --------------------------------------------------------------------------
-
-
-class LocalPool:
-    """A process pool of `workers` spawned processes with threads pinned to 1."""
-
-    def __init__(self, workers: int):
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        self.workers = workers
-        saved = {v: os.environ.get(v) for v in PINNED_THREAD_VARS}
-        os.environ.update({v: "1" for v in PINNED_THREAD_VARS})
-        try:
-            # spawn, not fork: MuJoCo, EGL and numba's threads do not survive a fork reliably.
-            self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                             initializer=_worker_init, initargs=(os.getpid(),))
-            # Start every worker now, with the pinned environment (they start lazily otherwise).
-            for f in [self._pool.submit(os.getpid) for _ in range(workers)]:
-                f.result()
-        finally:
-            for v, old in saved.items():
-                if old is None:
-                    os.environ.pop(v, None)
-                else:
-                    os.environ[v] = old
-        self.description = f"process pool of {workers} workers"
-
-    def submit(self, fn, *args) -> Future:
-        return self._pool.submit(fn, *args)
-
-    def close(self, kill: bool = False) -> None:
-        if kill:
-            # Runs in flight are lost anyway: do not wait minutes for them.
-            for p in list(getattr(self._pool, "_processes", {}).values()):
-                p.terminate()
-        self._pool.shutdown(wait=not kill, cancel_futures=True)
-
-
-class DaskPool:
-    """`Client.get_executor()` on an existing scheduler (tcp://HOST:PORT) or a LocalCluster (`local`)."""
-
-    def __init__(self, address: str, workers: int):
-        try:
-            from distributed import Client, LocalCluster
-        except ImportError:
-            raise CampaignError("--dask: the distributed package is not installed (pip install 'dask[distributed]')") \
-                from None
-        import logging
-
-        self.address = address
-        self._cluster = None
-        # A lost scheduler is reported once, as a CampaignStopped line; distributed would log a traceback
-        # from its reconnecting thread on top of it.
-        self._log_levels = {name: logging.getLogger(name).level for name in DASK_NOISY_LOGGERS}
-        for name in DASK_NOISY_LOGGERS:
-            logging.getLogger(name).setLevel(logging.CRITICAL)
-        if address == "local":
-            self._cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                                         dashboard_address=None, silence_logs=40)
-            # Its workers are this process's children and end with it however it ends, SIGKILL included:
-            # distributed's own process wrapper exits a worker at once when the pipe from its parent
-            # closes (tests/integration/test_campaign_faults.py kills a campaign to check it).
-            self._client = Client(self._cluster)
-        else:
-            try:
-                self._client = Client(address, timeout=20)
-            except (OSError, TimeoutError, ValueError) as exc:
-                self._restore_logs()
-                raise CampaignError(f"--dask {address}: cannot connect to the scheduler ({exc})") from None
-        self._executor = self._client.get_executor(pure=False)
-        self.workers = max(1, sum(self._client.nthreads().values()))
-        self.description = (f"Dask {'LocalCluster' if self._cluster else address}, "
-                            f"{len(self._client.nthreads())} workers, {self.workers} threads")
-
-    def submit(self, fn, *args) -> Future:
-        return self._executor.submit(fn, *args)
-
-    def lost(self, exc: BaseException) -> ExecutorLost:
-        """What a task's exception says about the cluster, as one line."""
-        from concurrent.futures import CancelledError
-
-        where = f"Dask scheduler {self.address}" if self._cluster is None else "the Dask LocalCluster"
-        if isinstance(exc, CancelledError) or self._client.status != "running":
-            return ExecutorLost(f"lost the {where} (its runs in flight were cancelled)")
-        if type(exc).__name__ == "KilledWorker":
-            return ExecutorLost(f"{where}: a task ended every worker it was sent to ({exc})")
-        return ExecutorLost(f"{where}: a task failed in the cluster ({type(exc).__name__}: {exc})")
-
-    def _restore_logs(self) -> None:
-        import logging
-
-        for name, level in self._log_levels.items():
-            logging.getLogger(name).setLevel(level)
-
-    def close(self, kill: bool = False) -> None:
-        try:
-            self._executor.shutdown(wait=False)
-        finally:
-            try:
-                self._client.close()
-                if self._cluster is not None:
-                    self._cluster.close()
-            finally:
-                self._restore_logs()
-
-
-def make_pool(workers: int | None, dask: str | None):
-    if workers is not None and workers < 1:
-        raise CampaignError(f"--workers: must be at least 1, got {workers}")
-    n = workers or os.cpu_count() or 1
-    return DaskPool(dask, n) if dask else LocalPool(n)
-
-
-def map_chunks(fn: Callable[[list], list], chunks: list[list], pool, window: int | None = None) -> Iterator[list]:
-    """fn(chunk) for every chunk on `pool`, yielded as each finishes; at most `window`
-    tasks in flight (never 100k futures at once). A process pool that breaks (a worker
-    killed) is started again and the chunks it held are resubmitted."""
-    window = window or 2 * pool.workers
-    todo = list(reversed(chunks))
-    restarts = 0
-    while todo:
-        in_flight: dict[Future, list] = {}
-        try:
-            while todo or in_flight:
-                while todo and len(in_flight) < window:
-                    chunk = todo.pop()
-                    in_flight[pool.submit(fn, chunk)] = chunk
-                done, _ = wait(list(in_flight), return_when=FIRST_COMPLETED)
-                for f in done:
-                    chunk = in_flight.pop(f)
-                    try:
-                        result = f.result()
-                    except BrokenProcessPool:
-                        todo.append(chunk)
-                        raise
-                    except ChunkStopped:
-                        raise
-                    except Exception as exc:
-                        # From Dask, a task's own errors are caught inside it (run_chunk, fly_scenarios): what
-                        # reaches here is the cluster failing (scheduler gone, KilledWorker).
-                        if isinstance(pool, DaskPool):
-                            raise pool.lost(exc) from None
-                        raise
-                    yield result
-        except BrokenProcessPool:
-            todo.extend(in_flight.values())
-            restarts += 1
-            if restarts > MAX_POOL_RESTARTS or not isinstance(pool, LocalPool):
-                raise
-            pool.close(kill=True)
-            pool.__init__(pool.workers)
 
 
 # --------------------------------------------------------------------------
@@ -864,11 +611,32 @@ def default_runs_per_task(pending: int, workers: int) -> int:
     return max(1, min(4, pending // max(1, 4 * workers)))
 
 
+def instance_key(run: RunSpec) -> tuple[str, int]:
+    """The instance a run belongs to: its scenario and seed (the truth draws, planners and memory slots of
+    one instance share its world geometry and routes, `sim/campaign/reuse.py`)."""
+    return (run.entry.name, run.seed)
+
+
+def chunk_instance(chunk: list[RunSpec]) -> tuple[str, int]:
+    return instance_key(chunk[0])
+
+
+def instance_chunks(runs: list[RunSpec], size: int) -> list[list[RunSpec]]:
+    """Tasks of at most `size` runs, each of one instance's runs only, in the runs' order."""
+    chunks: list[list[RunSpec]] = []
+    for run in runs:
+        if chunks and len(chunks[-1]) < size and instance_key(chunks[-1][0]) == instance_key(run):
+            chunks[-1].append(run)
+        else:
+            chunks.append([run])
+    return chunks
+
+
 def run_campaign(spec: CampaignSpec, out_dir: str | Path, workers: int | None = None, dask: str | None = None,
                  keep_runs: bool = False, runs_per_task: int | None = None, plots: bool = True,
                  progress_stream=None, reuse: bool = True) -> CampaignResult:
     """Run every missing run of `spec` into `out_dir`; the report over all of the spec's runs. `reuse`: each
-    worker reuses what the runs of one instance share (`sim/experiments/reuse.py`; the same lines either way)."""
+    worker reuses what the runs of one instance share (`sim/campaign/reuse.py`; the same lines either way)."""
     from sim.record.recorder import make_output_folder
 
     planned = expand_runs(spec)
@@ -918,7 +686,7 @@ def _run_locked(spec: CampaignSpec, planned: list[RunSpec], finished: dict[str, 
     progress = Progress(spec.name, len(planned), len(planned) - len(missing), progress_stream)
     if missing:
         size = runs_per_task or default_runs_per_task(len(missing), executor.workers)
-        chunks = [missing[i:i + size] for i in range(0, len(missing), size)]
+        chunks = instance_chunks(missing, size)
         previous_term = _terminate_as_interrupt()
         killed = False
 
@@ -932,7 +700,7 @@ def _run_locked(spec: CampaignSpec, planned: list[RunSpec], finished: dict[str, 
         try:
             progress.show(final=True)
             try:
-                for lines in map_chunks(run_chunk, chunks, executor):
+                for lines in map_chunks(run_chunk, chunks, executor, key=chunk_instance):
                     store(lines)
             except ChunkStopped as stop:  # a run's folder could not be written: keep what finished, stop
                 store(stop.lines)

@@ -22,6 +22,7 @@ STAGES = (
     ("world",),             # scenario -> exact world geometry, site contents -> MjModel
     ("record", "sites"),    # run folders and what reads them; site proposal on the survey
     ("mission",),           # routes on the prior map, the executive, the rover's drives
+    ("campaign",),          # campaigns' executors and the per-instance reuse in their workers
     ("experiments",),       # many missions and closed-loop experiments
     ("cli",),               # `landsite`: argument parsing and printing
 )

@@ -1,0 +1,3 @@
+"""Campaigns' machinery: executors.py (a process pool of one lane per worker, or Dask; tasks handed out by instance),
+reuse.py (per worker, what the runs of one instance share), errors.py.
+May import planner, controller, perception and every sim room before sim.experiments; never later rooms."""
