@@ -1163,10 +1163,31 @@ def ray_visible(model: mujoco.MjModel, geomgroup) -> np.ndarray:
     return g[(alpha != 0) & (np.asarray(geomgroup)[group] != 0)]
 
 
+# Block tables of the height fields seen lately, by their data: the worlds of one campaign instance share
+# their terrain tiles, and every lidar of every run reads them. A pure function of the data, so reused as is.
+_BLOCK_TABLES: dict[tuple, np.ndarray] = {}
+MAX_BLOCK_TABLES = 1024
+
+
 def _add_blocks(blocks: list[np.ndarray], data: np.ndarray) -> int:
     """Append a height field's block height ranges (min, max of the normalised heights of
     each BLOCK x BLOCK cells' vertices and of those one cell around), row-major; returns
     the address of its first block."""
+    import hashlib
+
+    key = (data.shape, data.dtype.str, hashlib.blake2b(np.ascontiguousarray(data).tobytes(), digest_size=16).digest())
+    table = _BLOCK_TABLES.get(key)
+    if table is None:
+        table = _block_table(data)
+        if len(_BLOCK_TABLES) >= MAX_BLOCK_TABLES:
+            _BLOCK_TABLES.pop(next(iter(_BLOCK_TABLES)))
+        _BLOCK_TABLES[key] = table
+    adr = sum(len(b) for b in blocks)
+    blocks.append(table)
+    return adr
+
+
+def _block_table(data: np.ndarray) -> np.ndarray:
     nrow, ncol = data.shape
     nbr, nbc = (nrow - 2) // BLOCK + 1, (ncol - 2) // BLOCK + 1
     table = np.empty((nbr * nbc, 2), dtype=np.float32)
@@ -1175,9 +1196,8 @@ def _add_blocks(blocks: list[np.ndarray], data: np.ndarray) -> int:
         for bc in range(nbc):
             part = data[rows, max(bc * BLOCK - 1, 0):min((bc + 1) * BLOCK + 2, ncol)]
             table[br * nbc + bc] = part.min(), part.max()
-    adr = sum(len(b) for b in blocks)
-    blocks.append(table)
-    return adr
+    table.flags.writeable = False  # shared between casters
+    return table
 
 
 class RayCaster:
