@@ -377,8 +377,16 @@ def ground_grid(geometry: MapGeometry, cell_m: float, max_slope_deg: float) -> G
 def blocked_pads(grid: GroundGrid, centres_xy, radius_m: float) -> GroundGrid:
     """The grid with these landing pads blocked (sites the vehicle sensed bad)."""
     ny, nx = grid.blocked.shape
-    X, Y = np.meshgrid(grid.origin_xy_m[0] + grid.cell_m * np.arange(nx), grid.origin_xy_m[1] + grid.cell_m * np.arange(ny))
+    xs = grid.origin_xy_m[0] + grid.cell_m * np.arange(nx)
+    ys = grid.origin_xy_m[1] + grid.cell_m * np.arange(ny)
     blocked = grid.blocked.copy()
     for c in centres_xy:
-        blocked |= np.hypot(X - c[0], Y - c[1]) <= radius_m
+        # Only the cells of the pad's bounding square (a cell beyond it on every side) can be within the
+        # radius: the same distances, computed there alone.
+        ix = np.searchsorted(xs, [c[0] - radius_m, c[0] + radius_m])
+        iy = np.searchsorted(ys, [c[1] - radius_m, c[1] + radius_m])
+        cols = slice(max(int(ix[0]) - 1, 0), min(int(ix[1]) + 1, nx))
+        rows = slice(max(int(iy[0]) - 1, 0), min(int(iy[1]) + 1, ny))
+        X, Y = np.meshgrid(xs[cols], ys[rows])
+        blocked[rows, cols] |= np.hypot(X - c[0], Y - c[1]) <= radius_m
     return GroundGrid(blocked, grid.heights_m, grid.origin_xy_m, grid.cell_m)
