@@ -57,6 +57,10 @@ class Terrain:
     def heights_at(self, xy: np.ndarray) -> np.ndarray:
         """Bilinear heights at points (k, 2) (the grid is what the world's height field holds)."""
         xy = np.asarray(xy, float).reshape(-1, 2)
+        if self._all_zero:
+            # Flat ground (every generated instance): the interpolation's result without its arithmetic,
+            # NaN where a coordinate is NaN as the weights make it, 0.0 everywhere else.
+            return np.where(np.isnan(xy).any(axis=1), np.nan, 0.0)
         ny, nx = self.heights_m.shape
         f = (xy - self.origin_xy_m) / self.resolution_m
         i = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
@@ -68,6 +72,10 @@ class Terrain:
 
     def height_at(self, xy) -> float:
         return float(self.heights_at(np.asarray(xy[:2], float))[0])
+
+    @functools.cached_property
+    def _all_zero(self) -> bool:
+        return not np.any(self.heights_m)
 
     def grid_xy_m(self) -> tuple[np.ndarray, np.ndarray]:
         ny, nx = self.heights_m.shape
