@@ -137,12 +137,13 @@ class _Zones:
 
 
 def _zone_max(values, mask):
-    if mask.ndim == 1 and values.ndim == 2:
-        # One zone for every row: the zone's columns alone. The same maximum when they are all finite (a
-        # maximum does not depend on which other values are looked at); otherwise the masked form below.
-        zone = values[:, mask]
-        if zone.shape[1] and np.isfinite(zone).all():
-            return zone.max(axis=-1)
+    if mask.ndim == 1 and values.ndim == 2 and mask.any():
+        # One zone for every row: the maximum over the zone's columns alone, which is the masked form's
+        # whenever it comes out finite (a NaN or +inf in the zone, or a zone of -inf alone, does not: then
+        # the masked form below, which leaves them out).
+        out = values[:, mask].max(axis=-1)
+        if np.isfinite(out).all():
+            return out
     out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
     return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
 

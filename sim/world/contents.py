@@ -55,14 +55,29 @@ class ConvexSolid:
 
     normals: np.ndarray
     offsets: np.ndarray
+    # (x min, x max, y min, y max) of the vertices, a micrometre wider: no point outside it is under the solid
+    xy_box: tuple[float, float, float, float] | None = field(default=None, compare=False)
 
     @classmethod
     def from_vertices(cls, vertices: np.ndarray) -> "ConvexSolid":
         eq = ConvexHull(vertices).equations
-        return cls(eq[:, :3].copy(), eq[:, 3].copy())
+        lo, hi = vertices[:, :2].min(axis=0) - 1e-6, vertices[:, :2].max(axis=0) + 1e-6
+        return cls(eq[:, :3].copy(), eq[:, 3].copy(), (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
 
     def top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height of the upper surface above (x, y); -inf outside the solid's shadow."""
+        if self.xy_box is not None:
+            # The points over the solid's box alone (the raster spans the whole site, a rubble block a few
+            # cm): each point's height is the same arithmetic on that point whichever others are computed.
+            x0, x1, y0, y1 = self.xy_box
+            box = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+            out = np.full(x.shape, -np.inf)
+            if box.any():
+                out[box] = self._top(x[box], y[box])
+            return out
+        return self._top(x, y)
+
+    def _top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         n, d = self.normals, self.offsets
         lhs = -(d[:, None] + n[:, :1] * x.ravel()[None, :] + n[:, 1:2] * y.ravel()[None, :])  # n_z z <= lhs
         up, down = n[:, 2] > 1e-9, n[:, 2] < -1e-9
@@ -458,16 +473,20 @@ class _Touchdowns:
         offset = (size - 1) // 2
         o = (np.arange(size) - offset) * step
         on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
-        self._allowed = ((np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9)
-                         & np.outer(on_stride, on_stride))
+        allowed = ((np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9)
+                   & np.outer(on_stride, on_stride))
+        # Each touchdown's samples as flat raster indices, in the order of its sliding window's kept samples
+        # (touchdowns row-major): one gather per plane instead of the windows' copy and then the kept ones'.
+        width = self.above.shape[1]
+        r0, c0 = np.nonzero(allowed)
+        dr, dc = np.divmod(np.flatnonzero(self._keep), n)
+        self._index = (r0 * width + c0)[:, None] + (dr * width + dc)[None, :]
         self.max_height_m = float(np.max(self.above))
 
     def planes(self):
         """(heights above the plane (touchdowns, samples), the plane's slope in deg), plane by plane."""
-        n = self._n
         for level, slope_deg in self._levels:
-            windows = np.lib.stride_tricks.sliding_window_view(self.above - level, (n, n))
-            yield windows[self._allowed].reshape(-1, n * n)[:, self._keep], slope_deg
+            yield np.take((self.above - level).ravel(), self._index), slope_deg
 
 
 def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
@@ -488,9 +507,19 @@ def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprin
                 continue
             plane = -(solid.offsets[i] + nx * gx + ny * gy) / nz
             face = np.isfinite(top) & (np.abs(top - plane) < 0.005)
-            if face.any() and ndimage.distance_transform_edt(face).max() >= need:
+            if face.any() and _largest_inner_distance(face, ndimage) >= need:
                 planes.append((plane - ground_z, slope_deg))
     return planes
+
+
+def _largest_inner_distance(face: np.ndarray, ndimage) -> float:
+    """`distance_transform_edt(face).max()` on the face's bounding box and a ring of one cell (within the
+    raster): every cell beyond that ring is farther from a face cell than the ring cell nearest it, so the
+    same distances."""
+    rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
+    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, face.shape[0])
+    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, face.shape[1])
+    return float(ndimage.distance_transform_edt(face[r0:r1, c0:c1]).max())
 
 
 def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footprint,
