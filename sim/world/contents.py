@@ -55,14 +55,29 @@ class ConvexSolid:
 
     normals: np.ndarray
     offsets: np.ndarray
+    # (x min, x max, y min, y max) of the vertices, a micrometre wider: no point outside it is under the solid
+    xy_box: tuple[float, float, float, float] | None = field(default=None, compare=False)
 
     @classmethod
     def from_vertices(cls, vertices: np.ndarray) -> "ConvexSolid":
         eq = ConvexHull(vertices).equations
-        return cls(eq[:, :3].copy(), eq[:, 3].copy())
+        lo, hi = vertices[:, :2].min(axis=0) - 1e-6, vertices[:, :2].max(axis=0) + 1e-6
+        return cls(eq[:, :3].copy(), eq[:, 3].copy(), (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
 
     def top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height of the upper surface above (x, y); -inf outside the solid's shadow."""
+        if self.xy_box is not None:
+            # The points over the solid's box alone (the raster spans the whole site, a rubble block a few
+            # cm): each point's height is the same arithmetic on that point whichever others are computed.
+            x0, x1, y0, y1 = self.xy_box
+            box = (x >= x0) & (x <= x1) & (y >= y0) & (y <= y1)
+            out = np.full(x.shape, -np.inf)
+            if box.any():
+                out[box] = self._top(x[box], y[box])
+            return out
+        return self._top(x, y)
+
+    def _top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         n, d = self.normals, self.offsets
         lhs = -(d[:, None] + n[:, :1] * x.ravel()[None, :] + n[:, 1:2] * y.ravel()[None, :])  # n_z z <= lhs
         up, down = n[:, 2] > 1e-9, n[:, 2] < -1e-9
@@ -392,52 +407,16 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     definition of landable (`perception.landable.judge`, the assessor's own checks: feet, belly, rotors,
     drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm, every height
     limit raised by `height_allowance_m` (`decisively_unlandable`)."""
-    from perception.assess import landable_limits
     from perception.landable import judge
 
-    center = np.asarray(center_xy, float)
-    step = TRUTH_RASTER_M
-    reach = footprint.radius_m + config.shift_radius_m
-    g = np.arange(-math.ceil(reach / step), math.ceil(reach / step) + 1) * step
-    gx, gy = np.meshgrid(center[0] + g, center[1] + g)
-    surfaces = [f.surface for f in features if f.surface is not None]
-    base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
-    base_slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
-    top = base.copy()
-    for f in features:
-        for solid in f.solids:
-            top = np.maximum(top, solid.top(gx, gy))
-    above = top - base
-    # Standing planes, as heights above the base on the raster, with their slopes: the base itself, flat
-    # tops, and (on flat ground) the top face of any solid wide enough to hold the feet ring (a big rubble
-    # block): the assessor fits its plane to whatever surface is largest there, so the truth must ask too.
-    planes = [(np.zeros_like(above), base_slope_deg)]
-    if not surfaces:
-        planes += [(np.full_like(above, z - ground_z), 0.0)
-                   for z in sorted({z for f in features for z in f.standing_tops_z})]
-        planes += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
-
-    k = math.ceil(footprint.radius_m / step)
-    s = np.arange(-k, k + 1) * step
-    sx, sy = np.meshgrid(s, s)
-    rho = np.hypot(sx, sy).ravel()
-    keep = rho <= footprint.radius_m
-    limits = landable_limits(footprint, config).loosened(height_allowance_m)
-    # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
-    n = 2 * k + 1
-    size = above.shape[0] - n + 1
-    offset = (size - 1) // 2
-    o = (np.arange(size) - offset) * step
-    on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
-    allowed = (np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9) & np.outer(on_stride, on_stride)
+    t = _Touchdowns(features, center_xy, ground_z, footprint, config, height_allowance_m)
     names = {"max_step_m": "step under a foot", "max_drop_m": "drop under the footprint",
              "max_belly_height_m": "obstacle under the belly", "max_rotor_height_m": "obstacle under the rotors",
              "roughness_m": "roughness"}
-    best = (math.inf, "", base_slope_deg)
-    for level, slope_deg in planes:
-        windows = np.lib.stride_tricks.sliding_window_view(above - level, (n, n))
-        res = windows[allowed].reshape(-1, n * n)[:, keep]                # (touchdowns, samples)
-        verdict = judge(rho[keep], res, res, res, slope_deg, footprint, limits)
+    best = (math.inf, "", t.base_slope_deg)
+    limits = t.limits
+    for res, slope_deg in t.planes():
+        verdict = judge(t.rho, res, res, res, slope_deg, footprint, limits)
         # The slope is the plane's, the same for every touchdown on it: the reason names the rest first.
         others = np.max(np.stack([verdict.usage[c] for c in names]), axis=0)
         i = int(np.argmin(verdict.worst_usage))
@@ -448,8 +427,66 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
             else:
                 text = f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg"
             best = (float(verdict.worst_usage[i]), text, slope_deg)
-    max_height = float(np.max(above))
-    return TruthLabel(best[0] <= 1.0, "" if best[0] <= 1.0 else best[1], best[2], max_height, best[0])
+    return TruthLabel(best[0] <= 1.0, "" if best[0] <= 1.0 else best[1], best[2], t.max_height_m, best[0])
+
+
+class _Touchdowns:
+    """The true surface around a site on the 1 cm raster and, per standing plane, the surface under every
+    touchdown point (rows) as heights above that plane (`ground_truth_label`)."""
+
+    def __init__(self, features, center_xy, ground_z: float, footprint: Footprint, config: AssessConfig,
+                 height_allowance_m: float) -> None:
+        from perception.assess import landable_limits
+
+        center = np.asarray(center_xy, float)
+        step = TRUTH_RASTER_M
+        reach = footprint.radius_m + config.shift_radius_m
+        g = np.arange(-math.ceil(reach / step), math.ceil(reach / step) + 1) * step
+        gx, gy = np.meshgrid(center[0] + g, center[1] + g)
+        surfaces = [f.surface for f in features if f.surface is not None]
+        base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
+        self.base_slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
+        top = base.copy()
+        for f in features:
+            for solid in f.solids:
+                top = np.maximum(top, solid.top(gx, gy))
+        self.above = top - base
+        # Standing planes, as heights above the base on the raster, with their slopes: the base itself, flat
+        # tops, and (on flat ground) the top face of any solid wide enough to hold the feet ring (a big rubble
+        # block): the assessor fits its plane to whatever surface is largest there, so the truth must ask too.
+        self._levels = [(np.zeros_like(self.above), self.base_slope_deg)]
+        if not surfaces:
+            self._levels += [(np.full_like(self.above, z - ground_z), 0.0)
+                             for z in sorted({z for f in features for z in f.standing_tops_z})]
+            self._levels += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
+
+        k = math.ceil(footprint.radius_m / step)
+        s = np.arange(-k, k + 1) * step
+        sx, sy = np.meshgrid(s, s)
+        rho = np.hypot(sx, sy).ravel()
+        self._keep = rho <= footprint.radius_m
+        self.rho = rho[self._keep]
+        self.limits = landable_limits(footprint, config).loosened(height_allowance_m)
+        # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
+        self._n = n = 2 * k + 1
+        size = self.above.shape[0] - n + 1
+        offset = (size - 1) // 2
+        o = (np.arange(size) - offset) * step
+        on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
+        allowed = ((np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9)
+                   & np.outer(on_stride, on_stride))
+        # Each touchdown's samples as flat raster indices, in the order of its sliding window's kept samples
+        # (touchdowns row-major): one gather per plane instead of the windows' copy and then the kept ones'.
+        width = self.above.shape[1]
+        r0, c0 = np.nonzero(allowed)
+        dr, dc = np.divmod(np.flatnonzero(self._keep), n)
+        self._index = (r0 * width + c0)[:, None] + (dr * width + dc)[None, :]
+        self.max_height_m = float(np.max(self.above))
+
+    def planes(self):
+        """(heights above the plane (touchdowns, samples), the plane's slope in deg), plane by plane."""
+        for level, slope_deg in self._levels:
+            yield np.take((self.above - level).ravel(), self._index), slope_deg
 
 
 def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
@@ -470,9 +507,19 @@ def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprin
                 continue
             plane = -(solid.offsets[i] + nx * gx + ny * gy) / nz
             face = np.isfinite(top) & (np.abs(top - plane) < 0.005)
-            if face.any() and ndimage.distance_transform_edt(face).max() >= need:
+            if face.any() and _largest_inner_distance(face, ndimage) >= need:
                 planes.append((plane - ground_z, slope_deg))
     return planes
+
+
+def _largest_inner_distance(face: np.ndarray, ndimage) -> float:
+    """`distance_transform_edt(face).max()` on the face's bounding box and a ring of one cell (within the
+    raster): every cell beyond that ring is farther from a face cell than the ring cell nearest it, so the
+    same distances."""
+    rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
+    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, face.shape[0])
+    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, face.shape[1])
+    return float(ndimage.distance_transform_edt(face[r0:r1, c0:c1]).max())
 
 
 def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footprint,
@@ -485,9 +532,40 @@ def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footp
     import dataclasses
 
     bare = dataclasses.replace(footprint, margin_m=0.0)
-    label = ground_truth_label(features, center_xy, ground_z, bare, config)
-    if label.landable or label.limit_usage < 1.0 + INDETERMINATE_USAGE:
+    if _slope_alone_decides(features, bare, config):
+        return True
+    # As `ground_truth_label` would say (not landable, limit usage at least 1.1; then not landable wider and
+    # with the allowance), asked only as far as the verdict needs: a touchdown point past the threshold by
+    # one check is not judged by the rest, and a plane that has a point below it ends the question.
+    if not _every_touchdown_exceeds(_Touchdowns(features, center_xy, ground_z, bare, config, 0.0), bare,
+                                    1.0 + INDETERMINATE_USAGE, strict=False):
         return False
     beyond = max(INDETERMINATE_SHIFT_M, footprint.margin_m)
     wider = dataclasses.replace(config, shift_radius_m=config.shift_radius_m + beyond)
-    return not ground_truth_label(features, center_xy, ground_z, bare, wider, SENSED_HEIGHT_ALLOWANCE_M).landable
+    return _every_touchdown_exceeds(_Touchdowns(features, center_xy, ground_z, bare, wider,
+                                                SENSED_HEIGHT_ALLOWANCE_M), bare, 1.0, strict=True)
+
+
+def _every_touchdown_exceeds(t: _Touchdowns, footprint: Footprint, threshold: float, strict: bool) -> bool:
+    from perception.landable import all_exceed
+
+    return all(all_exceed(t.rho, res, res, res, slope_deg, footprint, t.limits, threshold, strict)
+               for res, slope_deg in t.planes())
+
+
+def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -> bool:
+    """True when a ramp's slope alone makes both checks of `decisively_unlandable` fail the site, so the two
+    rasters need not be judged: with a surface, `ground_truth_label` stands every touchdown on that one
+    plane, each touchdown's worst usage is at least the slope's (`judge` takes the maximum over the checks,
+    the slope's usage being the same number for all), and the height allowance leaves the slope limit as
+    it is. The same division as `judge`, so the same verdict bit for bit."""
+    from perception.assess import landable_limits
+
+    surfaces = [f.surface for f in features if f.surface is not None]
+    if not surfaces:
+        return False
+    limit = landable_limits(footprint, config).slope_deg
+    if not limit > 0:
+        return False
+    usage = float(np.float64(math.degrees(surfaces[0].slope_rad)) / limit)
+    return usage >= 1.0 + INDETERMINATE_USAGE

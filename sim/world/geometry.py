@@ -57,6 +57,10 @@ class Terrain:
     def heights_at(self, xy: np.ndarray) -> np.ndarray:
         """Bilinear heights at points (k, 2) (the grid is what the world's height field holds)."""
         xy = np.asarray(xy, float).reshape(-1, 2)
+        if self._all_zero:
+            # Flat ground (every generated instance): the interpolation's result without its arithmetic,
+            # NaN where a coordinate is NaN as the weights make it, 0.0 everywhere else.
+            return np.where(np.isnan(xy).any(axis=1), np.nan, 0.0)
         ny, nx = self.heights_m.shape
         f = (xy - self.origin_xy_m) / self.resolution_m
         i = np.clip(np.floor(f).astype(int), 0, [nx - 2, ny - 2])
@@ -68,6 +72,10 @@ class Terrain:
 
     def height_at(self, xy) -> float:
         return float(self.heights_at(np.asarray(xy[:2], float))[0])
+
+    @functools.cached_property
+    def _all_zero(self) -> bool:
+        return not np.any(self.heights_m)
 
     def grid_xy_m(self) -> tuple[np.ndarray, np.ndarray]:
         ny, nx = self.heights_m.shape
@@ -377,8 +385,16 @@ def ground_grid(geometry: MapGeometry, cell_m: float, max_slope_deg: float) -> G
 def blocked_pads(grid: GroundGrid, centres_xy, radius_m: float) -> GroundGrid:
     """The grid with these landing pads blocked (sites the vehicle sensed bad)."""
     ny, nx = grid.blocked.shape
-    X, Y = np.meshgrid(grid.origin_xy_m[0] + grid.cell_m * np.arange(nx), grid.origin_xy_m[1] + grid.cell_m * np.arange(ny))
+    xs = grid.origin_xy_m[0] + grid.cell_m * np.arange(nx)
+    ys = grid.origin_xy_m[1] + grid.cell_m * np.arange(ny)
     blocked = grid.blocked.copy()
     for c in centres_xy:
-        blocked |= np.hypot(X - c[0], Y - c[1]) <= radius_m
+        # Only the cells of the pad's bounding square (a cell beyond it on every side) can be within the
+        # radius: the same distances, computed there alone.
+        ix = np.searchsorted(xs, [c[0] - radius_m, c[0] + radius_m])
+        iy = np.searchsorted(ys, [c[1] - radius_m, c[1] + radius_m])
+        cols = slice(max(int(ix[0]) - 1, 0), min(int(ix[1]) + 1, nx))
+        rows = slice(max(int(iy[0]) - 1, 0), min(int(iy[1]) + 1, ny))
+        X, Y = np.meshgrid(xs[cols], ys[rows])
+        blocked[rows, cols] |= np.hypot(X - c[0], Y - c[1]) <= radius_m
     return GroundGrid(blocked, grid.heights_m, grid.origin_xy_m, grid.cell_m)

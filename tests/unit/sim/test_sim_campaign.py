@@ -11,7 +11,7 @@ from sim.cli.main import main
 from sim.experiments.campaign import (CampaignError, RunsWriter, build_scenario, expand_runs, load_spec, mean_ci95,
                                       summarize)
 from sim.record.runfolder import read_runs
-from sim.world.generate import GenerateConfig, paper_instance, redraw_truths, truth_seed
+from sim.campaign.generate import GenerateConfig, paper_instance, redraw_truths, truth_seed
 from sim.world.scenario import parse_scenario
 
 REPO = Path(__file__).resolve().parents[3]
