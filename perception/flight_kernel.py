@@ -107,7 +107,7 @@ def seen_free_run(occ, seen, trusted, params, pts, max_range, radius):
     not occupied, and no occupied cell's cube comes within `radius` (m) of it; at most `max_range`. An
     occupied cell `trusted` flags (a prior structure's, or one its returns marked: that structure, which the
     trajectories keep their clearance from exactly) cuts nothing: the prior is trusted where it knows a
-    structure. (perception.occupancy's `_free_run` less the trusted cells.)"""
+    structure (none is, in `OccupancyMap.free_path_range_m`)."""
     cell = params[P_CELL]
     ox, oy, oz = params[P_OX], params[P_OY], params[P_OZ]
     nx, ny, nz = int(params[P_NX]), int(params[P_NY]), int(params[P_NZ])

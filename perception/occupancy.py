@@ -295,50 +295,6 @@ def _integrate_c(descriptor):
 INTEGRATE_ADDRESS = _integrate_c.address
 
 
-@njit(cache=True)
-def _free_run(state, seen, prm, pts, max_range, step, radius):
-    """Distance along the polyline `pts` (k, 3) while the cells on it are seen and not occupied, and no
-    occupied cell's cube comes within `radius` (m) of it; at most `max_range`."""
-    cell = prm[3]
-    nx, ny, nz = int(prm[4]), int(prm[5]), int(prm[6])
-    nyx = ny * nx
-    tube = int(math.ceil(radius / cell)) + 1
-    done = 0.0
-    for k in range(pts.shape[0] - 1):
-        sx, sy, sz = pts[k, 0], pts[k, 1], pts[k, 2]
-        ux, uy, uz = pts[k + 1, 0] - sx, pts[k + 1, 1] - sy, pts[k + 1, 2] - sz
-        length = math.sqrt(ux * ux + uy * uy + uz * uz)
-        if length < 1e-12:
-            continue
-        ux, uy, uz = ux / length, uy / length, uz / length
-        r = 0.0
-        while r < length:
-            if done + r >= max_range:
-                return max_range
-            x, y, z = sx + r * ux, sy + r * uy, sz + r * uz
-            ix = int(math.floor((x - prm[0]) / cell + 0.5))
-            iy = int(math.floor((y - prm[1]) / cell + 0.5))
-            iz = int(math.floor((z - prm[2]) / cell + 0.5))
-            if ix < 0 or iy < 0 or iz < 0 or ix >= nx or iy >= ny or iz >= nz:
-                return done + r
-            c = iz * nyx + iy * nx + ix
-            if seen[c] == 0 or state[c] != 0:
-                return done + r
-            if radius > 0.0:
-                for jz in range(max(iz - tube, 0), min(iz + tube + 1, nz)):
-                    dz = max(abs(z - (prm[2] + jz * cell)) - 0.5 * cell, 0.0)
-                    for jy in range(max(iy - tube, 0), min(iy + tube + 1, ny)):
-                        dy = max(abs(y - (prm[1] + jy * cell)) - 0.5 * cell, 0.0)
-                        for jx in range(max(ix - tube, 0), min(ix + tube + 1, nx)):
-                            if state[jz * nyx + jy * nx + jx] != 0:
-                                dx = max(abs(x - (prm[0] + jx * cell)) - 0.5 * cell, 0.0)
-                                if dx * dx + dy * dy + dz * dz < radius * radius:
-                                    return done + r
-            r += step
-        done += length
-    return min(done, max_range)
-
-
 # --------------------------------------------------------------------------
 # Python side
 # --------------------------------------------------------------------------
@@ -376,6 +332,7 @@ class OccupancyMap:
         self.state = np.zeros(nz * ny * nx, np.uint8)  # 1: occupied (with the hysteresis of free_prob)
         self.seen = np.zeros(nz * ny * nx, np.uint8)  # crossed or hit by at least one ray
         self._flags = np.zeros(nz * ny * nx, np.uint8)
+        self._walk = None  # (params, no cell trusted) of free_path_range_m, made on its first call
         if prior_occupied is not None:
             prior = np.asarray(prior_occupied, dtype=bool)
             if prior.shape != self.shape:
@@ -467,9 +424,18 @@ class OccupancyMap:
         it (give a little less than the planner's inflation, which its paths keep to within a tolerance):
         the sensed range the vehicle may brake within (planner.replan.safe_speed_mps). Only the path itself
         must be seen: a 2D scanner sees a plane, not a tube."""
+        from perception import flight_kernel as fk
+
+        if self._walk is None:  # the flight kernel's walk, with no cell trusted
+            params = np.zeros(fk.PARAMS_SIZE)
+            params[[fk.P_OX, fk.P_OY, fk.P_OZ]] = self.origin_m
+            params[fk.P_CELL] = self.cell_m
+            params[[fk.P_NX, fk.P_NY, fk.P_NZ]] = self.shape[::-1]
+            self._walk = (params, np.zeros(self.state.size, np.uint8))
+        params, untrusted = self._walk
         pts = np.ascontiguousarray(path_m, dtype=np.float64).reshape(-1, 3)
-        return float(_free_run(self.state, self.seen, self._prm, pts, float(max_range_m), 0.25 * self.cell_m,
-                               float(radius_m)))
+        return float(fk.seen_free_run(self.state, self.seen, untrusted, params, pts, float(max_range_m),
+                                      float(radius_m)))
 
 
 def column_ground_m(heights_at, origin_m, cell_m: float, shape_zyx) -> np.ndarray:
