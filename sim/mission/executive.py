@@ -727,7 +727,7 @@ class Mission:
         self._run_until(Reached(ref.end_time_s), brake.duration_s + SWEEP_TIMEOUT_MARGIN_S, "brake")
 
     def _replan_event(self, r) -> None:
-        fields = {"scope": r.scope, "old_length_m": r.old_length_m,
+        fields = {"t": r.t_s, "scope": r.scope, "old_length_m": r.old_length_m,
                   "new_length_m": r.new_length_m if math.isfinite(r.new_length_m) else None,
                   "planning_time_s": r.planning_time_s, "target_site": self.target}
         if r.policy is not None:

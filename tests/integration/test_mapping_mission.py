@@ -1,4 +1,5 @@
 """Issue 29 end to end with the physics: wrong prior maps flown by the mission (scan, map, brake, replan)."""
+import json
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +26,18 @@ def test_an_unmapped_wall_is_seen_braked_for_and_flown_around():
     # the prior's route went through the wall: the flown leg is longer than the planned one
     (leg,) = summary["legs"]
     assert leg["flown_length_m"] > leg["planned_length_m"] + 3.0
+
+
+def test_the_replan_events_carry_the_contracts_keys(tmp_path):
+    from sim.mission.run import fly_to_folder
+
+    fly_to_folder(load_scenario(WALL), tmp_path)
+    events = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    replans = [e for e in events if e["kind"] == "replan"]
+    assert replans
+    for e in replans:  # CONTRACTS.md section 11
+        assert {"t", "scope", "old_length_m", "new_length_m", "planning_time_s"} <= e.keys()
+        assert e["scope"] in ("leg", "policy") and 0.0 < e["t"] <= e["t_s"]
 
 
 def test_the_same_world_with_a_correct_prior_replans_nothing():
