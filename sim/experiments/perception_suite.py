@@ -239,13 +239,16 @@ def _shares(count: int) -> list[int]:
 
 def _position_slack(features, case: SuiteCase, airframe, config) -> float:
     """The widest footprint margin (to SLACK_RESOLUTION_M, at most SLACK_MAX_M) a landable site still
-    fits with: how far the vehicle may miss the best touchdown point. A wider margin only adds to
-    every zone, so the label is monotonic in it and bisection holds."""
+    fits with: how far the vehicle may miss the best touchdown point. A miss outward takes the touchdown
+    that much nearer the circle's edge, so the point is sought within the shift circle less the margin
+    (the mirror of a spot just beyond the circle for a site that does not fit). A wider margin only adds
+    to every zone and takes from the circle, so the label is monotonic in it and bisection holds."""
     from sim.world.contents import ground_truth_label
 
     def landable_with(margin_m: float) -> bool:
+        inside = dataclasses.replace(config, shift_radius_m=max(0.0, config.shift_radius_m - margin_m))
         return ground_truth_label(features, case.center_xy, case.ground_z,
-                                  dataclasses.replace(airframe, margin_m=margin_m), config).landable
+                                  dataclasses.replace(airframe, margin_m=margin_m), inside).landable
 
     if landable_with(SLACK_MAX_M):
         return SLACK_MAX_M
@@ -460,10 +463,11 @@ def run_case(site: SuiteSite, footprint, assess_config, plot_dir: Path | None = 
     model = site.spec.compile()
     emap, sweep, lidar, data, plan, ray_seconds, mapped_s = sweep_site(site, model)
     # The assessor is told what a real estimator would report: the standard deviations of its error
-    # (never the drawn bias), so its footprint margin grows with them. Not the position bias's: it moves
-    # the map and the touchdown alike (docs/perception.md, "The position bias and the site's circle").
+    # (never the drawn bias), so its footprint margin grows with them, and its search circle shrinks by the
+    # position bias's (docs/perception.md, "The position bias and the site's circle").
     assess_config = dataclasses.replace(assess_config, attitude_sigma_rad=case.pose_error.get("attitude_bias_rad", 0.0),
-                                        position_sigma_m=case.pose_error.get("position_jitter_m", 0.0))
+                                        position_sigma_m=case.pose_error.get("position_jitter_m", 0.0),
+                                        position_bias_sigma_m=case.pose_error.get("position_bias_m", 0.0))
     t0 = time.perf_counter()
     assessment = assess_site(emap, case.center_xy, footprint, assess_config)
     # As the mission does (`MissionConfig.max_rescans`), an undecidable site is swept back over, into the

@@ -177,7 +177,8 @@ class Mission:
         # tells it; the scenario's [assess] keys override.
         noise = dict(scenario.estimator_noise)
         told = {"attitude_sigma_rad": noise.get("attitude_sigma_rad", 0.0),
-                "position_sigma_m": noise.get("position_sigma_m", 0.0)}
+                "position_sigma_m": noise.get("position_sigma_m", 0.0),
+                "position_bias_sigma_m": noise.get("position_bias_sigma_m", 0.0)}
         self.assess_config = AssessConfig(**{**told, **dict(scenario.assess_overrides)})
         self.tilt_limit_rad = math.radians(m.tilt_limit_deg)
         self._vehicle_geom = np.zeros(world.model.ngeom, bool)

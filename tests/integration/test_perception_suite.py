@@ -100,10 +100,15 @@ def test_every_draw_is_kept_and_the_band_comes_from_the_geometry():
         with_margin = ground_truth_label(site.features, c.center_xy, c.ground_z, footprint, config)
         assert site.truth.landable == truth.landable
         assert site.margin_band == (truth.landable != with_margin.landable)
-        # The positional slack of a landable site says the same: it is in the band iff it cannot keep the margin.
+        # The positional slack of a landable site: the margin it keeps with its touchdown that much inside the
+        # circle, so a site in the band (it cannot keep the margin anywhere in the circle) has less.
         assert (site.position_slack_m is not None) == truth.landable
         if truth.landable:
-            assert site.margin_band == (site.position_slack_m < footprint.margin_m)
+            slack = site.position_slack_m
+            assert not site.margin_band or slack < footprint.margin_m
+            inside = dataclasses.replace(config, shift_radius_m=config.shift_radius_m - slack)
+            assert ground_truth_label(site.features, c.center_xy, c.ground_z,
+                                      dataclasses.replace(bare, margin_m=slack), inside).landable
         # Indeterminate from the geometry alone (scoring C): a shift by the assessor's touchdown allowance
         # (the footprint's margin, the same setting) flips the label, or a limit is within 10 %; the previous
         # band is the same with a 2 cm shift.
