@@ -322,7 +322,7 @@ def _evaluate(site: dict, centers: np.ndarray, plane: np.ndarray, footprint: Foo
     }
     m = with_landable_checks(site, centers, plane, footprint, config, m)
     limits = _limits(footprint, config)
-    judged = dict(m, slope_deg=m["slope_deg"] + _allowances(config)["slope_deg"])
+    judged = dict(m, **{k: m[k] + a for k, a in _allowances(config).items()})
     usage = {k: judged[k] / v if v > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k, v in limits.items()}
     worst_usage = np.max(np.stack(list(usage.values())), axis=0)
     decidable = coverage >= config.min_coverage
@@ -341,19 +341,21 @@ def with_landable_checks(site: dict, centers: np.ndarray, plane: np.ndarray, foo
     under the whole footprint."""
     dx, dy = site["col_x"][None, :] - centers[:, :1], site["col_y"][None, :] - centers[:, 1:]
     level = plane[:, :1] * dx + plane[:, 1:2] * dy + plane[:, 2:]
-    shared = judge(np.hypot(dx, dy), site["upper"] - level, site["lower"] - level, site["mid"] - level,
-                   m["slope_deg"], footprint, landable_limits(footprint, config)).values
+    shared = judge(dx, dy, site["upper"] - level, site["lower"] - level, site["mid"] - level,
+                   plane[:, :2], footprint, landable_limits(footprint, config)).values
     m = dict(m)
     for key in ("max_step_m", "max_belly_height_m", "max_rotor_height_m"):
         m[key] = np.fmax(m[key], shared[key])
     m["max_drop_m"] = shared["max_drop_m"]
+    m["settled_tilt_deg"] = shared["settled_tilt_deg"]
     return m
 
 
 def _allowances(config: AssessConfig) -> dict:
     """What is added to a measured metric before it is judged against its limit."""
     # The whole map tilts with the estimate's attitude error, so the slope is judged on its unsafe side.
-    return {"slope_deg": math.degrees(config.margin_sigmas * config.attitude_sigma_rad)}
+    tilt = math.degrees(config.margin_sigmas * config.attitude_sigma_rad)
+    return {"slope_deg": tilt, "settled_tilt_deg": tilt}
 
 
 def landable_limits(footprint: Footprint, config: AssessConfig) -> Limits:
@@ -366,6 +368,7 @@ def landable_limits(footprint: Footprint, config: AssessConfig) -> Limits:
 def _limits(footprint: Footprint, config: AssessConfig) -> dict:
     return {
         "slope_deg": config.max_slope_deg,
+        "settled_tilt_deg": config.max_slope_deg,
         "max_step_m": config.max_foot_step_m,
         "max_drop_m": config.max_drop_m,
         "max_belly_height_m": footprint.belly_clearance_m - config.clearance_margin_m,
@@ -427,7 +430,8 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
     decidable, landable, plane, used = ev["decidable"], ev["landable"], ev["plane"], ev["used"]
     limits = _limits(footprint, config)
     shift = np.hypot(*(centers - nominal).T)
-    cost = 1.0 + np.sum(np.stack(list(usage.values())), axis=0) + (
+    # The settled attitude judges but does not rank: it is the slope and the steps together, each ranked.
+    cost = 1.0 + np.sum(np.stack([u for k, u in usage.items() if k != "settled_tilt_deg"]), axis=0) + (
         shift / config.shift_radius_m if config.shift_radius_m > 0 else 0.0)
 
     # Confidence: coverage times how far the deciding metric is from its limit (0.5 on the limit). A
@@ -664,7 +668,7 @@ def _unit(v) -> list[float]:
 
 
 # What a metric's unsafe-side allowance stands for, where it is added to the measured value.
-_ALLOWANCE_NAMES = {"slope_deg": "attitude allowance"}
+_ALLOWANCE_NAMES = {"slope_deg": "attitude allowance", "settled_tilt_deg": "attitude allowance"}
 _REASONS = {
     "slope_deg": ("slope", "deg", "max_slope_deg"),
     "max_step_m": ("step under a foot", "m", "max_foot_step_m"),
@@ -672,6 +676,7 @@ _REASONS = {
     "max_belly_height_m": ("obstacle under the belly", "m", "belly clearance"),
     "max_rotor_height_m": ("obstacle under the rotors", "m", "rotor clearance"),
     "roughness_m": ("roughness", "m", "max_roughness_m"),
+    "settled_tilt_deg": ("settled tilt (plane and steps together)", "deg", "max_slope_deg"),
 }
 
 

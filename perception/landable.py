@@ -7,6 +7,8 @@ assessor's margins cover. This module knows nothing of lidar, maps or truth.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -60,12 +62,22 @@ class Footprint:
 
 
 # The checks, in the order a reason names the first one broken (an obstacle also makes a site rough).
-CHECKS = ("slope_deg", "max_step_m", "max_drop_m", "max_belly_height_m", "max_rotor_height_m", "roughness_m")
+CHECKS = ("slope_deg", "settled_tilt_deg", "max_step_m", "max_drop_m", "max_belly_height_m", "max_rotor_height_m",
+          "roughness_m")
+HEIGHT_CHECKS = CHECKS[2:]
+
+# The settled attitude is judged for the feet square at yaws this far apart over its 90 deg period: the
+# vehicle's yaw at touchdown is not chosen, so the site must hold it at any.
+SETTLE_YAW_STEP_DEG = 10.0
+# The settled attitude (the costliest check) is computed only for touchdown points the other checks leave
+# within this fraction of their limits; elsewhere its value is the plane's slope, which it is at least in
+# the limit of a smooth surface, so a verdict or a usage below this is never changed by the shortcut.
+TILT_JUDGED_BELOW = 1.5
 
 
 @dataclass(frozen=True)
 class Limits:
-    """Each check's limit, in the units of its value (deg for the slope, m for the rest)."""
+    """Each check's limit, in the units of its value (deg for the slope and the tilt, m for the rest)."""
 
     slope_deg: float
     max_step_m: float          # |height| under a foot
@@ -73,6 +85,11 @@ class Limits:
     max_belly_height_m: float  # height under the belly
     max_rotor_height_m: float  # height under the rotors
     roughness_m: float         # RMS height under belly and feet
+    settled_tilt_deg: float = math.nan  # the attitude the feet settle at; NaN: the slope's limit
+
+    def __post_init__(self) -> None:
+        if math.isnan(self.settled_tilt_deg):
+            object.__setattr__(self, "settled_tilt_deg", self.slope_deg)
 
     @classmethod
     def of(cls, footprint: Footprint, *, max_slope_deg: float, max_foot_step_m: float, max_drop_m: float,
@@ -83,9 +100,13 @@ class Limits:
     def as_dict(self) -> dict[str, float]:
         return {k: getattr(self, k) for k in CHECKS}
 
-    def loosened(self, height_m: float) -> "Limits":
-        """Every height limit raised by `height_m`, the slope's kept."""
-        return Limits(self.slope_deg, *(getattr(self, k) + height_m for k in CHECKS[1:]))
+    def loosened(self, height_m: float, footprint: Footprint) -> "Limits":
+        """Every height limit raised by `height_m`, and the settled attitude's by the tilt a foot that much
+        higher makes at most (over the feet radius: a foot beside an edge the vehicle pivots on); the
+        slope's kept."""
+        return dataclasses.replace(
+            self, **{k: getattr(self, k) + height_m for k in HEIGHT_CHECKS},
+            settled_tilt_deg=self.settled_tilt_deg + math.degrees(math.atan(height_m / footprint.feet_radius_m)))
 
 
 @dataclass(frozen=True)
@@ -98,32 +119,90 @@ class Judgement:
     landable: np.ndarray
 
 
-def judge(r_m, upper_m, lower_m, mid_m, slope_deg, footprint: Footprint, limits: Limits,
+def judge(dx_m, dy_m, upper_m, lower_m, mid_m, gradient, footprint: Footprint, limits: Limits,
           slope_allowance_deg: float = 0.0) -> Judgement:
     """Judge touchdown points (rows) from the surface around each (columns: cells or raster samples).
 
-    `r_m` is each column's horizontal distance from its row's touchdown point ((rows, cols) or (cols,));
-    `upper_m`, `lower_m` and `mid_m` are heights above the row's standing plane (NaN: unknown, judged by
-    nothing here; coverage is the caller's): the highest the surface may reach there (obstacles), the
-    lowest (drops) and its best estimate (roughness). On exact geometry the three are the same surface.
-    `slope_deg` is each plane's slope; `slope_allowance_deg` is added to it before it is judged (an
-    attitude error tilts a measured map).
+    `dx_m`, `dy_m` are each column's horizontal offset from its row's touchdown point ((rows, cols) or
+    (cols,)); `upper_m`, `lower_m` and `mid_m` are heights above the row's standing plane (NaN: unknown,
+    judged by nothing here; coverage is the caller's): the highest the surface may reach there (obstacles),
+    the lowest (drops) and its best estimate (roughness). On exact geometry the three are the same surface.
+    `gradient` is each plane's (dz/dx, dz/dy) ((rows, 2) or (2,)); `slope_allowance_deg` is added to its
+    slope and to the settled attitude before they are judged (an attitude error tilts a measured map).
 
     - feet (belly radius <= r <= feet outer radius): max(upper, -lower) <= max_step_m;
     - belly (r < belly radius) and rotors (feet outer radius < r <= footprint radius): upper <= their limit;
     - drop-offs and pedestals: -lower <= max_drop_m over the whole footprint: a footprint partly over an
       edge, or on a top barely larger than the airframe with the ground far below its rim, is not landable;
-    - roughness: RMS of mid over belly and feet <= roughness_m; slope <= slope_deg.
+    - roughness: RMS of mid over belly and feet <= roughness_m; slope <= slope_deg;
+    - the settled attitude: the tilt the feet come to rest at (`_settled_tilt_deg`) <= settled_tilt_deg. A plane
+      slope and steps each under their limits can add up to a tilt over it (a ledge through the centre).
     """
-    r = np.asarray(r_m, float)
+    dx, dy = np.asarray(dx_m, float), np.asarray(dy_m, float)
     upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
-    zones = _Zones(r, footprint)
-    values = {k: _check_value(k, zones, upper, lower, mid, slope_deg) for k in CHECKS}
-    judged = dict(values, slope_deg=values["slope_deg"] + slope_allowance_deg)
-    lim = limits.as_dict()
-    usage = {k: judged[k] / lim[k] if lim[k] > 0 else np.where(judged[k] > 0, np.inf, 0.0) for k in CHECKS}
-    worst = np.max(np.stack([usage[k] for k in CHECKS]), axis=0)
+    gradient = np.broadcast_to(np.asarray(gradient, float), upper.shape[:-1] + (2,))
+    zones = _Zones(np.hypot(dx, dy), footprint)
+    values = {k: _check_value(k, zones, upper, lower, mid, gradient) for k in CHECKS if k != "settled_tilt_deg"}
+    usage = {k: _usage(k, values[k] + (slope_allowance_deg if k == "slope_deg" else 0.0), limits) for k in values}
+    others = np.max(np.stack(list(usage.values())), axis=0)
+    tilt = values["slope_deg"].copy()
+    rows = others < TILT_JUDGED_BELOW
+    if rows.any():
+        tilt[rows] = _settled_tilt_deg(dx[rows] if dx.ndim == 2 else dx, dy[rows] if dy.ndim == 2 else dy,
+                                       upper[rows], gradient[rows], footprint)
+    values["settled_tilt_deg"] = tilt
+    usage["settled_tilt_deg"] = _usage("settled_tilt_deg", tilt + slope_allowance_deg, limits)
+    values = {k: values[k] for k in CHECKS}
+    usage = {k: usage[k] for k in CHECKS}
+    worst = np.maximum(others, usage["settled_tilt_deg"])
     return Judgement(values, usage, worst, worst <= 1.0)
+
+
+def _settled_tilt_deg(dx: np.ndarray, dy: np.ndarray, upper: np.ndarray, gradient: np.ndarray,
+                      footprint: Footprint) -> np.ndarray:
+    """The worst tilt (deg) over yaw at which the four feet, on a square of `feet_radius_m`, come to rest.
+
+    Each foot stands on the highest surface (upper) within its radius plus the touchdown allowance of its
+    place. Four feet rest on the diagonal whose mean height is the higher and tip onto one foot of the other
+    diagonal (the centre of mass sits over the first diagonal, so either side may take it: both are judged);
+    the tilt is that plane's, on top of the standing plane's `gradient`. Per row of `upper`.
+    """
+    radius = footprint.feet_radius_m
+    reach = footprint.foot_radius_m + footprint.margin_m
+    yaw = np.radians(np.arange(0.0, 90.0, SETTLE_YAW_STEP_DEG))
+    angle = yaw[:, None] + 0.5 * np.pi * np.arange(4)[None, :]               # (yaws, feet), feet in turn
+    fx, fy = radius * np.cos(angle), radius * np.sin(angle)
+    h = np.empty(upper.shape[:-1] + angle.shape)
+    known = np.isfinite(upper)
+    for y, k in np.ndindex(angle.shape):
+        under = np.hypot(dx - fx[y, k], dy - fy[y, k]) <= reach
+        if dx.ndim == 1:
+            cols = np.flatnonzero(under)
+            top = np.max(np.where(known[:, cols], upper[:, cols], -np.inf), axis=-1, initial=-np.inf)
+        else:
+            top = np.max(np.where(under & known, upper, -np.inf), axis=-1)
+        h[..., y, k] = np.where(np.isfinite(top), top, 0.0)  # a foot over nothing known: on the plane
+    h0, h1, h2, h3 = (h[..., k] for k in range(4))
+    first = (h0 + h2) >= (h1 + h3)                                           # the resting diagonal: 0-2
+    rest = 0.5 * np.where(first, h0 + h2, h1 + h3)                           # the height at the centre
+    along = np.where(first, h0 - h2, h1 - h3) / (2.0 * radius)               # along the resting diagonal
+    tips = (np.where(first, h1, h0) - rest) / radius, (rest - np.where(first, h3, h2)) / radius
+    u = np.stack([np.cos(yaw), np.sin(yaw)], axis=-1)                        # towards foot 0
+    v = np.stack([-np.sin(yaw), np.cos(yaw)], axis=-1)                       # towards foot 1
+    diag = np.where(first[..., None], u, v)
+    across = np.where(first[..., None], v, u)
+    g = gradient[..., None, :]
+    tilt = np.zeros(upper.shape[:-1])
+    for tip in tips:
+        total = g + along[..., None] * diag + tip[..., None] * across
+        tilt = np.maximum(tilt, np.max(np.hypot(total[..., 0], total[..., 1]), axis=-1))
+    return np.degrees(np.arctan(tilt))
+
+
+def slope_deg_of(gradient) -> np.ndarray:
+    """The slope (deg) of planes of `gradient` (dz/dx, dz/dy) along its last axis."""
+    gradient = np.asarray(gradient, float)
+    return np.degrees(np.arctan(np.hypot(gradient[..., 0], gradient[..., 1])))
 
 
 class _Zones:
@@ -148,10 +227,11 @@ def _zone_max(values, mask):
     return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
 
 
-def _check_value(check: str, z: _Zones, upper, lower, mid, slope_deg) -> np.ndarray:
-    """One check's value per row (`judge`'s arithmetic: each row's value depends on that row alone)."""
+def _check_value(check: str, z: _Zones, upper, lower, mid, gradient) -> np.ndarray:
+    """One check's value per row (`judge`'s arithmetic: each row's value depends on that row alone), but for
+    the settled attitude (`_settled_tilt_deg`)."""
     if check == "slope_deg":
-        return np.asarray(slope_deg, float) * np.ones(upper.shape[:-1])
+        return slope_deg_of(gradient)
     if check == "max_step_m":
         return np.maximum(_zone_max(upper, z.feet), _zone_max(-lower, z.feet))
     if check == "max_drop_m":
@@ -171,21 +251,30 @@ def _usage(check: str, value: np.ndarray, limits: Limits) -> np.ndarray:
     return value / limit if limit > 0 else np.where(value > 0, np.inf, 0.0)
 
 
-def all_exceed(r_m, upper_m, lower_m, mid_m, slope_deg, footprint: Footprint, limits: Limits,
+def all_exceed(dx_m, dy_m, upper_m, lower_m, mid_m, gradient, footprint: Footprint, limits: Limits,
                threshold: float, strict: bool) -> bool:
     """Whether `judge`'s worst usage of every row is at least `threshold` (> it with `strict`), answered
     check by check on the rows still in doubt, so a row that one check already puts past the threshold is
     not judged by the others. The same verdict as `judge` bit for bit: each check's value of a row is the
-    same number whichever rows are computed with it, and the worst usage is their maximum. `r_m` is (cols,)."""
-    r = np.asarray(r_m, float)
-    if r.ndim != 1:
-        raise ValueError(f"all_exceed: r_m must be (cols,), got shape {r.shape}")
+    same number whichever rows are computed with it, and the worst usage is their maximum (the settled
+    attitude, judged last, is computed for every row still in doubt, which `judge` computes it for too
+    while `threshold` <= TILT_JUDGED_BELOW). `dx_m`, `dy_m` are (cols,), `gradient` (2,)."""
+    dx, dy = np.asarray(dx_m, float), np.asarray(dy_m, float)
+    if dx.ndim != 1:
+        raise ValueError(f"all_exceed: dx_m must be (cols,), got shape {dx.shape}")
+    if threshold > TILT_JUDGED_BELOW:
+        raise ValueError(f"all_exceed: threshold {threshold} > TILT_JUDGED_BELOW {TILT_JUDGED_BELOW}")
     upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
-    zones = _Zones(r, footprint)
-    # The slope (one number) first, then the checks over the widest zones, roughness (a sum) last.
+    gradient = np.asarray(gradient, float)
+    zones = _Zones(np.hypot(dx, dy), footprint)
+    # The slope (one number) first, then the checks over the widest zones, roughness (a sum), then the
+    # settled attitude (the costliest) last.
     for check in ("slope_deg", "max_drop_m", "max_rotor_height_m", "max_step_m", "max_belly_height_m",
-                  "roughness_m"):
-        usage = _usage(check, _check_value(check, zones, upper, lower, mid, slope_deg), limits)
+                  "roughness_m", "settled_tilt_deg"):
+        g = np.broadcast_to(gradient, upper.shape[:-1] + (2,))
+        value = (_settled_tilt_deg(dx, dy, upper, g, footprint) if check == "settled_tilt_deg"
+                 else _check_value(check, zones, upper, lower, mid, g))
+        usage = _usage(check, value, limits)
         doubt = ~(usage > threshold if strict else usage >= threshold)
         if not doubt.any():
             return True

@@ -107,6 +107,11 @@ class SlopeSurface:
     slope_rad: float
     direction_rad: float
 
+    @property
+    def gradient(self) -> np.ndarray:
+        """(dz/dx, dz/dy)."""
+        return math.tan(self.slope_rad) * np.array([math.cos(self.direction_rad), math.sin(self.direction_rad)])
+
     def height(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         u = (x - self.center_xy[0]) * math.cos(self.direction_rad) + (y - self.center_xy[1]) * math.sin(self.direction_rad)
         return self.z0 + math.tan(self.slope_rad) * u
@@ -407,7 +412,7 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     definition of landable (`perception.landable.judge`, the assessor's own checks: feet, belly, rotors,
     drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm, every height
     limit raised by `height_allowance_m` (`decisively_unlandable`)."""
-    from perception.landable import judge
+    from perception.landable import judge, slope_deg_of
 
     t = _Touchdowns(features, center_xy, ground_z, footprint, config, height_allowance_m)
     names = {"max_step_m": "step under a foot", "max_drop_m": "drop under the footprint",
@@ -415,17 +420,22 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
              "roughness_m": "roughness"}
     best = (math.inf, "", t.base_slope_deg)
     limits = t.limits
-    for res, slope_deg in t.planes():
-        verdict = judge(t.rho, res, res, res, slope_deg, footprint, limits)
+    for res, gradient in t.planes():
+        slope_deg = float(slope_deg_of(gradient))
+        verdict = judge(t.dx, t.dy, res, res, res, gradient, footprint, limits)
         # The slope is the plane's, the same for every touchdown on it: the reason names the rest first.
         others = np.max(np.stack([verdict.usage[c] for c in names]), axis=0)
         i = int(np.argmin(verdict.worst_usage))
         if verdict.worst_usage[i] < best[0]:
             worst = max(names, key=lambda c: verdict.usage[c][i])
-            if others[i] >= verdict.usage["slope_deg"][i]:
+            tilt = max(("slope_deg", "settled_tilt_deg"), key=lambda c: verdict.usage[c][i])
+            if others[i] >= verdict.usage[tilt][i]:
                 text = f"{names[worst]} {verdict.values[worst][i]:.3f} m > {getattr(limits, worst):.3f} m"
-            else:
+            elif tilt == "slope_deg":
                 text = f"slope {slope_deg:.1f} deg > {config.max_slope_deg:.1f} deg"
+            else:
+                text = (f"settled tilt {verdict.values[tilt][i]:.1f} deg > {config.max_slope_deg:.1f} deg "
+                        f"(slope {slope_deg:.1f} deg)")
             best = (float(verdict.worst_usage[i]), text, slope_deg)
     return TruthLabel(best[0] <= 1.0, "" if best[0] <= 1.0 else best[1], best[2], t.max_height_m, best[0])
 
@@ -446,17 +456,19 @@ class _Touchdowns:
         surfaces = [f.surface for f in features if f.surface is not None]
         base = surfaces[0].height(gx, gy) if surfaces else np.full(gx.shape, float(ground_z))
         self.base_slope_deg = math.degrees(surfaces[0].slope_rad) if surfaces else 0.0
+        flat = np.zeros(2)
+        base_gradient = surfaces[0].gradient if surfaces else flat
         top = base.copy()
         for f in features:
             for solid in f.solids:
                 top = np.maximum(top, solid.top(gx, gy))
         self.above = top - base
-        # Standing planes, as heights above the base on the raster, with their slopes: the base itself, flat
+        # Standing planes, as heights above the base on the raster, with their gradients: the base itself, flat
         # tops, and (on flat ground) the top face of any solid wide enough to hold the feet ring (a big rubble
         # block): the assessor fits its plane to whatever surface is largest there, so the truth must ask too.
-        self._levels = [(np.zeros_like(self.above), self.base_slope_deg)]
+        self._levels = [(np.zeros_like(self.above), base_gradient)]
         if not surfaces:
-            self._levels += [(np.full_like(self.above, z - ground_z), 0.0)
+            self._levels += [(np.full_like(self.above, z - ground_z), flat)
                              for z in sorted({z for f in features for z in f.standing_tops_z})]
             self._levels += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
 
@@ -465,8 +477,8 @@ class _Touchdowns:
         sx, sy = np.meshgrid(s, s)
         rho = np.hypot(sx, sy).ravel()
         self._keep = rho <= footprint.radius_m
-        self.rho = rho[self._keep]
-        self.limits = landable_limits(footprint, config).loosened(height_allowance_m)
+        self.dx, self.dy = sx.ravel()[self._keep], sy.ravel()[self._keep]
+        self.limits = landable_limits(footprint, config).loosened(height_allowance_m, footprint)
         # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
         self._n = n = 2 * k + 1
         size = self.above.shape[0] - n + 1
@@ -484,14 +496,15 @@ class _Touchdowns:
         self.max_height_m = float(np.max(self.above))
 
     def planes(self):
-        """(heights above the plane (touchdowns, samples), the plane's slope in deg), plane by plane."""
-        for level, slope_deg in self._levels:
-            yield np.take((self.above - level).ravel(), self._index), slope_deg
+        """(heights above the plane (touchdowns, samples), the plane's gradient (dz/dx, dz/dy)), plane by
+        plane."""
+        for level, gradient in self._levels:
+            yield np.take((self.above - level).ravel(), self._index), gradient
 
 
 def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
-    """(height above the ground on the raster, slope in deg) of the top face of every solid whose top face
-    is no steeper than 1.5 slope limits and holds a disc of the feet ring's inner radius."""
+    """(height above the ground on the raster, gradient) of the top face of every solid whose top face is
+    no steeper than 1.5 slope limits and holds a disc of the feet ring's inner radius."""
     from scipy import ndimage
 
     planes = []
@@ -508,7 +521,7 @@ def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprin
             plane = -(solid.offsets[i] + nx * gx + ny * gy) / nz
             face = np.isfinite(top) & (np.abs(top - plane) < 0.005)
             if face.any() and _largest_inner_distance(face, ndimage) >= need:
-                planes.append((plane - ground_z, slope_deg))
+                planes.append((plane - ground_z, np.array([-nx / nz, -ny / nz])))
     return planes
 
 
@@ -549,8 +562,8 @@ def decisively_unlandable(features, center_xy, ground_z: float, footprint: Footp
 def _every_touchdown_exceeds(t: _Touchdowns, footprint: Footprint, threshold: float, strict: bool) -> bool:
     from perception.landable import all_exceed
 
-    return all(all_exceed(t.rho, res, res, res, slope_deg, footprint, t.limits, threshold, strict)
-               for res, slope_deg in t.planes())
+    return all(all_exceed(t.dx, t.dy, res, res, res, gradient, footprint, t.limits, threshold, strict)
+               for res, gradient in t.planes())
 
 
 def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -> bool:
@@ -560,6 +573,7 @@ def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -
     the slope's usage being the same number for all), and the height allowance leaves the slope limit as
     it is. The same division as `judge`, so the same verdict bit for bit."""
     from perception.assess import landable_limits
+    from perception.landable import slope_deg_of
 
     surfaces = [f.surface for f in features if f.surface is not None]
     if not surfaces:
@@ -567,5 +581,5 @@ def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -
     limit = landable_limits(footprint, config).slope_deg
     if not limit > 0:
         return False
-    usage = float(np.float64(math.degrees(surfaces[0].slope_rad)) / limit)
+    usage = float(slope_deg_of(surfaces[0].gradient) / limit)
     return usage >= 1.0 + INDETERMINATE_USAGE
