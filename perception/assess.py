@@ -141,8 +141,9 @@ class Assessment:
     infinite for an undecidable site).
     `confidence` in [0, 1]: coverage times how far the deciding metric is
     from its limit (0.5 on the limit). `undecidable` means no candidate had
-    enough coverage, or no landable candidate reached `min_confidence`; such a
-    site is not landable.
+    enough coverage, or no landable candidate reached `min_confidence`, or the
+    closest to passing missed a limit by less than `min_confidence` allows on
+    its coverage; such a site is not landable.
     """
 
     landable: bool
@@ -463,6 +464,9 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
 
     a, b, c = plane[best]
     confidence = float(coverage[best] * (0.5 + 0.5 * min(1.0, abs(margin) / config.confident_margin)))
+    # The same holds for "not landable": a spot that misses a limit by less than the confidence needs, on a
+    # partly seen footprint, is undecided (swept again, then counted bad), as a spot that passes by as little.
+    unsure = unsure or (decidable.any() and not landable.any() and confidence < config.min_confidence)
     metrics = {k: _finite(v[best]) for k, v in m.items()}
     metrics.update({
         "shift_m": float(shift[best]),
