@@ -332,3 +332,23 @@ def test_the_touchdown_stays_inside_the_site_circle_whatever_the_reported_positi
     # A circle of 0.073 m holds no spot; one of none is the nominal point alone.
     for sigma in (0.06, config.shift_radius_m / (math.sqrt(2.0) * 1.5)):
         assert not assess_site(m, (3.0, -2.0), footprint, dataclasses.replace(config, position_bias_sigma_m=sigma)).landable
+
+
+def test_a_spot_that_misses_a_limit_by_less_than_the_stated_confidence_is_undecidable(footprint):
+    """The mirror of the rule above: an 11 deg plane fails the 10 deg limit by 10 %, with a quarter of the
+    footprint unseen: confidence 0.75 x 0.6 = 0.45, so "not landable" is not decided either (swept again,
+    then counted bad). Seen whole, or steeper, it is decided not landable."""
+    def unseen_quarter(x, y):
+        return ~((x > 0.0) & (y > 0.0) & (np.hypot(x, y) < 0.6))
+
+    config = AssessConfig(shift_radius_m=0.0)
+    m = surface_map(lambda x, y: math.tan(math.radians(11.0)) * x, noise_m=0.002, keep=unseen_quarter)
+    a = assess_site(m, (3.0, -2.0), footprint, config)
+    assert not a.landable and a.undecidable and a.reason.startswith("slope"), a.reason
+    assert 0.7 <= a.metrics["coverage"] < 0.8 and a.confidence < config.min_confidence
+    whole = assess_site(surface_map(lambda x, y: math.tan(math.radians(11.0)) * x, noise_m=0.002), (3.0, -2.0),
+                        footprint, config)
+    assert not whole.landable and not whole.undecidable and whole.confidence >= config.min_confidence
+    steep = surface_map(lambda x, y: math.tan(math.radians(14.0)) * x, noise_m=0.002, keep=unseen_quarter)
+    b = assess_site(steep, (3.0, -2.0), footprint, config)
+    assert not b.landable and not b.undecidable, b.reason
