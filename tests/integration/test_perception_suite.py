@@ -77,9 +77,6 @@ def test_generated_suite_confusion_matrix(seed0):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="issue 25, not done: with the re-sweep seed 0 decides 195/199 (97.99 %) "
-                   "right, all 4 errors cautious (held-out seeds 5-14: 98.6 %, 3 of 10 seeds under 98 %); "
-                   "strict, so this fails as soon as the target is reached and the mark must go")
 def test_the_decided_sites_reach_the_target(seed0):
     _, s = seed0
     assert s["decided"]["correct_fraction"] >= MIN_CORRECT_FRACTION, s["errors"]
