@@ -70,8 +70,9 @@ HEIGHT_CHECKS = CHECKS[2:]
 # vehicle's yaw at touchdown is not chosen, so the site must hold it at any.
 SETTLE_YAW_STEP_DEG = 10.0
 # The settled attitude (the costliest check) is computed only for touchdown points the other checks leave
-# within this fraction of their limits; elsewhere its value is the plane's slope, which it is at least in
-# the limit of a smooth surface, so a verdict or a usage below this is never changed by the shortcut.
+# under this fraction of their limits. Elsewhere its value is given as the plane's slope: those points are
+# not landable with a worst usage of at least this either way, so no verdict, and no worst usage under it,
+# depends on the shortcut.
 TILT_JUDGED_BELOW = 1.5
 
 
