@@ -347,27 +347,50 @@ class MapChange:
     min_distance_m: float  # least distance between a sample and a new cell's cube (inf: none near)
 
 
+@njit(cache=True)
+def _cubes_near(samples, cells, half_cell, reach, threshold):
+    """(first sample whose nearest cube lies within `threshold`, -1 if none; least cube distance over the
+    samples with a cell centre within `reach`, inf if none). Distances as numpy's norm sums them."""
+    reach2 = reach * reach
+    first, least = -1, np.inf
+    for i in range(samples.shape[0]):
+        sx, sy, sz = samples[i, 0], samples[i, 1], samples[i, 2]
+        near = False
+        for j in range(cells.shape[0]):  # most samples have no cell within reach: cheap to rule out
+            dx, dy, dz = sx - cells[j, 0], sy - cells[j, 1], sz - cells[j, 2]
+            if dx * dx + dy * dy + dz * dz < reach2:
+                near = True
+                break
+        if not near:
+            continue
+        cube = np.inf
+        for j in range(cells.shape[0]):
+            qx = max(abs(sx - cells[j, 0]) - half_cell, 0.0)
+            qy = max(abs(sy - cells[j, 1]) - half_cell, 0.0)
+            qz = max(abs(sz - cells[j, 2]) - half_cell, 0.0)
+            cube = min(cube, math.sqrt(qx * qx + qy * qy + qz * qz))
+        least = min(least, cube)
+        if first < 0 and cube < threshold:
+            first = i
+    return first, least
+
+
 def map_change_near(samples_m: np.ndarray, new_cells_m: np.ndarray, cell_m: float, clearance_m: float,
                     sample_spacing_m: float = 0.0) -> MapChange:
     """Did the map turn occupied a cell within `clearance_m` of the remaining trajectory (`samples_m` (m, 3) in
-    flight order, at most `sample_spacing_m` apart)? Distances are to the cells' cubes (centre +- half a cell)."""
-    samples = np.atleast_2d(np.asarray(samples_m, float))
-    cells = np.atleast_2d(np.asarray(new_cells_m, float))
+    flight order, at most `sample_spacing_m` apart)? Distances are to the cells' cubes (centre +- half a cell).
+    Compiled (`_cubes_near`): at every scan that learns cells in flight, a k-d tree and numpy's pairwise
+    cube distances cost 0.4 ms here, most of the Python side of a scan."""
+    samples = np.ascontiguousarray(np.atleast_2d(np.asarray(samples_m, float)))
+    cells = np.ascontiguousarray(np.atleast_2d(np.asarray(new_cells_m, float)))
     if len(samples) == 0 or cells.size == 0:
         return MapChange(False, -1, math.inf)
-    # The nearest cell centre bounds the cube distance from below by half a cell diagonal.
+    # The nearest cell centre bounds the cube distance from below by half a cell diagonal: samples with no
+    # centre within reach cannot be within the clearance.
     half_diag = 0.5 * math.sqrt(3.0) * cell_m
     reach = clearance_m + half_diag + 0.5 * sample_spacing_m
-    d, _ = cKDTree(cells).query(samples, distance_upper_bound=reach)
-    near = np.flatnonzero(np.isfinite(d))
-    if near.size == 0:
-        return MapChange(False, -1, math.inf)
-    # exact cube distances for the samples that came near
-    q = np.abs(samples[near, None, :] - cells[None, :, :]) - 0.5 * cell_m
-    cube = np.linalg.norm(np.maximum(q, 0.0), axis=2).min(axis=1)
-    hit = cube < clearance_m + 0.5 * sample_spacing_m
-    first = int(near[np.argmax(hit)]) if hit.any() else -1
-    return MapChange(bool(hit.any()), first, float(cube.min()))
+    first, least = _cubes_near(samples, cells, 0.5 * cell_m, reach, clearance_m + 0.5 * sample_spacing_m)
+    return MapChange(first >= 0, int(first), float(least))
 
 
 # ---------------------------------------------------------------------------------------------
@@ -734,3 +757,4 @@ def warm_up() -> None:
     live.add_occupied(np.array([(2 * 14 + 12) * 14 + 9, (3 * 14 + 12) * 14 + 9]))
     replan_leg(live, VehicleState(np.array([2.0, 2.0, 2.0]), np.array([1.0, 1.0, 0.0]), np.zeros(3)),
                [11.0, 11.0, 2.0], 3.0)
+    map_change_near(np.array([[2.0, 2.0, 2.0], [4.0, 2.0, 2.0]]), np.array([[3.0, 3.0, 2.0]]), 1.0, 1.0, 0.25)

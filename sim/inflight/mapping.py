@@ -29,6 +29,7 @@ from planner.paths import PathError, clearance_m, floor_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
 from planner.replan import (LegReplan, LiveSpace, VehicleState, escape_point, from_point, leg_from_stop,
                             map_change_near, polyline_samples, replan_leg, replan_policy, safe_speed_mps)
+from sim.inflight.approach import least_signed_distance_m, structure_params
 from sim.inflight.scan_hook import ScanHook
 from sim.world.geometry import Structure
 from sim.world.scenario import Scenario, flight_lidar_config
@@ -167,6 +168,7 @@ class FlightMapping:
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
         self._unmapped_boxes = [np.array(_box_around(u.structure, 0.0)) for u in self.unmapped]
+        self._unmapped_params = [structure_params(u.structure) for u in self.unmapped]
         self.records: list[ReplanRecord] = []
         self.last_belief = None  # (BeliefProblem, policy in the original site indices) of the last policy replan
         self._leg: _Leg | None = None
@@ -318,8 +320,8 @@ class FlightMapping:
         self.last_new_cells_m = None
         if self.unmapped:
             ends = hook.candidate_ends_m()
-            for i, u in enumerate(self.unmapped):
-                if u.first_seen_s is None and len(ends) and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
+            for i, (u, params) in enumerate(zip(self.unmapped, self._unmapped_params)):
+                if u.first_seen_s is None and least_signed_distance_m(ends, params) < HIT_TOLERANCE_M:
                     u.first_seen_s = float(t_s)
                     hook.mark_seen(i)
         return self._map_changed(t_s, hook.newly_occupied(), hook.take_freed())
@@ -369,15 +371,15 @@ class FlightMapping:
         """Closest approach of the airframe (its bounding sphere) to each unmapped structure, per tick."""
         if not self.unmapped or len(positions_m) == 0:
             return
-        pts = np.asarray(positions_m, float).reshape(-1, 3)
+        pts = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 3)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
-        for u, box in zip(self.unmapped, self._unmapped_boxes):
+        for u, box, params in zip(self.unmapped, self._unmapped_boxes, self._unmapped_params):
             # The gap between the ticks' box and the structure's is a lower bound of their distance: a batch
             # no nearer than the closest approach so far cannot lower it (most batches, far from it).
             gap = np.maximum(np.maximum(box[:3] - hi, lo - box[3:]), 0.0)
             if float(np.sqrt(gap @ gap)) - self.bounding_radius_m >= u.min_clearance_m:
                 continue
-            d = float(u.structure.signed_distance_m(pts).min()) - self.bounding_radius_m
+            d = least_signed_distance_m(pts, params) - self.bounding_radius_m
             if d < u.min_clearance_m:
                 u.min_clearance_m = d
 

@@ -102,10 +102,11 @@ def warm_up_perception() -> float:
 
 
 def warm_up_mission() -> float:
-    """The structure clearance, the rover's drive and the in-flight scans' tick step (with the rays and the map
-    update it calls): compiled C callbacks, built (or loaded) on import."""
+    """The structure clearance, the rover's drive, the in-flight scans' tick step (with the rays and the map
+    update it calls) and the closest approach to unmapped structures: compiled, built (or loaded) on import."""
     t0 = time.perf_counter()
     import perception.flight_kernel  # noqa: F401
+    import sim.inflight.approach  # noqa: F401
     import sim.mission.clearance  # noqa: F401
     import sim.physics.rover  # noqa: F401
     return time.perf_counter() - t0
