@@ -298,13 +298,15 @@ class LiveSpace:
         structure, whose columns move the nearest obstacle of a large volume). The search lattices and their
         caches are kept but within reach of the new cells, as `add_occupied` keeps them: a fresh index would
         make the next searches check every node and edge again (most of a long detour's search time). With
-        freed cells pending it is `rebuild()` (paths may get shorter anywhere: nothing cached is kept)."""
+        freed cells pending it is `rebuild()`, the caches reset near the new cells too."""
         cells = np.ascontiguousarray(cells, dtype=np.int64).reshape(-1)
         occ = self.space.occupied.reshape(-1)
         new = cells[~occ[cells]]
         if self.pending_free.size:
             occ[new] = True
             self.rebuild()
+            if new.size:
+                self._reset_lattices(new)
             return int(new.size)
         if new.size == 0:
             return 0
@@ -320,12 +322,21 @@ class LiveSpace:
         self.pending_free = np.union1d(self.pending_free, np.asarray(cells, np.int64).reshape(-1))
 
     def rebuild(self) -> None:
-        """A fresh index with the freed cells cleared (the transform cannot be repaired in place for those)."""
-        if self.pending_free.size:
+        """A fresh transform with the freed cells cleared (it cannot be repaired in place for those). The search
+        lattices keep their caches but within reach of the freed cells, by `add_occupied`'s argument turned
+        round: an edge whose freedom a freed cell decided passes within the inflation of it, so both its ends
+        are reset (a fresh lattice made every search after a rebuild, and indoors every pair searched again,
+        check every node and edge again)."""
+        freed = self.pending_free
+        if freed.size:
             occ = self.space.occupied.reshape(-1)
-            occ[self.pending_free] = False
+            occ[freed] = False
             self.pending_free = np.zeros(0, np.int64)
+        lattices = self.index._lattices
         self._index(SpaceIndex(self.space, self.config))
+        self.index._lattices = lattices
+        if freed.size:
+            self._reset_lattices(freed)
 
     def cell_centres_m(self, cells: np.ndarray) -> np.ndarray:
         nz, ny, nx = self.index.shape

@@ -100,6 +100,30 @@ def test_the_live_index_matches_a_fresh_one(seed, rebuilt):
     assert np.array_equal(space.occupied, before)
 
 
+@pytest.mark.parametrize("seed", DEV_SEEDS + HELD_OUT_SEEDS)
+def test_a_rebuild_after_freed_cells_searches_as_a_fresh_index(seed):
+    # the lattices' caches are kept through the rebuild but near the freed (and the new) cells: every pair
+    # finds what a fresh index finds, the way through a torn-down wall included
+    rng = np.random.default_rng(seed)
+    space = open_space()
+    live = LiveSpace(space)
+    pts = [[5.0, 25.0, 4.0], [66.0, 25.0, 4.0], [35.0, 5.0, 6.0], [35.0, 45.0, 3.0]]
+    wall = wall_cells(space, 35, 8, 42)
+    live.add_occupied_rebuilt(wall)
+    round_wall = plan_all_pairs(live.index, pts).lengths_m[0, 1]  # caches warmed round the wall
+    y = int(rng.integers(12, 34))
+    live.note_freed(wall_cells(space, 35, y, y + 5))
+    x = int(rng.integers(12, 28))
+    live.add_occupied_rebuilt(wall_cells(space, x, 20, 30, 9))
+    got, want = plan_all_pairs(live.index, pts), plan_all_pairs(SpaceIndex(live.space), pts)
+    assert np.array_equal(got.lengths_m, want.lengths_m)
+    live.note_freed(wall_cells(space, x, 20, 30, 9))
+    live.rebuild()
+    got, want = plan_all_pairs(live.index, pts), plan_all_pairs(SpaceIndex(live.space), pts)
+    assert np.array_equal(got.lengths_m, want.lengths_m)
+    assert got.lengths_m[0, 1] < round_wall - 3.0  # through the gap, not round the wall's end
+
+
 def test_the_live_space_owns_its_occupancy():
     space = open_space()
     before = space.occupied.copy()
