@@ -103,12 +103,16 @@ def warm_up_perception() -> float:
 
 def warm_up_mission() -> float:
     """The structure clearance, the rover's drive, the in-flight scans' tick step (with the rays and the map
-    update it calls) and the closest approach to unmapped structures: compiled, built (or loaded) on import."""
+    update it calls) and the closest approach to unmapped structures: compiled, built (or loaded) on import;
+    the fault monitors' kernels, loaded here."""
     t0 = time.perf_counter()
     import perception.flight_kernel  # noqa: F401
     import sim.inflight.approach  # noqa: F401
     import sim.mission.clearance  # noqa: F401
     import sim.physics.rover  # noqa: F401
+    from sim.faults.monitor_kernels import warm_up as warm_monitors
+
+    warm_monitors()
     return time.perf_counter() - t0
 
 
