@@ -167,7 +167,6 @@ class FlightMapping:
         self.bounding_radius_m = bounding_radius_m
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
-        self._unmapped_boxes = [np.array(_box_around(u.structure, 0.0)) for u in self.unmapped]
         self._unmapped_params = [structure_params(u.structure) for u in self.unmapped]
         self.records: list[ReplanRecord] = []
         self.last_belief = None  # (BeliefProblem, policy in the original site indices) of the last policy replan
@@ -372,13 +371,8 @@ class FlightMapping:
         if not self.unmapped or len(positions_m) == 0:
             return
         pts = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 3)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        for u, box, params in zip(self.unmapped, self._unmapped_boxes, self._unmapped_params):
-            # The gap between the ticks' box and the structure's is a lower bound of their distance: a batch
-            # no nearer than the closest approach so far cannot lower it (most batches, far from it).
-            gap = np.maximum(np.maximum(box[:3] - hi, lo - box[3:]), 0.0)
-            if float(np.sqrt(gap @ gap)) - self.bounding_radius_m >= u.min_clearance_m:
-                continue
+        # Compiled, a batch's exact distance costs less than bounding it first with numpy.
+        for u, params in zip(self.unmapped, self._unmapped_params):
             d = least_signed_distance_m(pts, params) - self.bounding_radius_m
             if d < u.min_clearance_m:
                 u.min_clearance_m = d
