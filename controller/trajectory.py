@@ -213,6 +213,23 @@ def sample_table(kind, starts_s, durations_s, coeffs, params, t_s, out):
     out[10] = 0.0
 
 
+@njit(cache=True)
+def sample_table_positions(kind, starts_s, durations_s, coeffs, params, times_s):
+    """Positions (n, 3) at each of `times_s`, each as `sample_table` gives it (the mission samples a leg's whole
+    reference at once: a Python loop of `sample` calls cost 1-2 ms a leg)."""
+    out = np.empty(11)
+    positions = np.empty((times_s.shape[0], 3))
+    for k in range(times_s.shape[0]):
+        sample_table(kind, starts_s, durations_s, coeffs, params, times_s[k], out)
+        positions[k, 0], positions[k, 1], positions[k, 2] = out[0], out[1], out[2]
+    return positions
+
+
+def table_positions(table: "ReferenceTable", times_s: np.ndarray) -> np.ndarray:
+    return sample_table_positions(table.kind, table.starts_s, table.durations_s, table.coeffs, table.params,
+                                  np.ascontiguousarray(times_s, dtype=np.float64))
+
+
 class Hold:
     """Hold a position and heading (the same sample at every time)."""
 

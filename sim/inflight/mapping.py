@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.trajectory import ReferenceTable, _sample_segments
+from controller.trajectory import ReferenceTable, _sample_segments, table_positions
 from perception.flight_scan import FlightScanner
 from perception.occupancy import OccupancyMap, column_ground_m
 from scipy.spatial import cKDTree
@@ -289,7 +289,7 @@ class FlightMapping:
         learned earlier in the flight lies within the clearance of it (a leg planned on the prior map, from a
         site to another, through a structure seen since): to be replanned, in the cruise."""
         times = np.append(np.arange(t_s, reference.end_time_s, TRAJECTORY_SAMPLE_S), reference.end_time_s)
-        pts = np.array([reference.sample(float(t)).position_m for t in times])
+        pts = table_positions(reference.table, times)
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         self._leg = _Leg(goal_index, times, pts, length)
         if self.hook is not None:

@@ -30,6 +30,7 @@ def warm_up_controller() -> float:
     import mujoco
     import numpy as np
 
+    from controller.trajectory import MinJerkPath, table_positions
     from sim.physics.flight import Flight
     from sim.physics.vehicle import VEHICLE_XML, Vehicle
 
@@ -38,6 +39,9 @@ def warm_up_controller() -> float:
     data = mujoco.MjData(model)
     Vehicle(model, data).place(data, [0.0, 0.0, 2.0])
     Flight.build(model, data).hover(np.array([0.0, 0.0, 2.0]), 0.05, yaw_rad=0.0, yaw_to_rad=0.1)
+    # a leg's reference sampled at once (the in-flight map's change detection)
+    table_positions(MinJerkPath([[0.0, 0.0, 2.0], [1.0, 0.0, 2.0]], [0.0, 0.0], 0.0, durations_s=[1.0]).table,
+                    np.array([0.0, 0.5]))
     return time.perf_counter() - t0
 
 

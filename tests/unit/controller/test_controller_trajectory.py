@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from controller.trajectory import (
-    Circle, CornerPath, Figure8, Limits, MinJerkPath, PathLimits, Quintic, TrajectoryError, unwrap_yaw,
+    Circle, CornerPath, Figure8, Limits, MinJerkPath, PathLimits, Quintic, TrajectoryError, table_positions,
+    unwrap_yaw,
 )
 
 
@@ -279,3 +280,12 @@ def test_corner_path_bad_arguments():
 def test_near_duplicate_waypoints_are_dropped():
     path = CornerPath([[0, 0, 2], [0, 0, 2.0005], [10, 0, 2], [10, 0.0002, 2], [10, 10, 2]], 0.0, 0.0)
     np.testing.assert_allclose(path.waypoints_m, [[0, 0, 2], [10, 0, 2], [10, 10, 2]])
+
+
+def test_table_positions_are_the_samples():
+    # the whole reference at once, as `sample` gives each point (before, inside and past its segments)
+    for path in (CornerPath(ZIGZAG, 0.0, 1.0, start_time_s=5.0, limits=LIMITS),
+                 MinJerkPath([[0.0, 0.0, 2.0], [4.0, 1.0, 3.0], [6.0, -2.0, 3.0]], [0.0, 0.5, 1.0], 2.0)):
+        times = np.append(np.arange(path.start_time_s - 1.0, path.end_time_s + 1.0, 0.1), path.end_time_s)
+        want = np.array([path.sample(float(t)).position_m for t in times])
+        assert np.array_equal(table_positions(path.table, times), want)
