@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from controller.trajectory import ReferenceTable, _sample_segments
+from controller.trajectory import ReferenceTable, _sample_segments, table_positions
 from perception.flight_scan import FlightScanner
 from perception.occupancy import OccupancyMap, column_ground_m
 from scipy.spatial import cKDTree
@@ -29,6 +29,7 @@ from planner.paths import PathError, clearance_m, floor_m, plan_from
 from planner.policy import FlyTo, Land, Node, policy_to_dict
 from planner.replan import (LegReplan, LiveSpace, VehicleState, escape_point, from_point, leg_from_stop,
                             map_change_near, polyline_samples, replan_leg, replan_policy, safe_speed_mps)
+from sim.inflight.approach import least_signed_distance_m, structure_params
 from sim.inflight.scan_hook import ScanHook
 from sim.world.geometry import Structure
 from sim.world.scenario import Scenario, flight_lidar_config
@@ -166,7 +167,7 @@ class FlightMapping:
         self.bounding_radius_m = bounding_radius_m
         prior_names = {cfg.name for cfg in scenario.structures if cfg.in_prior}
         self.unmapped = [UnmappedStructure(s) for s in world.geometry.structures if s.name not in prior_names]
-        self._unmapped_boxes = [np.array(_box_around(u.structure, 0.0)) for u in self.unmapped]
+        self._unmapped_params = [structure_params(u.structure) for u in self.unmapped]
         self.records: list[ReplanRecord] = []
         self.last_belief = None  # (BeliefProblem, policy in the original site indices) of the last policy replan
         self._leg: _Leg | None = None
@@ -288,7 +289,7 @@ class FlightMapping:
         learned earlier in the flight lies within the clearance of it (a leg planned on the prior map, from a
         site to another, through a structure seen since): to be replanned, in the cruise."""
         times = np.append(np.arange(t_s, reference.end_time_s, TRAJECTORY_SAMPLE_S), reference.end_time_s)
-        pts = np.array([reference.sample(float(t)).position_m for t in times])
+        pts = table_positions(reference.table, times)
         length = float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
         self._leg = _Leg(goal_index, times, pts, length)
         if self.hook is not None:
@@ -318,8 +319,8 @@ class FlightMapping:
         self.last_new_cells_m = None
         if self.unmapped:
             ends = hook.candidate_ends_m()
-            for i, u in enumerate(self.unmapped):
-                if u.first_seen_s is None and len(ends) and (u.structure.signed_distance_m(ends) < HIT_TOLERANCE_M).any():
+            for i, (u, params) in enumerate(zip(self.unmapped, self._unmapped_params)):
+                if u.first_seen_s is None and least_signed_distance_m(ends, params) < HIT_TOLERANCE_M:
                     u.first_seen_s = float(t_s)
                     hook.mark_seen(i)
         return self._map_changed(t_s, hook.newly_occupied(), hook.take_freed())
@@ -369,15 +370,10 @@ class FlightMapping:
         """Closest approach of the airframe (its bounding sphere) to each unmapped structure, per tick."""
         if not self.unmapped or len(positions_m) == 0:
             return
-        pts = np.asarray(positions_m, float).reshape(-1, 3)
-        lo, hi = pts.min(axis=0), pts.max(axis=0)
-        for u, box in zip(self.unmapped, self._unmapped_boxes):
-            # The gap between the ticks' box and the structure's is a lower bound of their distance: a batch
-            # no nearer than the closest approach so far cannot lower it (most batches, far from it).
-            gap = np.maximum(np.maximum(box[:3] - hi, lo - box[3:]), 0.0)
-            if float(np.sqrt(gap @ gap)) - self.bounding_radius_m >= u.min_clearance_m:
-                continue
-            d = float(u.structure.signed_distance_m(pts).min()) - self.bounding_radius_m
+        pts = np.ascontiguousarray(positions_m, dtype=np.float64).reshape(-1, 3)
+        # Compiled, a batch's exact distance costs less than bounding it first with numpy.
+        for u, params in zip(self.unmapped, self._unmapped_params):
+            d = least_signed_distance_m(pts, params) - self.bounding_radius_m
             if d < u.min_clearance_m:
                 u.min_clearance_m = d
 

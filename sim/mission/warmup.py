@@ -30,6 +30,7 @@ def warm_up_controller() -> float:
     import mujoco
     import numpy as np
 
+    from controller.trajectory import MinJerkPath, table_positions
     from sim.physics.flight import Flight
     from sim.physics.vehicle import VEHICLE_XML, Vehicle
 
@@ -38,6 +39,9 @@ def warm_up_controller() -> float:
     data = mujoco.MjData(model)
     Vehicle(model, data).place(data, [0.0, 0.0, 2.0])
     Flight.build(model, data).hover(np.array([0.0, 0.0, 2.0]), 0.05, yaw_rad=0.0, yaw_to_rad=0.1)
+    # a leg's reference sampled at once (the in-flight map's change detection)
+    table_positions(MinJerkPath([[0.0, 0.0, 2.0], [1.0, 0.0, 2.0]], [0.0, 0.0], 0.0, durations_s=[1.0]).table,
+                    np.array([0.0, 0.5]))
     return time.perf_counter() - t0
 
 
@@ -102,12 +106,17 @@ def warm_up_perception() -> float:
 
 
 def warm_up_mission() -> float:
-    """The structure clearance, the rover's drive and the in-flight scans' tick step (with the rays and the map
-    update it calls): compiled C callbacks, built (or loaded) on import."""
+    """The structure clearance, the rover's drive, the in-flight scans' tick step (with the rays and the map
+    update it calls) and the closest approach to unmapped structures: compiled, built (or loaded) on import;
+    the fault monitors' kernels, loaded here."""
     t0 = time.perf_counter()
     import perception.flight_kernel  # noqa: F401
+    import sim.inflight.approach  # noqa: F401
     import sim.mission.clearance  # noqa: F401
     import sim.physics.rover  # noqa: F401
+    from sim.faults.monitor_kernels import warm_up as warm_monitors
+
+    warm_monitors()
     return time.perf_counter() - t0
 
 
