@@ -69,7 +69,8 @@ MAX_REAPPROACHES = 2
 # `location` of a vehicle a policy replan left between sites (where it braked), not at the base or a site.
 HERE = -1
 # A leg with no safe path after a replan hovers this long at the brake's stop point, then looks again
-# (the map may have cleared), at most MAX_HOLDS times before the mission ends.
+# (the map may have cleared), at most MAX_HOLDS times; then a site it was flying to is unreachable (counted
+# bad, and the policy goes on), and a leg home ends the mission.
 HOLD_S = 1.0
 MAX_HOLDS = 10
 # Paths planned again from rest in a row (each found blocked by what the scans learned meanwhile) before
@@ -97,6 +98,11 @@ class MissionEnded(Exception):
         super().__init__(reason)
         self.outcome = outcome
         self.reason = reason
+
+
+class SiteUnreachable(Exception):
+    """No safe path to a site's hover point on the in-flight map (what the flight learned stands within the
+    trajectories' clearance of it, or of every way there): the site can be neither sensed nor landed on."""
 
 
 @dataclass
@@ -312,6 +318,10 @@ class Mission:
                         except PolicyChanged as change:  # the replanned policy goes elsewhere first
                             node, self._location = change.policy, HERE
                             continue
+                        except SiteUnreachable as gone:  # as if sensed bad, from where the vehicle holds
+                            self._unreachable(node.site, str(gone))
+                            node, self._location = node.if_bad, HERE
+                            continue
                         finally:
                             self._node = None
                         if self._policy_override is not None:  # replanned, on to the same site
@@ -328,6 +338,11 @@ class Mission:
                             except PolicyChanged as change:
                                 node, self._location = change.policy, HERE
                                 continue
+                            except SiteUnreachable as gone:  # no branch left for this either: go home
+                                self._unreachable(node.site, str(gone))
+                                self._return_to_base(HERE)
+                                outcome, reason = "returned_to_base", f"{site.name} unreachable"
+                                break
                             finally:
                                 self._node = None
                             self._policy_override = None  # on to the same site: it lands there (after its check)
@@ -490,7 +505,8 @@ class Mission:
         if path is None:
             path = self.mapping.path_from(here, to)
         if path is None:
-            raise MissionEnded("timeout", f"no free path on the in-flight map to {self.routes.names[to]}")
+            reason = f"no free path on the in-flight map to {self.routes.names[to]}"
+            raise SiteUnreachable(reason) if to > 0 else MissionEnded("timeout", reason)
         waypoints = np.vstack([here, path, target_m])
         waypoints = waypoints[np.concatenate([[True], np.linalg.norm(np.diff(waypoints, axis=0), axis=1) > 1e-3])]
         trajectory = CornerPath(waypoints, 0.0, 0.0, limits=self._limits(),
@@ -662,7 +678,8 @@ class Mission:
             if not leg.ok:  # no safe trajectory: hover where the brake stopped, then look again
                 self._event("replan_failed", reason=leg.reason)
                 if holds >= MAX_HOLDS:
-                    raise MissionEnded("timeout", f"no safe path after {holds} holds: {leg.reason}")
+                    reason = f"no safe path after {holds} holds: {leg.reason}"
+                    raise SiteUnreachable(reason) if self._node is not None else MissionEnded("timeout", reason)
                 holds += 1
                 hold = f.setpoint.position_m.copy()
                 mp.hook.look(np.array([f.t]), hold[None])
@@ -756,6 +773,16 @@ class Mission:
         return self.distance_m - d0 if self.scenario.planner.cost_model == "length" else self.flight.t - t0
 
     # ------------------------------------------------------------ sensing
+    def _unreachable(self, site_index: int, reason: str) -> None:
+        """A site no safe path reaches is bad, as a sensed one (the policy's replans and branches take it so);
+        paths a policy replan found from elsewhere no longer start where the vehicle is."""
+        site = self.scenario.sites[site_index]
+        self.sensed[site.name] = SiteRecord(site.name, "bad", f"unreachable: {reason}", site.truth)
+        self._here_paths = {}
+        self.message = f"{site.name}: unreachable ({reason})"
+        self._event("site_unreachable", site=site.name, reason=reason)
+        self._event("decision", site=site.name, outcome="bad")
+
     def _sense(self, site_index: int, quick: bool) -> bool:
         from perception.assess import assess_site
         from perception.elevation import ElevationMap

@@ -104,6 +104,9 @@ def test_a_declared_bad_site_is_never_sensed_good(tmp_path, capsys, truth, key_l
         status, err, out = _fly(tmp_path, _scenario(truth, f"{key} = {found.group(1)}", terrain, seed), capsys)
     assert status == 0, err
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["visited"][0] == "bad", summary["visited"]
+    # The likelier site is flown to first: sensed there, or (a ramp so tall that the flight maps it within
+    # the clearance of its hover point) found unreachable, which is bad as well.
+    unreachable = summary["sense_reasons"]["bad"].startswith("unreachable")
+    assert summary["visited"][0] == "bad" or (unreachable and "bad" not in summary["visited"]), summary["visited"]
     assert summary["sensed"]["bad"] == "bad", summary["sensed"]
     assert summary["landed_site"] != "bad"

@@ -99,3 +99,55 @@ def test_the_rover_drives_round_a_structure_the_flight_learned(tmp_path):
     assert summary["outcome"] == "landed" and summary["landed_site"] == "A"
     assert summary["land2goal"]["outcome"] == "arrived"
     assert summary["min_clearance_m"] >= 0.3
+
+
+TALL_RAMP = """name = "tall_ramp_site"
+seed = 7
+
+[world]
+size_m = [80, 80]
+terrain = "flat"
+
+[base]
+xy = [-25, -25]
+
+[goal]
+xy = [20, 25]
+
+[planner]
+land2goal_factor = 2.0
+return2base_penalty = 300.0
+
+[[sites]]
+name = "ramp"
+xy = [15, 10]
+p_good = 0.9
+sense_cost = 10.0
+land_cost = 20.0
+truth = "slope"
+slope_deg = 60.0
+
+[[sites]]
+name = "clear"
+xy = [5, 25]
+p_good = 0.5
+sense_cost = 10.0
+land_cost = 20.0
+truth = "clear"
+"""
+
+
+def test_a_site_whose_hover_point_the_flight_finds_blocked_is_bad_and_the_policy_goes_on(tmp_path):
+    # A 60 deg ramp 4 m tall: the flight maps it on the way, and the site's hover point 5 m up is within the
+    # trajectories' clearance of what it learned. No safe path reaches it; the mission counted that a timeout
+    # (this draw of test_declared_bad_sites, seed 7). Unreachable is bad: the policy's other branch lands.
+    from sim.mission.run import fly_to_folder
+
+    path = tmp_path / "tall_ramp_site.toml"
+    path.write_text(TALL_RAMP)
+    summary = fly_to_folder(load_scenario(path), tmp_path / "out").summary
+    assert summary["outcome"] == "landed" and summary["landed_site"] == "clear", summary["reason"]
+    assert summary["sensed"]["ramp"] == "bad" and summary["visited"] == ["clear"]
+    assert summary["sense_reasons"]["ramp"].startswith("unreachable: no safe path")
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    assert [e["site"] for e in events if e["kind"] == "site_unreachable"] == ["ramp"]
