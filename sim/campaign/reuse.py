@@ -65,7 +65,8 @@ class InstanceCache:
         key = world_key(scenario)
         compiled = self.worlds.get(key)
         if compiled is None:
-            compiled = compile_world(scenario, instance.geometry, instance.memo)
+            # A campaign's runs are never drawn (--keep-runs writes no video): no markers.
+            compiled = compile_world(scenario, instance.geometry, instance.memo, markers=False)
             self.worlds[key] = compiled
             while len(self.worlds) > MAX_WORLDS:
                 self.worlds.popitem(last=False)

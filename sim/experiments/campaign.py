@@ -408,7 +408,7 @@ def _run_recorded(scenario, out: Path, reuse: bool = False) -> dict[str, Any]:
 
         world, problem, plan, routes = prepare(scenario)
     else:
-        world = build_world(scenario)
+        world = build_world(scenario, markers=False)  # no video
         problem, plan, routes = plan_mission(scenario, world)
     with Recorder(out, world.model, run_info={"scenario": scenario.name, "seed": scenario.seed,
                                               "source": scenario.source}) as rec:

@@ -24,7 +24,7 @@ def _fly(scenario, out: Path, video, timed: bool = False) -> tuple[dict, dict | 
     from sim.record.recorder import Recorder
     from sim.world.build import build_world
 
-    world = build_world(scenario)
+    world = build_world(scenario, markers=video is not None)
     problem, plan, routes = plan_mission(scenario, world)
     phases = dict.fromkeys(PHASES, 0.0) if timed else None
     with Recorder(out, world.model, video=video, run_info={"scenario": scenario.name}) as rec:
@@ -87,7 +87,7 @@ def _bare_physics_realtime_factor(scenario, sim_s: float = 10.0, rover_on_terrai
     from sim.physics.vehicle import Vehicle
     from sim.world.build import build_world
 
-    world = build_world(scenario)
+    world = build_world(scenario, markers=False)  # the world a mission without video flies
     world.rover_parked(not rover_on_terrain)
     vehicle = Vehicle(world.model, world.data)
     vehicle.write_thrusts(world.data, vehicle.airframe.hover_thrusts_n)

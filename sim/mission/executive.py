@@ -1379,6 +1379,6 @@ def run_scenario(scenario: Scenario, recorder=None, progress=None) -> dict[str, 
     """Build the world, plan on the priors, fly the mission without recording; the summary."""
     from sim.world.build import build_world
 
-    world = build_world(scenario)
+    world = build_world(scenario, markers=recorder is not None)  # the markers only for a recorder's video
     problem, plan, routes = plan_mission(scenario, world)
     return Mission(scenario, world, problem, plan, routes, recorder=recorder, progress=progress).run()

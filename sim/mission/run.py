@@ -88,7 +88,7 @@ def fly_to_folder(scenario, out: Path, video: bool = False, video_size: str | No
 
     for line in preflight_warnings(scenario):
         warn(line)
-    world = build_world(scenario)
+    world = build_world(scenario, markers=video)  # the markers are drawn, nothing else reads them
     # Compiling (first run of a checkout) or loading the numba kernels is not planning: timed apart.
     kernel_load_s = (warm_up_planner(scenario.planner.algorithm) + warm_up_controller() + warm_up_lidar()
                      + warm_up_perception() + warm_up_mission())

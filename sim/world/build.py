@@ -13,7 +13,8 @@ as the root of the spec (names unprefixed). Site contents per the scenario's tru
 `sim/world/contents.py`. The ground robot (`sim/physics/rover.py`) waits at
 the goal, or the free point nearest it (`start_xy`). Markers (site rings, base pad, goal flag) are visual
 only: geomgroup 4, contype = conaffinity = 0, so they neither collide nor
-return lidar hits. Cameras: `chase` (tracks the vehicle) and `overview`.
+return lidar hits; only a world to be drawn carries them (`markers`): their
+246 geoms at 10 sites cost `mj_kinematics` a fifth of every step. Cameras: `chase` (tracks the vehicle) and `overview`.
 
 Everything is a pure function of the scenario and its seed, so the same
 scenario compiles to the same model, byte for byte.
@@ -124,14 +125,18 @@ class CompiledWorld:
     site_ground_m: np.ndarray
 
 
-def build_world(scenario: Scenario, geometry: MapGeometry | None = None, memo: "BuildMemo | None" = None) -> World:
+def build_world(scenario: Scenario, geometry: MapGeometry | None = None, memo: "BuildMemo | None" = None,
+                markers: bool = True) -> World:
     """The scenario's World. `memo` (`BuildMemo`) keeps what a builder may reuse for the next world of the same
-    instance (campaigns, `sim/campaign/reuse.py`); the world is the same bit for bit with or without it."""
+    instance (campaigns, `sim/campaign/reuse.py`); the world is the same bit for bit with or without it.
+    `markers`: with the visual-only markers a video draws (a world flown undrawn leaves them out; nothing
+    simulated or sensed differs)."""
     geometry = geometry or build_world_geometry(scenario)
-    return world_from(scenario, geometry, compile_world(scenario, geometry, memo))
+    return world_from(scenario, geometry, compile_world(scenario, geometry, memo, markers))
 
 
-def compile_world(scenario: Scenario, geometry: MapGeometry, memo: "BuildMemo | None" = None) -> CompiledWorld:
+def compile_world(scenario: Scenario, geometry: MapGeometry, memo: "BuildMemo | None" = None,
+                  markers: bool = True) -> CompiledWorld:
     terrain = geometry.terrain
     # The vehicle file is the root of the spec, so every vehicle name, default
     # class, option and keyframe stays exactly as authored (what attaching
@@ -149,7 +154,8 @@ def compile_world(scenario: Scenario, geometry: MapGeometry, memo: "BuildMemo | 
     base_ground = np.array([*scenario.base_xy, terrain.height_at(scenario.base_xy)])
     site_ground = np.array([[*s.xy, terrain.height_at(s.xy)] for s in scenario.sites])
     _add_site_contents(spec, scenario, site_ground, None if memo is None else memo.decisive_seeds)
-    _add_markers(spec, scenario, terrain, base_ground, site_ground)
+    if markers:
+        _add_markers(spec, scenario, terrain, base_ground, site_ground)
     _add_rover(spec, scenario, geometry, memo)
     _add_cameras(spec, scenario, geometry)
     return CompiledWorld(spec.compile(), base_ground, site_ground)
