@@ -31,8 +31,8 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.signal import lfilter
 
+from sim.faults import kernels
 
 
 @dataclass(frozen=True)
@@ -109,27 +109,6 @@ class _History:
         return rows, rows.shape[0] - new.shape[0]
 
 
-def _window_means(values: np.ndarray, valid: np.ndarray, n: int, start: int) -> tuple[np.ndarray, np.ndarray]:
-    """Means of the `n` rows ending at each row from `start` on, and whether all `n` were valid."""
-    c = np.concatenate([np.zeros((1, values.shape[1])), np.cumsum(values, axis=0)])
-    bad = np.concatenate([[0], np.cumsum(~valid)])
-    idx = np.arange(start, values.shape[0]) + 1
-    lo = idx - n
-    ok = lo >= 0
-    lo = np.maximum(lo, 0)
-    means = (c[idx] - c[lo]) / n
-    return means, ok & (bad[idx] - bad[lo] == 0)
-
-
-def _first_held(condition: np.ndarray, run: int, hold: int) -> tuple[int | None, int]:
-    """The index where `condition` has held `hold` samples running (counting `run` from before), and the run now."""
-    for i, c in enumerate(condition.tolist()):
-        run = run + 1 if c else 0
-        if run >= hold:
-            return i, run
-    return None, run
-
-
 class MotorMonitor:
     def __init__(self, config: MonitorConfig, airframe: Airframe) -> None:
         self.c, self.a = config, airframe
@@ -149,17 +128,12 @@ class MotorMonitor:
         valid_rows, _ = self.valid.extend(valid)
         if self.detected is not None:
             return None
-        means, ok = _window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
-        k = means.shape[1]
-        ratio = np.zeros((means.shape[0], k))
-        for r in range(k):
-            others = np.delete(means, r, axis=1)
-            ratio[:, r] = means[:, r] / np.maximum(others.max(axis=1), 1e-9)
-        ratio[~ok] = 0.0
+        means, ok = kernels.window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
+        ratio = kernels.motor_ratios(means, ok)
         if ratio.size:
             self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
-        at, self.run = _first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
-        if at is None:
+        at, self.run = kernels.first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
+        if at < 0:
             return None
         motor = int(np.argmax(ratio[at]))
         m = means[at]
@@ -191,27 +165,21 @@ class DriftMonitor:
         rows, start = self.samples.extend(np.column_stack([t_s, position_m, velocity_mps]))
         if self.detected is not None:
             return None
-        t, p, v = rows[:, 0], rows[:, 1:4], rows[:, 4:7]
-        # the velocity's integral (trapezoids), so the window's displacement is one difference
-        dt = np.diff(t)[:, None]
-        integral = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * dt * (v[1:] + v[:-1]), axis=0)])
-        residual = p - integral  # constant while the position estimate and the velocity agree (up to noise)
-        ends, ok = _window_means(residual, np.ones(len(t), bool), self.m, 0)
+        t = rows[:, 0]
         first = max(start, self.n + self.m - 1)
         if first >= len(t):
             return None
-        i = np.arange(first, len(t))
-        span = t[i] - t[i - self.n]
-        rate = (ends[i] - ends[i - self.n]) / span[:, None]
-        speed = np.linalg.norm(rate, axis=1)
+        # The position estimate less the velocity's integral (trapezoids) is constant while the two agree (up
+        # to noise): its change over the window, each end a mean, is the drift.
+        rate, speed = kernels.drift_rates(t, rows[:, 1:4], rows[:, 4:7], self.n, self.m, first)
         if speed.size:
             self.largest_mps = max(self.largest_mps, float(speed.max()))
-        at, self.run = _first_held(speed > self.c.drift_mps, self.run, self.hold)
-        if at is None:
+        at, self.run = kernels.first_held(speed > self.c.drift_mps, self.run, self.hold)
+        if at < 0:
             return None
         r = rate[at]
         self.detected = Detection(
-            "estimate_drift", float(t[i[at]]),
+            "estimate_drift", float(t[first + at]),
             f"position estimate moves {float(speed[at]):.2f} m/s apart from the velocity's integral "
             f"([{r[0]:.2f}, {r[1]:.2f}, {r[2]:.2f}] m/s over {self.c.drift_window_s:g} s): the position fix drifts",
             {"drift_mps": [float(x) for x in r]})
@@ -239,16 +207,9 @@ class GustMonitor:
 
     def wind_estimate(self, velocity_mps: np.ndarray, quat: np.ndarray, force_mps2: np.ndarray) -> np.ndarray:
         """(n, 2) horizontal wind from the accelerometer's body x/y (drag alone) and the ground velocity."""
-        scale = 0.5 * self.a.air_density_kgpm3 * self.a.drag_area_m2
-        body = np.column_stack([force_mps2[:, 0], force_mps2[:, 1], np.zeros(len(quat))]) * self.a.mass_kg
-        q = quat / np.linalg.norm(quat, axis=1, keepdims=True)
-        u = q[:, 1:]
-        # the body vector in the world: v + 2w (u x v) + 2 u x (u x v)
-        twice = 2.0 * np.cross(u, body)
-        drag = (body + q[:, :1] * twice + np.cross(u, twice))[:, :2]
-        size = np.hypot(drag[:, 0], drag[:, 1])
-        air = np.divide(drag, np.sqrt(scale * size)[:, None], out=np.zeros_like(drag), where=size[:, None] > 0)
-        return velocity_mps[:, :2] + air
+        return kernels.wind_estimate(np.asarray(velocity_mps, float), np.asarray(quat, float),
+                                     np.asarray(force_mps2, float), self.a.mass_kg,
+                                     0.5 * self.a.air_density_kgpm3 * self.a.drag_area_m2)
 
     @property
     def active(self) -> bool:
@@ -271,14 +232,11 @@ class GustMonitor:
             self.fast = wind[0].copy()
             self.slow, self.spread, self.spread_before = np.zeros(2), 0.0, 0.0
         n = self.samples + np.arange(len(t_s))  # samples before each
-        fast = self._ema(wind, self.fast_a, self.fast)
         # The slow mean and the spread are averages started from zero: divided by their weight so far (as
         # Adam's moments are) they are the mean of what was seen, not of zeros and the first samples.
-        raw_slow = self._ema(fast, self.slow_a, self.slow)
-        slow = raw_slow / (1.0 - (1.0 - self.slow_a) ** (n + 1))[:, None]
-        deviation = np.linalg.norm(fast - slow, axis=1)
-        spread = lfilter([self.spread_a], [1.0, self.spread_a - 1.0], deviation ** 2,
-                         zi=[(1.0 - self.spread_a) * self.spread])[0]
+        fast, raw_slow, slow, deviation, spread = kernels.gust_filters(
+            wind, self.fast_a, self.slow_a, self.spread_a, self.fast, self.slow, self.spread,
+            1.0 - (1.0 - self.slow_a) ** (n + 1))
         self.fast, self.slow, self.spread = fast[-1].copy(), raw_slow[-1].copy(), float(spread[-1])
         # Each sample is judged against the variation before it (a burst must not raise its own bar first).
         weight = 1.0 - (1.0 - self.spread_a) ** np.maximum(n, 1)
@@ -289,18 +247,18 @@ class GustMonitor:
         warm = (n + 1) * self.c.sample_period_s >= self.c.gust_warmup_s
         if self.burst is not None:
             # over when the fast mean is back near the mean the burst left, for a while
-            back = np.linalg.norm(fast - self.baseline, axis=1) < self.c.gust_passed_fraction * self.burst.values[
+            back = kernels.distances(fast, self.baseline) < self.c.gust_passed_fraction * self.burst.values[
                 "threshold_mps"]
-            at, self.quiet_run = _first_held(back, self.quiet_run, self.passed_hold)
+            at, self.quiet_run = kernels.first_held(back, self.quiet_run, self.passed_hold)
             self.last_deviation_mps = float(np.linalg.norm(fast[-1] - self.baseline))
-            if at is not None:
+            if at >= 0:
                 self.burst.values["passed_s"] = float(t_s[at])
                 self.burst = None
             return None
         ratio = np.where(warm, deviation / threshold, 0.0)
         self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
-        at, self.run = _first_held(ratio > 1.0, self.run, self.hold)
-        if at is None:
+        at, self.run = kernels.first_held(ratio > 1.0, self.run, self.hold)
+        if at < 0:
             return None
         d = fast[at] - slow[at]
         self.baseline = slow[at].copy()
@@ -312,13 +270,6 @@ class GustMonitor:
             {"gust_mps": [float(d[0]), float(d[1])], "threshold_mps": float(threshold[at])})
         self.detections.append(self.burst)
         return self.burst
-
-    @staticmethod
-    def _ema(x: np.ndarray, a: float, state: np.ndarray) -> np.ndarray:
-        out = np.empty_like(x)
-        for j in range(x.shape[1]):
-            out[:, j] = lfilter([a], [1.0, a - 1.0], x[:, j], zi=[(1.0 - a) * state[j]])[0]
-        return out
 
 
 def lidar_returns(ranges_m: np.ndarray, beam_angles_rad: np.ndarray, config: MonitorConfig) -> float:
@@ -344,3 +295,17 @@ def ground_offset(points_m: np.ndarray, site_xy, pad_radius_m: float, terrain,
     if offset.shape[0] == 0:
         return math.nan, 0
     return float(np.median(offset)), int(offset.shape[0])
+
+
+def warm_up_monitors() -> None:
+    """Compile (or load) the monitors' kernels for the arrays a mission feeds them (`sim.mission.warmup`)."""
+    config = MonitorConfig()
+    airframe = Airframe(mass_kg=1.0, gravity_mps2=9.81, rotor_thrust_max_n=5.0, rotors=4, drag_area_m2=0.05,
+                        air_density_kgpm3=1.2)
+    n = 10
+    t = config.sample_period_s * np.arange(1, n + 1)
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    MotorMonitor(config, airframe).add(t, np.full((n, 4), 2.5), True)
+    DriftMonitor(config).add(t, np.zeros((n, 3)), np.zeros((n, 3)))
+    GustMonitor(config, airframe).add(t, np.zeros((n, 3)), quat, np.zeros((n, 3)), True)
+    kernels.distances(np.zeros((n, 2)), np.zeros(2))

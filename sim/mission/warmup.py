@@ -103,11 +103,14 @@ def warm_up_perception() -> float:
 
 def warm_up_mission() -> float:
     """The structure clearance, the rover's drive and the in-flight scans' tick step (with the rays and the map
-    update it calls): compiled C callbacks, built (or loaded) on import."""
+    update it calls): compiled C callbacks, built (or loaded) on import; and the fault monitors' kernels."""
     t0 = time.perf_counter()
     import perception.flight_kernel  # noqa: F401
     import sim.mission.clearance  # noqa: F401
     import sim.physics.rover  # noqa: F401
+    from sim.faults.detect import warm_up_monitors
+
+    warm_up_monitors()
     return time.perf_counter() - t0
 
 
