@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from perception.config import require_range
 
@@ -141,11 +142,26 @@ def _zone_max(values, mask):
         # One zone for every row: the maximum over the zone's columns alone, which is the masked form's
         # whenever it comes out finite (a NaN or +inf in the zone, or a zone of -inf alone, does not: then
         # the masked form below, which leaves them out).
-        out = values[:, mask].max(axis=-1)
+        out = _columns_max(values, np.flatnonzero(mask))
         if np.isfinite(out).all():
             return out
     out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
     return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
+
+
+@njit(cache=True)
+def _columns_max(values, columns):
+    """`values[:, columns].max(axis=-1)` without the copy (the truth label's rasters are thousands of
+    touchdowns by hundreds of samples): a row with a NaN among them gives NaN, as numpy's max does."""
+    out = np.empty(values.shape[0])
+    for i in range(values.shape[0]):
+        best = values[i, columns[0]]
+        for c in columns[1:]:
+            v = values[i, c]
+            if v > best or v != v:
+                best = v
+        out[i] = best
+    return out
 
 
 def _check_value(check: str, z: _Zones, upper, lower, mid, slope_deg) -> np.ndarray:

@@ -946,7 +946,7 @@ class Mission:
         time). Returns its outcome: arrived | timeout | stuck | error (impossible odometry) | disabled |
         unreachable_priced (no path, as planned: the plan priced the site's drive as unreachable)."""
         from controller.pursuit import PursuitConfig
-        from planner.ground import drive_paths, ground_index
+        from planner.ground import drive_paths
         from sim.mission.rover import drive_cost, drive_length_m
         from sim.physics.rover import ROVER_ACTUATORS, ROVER_PREFIX, Drive
         from sim.world.geometry import blocked_pads
@@ -976,11 +976,9 @@ class Mission:
                 - 2.0 * grid.cell_m
             if min(sc.world.pad_radius_m, room_m) > 0.0:
                 grid = blocked_pads(grid, [centre], min(sc.world.pad_radius_m, room_m))
-        index = ground.index if grid is ground.grid else ground_index(grid, ground.inflation_m)
-        found = drive_paths(index, start, [touchdown], ("rover", site.name))
+        found = drive_paths(ground.index_for(grid), start, [touchdown], ("rover", site.name))
         if found.paths_m[0] is None and grid is not learned:  # the pads close the way: drive across them
-            found = drive_paths(ground.index if learned is ground.grid else ground_index(learned, ground.inflation_m),
-                                start, [touchdown], ("rover", site.name))
+            found = drive_paths(ground.index_for(learned), start, [touchdown], ("rover", site.name))
         path = found.paths_m[0]
         if path is None:
             self.costs.add("land2goal", site.name, land2goal_cost(sc, site, touchdown, routes=self.routes))

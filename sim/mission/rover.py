@@ -17,8 +17,10 @@ body in MuJoCo along it over the height field.
 """
 from __future__ import annotations
 
+import hashlib
 import time
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -28,6 +30,10 @@ from sim.physics.rover import rover_radius_m
 from sim.world.build import start_xy
 from sim.world.geometry import MapGeometry, ground_grid
 from sim.world.scenario import Scenario, ScenarioError
+
+
+# Drive indexes a GroundRoutes keeps (least recently used dropped): the sites a campaign instance's runs land at.
+MAX_DRIVE_INDEXES = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -42,9 +48,30 @@ class GroundRoutes:
     drive_m: np.ndarray  # over the terrain, up to the stop point; inf where there is no path
     reasons: tuple[str, ...]
     planning_time_s: float
+    # The drives' indexes of other grids (`index_for`), by their content: the routes serve every run of a
+    # campaign instance, whose drives close the same pads again whenever they land at the same site.
+    _indexes: OrderedDict = field(default_factory=OrderedDict, repr=False)
 
     def reachable(self, i: int) -> bool:
         return self.paths_xy[i] is not None
+
+    def index_for(self, grid: GroundGrid) -> SpaceIndex:
+        """`ground_index(grid, inflation_m)`, made once per distinct grid (a pure function of its blocked cells,
+        origin and cell size: the search index and the caches it fills are the same whoever asks)."""
+        if grid is self.grid:
+            return self.index
+        blocked = np.ascontiguousarray(grid.blocked, bool)
+        key = (blocked.shape, hashlib.blake2b(np.packbits(blocked).tobytes(), digest_size=16).digest(),
+               tuple(map(float, grid.origin_xy_m)), float(grid.cell_m))
+        index = self._indexes.get(key)
+        if index is None:
+            index = ground_index(grid, self.inflation_m)
+            self._indexes[key] = index
+            while len(self._indexes) > MAX_DRIVE_INDEXES:
+                self._indexes.popitem(last=False)
+        else:
+            self._indexes.move_to_end(key)
+        return index
 
 
 def drive_length_m(path_xy: np.ndarray, prior_map: MapGeometry, stop_distance_m: float) -> tuple[np.ndarray, float]:
