@@ -22,7 +22,7 @@ import numpy as np
 
 from controller.trajectory import ReferenceTable, _sample_segments
 from perception.flight_scan import FlightScanner
-from perception.occupancy import OccupancyMap, column_ground_m
+from perception.occupancy import OccupancyMap
 from scipy.spatial import cKDTree
 
 from planner.paths import PathError, clearance_m, floor_m, plan_from
@@ -149,9 +149,8 @@ class FlightMapping:
         self.keep_m = keep_m  # the trajectories' clearance: the vehicle's centre from any structure (m)
         self.live = LiveSpace(space)
         shape = space.occupied.shape
-        self.omap = OccupancyMap(space.origin_m, space.cell_m, shape,
-                                 column_ground_m(routes.prior_map.terrain.heights_at, space.origin_m, space.cell_m,
-                                                 shape), prior_occupied=space.occupied)
+        self.omap = OccupancyMap(space.origin_m, space.cell_m, shape, routes.column_ground_m(),
+                                 prior_occupied=space.occupied)
         self._prior_occupied = np.array(space.occupied, bool, copy=True)
         self._learned: np.ndarray | None = None
         self.last_new_cells_m: np.ndarray | None = None  # cells the last scan added to the live map

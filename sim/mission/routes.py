@@ -121,6 +121,18 @@ class RouteTable:
     def route(self, a: int, b: int) -> Route:
         return self.routes[(a, b)]
 
+    def column_ground_m(self) -> np.ndarray:
+        """The prior map's highest terrain over each column of `space` (`perception.occupancy.column_ground_m`,
+        the in-flight map's ground), a copy of one made for every run these routes serve."""
+        return self._column_ground.copy()
+
+    @functools.cached_property
+    def _column_ground(self) -> np.ndarray:
+        from perception.occupancy import column_ground_m
+
+        s = self.space
+        return column_ground_m(self.prior_map.terrain.heights_at, s.origin_m, s.cell_m, s.occupied.shape)
+
     def fly_cost(self, cost_model: str) -> np.ndarray:
         n = len(self.names)
         fly = np.zeros((n, n))

@@ -83,12 +83,14 @@ def warm_up_lidar() -> float:
 
 def warm_up_perception() -> float:
     """Fuse a sweep's worth of points into an elevation map and assess a site on it: the map's and the
-    assessor's kernels (perception/elevation.py, perception/assess_kernels.py)."""
+    assessor's kernels (perception/elevation.py, perception/assess_kernels.py); and judge a raster of
+    touchdowns as the truth label does (perception/landable.py)."""
     import mujoco
     import numpy as np
 
-    from perception.assess import assess_site
+    from perception.assess import AssessConfig, assess_site, landable_limits
     from perception.elevation import ElevationMap
+    from perception.landable import all_exceed
     from sim.physics.vehicle import VEHICLE_XML
     from sim.world.contents import vehicle_footprint
 
@@ -97,7 +99,12 @@ def warm_up_perception() -> float:
     xy = rng.uniform(-1.5, 1.5, (20000, 2))
     emap = ElevationMap((0.0, 0.0), half_size_m=1.5)
     emap.add_points(np.column_stack([xy, rng.normal(0.0, 0.01, len(xy))]), origin_m=(0.0, 0.0, 3.0))
-    assess_site(emap, (0.0, 0.0), vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML))))
+    footprint = vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    assess_site(emap, (0.0, 0.0), footprint)
+    # the truth label's judgement of touchdown rasters (sim/world/contents.py)
+    r = np.linspace(0.0, footprint.radius_m, 50)
+    heights = rng.normal(0.0, 0.01, (20, 50))
+    all_exceed(r, heights, heights, heights, 0.0, footprint, landable_limits(footprint, AssessConfig()), 1.0, False)
     return time.perf_counter() - t0
 
 
