@@ -451,6 +451,11 @@ def _ncon_address(data: mujoco.MjData) -> int:
 
 # The library the bindings already loaded (dlopen hands back the same one).
 _LIBMUJOCO = ctypes.CDLL(str(Path(mujoco.__file__).parent / f"libmujoco.so.{mujoco.__version__}"))
+# MuJoCo times each stage of `mj_step` through `mjcb_time`, which the bindings point at a clock: some thirty
+# clock reads a step, 8 % of a flight's step here. The timers feed nothing simulated and nothing reads them
+# (`_ncon_address` needs only their layout), so a process that flies leaves the callback unset (the same
+# states to the bit; set it again to profile MuJoCo's stages).
+ctypes.c_void_p.in_dll(_LIBMUJOCO, "mjcb_time").value = None
 _MJ_STEP1, _MJ_STEP2 = mujoco_address("mj_step1"), mujoco_address("mj_step2")
 _MJU_MULQUAT, _MJU_AXISANGLE2QUAT = mujoco_address("mju_mulQuat"), mujoco_address("mju_axisAngle2Quat")
 _MJ_OBJECT_VELOCITY = mujoco_address("mj_objectVelocity")
