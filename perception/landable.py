@@ -7,11 +7,13 @@ assessor's margins cover. This module knows nothing of lidar, maps or truth.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
+from perception.assess_kernels import row_sum, sum_stack
 from perception.config import require_range
 
 # The touchdown position error allowance the footprint keeps (its margin). Not a free constant: it is
@@ -137,30 +139,56 @@ class _Zones:
         self.rotor = self.disc & ~self.belly & ~self.feet
 
 
-def _zone_max(values, mask):
+def _zone_max(values, mask, negate: bool = False):
+    """Per row the maximum of `values` (of -values with `negate`) over the zone's known values, 0 where it
+    has none."""
     if mask.ndim == 1 and values.ndim == 2 and mask.any():
         # One zone for every row: the maximum over the zone's columns alone, which is the masked form's
         # whenever it comes out finite (a NaN or +inf in the zone, or a zone of -inf alone, does not: then
         # the masked form below, which leaves them out).
-        out = _columns_max(values, np.flatnonzero(mask))
+        out = _columns_max(np.ascontiguousarray(values, dtype=np.float64), np.flatnonzero(mask), negate)
         if np.isfinite(out).all():
             return out
+    if negate:
+        values = -values
     out = np.max(np.where(mask & np.isfinite(values), values, -np.inf), axis=-1)
     return np.where(np.isfinite(out), out, 0.0)  # a zone without a known value breaks nothing
 
 
 @njit(cache=True)
-def _columns_max(values, columns):
-    """`values[:, columns].max(axis=-1)` without the copy (the truth label's rasters are thousands of
-    touchdowns by hundreds of samples): a row with a NaN among them gives NaN, as numpy's max does."""
+def _columns_max(values, columns, negate):
+    """`(-values if negate else values)[:, columns].max(axis=-1)` without the copies (the truth label's
+    rasters are thousands of touchdowns by hundreds of samples): a row with a NaN among them gives NaN, as
+    numpy's max does."""
     out = np.empty(values.shape[0])
     for i in range(values.shape[0]):
-        best = values[i, columns[0]]
+        best = -values[i, columns[0]] if negate else values[i, columns[0]]
         for c in columns[1:]:
-            v = values[i, c]
+            v = -values[i, c] if negate else values[i, c]
             if v > best or v != v:
                 best = v
         out[i] = best
+    return out
+
+
+@njit(cache=True, error_model="numpy")
+def _rows_roughness(mid, zone):
+    """Per row the RMS of `mid` over the zone's finite values (NaN without any), its sum of squares in
+    numpy's own order (`np.sum(np.where(support, mid * mid, 0.0), axis=-1)`, zeros included)."""
+    rows, cols = mid.shape
+    out = np.empty(rows)
+    squares = np.empty(cols)
+    stack = sum_stack()
+    for i in range(rows):
+        count = 0
+        for j in range(cols):
+            v = mid[i, j]
+            if zone[j] and math.isfinite(v):
+                squares[j] = v * v
+                count += 1
+            else:
+                squares[j] = 0.0
+        out[i] = math.sqrt(row_sum(squares, stack) / count)
     return out
 
 
@@ -169,16 +197,19 @@ def _check_value(check: str, z: _Zones, upper, lower, mid, slope_deg) -> np.ndar
     if check == "slope_deg":
         return np.asarray(slope_deg, float) * np.ones(upper.shape[:-1])
     if check == "max_step_m":
-        return np.maximum(_zone_max(upper, z.feet), _zone_max(-lower, z.feet))
+        return np.maximum(_zone_max(upper, z.feet), _zone_max(lower, z.feet, negate=True))
     if check == "max_drop_m":
-        return np.maximum(_zone_max(-lower, z.disc), 0.0)
+        return np.maximum(_zone_max(lower, z.disc, negate=True), 0.0)
     if check == "max_belly_height_m":
         return _zone_max(upper, z.belly)
     if check == "max_rotor_height_m":
         return _zone_max(upper, z.rotor)
-    support = (z.belly | z.feet) & np.isfinite(mid)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rough = np.sqrt(np.sum(np.where(support, mid * mid, 0.0), axis=-1) / np.sum(support, axis=-1))
+    if mid.ndim == 2 and z.belly.ndim == 1:
+        rough = _rows_roughness(np.ascontiguousarray(mid, dtype=np.float64), z.belly | z.feet)
+    else:
+        support = (z.belly | z.feet) & np.isfinite(mid)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rough = np.sqrt(np.sum(np.where(support, mid * mid, 0.0), axis=-1) / np.sum(support, axis=-1))
     return np.where(np.isfinite(rough), rough, 0.0)
 
 

@@ -104,7 +104,7 @@ class _History:
 
     def extend(self, new: np.ndarray) -> tuple[np.ndarray, int]:
         """All kept rows with `new` appended, and where `new` starts in them."""
-        rows = np.concatenate([self.rows, new])
+        rows = np.ascontiguousarray(np.concatenate([self.rows, new]))  # C order: the kernels' one layout
         self.rows = rows[-self.keep:]
         return rows, rows.shape[0] - new.shape[0]
 

@@ -27,7 +27,7 @@ import numpy as np
 
 from sim.faults.detect import (Airframe, Detection, DriftMonitor, GustMonitor, MonitorConfig, MotorMonitor,
                                ground_offset, lidar_returns)
-from sim.physics.stepping import ROW_COLUMNS
+from sim.physics.stepping import ROW_COLUMNS, ROW_FIELDS, ROW_SIZE, field_columns
 
 # The monitors see the rows at least this often: the mission's per-tick work runs in Python then, so a
 # fault that needs acting on is acted on within this of being noticed.
@@ -37,6 +37,12 @@ REPORT_SLACK_S = 5.0
 # The thrust and wind monitors read only samples estimated at least this high above the prior map's terrain
 # (plus the rest height): nearer, a touchdown's contact forces reach the accelerometer and the rotors.
 MIN_HEIGHT_M = 0.5
+# What the monitors read of a tick, in `_take`'s order (`sim.physics.stepping.ROW_FIELDS` names), and where
+# each lies in a buffered sample; `_ROW_SAMPLE`: those columns of the compiled loop's rows.
+_SAMPLE_FIELDS = ("time_s", "estimate_position_m", "estimate_velocity_mps", "estimate_quat", "specific_force_mps2",
+                  "motor_thrust_n")
+_SAMPLE = field_columns(tuple((name, dict(ROW_FIELDS)[name]) for name in _SAMPLE_FIELDS))
+_ROW_SAMPLE = np.concatenate([np.arange(ROW_SIZE)[ROW_COLUMNS[name]].reshape(-1) for name in _SAMPLE_FIELDS])
 # Phases in which the vehicle is already coming down where it means to.
 LANDING_PHASES = ("land", "landed", "drive", "done")
 
@@ -73,28 +79,27 @@ class FaultHandling:
         self.start_sweep()
 
     # ------------------------------------------------------------ flight signals
-    # The samples wait in `_buffer` (in tick order) and go through the monitors together when the mission
-    # asks (`act`, a sweep's verdict, `gust_active`, the report): one pass per Python tick, not two.
-    _FIELDS = ("time_s", "estimate_position_m", "estimate_velocity_mps", "estimate_quat", "specific_force_mps2",
-               "motor_thrust_n")
+    # The samples wait in `_buffer` (in tick order) as blocks of `_SAMPLE` columns and go through the monitors
+    # together when the mission asks (`act`, a sweep's verdict, `gust_active`, the report): one pass per Python
+    # tick, not two.
 
-    def take_rows(self, columns: dict[str, np.ndarray], flying: bool) -> None:
-        """The compiled loop's rows (views of its buffer: copied)."""
-        self._buffer.append(tuple(np.array(columns[k], float) for k in self._FIELDS)
-                            + (np.full(len(columns["time_s"]), flying),))
+    def take_rows(self, rows: np.ndarray, flying: bool) -> None:
+        """The compiled loop's rows (`sim.physics.stepping.ROW_FIELDS`; a view of its buffer: copied)."""
+        self._buffer.append((rows[:, _ROW_SAMPLE], np.full(rows.shape[0], flying)))
 
     def take_tick(self, flight, flying: bool) -> None:
         e = flight.estimate
-        self._buffer.append((np.array([flight.t]), e.position_m[None].copy(), e.velocity_mps[None].copy(),
-                             e.quaternion_wxyz[None].copy(), e.specific_force_mps2[None].copy(),
-                             flight.cascade.thrusts_n[None].copy(), np.array([flying])))
+        sample = np.concatenate([(flight.t,), e.position_m, e.velocity_mps, e.quaternion_wxyz,
+                                 e.specific_force_mps2, flight.cascade.thrusts_n])
+        self._buffer.append((sample[None], np.array([flying])))
 
     def _process(self) -> None:
         if not self._buffer:
             return
-        parts = [np.concatenate(column) for column in zip(*self._buffer)]
+        samples = np.concatenate([b[0] for b in self._buffer])
+        flying = np.concatenate([b[1] for b in self._buffer])
         self._buffer.clear()
-        self._take(*parts)
+        self._take(*(samples[:, columns] for columns in _SAMPLE.values()), flying)
 
     @property
     def gust_active(self) -> bool:

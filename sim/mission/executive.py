@@ -1149,7 +1149,7 @@ class Mission:
         columns = {name: rows[:, at] for name, at in ROW_COLUMNS.items()}
         if self.mapping is not None:
             self.mapping.track(columns["position_m"])
-        self.fault_handling.take_rows(columns, self._flying)
+        self.fault_handling.take_rows(rows, self._flying)
         if self._airborne:
             # per tick as `_on_control` adds it: dt * sum(T^1.5) / sqrt(2 rho A), summed in tick order
             thrust = np.ascontiguousarray(np.maximum(columns["motor_thrust_n"], 0.0))
