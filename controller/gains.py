@@ -8,6 +8,7 @@ keys, non-numbers, NaN and values outside the declared range raise
 """
 from __future__ import annotations
 
+import functools
 import math
 import tomllib
 from dataclasses import dataclass, fields
@@ -118,8 +119,22 @@ class Gains:
 
 
 def load_specs(path: Path | str | None = None) -> dict[str, GainSpec]:
-    """Read and validate a gains declaration file -> {key: GainSpec}, in file order."""
+    """Read and validate a gains declaration file -> {key: GainSpec}, in file order. A file read before and
+    unchanged since (same size, inode and modification time) is not parsed again: every mission loads it."""
     path = Path(path) if path is not None else DEFAULT_GAINS_PATH
+    try:
+        st = path.stat()
+    except OSError:
+        return _read_specs(path)  # says why it cannot be read
+    return dict(_unchanged_specs(str(path), st.st_mtime_ns, st.st_size, st.st_ino))
+
+
+@functools.lru_cache(maxsize=16)
+def _unchanged_specs(path: str, mtime_ns: int, size: int, inode: int) -> dict[str, GainSpec]:
+    return _read_specs(Path(path))
+
+
+def _read_specs(path: Path) -> dict[str, GainSpec]:
     try:
         with open(path, "rb") as fh:
             table = tomllib.load(fh)
