@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sim.faults.monitor_kernels import drift_rates, gust_filters, motor_ratios, wind_estimates, window_means
+from sim.faults import kernels
 
 
 @dataclass(frozen=True)
@@ -104,18 +104,9 @@ class _History:
 
     def extend(self, new: np.ndarray) -> tuple[np.ndarray, int]:
         """All kept rows with `new` appended, and where `new` starts in them."""
-        rows = np.concatenate([self.rows, new])
+        rows = np.ascontiguousarray(np.concatenate([self.rows, new]))  # C order: the kernels' one layout
         self.rows = rows[-self.keep:]
         return rows, rows.shape[0] - new.shape[0]
-
-
-def _first_held(condition: np.ndarray, run: int, hold: int) -> tuple[int | None, int]:
-    """The index where `condition` has held `hold` samples running (counting `run` from before), and the run now."""
-    for i, c in enumerate(condition.tolist()):
-        run = run + 1 if c else 0
-        if run >= hold:
-            return i, run
-    return None, run
 
 
 class MotorMonitor:
@@ -137,12 +128,12 @@ class MotorMonitor:
         valid_rows, _ = self.valid.extend(valid)
         if self.detected is not None:
             return None
-        means, ok = window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
-        ratio = motor_ratios(means, ok)
+        means, ok = kernels.window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
+        ratio = kernels.motor_ratios(means, ok)
         if ratio.size:
             self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
-        at, self.run = _first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
-        if at is None:
+        at, self.run = kernels.first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
+        if at < 0:
             return None
         motor = int(np.argmax(ratio[at]))
         m = means[at]
@@ -178,13 +169,13 @@ class DriftMonitor:
         first = max(start, self.n + self.m - 1)
         if first >= len(t):
             return None
-        # The position less the velocity's integral (trapezoids) is constant while the position estimate and the
-        # velocity agree (up to noise): its change over the window (each end a mean) is the drift's rate.
-        rate, speed = drift_rates(rows, self.n, self.m, first)
+        # The position estimate less the velocity's integral (trapezoids) is constant while the two agree (up
+        # to noise): its change over the window, each end a mean, is the drift.
+        rate, speed = kernels.drift_rates(t, rows[:, 1:4], rows[:, 4:7], self.n, self.m, first)
         if speed.size:
             self.largest_mps = max(self.largest_mps, float(speed.max()))
-        at, self.run = _first_held(speed > self.c.drift_mps, self.run, self.hold)
-        if at is None:
+        at, self.run = kernels.first_held(speed > self.c.drift_mps, self.run, self.hold)
+        if at < 0:
             return None
         r = rate[at]
         self.detected = Detection(
@@ -216,9 +207,9 @@ class GustMonitor:
 
     def wind_estimate(self, velocity_mps: np.ndarray, quat: np.ndarray, force_mps2: np.ndarray) -> np.ndarray:
         """(n, 2) horizontal wind from the accelerometer's body x/y (drag alone) and the ground velocity."""
-        scale = 0.5 * self.a.air_density_kgpm3 * self.a.drag_area_m2
-        return wind_estimates(*(np.ascontiguousarray(x, dtype=np.float64) for x in (velocity_mps, quat, force_mps2)),
-                              self.a.mass_kg, scale)
+        return kernels.wind_estimate(np.asarray(velocity_mps, float), np.asarray(quat, float),
+                                     np.asarray(force_mps2, float), self.a.mass_kg,
+                                     0.5 * self.a.air_density_kgpm3 * self.a.drag_area_m2)
 
     @property
     def active(self) -> bool:
@@ -240,29 +231,34 @@ class GustMonitor:
         if self.fast is None:
             self.fast = wind[0].copy()
             self.slow, self.spread, self.spread_before = np.zeros(2), 0.0, 0.0
+        n = self.samples + np.arange(len(t_s))  # samples before each
         # The slow mean and the spread are averages started from zero: divided by their weight so far (as
-        # Adam's moments are) they are the mean of what was seen, not of zeros and the first samples. Each
-        # sample is judged against the variation before it (a burst must not raise its own bar first).
-        c = self.c
-        fast, raw_slow, slow, deviation, spread, threshold, ratio = gust_filters(
-            wind, self.fast, self.slow, self.spread, self.spread_before, self.samples, self.fast_a, self.slow_a,
-            self.spread_a, c.gust_min_mps, c.gust_sigmas, c.sample_period_s, c.gust_warmup_s)
+        # Adam's moments are) they are the mean of what was seen, not of zeros and the first samples.
+        fast, raw_slow, slow, deviation, spread = kernels.gust_filters(
+            wind, self.fast_a, self.slow_a, self.spread_a, self.fast, self.slow, self.spread,
+            1.0 - (1.0 - self.slow_a) ** (n + 1))
         self.fast, self.slow, self.spread = fast[-1].copy(), raw_slow[-1].copy(), float(spread[-1])
+        # Each sample is judged against the variation before it (a burst must not raise its own bar first).
+        weight = 1.0 - (1.0 - self.spread_a) ** np.maximum(n, 1)
+        before = np.concatenate([[self.spread_before], spread[:-1]]) / weight
         self.spread_before = float(spread[-1])
         self.samples += len(t_s)
+        threshold = np.maximum(self.c.gust_min_mps, self.c.gust_sigmas * np.sqrt(before))
+        warm = (n + 1) * self.c.sample_period_s >= self.c.gust_warmup_s
         if self.burst is not None:
             # over when the fast mean is back near the mean the burst left, for a while
-            back = np.linalg.norm(fast - self.baseline, axis=1) < self.c.gust_passed_fraction * self.burst.values[
+            back = kernels.distances(fast, self.baseline) < self.c.gust_passed_fraction * self.burst.values[
                 "threshold_mps"]
-            at, self.quiet_run = _first_held(back, self.quiet_run, self.passed_hold)
+            at, self.quiet_run = kernels.first_held(back, self.quiet_run, self.passed_hold)
             self.last_deviation_mps = float(np.linalg.norm(fast[-1] - self.baseline))
-            if at is not None:
+            if at >= 0:
                 self.burst.values["passed_s"] = float(t_s[at])
                 self.burst = None
             return None
+        ratio = np.where(warm, deviation / threshold, 0.0)
         self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
-        at, self.run = _first_held(ratio > 1.0, self.run, self.hold)
-        if at is None:
+        at, self.run = kernels.first_held(ratio > 1.0, self.run, self.hold)
+        if at < 0:
             return None
         d = fast[at] - slow[at]
         self.baseline = slow[at].copy()
@@ -299,3 +295,17 @@ def ground_offset(points_m: np.ndarray, site_xy, pad_radius_m: float, terrain,
     if offset.shape[0] == 0:
         return math.nan, 0
     return float(np.median(offset)), int(offset.shape[0])
+
+
+def warm_up_monitors() -> None:
+    """Compile (or load) the monitors' kernels for the arrays a mission feeds them (`sim.mission.warmup`)."""
+    config = MonitorConfig()
+    airframe = Airframe(mass_kg=1.0, gravity_mps2=9.81, rotor_thrust_max_n=5.0, rotors=4, drag_area_m2=0.05,
+                        air_density_kgpm3=1.2)
+    n = 10
+    t = config.sample_period_s * np.arange(1, n + 1)
+    quat = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+    MotorMonitor(config, airframe).add(t, np.full((n, 4), 2.5), True)
+    DriftMonitor(config).add(t, np.zeros((n, 3)), np.zeros((n, 3)))
+    GustMonitor(config, airframe).add(t, np.zeros((n, 3)), quat, np.zeros((n, 3)), True)
+    kernels.distances(np.zeros((n, 2)), np.zeros(2))
