@@ -106,9 +106,10 @@ def warm_up_perception() -> float:
     footprint = vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
     assess_site(emap, (0.0, 0.0), footprint)
     # the truth label's judgement of touchdown rasters (sim/world/contents.py)
-    r = np.linspace(0.0, footprint.radius_m, 50)
+    dx = np.linspace(0.0, footprint.radius_m, 50)
     heights = rng.normal(0.0, 0.01, (20, 50))
-    all_exceed(r, heights, heights, heights, 0.0, footprint, landable_limits(footprint, AssessConfig()), 1.0, False)
+    all_exceed(dx, np.zeros_like(dx), heights, heights, heights, np.zeros(2), footprint,
+               landable_limits(footprint, AssessConfig()), 1.0, False)
     return time.perf_counter() - t0
 
 
