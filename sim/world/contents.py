@@ -410,7 +410,7 @@ def ground_truth_label(features: list[Feature] | tuple[Feature, ...], center_xy,
     """Landable iff some touchdown point within `shift_radius_m` of the centre (2 cm raster), standing on
     the base surface, a flat top or the top face of a solid big enough to hold the feet, passes the one
     definition of landable (`perception.landable.judge`, the assessor's own checks: feet, belly, rotors,
-    drop-offs and pedestals, roughness, slope) on the exact surface sampled every 1 cm, every height
+    drop-offs and pedestals, roughness, slope, the settled attitude) on the exact surface sampled every 1 cm, every height
     limit raised by `height_allowance_m` (`decisively_unlandable`)."""
     from perception.landable import judge, slope_deg_of
 
