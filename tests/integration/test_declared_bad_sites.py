@@ -18,6 +18,7 @@ import re
 import pytest
 
 from sim.cli.main import main
+from tests.integration.declared_bad import TERRAINS, declared_bad_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -26,9 +27,6 @@ pytestmark = pytest.mark.slow
 CONTENTS = ([("rough", f"rubble_m = {v}") for v in (0.02, 0.04, 0.06, 0.1, 0.3, 0.4, 1.0)]
             + [("slope", f"slope_deg = {v}") for v in (11.0, 15.0, 30.0, 60.0)]
             + [("blocked", f'obstacle = "{v}"') for v in ("parked_quadrotor", "crate", "rocks")])
-TERRAINS = {"flat": 'terrain = "flat"', "hills": 'terrain = "hills"\nrelief_m = 4.0\nhill_wavelength_m = 40.0'}
-
-
 CI_CASES = [(("rough", "rubble_m = 0.02"), "flat"), (("rough", "rubble_m = 0.06"), "hills"),
             (("rough", "rubble_m = 0.3"), "hills"), (("slope", "slope_deg = 11.0"), "flat"),
             (("blocked", 'obstacle = "crate"'), "hills")]
@@ -43,46 +41,6 @@ def _cases() -> list[tuple]:
             for contents in CONTENTS for terrain in TERRAINS]
 
 
-def _scenario(truth: str, key_line: str, terrain: str, seed: int) -> str:
-    trees = "" if terrain == "flat" else "".join(
-        f'\n[[structures]]\nshape = "cylinder"\nxy = [{15 + dx}, {10 + dy}]\nradius_m = 0.3\nheight_m = 8.0\n'
-        for dx, dy in ((4.5, 0.0), (-3.5, 3.5), (0.0, -5.0)))
-    return f"""name = "declared_bad"
-seed = {seed}
-
-[world]
-size_m = [80, 80]
-{TERRAINS[terrain]}
-
-[base]
-xy = [-25, -25]
-
-[goal]
-xy = [20, 25]
-
-[planner]
-land2goal_factor = 2.0
-return2base_penalty = 300.0
-
-[[sites]]
-name = "bad"
-xy = [15, 10]
-p_good = 0.9
-sense_cost = 10.0
-land_cost = 20.0
-truth = "{truth}"
-{key_line}
-
-[[sites]]
-name = "clear"
-xy = [5, 25]
-p_good = 0.5
-sense_cost = 10.0
-land_cost = 20.0
-truth = "clear"
-{trees}"""
-
-
 def _fly(tmp_path, text: str, capsys):
     path = tmp_path / "s.toml"
     path.write_text(text)
@@ -94,14 +52,14 @@ def _fly(tmp_path, text: str, capsys):
 
 @pytest.mark.parametrize("truth, key_line, terrain, seed", _cases())
 def test_a_declared_bad_site_is_never_sensed_good(tmp_path, capsys, truth, key_line, terrain, seed):
-    status, err, out = _fly(tmp_path, _scenario(truth, key_line, terrain, seed), capsys)
+    status, err, out = _fly(tmp_path, declared_bad_scenario(truth, key_line, terrain, seed), capsys)
     if status == 2:
         # Refused: one line naming the file and the key, with the smallest value that works; fly that one.
         assert len(err.strip().splitlines()) == 1, err
         key = key_line.split(" = ")[0]
         found = re.search(rf"sites\[0\]\.{key}: \S+ is not decisively bad .* the smallest that works is (\S+)", err)
         assert found, err
-        status, err, out = _fly(tmp_path, _scenario(truth, f"{key} = {found.group(1)}", terrain, seed), capsys)
+        status, err, out = _fly(tmp_path, declared_bad_scenario(truth, f"{key} = {found.group(1)}", terrain, seed), capsys)
     assert status == 0, err
     summary = json.loads((out / "summary.json").read_text())
     # The likelier site is flown to first: sensed there, or (a ramp so tall that the flight maps it within

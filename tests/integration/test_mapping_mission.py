@@ -7,6 +7,7 @@ import pytest
 
 from sim.mission.executive import run_scenario
 from sim.world.scenario import load_scenario
+from tests.integration.declared_bad import declared_bad_scenario
 
 pytestmark = pytest.mark.slow
 
@@ -101,42 +102,6 @@ def test_the_rover_drives_round_a_structure_the_flight_learned(tmp_path):
     assert summary["min_clearance_m"] >= 0.3
 
 
-TALL_RAMP = """name = "tall_ramp_site"
-seed = 7
-
-[world]
-size_m = [80, 80]
-terrain = "flat"
-
-[base]
-xy = [-25, -25]
-
-[goal]
-xy = [20, 25]
-
-[planner]
-land2goal_factor = 2.0
-return2base_penalty = 300.0
-
-[[sites]]
-name = "ramp"
-xy = [15, 10]
-p_good = 0.9
-sense_cost = 10.0
-land_cost = 20.0
-truth = "slope"
-slope_deg = 60.0
-
-[[sites]]
-name = "clear"
-xy = [5, 25]
-p_good = 0.5
-sense_cost = 10.0
-land_cost = 20.0
-truth = "clear"
-"""
-
-
 def test_a_site_whose_hover_point_the_flight_finds_blocked_is_bad_and_the_policy_goes_on(tmp_path):
     # A 60 deg ramp 4 m tall: the flight maps it on the way, and the site's hover point 5 m up is within the
     # trajectories' clearance of what it learned. No safe path reaches it; the mission counted that a timeout
@@ -144,10 +109,10 @@ def test_a_site_whose_hover_point_the_flight_finds_blocked_is_bad_and_the_policy
     from sim.mission.run import fly_to_folder
 
     path = tmp_path / "tall_ramp_site.toml"
-    path.write_text(TALL_RAMP)
+    path.write_text(declared_bad_scenario("slope", "slope_deg = 60.0", "flat", 7))
     summary = fly_to_folder(load_scenario(path), tmp_path / "out").summary
     assert summary["outcome"] == "landed" and summary["landed_site"] == "clear", summary["reason"]
-    assert summary["sensed"]["ramp"] == "bad" and summary["visited"] == ["clear"]
-    assert summary["sense_reasons"]["ramp"].startswith("unreachable: no safe path")
+    assert summary["sensed"]["bad"] == "bad" and summary["visited"] == ["clear"]
+    assert summary["sense_reasons"]["bad"].startswith("unreachable: no safe path")
     events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
-    assert [e["site"] for e in events if e["kind"] == "site_unreachable"] == ["ramp"]
+    assert [e["site"] for e in events if e["kind"] == "site_unreachable"] == ["bad"]
