@@ -256,8 +256,8 @@ def _landable_columns(elevation_map: ElevationMap, near: np.ndarray, known: np.n
       placed to a sub-cell's half diagonal while its height is judged on the cell's returns (a sub-cell's
       1-3 returns are too few to tell a peak from noise);
     - for drops, every cell's mean (or, unseen, its hole floor: the lowest known height around it) at its
-      centre, as the compiled checks place a cell's value, and every sub-cell's own mean at the sub-cell's
-      centre where it holds min_points_per_cell returns (an edge placed to a sub-cell).
+      centre, as the compiled checks place a cell's value, and every sub-cell's lower envelope at the
+      sub-cell's centre where it holds min_points_per_cell returns (an edge placed to a sub-cell).
     """
     n = elevation_map.cells
     sub_max = elevation_map.sub_max_height.reshape(n, SUB, n, SUB).transpose(0, 2, 1, 3)[near].reshape(-1, SUB * SUB)
@@ -269,7 +269,8 @@ def _landable_columns(elevation_map: ElevationMap, near: np.ndarray, known: np.n
     return {"col_x": np.concatenate([x + sub_dx[top], x, x[cell_i] + sub_dx[sub_j]]),
             "col_y": np.concatenate([y + sub_dy[top], y, y[cell_i] + sub_dy[sub_j]]),
             "upper": np.concatenate([envelope, nothing]),
-            "lower": np.concatenate([np.full(k, np.nan), np.where(known, mean, hole_low), sub_mean[cell_i, sub_j]]),
+            "lower": np.concatenate([np.full(k, np.nan), np.where(known, mean, hole_low),
+                                     lower_envelope(sub_mean, sub_n, floor)[cell_i, sub_j]]),
             "mid": np.concatenate([np.full(k, np.nan), nothing])}
 
 
@@ -528,6 +529,23 @@ def upper_envelope(max_height: np.ndarray, mean: np.ndarray, count: np.ndarray, 
     """
     e, sd = _max_of_normals(np.maximum(count, 1).astype(int))
     return np.fmax(mean, max_height - floor * (e + ENVELOPE_SIGMAS * sd))
+
+
+def lower_envelope(sub_mean: np.ndarray, sub_n: np.ndarray, floor: float) -> np.ndarray:
+    """Per sub-cell (rows: cells, columns: their sub-cells), the lowest its surface can be shown to reach:
+    its mean raised by what range noise alone puts the lowest of a level cell's sub-cell means below it.
+
+    A sub-cell holds a few returns (3 at the least judged), so its mean's noise is floor / sqrt(n): at 3 cm
+    of range noise a level cell's lowest of four sub-cell means lies 1.8 cm below the surface on average,
+    and the lowest of the hundreds under a footprint read as a 4-5 cm dip under a foot. As the upper
+    envelope does for the highest return, E_m + ENVELOPE_SIGMAS S_m of those standard errors are taken off
+    (E_m, S_m: the mean and standard deviation of the lowest of the m sub-cell means a cell has): an edge
+    still shows at its depth less 2-3 cm at that noise, and at the sub-cell it runs through."""
+    with np.errstate(invalid="ignore"):
+        m = np.maximum(np.sum(np.isfinite(sub_mean), axis=1), 1)
+    e, sd = _max_of_normals(m)
+    sigma = floor / np.sqrt(np.maximum(sub_n, 1))
+    return sub_mean + sigma * (e + ENVELOPE_SIGMAS * sd)[:, None]
 
 
 def _max_of_normals(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
