@@ -49,6 +49,10 @@ HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding 
 REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
 NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter
 REFINE_LEVELS = 2  # margin reductions a grid candidate is tried with to rank it for refinement
+# A not-landable verdict whose broken limits are each missed by less than this many standard errors of
+# the check's value is undecidable (swept again, then bad): at 3 cm of range noise a level spot's steps
+# read 4.1-4.6 cm against the 4 cm limit, and a 9 deg slope's settled attitude 10.5-12 deg.
+NOISE_UNSURE_SIGMAS = 1.0
 ENVELOPE_SIGMAS = 1.25  # standard deviations of a noisy level cell's highest return taken off it (upper_envelope)
 
 
@@ -442,6 +446,7 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
     landable_confidence = coverage * (0.5 + 0.5 * np.minimum(1.0, (1.0 - worst_usage) / config.confident_margin))
     confident = landable & (landable_confidence >= config.min_confidence)
     unsure = landable.any() and not confident.any()
+    within_noise = False
     if confident.any():
         best = int(np.argmin(np.where(confident, cost, np.inf)))
         reason = ""
@@ -458,6 +463,11 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         reason = _reason(key, m[key][best], limits[key], allowance=_allowances(config).get(key, 0.0)) if key \
             else "no plane fits the footprint"
         margin = worst_usage[best] - 1.0
+        noise = _usage_noise(site, used[best], footprint, limits)
+        broken = [k for k in _REASONS if usage[k][best] > 1.0]
+        if broken and all(usage[k][best] - 1.0 <= NOISE_UNSURE_SIGMAS * noise.get(k, 0.0) for k in broken):
+            within_noise = True
+            reason += f", by less than its measurement noise (+-{noise[key] * limits[key]:.3f} {_REASONS[key][1]})"
     else:
         best = int(np.argmax(coverage))
         reason = f"coverage {coverage[best]:.2f} < min_coverage {config.min_coverage:.2f}"
@@ -467,7 +477,7 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
     confidence = float(coverage[best] * (0.5 + 0.5 * min(1.0, abs(margin) / config.confident_margin)))
     # The same holds for "not landable": a spot that misses a limit by less than the confidence needs, on a
     # partly seen footprint, is undecided (swept again, then counted bad), as a spot that passes by as little.
-    unsure = unsure or (decidable.any() and not landable.any() and confidence < config.min_confidence)
+    unsure = unsure or within_noise or (decidable.any() and not landable.any() and confidence < config.min_confidence)
     metrics = {k: _finite(v[best]) for k, v in m.items()}
     metrics.update({
         "shift_m": float(shift[best]),
@@ -484,6 +494,21 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         confidence=confidence, touchdown_xyz=(float(centers[best, 0]), float(centers[best, 1]),
                                               float(c) if np.isfinite(c) else float("nan")),
         nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
+
+
+def _usage_noise(site: dict, used: np.ndarray, footprint: Footprint, limits: dict) -> dict:
+    """One standard error of each height-read check's value at a touchdown point, in fractions of its limit.
+
+    The heights are read on cell means (and envelopes that stand on them) of floor / sqrt(n) noise, n the
+    median returns per footprint cell; the settled attitude on the height difference of a foot and the mean
+    of a diagonal over the feet radius (sqrt(1.5) of that error). The plane's slope and the roughness pool
+    the whole footprint and count as exact."""
+    counts = site["count"][used]
+    height = float(site["floor"]) / math.sqrt(max(float(np.median(counts)) if counts.size else 1.0, 1.0))
+    tilt = math.degrees(math.atan(math.sqrt(1.5) * height / footprint.feet_radius_m))
+    noise = {k: height / limits[k] for k in ("max_step_m", "max_drop_m", "max_belly_height_m", "max_rotor_height_m")
+             if limits[k] > 0}
+    return noise | {"settled_tilt_deg": tilt / limits["settled_tilt_deg"]}
 
 
 def positional_margin_m(elevation_map: ElevationMap, footprint: Footprint, config: AssessConfig) -> float:

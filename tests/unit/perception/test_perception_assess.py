@@ -352,3 +352,18 @@ def test_a_spot_that_misses_a_limit_by_less_than_the_stated_confidence_is_undeci
     steep = surface_map(lambda x, y: math.tan(math.radians(14.0)) * x, noise_m=0.002, keep=unseen_quarter)
     b = assess_site(steep, (3.0, -2.0), footprint, config)
     assert not b.landable and not b.undecidable, b.reason
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_range_noise_alone_is_never_a_decided_step_or_dip(footprint, seed):
+    """Level ground at 3 cm of range noise, 7 returns a cell (the suite's noisiest sites): the lowest of
+    hundreds of sub-cell means read 4-5 cm dips under the feet, and steps read 1-6 mm over the 4 cm limit,
+    one standard error of a cell's mean being 1.1 cm. Noise alone is never decided not landable: it is
+    landable, or undecidable (swept again). A 10 cm ledge across the feet seen as noisily is decided."""
+    level = surface_map(lambda x, y: 0.0 * x, noise_m=0.03, density=2800, seed=seed)
+    a = assess_site(level, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert a.landable or a.undecidable, a.reason
+    assert a.metrics["max_drop_m"] < AssessConfig().max_foot_step_m, a.metrics["max_drop_m"]
+    ledge = surface_map(lambda x, y: np.where(x > 0.18, -0.10, 0.0), noise_m=0.03, density=2800, seed=seed)
+    b = assess_site(ledge, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not b.landable and not b.undecidable and ("foot" in b.reason or "drop" in b.reason), b.reason
