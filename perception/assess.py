@@ -463,11 +463,11 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         reason = _reason(key, m[key][best], limits[key], allowance=_allowances(config).get(key, 0.0)) if key \
             else "no plane fits the footprint"
         margin = worst_usage[best] - 1.0
-        noise = _usage_noise(site, used[best], footprint, limits)
+        band = _undecided_band(site, used[best], footprint, limits, config)
         broken = [k for k in _REASONS if usage[k][best] > 1.0]
-        if broken and all(usage[k][best] - 1.0 <= NOISE_UNSURE_SIGMAS * noise.get(k, 0.0) for k in broken):
+        if broken and all(usage[k][best] - 1.0 <= band.get(k, 0.0) for k in broken):
             within_noise = True
-            reason += f", by less than its measurement noise (+-{noise[key] * limits[key]:.3f} {_REASONS[key][1]})"
+            reason += f", within the measurement noise ({band[key] * limits[key]:.3f} {_REASONS[key][1]})"
     else:
         best = int(np.argmax(coverage))
         reason = f"coverage {coverage[best]:.2f} < min_coverage {config.min_coverage:.2f}"
@@ -496,8 +496,11 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
 
 
-def _usage_noise(site: dict, used: np.ndarray, footprint: Footprint, limits: dict) -> dict:
-    """One standard error of each height-read check's value at a touchdown point, in fractions of its limit.
+def _undecided_band(site: dict, used: np.ndarray, footprint: Footprint, limits: dict,
+                    config: AssessConfig) -> dict:
+    """Per height-read check, how far past its limit (in fractions of it) a value must read at a touchdown
+    point for the miss to stand out of the measurement noise: NOISE_UNSURE_SIGMAS standard errors, and for
+    the belly and rotor heights, judged margin_sigmas standard errors on the unsafe side, those as well.
 
     The heights are read on cell means (and envelopes that stand on them) of floor / sqrt(n) noise, n the
     median returns per footprint cell; the settled attitude on the height difference of a foot and the mean
@@ -506,9 +509,10 @@ def _usage_noise(site: dict, used: np.ndarray, footprint: Footprint, limits: dic
     counts = site["count"][used]
     height = float(site["floor"]) / math.sqrt(max(float(np.median(counts)) if counts.size else 1.0, 1.0))
     tilt = math.degrees(math.atan(math.sqrt(1.5) * height / footprint.feet_radius_m))
-    noise = {k: height / limits[k] for k in ("max_step_m", "max_drop_m", "max_belly_height_m", "max_rotor_height_m")
-             if limits[k] > 0}
-    return noise | {"settled_tilt_deg": tilt / limits["settled_tilt_deg"]}
+    sigmas = {"max_step_m": 0.0, "max_drop_m": 0.0, "max_belly_height_m": config.margin_sigmas,
+              "max_rotor_height_m": config.margin_sigmas}
+    band = {k: (NOISE_UNSURE_SIGMAS + extra) * height / limits[k] for k, extra in sigmas.items() if limits[k] > 0}
+    return band | {"settled_tilt_deg": NOISE_UNSURE_SIGMAS * tilt / limits["settled_tilt_deg"]}
 
 
 def positional_margin_m(elevation_map: ElevationMap, footprint: Footprint, config: AssessConfig) -> float:
