@@ -249,6 +249,13 @@ def test_belly_heights_are_judged_a_few_standard_errors_on_the_unsafe_side(footp
     a = assess_site(block, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
     assert not a.landable and "belly" in a.reason
     assert a.metrics["max_belly_height_m"] == pytest.approx(0.075 + 1.5 * 0.01 / 2, abs=0.002)
+    # Its mean is under the limit: "not landable" is not decided either (swept again, then bad); a block
+    # whose mean is a standard error over the limit is decided.
+    assert a.undecidable and "within the measurement noise" in a.reason, a.reason
+    taller = lattice_map(lambda x, y: np.where((np.abs(x) < 0.05) & (np.abs(y) < 0.05), 0.086, 0.0),
+                         per_sub_cell=1, noise_m=0.01)
+    b = assess_site(taller, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not b.landable and not b.undecidable and "belly" in b.reason, b.reason
     plain = assess_site(block, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, margin_sigmas=0.0))
     assert plain.landable, plain.reason
     assert plain.metrics["max_belly_height_m"] == pytest.approx(0.075, abs=0.002)
