@@ -49,6 +49,10 @@ HOLE_REACH_CELLS = 2  # how far from an unknown cell the known heights bounding 
 REFINED_HYPOTHESES = 6  # best plane hypotheses per candidate that are refined and compared
 NOISE_VARIANCE_SIGMAS = 1.0  # spread counted as a peak only beyond the noise variance plus its own scatter
 REFINE_LEVELS = 2  # margin reductions a grid candidate is tried with to rank it for refinement
+# A not-landable verdict whose broken limits are each missed by less than this many standard errors of
+# the check's value is undecidable (swept again, then bad): at 3 cm of range noise a level spot's steps
+# read 4.1-4.6 cm against the 4 cm limit, and a 9 deg slope's settled attitude 10.5-12 deg.
+NOISE_UNSURE_SIGMAS = 1.0
 ENVELOPE_SIGMAS = 1.25  # standard deviations of a noisy level cell's highest return taken off it (upper_envelope)
 
 
@@ -256,8 +260,8 @@ def _landable_columns(elevation_map: ElevationMap, near: np.ndarray, known: np.n
       placed to a sub-cell's half diagonal while its height is judged on the cell's returns (a sub-cell's
       1-3 returns are too few to tell a peak from noise);
     - for drops, every cell's mean (or, unseen, its hole floor: the lowest known height around it) at its
-      centre, as the compiled checks place a cell's value, and every sub-cell's own mean at the sub-cell's
-      centre where it holds min_points_per_cell returns (an edge placed to a sub-cell).
+      centre, as the compiled checks place a cell's value, and every sub-cell's lower envelope at the
+      sub-cell's centre where it holds min_points_per_cell returns (an edge placed to a sub-cell).
     """
     n = elevation_map.cells
     sub_max = elevation_map.sub_max_height.reshape(n, SUB, n, SUB).transpose(0, 2, 1, 3)[near].reshape(-1, SUB * SUB)
@@ -269,7 +273,8 @@ def _landable_columns(elevation_map: ElevationMap, near: np.ndarray, known: np.n
     return {"col_x": np.concatenate([x + sub_dx[top], x, x[cell_i] + sub_dx[sub_j]]),
             "col_y": np.concatenate([y + sub_dy[top], y, y[cell_i] + sub_dy[sub_j]]),
             "upper": np.concatenate([envelope, nothing]),
-            "lower": np.concatenate([np.full(k, np.nan), np.where(known, mean, hole_low), sub_mean[cell_i, sub_j]]),
+            "lower": np.concatenate([np.full(k, np.nan), np.where(known, mean, hole_low),
+                                     lower_envelope(sub_mean, sub_n, floor)[cell_i, sub_j]]),
             "mid": np.concatenate([np.full(k, np.nan), nothing])}
 
 
@@ -441,6 +446,7 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
     landable_confidence = coverage * (0.5 + 0.5 * np.minimum(1.0, (1.0 - worst_usage) / config.confident_margin))
     confident = landable & (landable_confidence >= config.min_confidence)
     unsure = landable.any() and not confident.any()
+    within_noise = False
     if confident.any():
         best = int(np.argmin(np.where(confident, cost, np.inf)))
         reason = ""
@@ -457,6 +463,11 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         reason = _reason(key, m[key][best], limits[key], allowance=_allowances(config).get(key, 0.0)) if key \
             else "no plane fits the footprint"
         margin = worst_usage[best] - 1.0
+        band = _undecided_band(site, used[best], footprint, limits, config)
+        broken = [k for k in _REASONS if usage[k][best] > 1.0]
+        if broken and all(usage[k][best] - 1.0 <= band.get(k, 0.0) for k in broken):
+            within_noise = True
+            reason += f", within the measurement noise ({band[key] * limits[key]:.3f} {_REASONS[key][1]})"
     else:
         best = int(np.argmax(coverage))
         reason = f"coverage {coverage[best]:.2f} < min_coverage {config.min_coverage:.2f}"
@@ -466,7 +477,7 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
     confidence = float(coverage[best] * (0.5 + 0.5 * min(1.0, abs(margin) / config.confident_margin)))
     # The same holds for "not landable": a spot that misses a limit by less than the confidence needs, on a
     # partly seen footprint, is undecided (swept again, then counted bad), as a spot that passes by as little.
-    unsure = unsure or (decidable.any() and not landable.any() and confidence < config.min_confidence)
+    unsure = unsure or within_noise or (decidable.any() and not landable.any() and confidence < config.min_confidence)
     metrics = {k: _finite(v[best]) for k, v in m.items()}
     metrics.update({
         "shift_m": float(shift[best]),
@@ -483,6 +494,25 @@ def _verdict(elevation_map: ElevationMap, site: dict, nominal: np.ndarray, cente
         confidence=confidence, touchdown_xyz=(float(centers[best, 0]), float(centers[best, 1]),
                                               float(c) if np.isfinite(c) else float("nan")),
         nominal_xy=(float(nominal[0]), float(nominal[1])), footprint=footprint, config=config)
+
+
+def _undecided_band(site: dict, used: np.ndarray, footprint: Footprint, limits: dict,
+                    config: AssessConfig) -> dict:
+    """Per height-read check, how far past its limit (in fractions of it) a value must read at a touchdown
+    point for the miss to stand out of the measurement noise: NOISE_UNSURE_SIGMAS standard errors, and for
+    the belly and rotor heights, judged margin_sigmas standard errors on the unsafe side, those as well.
+
+    The heights are read on cell means (and envelopes that stand on them) of floor / sqrt(n) noise, n the
+    median returns per footprint cell; the settled attitude on the height difference of a foot and the mean
+    of a diagonal over the feet radius (sqrt(1.5) of that error). The plane's slope and the roughness pool
+    the whole footprint and count as exact."""
+    counts = site["count"][used]
+    height = float(site["floor"]) / math.sqrt(max(float(np.median(counts)) if counts.size else 1.0, 1.0))
+    tilt = math.degrees(math.atan(math.sqrt(1.5) * height / footprint.feet_radius_m))
+    sigmas = {"max_step_m": 0.0, "max_drop_m": 0.0, "max_belly_height_m": config.margin_sigmas,
+              "max_rotor_height_m": config.margin_sigmas}
+    band = {k: (NOISE_UNSURE_SIGMAS + extra) * height / limits[k] for k, extra in sigmas.items() if limits[k] > 0}
+    return band | {"settled_tilt_deg": NOISE_UNSURE_SIGMAS * tilt / limits["settled_tilt_deg"]}
 
 
 def positional_margin_m(elevation_map: ElevationMap, footprint: Footprint, config: AssessConfig) -> float:
@@ -528,6 +558,23 @@ def upper_envelope(max_height: np.ndarray, mean: np.ndarray, count: np.ndarray, 
     """
     e, sd = _max_of_normals(np.maximum(count, 1).astype(int))
     return np.fmax(mean, max_height - floor * (e + ENVELOPE_SIGMAS * sd))
+
+
+def lower_envelope(sub_mean: np.ndarray, sub_n: np.ndarray, floor: float) -> np.ndarray:
+    """Per sub-cell (rows: cells, columns: their sub-cells), the lowest its surface can be shown to reach:
+    its mean raised by what range noise alone puts the lowest of a level cell's sub-cell means below it.
+
+    A sub-cell holds a few returns (3 at the least judged), so its mean's noise is floor / sqrt(n): at 3 cm
+    of range noise a level cell's lowest of four sub-cell means lies 1.8 cm below the surface on average,
+    and the lowest of the hundreds under a footprint read as a 4-5 cm dip under a foot. As the upper
+    envelope does for the highest return, E_m + ENVELOPE_SIGMAS S_m of those standard errors are taken off
+    (E_m, S_m: the mean and standard deviation of the lowest of the m sub-cell means a cell has): an edge
+    still shows at its depth less 2-3 cm at that noise, and at the sub-cell it runs through."""
+    with np.errstate(invalid="ignore"):
+        m = np.maximum(np.sum(np.isfinite(sub_mean), axis=1), 1)
+    e, sd = _max_of_normals(m)
+    sigma = floor / np.sqrt(np.maximum(sub_n, 1))
+    return sub_mean + sigma * (e + ENVELOPE_SIGMAS * sd)[:, None]
 
 
 def _max_of_normals(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -249,6 +249,13 @@ def test_belly_heights_are_judged_a_few_standard_errors_on_the_unsafe_side(footp
     a = assess_site(block, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
     assert not a.landable and "belly" in a.reason
     assert a.metrics["max_belly_height_m"] == pytest.approx(0.075 + 1.5 * 0.01 / 2, abs=0.002)
+    # Its mean is under the limit: "not landable" is not decided either (swept again, then bad); a block
+    # whose mean is a standard error over the limit is decided.
+    assert a.undecidable and "within the measurement noise" in a.reason, a.reason
+    taller = lattice_map(lambda x, y: np.where((np.abs(x) < 0.05) & (np.abs(y) < 0.05), 0.086, 0.0),
+                         per_sub_cell=1, noise_m=0.01)
+    b = assess_site(taller, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not b.landable and not b.undecidable and "belly" in b.reason, b.reason
     plain = assess_site(block, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0, margin_sigmas=0.0))
     assert plain.landable, plain.reason
     assert plain.metrics["max_belly_height_m"] == pytest.approx(0.075, abs=0.002)
@@ -352,3 +359,18 @@ def test_a_spot_that_misses_a_limit_by_less_than_the_stated_confidence_is_undeci
     steep = surface_map(lambda x, y: math.tan(math.radians(14.0)) * x, noise_m=0.002, keep=unseen_quarter)
     b = assess_site(steep, (3.0, -2.0), footprint, config)
     assert not b.landable and not b.undecidable, b.reason
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_range_noise_alone_is_never_a_decided_step_or_dip(footprint, seed):
+    """Level ground at 3 cm of range noise, 7 returns a cell (the suite's noisiest sites): the lowest of
+    hundreds of sub-cell means read 4-5 cm dips under the feet, and steps read 1-6 mm over the 4 cm limit,
+    one standard error of a cell's mean being 1.1 cm. Noise alone is never decided not landable: it is
+    landable, or undecidable (swept again). A 10 cm ledge across the feet seen as noisily is decided."""
+    level = surface_map(lambda x, y: 0.0 * x, noise_m=0.03, density=2800, seed=seed)
+    a = assess_site(level, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert a.landable or a.undecidable, a.reason
+    assert a.metrics["max_drop_m"] < AssessConfig().max_foot_step_m, a.metrics["max_drop_m"]
+    ledge = surface_map(lambda x, y: np.where(x > 0.18, -0.10, 0.0), noise_m=0.03, density=2800, seed=seed)
+    b = assess_site(ledge, (3.0, -2.0), footprint, AssessConfig(shift_radius_m=0.0))
+    assert not b.landable and not b.undecidable and ("foot" in b.reason or "drop" in b.reason), b.reason
