@@ -127,6 +127,9 @@ class ReplanRecord:
     policy: dict | None = None
     ok: bool = True
     reason: str = ""
+    # a policy replan: {site name: [planned land2goal, as priced now (None: the rover cannot reach it)]} for
+    # the sites whose drive to the goal what the flight learned changed
+    land2goal: dict | None = None
 
 
 @dataclass

@@ -639,10 +639,13 @@ class Mission:
         stop = leg.brake.stop_m
         if with_policy and leg.ok:  # which site is best may have changed
             sensed = {self.scenario.site_names.index(k): v.outcome == "good" for k, v in self.sensed.items()}
+            priced, plan_sensed, land2goal = self._priced_on_learned_ground(self._problem_now, sensed)
             policy, from_here, self._problem_now, changed = mp.replan_policy(
-                f.t, self._problem_now, sensed, stop, self._node, old_length)
+                f.t, priced, plan_sensed, stop, self._node, old_length)
             self._cost_at_policy_replan = self.cost_so_far()
             policy_record = mp.records[-1]
+            if land2goal:
+                policy_record = mp.records[-1] = dataclasses.replace(policy_record, land2goal=land2goal)
             leg = mp.finish_leg(t_seen, leg, old_length, start, from_here.get(self._node.site))
             self._replan_event(mp.records[-1])
             self._replan_event(policy_record)
@@ -689,6 +692,44 @@ class Mission:
             leg = mp.replan_leg(f.t, VehicleState.at_rest(f.setpoint.position_m.copy()))
             self._replan_event(mp.records[-1])
             stop = leg.brake.stop_m
+
+    def _priced_on_learned_ground(self, problem, sensed: dict[int, bool]):
+        """The problem with the rover's land2goal of every open site priced on the ground as the flight has
+        mapped it (`FlightMapping.ground_with_learned`: the prior's grid with the learned cells that stand on
+        the ground), for the policy replan: a structure the prior lacks across a site's drive to the goal
+        makes that site dearer, and may make another the better one. Returns (problem, the sensed outcomes
+        the policy is planned with, {site name: [planned land2goal, now]} for the sites priced otherwise than
+        in the mission's plan). A site the rover can no longer reach costs `rover.unreachable_penalty`; without
+        one it is planned as bad (landing there delivers nothing), unless that leaves no site open."""
+        from sim.mission.rover import drive_cost, drives_on
+
+        sc, ground = self.scenario, self.routes.ground
+        if ground is None or self.mapping is None:
+            return problem, sensed, {}
+        grid = self.mapping.ground_with_learned(ground.grid)
+        if grid is ground.grid:  # nothing learned stands on the ground: the drives are the planned ones
+            return problem, sensed, {}
+        open_sites = [i for i in range(len(sc.sites)) if sensed.get(i) is not False]
+        priced = [i for i in open_sites if sc.sites[i].land2goal_cost is None]
+        drives = drives_on(sc, ground, grid, self.routes.prior_map, priced)
+        land2goal = np.array(problem.land2goal_cost, float)
+        cut = []
+        for i, drive_m in drives.items():
+            if math.isfinite(drive_m):
+                land2goal[i] = drive_cost(sc, drive_m)
+            elif sc.rover.unreachable_penalty is not None:
+                land2goal[i] = sc.rover.unreachable_penalty
+            else:
+                cut.append(i)
+        plan_sensed = dict(sensed)
+        if cut and len(cut) < len(open_sites):
+            plan_sensed.update({i: False for i in cut})
+        else:
+            cut = []
+        planned = self.problem.land2goal_cost
+        changes = {sc.sites[i].name: [float(planned[i]), None if i in cut else float(land2goal[i])]
+                   for i in priced if i in cut or abs(land2goal[i] - planned[i]) > 1e-9}
+        return dataclasses.replace(problem, land2goal_cost=land2goal), plan_sensed, changes
 
     def _cap_brake(self, ref, target_m: np.ndarray, heading_rad: float):
         """The reference was too fast to brake inside the range seen free along it (`flight_kernel.cap_check`):
@@ -750,6 +791,8 @@ class Mission:
                   "planning_time_s": r.planning_time_s, "target_site": self.target}
         if r.policy is not None:
             fields["policy"] = r.policy
+        if r.land2goal:
+            fields["land2goal"] = r.land2goal
         if not r.ok:
             fields["reason"] = r.reason
         self.message = f"replan ({r.scope})"

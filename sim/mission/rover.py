@@ -116,3 +116,67 @@ def drive_cost(scenario: Scenario, length_m: float, duration_s: float | None = N
     if p.cost_model == "time":
         return p.land2goal_factor * (length_m / scenario.rover.speed_mps if duration_s is None else duration_s)
     return p.land2goal_factor * length_m
+
+
+def drives_on(scenario: Scenario, ground: GroundRoutes, grid: GroundGrid, prior_map: MapGeometry,
+              sites: list[int]) -> dict[int, float]:
+    """The rover's drives from where it waits to these sites on `grid` (the prior's ground with what the
+    flight learned stands on it), over the terrain up to the stop point; inf where it has no path. A site
+    whose planned path keeps the inflation (and a cell's diagonal) from every cell `grid` newly blocks keeps
+    its planned drive: blocking cells never shortens a path, so it is still the shortest. The others are
+    searched again, in one search from where the rover waits.
+
+    Each site's pad (`world.pad_radius_m`, and the rover's inflation round it) stays as the prior has it:
+    what stands there is the site's contents, for its assessment to judge (a declared ramp the flight mapped
+    on the way is a slope to sense, not a wall that closes the site to the rover)."""
+    if grid is ground.grid:
+        return {i: float(ground.drive_m[i]) for i in sites}
+    blocked = grid.blocked.copy()
+    ny, nx = blocked.shape
+    xs = grid.origin_xy_m[0] + grid.cell_m * np.arange(nx)
+    ys = grid.origin_xy_m[1] + grid.cell_m * np.arange(ny)
+    pad_m = scenario.world.pad_radius_m + ground.inflation_m + grid.cell_m
+    for i in sites:
+        cx, cy = scenario.sites[i].xy
+        cols = slice(int(np.searchsorted(xs, cx - pad_m)), int(np.searchsorted(xs, cx + pad_m)))
+        rows = slice(int(np.searchsorted(ys, cy - pad_m)), int(np.searchsorted(ys, cy + pad_m)))
+        X, Y = np.meshgrid(xs[cols], ys[rows])
+        pad = np.hypot(X - cx, Y - cy) <= pad_m
+        blocked[rows, cols][pad] = ground.grid.blocked[rows, cols][pad]
+    if not np.array_equal(blocked, grid.blocked):
+        grid = GroundGrid(blocked, grid.heights_m, grid.origin_xy_m, grid.cell_m)
+    new = np.argwhere(grid.blocked & ~ground.grid.blocked)
+    if not len(new):
+        return {i: float(ground.drive_m[i]) for i in sites}
+    new_xy = np.asarray(grid.origin_xy_m, float) + grid.cell_m * new[:, ::-1]
+    reach = ground.inflation_m + grid.cell_m * np.sqrt(2.0)
+    out, redo = {}, []
+    for i in sites:
+        path = ground.paths_xy[i]
+        if path is None:  # no path on the prior ground: none on a more blocked one
+            out[i] = float(ground.drive_m[i])
+            continue
+        samples = _samples_xy(path, 0.5 * grid.cell_m)
+        if _min_gap(samples, new_xy) > reach:
+            out[i] = float(ground.drive_m[i])
+        else:
+            redo.append(i)
+    if redo:
+        found = drive_paths(ground.index_for(grid), ground.start_xy, [scenario.sites[i].xy for i in redo],
+                            ("goal",) + tuple(scenario.sites[i].name for i in redo))
+        for i, path in zip(redo, found.paths_m):
+            out[i] = np.inf if path is None else drive_length_m(path, prior_map, scenario.rover.stop_distance_m)[1]
+    return out
+
+
+def _samples_xy(path_xy: np.ndarray, spacing_m: float) -> np.ndarray:
+    p = np.asarray(path_xy, float)[:, :2]
+    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    s = np.union1d(np.arange(0.0, cum[-1], spacing_m), cum)
+    return np.column_stack([np.interp(s, cum, p[:, 0]), np.interp(s, cum, p[:, 1])])
+
+
+def _min_gap(a: np.ndarray, b: np.ndarray) -> float:
+    from scipy.spatial import cKDTree
+
+    return float(cKDTree(b).query(a)[0].min())

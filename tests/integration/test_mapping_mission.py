@@ -116,3 +116,71 @@ def test_a_site_whose_hover_point_the_flight_finds_blocked_is_bad_and_the_policy
     assert summary["sense_reasons"]["bad"].startswith("unreachable: no safe path")
     events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
     assert [e["site"] for e in events if e["kind"] == "site_unreachable"] == ["bad"]
+
+
+# An unmapped wall (taller than the airspace) across both the flight from the base to A and the rover's
+# straight drive from the goal to A. On the prior map A is the better site (cheaper drive); once the flight
+# has seen the wall, A's drive goes round the wall's north end (about 42 m instead of 24, land2goal x 5).
+# The flight's own detour alone does not change the choice (landing at A after it was the outcome before
+# the replan priced land2goal on the updated map); the dearer drive does: B is landed at.
+WALL_ACROSS_THE_DRIVE = """
+name = "unmapped_wall_rover"
+seed = 11
+[world]
+size_m = [160, 120]
+terrain = "flat"
+[base]
+xy = [-60, 0]
+[goal]
+xy = [-5, 0]
+[planner]
+land2goal_factor = 5.0
+return2base_penalty = 300.0
+[[structures]]
+name = "new_wall"
+shape = "box"
+xy = [5, -22.5]
+size_m = [2, 75, 20]
+in_prior = false
+[[sites]]
+name = "A"
+xy = [20, 0]
+p_good = 0.9
+sense_cost = 10.0
+land_cost = 20.0
+truth = "clear"
+[[sites]]
+name = "B"
+xy = [-15, 30]
+p_good = 0.85
+sense_cost = 10.0
+land_cost = 20.0
+truth = "clear"
+[mission]
+max_altitude_m = 15.0
+"""
+
+
+def test_a_learned_wall_across_a_sites_drive_prices_its_land2goal_and_the_policy_lands_elsewhere(tmp_path):
+    from sim.mission.run import fly_to_folder
+
+    path = tmp_path / "unmapped_wall_rover.toml"
+    path.write_text(WALL_ACROSS_THE_DRIVE)
+    sc = load_scenario(path)
+    summary = fly_to_folder(sc, tmp_path / "out").summary
+    a, b = sc.site_names.index("A"), sc.site_names.index("B")
+    assert summary["plan"]["policy"]["fly_to"] == a  # the prior's first choice
+    events = [json.loads(line) for line in (tmp_path / "out" / "events.jsonl").read_text().splitlines()]
+    problem = next(e for e in events if e["kind"] == "plan")["problem"]
+    l2g_planned = {s["name"]: s["land2goal_cost"] for s in problem["sites"]}
+    policy = [e for e in events if e["kind"] == "replan" and e["scope"] == "policy"]
+    priced = [e for e in policy if "land2goal" in e]
+    assert priced, "no policy replan priced land2goal on the updated map"
+    before, now = priced[0]["land2goal"]["A"]
+    assert before == pytest.approx(l2g_planned["A"])
+    assert now > before + 5.0 * 10.0  # the drive round the wall's end: 10 m and more longer, x 5
+    assert "B" not in priced[0]["land2goal"]  # B's drive is nowhere near the wall
+    assert priced[0]["policy"]["fly_to"] == b
+    assert summary["outcome"] == "landed" and summary["landed_site"] == "B" and summary["visited"] == ["B"]
+    assert summary["land2goal"]["outcome"] == "arrived"
+    assert summary["min_clearance_m"] >= 0.3
