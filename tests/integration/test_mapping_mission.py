@@ -184,3 +184,40 @@ def test_a_learned_wall_across_a_sites_drive_prices_its_land2goal_and_the_policy
     assert summary["outcome"] == "landed" and summary["landed_site"] == "B" and summary["visited"] == ["B"]
     assert summary["land2goal"]["outcome"] == "arrived"
     assert summary["min_clearance_m"] >= 0.3
+
+
+def test_with_a_short_lidar_the_speed_cap_binds_and_the_wall_is_seen_while_there_is_room_to_stop(tmp_path):
+    # unmapped_wall with both flight lidars at 8 m: braking from the 6 m/s cruise (9 m at 3 m/s^2) does not
+    # fit in what they can have seen free. The cruise must be capped so that, when the wall is first seen
+    # (about 8 m out, the only thing the flight finds wrong, so nothing before it slows the vehicle), it can
+    # still stop short of its clearance. Without the cap it flew into the wall at 5.9 m/s.
+    from sim.mission.routes import PATH_MARGIN_M, trajectory_clearance_m
+    from sim.mission.run import fly_to_folder
+    from sim.world.geometry import build_world_geometry
+    from sim.world.scenario import flight_lidar_config
+
+    range_m = 8.0
+    sc = load_scenario(WALL, overrides={"flight_lidar.horizontal.max_range_m": str(range_m),
+                                        "flight_lidar.vertical.max_range_m": str(range_m)})
+    summary = fly_to_folder(sc, tmp_path).summary
+    assert summary["outcome"] == "landed" and summary["landed_site"] == "site1"
+    m = sc.mission
+    a, period = m.max_accel_mps2, flight_lidar_config(sc).period_s
+    keep = trajectory_clearance_m(sc)
+    # the fastest speed whose brake (0.75 v^2 / a, after a scan period of latency) fits in the range less the
+    # planner's inflation: k v^2 + T v = room
+    room, k = range_m - (keep + PATH_MARGIN_M), 0.75 / a
+    cap = (-period + np.sqrt(period ** 2 + 4.0 * k * room)) / (2.0 * k)
+    assert cap < m.cruise_speed_mps - 0.5  # the cap binds
+    tel = np.load(tmp_path / "telemetry.npz")
+    t, p, v = tel["time_s"], tel["position_m"], tel["velocity_mps"]
+    speed = np.linalg.norm(v, axis=1)
+    assert speed.max() <= cap + 0.15  # tracking the capped reference
+    assert speed.max() >= cap - 0.5  # and it flies near the cap: the cap is what bounds it
+    (wall,) = summary["unmapped"]
+    i = int(np.searchsorted(t, wall["first_seen_s"]))
+    (structure,) = [s for s in build_world_geometry(sc).structures if s.name == "new_wall"]
+    gap = float(structure.signed_distance_m(p[i][None])[0])
+    # seen while the brake from there still ends short of the clearance the trajectories keep
+    assert gap - 0.75 * speed[i] ** 2 / a >= keep - 0.05, (gap, speed[i])
+    assert wall["min_clearance_m"] >= 0.3 and summary["min_clearance_m"] >= 0.3
