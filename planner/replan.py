@@ -677,7 +677,8 @@ def _corner_policies(problem, sensed, start_fly, base_fly, pairs, lo, hi, fly_sc
 
 def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSpace, position_m,
                   site_points_m: np.ndarray, paths: PathSet, new_cells_m: np.ndarray, memory_slots: int = 0,
-                  fly_scale: float = 1.0, unsure: frozenset = frozenset(), bounded: bool = False) -> PolicyReplan:
+                  fly_scale: float = 1.0, unsure: frozenset = frozenset(), bounded: bool = False,
+                  path_premium_m=None) -> PolicyReplan:
     """Fly costs on the updated map and PPCP from the current belief (after `live.rebuild()` and with every
     pair searched again when the map freed cells: `LiveSpace.note_freed`). `site_points_m` (n + 1, 3) are the
     locations (base first) whose `paths` were planned on the map before the change and priced in
@@ -691,7 +692,12 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
     anyway). When PPCP gives the same policy at every corner of that box of costs, the policy is that one
     (each policy's expected cost is linear in the fly costs, so where one is best is convex) and the pairs
     stay `unsure` (`PolicyReplan.unsure`), priced at their old length; otherwise they are searched. Pairs with
-    a site sensed bad are never searched: nothing flies them again."""
+    a site sensed bad are never searched: nothing flies them again.
+
+    `path_premium_m(polyline) -> metres`: what a path costs on top of its length for PPCP (the mission: the
+    stretch of it not seen free, once the prior map has been found wrong), priced at `fly_scale` on the
+    paths from the vehicle and between the open locations. Only the policy is chosen with it: the problem
+    the replan returns (`belief`) holds it, the paths and lengths do not."""
     from planner.ppcp import solve_ppcp
 
     t0 = time.perf_counter()
@@ -713,10 +719,11 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
     t_pairs = time.perf_counter()
     start = plan_from(live.index, position_m, site_points_m[[i + 1 for i in open_sites]])
     start_fly = np.full(n, 1e12)  # sites dropped from the belief never use theirs
-    for i, length in zip(open_sites, start.lengths_m):
+    for i, length, poly in zip(open_sites, start.lengths_m, start.paths_m):
         if not math.isfinite(length):
             raise PathError(f"no free path from the vehicle to site {problem.names[i]!r} on the updated map")
-        start_fly[i] = fly_scale * length
+        start_fly[i] = fly_scale * (length + (0.0 if path_premium_m is None else path_premium_m(poly)))
+    open_points = [0] + [i + 1 for i in open_sites]
     t_start = time.perf_counter()
     result = None
     if updated is None and bounded and 0 < len(redo) <= MAX_BOUNDED_PAIRS:
@@ -728,8 +735,8 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
         lo = [float(paths.lengths_m[a, b]) for a, b in pairs]
         hi = [max(l0, from_vehicle.get(a, math.inf) + from_vehicle.get(b, math.inf)) for (a, b), l0 in zip(pairs, lo)]
         if all(math.isfinite(h) for h in hi):
-            result = _corner_policies(problem, sensed, start_fly, np.array(problem.fly_cost, float), pairs, lo, hi,
-                                      fly_scale, memory_slots)
+            base_fly = np.array(problem.fly_cost, float) + _premiums(paths, open_points, path_premium_m, fly_scale)
+            result = _corner_policies(problem, sensed, start_fly, base_fly, pairs, lo, hi, fly_scale, memory_slots)
         if result is not None:
             still_unsure |= redo
             k = len(site_points_m)
@@ -747,7 +754,8 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
     if result is not None:
         policy, expected, belief = result
     else:
-        belief = belief_problem(problem, sensed, start_fly, fly)
+        belief = belief_problem(problem, sensed, start_fly, fly + _premiums(updated, open_points, path_premium_m,
+                                                                             fly_scale))
         plan = solve_ppcp(belief.problem, memory_slots=memory_slots)
         policy, expected = remap_policy(plan.policy, belief.sites), float(plan.expected_cost)
     t2 = time.perf_counter()
@@ -755,6 +763,19 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
     return PolicyReplan(policy, expected, belief, updated, start.paths_m, paths_s, t2 - t1 + (
         t_searched - t_start if result is not None else 0.0), t_pairs - t0 + (t_searched - t_start if result is None else 0.0),
         frozenset(still_unsure))
+
+
+def _premiums(paths: PathSet, points: list[int], path_premium_m, fly_scale: float) -> np.ndarray:
+    """(k, k) fly-cost premiums of the paths between these locations (zeros without `path_premium_m`)."""
+    k = len(paths.points_m)
+    out = np.zeros((k, k))
+    if path_premium_m is None:
+        return out
+    keep = set(points)
+    for (a, b), poly in paths._paths.items():
+        if a in keep and b in keep:
+            out[a, b] = out[b, a] = fly_scale * path_premium_m(poly)
+    return out
 
 
 def warm_up() -> None:

@@ -53,6 +53,10 @@ HIT_TOLERANCE_M = 0.15
 LOOK_AHEAD_S = 1.0
 # A learned cell whose cube reaches this close to the terrain stands on the ground: the rover drives round it.
 STANDING_M = 2.0
+# Once the flight has found the prior map wrong, a metre of a path not seen free (no flight ray crossed its cell)
+# costs this much more for the policy replan: the prior's free space there is no longer trusted (as by the speed
+# cap), and a path round the end of a structure seen only as far as the lidars reach may find more of it.
+UNSEEN_PREMIUM = 0.5
 # The speed cap's tube: a learned cell cuts the range seen free along the path when its cube comes within the
 # trajectories' clearance less this (they keep it to within the tracking of their smoothing).
 CAP_TUBE_SLACK_M = 0.05
@@ -508,9 +512,10 @@ class FlightMapping:
         try:
             # Bounded: blocked pairs between the locations are searched only when their bounds could change
             # the policy (the long detours round a big new structure were most of a replan's time).
+            premium = self.unseen_premium_m if self.hook is not None and self.hook.cap_on else None
             result = replan_policy(problem, sensed, self.live, start, self.entries_m, self.paths, new_m,
                                    memory_slots=p.memory_slots, fly_scale=fly_scale, unsure=self._unsure_pairs,
-                                   bounded=True)
+                                   bounded=True, path_premium_m=premium)
         except PathError as exc:  # a site cut off on the updated map: the policy stays, the leg is replanned
             self.records.append(ReplanRecord(t_s, "policy", old_length_m, math.inf, time.perf_counter() - t0,
                                              None, False, str(exc)))
@@ -536,6 +541,26 @@ class FlightMapping:
         self.records.append(ReplanRecord(t_s, "policy", old_length_m, new_len, elapsed,
                                          policy_to_dict(result.policy) if changed else None))
         return result.policy, from_here, updated, changed
+
+    def unseen_m(self, path_m: np.ndarray) -> float:
+        """Length of the polyline (m, 3) through cells no flight ray has crossed or hit (off the grid: unseen)."""
+        path = np.asarray(path_m, float).reshape(-1, 3)
+        if len(path) < 2:
+            return 0.0
+        om = self.omap
+        pts = polyline_samples(path, 0.5 * om.cell_m)
+        mid = 0.5 * (pts[1:] + pts[:-1])
+        step = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        nz, ny, nx = om.shape
+        iz, iy, ix = om.cell_index(mid).T
+        inside = (iz >= 0) & (iy >= 0) & (ix >= 0) & (iz < nz) & (iy < ny) & (ix < nx)
+        seen = np.zeros(len(mid), bool)
+        flat = (iz[inside] * ny + iy[inside]) * nx + ix[inside]
+        seen[inside] = om.seen[flat] != 0
+        return float(step[~seen].sum())
+
+    def unseen_premium_m(self, path_m: np.ndarray) -> float:
+        return UNSEEN_PREMIUM * self.unseen_m(path_m)
 
     def path_from(self, position_m, goal_index: int) -> np.ndarray | None:
         """A path on the live map from `position_m` to a location's entry (None if there is none)."""

@@ -221,3 +221,23 @@ def test_with_a_short_lidar_the_speed_cap_binds_and_the_wall_is_seen_while_there
     # seen while the brake from there still ends short of the clearance the trajectories keep
     assert gap - 0.75 * speed[i] ** 2 / a >= keep - 0.05, (gap, speed[i])
     assert wall["min_clearance_m"] >= 0.3 and summary["min_clearance_m"] >= 0.3
+
+
+def test_the_block_is_given_up_at_its_first_policy_replan_and_flown_near_its_oracle(tmp_path):
+    # Round the seen end of the block the way to site1 runs where no ray has looked (the lidars' 30 m end
+    # short of the block's 140 m): priced as unseen (sim/inflight/mapping.py UNSEEN_PREMIUM), site2 wins at
+    # the first replan. Priced as free, the vehicle flew along the block's face, north then south, each
+    # newly seen stretch moving the way round further, until the fourth replan gave site1 up: 44 % more
+    # flown than the oracle (which knew the block and flew straight to site2); now 25 %.
+    from sim.mission.run import fly_to_folder
+
+    sc = load_scenario(SWITCH)
+    summary = fly_to_folder(sc, tmp_path / "run").summary
+    events = [json.loads(line) for line in (tmp_path / "run" / "events.jsonl").read_text().splitlines()]
+    policy = [e for e in events if e["kind"] == "replan" and e["scope"] == "policy"]
+    assert policy[0].get("policy", {}).get("fly_to") == sc.site_names.index("site2")  # no "policy": unchanged
+    assert summary["landed_site"] == "site2" and summary["visited"] == ["site2"]
+    oracle = run_scenario(load_scenario(SWITCH, overrides={"structures.new_block.in_prior": "true"}))
+    assert oracle["landed_site"] == "site2" and oracle["replans"] == 0
+    assert summary["distance_m"] <= 1.3 * oracle["distance_m"]
+    assert all(u["min_clearance_m"] >= 0.3 for u in summary["unmapped"]) and summary["min_clearance_m"] >= 0.3

@@ -359,3 +359,32 @@ def test_a_bounded_policy_replan_keeps_a_blocked_pair_unsure_when_no_bound_chang
     monkeypatch.setattr("planner.replan.MAX_BOUNDED_PAIRS", 1)
     searched = replan_policy(problem, {}, live, position, points, paths, live.cell_centres_m(across), bounded=True)
     assert not searched.unsure and np.array_equal(searched.paths.lengths_m, exact.paths.lengths_m)
+
+
+def test_a_path_premium_chooses_the_policy_and_leaves_the_paths_alone():
+    # The mission's premium is the stretch of a path not seen free (sim/inflight/mapping.py); here: metres
+    # within 8 m of A, x 5. A is nearer (first choice without it); with it B is.
+    space, points, problem = _two_site_world()
+    live = LiveSpace(space)
+    paths = plan_all_pairs(live.index, points)
+    fly = paths.lengths_m
+    problem = dataclasses.replace(problem, fly_cost=fly, return2base_cost=fly[1:, 0] + 400.0)
+    position = np.array([15.0, 30.0, 5.0])
+
+    def near_a_m(poly):
+        pts = polyline_samples(np.asarray(poly, float), 0.05)
+        inside = np.linalg.norm(0.5 * (pts[1:] + pts[:-1]) - points[1], axis=1) < 8.0
+        return 5.0 * float(np.linalg.norm(np.diff(pts, axis=0), axis=1)[inside].sum())
+
+    plain = replan_policy(problem, {}, live, position, points, paths, np.zeros((0, 3)))
+    priced = replan_policy(problem, {}, live, position, points, paths, np.zeros((0, 3)), path_premium_m=near_a_m)
+    assert isinstance(plain.policy, FlyTo) and plain.policy.site == 0
+    assert isinstance(priced.policy, FlyTo) and priced.policy.site == 1
+    assert np.array_equal(priced.paths.lengths_m, plain.paths.lengths_m)  # the paths are the shortest still
+    to_a = plain.belief.problem.fly_cost[0, 1]
+    assert priced.belief.problem.fly_cost[0, 1] == pytest.approx(to_a + near_a_m(plain.start_paths_m[0]))
+    assert near_a_m(plain.start_paths_m[0]) == pytest.approx(40.0, abs=0.5)
+    assert priced.belief.problem.fly_cost[0, 2] == pytest.approx(plain.belief.problem.fly_cost[0, 2])
+    # between the locations too: the pair A-B's path ends at A
+    assert priced.belief.problem.fly_cost[1, 2] == pytest.approx(plain.belief.problem.fly_cost[1, 2]
+                                                                 + near_a_m(paths.path(1, 2)))

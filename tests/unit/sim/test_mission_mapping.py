@@ -49,3 +49,23 @@ def test_belief_rollout_prices_the_branch_taken(mapping):
     bad = belief_rollout_cost(belief, policy, [False])
     assert good == pytest.approx(7.0 + problem.sense_cost[0] + problem.land_cost[0] + problem.land2goal_cost[0])
     assert bad == pytest.approx(7.0 + problem.sense_cost[0] + problem.return2base_cost[0])
+
+
+def test_the_unseen_stretch_of_a_path_is_what_no_ray_crossed(mapping):
+    mp, _ = mapping
+    path = np.array([[-9.0, -3.0, 1.5], [-3.0, -3.0, 1.5]])
+    saved = mp.omap.seen.copy()
+    try:
+        mp.omap.seen[:] = 0
+        assert mp.unseen_m(path) == pytest.approx(6.0)
+        xs = np.arange(-9.0, -5.99, 0.05)
+        first_half = np.column_stack([xs, np.full(len(xs), -3.0), np.full(len(xs), 1.5)])
+        cells = np.ravel_multi_index(mp.omap.cell_index(first_half).T, mp.live.space.occupied.shape)
+        mp.omap.seen[cells] = 1
+        # the cells holding x <= -6 seen: the rest unseen, to within half a cell where the halves meet
+        assert mp.unseen_m(path) == pytest.approx(3.0, abs=0.5 * mp.omap.cell_m + 1e-9)
+        mp.omap.seen[:] = 1
+        assert mp.unseen_m(path) == 0.0
+        assert mp.unseen_premium_m(np.array([[-9.0, -3.0, 1.5], [500.0, -3.0, 1.5]])) > 0.0  # off the grid: unseen
+    finally:
+        mp.omap.seen[:] = saved
