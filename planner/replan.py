@@ -696,8 +696,9 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
 
     `path_premium_m(polyline) -> metres`: what a path costs on top of its length for PPCP (the mission: the
     stretch of it not seen free, once the prior map has been found wrong), priced at `fly_scale` on the
-    paths from the vehicle and between the open locations. Only the policy is chosen with it: the problem
-    the replan returns (`belief`) holds it, the paths and lengths do not."""
+    paths from the vehicle and between the open locations. Only the policy is chosen with it (and
+    `expected_cost` is PPCP's with it): the paths, their lengths and the problem the replan returns
+    (`belief`, what the mission's model cost prices the policy on) are without it."""
     from planner.ppcp import solve_ppcp
 
     t0 = time.perf_counter()
@@ -719,9 +720,11 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
     t_pairs = time.perf_counter()
     start = plan_from(live.index, position_m, site_points_m[[i + 1 for i in open_sites]])
     start_fly = np.full(n, 1e12)  # sites dropped from the belief never use theirs
+    plain_start = start_fly.copy()
     for i, length, poly in zip(open_sites, start.lengths_m, start.paths_m):
         if not math.isfinite(length):
             raise PathError(f"no free path from the vehicle to site {problem.names[i]!r} on the updated map")
+        plain_start[i] = fly_scale * length
         start_fly[i] = fly_scale * (length + (0.0 if path_premium_m is None else path_premium_m(poly)))
     open_points = [0] + [i + 1 for i in open_sites]
     t_start = time.perf_counter()
@@ -758,6 +761,8 @@ def replan_policy(problem: LandingProblem, sensed: dict[int, bool], live: LiveSp
                                                                              fly_scale))
         plan = solve_ppcp(belief.problem, memory_slots=memory_slots)
         policy, expected = remap_policy(plan.policy, belief.sites), float(plan.expected_cost)
+    if path_premium_m is not None:
+        belief = belief_problem(problem, sensed, plain_start, fly)
     t2 = time.perf_counter()
     paths_s = (t_pairs - t0) + (t_start - t_pairs) + (t_searched - t_start if result is None else 0.0)
     return PolicyReplan(policy, expected, belief, updated, start.paths_m, paths_s, t2 - t1 + (

@@ -381,10 +381,11 @@ def test_a_path_premium_chooses_the_policy_and_leaves_the_paths_alone():
     assert isinstance(plain.policy, FlyTo) and plain.policy.site == 0
     assert isinstance(priced.policy, FlyTo) and priced.policy.site == 1
     assert np.array_equal(priced.paths.lengths_m, plain.paths.lengths_m)  # the paths are the shortest still
-    to_a = plain.belief.problem.fly_cost[0, 1]
-    assert priced.belief.problem.fly_cost[0, 1] == pytest.approx(to_a + near_a_m(plain.start_paths_m[0]))
+    # the problem returned (what the model cost prices on) is without the premium
+    assert np.array_equal(priced.belief.problem.fly_cost, plain.belief.problem.fly_cost)
     assert near_a_m(plain.start_paths_m[0]) == pytest.approx(40.0, abs=0.5)
-    assert priced.belief.problem.fly_cost[0, 2] == pytest.approx(plain.belief.problem.fly_cost[0, 2])
-    # between the locations too: the pair A-B's path ends at A
-    assert priced.belief.problem.fly_cost[1, 2] == pytest.approx(plain.belief.problem.fly_cost[1, 2]
-                                                                 + near_a_m(paths.path(1, 2)))
+    # PPCP's value is with it: B first, A's premium only on B's bad branch (the path B -> A ends at A) and,
+    # A bad too, on the way home from A (it starts there)
+    b_first = expected_cost(plain.belief.problem, priced.policy)
+    premium = 0.1 * near_a_m(paths.path(1, 2)) + 0.01 * near_a_m(paths.path(0, 1))
+    assert priced.expected_cost == pytest.approx(b_first + premium, rel=1e-9)
