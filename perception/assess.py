@@ -567,11 +567,10 @@ def lower_envelope(sub_mean: np.ndarray, sub_n: np.ndarray, floor: float) -> np.
     A sub-cell holds a few returns (3 at the least judged), so its mean's noise is floor / sqrt(n): at 3 cm
     of range noise a level cell's lowest of four sub-cell means lies 1.8 cm below the surface on average,
     and the lowest of the hundreds under a footprint read as a 4-5 cm dip under a foot. As the upper
-    envelope does for the highest return, E_m + ENVELOPE_SIGMAS S_m of those standard errors are taken off
+    envelope does for the highest return, E_m + ENVELOPE_SIGMAS S_m of those standard errors are added
     (E_m, S_m: the mean and standard deviation of the lowest of the m sub-cell means a cell has): an edge
     still shows at its depth less 2-3 cm at that noise, and at the sub-cell it runs through."""
-    with np.errstate(invalid="ignore"):
-        m = np.maximum(np.sum(np.isfinite(sub_mean), axis=1), 1)
+    m = np.maximum(np.sum(np.isfinite(sub_mean), axis=1), 1)
     e, sd = _max_of_normals(m)
     sigma = floor / np.sqrt(np.maximum(sub_n, 1))
     return sub_mean + sigma * (e + ENVELOPE_SIGMAS * sd)[:, None]
