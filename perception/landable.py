@@ -175,16 +175,23 @@ def _settled_tilt_deg(dx: np.ndarray, dy: np.ndarray, upper: np.ndarray, gradien
     yaw = np.radians(np.arange(0.0, 90.0, SETTLE_YAW_STEP_DEG))
     angle = yaw[:, None] + 0.5 * np.pi * np.arange(4)[None, :]               # (yaws, feet), feet in turn
     fx, fy = radius * np.cos(angle), radius * np.sin(angle)
-    h = np.empty(upper.shape[:-1] + angle.shape)
-    known = np.isfinite(upper)
-    for y, k in np.ndindex(angle.shape):
-        under = np.hypot(dx - fx[y, k], dy - fy[y, k]) <= reach
-        if dx.ndim == 1:
-            cols = np.flatnonzero(under)
-            top = np.max(np.where(known[:, cols], upper[:, cols], -np.inf), axis=-1, initial=-np.inf)
-        else:
-            top = np.max(np.where(under & known, upper, -np.inf), axis=-1)
-        h[..., y, k] = np.where(np.isfinite(top), top, 0.0)  # a foot over nothing known: on the plane
+    if upper.ndim == 2 and dx.ndim in (1, 2):
+        h = _feet_heights(np.ascontiguousarray(np.atleast_2d(dx), dtype=np.float64),
+                          np.ascontiguousarray(np.atleast_2d(dy), dtype=np.float64),
+                          np.ascontiguousarray(upper, dtype=np.float64), fx.ravel(), fy.ravel(), float(reach),
+                          dx.ndim == 1)
+        h = h.reshape(upper.shape[:-1] + angle.shape)
+    else:
+        h = np.empty(upper.shape[:-1] + angle.shape)
+        known = np.isfinite(upper)
+        for y, k in np.ndindex(angle.shape):
+            under = np.hypot(dx - fx[y, k], dy - fy[y, k]) <= reach
+            if dx.ndim == 1:
+                cols = np.flatnonzero(under)
+                top = np.max(np.where(known[:, cols], upper[:, cols], -np.inf), axis=-1, initial=-np.inf)
+            else:
+                top = np.max(np.where(under & known, upper, -np.inf), axis=-1)
+            h[..., y, k] = np.where(np.isfinite(top), top, 0.0)  # a foot over nothing known: on the plane
     h0, h1, h2, h3 = (h[..., k] for k in range(4))
     first = (h0 + h2) >= (h1 + h3)                                           # the resting diagonal: 0-2
     rest = 0.5 * np.where(first, h0 + h2, h1 + h3)                           # the height at the centre
@@ -200,6 +207,39 @@ def _settled_tilt_deg(dx: np.ndarray, dy: np.ndarray, upper: np.ndarray, gradien
         total = g + along[..., None] * diag + tip[..., None] * across
         tilt = np.maximum(tilt, np.max(np.hypot(total[..., 0], total[..., 1]), axis=-1))
     return np.degrees(np.arctan(tilt))
+
+
+@njit(cache=True)
+def _feet_heights(dx, dy, upper, fx, fy, reach, shared):
+    """`_settled_tilt_deg`'s foot heights, (rows, feet placements): per row the highest finite `upper` within
+    `reach` of each placement (fx, fy), 0 where none is. The same numbers as its numpy form: a maximum is
+    exact in any order, and a column is under a foot by the same `hypot(dx - fx, dy - fy) <= reach` (libm's
+    hypot, as numpy's), asked only where neither offset alone exceeds `reach` (hypot is at least the larger
+    of the two, so no column passing it is skipped). `dx`, `dy` are (rows, cols), or (1, cols) with `shared`:
+    the same offsets for every row."""
+    rows, cols = upper.shape
+    out = np.empty((rows, fx.shape[0]))
+    under = np.empty(cols, dtype=np.bool_)
+    for p in range(fx.shape[0]):
+        if shared:
+            for j in range(cols):
+                a, b = dx[0, j] - fx[p], dy[0, j] - fy[p]
+                under[j] = abs(a) <= reach and abs(b) <= reach and math.hypot(a, b) <= reach
+        for i in range(rows):
+            best = -np.inf
+            for j in range(cols):
+                if shared:
+                    if not under[j]:
+                        continue
+                else:
+                    a, b = dx[i, j] - fx[p], dy[i, j] - fy[p]
+                    if abs(a) > reach or abs(b) > reach or not math.hypot(a, b) <= reach:
+                        continue
+                v = upper[i, j]
+                if math.isfinite(v) and v > best:
+                    best = v
+            out[i, p] = best if math.isfinite(best) else 0.0  # a foot over nothing known: on the plane
+    return out
 
 
 def slope_deg_of(gradient) -> np.ndarray:

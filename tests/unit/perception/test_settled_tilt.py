@@ -79,3 +79,44 @@ def test_all_exceed_agrees_with_judge_on_the_settled_attitude():
     for threshold in (0.8, 1.0, 1.1):
         assert all_exceed(x, y, rows, rows, rows, np.zeros(2), FOOTPRINT, LIMITS, threshold, False) \
             == bool(np.all(worst >= threshold))
+
+
+def _numpy_feet_heights(dx, dy, upper, fx, fy, reach):
+    """The foot heights as numpy computed them before `_feet_heights` was compiled (the reference)."""
+    h = np.empty(upper.shape[:-1] + fx.shape)
+    known = np.isfinite(upper)
+    for y, k in np.ndindex(fx.shape):
+        under = np.hypot(dx - fx[y, k], dy - fy[y, k]) <= reach
+        if dx.ndim == 1:
+            cols = np.flatnonzero(under)
+            top = np.max(np.where(known[:, cols], upper[:, cols], -np.inf), axis=-1, initial=-np.inf)
+        else:
+            top = np.max(np.where(under & known, upper, -np.inf), axis=-1)
+        h[..., y, k] = np.where(np.isfinite(top), top, 0.0)
+    return h
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_the_compiled_foot_heights_equal_numpy_bit_for_bit(shared):
+    # Unknown and infinite heights, and offsets on the 1 cm raster with foot placements on it, so columns lie
+    # exactly at the reach: the compiled form's early skip must not drop any of them.
+    from perception.landable import _feet_heights
+
+    rng = np.random.default_rng(7)
+    yaw = np.radians(np.arange(0.0, 90.0, 10.0))
+    angle = yaw[:, None] + 0.5 * np.pi * np.arange(4)[None, :]
+    for trial in range(40):
+        rows, cols = int(rng.integers(1, 25)), int(rng.integers(1, 500))
+        dx = rng.uniform(-0.3, 0.3, cols if shared else (rows, cols))
+        dy = rng.uniform(-0.3, 0.3, dx.shape)
+        radius, reach = (0.2, 0.05) if trial % 2 else (FOOTPRINT.feet_radius_m, 0.02 + 0.06)
+        fx, fy = radius * np.cos(angle), radius * np.sin(angle)
+        if trial % 2:
+            dx, dy = np.round(dx, 2), np.round(dy, 2)
+            fx, fy = np.round(fx, 2), np.round(fy, 2)
+        upper = rng.normal(0.0, 0.05, (rows, cols))
+        for value, share in ((np.nan, 0.1), (np.inf, 0.02), (-np.inf, 0.02)):
+            upper[rng.random(upper.shape) < share] = value
+        got = _feet_heights(np.atleast_2d(dx), np.atleast_2d(dy), upper, fx.ravel(), fy.ravel(), reach, shared)
+        want = _numpy_feet_heights(dx, dy, upper, fx, fy, reach)
+        assert got.reshape(want.shape).tobytes() == want.tobytes()
