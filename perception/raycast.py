@@ -1169,10 +1169,11 @@ _BLOCK_TABLES: dict[tuple, np.ndarray] = {}
 MAX_BLOCK_TABLES = 1024
 
 
-def _add_blocks(blocks: list[np.ndarray], data: np.ndarray) -> int:
+def _add_blocks(blocks: list[np.ndarray], data: np.ndarray, adr: int) -> int:
     """Append a height field's block height ranges (min, max of the normalised heights of
-    each BLOCK x BLOCK cells' vertices and of those one cell around), row-major; returns
-    the address of its first block."""
+    each BLOCK x BLOCK cells' vertices and of those one cell around), row-major, at `adr` (the
+    rows of `blocks` so far: a world of 64 terrain tiles would otherwise sum them 2000 times);
+    returns `adr` past them."""
     import hashlib
 
     key = (data.shape, data.dtype.str, hashlib.blake2b(np.ascontiguousarray(data).tobytes(), digest_size=16).digest())
@@ -1182,9 +1183,8 @@ def _add_blocks(blocks: list[np.ndarray], data: np.ndarray) -> int:
         if len(_BLOCK_TABLES) >= MAX_BLOCK_TABLES:
             _BLOCK_TABLES.pop(next(iter(_BLOCK_TABLES)))
         _BLOCK_TABLES[key] = table
-    adr = sum(len(b) for b in blocks)
     blocks.append(table)
-    return adr
+    return adr + len(table)
 
 
 def _block_table(data: np.ndarray) -> np.ndarray:
@@ -1222,6 +1222,7 @@ class RayCaster:
         hdata = model.hfield_data.copy()   # float32 as MuJoCo stores it (it converts each to double)
         blocks: list[np.ndarray] = []
         block_adr: dict[int, int] = {}
+        block_rows = 0
         for g in visible:
             t = int(model.geom_type[g])
             a = b = c = 0
@@ -1233,7 +1234,8 @@ class RayCaster:
                 h = int(model.geom_dataid[g])
                 a, b, c = int(model.hfield_nrow[h]), int(model.hfield_ncol[h]), int(model.hfield_adr[h])
                 if h not in block_adr:
-                    block_adr[h] = _add_blocks(blocks, hdata[c:c + a * b].reshape(a, b))
+                    block_adr[h] = block_rows
+                    block_rows = _add_blocks(blocks, hdata[c:c + a * b].reshape(a, b), block_rows)
                 d = block_adr[h]
                 size[:4] = model.hfield_size[h]
             elif t == MESH:
