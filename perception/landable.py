@@ -219,25 +219,30 @@ def _feet_heights(dx, dy, upper, fx, fy, reach, shared):
     the same offsets for every row."""
     rows, cols = upper.shape
     out = np.empty((rows, fx.shape[0]))
-    under = np.empty(cols, dtype=np.bool_)
+    under = np.empty(cols, dtype=np.int64)
     for p in range(fx.shape[0]):
-        if shared:
+        if shared:  # the columns under the foot, once for all rows
+            count = 0
             for j in range(cols):
                 a, b = dx[0, j] - fx[p], dy[0, j] - fy[p]
-                under[j] = abs(a) <= reach and abs(b) <= reach and math.hypot(a, b) <= reach
+                if abs(a) <= reach and abs(b) <= reach and math.hypot(a, b) <= reach:
+                    under[count] = j
+                    count += 1
         for i in range(rows):
             best = -np.inf
-            for j in range(cols):
-                if shared:
-                    if not under[j]:
-                        continue
-                else:
+            if shared:
+                for c in range(count):
+                    v = upper[i, under[c]]
+                    if math.isfinite(v) and v > best:
+                        best = v
+            else:
+                for j in range(cols):
                     a, b = dx[i, j] - fx[p], dy[i, j] - fy[p]
                     if abs(a) > reach or abs(b) > reach or not math.hypot(a, b) <= reach:
                         continue
-                v = upper[i, j]
-                if math.isfinite(v) and v > best:
-                    best = v
+                    v = upper[i, j]
+                    if math.isfinite(v) and v > best:
+                        best = v
             out[i, p] = best if math.isfinite(best) else 0.0  # a foot over nothing known: on the plane
     return out
 
@@ -258,9 +263,68 @@ class _Zones:
         self.rotor = self.disc & ~self.belly & ~self.feet
 
 
+@dataclass(frozen=True)
+class RasterRows:
+    """Rows of samples read from one raster on demand: row i, column c is `flat[base[i] + offsets[c]]`.
+
+    The truth label's touchdown rasters are a few hundred touchdowns by thousands of samples, taken from a
+    raster of some ten thousand cells: `all_exceed` answers the zone maxima straight from the raster and
+    copies out (`gather`) only the rows still in doubt when a check needs them all (roughness, the settled
+    attitude), so no 10 MB matrix is made per plane for rows one check already decides."""
+
+    flat: np.ndarray     # (cells,) float64, C order
+    base: np.ndarray     # (rows,) int64: each row's first cell
+    offsets: np.ndarray  # (cols,) int64: each column's cell from its row's first
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return (self.base.shape[0], self.offsets.shape[0])
+
+    @property
+    def ndim(self) -> int:
+        return 2
+
+    def gather(self) -> np.ndarray:
+        return _gather_rows(self.flat, self.base, self.offsets)
+
+    def rows(self, keep: np.ndarray) -> "RasterRows":
+        return RasterRows(self.flat, self.base[keep], self.offsets)
+
+
+@njit(cache=True)
+def _gather_rows(flat, base, offsets):
+    out = np.empty((base.shape[0], offsets.shape[0]))
+    for i in range(base.shape[0]):
+        for c in range(offsets.shape[0]):
+            out[i, c] = flat[base[i] + offsets[c]]
+    return out
+
+
+@njit(cache=True)
+def _raster_columns_max(flat, base, offsets, negate):
+    """`_columns_max` of `RasterRows(flat, base, offsets).gather()` over all of `offsets` (the zone's columns
+    already picked), without the matrix: the same comparisons in the same order, so the same numbers."""
+    out = np.empty(base.shape[0])
+    for i in range(base.shape[0]):
+        b = base[i]
+        best = -flat[b + offsets[0]] if negate else flat[b + offsets[0]]
+        for c in offsets[1:]:
+            v = -flat[b + c] if negate else flat[b + c]
+            if v > best or v != v:
+                best = v
+        out[i] = best
+    return out
+
+
 def _zone_max(values, mask, negate: bool = False):
     """Per row the maximum of `values` (of -values with `negate`) over the zone's known values, 0 where it
     has none."""
+    if isinstance(values, RasterRows):
+        if mask.ndim == 1 and mask.any():
+            out = _raster_columns_max(values.flat, values.base, values.offsets[np.flatnonzero(mask)], negate)
+            if np.isfinite(out).all():
+                return out
+        values = values.gather()  # what the raster form cannot say: the matrix's own answer
     if mask.ndim == 1 and values.ndim == 2 and mask.any():
         # One zone for every row: the maximum over the zone's columns alone, which is the masked form's
         # whenever it comes out finite (a NaN or +inf in the zone, or a zone of -inf alone, does not: then
@@ -345,19 +409,22 @@ def all_exceed(dx_m, dy_m, upper_m, lower_m, mid_m, gradient, footprint: Footpri
     not judged by the others. The same verdict as `judge` bit for bit: each check's value of a row is the
     same number whichever rows are computed with it, and the worst usage is their maximum (the settled
     attitude, judged last, is computed for every row still in doubt, which `judge` computes it for too
-    while `threshold` <= TILT_JUDGED_BELOW). `dx_m`, `dy_m` are (cols,), `gradient` (2,)."""
+    while `threshold` <= TILT_JUDGED_BELOW). `dx_m`, `dy_m` are (cols,), `gradient` (2,); the heights may be
+    `RasterRows` (read from the raster until roughness needs the rows)."""
     dx, dy = np.asarray(dx_m, float), np.asarray(dy_m, float)
     if dx.ndim != 1:
         raise ValueError(f"all_exceed: dx_m must be (cols,), got shape {dx.shape}")
     if threshold > TILT_JUDGED_BELOW:
         raise ValueError(f"all_exceed: threshold {threshold} > TILT_JUDGED_BELOW {TILT_JUDGED_BELOW}")
-    upper, lower, mid = (np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
+    upper, lower, mid = (a if isinstance(a, RasterRows) else np.asarray(a, float) for a in (upper_m, lower_m, mid_m))
     gradient = np.asarray(gradient, float)
     zones = _Zones(np.hypot(dx, dy), footprint)
     # The slope (one number) first, then the checks over the widest zones, roughness (a sum), then the
     # settled attitude (the costliest) last.
     for check in ("slope_deg", "max_drop_m", "max_rotor_height_m", "max_step_m", "max_belly_height_m",
                   "roughness_m", "settled_tilt_deg"):
+        if check == "roughness_m":  # the rows still in doubt as arrays (one copy of each distinct rows)
+            upper, lower, mid = _gathered((upper, lower, mid))
         g = np.broadcast_to(gradient, upper.shape[:-1] + (2,))
         value = (_settled_tilt_deg(dx, dy, upper, g, footprint) if check == "settled_tilt_deg"
                  else _check_value(check, zones, upper, lower, mid, g))
@@ -374,5 +441,13 @@ def _rows_of(arrays: tuple, rows: np.ndarray) -> tuple:
     taken: dict[int, np.ndarray] = {}
     for a in arrays:
         if id(a) not in taken:
-            taken[id(a)] = a[rows]
+            taken[id(a)] = a.rows(rows) if isinstance(a, RasterRows) else a[rows]
     return tuple(taken[id(a)] for a in arrays)
+
+
+def _gathered(arrays: tuple) -> tuple:
+    made: dict[int, np.ndarray] = {}
+    for a in arrays:
+        if id(a) not in made:
+            made[id(a)] = a.gather() if isinstance(a, RasterRows) else a
+    return tuple(made[id(a)] for a in arrays)

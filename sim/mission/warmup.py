@@ -94,7 +94,7 @@ def warm_up_perception() -> float:
 
     from perception.assess import AssessConfig, assess_site, landable_limits
     from perception.elevation import ElevationMap
-    from perception.landable import all_exceed
+    from perception.landable import RasterRows, all_exceed
     from sim.physics.vehicle import VEHICLE_XML
     from sim.world.contents import vehicle_footprint
 
@@ -109,6 +109,20 @@ def warm_up_perception() -> float:
     dx = np.linspace(0.0, footprint.radius_m, 50)
     heights = rng.normal(0.0, 0.01, (20, 50))
     all_exceed(dx, np.zeros_like(dx), heights, heights, heights, np.zeros(2), footprint,
+               landable_limits(footprint, AssessConfig()), 1.0, False)
+    # ... and as a site's contents are judged decisively bad (`RasterRows` on the shared, read-only layout of
+    # sim/world/contents.py, and the rows of it still in doubt, writable: each its own kernel signature)
+    shared = np.arange(50, dtype=np.int64)
+    shared.flags.writeable = False
+    for base in (shared[:20], shared[:20].copy()):
+        for offsets in (shared, shared.copy()):
+            rows = RasterRows(np.zeros(70), base, offsets)
+            all_exceed(shared * 0.0, shared * 0.0, rows, rows, rows, np.zeros(2), footprint,
+                       landable_limits(footprint, AssessConfig()), 1.0, False)
+            rows.gather()
+    flat_dx = np.linspace(0.0, footprint.radius_m, 50)
+    flat_dx.flags.writeable = False
+    all_exceed(flat_dx, flat_dx, heights, heights, heights, np.zeros(2), footprint,
                landable_limits(footprint, AssessConfig()), 1.0, False)
     return time.perf_counter() - t0
 

@@ -15,6 +15,7 @@ the true surface; it never looks at lidar data or at the assessor.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -472,27 +473,9 @@ class _Touchdowns:
                              for z in sorted({z for f in features for z in f.standing_tops_z})]
             self._levels += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
 
-        k = math.ceil(footprint.radius_m / step)
-        s = np.arange(-k, k + 1) * step
-        sx, sy = np.meshgrid(s, s)
-        rho = np.hypot(sx, sy).ravel()
-        self._keep = rho <= footprint.radius_m
-        self.dx, self.dy = sx.ravel()[self._keep], sy.ravel()[self._keep]
+        (self._keep, self.dx, self.dy, self._n, self._index, self._base,
+         self._offsets) = _touchdown_layout(footprint, config.shift_radius_m, self.above.shape)
         self.limits = landable_limits(footprint, config).loosened(height_allowance_m, footprint)
-        # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
-        self._n = n = 2 * k + 1
-        size = self.above.shape[0] - n + 1
-        offset = (size - 1) // 2
-        o = (np.arange(size) - offset) * step
-        on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
-        allowed = ((np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9)
-                   & np.outer(on_stride, on_stride))
-        # Each touchdown's samples as flat raster indices, in the order of its sliding window's kept samples
-        # (touchdowns row-major): one gather per plane instead of the windows' copy and then the kept ones'.
-        width = self.above.shape[1]
-        r0, c0 = np.nonzero(allowed)
-        dr, dc = np.divmod(np.flatnonzero(self._keep), n)
-        self._index = (r0 * width + c0)[:, None] + (dr * width + dc)[None, :]
         self.max_height_m = float(np.max(self.above))
 
     def planes(self):
@@ -500,6 +483,47 @@ class _Touchdowns:
         plane."""
         for level, gradient in self._levels:
             yield np.take((self.above - level).ravel(), self._index), gradient
+
+    def plane_rows(self):
+        """`planes` as `RasterRows` (the same numbers, read from the raster as they are needed)."""
+        from perception.landable import RasterRows
+
+        for level, gradient in self._levels:
+            yield RasterRows(np.ascontiguousarray((self.above - level).ravel()), self._base, self._offsets), gradient
+
+
+@functools.lru_cache(maxsize=8)
+def _touchdown_layout(footprint: Footprint, shift_radius_m: float, raster_shape: tuple[int, int]):
+    """(kept samples of the footprint's window, their dx, dy, the window's side, the samples of every touchdown
+    as flat raster indices, and those as each touchdown's first index plus each sample's offset) of
+    `_Touchdowns`: geometry alone, the same for every site and draw judged with
+    this footprint and shift radius (a decisive draw builds two rasters a draw, of the 10 MB index each), so
+    made once; read-only, as it is shared."""
+    step = TRUTH_RASTER_M
+    k = math.ceil(footprint.radius_m / step)
+    s = np.arange(-k, k + 1) * step
+    sx, sy = np.meshgrid(s, s)
+    rho = np.hypot(sx, sy).ravel()
+    keep = rho <= footprint.radius_m
+    dx, dy = sx.ravel()[keep], sy.ravel()[keep]
+    # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
+    n = 2 * k + 1
+    size = raster_shape[0] - n + 1
+    offset = (size - 1) // 2
+    o = (np.arange(size) - offset) * step
+    on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
+    allowed = ((np.hypot(*np.meshgrid(o, o)) <= shift_radius_m + 1e-9)
+               & np.outer(on_stride, on_stride))
+    # Each touchdown's samples as flat raster indices, in the order of its sliding window's kept samples
+    # (touchdowns row-major): one gather per plane instead of the windows' copy and then the kept ones'.
+    width = raster_shape[1]
+    r0, c0 = np.nonzero(allowed)
+    dr, dc = np.divmod(np.flatnonzero(keep), n)
+    base, offsets = (r0 * width + c0).astype(np.int64), (dr * width + dc).astype(np.int64)
+    index = base[:, None] + offsets[None, :]
+    for a in (keep, dx, dy, index, base, offsets):
+        a.flags.writeable = False
+    return keep, dx, dy, n, index, base, offsets
 
 
 def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
@@ -520,9 +544,24 @@ def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprin
                 continue
             plane = -(solid.offsets[i] + nx * gx + ny * gy) / nz
             face = np.isfinite(top) & (np.abs(top - plane) < 0.005)
-            if face.any() and _largest_inner_distance(face, ndimage) >= need:
+            if face.any() and _inner_distance_reaches(face, need, ndimage):
                 planes.append((plane - ground_z, np.array([-nx / nz, -ny / nz])))
     return planes
+
+
+def _inner_distance_reaches(face: np.ndarray, need: float, ndimage) -> bool:
+    """`_largest_inner_distance(face) >= need`, without the distance transform where the face's bounding box
+    is too narrow for it: with a ring of empty cells on both sides along an axis (the box not cut by the
+    raster's edge there), no cell is farther than (side - 1) / 2 of the ring from an empty cell (most rubble
+    tops are smaller than the feet ring)."""
+    rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
+    bound = math.inf
+    for lo, hi, size in ((rows[0], rows[-1], face.shape[0]), (cols[0], cols[-1], face.shape[1])):
+        if lo >= 1 and hi + 2 <= size:
+            bound = min(bound, 0.5 * (hi - lo + 2))  # the ring's two rows or columns are hi - lo + 2 apart
+    if bound < need:
+        return False
+    return _largest_inner_distance(face, ndimage) >= need
 
 
 def _largest_inner_distance(face: np.ndarray, ndimage) -> float:
@@ -563,7 +602,7 @@ def _every_touchdown_exceeds(t: _Touchdowns, footprint: Footprint, threshold: fl
     from perception.landable import all_exceed
 
     return all(all_exceed(t.dx, t.dy, res, res, res, gradient, footprint, t.limits, threshold, strict)
-               for res, gradient in t.planes())
+               for res, gradient in t.plane_rows())
 
 
 def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -> bool:

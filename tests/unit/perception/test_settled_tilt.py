@@ -120,3 +120,51 @@ def test_the_compiled_foot_heights_equal_numpy_bit_for_bit(shared):
         got = _feet_heights(np.atleast_2d(dx), np.atleast_2d(dy), upper, fx.ravel(), fy.ravel(), reach, shared)
         want = _numpy_feet_heights(dx, dy, upper, fx, fy, reach)
         assert got.reshape(want.shape).tobytes() == want.tobytes()
+
+
+def _raster_rows(rng, hole_share: float, bump_share: float):
+    """Touchdowns on a random 1 cm raster as `RasterRows` (every other cell of its middle) and the same rows
+    gathered as a matrix the way the truth label used to (np.take of the flat raster)."""
+    from perception.landable import RasterRows
+
+    k = math.ceil(FOOTPRINT.radius_m / 0.01)
+    n = 2 * k + 1
+    s = np.arange(-k, k + 1) * 0.01
+    sx, sy = np.meshgrid(s, s)
+    keep = np.hypot(sx, sy).ravel() <= FOOTPRINT.radius_m
+    side = n + 12
+    raster = np.where(rng.random((side, side)) < bump_share, rng.uniform(0.0, 0.12, (side, side)),
+                      rng.normal(0.0, 0.004, (side, side)))
+    for value in (np.nan, np.inf, -np.inf):
+        raster[rng.random(raster.shape) < hole_share] = value
+    r0, c0 = (a.ravel() for a in np.meshgrid(np.arange(0, 13, 2), np.arange(0, 13, 2), indexing="ij"))
+    dr, dc = np.divmod(np.flatnonzero(keep), n)
+    base, offsets = (r0 * side + c0).astype(np.int64), (dr * side + dc).astype(np.int64)
+    flat = raster.ravel()
+    return (RasterRows(flat, base, offsets), np.take(flat, base[:, None] + offsets[None, :]),
+            sx.ravel()[keep], sy.ravel()[keep])
+
+
+@pytest.mark.parametrize("hole_share", [0.0, 0.002])
+def test_raster_rows_answer_as_the_gathered_matrix(hole_share):
+    # The zone maxima read from the raster are the matrix's numbers bit for bit (with unknown and infinite
+    # cells: the raster form must hand those rows to the matrix's own answer), and all_exceed's verdict the
+    # same at every threshold.
+    from perception.landable import _zone_max, _Zones
+
+    rng = np.random.default_rng(11)
+    verdicts = []
+    for trial in range(15):
+        rows, matrix, dx, dy = _raster_rows(rng, hole_share, (0.0, 0.0005, 0.002, 0.01, 0.05)[trial % 5])
+        assert rows.gather().tobytes() == matrix.tobytes()
+        zones = _Zones(np.hypot(dx, dy), FOOTPRINT)
+        for mask in (zones.disc, zones.feet, zones.belly, zones.rotor):
+            for negate in (False, True):
+                assert _zone_max(rows, mask, negate).tobytes() == _zone_max(matrix, mask, negate).tobytes()
+        gradient = rng.normal(0.0, 0.05, 2)
+        for threshold in (0.5, 1.0, 1.1, 1.5):
+            for strict in (False, True):
+                verdict = all_exceed(dx, dy, matrix, matrix, matrix, gradient, FOOTPRINT, LIMITS, threshold, strict)
+                assert all_exceed(dx, dy, rows, rows, rows, gradient, FOOTPRINT, LIMITS, threshold, strict) == verdict
+                verdicts.append(verdict)
+    assert 0 < sum(verdicts) < len(verdicts)  # both verdicts were asked for

@@ -154,3 +154,59 @@ def test_a_site_bad_only_by_less_than_the_lidar_resolves_is_not_decisively_bad()
     assert not label.landable and label.limit_usage >= 1.1
     assert contents.ground_truth_label([feature], xy, z, bare, height_allowance_m=0.005).landable
     assert not contents.decisively_unlandable([feature], xy, z, footprint, AssessConfig())
+
+
+def test_the_touchdown_layout_kept_for_reuse_is_that_of_its_own_footprint_and_radius():
+    """`_Touchdowns` takes its sample indices from a cache: whatever was asked before, each footprint and
+    shift radius must get the layout made for it, and each touchdown's row must be its own window's samples
+    (the raster's kept cells around it), as the raster form (`plane_rows`) reads them too."""
+    import dataclasses
+
+    from perception.assess import AssessConfig
+    from sim.physics.vehicle import VEHICLE_XML
+    from sim.world import contents
+
+    footprint = contents.vehicle_footprint(mujoco.MjModel.from_xml_path(str(VEHICLE_XML)))
+    xy, z = (15.0, 10.0), 0.0
+    feature = contents.add_rubble(mujoco.MjSpec(), xy, z, np.random.default_rng([1, 0x517E, 0, 0]), height_m=0.06)
+    asked = [(dataclasses.replace(footprint, margin_m=m), AssessConfig(shift_radius_m=r))
+             for m in (0.0, 0.06) for r in (0.3, 0.45)]
+    counts = set()
+    for fp, config in asked + asked[::-1]:
+        t = contents._Touchdowns([feature], xy, z, fp, config, 0.0)
+        fresh = contents._touchdown_layout.__wrapped__(fp, config.shift_radius_m, t.above.shape)
+        for got, want in zip((t._keep, t.dx, t.dy, t._n, t._index, t._base, t._offsets), fresh):
+            assert np.array_equal(got, want)
+        n, width = t._n, t.above.shape[1]
+        for row in (0, len(t._base) // 2, len(t._base) - 1):
+            r, c = divmod(int(t._base[row]), width)
+            window = t.above[r:r + n, c:c + n].ravel()[t._keep]
+            assert np.array_equal(next(t.planes())[0][row], window)
+            assert np.array_equal(next(t.plane_rows())[0].gather()[row], window)
+        counts.add(t._index.shape)
+    assert len(counts) == len(asked)  # four layouts, none served for another
+
+
+def test_the_narrow_face_shortcut_answers_as_the_distance_transform():
+    # Faces of every size and place, touching the raster's edges or not: the bound that skips the transform
+    # may only skip those whose largest inner distance is short of what is needed.
+    from scipy import ndimage
+
+    from sim.world import contents
+
+    rng = np.random.default_rng(5)
+    skipped = 0
+    for trial in range(300):
+        face = np.zeros((60, 60), bool)
+        r, c = rng.integers(0, 60, 2)
+        h, w = rng.integers(1, 61, 2)
+        face[r:r + h, c:c + w] = True
+        face &= rng.random(face.shape) > (0.0 if trial % 2 else 0.05)
+        if not face.any():
+            continue
+        need = float(rng.uniform(1.0, 25.0))
+        largest = contents._largest_inner_distance(face, ndimage)
+        assert contents._inner_distance_reaches(face, need, ndimage) == (largest >= need)
+        rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
+        skipped += min(rows[-1] - rows[0], cols[-1] - cols[0]) + 2 < 2 * need and 0 < rows[0] and 0 < cols[0]
+    assert skipped > 20  # the shortcut was taken, not only the transform
