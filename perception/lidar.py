@@ -165,7 +165,7 @@ class Lidar:
         self.rng = np.random.default_rng(config.seed)
         # The compiled caster (perception/raycast.py); None: `mj_multiRay` (a visible geom
         # type the caster does not handle). Tests set it to None to compare with MuJoCo.
-        caster = raycast.RayCaster(model, RAY_GEOMGROUPS)
+        caster = raycast.shared_caster(model, RAY_GEOMGROUPS)
         self._caster = caster if caster.supported else None
         # A sensor fault, or None: `beam_fault(t_start_s, hit, distance_m)` edits the scan's true returns
         # in place (a beam lost, a range off) before the range noise is drawn, so the scan carries it as a

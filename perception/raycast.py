@@ -1200,6 +1200,41 @@ def _block_table(data: np.ndarray) -> np.ndarray:
     return table
 
 
+# The casters of the models seen lately: a run's three lidars (the sweep's and the two in-flight scanners)
+# look at one model, so it is read once. Reused only while everything the caster copied or derived from
+# the model reads the same (`_caster_inputs`): a test, or a caller, that edits the model gets a new one.
+_CASTERS: dict[tuple[int, bytes], tuple] = {}
+MAX_CASTERS = 2
+
+
+def shared_caster(model: mujoco.MjModel, geomgroup) -> "RayCaster":
+    """`RayCaster(model, geomgroup)`, made once per model (the same object) while its geometry is unchanged."""
+    key = (id(model), np.asarray(geomgroup, np.uint8).tobytes())
+    inputs = _caster_inputs(model)
+    found = _CASTERS.get(key)
+    if found is not None and found[0] is model and _same_inputs(found[1], inputs):
+        return found[2]
+    caster = RayCaster(model, geomgroup)
+    _CASTERS.pop(key, None)
+    while len(_CASTERS) >= MAX_CASTERS:
+        _CASTERS.pop(next(iter(_CASTERS)))
+    _CASTERS[key] = (model, inputs, caster)  # the model held: its id is not reused while the entry lives
+    return caster
+
+
+def _caster_inputs(model: mujoco.MjModel) -> tuple:
+    """What `RayCaster.__init__` reads from the model by value (the mesh and BVH tables it keeps are views
+    of the model's own arrays, read at each cast)."""
+    return tuple(np.array(getattr(model, name), copy=True) for name in (
+        "geom_type", "geom_size", "geom_rbound", "geom_dataid", "geom_bodyid", "geom_group", "geom_rgba",
+        "geom_matid", "mat_rgba", "body_bvhadr", "hfield_nrow", "hfield_ncol", "hfield_adr", "hfield_size",
+        "hfield_data", "mesh_bvhadr", "mesh_faceadr", "mesh_vertadr"))
+
+
+def _same_inputs(a: tuple, b: tuple) -> bool:
+    return all(x.shape == y.shape and x.tobytes() == y.tobytes() for x, y in zip(a, b))
+
+
 class RayCaster:
     """`mj_multiRay` for one model and geom-group mask, compiled, with an early exit on height fields.
 

@@ -371,3 +371,39 @@ def test_known_mujoco_height_field_misses():
     assert exact.distance_m == pytest.approx(4.673193328248284, abs=1e-12)
     assert caster.cast(data, origin, vec, CUTOFF)[1][0] == pytest.approx(exact.distance_m, abs=TOL)
     assert _multiray(model, data, origin, vec)[1][0] == pytest.approx(exact.distance_m, abs=TOL)
+
+
+def test_a_shared_caster_serves_only_its_own_unchanged_model():
+    """A run's lidars share one caster per model (`raycast.shared_caster`): the same object while the model
+    reads the same, a new one, casting as a fresh caster does, once its visibility or height field changed,
+    and never another model's, even of the same scenario."""
+    w = build_world(load_scenario(REGRESSION / "hills_sites_at_heights.toml"))
+    model, data = w.model, w.data
+    mujoco.mj_forward(model, data)
+    first = raycast.shared_caster(model, RAY_GEOMGROUPS)
+    assert raycast.shared_caster(model, RAY_GEOMGROUPS) is first
+    other = build_world(load_scenario(REGRESSION / "hills_sites_at_heights.toml")).model
+    assert raycast.shared_caster(other, RAY_GEOMGROUPS) is not first
+    origin = np.array([0.0, 0.0, w.height_at((0.0, 0.0)) + 8.0])
+    vec = _fan(64, 0.3, tilt=0.2)
+
+    def cast(caster):
+        return tuple(np.copy(a) for a in caster.cast(data, origin, vec, CUTOFF))
+
+    # the height field raised: the caster made before it reads the old heights, the shared one the new
+    model.hfield_data[:] = np.minimum(model.hfield_data + 0.3, 1.0)
+    raised = raycast.shared_caster(model, RAY_GEOMGROUPS)
+    assert raised is not first
+    now = cast(raised)
+    assert (now[0] >= 0).sum() > 32
+    assert not np.array_equal(now[1], cast(first)[1])
+    for a, b in zip(now, cast(raycast.RayCaster(model, RAY_GEOMGROUPS))):
+        assert np.array_equal(a, b)
+    # a geom made transparent is no longer among those cast against
+    g = int(raised.geom_ids[-1])
+    model.geom_rgba[g, 3] = 0.0
+    if model.geom_matid[g] >= 0:
+        model.mat_rgba[model.geom_matid[g], 3] = 0.0
+    hidden = raycast.shared_caster(model, RAY_GEOMGROUPS)
+    assert hidden is not raised and g not in hidden.geom_ids
+    assert raycast.shared_caster(model, RAY_GEOMGROUPS) is hidden
