@@ -95,27 +95,13 @@ class Airframe:
         return self.mass_kg * self.gravity_mps2
 
 
-class _History:
-    """The last `keep` samples of one signal, (n, k) float rows."""
-
-    def __init__(self, width: int, keep: int) -> None:
-        self.rows = np.zeros((0, width))
-        self.keep = keep
-
-    def extend(self, new: np.ndarray) -> tuple[np.ndarray, int]:
-        """All kept rows with `new` appended, and where `new` starts in them."""
-        rows = np.ascontiguousarray(np.concatenate([self.rows, new]))  # C order: the kernels' one layout
-        self.rows = rows[-self.keep:]
-        return rows, rows.shape[0] - new.shape[0]
-
-
 class MotorMonitor:
     def __init__(self, config: MonitorConfig, airframe: Airframe) -> None:
         self.c, self.a = config, airframe
         self.n = max(1, round(config.motor_window_s / config.sample_period_s))
         self.hold = max(1, round(config.motor_hold_s / config.sample_period_s))
-        self.thrust = _History(airframe.rotors, self.n + 1)
-        self.valid = _History(1, self.n + 1)
+        self._rows = np.zeros((0, airframe.rotors))  # the last n + 1 thrust commands and whether flying
+        self._valid = np.zeros(0)
         self.run = 0
         self.detected: Detection | None = None
         self.largest_ratio = 0.0  # over the flight (docs/faults.md: the margin in healthy runs)
@@ -123,16 +109,19 @@ class MotorMonitor:
     def add(self, t_s: np.ndarray, thrust_n: np.ndarray, flying) -> Detection | None:
         """New samples; `flying` (per sample, or one for all): off the ground under control. A spun-down,
         idle or touching-down vehicle has no balance to read."""
-        rows, start = self.thrust.extend(thrust_n)
-        valid = np.broadcast_to(np.asarray(flying, float), (thrust_n.shape[0],))[:, None]
-        valid_rows, _ = self.valid.extend(valid)
         if self.detected is not None:
-            return None
-        means, ok = kernels.window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
-        ratio = kernels.motor_ratios(means, ok)
+            return None  # (nothing reads the windows once a fault is found)
+        valid = np.asarray(flying, float)
+        if valid.ndim == 0:
+            valid = np.full(thrust_n.shape[0], float(valid))
+        # One compiled call for the windows and ratios (kernels.motor_batch): the numbers of window_means,
+        # motor_ratios and first_held as they were called one by one, without the dozen array operations
+        # between them that a batch of 50 samples twice a second paid for.
+        self._rows, self._valid, means, ratio, at, self.run, largest = kernels.motor_batch(
+            self._rows, self._valid, np.ascontiguousarray(thrust_n, dtype=np.float64),
+            np.ascontiguousarray(valid), self.n + 1, self.n, self.run, self.hold, self.c.motor_ratio)
         if ratio.size:
-            self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
-        at, self.run = kernels.first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
+            self.largest_ratio = max(self.largest_ratio, float(largest))
         if at < 0:
             return None
         motor = int(np.argmax(ratio[at]))
@@ -156,30 +145,32 @@ class DriftMonitor:
         self.n = max(2, round(config.drift_window_s / config.sample_period_s))
         self.m = max(1, round(config.drift_end_s / config.sample_period_s))
         self.hold = max(1, round(config.drift_hold_s / config.sample_period_s))
-        self.samples = _History(7, self.n + self.m + 1)  # t, position, velocity
+        self._rows = np.zeros((0, 7))  # the last n + m + 1 samples: t, position, velocity
         self.run = 0
         self.detected: Detection | None = None
         self.largest_mps = 0.0
 
     def add(self, t_s: np.ndarray, position_m: np.ndarray, velocity_mps: np.ndarray) -> Detection | None:
-        rows, start = self.samples.extend(np.column_stack([t_s, position_m, velocity_mps]))
         if self.detected is not None:
-            return None
-        t = rows[:, 0]
-        first = max(start, self.n + self.m - 1)
-        if first >= len(t):
-            return None
+            return None  # (nothing reads the window once a drift is found)
         # The position estimate less the velocity's integral (trapezoids) is constant while the two agree (up
-        # to noise): its change over the window, each end a mean, is the drift.
-        rate, speed = kernels.drift_rates(t, rows[:, 1:4], rows[:, 4:7], self.n, self.m, first)
+        # to noise): its change over the window, each end a mean, is the drift. One compiled call
+        # (kernels.drift_batch: drift_rates and first_held as they were called one by one).
+        before = self._rows.shape[0]
+        self._rows, rate, speed, judged, at, run, largest, first = kernels.drift_batch(
+            self._rows, np.ascontiguousarray(t_s, dtype=np.float64),
+            np.ascontiguousarray(position_m, dtype=np.float64), np.ascontiguousarray(velocity_mps, dtype=np.float64),
+            self.n + self.m + 1, self.n, self.m, self.run, self.hold, self.c.drift_mps)
+        if not judged:
+            return None
+        self.run = run
         if speed.size:
-            self.largest_mps = max(self.largest_mps, float(speed.max()))
-        at, self.run = kernels.first_held(speed > self.c.drift_mps, self.run, self.hold)
+            self.largest_mps = max(self.largest_mps, float(largest))
         if at < 0:
             return None
         r = rate[at]
         self.detected = Detection(
-            "estimate_drift", float(t[first + at]),
+            "estimate_drift", float(t_s[first + at - before]),
             f"position estimate moves {float(speed[at]):.2f} m/s apart from the velocity's integral "
             f"([{r[0]:.2f}, {r[1]:.2f}, {r[2]:.2f}] m/s over {self.c.drift_window_s:g} s): the position fix drifts",
             {"drift_mps": [float(x) for x in r]})

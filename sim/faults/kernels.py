@@ -172,3 +172,58 @@ def distances(points, origin):
         d0, d1 = points[i, 0] - origin[0], points[i, 1] - origin[1]
         out[i] = math.sqrt(d0 * d0 + d1 * d1)
     return out
+
+
+@njit(cache=True)
+def _nan_max(values):
+    """`np.max` of a non-empty 1-D array: NaN as soon as one is."""
+    best = values[0]
+    for v in values[1:]:
+        if v > best or v != v:
+            best = v
+    return best
+
+
+@njit(cache=True)
+def motor_batch(history, history_valid, thrust, flying, keep, n, run, hold, limit):
+    """`MotorMonitor.add`'s arithmetic in one call: the kept rows (history, then `thrust`) and their validity
+    (the last `keep` of each), the window means and ratios from the new rows on, the largest ratio (NaN
+    when one is; -inf without any), and `first_held` of a row's largest ratio over `limit`."""
+    h, k = history.shape[0], thrust.shape[0]
+    rows = np.empty((h + k, history.shape[1]))
+    rows[:h] = history
+    rows[h:] = thrust
+    valid = np.empty(h + k)
+    valid[:h] = history_valid
+    valid[h:] = flying
+    means, ok = window_means(rows, valid > 0.5, n, h)
+    ratio = motor_ratios(means, ok)
+    row_max = np.empty(ratio.shape[0])
+    for i in range(ratio.shape[0]):
+        row_max[i] = _nan_max(ratio[i]) if ratio.shape[1] else -np.inf
+    largest = _nan_max(row_max) if row_max.shape[0] and ratio.shape[1] else -np.inf
+    at, run = first_held(row_max > limit, run, hold)
+    return rows[-keep:].copy(), valid[-keep:].copy(), means, ratio, at, run, largest
+
+
+@njit(cache=True)
+def drift_batch(history, t_s, position, velocity, keep, n, m, run, hold, limit):
+    """`DriftMonitor.add`'s arithmetic in one call: the kept rows (t, position, velocity: history, then the
+    new samples; the last `keep`), and from the first row with a full window on (none: `judged` False) the
+    drift rates and speeds, the largest speed (NaN when one is) and `first_held` of a speed over `limit`."""
+    h, k = history.shape[0], t_s.shape[0]
+    rows = np.empty((h + k, 7))
+    rows[:h] = history
+    for i in range(k):
+        rows[h + i, 0] = t_s[i]
+        for j in range(3):
+            rows[h + i, 1 + j] = position[i, j]
+            rows[h + i, 4 + j] = velocity[i, j]
+    kept = rows[-keep:].copy()
+    first = max(h, n + m - 1)
+    if first >= h + k:
+        return kept, np.empty((0, 3)), np.empty(0), False, -1, run, -np.inf, first
+    rate, speed = drift_rates(rows[:, 0], rows[:, 1:4], rows[:, 4:7], n, m, first)
+    largest = _nan_max(speed) if speed.shape[0] else -np.inf
+    at, run = first_held(speed > limit, run, hold)
+    return kept, rate, speed, True, at, run, largest, first

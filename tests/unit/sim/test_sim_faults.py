@@ -164,6 +164,138 @@ def test_the_motor_monitor_reads_a_weak_rotor_and_the_thrust_left():
     assert dead.values["motor"] == 1 and not dead.values["go_on"]
 
 
+class _History:  # the monitors' sample windows before the batched kernels (the references')
+    """The last `keep` samples of one signal, (n, k) float rows."""
+
+    def __init__(self, width: int, keep: int) -> None:
+        self.rows = np.zeros((0, width))
+        self.keep = keep
+
+    def extend(self, new: np.ndarray) -> tuple[np.ndarray, int]:
+        """All kept rows with `new` appended, and where `new` starts in them."""
+        rows = np.ascontiguousarray(np.concatenate([self.rows, new]))  # C order: the kernels' one layout
+        self.rows = rows[-self.keep:]
+        return rows, rows.shape[0] - new.shape[0]
+
+
+class _MotorMonitorOneByOne(MotorMonitor):
+    """The motor monitor as it called its kernels one by one (before `kernels.motor_batch`): the reference."""
+
+    def __init__(self, config, airframe):
+        super().__init__(config, airframe)
+        self.thrust, self.valid = _History(airframe.rotors, self.n + 1), _History(1, self.n + 1)
+
+    def add(self, t_s, thrust_n, flying):
+        from sim.faults import kernels
+
+        rows, start = self.thrust.extend(thrust_n)
+        valid_rows, _ = self.valid.extend(np.broadcast_to(np.asarray(flying, float), (thrust_n.shape[0],))[:, None])
+        if self.detected is not None:
+            return None
+        means, ok = kernels.window_means(rows, valid_rows[:, 0] > 0.5, self.n, start)
+        ratio = kernels.motor_ratios(means, ok)
+        if ratio.size:
+            self.largest_ratio = max(self.largest_ratio, float(ratio.max()))
+        at, self.run = kernels.first_held(ratio.max(axis=1) > self.c.motor_ratio, self.run, self.hold)
+        if at < 0:
+            return None
+        self.detected = (int(np.argmax(ratio[at])), float(t_s[at]), means[at].tobytes(), ratio[at].tobytes())
+        return self.detected
+
+
+def test_the_batched_motor_monitor_gives_the_numbers_of_its_kernels_one_by_one():
+    # Random streams in random batches (a sample alone, as a Python tick gives one, or many), ground and
+    # flight mixed, a rotor weakening at a random time in most: the largest ratio, the run and each
+    # detection's time, rotor and numbers equal to the bit.
+    rng = np.random.default_rng(29)
+    found = 0
+    for stream in range(60):
+        n = int(rng.integers(200, 600))
+        t = np.arange(n) * 0.01
+        thrust = HOVER_N * (1.0 + rng.normal(0.0, 0.05, (n, 4)))
+        if stream % 4:
+            at = int(rng.integers(0, 0.6 * n))
+            thrust[at:, int(rng.integers(0, 4))] /= rng.uniform(0.4, 0.9)
+        flying = np.ones(n, bool)
+        if stream % 3 == 0:  # on the ground for a while: the windows over it are not judged
+            lo = int(rng.integers(0, n))
+            flying[lo:lo + int(rng.integers(1, 150))] = False
+        new, old = MotorMonitor(CONFIG, AIRFRAME), _MotorMonitorOneByOne(CONFIG, AIRFRAME)
+        i = 0
+        while i < n:
+            k = 1 if rng.random() < 0.3 else int(rng.integers(1, 80))
+            batch = slice(i, min(n, i + k))
+            scalar = rng.random() < 0.2
+            fly = bool(flying[i]) if scalar else flying[batch]
+            got = new.add(t[batch], thrust[batch], fly)
+            want = old.add(t[batch], thrust[batch], fly)
+            assert (got is None) == (want is None)
+            if got is not None:
+                found += 1
+                motor, t_s, means, ratio = want
+                assert (got.values["motor"], got.t_s) == (motor, t_s)
+                efficiency = float(np.delete(np.frombuffer(means), motor).mean() / np.frombuffer(means)[motor])
+                assert got.values["efficiency"] == efficiency
+            assert (new.largest_ratio, new.run) == (old.largest_ratio, old.run)
+            i = batch.stop
+    assert found > 20
+
+
+class _DriftMonitorOneByOne(DriftMonitor):
+    """The drift monitor as it called its kernels one by one (before `kernels.drift_batch`): the reference."""
+
+    def __init__(self, config):
+        super().__init__(config)
+        self.samples = _History(7, self.n + self.m + 1)
+
+    def add(self, t_s, position_m, velocity_mps):
+        from sim.faults import kernels
+
+        rows, start = self.samples.extend(np.column_stack([t_s, position_m, velocity_mps]))
+        if self.detected is not None:
+            return None
+        t = rows[:, 0]
+        first = max(start, self.n + self.m - 1)
+        if first >= len(t):
+            return None
+        rate, speed = kernels.drift_rates(t, rows[:, 1:4], rows[:, 4:7], self.n, self.m, first)
+        if speed.size:
+            self.largest_mps = max(self.largest_mps, float(speed.max()))
+        at, self.run = kernels.first_held(speed > self.c.drift_mps, self.run, self.hold)
+        if at < 0:
+            return None
+        self.detected = (float(t[first + at]), rate[at].tobytes())
+        return self.detected
+
+
+def test_the_batched_drift_monitor_gives_the_numbers_of_its_kernels_one_by_one():
+    # A fix drifting from a random time in most streams, a vehicle manoeuvring in all, in random batches:
+    # the largest rate, the run and each detection's time and rate equal to the bit.
+    rng = np.random.default_rng(31)
+    found = 0
+    for stream in range(60):
+        n = int(rng.integers(150, 700))
+        t = np.arange(n) * 0.01 + rng.uniform(0.0, 5.0)
+        velocity = np.cumsum(rng.normal(0.0, 0.05, (n, 3)), axis=0)
+        position = np.cumsum(velocity * 0.01, axis=0) + rng.normal(0.0, 0.01, (n, 3))
+        if stream % 4:
+            at = int(rng.integers(0, 0.6 * n))
+            position[at:] += np.outer(t[at:] - t[at], rng.normal(0.0, 0.4, 3))
+        new, old = DriftMonitor(CONFIG), _DriftMonitorOneByOne(CONFIG)
+        i = 0
+        while i < n:
+            batch = slice(i, min(n, i + (1 if rng.random() < 0.3 else int(rng.integers(1, 80)))))
+            got = new.add(t[batch], position[batch], velocity[batch])
+            want = old.add(t[batch], position[batch], velocity[batch])
+            assert (got is None) == (want is None)
+            if got is not None:
+                found += 1
+                assert (got.t_s, np.array(got.values["drift_mps"]).tobytes()) == want
+            assert (new.largest_mps, new.run) == (old.largest_mps, old.run)
+            i = batch.stop
+    assert found > 20
+
+
 def test_the_motor_monitor_ignores_a_yaw_a_roll_and_the_ground():
     t = np.arange(400) * 0.01
     yaw = [1.3 * HOVER_N, 1.3 * HOVER_N, 0.7 * HOVER_N, 0.7 * HOVER_N]  # one spin direction up, the other down
