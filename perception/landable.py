@@ -220,6 +220,7 @@ def _feet_heights(dx, dy, upper, fx, fy, reach, shared):
     rows, cols = upper.shape
     out = np.empty((rows, fx.shape[0]))
     under = np.empty(cols, dtype=np.int64)
+    count = 0
     for p in range(fx.shape[0]):
         if shared:  # the columns under the foot, once for all rows
             count = 0

@@ -50,6 +50,20 @@ _COLOURS = {"crate": (0.55, 0.4, 0.22, 1), "rock": (0.5, 0.48, 0.45, 1), "slope"
 # --------------------------------------------------------------------------
 
 
+# Hulls of the point sets seen lately, by their bytes: a site's contents are drawn once to be judged (a
+# decisive draw) and again, from the same seed, into the world, so each rock and block is the same points
+# twice. qhull and trimesh's hull are pure functions of them (same options), so their results are reused.
+_SOLIDS: dict = {}
+_ROCK_HULLS: dict = {}
+MAX_HULLS = 512
+
+
+def _remember(cache: dict, key, value) -> None:
+    if len(cache) >= MAX_HULLS:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+
+
 @dataclass(frozen=True)
 class ConvexSolid:
     """Convex polytope {p : normals @ p + offsets <= 0} in world coordinates."""
@@ -61,9 +75,17 @@ class ConvexSolid:
 
     @classmethod
     def from_vertices(cls, vertices: np.ndarray) -> "ConvexSolid":
-        eq = ConvexHull(vertices).equations
-        lo, hi = vertices[:, :2].min(axis=0) - 1e-6, vertices[:, :2].max(axis=0) + 1e-6
-        return cls(eq[:, :3].copy(), eq[:, 3].copy(), (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        key = (vertices.shape, vertices.tobytes())
+        found = _SOLIDS.get(key)
+        if found is None:
+            eq = ConvexHull(vertices).equations
+            lo, hi = vertices[:, :2].min(axis=0) - 1e-6, vertices[:, :2].max(axis=0) + 1e-6
+            normals, offsets = eq[:, :3].copy(), eq[:, 3].copy()
+            normals.flags.writeable = offsets.flags.writeable = False  # shared (`_SOLIDS`)
+            found = cls(normals, offsets, (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
+            _remember(_SOLIDS, key, found)
+        return found
 
     def top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height of the upper surface above (x, y); -inf outside the solid's shadow."""
@@ -301,18 +323,32 @@ def _box_solid(pos, half, quat) -> ConvexSolid:
     return ConvexSolid.from_vertices(_box_corners(pos, half, quat))
 
 
+def _rock_hull(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """trimesh's convex hull of `vertices`: (its vertices, its faces), read-only (shared, `_ROCK_HULLS`)."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    key = (vertices.shape, vertices.tobytes())
+    found = _ROCK_HULLS.get(key)
+    if found is None:
+        hull = trimesh.convex.convex_hull(vertices)
+        found = (np.array(hull.vertices, dtype=np.float64), np.array(hull.faces))
+        for a in found:
+            a.flags.writeable = False
+        _remember(_ROCK_HULLS, key, found)
+    return found
+
+
 def _add_rock(spec: mujoco.MjSpec, xy, ground_z: float, rng: np.random.Generator, height_m: float,
               width_factor: float, name: str) -> ConvexSolid:
     """One convex rock in its own body; returns its exact solid."""
     sphere = trimesh.creation.icosphere(subdivisions=1)
     vertices = sphere.vertices * rng.uniform(0.75, 1.0, (len(sphere.vertices), 1))
     vertices = vertices * np.array([width_factor, width_factor * rng.uniform(0.6, 1.0), 1.0])
-    hull = trimesh.convex.convex_hull(vertices)
-    v = np.asarray(hull.vertices) @ quat_to_matrix(quat_from_yaw(rng.uniform(0.0, math.pi))).T
+    hull_vertices, hull_faces = _rock_hull(vertices)
+    v = hull_vertices @ quat_to_matrix(quat_from_yaw(rng.uniform(0.0, math.pi))).T
     v *= height_m / (v[:, 2].max() - v[:, 2].min()) / 0.85  # 15 % of the rock is buried
     v[:, 2] -= v[:, 2].max() - height_m
     mesh_name = f"{name}{len(spec.meshes)}"
-    spec.add_mesh(name=mesh_name, uservert=v.ravel(), userface=np.asarray(hull.faces).ravel())
+    spec.add_mesh(name=mesh_name, uservert=v.ravel(), userface=hull_faces.ravel())
     body = spec.worldbody.add_body(pos=[xy[0], xy[1], ground_z])
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name, rgba=_COLOURS["rock"],
                   group=OBSTACLE_GROUP)

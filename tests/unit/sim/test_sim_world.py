@@ -210,3 +210,27 @@ def test_the_narrow_face_shortcut_answers_as_the_distance_transform():
         rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
         skipped += min(rows[-1] - rows[0], cols[-1] - cols[0]) + 2 < 2 * need and 0 < rows[0] and 0 < cols[0]
     assert skipped > 20  # the shortcut was taken, not only the transform
+
+
+def test_the_hulls_kept_for_reuse_are_those_of_their_own_points():
+    """Rocks and blocks are drawn twice from one seed (judged, then built), so their hulls are kept by their
+    points: each point set, asked again after others or changed by one coordinate's last bit, must get its
+    own hull, the numbers qhull and trimesh give for it afresh."""
+    import trimesh
+    from scipy.spatial import ConvexHull
+
+    from sim.world import contents
+
+    rng = np.random.default_rng(17)
+    sets = [rng.normal(size=(int(rng.integers(8, 40)), 3)) for _ in range(6)]
+    nudged = sets[0].copy()
+    nudged[3, 1] = np.nextafter(nudged[3, 1], np.inf)
+    sets.append(nudged)
+    for points in sets + sets[::-1]:
+        solid = contents.ConvexSolid.from_vertices(points)
+        eq = ConvexHull(points).equations
+        assert np.array_equal(solid.normals, eq[:, :3]) and np.array_equal(solid.offsets, eq[:, 3])
+        vertices, faces = contents._rock_hull(points)
+        fresh = trimesh.convex.convex_hull(points)
+        assert np.array_equal(vertices, fresh.vertices) and np.array_equal(faces, fresh.faces)
+    assert contents.ConvexSolid.from_vertices(sets[0]) is not contents.ConvexSolid.from_vertices(nudged)
