@@ -120,6 +120,9 @@ def warm_up_perception() -> float:
             all_exceed(shared * 0.0, shared * 0.0, rows, rows, rows, np.zeros(2), footprint,
                        landable_limits(footprint, AssessConfig()), 1.0, False)
             rows.gather()
+    from sim.world.contents import _axis_bound
+
+    _axis_bound(np.ones((3, 3), bool))  # the top faces' shortcut
     flat_dx = np.linspace(0.0, footprint.radius_m, 50)
     flat_dx.flags.writeable = False
     all_exceed(flat_dx, flat_dx, heights, heights, heights, np.zeros(2), footprint,

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 import trimesh
+from numba import njit
 from scipy.spatial import ConvexHull
 
 from perception.assess import AssessConfig, Footprint
@@ -597,7 +598,48 @@ def _inner_distance_reaches(face: np.ndarray, need: float, ndimage) -> bool:
             bound = min(bound, 0.5 * (hi - lo + 2))  # the ring's two rows or columns are hi - lo + 2 apart
     if bound < need:
         return False
+    # A tilted block's plane also meets the ground along a strip, which widens the box to the raster: then
+    # the distance to the nearest empty cell along each cell's own row and column bounds it (`_axis_bound`).
+    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, face.shape[0])
+    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, face.shape[1])
+    if _axis_bound(np.ascontiguousarray(face[r0:r1, c0:c1])) < need:
+        return False
     return _largest_inner_distance(face, ndimage) >= need
+
+
+@njit(cache=True)
+def _axis_bound(face):
+    """The largest over the face's cells of the distance (cells) to the nearest empty cell in the same row or
+    column, whichever is nearer (inf where neither has one): at least each cell's Euclidean distance to the
+    nearest empty cell, so at least the distance transform's largest value."""
+    rows, cols = face.shape
+    along = np.full((rows, cols), np.inf)
+    for i in range(rows):
+        last = -np.inf
+        for j in range(cols):
+            if not face[i, j]:
+                last = j
+            along[i, j] = j - last
+        last = np.inf
+        for j in range(cols - 1, -1, -1):
+            if not face[i, j]:
+                last = j
+            along[i, j] = min(along[i, j], last - j)
+    best = 0.0
+    for j in range(cols):
+        last = -np.inf
+        up = np.empty(rows)
+        for i in range(rows):
+            if not face[i, j]:
+                last = i
+            up[i] = i - last
+        last = np.inf
+        for i in range(rows - 1, -1, -1):
+            if not face[i, j]:
+                last = i
+            if face[i, j]:
+                best = max(best, min(along[i, j], up[i], last - i))
+    return best
 
 
 def _largest_inner_distance(face: np.ndarray, ndimage) -> float:

@@ -188,8 +188,8 @@ def test_the_touchdown_layout_kept_for_reuse_is_that_of_its_own_footprint_and_ra
 
 
 def test_the_narrow_face_shortcut_answers_as_the_distance_transform():
-    # Faces of every size and place, touching the raster's edges or not: the bound that skips the transform
-    # may only skip those whose largest inner distance is short of what is needed.
+    # Faces of every size and place, touching the raster's edges or not, with strips across it: the bounds
+    # that skip the transform may only skip those whose largest inner distance is short of what is needed.
     from scipy import ndimage
 
     from sim.world import contents
@@ -201,6 +201,9 @@ def test_the_narrow_face_shortcut_answers_as_the_distance_transform():
         r, c = rng.integers(0, 60, 2)
         h, w = rng.integers(1, 61, 2)
         face[r:r + h, c:c + w] = True
+        if trial % 3 == 0:  # and a strip across the raster, as a tilted top's plane meets the ground
+            i, j = np.indices(face.shape)
+            face |= np.abs(i - rng.uniform(-1.0, 1.0) * j - rng.uniform(0, 60)) < rng.uniform(0.5, 30.0)
         face &= rng.random(face.shape) > (0.0 if trial % 2 else 0.05)
         if not face.any():
             continue
