@@ -1169,10 +1169,11 @@ _BLOCK_TABLES: dict[tuple, np.ndarray] = {}
 MAX_BLOCK_TABLES = 1024
 
 
-def _add_blocks(blocks: list[np.ndarray], data: np.ndarray) -> int:
+def _add_blocks(blocks: list[np.ndarray], data: np.ndarray, adr: int) -> int:
     """Append a height field's block height ranges (min, max of the normalised heights of
-    each BLOCK x BLOCK cells' vertices and of those one cell around), row-major; returns
-    the address of its first block."""
+    each BLOCK x BLOCK cells' vertices and of those one cell around), row-major, at `adr` (the
+    rows of `blocks` so far: a world of 64 terrain tiles would otherwise sum them 2000 times);
+    returns `adr` past them."""
     import hashlib
 
     key = (data.shape, data.dtype.str, hashlib.blake2b(np.ascontiguousarray(data).tobytes(), digest_size=16).digest())
@@ -1182,9 +1183,8 @@ def _add_blocks(blocks: list[np.ndarray], data: np.ndarray) -> int:
         if len(_BLOCK_TABLES) >= MAX_BLOCK_TABLES:
             _BLOCK_TABLES.pop(next(iter(_BLOCK_TABLES)))
         _BLOCK_TABLES[key] = table
-    adr = sum(len(b) for b in blocks)
     blocks.append(table)
-    return adr
+    return adr + len(table)
 
 
 def _block_table(data: np.ndarray) -> np.ndarray:
@@ -1198,6 +1198,41 @@ def _block_table(data: np.ndarray) -> np.ndarray:
             table[br * nbc + bc] = part.min(), part.max()
     table.flags.writeable = False  # shared between casters
     return table
+
+
+# The casters of the models seen lately: a run's three lidars (the sweep's and the two in-flight scanners)
+# look at one model, so it is read once. Reused only while everything the caster copied or derived from
+# the model reads the same (`_caster_inputs`): a test, or a caller, that edits the model gets a new one.
+_CASTERS: dict[tuple[int, bytes], tuple] = {}
+MAX_CASTERS = 2
+
+
+def shared_caster(model: mujoco.MjModel, geomgroup) -> "RayCaster":
+    """`RayCaster(model, geomgroup)`, made once per model (the same object) while its geometry is unchanged."""
+    key = (id(model), np.asarray(geomgroup, np.uint8).tobytes())
+    inputs = _caster_inputs(model)
+    found = _CASTERS.get(key)
+    if found is not None and found[0] is model and _same_inputs(found[1], inputs):
+        return found[2]
+    caster = RayCaster(model, geomgroup)
+    _CASTERS.pop(key, None)
+    while len(_CASTERS) >= MAX_CASTERS:
+        _CASTERS.pop(next(iter(_CASTERS)))
+    _CASTERS[key] = (model, inputs, caster)  # the model held: its id is not reused while the entry lives
+    return caster
+
+
+def _caster_inputs(model: mujoco.MjModel) -> tuple:
+    """What `RayCaster.__init__` reads from the model by value (the mesh and BVH tables it keeps are views
+    of the model's own arrays, read at each cast)."""
+    return tuple(np.array(getattr(model, name), copy=True) for name in (
+        "geom_type", "geom_size", "geom_rbound", "geom_dataid", "geom_bodyid", "geom_group", "geom_rgba",
+        "geom_matid", "mat_rgba", "body_bvhadr", "hfield_nrow", "hfield_ncol", "hfield_adr", "hfield_size",
+        "hfield_data", "mesh_bvhadr", "mesh_faceadr", "mesh_vertadr"))
+
+
+def _same_inputs(a: tuple, b: tuple) -> bool:
+    return all(x.shape == y.shape and x.tobytes() == y.tobytes() for x, y in zip(a, b))
 
 
 class RayCaster:
@@ -1222,6 +1257,7 @@ class RayCaster:
         hdata = model.hfield_data.copy()   # float32 as MuJoCo stores it (it converts each to double)
         blocks: list[np.ndarray] = []
         block_adr: dict[int, int] = {}
+        block_rows = 0
         for g in visible:
             t = int(model.geom_type[g])
             a = b = c = 0
@@ -1233,7 +1269,8 @@ class RayCaster:
                 h = int(model.geom_dataid[g])
                 a, b, c = int(model.hfield_nrow[h]), int(model.hfield_ncol[h]), int(model.hfield_adr[h])
                 if h not in block_adr:
-                    block_adr[h] = _add_blocks(blocks, hdata[c:c + a * b].reshape(a, b))
+                    block_adr[h] = block_rows
+                    block_rows = _add_blocks(blocks, hdata[c:c + a * b].reshape(a, b), block_rows)
                 d = block_adr[h]
                 size[:4] = model.hfield_size[h]
             elif t == MESH:

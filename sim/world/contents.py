@@ -15,12 +15,14 @@ the true surface; it never looks at lidar data or at the assessor.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
 import trimesh
+from numba import njit
 from scipy.spatial import ConvexHull
 
 from perception.assess import AssessConfig, Footprint
@@ -49,6 +51,20 @@ _COLOURS = {"crate": (0.55, 0.4, 0.22, 1), "rock": (0.5, 0.48, 0.45, 1), "slope"
 # --------------------------------------------------------------------------
 
 
+# Hulls of the point sets seen lately, by their bytes: a site's contents are drawn once to be judged (a
+# decisive draw) and again, from the same seed, into the world, so each rock and block is the same points
+# twice. qhull and trimesh's hull are pure functions of them (same options), so their results are reused.
+_SOLIDS: dict = {}
+_ROCK_HULLS: dict = {}
+MAX_HULLS = 512
+
+
+def _remember(cache: dict, key, value) -> None:
+    if len(cache) >= MAX_HULLS:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+
+
 @dataclass(frozen=True)
 class ConvexSolid:
     """Convex polytope {p : normals @ p + offsets <= 0} in world coordinates."""
@@ -60,9 +76,17 @@ class ConvexSolid:
 
     @classmethod
     def from_vertices(cls, vertices: np.ndarray) -> "ConvexSolid":
-        eq = ConvexHull(vertices).equations
-        lo, hi = vertices[:, :2].min(axis=0) - 1e-6, vertices[:, :2].max(axis=0) + 1e-6
-        return cls(eq[:, :3].copy(), eq[:, 3].copy(), (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
+        vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+        key = (vertices.shape, vertices.tobytes())
+        found = _SOLIDS.get(key)
+        if found is None:
+            eq = ConvexHull(vertices).equations
+            lo, hi = vertices[:, :2].min(axis=0) - 1e-6, vertices[:, :2].max(axis=0) + 1e-6
+            normals, offsets = eq[:, :3].copy(), eq[:, 3].copy()
+            normals.flags.writeable = offsets.flags.writeable = False  # shared (`_SOLIDS`)
+            found = cls(normals, offsets, (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1])))
+            _remember(_SOLIDS, key, found)
+        return found
 
     def top(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """Height of the upper surface above (x, y); -inf outside the solid's shadow."""
@@ -300,18 +324,32 @@ def _box_solid(pos, half, quat) -> ConvexSolid:
     return ConvexSolid.from_vertices(_box_corners(pos, half, quat))
 
 
+def _rock_hull(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """trimesh's convex hull of `vertices`: (its vertices, its faces), read-only (shared, `_ROCK_HULLS`)."""
+    vertices = np.ascontiguousarray(vertices, dtype=np.float64)
+    key = (vertices.shape, vertices.tobytes())
+    found = _ROCK_HULLS.get(key)
+    if found is None:
+        hull = trimesh.convex.convex_hull(vertices)
+        found = (np.array(hull.vertices, dtype=np.float64), np.array(hull.faces))
+        for a in found:
+            a.flags.writeable = False
+        _remember(_ROCK_HULLS, key, found)
+    return found
+
+
 def _add_rock(spec: mujoco.MjSpec, xy, ground_z: float, rng: np.random.Generator, height_m: float,
               width_factor: float, name: str) -> ConvexSolid:
     """One convex rock in its own body; returns its exact solid."""
     sphere = trimesh.creation.icosphere(subdivisions=1)
     vertices = sphere.vertices * rng.uniform(0.75, 1.0, (len(sphere.vertices), 1))
     vertices = vertices * np.array([width_factor, width_factor * rng.uniform(0.6, 1.0), 1.0])
-    hull = trimesh.convex.convex_hull(vertices)
-    v = np.asarray(hull.vertices) @ quat_to_matrix(quat_from_yaw(rng.uniform(0.0, math.pi))).T
+    hull_vertices, hull_faces = _rock_hull(vertices)
+    v = hull_vertices @ quat_to_matrix(quat_from_yaw(rng.uniform(0.0, math.pi))).T
     v *= height_m / (v[:, 2].max() - v[:, 2].min()) / 0.85  # 15 % of the rock is buried
     v[:, 2] -= v[:, 2].max() - height_m
     mesh_name = f"{name}{len(spec.meshes)}"
-    spec.add_mesh(name=mesh_name, uservert=v.ravel(), userface=np.asarray(hull.faces).ravel())
+    spec.add_mesh(name=mesh_name, uservert=v.ravel(), userface=hull_faces.ravel())
     body = spec.worldbody.add_body(pos=[xy[0], xy[1], ground_z])
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh_name, rgba=_COLOURS["rock"],
                   group=OBSTACLE_GROUP)
@@ -472,27 +510,9 @@ class _Touchdowns:
                              for z in sorted({z for f in features for z in f.standing_tops_z})]
             self._levels += _top_face_planes(features, gx, gy, top, ground_z, footprint, config)
 
-        k = math.ceil(footprint.radius_m / step)
-        s = np.arange(-k, k + 1) * step
-        sx, sy = np.meshgrid(s, s)
-        rho = np.hypot(sx, sy).ravel()
-        self._keep = rho <= footprint.radius_m
-        self.dx, self.dy = sx.ravel()[self._keep], sy.ravel()[self._keep]
+        (self._keep, self.dx, self.dy, self._n, self._index, self._base,
+         self._offsets) = _touchdown_layout(footprint, config.shift_radius_m, self.above.shape)
         self.limits = landable_limits(footprint, config).loosened(height_allowance_m, footprint)
-        # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
-        self._n = n = 2 * k + 1
-        size = self.above.shape[0] - n + 1
-        offset = (size - 1) // 2
-        o = (np.arange(size) - offset) * step
-        on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
-        allowed = ((np.hypot(*np.meshgrid(o, o)) <= config.shift_radius_m + 1e-9)
-                   & np.outer(on_stride, on_stride))
-        # Each touchdown's samples as flat raster indices, in the order of its sliding window's kept samples
-        # (touchdowns row-major): one gather per plane instead of the windows' copy and then the kept ones'.
-        width = self.above.shape[1]
-        r0, c0 = np.nonzero(allowed)
-        dr, dc = np.divmod(np.flatnonzero(self._keep), n)
-        self._index = (r0 * width + c0)[:, None] + (dr * width + dc)[None, :]
         self.max_height_m = float(np.max(self.above))
 
     def planes(self):
@@ -500,6 +520,47 @@ class _Touchdowns:
         plane."""
         for level, gradient in self._levels:
             yield np.take((self.above - level).ravel(), self._index), gradient
+
+    def plane_rows(self):
+        """`planes` as `RasterRows` (the same numbers, read from the raster as they are needed)."""
+        from perception.landable import RasterRows
+
+        for level, gradient in self._levels:
+            yield RasterRows(np.ascontiguousarray((self.above - level).ravel()), self._base, self._offsets), gradient
+
+
+@functools.lru_cache(maxsize=8)
+def _touchdown_layout(footprint: Footprint, shift_radius_m: float, raster_shape: tuple[int, int]):
+    """(kept samples of the footprint's window, their dx, dy, the window's side, the samples of every touchdown
+    as flat raster indices, and those as each touchdown's first index plus each sample's offset) of
+    `_Touchdowns`: geometry alone, the same for every site and draw judged with
+    this footprint and shift radius (a decisive draw builds two rasters a draw, of the 10 MB index each), so
+    made once; read-only, as it is shared."""
+    step = TRUTH_RASTER_M
+    k = math.ceil(footprint.radius_m / step)
+    s = np.arange(-k, k + 1) * step
+    sx, sy = np.meshgrid(s, s)
+    rho = np.hypot(sx, sy).ravel()
+    keep = rho <= footprint.radius_m
+    dx, dy = sx.ravel()[keep], sy.ravel()[keep]
+    # Every touchdown point on the coarser touchdown raster within the shift radius, all at once.
+    n = 2 * k + 1
+    size = raster_shape[0] - n + 1
+    offset = (size - 1) // 2
+    o = (np.arange(size) - offset) * step
+    on_stride = (np.arange(size) - offset) % TRUTH_TOUCHDOWN_STRIDE == 0
+    allowed = ((np.hypot(*np.meshgrid(o, o)) <= shift_radius_m + 1e-9)
+               & np.outer(on_stride, on_stride))
+    # Each touchdown's samples as flat raster indices, in the order of its sliding window's kept samples
+    # (touchdowns row-major): one gather per plane instead of the windows' copy and then the kept ones'.
+    width = raster_shape[1]
+    r0, c0 = np.nonzero(allowed)
+    dr, dc = np.divmod(np.flatnonzero(keep), n)
+    base, offsets = (r0 * width + c0).astype(np.int64), (dr * width + dc).astype(np.int64)
+    index = base[:, None] + offsets[None, :]
+    for a in (keep, dx, dy, index, base, offsets):
+        a.flags.writeable = False
+    return keep, dx, dy, n, index, base, offsets
 
 
 def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprint, config: AssessConfig) -> list:
@@ -520,9 +581,65 @@ def _top_face_planes(features, gx, gy, top, ground_z: float, footprint: Footprin
                 continue
             plane = -(solid.offsets[i] + nx * gx + ny * gy) / nz
             face = np.isfinite(top) & (np.abs(top - plane) < 0.005)
-            if face.any() and _largest_inner_distance(face, ndimage) >= need:
+            if face.any() and _inner_distance_reaches(face, need, ndimage):
                 planes.append((plane - ground_z, np.array([-nx / nz, -ny / nz])))
     return planes
+
+
+def _inner_distance_reaches(face: np.ndarray, need: float, ndimage) -> bool:
+    """`_largest_inner_distance(face) >= need`, without the distance transform where the face's bounding box
+    is too narrow for it: with a ring of empty cells on both sides along an axis (the box not cut by the
+    raster's edge there), no cell is farther than (side - 1) / 2 of the ring from an empty cell (most rubble
+    tops are smaller than the feet ring)."""
+    rows, cols = np.flatnonzero(face.any(axis=1)), np.flatnonzero(face.any(axis=0))
+    bound = math.inf
+    for lo, hi, size in ((rows[0], rows[-1], face.shape[0]), (cols[0], cols[-1], face.shape[1])):
+        if lo >= 1 and hi + 2 <= size:
+            bound = min(bound, 0.5 * (hi - lo + 2))  # the ring's two rows or columns are hi - lo + 2 apart
+    if bound < need:
+        return False
+    # A tilted block's plane also meets the ground along a strip, which widens the box to the raster: then
+    # the distance to the nearest empty cell along each cell's own row and column bounds it (`_axis_bound`).
+    r0, r1 = max(rows[0] - 1, 0), min(rows[-1] + 2, face.shape[0])
+    c0, c1 = max(cols[0] - 1, 0), min(cols[-1] + 2, face.shape[1])
+    if _axis_bound(np.ascontiguousarray(face[r0:r1, c0:c1])) < need:
+        return False
+    return _largest_inner_distance(face, ndimage) >= need
+
+
+@njit(cache=True)
+def _axis_bound(face):
+    """The largest over the face's cells of the distance (cells) to the nearest empty cell in the same row or
+    column, whichever is nearer (inf where neither has one): at least each cell's Euclidean distance to the
+    nearest empty cell, so at least the distance transform's largest value."""
+    rows, cols = face.shape
+    along = np.full((rows, cols), np.inf)
+    for i in range(rows):
+        last = -np.inf
+        for j in range(cols):
+            if not face[i, j]:
+                last = j
+            along[i, j] = j - last
+        last = np.inf
+        for j in range(cols - 1, -1, -1):
+            if not face[i, j]:
+                last = j
+            along[i, j] = min(along[i, j], last - j)
+    best = 0.0
+    for j in range(cols):
+        last = -np.inf
+        up = np.empty(rows)
+        for i in range(rows):
+            if not face[i, j]:
+                last = i
+            up[i] = i - last
+        last = np.inf
+        for i in range(rows - 1, -1, -1):
+            if not face[i, j]:
+                last = i
+            if face[i, j]:
+                best = max(best, min(along[i, j], up[i], last - i))
+    return best
 
 
 def _largest_inner_distance(face: np.ndarray, ndimage) -> float:
@@ -563,7 +680,7 @@ def _every_touchdown_exceeds(t: _Touchdowns, footprint: Footprint, threshold: fl
     from perception.landable import all_exceed
 
     return all(all_exceed(t.dx, t.dy, res, res, res, gradient, footprint, t.limits, threshold, strict)
-               for res, gradient in t.planes())
+               for res, gradient in t.plane_rows())
 
 
 def _slope_alone_decides(features, footprint: Footprint, config: AssessConfig) -> bool:

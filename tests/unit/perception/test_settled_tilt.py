@@ -79,3 +79,92 @@ def test_all_exceed_agrees_with_judge_on_the_settled_attitude():
     for threshold in (0.8, 1.0, 1.1):
         assert all_exceed(x, y, rows, rows, rows, np.zeros(2), FOOTPRINT, LIMITS, threshold, False) \
             == bool(np.all(worst >= threshold))
+
+
+def _numpy_feet_heights(dx, dy, upper, fx, fy, reach):
+    """The foot heights as numpy computed them before `_feet_heights` was compiled (the reference)."""
+    h = np.empty(upper.shape[:-1] + fx.shape)
+    known = np.isfinite(upper)
+    for y, k in np.ndindex(fx.shape):
+        under = np.hypot(dx - fx[y, k], dy - fy[y, k]) <= reach
+        if dx.ndim == 1:
+            cols = np.flatnonzero(under)
+            top = np.max(np.where(known[:, cols], upper[:, cols], -np.inf), axis=-1, initial=-np.inf)
+        else:
+            top = np.max(np.where(under & known, upper, -np.inf), axis=-1)
+        h[..., y, k] = np.where(np.isfinite(top), top, 0.0)
+    return h
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_the_compiled_foot_heights_equal_numpy_bit_for_bit(shared):
+    # Unknown and infinite heights, and offsets on the 1 cm raster with foot placements on it, so columns lie
+    # exactly at the reach: the compiled form's early skip must not drop any of them.
+    from perception.landable import _feet_heights
+
+    rng = np.random.default_rng(7)
+    yaw = np.radians(np.arange(0.0, 90.0, 10.0))
+    angle = yaw[:, None] + 0.5 * np.pi * np.arange(4)[None, :]
+    for trial in range(40):
+        rows, cols = int(rng.integers(1, 25)), int(rng.integers(1, 500))
+        dx = rng.uniform(-0.3, 0.3, cols if shared else (rows, cols))
+        dy = rng.uniform(-0.3, 0.3, dx.shape)
+        radius, reach = (0.2, 0.05) if trial % 2 else (FOOTPRINT.feet_radius_m, 0.02 + 0.06)
+        fx, fy = radius * np.cos(angle), radius * np.sin(angle)
+        if trial % 2:
+            dx, dy = np.round(dx, 2), np.round(dy, 2)
+            fx, fy = np.round(fx, 2), np.round(fy, 2)
+        upper = rng.normal(0.0, 0.05, (rows, cols))
+        for value, share in ((np.nan, 0.1), (np.inf, 0.02), (-np.inf, 0.02)):
+            upper[rng.random(upper.shape) < share] = value
+        got = _feet_heights(np.atleast_2d(dx), np.atleast_2d(dy), upper, fx.ravel(), fy.ravel(), reach, shared)
+        want = _numpy_feet_heights(dx, dy, upper, fx, fy, reach)
+        assert got.reshape(want.shape).tobytes() == want.tobytes()
+
+
+def _raster_rows(rng, hole_share: float, bump_share: float):
+    """Touchdowns on a random 1 cm raster as `RasterRows` (every other cell of its middle) and the same rows
+    gathered as a matrix the way the truth label used to (np.take of the flat raster)."""
+    from perception.landable import RasterRows
+
+    k = math.ceil(FOOTPRINT.radius_m / 0.01)
+    n = 2 * k + 1
+    s = np.arange(-k, k + 1) * 0.01
+    sx, sy = np.meshgrid(s, s)
+    keep = np.hypot(sx, sy).ravel() <= FOOTPRINT.radius_m
+    side = n + 12
+    raster = np.where(rng.random((side, side)) < bump_share, rng.uniform(0.0, 0.12, (side, side)),
+                      rng.normal(0.0, 0.004, (side, side)))
+    for value in (np.nan, np.inf, -np.inf):
+        raster[rng.random(raster.shape) < hole_share] = value
+    r0, c0 = (a.ravel() for a in np.meshgrid(np.arange(0, 13, 2), np.arange(0, 13, 2), indexing="ij"))
+    dr, dc = np.divmod(np.flatnonzero(keep), n)
+    base, offsets = (r0 * side + c0).astype(np.int64), (dr * side + dc).astype(np.int64)
+    flat = raster.ravel()
+    return (RasterRows(flat, base, offsets), np.take(flat, base[:, None] + offsets[None, :]),
+            sx.ravel()[keep], sy.ravel()[keep])
+
+
+@pytest.mark.parametrize("hole_share", [0.0, 0.002])
+def test_raster_rows_answer_as_the_gathered_matrix(hole_share):
+    # The zone maxima read from the raster are the matrix's numbers bit for bit (with unknown and infinite
+    # cells: the raster form must hand those rows to the matrix's own answer), and all_exceed's verdict the
+    # same at every threshold.
+    from perception.landable import _zone_max, _Zones
+
+    rng = np.random.default_rng(11)
+    verdicts = []
+    for trial in range(15):
+        rows, matrix, dx, dy = _raster_rows(rng, hole_share, (0.0, 0.0005, 0.002, 0.01, 0.05)[trial % 5])
+        assert rows.gather().tobytes() == matrix.tobytes()
+        zones = _Zones(np.hypot(dx, dy), FOOTPRINT)
+        for mask in (zones.disc, zones.feet, zones.belly, zones.rotor):
+            for negate in (False, True):
+                assert _zone_max(rows, mask, negate).tobytes() == _zone_max(matrix, mask, negate).tobytes()
+        gradient = rng.normal(0.0, 0.05, 2)
+        for threshold in (0.5, 1.0, 1.1, 1.5):
+            for strict in (False, True):
+                verdict = all_exceed(dx, dy, matrix, matrix, matrix, gradient, FOOTPRINT, LIMITS, threshold, strict)
+                assert all_exceed(dx, dy, rows, rows, rows, gradient, FOOTPRINT, LIMITS, threshold, strict) == verdict
+                verdicts.append(verdict)
+    assert 0 < sum(verdicts) < len(verdicts)  # both verdicts were asked for
