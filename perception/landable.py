@@ -175,23 +175,12 @@ def _settled_tilt_deg(dx: np.ndarray, dy: np.ndarray, upper: np.ndarray, gradien
     yaw = np.radians(np.arange(0.0, 90.0, SETTLE_YAW_STEP_DEG))
     angle = yaw[:, None] + 0.5 * np.pi * np.arange(4)[None, :]               # (yaws, feet), feet in turn
     fx, fy = radius * np.cos(angle), radius * np.sin(angle)
-    if upper.ndim == 2 and dx.ndim in (1, 2):
-        h = _feet_heights(np.ascontiguousarray(np.atleast_2d(dx), dtype=np.float64),
-                          np.ascontiguousarray(np.atleast_2d(dy), dtype=np.float64),
-                          np.ascontiguousarray(upper, dtype=np.float64), fx.ravel(), fy.ravel(), float(reach),
-                          dx.ndim == 1)
-        h = h.reshape(upper.shape[:-1] + angle.shape)
-    else:
-        h = np.empty(upper.shape[:-1] + angle.shape)
-        known = np.isfinite(upper)
-        for y, k in np.ndindex(angle.shape):
-            under = np.hypot(dx - fx[y, k], dy - fy[y, k]) <= reach
-            if dx.ndim == 1:
-                cols = np.flatnonzero(under)
-                top = np.max(np.where(known[:, cols], upper[:, cols], -np.inf), axis=-1, initial=-np.inf)
-            else:
-                top = np.max(np.where(under & known, upper, -np.inf), axis=-1)
-            h[..., y, k] = np.where(np.isfinite(top), top, 0.0)  # a foot over nothing known: on the plane
+    cols = upper.shape[-1]
+    h = _feet_heights(np.ascontiguousarray(np.reshape(dx, (-1, cols)), dtype=np.float64),
+                      np.ascontiguousarray(np.reshape(dy, (-1, cols)), dtype=np.float64),
+                      np.ascontiguousarray(upper.reshape(-1, cols), dtype=np.float64), fx.ravel(), fy.ravel(),
+                      float(reach), dx.ndim == 1)
+    h = h.reshape(upper.shape[:-1] + angle.shape)
     h0, h1, h2, h3 = (h[..., k] for k in range(4))
     first = (h0 + h2) >= (h1 + h3)                                           # the resting diagonal: 0-2
     rest = 0.5 * np.where(first, h0 + h2, h1 + h3)                           # the height at the centre

@@ -589,10 +589,10 @@ class PolicyReplan:
 
 
 def polyline_samples(poly: np.ndarray, spacing_m: float) -> np.ndarray:
-    """Points along a polyline (m, 3) at most `spacing_m` apart, its vertices included."""
+    """Points along a polyline (m, d) at most `spacing_m` apart, its vertices included."""
     cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(poly, axis=0), axis=1))])
     s = np.union1d(np.arange(0.0, cum[-1], spacing_m), cum)
-    return np.column_stack([np.interp(s, cum, poly[:, i]) for i in range(3)])
+    return np.column_stack([np.interp(s, cum, poly[:, i]) for i in range(poly.shape[1])])
 
 
 def pairs_near(points_m: np.ndarray, paths: PathSet, cell_m: float, inflation_m: float,

@@ -26,6 +26,7 @@ import numpy as np
 
 from planner.ground import GroundGrid, drive_paths, ground_index, surface_length_m, truncate_path
 from planner.paths import PathError, SpaceIndex
+from planner.replan import polyline_samples
 from sim.physics.rover import rover_radius_m
 from sim.world.build import start_xy
 from sim.world.geometry import MapGeometry, ground_grid
@@ -156,7 +157,7 @@ def drives_on(scenario: Scenario, ground: GroundRoutes, grid: GroundGrid, prior_
         if path is None:  # no path on the prior ground: none on a more blocked one
             out[i] = float(ground.drive_m[i])
             continue
-        samples = _samples_xy(path, 0.5 * grid.cell_m)
+        samples = polyline_samples(np.asarray(path, float)[:, :2], 0.5 * grid.cell_m)
         if _min_gap(samples, new_xy) > reach:
             out[i] = float(ground.drive_m[i])
         else:
@@ -167,13 +168,6 @@ def drives_on(scenario: Scenario, ground: GroundRoutes, grid: GroundGrid, prior_
         for i, path in zip(redo, found.paths_m):
             out[i] = np.inf if path is None else drive_length_m(path, prior_map, scenario.rover.stop_distance_m)[1]
     return out
-
-
-def _samples_xy(path_xy: np.ndarray, spacing_m: float) -> np.ndarray:
-    p = np.asarray(path_xy, float)[:, :2]
-    cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
-    s = np.union1d(np.arange(0.0, cum[-1], spacing_m), cum)
-    return np.column_stack([np.interp(s, cum, p[:, 0]), np.interp(s, cum, p[:, 1])])
 
 
 def _min_gap(a: np.ndarray, b: np.ndarray) -> float:
